@@ -1,0 +1,48 @@
+"""thzcore: THz UAV fronthaul channel core, Gymnasium environments and TD3 training.
+
+The physics is computed in Rust (``thzcore._core``); this package is the Python face.
+"""
+
+from .channel import (
+    GEOMETRIES,
+    LinkBudget,
+    SpatialAngles,
+    array_gain,
+    g0,
+    g0_quadrature,
+    link_budget,
+    sinr,
+    spatial_angles,
+)
+from .outage import (
+    OutageBatch,
+    OutageResult,
+    fluctuation_samples,
+    outage,
+    outage_jobs,
+    outage_many,
+    random_topology,
+)
+from .scenario import Scenario
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "GEOMETRIES",
+    "LinkBudget",
+    "OutageBatch",
+    "OutageResult",
+    "Scenario",
+    "SpatialAngles",
+    "array_gain",
+    "fluctuation_samples",
+    "g0",
+    "g0_quadrature",
+    "link_budget",
+    "outage",
+    "outage_jobs",
+    "outage_many",
+    "random_topology",
+    "sinr",
+    "spatial_angles",
+]

@@ -1,0 +1,39 @@
+"""Turning user input into the float64 arrays the core takes (shapes are checked in Rust)."""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+
+def as_float_array(name: str, value) -> np.ndarray:
+    """A C-contiguous float64 array; TypeError for non-numeric input."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nesting and the like
+        raise ValueError(f"{name} must be a rectangular numeric array: {exc}") from None
+    if arr.dtype.kind not in "iuf":
+        raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    return np.ascontiguousarray(arr, dtype=np.float64)
+
+
+def as_antennas(value: Optional[Sequence[int]]) -> Optional[list[int]]:
+    if value is None:
+        return None
+    arr = np.asarray(value)
+    if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
+        raise TypeError(f"antennas must be a 1-D sequence of integer indices, got {value!r}")
+    return [int(a) for a in arr]
+
+
+def as_count(name: str, value, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        else:
+            raise TypeError(f"{name} must be an integer, got {value!r}")
+    value = int(value)
+    if not low <= value <= high:
+        raise ValueError(f"{name} = {value} is out of range: allowed [{low}, {high}]")
+    return value

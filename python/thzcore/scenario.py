@@ -1,0 +1,200 @@
+"""The parameter set of the model (SPEC section 9), validated by the Rust core."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Optional, Union
+
+from . import _core
+
+PerAntennaInt = Union[int, Sequence[int]]
+PerAntennaFloat = Union[float, Sequence[float]]
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """Every physical and mission parameter, SI units unless the name says otherwise.
+
+    Per-antenna fields (``n_uav``, ``n_sbs``, ``pt_w``) take one value for all
+    ``m_u`` antennas or a sequence with one entry per antenna; SBS ``i`` of a
+    topology is served by antenna ``i`` unless an explicit assignment is given.
+    Construction validates every field in the core: a bad value raises
+    ``ValueError`` naming the field and its allowed range.
+    """
+
+    n_uav: PerAntennaInt = 20
+    """Elements per side of each UAV array N_u, [1, 512]."""
+    n_sbs: PerAntennaInt = 20
+    """Elements per side of each SBS array N_s, [1, 512]."""
+    pt_w: PerAntennaFloat = 0.01
+    """Transmit power per UAV antenna, W, (0, 1000]."""
+    fc_hz: float = 140e9
+    """Carrier frequency, Hz, [1e8, 1e13]."""
+    sigma_theta_deg: float = 2.0
+    """Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45]."""
+    k_abs: float = 2.13e-4
+    """Molecular absorption (power) coefficient K, 1/m, [0, 10]."""
+    bandwidth_hz: float = 10e9
+    """Receiver bandwidth, Hz, (0, 1e13]."""
+    noise_figure_db: float = 10.0
+    """Receiver noise figure, dB, [0, 50]."""
+    temperature_k: float = 290.0
+    """Noise temperature, K, (0, 1e4]."""
+    gamma_th_db: float = 5.0
+    """SINR threshold for outage, dB, [-50, 80]."""
+    los_a: float = 9.61
+    """Al-Hourani LoS constant a (urban), (0, 100]."""
+    los_b: float = 0.16
+    """Al-Hourani LoS constant b (urban), (0, 10]."""
+    nlos_loss_db: Optional[float] = None
+    """Excess NLoS loss, dB, [0, 200]; None means an NLoS link is blocked."""
+    p_out_th: float = 0.1
+    """QoS bound: every link needs P_out,i < p_out_th, (0, 1)."""
+    area_m: float = 150.0
+    """Side W of the square service area [0, W]^2, m, (0, 1e5]."""
+    h_min: float = 30.0
+    """Lowest allowed UAV altitude, m, (0, 1e4]."""
+    h_max: float = 130.0
+    """Highest allowed UAV altitude, m, (h_min, 1e4]."""
+    v_max: float = 8.0
+    """UAV speed limit, m/s, (0, 1000]."""
+    a_max: float = 4.0
+    """UAV acceleration limit, m/s^2, (0, 1000]."""
+    dt: float = 1.0
+    """Control step, s, (0, 100]."""
+    m_u: int = 6
+    """Antennas on the UAV = most SBSs served at once, [1, 64]."""
+    m_s_min: int = 3
+    """Fewest active SBSs, [1, m_u]."""
+    m_d_max: int = 2
+    """Most SBSs that disconnect at one topology change, [0, m_u]."""
+    t_min: float = 20.0
+    """Shortest time between topology changes, s, (0, 1e6]."""
+    t_max: float = 35.0
+    """Longest time between topology changes, s, [t_min, 1e6]."""
+
+    _core_handle: Any = dataclasses.field(init=False, repr=False, compare=False, default=None)
+
+    def __post_init__(self) -> None:
+        handle = _core.CoreScenario(**self._core_kwargs())
+        object.__setattr__(self, "_core_handle", handle)
+
+    # -- conversion -----------------------------------------------------------------
+
+    def _per_antenna(self, name: str, cast: type) -> list:
+        value = getattr(self, name)
+        if isinstance(value, (str, bytes)):
+            raise TypeError(f"{name} must be a number or a sequence of numbers, got {value!r}")
+        if isinstance(value, Sequence) or hasattr(value, "__array__"):
+            values = [v for v in value]
+        else:
+            values = [value] * self.m_u if isinstance(self.m_u, int) else [value]
+        out = []
+        for v in values:
+            if cast is int:
+                if isinstance(v, bool) or not float(v).is_integer():
+                    raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, 512]")
+                out.append(int(v))
+            else:
+                out.append(float(v))
+        return out
+
+    def _core_kwargs(self) -> dict:
+        for name in ("m_u", "m_s_min", "m_d_max"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise TypeError(f"{name} must be an int, got {type(v).__name__} {v!r}")
+        kwargs = {f.name: getattr(self, f.name) for f in self.fields()}
+        kwargs["n_uav"] = self._per_antenna("n_uav", int)
+        kwargs["n_sbs"] = self._per_antenna("n_sbs", int)
+        kwargs["pt_w"] = self._per_antenna("pt_w", float)
+        return kwargs
+
+    @property
+    def core(self) -> "_core.CoreScenario":
+        """The validated handle the Rust functions take."""
+        return self._core_handle
+
+    @classmethod
+    def fields(cls) -> tuple:
+        """The public parameter fields, in declaration order."""
+        return tuple(f for f in dataclasses.fields(cls) if f.init)
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in cls.fields())
+
+    def replace(self, **changes: Any) -> "Scenario":
+        """A copy with some fields changed (validated again)."""
+        unknown = set(changes) - set(self.field_names())
+        if unknown:
+            raise ValueError(f"unknown Scenario field(s): {', '.join(sorted(unknown))}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """JSON-ready mapping of every field (per-antenna values as given)."""
+        out = {}
+        for name in self.field_names():
+            v = getattr(self, name)
+            if isinstance(v, Sequence) and not isinstance(v, str):
+                v = list(v)
+            elif hasattr(v, "tolist"):
+                v = v.tolist()
+            out[name] = v
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Scenario":
+        unknown = set(data) - set(cls.field_names())
+        if unknown:
+            raise ValueError(
+                f"unknown Scenario field(s): {', '.join(sorted(unknown))}; "
+                f"known: {', '.join(cls.field_names())}"
+            )
+        return cls(**dict(data))
+
+    @classmethod
+    def from_toml(cls, path: Union[str, Path]) -> "Scenario":
+        """Reads fields from a TOML file (top level or a ``[scenario]`` table)."""
+        try:
+            import tomllib
+        except ModuleNotFoundError:  # Python 3.10
+            import tomli as tomllib  # type: ignore[no-redef]
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+        if "scenario" in data and isinstance(data["scenario"], dict):
+            data = data["scenario"]
+        if data.get("nlos_loss_db") == "blocked":
+            data = {**data, "nlos_loss_db": None}
+        return cls.from_dict(data)
+
+    # -- derived quantities ------------------------------------------------------------
+
+    @property
+    def wavelength_m(self) -> float:
+        return self.core.wavelength_m
+
+    @property
+    def noise_power_w(self) -> float:
+        """Thermal noise k_B T B 10^(NF/10), W."""
+        return self.core.noise_power_w
+
+    @property
+    def noise_power_dbm(self) -> float:
+        return 10.0 * math.log10(self.noise_power_w * 1e3)
+
+    @property
+    def gamma_th(self) -> float:
+        return 10.0 ** (self.gamma_th_db / 10.0)
+
+    @property
+    def sigma_theta_rad(self) -> float:
+        return math.radians(self.sigma_theta_deg)
+
+    @property
+    def max_step_m(self) -> float:
+        """Longest displacement in one control step, ``v_max dt + a_max dt^2 / 2``."""
+        return self.v_max * self.dt + 0.5 * self.a_max * self.dt**2

@@ -1,0 +1,307 @@
+//! Uniform square array: Dirichlet kernel, normalised power pattern and the
+//! normalisation G0(N) (SPEC section 2). Element spacing is half a wavelength,
+//! so the inter-element phase for a direction cosine `c` is `k d c = pi c`.
+
+use std::collections::HashMap;
+use std::f64::consts::{FRAC_PI_2, PI};
+use std::sync::{Mutex, OnceLock};
+
+/// Largest array side the core accepts; the recurrences stay accurate to ~1e-10 there.
+pub const MAX_ELEMENTS: u32 = 512;
+
+/// `U_{n-1}(x) / n`, the Chebyshev polynomial of the second kind, scaled.
+///
+/// With `x = cos(psi/2)` this is the Dirichlet kernel `sin(n psi/2) / (n sin(psi/2))`
+/// without a division, so it is finite and exact at the removable singularities
+/// (`sin(psi/2) = 0` gives `(+-1)^(n-1)`, whose square is 1).
+#[inline(always)]
+pub fn chebyshev_u_scaled(n: u32, x: f64) -> f64 {
+    if n <= 1 {
+        return 1.0;
+    }
+    let two_x = 2.0 * x;
+    let mut prev = 1.0;
+    let mut cur = two_x;
+    for _ in 2..n {
+        let next = two_x * cur - prev;
+        prev = cur;
+        cur = next;
+    }
+    cur / n as f64
+}
+
+/// Dirichlet kernel `D_N(psi) = sin(N psi/2) / (N sin(psi/2))` for any real phase `psi`.
+#[inline]
+pub fn dirichlet(n: u32, psi: f64) -> f64 {
+    chebyshev_u_scaled(n, (0.5 * psi).cos())
+}
+
+/// Normalised power pattern `G_a = (D_N(psi_x) D_N(psi_y))^2`, in [0, 1].
+#[inline]
+pub fn power_pattern(n: u32, psi_x: f64, psi_y: f64) -> f64 {
+    let d = dirichlet(n, psi_x) * dirichlet(n, psi_y);
+    d * d
+}
+
+/// Taylor coefficients of `cos(pi c / 2)` in powers of `c^2`: `(-1)^k (pi/2)^(2k) / (2k)!`.
+/// Eleven terms reach 2e-17 absolute on |c| <= 1 (the next term is (pi/2)^22/22!).
+const COS_HALF_PI_COEFFS: [f64; 11] = {
+    let mut c = [0.0; 11];
+    let h2 = FRAC_PI_2 * FRAC_PI_2;
+    let mut term = 1.0;
+    let mut k = 0;
+    while k < 11 {
+        c[k] = term;
+        // term_{k+1} = -term_k * (pi/2)^2 / ((2k+1)(2k+2))
+        term = -term * h2 / (((2 * k + 1) * (2 * k + 2)) as f64);
+        k += 1;
+    }
+    c
+};
+
+/// `cos(pi c / 2)` for a direction cosine `|c| <= 1` (slightly beyond is fine),
+/// as a polynomial so that loops over many directions vectorise.
+#[inline(always)]
+pub fn cos_half_pi(c: f64) -> f64 {
+    let c2 = c * c;
+    let mut acc = COS_HALF_PI_COEFFS[10];
+    let mut k = 10;
+    while k > 0 {
+        k -= 1;
+        acc = acc * c2 + COS_HALF_PI_COEFFS[k];
+    }
+    acc
+}
+
+/// Power pattern for direction cosines `(cx, cy)` along the panel's x' and y' axes.
+#[inline(always)]
+pub fn pattern_from_cosines(n: u32, cx: f64, cy: f64) -> f64 {
+    let d = chebyshev_u_scaled(n, cos_half_pi(cx)) * chebyshev_u_scaled(n, cos_half_pi(cy));
+    d * d
+}
+
+/// Lanes processed together by the hot loops: wide enough for AVX-512 doubles.
+pub const LANES: usize = 32;
+
+/// [`pattern_from_cosines`] over a block of lanes, written so the compiler keeps
+/// every lane in one vector register and runs the recurrence on all at once.
+#[inline(always)]
+pub fn pattern_lanes(n: u32, cx: &[f64; LANES], cy: &[f64; LANES]) -> [f64; LANES] {
+    let mut ax = [0.0; LANES];
+    let mut ay = [0.0; LANES];
+    for l in 0..LANES {
+        ax[l] = 2.0 * cos_half_pi(cx[l]);
+        ay[l] = 2.0 * cos_half_pi(cy[l]);
+    }
+    if n <= 1 {
+        return [1.0; LANES];
+    }
+    let mut px = [1.0; LANES];
+    let mut py = [1.0; LANES];
+    let mut ux = ax;
+    let mut uy = ay;
+    for _ in 2..n {
+        for l in 0..LANES {
+            let nx = ax[l] * ux[l] - px[l];
+            let ny = ay[l] * uy[l] - py[l];
+            px[l] = ux[l];
+            py[l] = uy[l];
+            ux[l] = nx;
+            uy[l] = ny;
+        }
+    }
+    let inv_n2 = 1.0 / (n as f64 * n as f64);
+    let mut out = [0.0; LANES];
+    for l in 0..LANES {
+        let d = ux[l] * uy[l];
+        out[l] = d * d * (inv_n2 * inv_n2);
+    }
+    out
+}
+
+/// `1/G0(N)` by the exact lattice-sum identity of SPEC section 2:
+/// `N^-4 sum_{p,q} (N-|p|)(N-|q|) sinc(pi sqrt(p^2+q^2))`.
+pub fn inverse_g0_lattice(n: u32) -> f64 {
+    let n_i = n as i64;
+    let mut sum = 0.0;
+    for p in 0..n_i {
+        // p and -p (and q, -q) contribute alike: fold them with multiplicities.
+        let mp = if p == 0 { 1.0 } else { 2.0 };
+        let wp = (n_i - p) as f64;
+        for q in 0..n_i {
+            let mq = if q == 0 { 1.0 } else { 2.0 };
+            let wq = (n_i - q) as f64;
+            let x = PI * ((p * p + q * q) as f64).sqrt();
+            let sinc = if x == 0.0 { 1.0 } else { x.sin() / x };
+            sum += mp * mq * wp * wq * sinc;
+        }
+    }
+    let n4 = (n as f64).powi(4);
+    sum / n4
+}
+
+/// `G0(N)` from the lattice sum, cached per N (it enters every SINR).
+pub fn g0(n: u32) -> f64 {
+    static CACHE: OnceLock<Mutex<HashMap<u32, f64>>> = OnceLock::new();
+    let cache = CACHE.get_or_init(|| Mutex::new(HashMap::new()));
+    if let Some(v) = cache.lock().unwrap_or_else(|e| e.into_inner()).get(&n) {
+        return *v;
+    }
+    let v = 1.0 / inverse_g0_lattice(n);
+    cache.lock().unwrap_or_else(|e| e.into_inner()).insert(n, v);
+    v
+}
+
+/// Gauss-Legendre nodes and weights on [-1, 1] (Newton on the Legendre recurrence).
+pub fn gauss_legendre(order: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut nodes = vec![0.0; order];
+    let mut weights = vec![0.0; order];
+    let nf = order as f64;
+    for i in 0..order.div_ceil(2) {
+        let mut x = (PI * (i as f64 + 0.75) / (nf + 0.5)).cos();
+        let mut dp = 0.0;
+        for _ in 0..100 {
+            let (mut p0, mut p1) = (1.0, x);
+            for k in 2..=order {
+                let kf = k as f64;
+                let p2 = ((2.0 * kf - 1.0) * x * p1 - (kf - 1.0) * p0) / kf;
+                p0 = p1;
+                p1 = p2;
+            }
+            dp = nf * (x * p1 - p0) / (x * x - 1.0);
+            let dx = p1 / dp;
+            x -= dx;
+            if dx.abs() < 1e-16 {
+                break;
+            }
+        }
+        let w = 2.0 / ((1.0 - x * x) * dp * dp);
+        nodes[i] = -x;
+        nodes[order - 1 - i] = x;
+        weights[i] = w;
+        weights[order - 1 - i] = w;
+    }
+    (nodes, weights)
+}
+
+/// `integral of G_a over the full sphere` at a fixed resolution: composite
+/// Gauss-Legendre in theta on [0, pi/2] (doubled: the pattern is symmetric about
+/// the array plane) and the midpoint rule in phi on one quadrant (the pattern is
+/// even in both direction cosines), which is the periodic trapezoid rule and
+/// converges spectrally.
+fn sphere_integral(n: u32, theta_panels: usize, phi_points: usize) -> f64 {
+    const ORDER: usize = 16;
+    let (gx, gw) = gauss_legendre(ORDER);
+    let panel = FRAC_PI_2 / theta_panels as f64;
+    let dphi = FRAC_PI_2 / phi_points as f64;
+    let cos_sin_phi: Vec<(f64, f64)> = (0..phi_points)
+        .map(|k| {
+            let phi = (k as f64 + 0.5) * dphi;
+            (phi.cos(), phi.sin())
+        })
+        .collect();
+    let mut total = 0.0;
+    for p in 0..theta_panels {
+        let mid = (p as f64 + 0.5) * panel;
+        for (x, w) in gx.iter().zip(&gw) {
+            let theta = mid + 0.5 * panel * x;
+            let st = theta.sin();
+            let ring: f64 = cos_sin_phi
+                .iter()
+                .map(|&(c, s)| pattern_from_cosines(n, st * c, st * s))
+                .sum();
+            total += 0.5 * panel * w * st * ring * dphi;
+        }
+    }
+    // 2 hemispheres x 4 quadrants
+    8.0 * total
+}
+
+/// `G0(N)` by quadrature over the sphere, refined by doubling both resolutions
+/// until two levels agree to `rtol`. Returns `(G0, |last change| / value)`.
+pub fn g0_quadrature(n: u32, rtol: f64) -> (f64, f64) {
+    let mut panels = (n as usize).max(4);
+    let mut phi = (4 * n as usize).max(16);
+    let mut prev = sphere_integral(n, panels, phi);
+    let mut rel = f64::INFINITY;
+    for _ in 0..10 {
+        panels *= 2;
+        phi *= 2;
+        let cur = sphere_integral(n, panels, phi);
+        rel = ((cur - prev) / cur).abs();
+        prev = cur;
+        if rel <= rtol {
+            break;
+        }
+    }
+    (4.0 * PI / prev, rel)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cos_half_pi_matches_std_cos() {
+        for k in 0..=2000 {
+            let c = -1.0 + k as f64 * 1e-3;
+            let exact = (FRAC_PI_2 * c).cos();
+            assert!((cos_half_pi(c) - exact).abs() < 4e-16, "c = {c}");
+        }
+    }
+
+    #[test]
+    fn chebyshev_kernel_matches_sine_ratio() {
+        for n in [1u32, 2, 3, 7, 20, 33] {
+            for k in 1..400 {
+                let psi = -6.0 + k as f64 * 0.03 + 1e-3;
+                let direct = (n as f64 * psi / 2.0).sin() / (n as f64 * (psi / 2.0).sin());
+                assert!((dirichlet(n, psi) - direct).abs() < 1e-12, "n={n} psi={psi}");
+            }
+            assert_eq!(dirichlet(n, 0.0), 1.0);
+            // Removable singularity at psi = 2 pi: |D| = 1.
+            assert!((dirichlet(n, 2.0 * PI).abs() - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn lanes_agree_with_scalar_pattern() {
+        let cx: [f64; LANES] = std::array::from_fn(|l| [0.0, 0.01, -0.2, 0.5, 0.999, -1.0, 0.33, 0.1][l % 8]);
+        let cy: [f64; LANES] = std::array::from_fn(|l| [0.0, -0.03, 0.2, 0.05, 0.0, 0.7, -0.33, 0.1][(l + 3) % 8]);
+        for n in [1u32, 2, 20] {
+            let out = pattern_lanes(n, &cx, &cy);
+            for l in 0..LANES {
+                let want = power_pattern(n, PI * cx[l], PI * cy[l]);
+                assert!((out[l] - want).abs() < 1e-13, "n={n} lane={l}");
+            }
+        }
+    }
+
+    #[test]
+    fn g0_of_single_element_is_one() {
+        assert!((g0(1) - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn g0_lattice_sum_matches_quadrature() {
+        for n in 1..=32u32 {
+            let (q, _) = g0_quadrature(n, 1e-12);
+            let l = g0(n);
+            assert!(((q - l) / l).abs() < 1e-9, "n={n}: quadrature {q} lattice {l}");
+        }
+    }
+
+    #[test]
+    fn g0_of_20_matches_reference() {
+        let v = g0(20);
+        assert!((v - 609.988).abs() < 1e-3, "{v}");
+    }
+
+    #[test]
+    fn gauss_legendre_integrates_polynomials_exactly() {
+        let (x, w) = gauss_legendre(16);
+        // integral of x^30 over [-1,1] = 2/31 (degree 2*16-1 = 31 is exact)
+        let s: f64 = x.iter().zip(&w).map(|(x, w)| w * x.powi(30)).sum();
+        assert!((s - 2.0 / 31.0).abs() < 1e-14);
+    }
+}

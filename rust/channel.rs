@@ -1,0 +1,322 @@
+//! Path gain, LoS probability, noise and the SINR of every link for a block of
+//! fluctuation samples (SPEC section 4). `LinkSet` precomputes everything that
+//! does not depend on the fluctuation, once per call.
+
+use std::f64::consts::PI;
+
+use crate::antenna::{g0, pattern_lanes, LANES};
+use crate::error::{CoreError, Result};
+use crate::geometry::{panel_frame, Topology};
+use crate::scenario::{Geometry, Scenario};
+use crate::trig::sin_cos;
+
+/// Power path gain `(lambda / (4 pi L))^2 exp(-K L)`.
+pub fn path_gain(wavelength: f64, k_abs: f64, distance: f64) -> f64 {
+    let f = wavelength / (4.0 * PI * distance);
+    f * f * (-k_abs * distance).exp()
+}
+
+/// Al-Hourani LoS probability `1 / (1 + a exp(-b (theta_e - a)))`, elevation in degrees.
+pub fn los_probability(a: f64, b: f64, elevation_deg: f64) -> f64 {
+    1.0 / (1.0 + a * (-b * (elevation_deg - a)).exp())
+}
+
+/// Fluctuation samples of one block: cosines and sines of `Theta_x`, `Theta_y`.
+#[derive(Debug, Clone, Copy)]
+pub struct FluctuationBlock {
+    pub cos_x: [f64; LANES],
+    pub sin_x: [f64; LANES],
+    pub cos_y: [f64; LANES],
+    pub sin_y: [f64; LANES],
+}
+
+impl FluctuationBlock {
+    pub fn from_angles(theta_x: &[f64], theta_y: &[f64]) -> Self {
+        let mut b = FluctuationBlock {
+            cos_x: [1.0; LANES],
+            sin_x: [0.0; LANES],
+            cos_y: [1.0; LANES],
+            sin_y: [0.0; LANES],
+        };
+        for l in 0..theta_x.len().min(LANES) {
+            (b.sin_x[l], b.cos_x[l]) = sin_cos(theta_x[l]);
+            (b.sin_y[l], b.cos_y[l]) = sin_cos(theta_y[l]);
+        }
+        b
+    }
+}
+
+/// Link budget without fluctuation, per link.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LinkBudget {
+    pub distance_m: Vec<f64>,
+    pub elevation_deg: Vec<f64>,
+    pub p_los: Vec<f64>,
+    pub path_gain: Vec<f64>,
+    /// Received power at boresight in LoS, W.
+    pub rx_power_w: Vec<f64>,
+    /// Signal-to-noise ratio at boresight in LoS (linear).
+    pub snr: Vec<f64>,
+}
+
+/// Everything about a topology that the fluctuation does not change.
+#[derive(Debug, Clone)]
+pub struct LinkSet {
+    pub m: usize,
+    pub geometry: Geometry,
+    /// Elements per side of the antenna serving link j.
+    pub n_tx: Vec<u32>,
+    /// `P_t,j G0(N_u,j)`: what antenna j radiates toward its pattern maximum.
+    pub tx_weight: Vec<f64>,
+    /// `sigma_N^2 / (G0(N_s,i) g_i)`: noise referred to the transmit side of link i.
+    pub noise_los: Vec<f64>,
+    /// `10^(L_NLoS/10)`, the NLoS noise multiplier; `None` when NLoS is blocked.
+    pub nlos_noise_factor: Option<f64>,
+    pub gamma_th: f64,
+    pub budget: LinkBudget,
+    // exact3d: directions to the SBSs and the nominal panel axes x', y' (SoA).
+    dir: Vec<[f64; 3]>,
+    axis_x: Vec<[f64; 3]>,
+    axis_y: Vec<[f64; 3]>,
+    // paper: sin and cos of the spatial angles, row-major (i, j); diagonal is 0.
+    sin_tx: Vec<f64>,
+    cos_tx: Vec<f64>,
+    sin_ty: Vec<f64>,
+    cos_ty: Vec<f64>,
+}
+
+/// Checks an antenna assignment: one distinct antenna index `< m_u` per SBS.
+pub fn check_antennas(antennas: &[usize], m_s: usize, m_u: usize) -> Result<()> {
+    if m_s > m_u {
+        return Err(CoreError::out_of_range(
+            "sbs (number of SBSs)",
+            m_s,
+            &format!("at most m_u = {m_u}: one UAV antenna per SBS"),
+        ));
+    }
+    if antennas.len() != m_s {
+        return Err(CoreError::shape(
+            "antennas",
+            format!("({},)", antennas.len()),
+            &format!("({m_s},): one antenna index per SBS"),
+        ));
+    }
+    let mut seen = vec![false; m_u];
+    for &a in antennas {
+        if a >= m_u {
+            return Err(CoreError::out_of_range("antennas", a, &format!("[0, {m_u})")));
+        }
+        if seen[a] {
+            return Err(CoreError::Invalid(format!(
+                "antennas: index {a} appears twice; each antenna serves one SBS"
+            )));
+        }
+        seen[a] = true;
+    }
+    Ok(())
+}
+
+impl LinkSet {
+    /// `antennas[i]` is the UAV antenna serving SBS i (default: `0..M_s`).
+    pub fn new(
+        sc: &Scenario,
+        topo: &Topology,
+        antennas: Option<&[usize]>,
+        geometry: Geometry,
+    ) -> Result<Self> {
+        let m = topo.len();
+        let default: Vec<usize> = (0..m).collect();
+        let antennas = antennas.unwrap_or(&default);
+        check_antennas(antennas, m, sc.m_u)?;
+
+        let lambda = sc.wavelength();
+        let noise = sc.noise_power_w();
+        let distance_m = topo.distances();
+        let elevation_deg = topo.elevations_deg();
+        let p_los: Vec<f64> = elevation_deg
+            .iter()
+            .map(|&e| los_probability(sc.los_a, sc.los_b, e))
+            .collect();
+        let gains: Vec<f64> = distance_m.iter().map(|&l| path_gain(lambda, sc.k_abs, l)).collect();
+
+        let n_tx: Vec<u32> = antennas.iter().map(|&a| sc.n_uav[a]).collect();
+        let tx_weight: Vec<f64> = antennas.iter().map(|&a| sc.pt_w[a] * g0(sc.n_uav[a])).collect();
+        let g0_rx: Vec<f64> = antennas.iter().map(|&a| g0(sc.n_sbs[a])).collect();
+        let noise_los: Vec<f64> = (0..m).map(|i| noise / (g0_rx[i] * gains[i])).collect();
+        let rx_power_w: Vec<f64> = (0..m).map(|i| tx_weight[i] * g0_rx[i] * gains[i]).collect();
+        let snr: Vec<f64> = rx_power_w.iter().map(|p| p / noise).collect();
+        if let Some(i) = (0..m).find(|&i| !(noise_los[i].is_finite() && noise_los[i] > 0.0)) {
+            return Err(CoreError::Invalid(format!(
+                "link {i}: path gain {} at {} m under-/overflows; the SBS is too far or too close",
+                gains[i], distance_m[i]
+            )));
+        }
+
+        let dirs = topo.directions();
+        let frames: Vec<_> = dirs.iter().map(panel_frame).collect();
+        let arr = |v: &nalgebra::Vector3<f64>| [v.x, v.y, v.z];
+
+        let (tx, ty) = topo.paper_angles();
+        Ok(LinkSet {
+            m,
+            geometry,
+            n_tx,
+            tx_weight,
+            noise_los,
+            nlos_noise_factor: sc.nlos_loss_db.map(|l| 10f64.powf(l / 10.0)),
+            gamma_th: sc.gamma_th(),
+            budget: LinkBudget { distance_m, elevation_deg, p_los, path_gain: gains, rx_power_w, snr },
+            dir: dirs.iter().map(arr).collect(),
+            axis_x: frames.iter().map(|f| arr(&f.x)).collect(),
+            axis_y: frames.iter().map(|f| arr(&f.y)).collect(),
+            sin_tx: tx.iter().map(|a| a.sin()).collect(),
+            cos_tx: tx.iter().map(|a| a.cos()).collect(),
+            sin_ty: ty.iter().map(|a| a.sin()).collect(),
+            cos_ty: ty.iter().map(|a| a.cos()).collect(),
+        })
+    }
+
+    /// Signal and interference of every link for one block, referred to the
+    /// transmit side: `signal[i] = P_i G0_i G_a(i->i)`, `interference[i] = sum_{j!=i} P_j G0_j G_a(j->i)`.
+    /// `signal`, `interference` must have `m` entries. Always inlined so that the
+    /// callers compiled for wider vector units carry it along.
+    #[inline(always)]
+    pub fn block_powers(
+        &self,
+        f: &FluctuationBlock,
+        signal: &mut [[f64; LANES]],
+        interference: &mut [[f64; LANES]],
+    ) {
+        let m = self.m;
+        for i in 0..m {
+            let mut sig = [0.0; LANES];
+            let mut int = [0.0; LANES];
+            match self.geometry {
+                Geometry::Exact3d => {
+                    // w = R^T u_i: the SBS direction in the rotated body frame.
+                    let [ux, uy, uz] = self.dir[i];
+                    let mut w = [[0.0; LANES]; 3];
+                    for l in 0..LANES {
+                        let (ca, sa, cb, sb) = (f.cos_x[l], f.sin_x[l], f.cos_y[l], f.sin_y[l]);
+                        w[0][l] = cb * ux - sb * uz;
+                        w[1][l] = sb * sa * ux + ca * uy + cb * sa * uz;
+                        w[2][l] = sb * ca * ux - sa * uy + cb * ca * uz;
+                    }
+                    for j in 0..m {
+                        let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
+                        let mut cx = [0.0; LANES];
+                        let mut cy = [0.0; LANES];
+                        for l in 0..LANES {
+                            cx[l] = w[0][l] * ax[0] + w[1][l] * ax[1] + w[2][l] * ax[2];
+                            cy[l] = w[0][l] * ay[0] + w[1][l] * ay[1] + w[2][l] * ay[2];
+                        }
+                        let g = pattern_lanes(self.n_tx[j], &cx, &cy);
+                        accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+                    }
+                }
+                Geometry::Paper => {
+                    for j in 0..m {
+                        let k = i * m + j;
+                        let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
+                        let mut cx = [0.0; LANES];
+                        let mut cy = [0.0; LANES];
+                        for l in 0..LANES {
+                            // sin(theta_ij + Theta) by the addition theorem
+                            cx[l] = stx * f.cos_x[l] + ctx * f.sin_x[l];
+                            cy[l] = sty * f.cos_y[l] + cty * f.sin_y[l];
+                        }
+                        let g = pattern_lanes(self.n_tx[j], &cx, &cy);
+                        accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+                    }
+                }
+            }
+            signal[i] = sig;
+            interference[i] = int;
+        }
+    }
+
+    /// SINR of every link for given fluctuation angles, row-major `(samples, m)`.
+    /// `los = true` gives the LoS SINR; `los = false` the NLoS one (0 when blocked).
+    pub fn sinr(&self, theta_x: &[f64], theta_y: &[f64], los: bool) -> Result<Vec<f64>> {
+        if theta_x.len() != theta_y.len() {
+            return Err(CoreError::shape(
+                "theta_y",
+                format!("({},)", theta_y.len()),
+                &format!("({},) like theta_x", theta_x.len()),
+            ));
+        }
+        crate::error::ensure_finite("theta_x", theta_x)?;
+        crate::error::ensure_finite("theta_y", theta_y)?;
+        let m = self.m;
+        let n = theta_x.len();
+        let mut out = vec![0.0; n * m];
+        if !los && self.nlos_noise_factor.is_none() {
+            return Ok(out);
+        }
+        let factor = if los { 1.0 } else { self.nlos_noise_factor.unwrap_or(1.0) };
+        let mut sig = vec![[0.0; LANES]; m];
+        let mut int = vec![[0.0; LANES]; m];
+        for start in (0..n).step_by(LANES) {
+            let end = (start + LANES).min(n);
+            let block = FluctuationBlock::from_angles(&theta_x[start..end], &theta_y[start..end]);
+            self.block_powers(&block, &mut sig, &mut int);
+            for (l, s) in (start..end).enumerate() {
+                for i in 0..m {
+                    out[s * m + i] = sig[i][l] / (int[i][l] + self.noise_los[i] * factor);
+                }
+            }
+        }
+        Ok(out)
+    }
+}
+
+#[inline(always)]
+fn accumulate(
+    desired: bool,
+    weight: f64,
+    g: &[f64; LANES],
+    sig: &mut [f64; LANES],
+    int: &mut [f64; LANES],
+) {
+    if desired {
+        for l in 0..LANES {
+            sig[l] = weight * g[l];
+        }
+    } else {
+        for l in 0..LANES {
+            int[l] += weight * g[l];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geometry::body_rotation;
+    use nalgebra::Vector3;
+
+    #[test]
+    fn exact3d_block_matches_rotated_frames() {
+        // The closed-form R^T u inside block_powers against nalgebra's rotation.
+        let sc = Scenario::default();
+        let topo = Topology::new([70.0, 60.0, 90.0], vec![[10.0, 20.0], [120.0, 80.0], [75.0, 66.0]]).unwrap();
+        let links = LinkSet::new(&sc, &topo, None, Geometry::Exact3d).unwrap();
+        let (tx, ty) = ([0.03, -0.05, 0.0, 0.2, 0.0, 0.0, 0.0, 0.0], [-0.02, 0.04, 0.0, -0.1, 0.0, 0.0, 0.0, 0.0]);
+        let s = links.sinr(&tx, &ty, true).unwrap();
+        let dirs = topo.directions();
+        let frames: Vec<_> = dirs.iter().map(panel_frame).collect();
+        for k in 0..8 {
+            let r = body_rotation(tx[k], ty[k]);
+            for i in 0..3 {
+                let gain = |j: usize| {
+                    let (x, y): (Vector3<f64>, Vector3<f64>) = (r * frames[j].x, r * frames[j].y);
+                    crate::antenna::power_pattern(20, PI * dirs[i].dot(&x), PI * dirs[i].dot(&y))
+                };
+                let sig = links.tx_weight[i] * gain(i);
+                let int: f64 = (0..3).filter(|&j| j != i).map(|j| links.tx_weight[j] * gain(j)).sum();
+                let want = sig / (int + links.noise_los[i]);
+                assert!(((s[k * 3 + i] - want) / want).abs() < 1e-10, "k={k} i={i}");
+            }
+        }
+    }
+}

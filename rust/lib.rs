@@ -1,0 +1,22 @@
+//! thzcore: the THz UAV fronthaul channel in plain Rust.
+//!
+//! The math modules take and return plain Rust values; only `python` (behind the
+//! `python` cargo feature) knows about Python.
+
+pub mod antenna;
+pub mod channel;
+pub mod error;
+pub mod geometry;
+pub mod outage;
+pub mod scenario;
+pub mod trig;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use antenna::{g0, g0_quadrature, power_pattern};
+pub use channel::{LinkBudget, LinkSet};
+pub use error::{CoreError, Result};
+pub use geometry::Topology;
+pub use outage::{outage, outage_batch, Job, McOptions, OutageEstimate};
+pub use scenario::{Geometry, Scenario};

@@ -1,0 +1,341 @@
+//! Monte Carlo outage over the shared UAV fluctuation, with LoS mixed
+//! analytically (SPEC section 5).
+//!
+//! Reproducibility: samples are cut into fixed chunks of `CHUNK` draws; chunk c
+//! draws from ChaCha8 seeded with `seed` on stream `c`. Each chunk yields integer
+//! counts, which add up the same in any order, so the result is bit-identical
+//! whatever the number of threads. The same seed at two positions uses the same
+//! fluctuation draws (common random numbers).
+
+use rand_chacha::rand_core::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use crate::antenna::LANES;
+use crate::channel::{FluctuationBlock, LinkSet};
+use crate::error::{CoreError, Result};
+use crate::geometry::Topology;
+use crate::scenario::{Geometry, Scenario};
+use crate::trig::sin_cos_turn;
+
+/// Draws per reproducible chunk (a multiple of `LANES`).
+pub const CHUNK: usize = 4096;
+/// Largest sample count accepted in one call.
+pub const MAX_SAMPLES: u64 = 1 << 36;
+
+/// Outage of every link of one topology.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OutageEstimate {
+    /// `P_out,i`, LoS mixed in.
+    pub per_link: Vec<f64>,
+    /// Standard error of `per_link`.
+    pub stderr: Vec<f64>,
+    /// `Pr[gamma_i < gamma_th | LoS]`.
+    pub outage_given_los: Vec<f64>,
+    pub p_los: Vec<f64>,
+    pub samples: u64,
+}
+
+impl OutageEstimate {
+    /// Network outage `max_i P_out,i` and the link attaining it.
+    pub fn max(&self) -> (f64, usize) {
+        self.per_link
+            .iter()
+            .enumerate()
+            .fold((f64::NEG_INFINITY, 0), |(bv, bi), (i, &v)| if v > bv { (v, i) } else { (bv, bi) })
+    }
+}
+
+/// One outage job: a topology and its antenna assignment.
+#[derive(Debug, Clone)]
+pub struct Job {
+    pub topology: Topology,
+    pub antennas: Option<Vec<usize>>,
+}
+
+/// Monte Carlo settings.
+#[derive(Debug, Clone, Copy)]
+pub struct McOptions {
+    pub samples: u64,
+    pub seed: u64,
+    pub geometry: Geometry,
+}
+
+fn uniform_open01(rng: &mut ChaCha8Rng) -> f64 {
+    // 53 random bits, shifted into (0, 1] so that ln never sees 0.
+    ((rng.next_u64() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+fn uniform01(rng: &mut ChaCha8Rng) -> f64 {
+    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+}
+
+/// The fluctuation draws of chunk `chunk`: `count` pairs `(Theta_x, Theta_y)`,
+/// i.i.d. N(0, sigma^2), by Box-Muller (one pair per draw).
+pub fn chunk_angles(sigma: f64, seed: u64, chunk: u64, count: usize) -> (Vec<f64>, Vec<f64>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(chunk);
+    let mut tx = Vec::with_capacity(count);
+    let mut ty = Vec::with_capacity(count);
+    for _ in 0..count {
+        let r = sigma * (-2.0 * uniform_open01(&mut rng).ln()).sqrt();
+        let (s, c) = sin_cos_turn(uniform01(&mut rng));
+        tx.push(r * c);
+        ty.push(r * s);
+    }
+    (tx, ty)
+}
+
+/// All `samples` fluctuation draws of a seed, in order (the stream `outage` uses).
+pub fn fluctuation_samples(sigma: f64, seed: u64, samples: u64) -> (Vec<f64>, Vec<f64>) {
+    let chunks = samples.div_ceil(CHUNK as u64);
+    let parts: Vec<(Vec<f64>, Vec<f64>)> = (0..chunks)
+        .into_par_iter()
+        .map(|c| chunk_angles(sigma, seed, c, chunk_len(samples, c)))
+        .collect();
+    let mut tx = Vec::with_capacity(samples as usize);
+    let mut ty = Vec::with_capacity(samples as usize);
+    for (a, b) in parts {
+        tx.extend(a);
+        ty.extend(b);
+    }
+    (tx, ty)
+}
+
+fn chunk_len(samples: u64, chunk: u64) -> usize {
+    (samples - chunk * CHUNK as u64).min(CHUNK as u64) as usize
+}
+
+/// A chunk's draws as blocks of lanes, ready for the SINR kernel.
+struct ChunkBlocks {
+    blocks: Vec<FluctuationBlock>,
+    len: usize,
+}
+
+impl ChunkBlocks {
+    fn draw(sigma: f64, seed: u64, chunk: u64, len: usize) -> Self {
+        let (tx, ty) = chunk_angles(sigma, seed, chunk, len);
+        let blocks = (0..len)
+            .step_by(LANES)
+            .map(|s| {
+                let e = (s + LANES).min(len);
+                FluctuationBlock::from_angles(&tx[s..e], &ty[s..e])
+            })
+            .collect();
+        ChunkBlocks { blocks, len }
+    }
+}
+
+/// Integer outage counts of one chunk for one link set.
+#[derive(Debug, Clone, Default)]
+struct Counts {
+    los: Vec<u64>,
+    nlos: Vec<u64>,
+    both: Vec<u64>,
+}
+
+impl Counts {
+    fn zero(m: usize) -> Self {
+        Counts { los: vec![0; m], nlos: vec![0; m], both: vec![0; m] }
+    }
+
+    fn add(&mut self, o: &Counts) {
+        for i in 0..self.los.len() {
+            self.los[i] += o.los[i];
+            self.nlos[i] += o.nlos[i];
+            self.both[i] += o.both[i];
+        }
+    }
+}
+
+/// [`count_chunk_generic`] compiled for the widest vector unit the CPU has. The
+/// kernel uses no fused multiply-add and no reassociation, so every variant
+/// computes bit-identical counts; only the speed differs.
+fn count_chunk(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the features the variant is compiled for.
+            return unsafe { count_chunk_avx512(links, chunk) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe { count_chunk_avx2(links, chunk) };
+        }
+    }
+    count_chunk_generic(links, chunk)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn count_chunk_avx512(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
+    count_chunk_generic(links, chunk)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn count_chunk_avx2(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
+    count_chunk_generic(links, chunk)
+}
+
+#[inline(always)]
+fn count_chunk_generic(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
+    let m = links.m;
+    let mut c = Counts::zero(m);
+    let mut sig = vec![[0.0; LANES]; m];
+    let mut int = vec![[0.0; LANES]; m];
+    let nlos_factor = links.nlos_noise_factor;
+    for (b, block) in chunk.blocks.iter().enumerate() {
+        let valid = (chunk.len - b * LANES).min(LANES);
+        links.block_powers(block, &mut sig, &mut int);
+        for i in 0..m {
+            let th = links.gamma_th;
+            let noise = links.noise_los[i];
+            for l in 0..valid {
+                // gamma < th  <=>  S < th (I + N): no division on the hot path.
+                let out_los = sig[i][l] < th * (int[i][l] + noise);
+                c.los[i] += out_los as u64;
+                if let Some(f) = nlos_factor {
+                    let out_nlos = sig[i][l] < th * (int[i][l] + noise * f);
+                    c.nlos[i] += out_nlos as u64;
+                    c.both[i] += (out_los && out_nlos) as u64;
+                }
+            }
+        }
+    }
+    c
+}
+
+fn finish(links: &LinkSet, counts: &Counts, samples: u64) -> OutageEstimate {
+    let m = links.m;
+    let n = samples as f64;
+    let p_los = links.budget.p_los.clone();
+    let mut per_link = vec![0.0; m];
+    let mut stderr = vec![0.0; m];
+    let mut given_los = vec![0.0; m];
+    for i in 0..m {
+        let p = p_los[i];
+        let x = counts.los[i] as f64 / n;
+        given_los[i] = x;
+        // Per draw the estimator is Z = p X + (1 - p) Y, Y = NLoS outage (1 when blocked).
+        let (mean, second) = match links.nlos_noise_factor {
+            None => (p * x + (1.0 - p), {
+                // Z = p X + (1 - p): Var Z = p^2 Var X
+                let ez2 = (p * p + 2.0 * p * (1.0 - p)) * x + (1.0 - p) * (1.0 - p);
+                ez2
+            }),
+            Some(_) => {
+                let y = counts.nlos[i] as f64 / n;
+                let xy = counts.both[i] as f64 / n;
+                (p * x + (1.0 - p) * y, p * p * x + (1.0 - p) * (1.0 - p) * y + 2.0 * p * (1.0 - p) * xy)
+            }
+        };
+        per_link[i] = mean;
+        let var = if samples > 1 { ((second - mean * mean) * n / (n - 1.0)).max(0.0) } else { 0.0 };
+        stderr[i] = (var / n).sqrt();
+    }
+    OutageEstimate { per_link, stderr, outage_given_los: given_los, p_los, samples }
+}
+
+fn check_options(sc: &Scenario, opts: &McOptions) -> Result<()> {
+    sc.validate()?;
+    if opts.samples < 1 || opts.samples > MAX_SAMPLES {
+        return Err(CoreError::out_of_range("samples", opts.samples, &format!("[1, {MAX_SAMPLES}]")));
+    }
+    Ok(())
+}
+
+/// Monte Carlo outage of one topology (parallel over chunks).
+pub fn outage(sc: &Scenario, job: &Job, opts: &McOptions) -> Result<OutageEstimate> {
+    Ok(outage_batch(sc, std::slice::from_ref(job), opts)?.remove(0))
+}
+
+/// Monte Carlo outage of many topologies with the same draws (common random
+/// numbers), parallel over (topology, chunk).
+pub fn outage_batch(sc: &Scenario, jobs: &[Job], opts: &McOptions) -> Result<Vec<OutageEstimate>> {
+    check_options(sc, opts)?;
+    let links: Vec<LinkSet> = jobs
+        .iter()
+        .enumerate()
+        .map(|(k, j)| {
+            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry)
+                .map_err(|e| if jobs.len() > 1 { CoreError::Invalid(format!("job {k}: {e}")) } else { e })
+        })
+        .collect::<Result<_>>()?;
+    let sigma = sc.sigma_theta_rad();
+    let n_chunks = opts.samples.div_ceil(CHUNK as u64);
+    // Draw each chunk once and share it across jobs when that fits in memory
+    // (32 bytes a draw); otherwise each (job, chunk) task draws its own.
+    const SHARE_LIMIT: u64 = 1 << 22;
+    let shared: Option<Vec<ChunkBlocks>> = (jobs.len() > 1 && opts.samples <= SHARE_LIMIT).then(|| {
+        (0..n_chunks)
+            .into_par_iter()
+            .map(|c| ChunkBlocks::draw(sigma, opts.seed, c, chunk_len(opts.samples, c)))
+            .collect()
+    });
+    let tasks = jobs.len() as u64 * n_chunks;
+    let counts: Vec<Counts> = (0..tasks)
+        .into_par_iter()
+        .map(|t| {
+            let (job, c) = ((t / n_chunks) as usize, t % n_chunks);
+            match &shared {
+                Some(chunks) => count_chunk(&links[job], &chunks[c as usize]),
+                None => count_chunk(
+                    &links[job],
+                    &ChunkBlocks::draw(sigma, opts.seed, c, chunk_len(opts.samples, c)),
+                ),
+            }
+        })
+        .collect();
+    Ok(links
+        .iter()
+        .enumerate()
+        .map(|(k, l)| {
+            let mut total = Counts::zero(l.m);
+            for c in &counts[k * n_chunks as usize..(k + 1) * n_chunks as usize] {
+                total.add(c);
+            }
+            finish(l, &total, opts.samples)
+        })
+        .collect())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn box_muller_draws_have_the_requested_moments() {
+        let (tx, ty) = fluctuation_samples(0.5, 7, 200_000);
+        let n = tx.len() as f64;
+        let var_x = tx.iter().map(|v| v * v).sum::<f64>() / n;
+        let var_y = ty.iter().map(|v| v * v).sum::<f64>() / n;
+        let cov = tx.iter().zip(&ty).map(|(a, b)| a * b).sum::<f64>() / n;
+        // 0.25 +- 5 sigma of the variance estimator (sqrt(2/n) * 0.25)
+        let tol = 5.0 * 0.25 * (2.0 / n).sqrt();
+        assert!((var_x - 0.25).abs() < tol && (var_y - 0.25).abs() < tol, "{var_x} {var_y}");
+        assert!(cov.abs() < 5.0 * 0.25 / n.sqrt(), "{cov}");
+    }
+
+    #[test]
+    fn chunks_are_independent_of_how_they_are_requested() {
+        let (a, _) = fluctuation_samples(1.0, 3, 10_000);
+        let (b, _) = chunk_angles(1.0, 3, 1, CHUNK);
+        assert_eq!(&a[CHUNK..2 * CHUNK], &b[..]);
+    }
+
+    #[test]
+    fn batch_equals_single_calls() {
+        let sc = Scenario::default();
+        let sbs = vec![[20.0, 30.0], [100.0, 110.0], [60.0, 70.0]];
+        let jobs: Vec<Job> = [[75.0, 75.0, 60.0], [50.0, 40.0, 100.0]]
+            .iter()
+            .map(|&u| Job { topology: Topology::new(u, sbs.clone()).unwrap(), antennas: None })
+            .collect();
+        let opts = McOptions { samples: 10_000, seed: 11, geometry: Geometry::Exact3d };
+        let batch = outage_batch(&sc, &jobs, &opts).unwrap();
+        for (j, b) in jobs.iter().zip(&batch) {
+            assert_eq!(&outage(&sc, j, &opts).unwrap(), b);
+        }
+    }
+}

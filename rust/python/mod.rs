@@ -1,0 +1,449 @@
+//! The only FFI layer: numpy <-> Rust conversion, shape checks, GIL release and
+//! the mapping of `CoreError` to Python exceptions. No physics lives here.
+
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use crate::antenna;
+use crate::channel::LinkSet;
+use crate::error::CoreError;
+use crate::geometry::Topology;
+use crate::outage::{self as mc, Job, McOptions, OutageEstimate};
+use crate::scenario::{Geometry, Scenario};
+
+fn to_py(e: CoreError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn shape_str(shape: &[usize]) -> String {
+    let inner: Vec<String> = shape.iter().map(|s| s.to_string()).collect();
+    if inner.len() == 1 {
+        format!("({},)", inner[0])
+    } else {
+        format!("({})", inner.join(", "))
+    }
+}
+
+fn vector(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<f64>> {
+    if a.ndim() != 1 {
+        return Err(to_py(CoreError::shape(field, shape_str(a.shape()), "a 1-D array")));
+    }
+    Ok(a.as_array().iter().copied().collect())
+}
+
+fn point3(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<[f64; 3]> {
+    if a.shape() != [3] {
+        return Err(to_py(CoreError::shape(field, shape_str(a.shape()), "(3,): x, y, z in m")));
+    }
+    let v = a.as_array();
+    Ok([v[0], v[1], v[2]])
+}
+
+fn ground_points(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<[f64; 2]>> {
+    let s = a.shape();
+    if s.len() != 2 || s[1] != 2 {
+        return Err(to_py(CoreError::shape(field, shape_str(s), "(M_s, 2): x, y in m")));
+    }
+    let v = a.as_array();
+    Ok((0..s[0]).map(|i| [v[[i, 0]], v[[i, 1]]]).collect())
+}
+
+fn points3(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
+    let s = a.shape();
+    if s.len() != 2 || s[1] != 3 {
+        return Err(to_py(CoreError::shape(field, shape_str(s), "(K, 3): x, y, z in m")));
+    }
+    let v = a.as_array();
+    Ok((0..s[0]).map(|i| [v[[i, 0]], v[[i, 1]], v[[i, 2]]]).collect())
+}
+
+/// A validated scenario, built once on the Python side and passed to every call.
+#[pyclass(name = "CoreScenario", module = "thzcore._core", frozen)]
+struct PyScenario {
+    inner: Scenario,
+}
+
+#[pymethods]
+impl PyScenario {
+    #[new]
+    #[pyo3(signature = (*, n_uav, n_sbs, pt_w, fc_hz, sigma_theta_deg, k_abs, bandwidth_hz,
+        noise_figure_db, temperature_k, gamma_th_db, los_a, los_b, nlos_loss_db, p_out_th,
+        area_m, h_min, h_max, v_max, a_max, dt, m_u, m_s_min, m_d_max, t_min, t_max))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        n_uav: Vec<i64>,
+        n_sbs: Vec<i64>,
+        pt_w: Vec<f64>,
+        fc_hz: f64,
+        sigma_theta_deg: f64,
+        k_abs: f64,
+        bandwidth_hz: f64,
+        noise_figure_db: f64,
+        temperature_k: f64,
+        gamma_th_db: f64,
+        los_a: f64,
+        los_b: f64,
+        nlos_loss_db: Option<f64>,
+        p_out_th: f64,
+        area_m: f64,
+        h_min: f64,
+        h_max: f64,
+        v_max: f64,
+        a_max: f64,
+        dt: f64,
+        m_u: i64,
+        m_s_min: i64,
+        m_d_max: i64,
+        t_min: f64,
+        t_max: f64,
+    ) -> PyResult<Self> {
+        let count = |field: &str, v: i64| -> PyResult<usize> {
+            usize::try_from(v).map_err(|_| to_py(CoreError::out_of_range(field, v, "a non-negative integer")))
+        };
+        let elements = |field: &str, v: &[i64]| -> PyResult<Vec<u32>> {
+            v.iter()
+                .map(|&x| {
+                    u32::try_from(x).map_err(|_| {
+                        to_py(CoreError::out_of_range(
+                            field,
+                            x,
+                            &format!("an integer in [1, {}]", antenna::MAX_ELEMENTS),
+                        ))
+                    })
+                })
+                .collect()
+        };
+        let inner = Scenario {
+            n_uav: elements("n_uav", &n_uav)?,
+            n_sbs: elements("n_sbs", &n_sbs)?,
+            pt_w,
+            fc_hz,
+            sigma_theta_deg,
+            k_abs,
+            bandwidth_hz,
+            noise_figure_db,
+            temperature_k,
+            gamma_th_db,
+            los_a,
+            los_b,
+            nlos_loss_db,
+            p_out_th,
+            area_m,
+            h_min,
+            h_max,
+            v_max,
+            a_max,
+            dt,
+            m_u: count("m_u", m_u)?,
+            m_s_min: count("m_s_min", m_s_min)?,
+            m_d_max: count("m_d_max", m_d_max)?,
+            t_min,
+            t_max,
+        };
+        inner.validate().map_err(to_py)?;
+        Ok(PyScenario { inner })
+    }
+
+    /// Thermal noise power, W.
+    #[getter]
+    fn noise_power_w(&self) -> f64 {
+        self.inner.noise_power_w()
+    }
+
+    /// Carrier wavelength, m.
+    #[getter]
+    fn wavelength_m(&self) -> f64 {
+        self.inner.wavelength()
+    }
+}
+
+fn antennas_arg(antennas: Option<Vec<i64>>) -> PyResult<Option<Vec<usize>>> {
+    antennas
+        .map(|v| {
+            v.into_iter()
+                .map(|a| usize::try_from(a).map_err(|_| to_py(CoreError::out_of_range("antennas", a, "[0, m_u)"))))
+                .collect()
+        })
+        .transpose()
+}
+
+fn samples_arg(samples: i64) -> PyResult<u64> {
+    u64::try_from(samples)
+        .ok()
+        .filter(|&s| (1..=mc::MAX_SAMPLES).contains(&s))
+        .ok_or_else(|| to_py(CoreError::out_of_range("samples", samples, &format!("[1, {}]", mc::MAX_SAMPLES))))
+}
+
+fn seed_arg(seed: i64) -> PyResult<u64> {
+    u64::try_from(seed).map_err(|_| to_py(CoreError::out_of_range("seed", seed, "[0, 2^63)")))
+}
+
+/// G0(N) by the exact lattice sum (cached).
+#[pyfunction]
+fn g0(n: i64) -> PyResult<f64> {
+    Ok(antenna::g0(elements_arg(n)?))
+}
+
+fn elements_arg(n: i64) -> PyResult<u32> {
+    u32::try_from(n)
+        .ok()
+        .filter(|&v| (1..=antenna::MAX_ELEMENTS).contains(&v))
+        .ok_or_else(|| to_py(CoreError::out_of_range("n", n, &format!("an integer in [1, {}]", antenna::MAX_ELEMENTS))))
+}
+
+/// G0(N) by adaptive quadrature over the sphere: `(value, relative change of the last refinement)`.
+#[pyfunction]
+#[pyo3(signature = (n, rtol = 1e-12))]
+fn g0_quadrature(py: Python<'_>, n: i64, rtol: f64) -> PyResult<(f64, f64)> {
+    let n = elements_arg(n)?;
+    if !(rtol.is_finite() && rtol > 0.0) {
+        return Err(to_py(CoreError::out_of_range("rtol", rtol, "(0, inf)")));
+    }
+    Ok(py.detach(|| antenna::g0_quadrature(n, rtol)))
+}
+
+/// Normalised power pattern `G_a(N; psi_x, psi_y)` elementwise (equal shapes).
+#[pyfunction]
+fn array_gain<'py>(
+    py: Python<'py>,
+    n: i64,
+    psi_x: PyReadonlyArrayDyn<'py, f64>,
+    psi_y: PyReadonlyArrayDyn<'py, f64>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let n = elements_arg(n)?;
+    if psi_x.shape() != psi_y.shape() {
+        return Err(to_py(CoreError::shape("psi_y", shape_str(psi_y.shape()), &shape_str(psi_x.shape()))));
+    }
+    let shape = psi_x.shape().to_vec();
+    let x: Vec<f64> = psi_x.as_array().iter().copied().collect();
+    let y: Vec<f64> = psi_y.as_array().iter().copied().collect();
+    crate::error::ensure_finite("psi_x", &x).map_err(to_py)?;
+    crate::error::ensure_finite("psi_y", &y).map_err(to_py)?;
+    let out: Vec<f64> = py.detach(|| x.iter().zip(&y).map(|(&a, &b)| antenna::power_pattern(n, a, b)).collect());
+    PyArray1::from_vec(py, out).reshape(shape)
+}
+
+fn topology(uav: &PyReadonlyArrayDyn<'_, f64>, sbs: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Topology> {
+    Topology::new(point3("uav", uav)?, ground_points("sbs", sbs)?).map_err(to_py)
+}
+
+fn square<'py>(py: Python<'py>, v: Vec<f64>, m: usize) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    PyArray1::from_vec(py, v).reshape(vec![m, m])
+}
+
+/// The paper's spatial angles and the exact 3-D link separations, radians.
+#[pyfunction]
+fn spatial_angles<'py>(
+    py: Python<'py>,
+    uav: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let topo = topology(&uav, &sbs)?;
+    let m = topo.len();
+    let (tx, ty) = topo.paper_angles();
+    let d = PyDict::new(py);
+    d.set_item("theta_x", square(py, tx, m)?)?;
+    d.set_item("theta_y", square(py, ty, m)?)?;
+    d.set_item("separation", square(py, topo.separation_angles(), m)?)?;
+    d.set_item("elevation_deg", PyArray1::from_vec(py, topo.elevations_deg()))?;
+    Ok(d)
+}
+
+/// Distances, elevations, LoS probabilities, path gains, received power and SNR without fluctuation.
+#[pyfunction]
+#[pyo3(signature = (scenario, uav, sbs, antennas = None))]
+fn link_budget<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    uav: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    antennas: Option<Vec<i64>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let topo = topology(&uav, &sbs)?;
+    let antennas = antennas_arg(antennas)?;
+    let links = LinkSet::new(&scenario.inner, &topo, antennas.as_deref(), Geometry::Exact3d).map_err(to_py)?;
+    let b = links.budget;
+    let d = PyDict::new(py);
+    d.set_item("distance_m", PyArray1::from_vec(py, b.distance_m))?;
+    d.set_item("elevation_deg", PyArray1::from_vec(py, b.elevation_deg))?;
+    d.set_item("p_los", PyArray1::from_vec(py, b.p_los))?;
+    d.set_item("path_gain", PyArray1::from_vec(py, b.path_gain))?;
+    d.set_item("rx_power_w", PyArray1::from_vec(py, b.rx_power_w))?;
+    d.set_item("snr", PyArray1::from_vec(py, b.snr))?;
+    Ok(d)
+}
+
+/// SINR of every link for given fluctuation angles (radians): `(samples, M_s)`.
+#[pyfunction]
+#[pyo3(signature = (scenario, uav, sbs, theta_x, theta_y, geometry = "exact3d", los = true, antennas = None))]
+#[allow(clippy::too_many_arguments)]
+fn sinr<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    uav: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    theta_x: PyReadonlyArrayDyn<'py, f64>,
+    theta_y: PyReadonlyArrayDyn<'py, f64>,
+    geometry: &str,
+    los: bool,
+    antennas: Option<Vec<i64>>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let topo = topology(&uav, &sbs)?;
+    let geometry = Geometry::parse(geometry).map_err(to_py)?;
+    let antennas = antennas_arg(antennas)?;
+    let tx = vector("theta_x", &theta_x)?;
+    let ty = vector("theta_y", &theta_y)?;
+    let links = LinkSet::new(&scenario.inner, &topo, antennas.as_deref(), geometry).map_err(to_py)?;
+    let m = links.m;
+    let n = tx.len();
+    let out = py.detach(|| links.sinr(&tx, &ty, los)).map_err(to_py)?;
+    PyArray1::from_vec(py, out).reshape(vec![n, m])
+}
+
+fn estimate_dict<'py>(py: Python<'py>, e: OutageEstimate) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("per_link", PyArray1::from_vec(py, e.per_link))?;
+    d.set_item("stderr", PyArray1::from_vec(py, e.stderr))?;
+    d.set_item("outage_given_los", PyArray1::from_vec(py, e.outage_given_los))?;
+    d.set_item("p_los", PyArray1::from_vec(py, e.p_los))?;
+    d.set_item("samples", e.samples)?;
+    Ok(d)
+}
+
+/// Monte Carlo outage of one topology.
+#[pyfunction]
+#[pyo3(signature = (scenario, uav, sbs, samples, seed, geometry = "exact3d", antennas = None))]
+#[allow(clippy::too_many_arguments)]
+fn outage<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    uav: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    samples: i64,
+    seed: i64,
+    geometry: &str,
+    antennas: Option<Vec<i64>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
+    let opts = McOptions {
+        samples: samples_arg(samples)?,
+        seed: seed_arg(seed)?,
+        geometry: Geometry::parse(geometry).map_err(to_py)?,
+    };
+    let sc = &scenario.inner;
+    let est = py.detach(|| mc::outage(sc, &job, &opts)).map_err(to_py)?;
+    estimate_dict(py, est)
+}
+
+/// Monte Carlo outage of K UAV positions over one SBS set, same draws at every
+/// position: dict of `(K, M_s)` arrays.
+#[pyfunction]
+#[pyo3(signature = (scenario, uavs, sbs, samples, seed, geometry = "exact3d", antennas = None))]
+#[allow(clippy::too_many_arguments)]
+fn outage_positions<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    uavs: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    samples: i64,
+    seed: i64,
+    geometry: &str,
+    antennas: Option<Vec<i64>>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let positions = points3("uavs", &uavs)?;
+    let ground = ground_points("sbs", &sbs)?;
+    let antennas = antennas_arg(antennas)?;
+    let jobs: Vec<Job> = positions
+        .iter()
+        .enumerate()
+        .map(|(k, &p)| {
+            Topology::new(p, ground.clone())
+                .map(|t| Job { topology: t, antennas: antennas.clone() })
+                .map_err(|e| to_py(CoreError::Invalid(format!("uavs[{k}]: {e}"))))
+        })
+        .collect::<PyResult<_>>()?;
+    let opts = McOptions {
+        samples: samples_arg(samples)?,
+        seed: seed_arg(seed)?,
+        geometry: Geometry::parse(geometry).map_err(to_py)?,
+    };
+    let sc = &scenario.inner;
+    let ests = py.detach(|| mc::outage_batch(sc, &jobs, &opts)).map_err(to_py)?;
+    let (k, m) = (ests.len(), ground.len());
+    let stack = |f: &dyn Fn(&OutageEstimate) -> &Vec<f64>| -> Vec<f64> { ests.iter().flat_map(|e| f(e).iter().copied()).collect() };
+    let d = PyDict::new(py);
+    d.set_item("per_link", PyArray1::from_vec(py, stack(&|e| &e.per_link)).reshape(vec![k, m])?)?;
+    d.set_item("stderr", PyArray1::from_vec(py, stack(&|e| &e.stderr)).reshape(vec![k, m])?)?;
+    d.set_item("outage_given_los", PyArray1::from_vec(py, stack(&|e| &e.outage_given_los)).reshape(vec![k, m])?)?;
+    d.set_item("p_los", PyArray1::from_vec(py, stack(&|e| &e.p_los)).reshape(vec![k, m])?)?;
+    d.set_item("samples", opts.samples)?;
+    Ok(d)
+}
+
+/// Monte Carlo outage of independent topologies (each its own UAV, SBSs and
+/// antenna assignment) in one parallel call: a list of dicts.
+#[pyfunction]
+#[pyo3(signature = (scenario, jobs, samples, seed, geometry = "exact3d"))]
+fn outage_jobs<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    jobs: Vec<(PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>, Option<Vec<i64>>)>,
+    samples: i64,
+    seed: i64,
+    geometry: &str,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let jobs: Vec<Job> = jobs
+        .iter()
+        .enumerate()
+        .map(|(k, (u, s, a))| {
+            let t = topology(u, s).map_err(|e| PyValueError::new_err(format!("jobs[{k}]: {e}")))?;
+            Ok(Job { topology: t, antennas: antennas_arg(a.clone())? })
+        })
+        .collect::<PyResult<_>>()?;
+    let opts = McOptions {
+        samples: samples_arg(samples)?,
+        seed: seed_arg(seed)?,
+        geometry: Geometry::parse(geometry).map_err(to_py)?,
+    };
+    let sc = &scenario.inner;
+    let ests = py.detach(|| mc::outage_batch(sc, &jobs, &opts)).map_err(to_py)?;
+    ests.into_iter().map(|e| estimate_dict(py, e)).collect()
+}
+
+/// The fluctuation draws `outage` uses for a seed: `(theta_x, theta_y)` in radians.
+#[pyfunction]
+fn fluctuation_samples<'py>(
+    py: Python<'py>,
+    sigma_rad: f64,
+    samples: i64,
+    seed: i64,
+) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    if !(sigma_rad.is_finite() && sigma_rad >= 0.0) {
+        return Err(to_py(CoreError::out_of_range("sigma_rad", sigma_rad, "[0, inf)")));
+    }
+    let (samples, seed) = (samples_arg(samples)?, seed_arg(seed)?);
+    let (tx, ty) = py.detach(|| mc::fluctuation_samples(sigma_rad, seed, samples));
+    Ok((PyArray1::from_vec(py, tx), PyArray1::from_vec(py, ty)))
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyScenario>()?;
+    m.add_function(wrap_pyfunction!(g0, m)?)?;
+    m.add_function(wrap_pyfunction!(g0_quadrature, m)?)?;
+    m.add_function(wrap_pyfunction!(array_gain, m)?)?;
+    m.add_function(wrap_pyfunction!(spatial_angles, m)?)?;
+    m.add_function(wrap_pyfunction!(link_budget, m)?)?;
+    m.add_function(wrap_pyfunction!(sinr, m)?)?;
+    m.add_function(wrap_pyfunction!(outage, m)?)?;
+    m.add_function(wrap_pyfunction!(outage_positions, m)?)?;
+    m.add_function(wrap_pyfunction!(outage_jobs, m)?)?;
+    m.add_function(wrap_pyfunction!(fluctuation_samples, m)?)?;
+    m.add("CHUNK", mc::CHUNK)?;
+    m.add("MAX_SAMPLES", mc::MAX_SAMPLES)?;
+    m.add("MAX_ELEMENTS", antenna::MAX_ELEMENTS)?;
+    m.add("MAX_ANTENNAS", crate::scenario::MAX_ANTENNAS)?;
+    Ok(())
+}

@@ -1,0 +1,93 @@
+//! Sine and cosine as short polynomials, for the per-draw work of the Monte Carlo
+//! loop (fluctuation angles of a few degrees and Box-Muller phases). They agree
+//! with the libm functions to a few 1e-17 and, unlike them, vectorise.
+
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
+
+/// Taylor coefficients 1/k! with alternating signs, evaluated by Horner.
+const SIN_COEFFS: [f64; 9] = {
+    // x - x^3/3! + ... + x^17/17!
+    let mut c = [0.0; 9];
+    let mut term = 1.0;
+    let mut k = 0;
+    while k < 9 {
+        c[k] = term;
+        term = -term / (((2 * k + 2) * (2 * k + 3)) as f64);
+        k += 1;
+    }
+    c
+};
+
+const COS_COEFFS: [f64; 9] = {
+    // 1 - x^2/2! + ... + x^16/16!
+    let mut c = [0.0; 9];
+    let mut term = 1.0;
+    let mut k = 0;
+    while k < 9 {
+        c[k] = term;
+        term = -term / (((2 * k + 1) * (2 * k + 2)) as f64);
+        k += 1;
+    }
+    c
+};
+
+/// `(sin x, cos x)` for `|x| <= pi/4` (truncation error below 1e-17 there).
+#[inline(always)]
+pub fn sin_cos_quarter(x: f64) -> (f64, f64) {
+    let x2 = x * x;
+    let mut s = SIN_COEFFS[8];
+    let mut c = COS_COEFFS[8];
+    let mut k = 8;
+    while k > 0 {
+        k -= 1;
+        s = s * x2 + SIN_COEFFS[k];
+        c = c * x2 + COS_COEFFS[k];
+    }
+    (x * s, c)
+}
+
+/// `(sin x, cos x)`: the polynomial for small angles, libm beyond pi/4.
+#[inline(always)]
+pub fn sin_cos(x: f64) -> (f64, f64) {
+    if x.abs() <= FRAC_PI_4 {
+        sin_cos_quarter(x)
+    } else {
+        x.sin_cos()
+    }
+}
+
+/// `(sin 2 pi u, cos 2 pi u)` for `u` in [0, 1): reduce to a quarter turn around
+/// the nearest multiple of pi/2 (the reduction is exact), then rotate.
+#[inline(always)]
+pub fn sin_cos_turn(u: f64) -> (f64, f64) {
+    let t = 4.0 * u;
+    let k = (t + 0.5).floor();
+    let (s, c) = sin_cos_quarter((t - k) * FRAC_PI_2);
+    match (k as i64) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn polynomials_match_libm() {
+        for k in -4000..=4000 {
+            let x = k as f64 * 1e-3;
+            let (s, c) = sin_cos(x);
+            assert!((s - x.sin()).abs() < 3e-16 && (c - x.cos()).abs() < 3e-16, "x = {x}");
+        }
+        for k in 0..10_000 {
+            let u = k as f64 / 10_000.0;
+            let (s, c) = sin_cos_turn(u);
+            let a = 2.0 * std::f64::consts::PI * u;
+            // 2 pi u itself carries ~|a| 1.1e-16 of rounding, hence the looser bound.
+            assert!((s - a.sin()).abs() < 1e-15 && (c - a.cos()).abs() < 1e-15, "u = {u}");
+        }
+    }
+}
