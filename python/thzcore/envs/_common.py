@@ -1,0 +1,214 @@
+"""What both env variants share: argument checks, the outage call, reward,
+observation scaling, the ``info`` dict and rendering."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+
+from .. import _core
+from ..channel import GEOMETRIES
+from ..outage import METHODS, OutageResult, outage
+from ..scenario import Scenario
+from .render import render_scene
+
+P_FLOOR = 1e-6
+"""Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (SPEC section 5)."""
+LOG10_FLOOR = math.log10(P_FLOOR)
+MAX_SEED = 2**63 - 1
+DEFAULT_OUTAGE_SAMPLES = 4096
+"""Monte Carlo draws per step: one chunk of the core (stderr about 0.005 at P_out = 0.1)."""
+
+
+# -- argument checks (ValueError naming the argument and its range; TypeError for wrong types) --
+
+def check_int(name: str, value: Any, low: int, high: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
+    value = int(value)
+    if not low <= value <= high:
+        raise ValueError(f"{name} = {value} is out of range: allowed an integer in [{low}, {high}]")
+    return value
+
+
+def check_choice(name: str, value: Any, allowed: tuple) -> Any:
+    if value not in allowed:
+        raise ValueError(f"{name} = {value!r} is out of range: allowed one of {', '.join(map(repr, allowed))}")
+    return value
+
+
+def check_scenario(scenario: Any) -> Scenario:
+    if scenario is None:
+        return Scenario()
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"scenario must be a thzcore.Scenario, got {type(scenario).__name__}")
+    return scenario
+
+
+def check_seed(name: str, value: Any) -> Optional[int]:
+    return None if value is None else check_int(name, value, 0, MAX_SEED)
+
+
+def check_render_size(value: Any) -> tuple[int, int]:
+    try:
+        w, h = value
+    except (TypeError, ValueError):
+        raise TypeError(f"render_size must be a (width, height) pair of ints, got {value!r}") from None
+    return check_int("render_size[0]", w, 64, 4096), check_int("render_size[1]", h, 64, 4096)
+
+
+def _finite_array(name: str, value: Any, shape_text: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a numeric array of shape {shape_text}, got {value!r}") from None
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} = {value!r} is out of range: allowed finite numbers")
+    return arr
+
+
+def check_point(scenario: Scenario, name: str, value: Any) -> np.ndarray:
+    """A UAV position (3,) inside ``[0, W]^2 x [h_min, h_max]``."""
+    p = _finite_array(name, value, "(3,)")
+    if p.shape != (3,):
+        raise ValueError(f"{name} must have shape (3,), got {p.shape}")
+    w = scenario.area_m
+    if not (0.0 <= p[0] <= w and 0.0 <= p[1] <= w and scenario.h_min <= p[2] <= scenario.h_max):
+        raise ValueError(
+            f"{name} = {p.tolist()} is out of range: allowed x, y in [0, {w}] m and "
+            f"z in [{scenario.h_min}, {scenario.h_max}] m"
+        )
+    return p.copy()
+
+
+def check_sbs(scenario: Scenario, name: str, value: Any) -> np.ndarray:
+    """SBS ground positions (M, 2), 1 <= M <= m_u, inside ``[0, W]^2``."""
+    s = _finite_array(name, value, "(M, 2)")
+    if s.ndim != 2 or s.shape[1] != 2 or not 1 <= s.shape[0] <= scenario.m_u:
+        raise ValueError(f"{name} must have shape (M, 2) with M in [1, {scenario.m_u}] (m_u), got {s.shape}")
+    w = scenario.area_m
+    if np.any(s < 0.0) or np.any(s > w):
+        raise ValueError(f"{name} is out of range: allowed coordinates in [0, {w}] m")
+    return s.copy()
+
+
+def check_action(action: Any, shape: tuple) -> np.ndarray:
+    """The agent's action: finite, the right shape, every component in [-1, 1]
+    (the action space; out-of-space actions are refused, not clipped)."""
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    if not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1.0 + 1e-6):
+        raise ValueError(f"action = {a.tolist()} is out of range: allowed finite components in [-1, 1]")
+    return np.clip(a, -1.0, 1.0)  # only float32 round-off beyond +-1 reaches this clip
+
+
+# -- observation pieces --------------------------------------------------------------------
+
+def normalised_position(scenario: Scenario, p: np.ndarray) -> np.ndarray:
+    """x, y: ``2 x / W - 1``; z: ``2 (z - h_min) / (h_max - h_min) - 1``; all in [-1, 1]."""
+    w = scenario.area_m
+    return np.array([
+        2.0 * p[0] / w - 1.0,
+        2.0 * p[1] / w - 1.0,
+        2.0 * (p[2] - scenario.h_min) / (scenario.h_max - scenario.h_min) - 1.0,
+    ])
+
+
+def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`normalised_position`, m."""
+    w = scenario.area_m
+    q = np.asarray(q, dtype=np.float64)
+    return np.array([
+        (q[0] + 1.0) * w / 2.0,
+        (q[1] + 1.0) * w / 2.0,
+        scenario.h_min + (q[2] + 1.0) * (scenario.h_max - scenario.h_min) / 2.0,
+    ])
+
+
+def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
+    """``1 + log10(max(P, 1e-6)) / 6 * 2``: P = 1 -> 1, P <= 1e-6 -> -1."""
+    return 1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR
+
+
+def reward_of(p_out_max: float) -> float:
+    """SPEC section 5: ``-ln(max(P_out, 1e-6))``, in [0, 13.8]."""
+    return -math.log(max(p_out_max, P_FLOOR))
+
+
+# -- the base env ------------------------------------------------------------------------------
+
+class UavThzBase(gym.Env):
+    """Shared machinery of :class:`UavThzPaperEnv` and :class:`UavThzEnv` (not registered)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def _init_common(self, scenario, outage_samples, geometry, outage_method, outage_seed, render_mode,
+                     render_size) -> None:
+        self.scenario = check_scenario(scenario)
+        self.outage_samples = check_int("outage_samples", outage_samples, 1, _core.MAX_SAMPLES)
+        self.geometry = check_choice("geometry", geometry, tuple(GEOMETRIES))
+        self.outage_method = check_choice("outage_method", outage_method, tuple(METHODS))
+        self.fixed_outage_seed = check_seed("outage_seed", outage_seed)
+        self.render_mode = check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
+        self.render_size = check_render_size(render_size)
+        self._outage_seed = 0
+        self._path: list[np.ndarray] = []
+        self._last: Optional[OutageResult] = None
+
+    def _draw_outage_seed(self) -> None:
+        """Common random numbers: one seed for every outage estimate of the episode,
+        so the reward differences between steps are not fresh Monte Carlo noise."""
+        if self.fixed_outage_seed is not None:
+            self._outage_seed = self.fixed_outage_seed
+        else:
+            self._outage_seed = int(self.np_random.integers(0, MAX_SEED))
+
+    @property
+    def outage_seed(self) -> int:
+        """Seed of the outage draws in the current episode."""
+        return self._outage_seed
+
+    def evaluate(self, position: np.ndarray, sbs: np.ndarray, slots: np.ndarray) -> OutageResult:
+        """The core's outage at ``position`` with this episode's seed and the env's settings."""
+        return outage(
+            self.scenario, position, sbs, samples=self.outage_samples, seed=self._outage_seed,
+            geometry=self.geometry, antennas=slots, method=self.outage_method,
+        )
+
+    def _slot_info(self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray) -> dict:
+        """Per-slot (= per UAV antenna) arrays of length m_u; entries of inactive slots are 0."""
+        m_u = self.scenario.m_u
+        mask = np.zeros(m_u, dtype=bool)
+        mask[slots] = True
+        per_link = np.zeros(m_u)
+        per_link[slots] = result.per_link
+        stderr = np.zeros(m_u)
+        stderr[slots] = result.stderr
+        positions = np.zeros((m_u, 2))
+        positions[slots] = sbs
+        return {
+            "outage": result.max,
+            "outage_stderr": float(result.stderr[result.argmax]),
+            "worst_slot": int(slots[result.argmax]),
+            "qos": result.qos,
+            "per_link_outage": per_link,
+            "per_link_stderr": stderr,
+            "active_mask": mask,
+            "sbs_positions": positions,
+            "n_sbs": int(len(slots)),
+            "outage_seed": self._outage_seed,
+        }
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        w, h = self.render_size
+        sbs = self._current_sbs()
+        title = ""
+        if self._last is not None:
+            title = f"t = {self._time_s():.0f} s, P_out = {self._last.max:.3g}, M_s = {len(sbs)}"
+        return render_scene(self.scenario, np.array(self._path), sbs, w, h, title)
