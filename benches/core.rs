@@ -7,6 +7,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 
 use _core::antenna::{self, power_pattern};
 use _core::outage::{fluctuation_samples, outage, Job, McOptions};
+use _core::quadrature::{outage_quadrature, QuadratureOptions};
 use _core::{Geometry, Scenario, Topology};
 
 /// Six SBSs of a fixed topology under a UAV at 80 m (the README's example).
@@ -52,5 +53,26 @@ fn bench_outage(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_antenna, bench_outage);
+/// Quadrature outage of the six links: the default tolerances and a 1% target,
+/// at the default jitter (worst link ~8e-2) and at 0.963 deg (worst link ~1e-4,
+/// where Monte Carlo needs ~1e8 draws for 1%).
+fn bench_quadrature(c: &mut Criterion) {
+    let job = six_links();
+    let mut g = c.benchmark_group("quadrature");
+    g.sample_size(20);
+    for geometry in [Geometry::Exact3d, Geometry::Paper] {
+        for (label, sigma) in [("default", 2.0), ("p1e-4", 0.963)] {
+            let sc = Scenario { sigma_theta_deg: sigma, ..Scenario::default() };
+            for rtol in [1e-2, 1e-3] {
+                let opts = QuadratureOptions { rtol, ..QuadratureOptions::new(geometry) };
+                g.bench_function(format!("quad_6_links_{label}_rtol{rtol:e}_{}", geometry.name()), |b| {
+                    b.iter(|| outage_quadrature(&sc, black_box(&job), &opts).unwrap())
+                });
+            }
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_antenna, bench_outage, bench_quadrature);
 criterion_main!(benches);

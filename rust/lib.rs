@@ -8,6 +8,7 @@ pub mod channel;
 pub mod error;
 pub mod geometry;
 pub mod outage;
+pub mod quadrature;
 pub mod scenario;
 pub mod trig;
 
@@ -19,4 +20,5 @@ pub use channel::{LinkBudget, LinkSet};
 pub use error::{CoreError, Result};
 pub use geometry::Topology;
 pub use outage::{outage, outage_batch, Job, McOptions, OutageEstimate};
+pub use quadrature::{outage_quadrature, outage_quadrature_batch, QuadratureEstimate, QuadratureOptions};
 pub use scenario::{Geometry, Scenario};

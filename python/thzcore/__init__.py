@@ -24,6 +24,8 @@ from .outage import (
     random_topology,
 )
 from .scenario import Scenario
+from .maps import AltitudeProfile, OutageMap, altitude_profile, outage_map
+from .optimum import FlightProfile, OptimumResult, PointOutage, min_time_profile, optimum
 
 __version__ = "0.1.0"
 
@@ -45,4 +47,13 @@ __all__ = [
     "random_topology",
     "sinr",
     "spatial_angles",
+    "AltitudeProfile",
+    "FlightProfile",
+    "OptimumResult",
+    "OutageMap",
+    "PointOutage",
+    "altitude_profile",
+    "min_time_profile",
+    "optimum",
+    "outage_map",
 ]

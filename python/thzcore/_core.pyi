@@ -95,3 +95,26 @@ def outage_jobs(
     geometry: str = "exact3d",
 ) -> list[dict[str, object]]: ...
 def fluctuation_samples(sigma_rad: float, samples: int, seed: int) -> tuple[F64, F64]: ...
+
+QUAD_MAX_LEVELS: int
+QUAD_MIN_ATOL: float
+QUAD_MAX_TOL: float
+
+def outage_quadrature(
+    scenario: CoreScenario,
+    uav: F64,
+    sbs: F64,
+    geometry: str = "exact3d",
+    antennas: Optional[Sequence[int]] = None,
+    rtol: float = 1e-3,
+    atol: float = 1e-12,
+    max_levels: int = 10,
+) -> dict[str, object]: ...
+def outage_quadrature_jobs(
+    scenario: CoreScenario,
+    jobs: Sequence[tuple[F64, F64, Optional[Sequence[int]]]],
+    geometry: str = "exact3d",
+    rtol: float = 1e-3,
+    atol: float = 1e-12,
+    max_levels: int = 10,
+) -> list[dict[str, object]]: ...

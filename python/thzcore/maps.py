@@ -339,9 +339,10 @@ class AltitudeProfile:
         fig, ax = plt.subplots(figsize=(6.4, 4.4))
         try:
             floor = lambda a: np.maximum(a, P_FLOOR)  # noqa: E731  (log axis; raw values are in the CSV)
+            # The network curve goes underneath, so the worst link stays visible on top of it.
+            ax.plot(self.zs, floor(self.max), "-", color="0.25", lw=4, alpha=0.45, label="max (network)")
             for i in range(self.per_link.shape[1]):
-                ax.plot(self.zs, floor(self.per_link[:, i]), lw=0.9, alpha=0.6, label=f"link {i}")
-            ax.plot(self.zs, floor(self.max), "k-", lw=2.2, label="max (network)")
+                ax.plot(self.zs, floor(self.per_link[:, i]), lw=1.0, label=f"link {i}")
             b = self.best()
             ax.axvline(b["z"], color="gray", ls="--", lw=1, label=f"best z = {b['z']:.1f} m")
             ax.set_yscale("log")

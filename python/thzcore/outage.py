@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import math
+import warnings
 from typing import Optional, Sequence
 
 import numpy as np
@@ -12,7 +14,13 @@ from ._arrays import as_antennas, as_count, as_float_array
 from .scenario import Scenario
 
 DEFAULT_SAMPLES = 100_000
-METHODS = ("mc",)
+METHODS = ("mc", "quadrature")
+"""Outage estimators: ``"mc"`` (Monte Carlo, the default) and ``"quadrature"``
+(deterministic polar quadrature, ``rust/quadrature.rs``)."""
+DEFAULT_RTOL = 1e-3
+"""Default relative tolerance of ``method="quadrature"`` on every conditional outage."""
+DEFAULT_ATOL = 1e-12
+"""Default absolute tolerance of ``method="quadrature"`` on every conditional outage."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -22,14 +30,19 @@ class OutageResult:
     per_link: np.ndarray
     """P_out,i of every link (LoS mixed in analytically)."""
     stderr: np.ndarray
-    """Standard error of ``per_link`` (0 when no draw was in outage: then the
-    true value is below about 3 / samples)."""
+    """Monte Carlo: standard error of ``per_link`` (0 when no draw was in outage:
+    then the true value is below about 3 / samples). Quadrature: the error
+    estimate of ``per_link`` (difference of the last two refinement levels plus
+    the truncated Rayleigh tail)."""
     p_los: np.ndarray
     """LoS probability of every link."""
     outage_given_los: np.ndarray
     """Pr[gamma_i < gamma_th | LoS]."""
     samples: int
+    """Monte Carlo: fluctuation draws. Quadrature: SINR evaluations (fluctuation
+    points, all links at once) over all refinement levels."""
     seed: int
+    """The seed passed (quadrature draws nothing and ignores it)."""
     geometry: str
     method: str
     p_out_th: float
@@ -66,8 +79,43 @@ class OutageResult:
 
 
 def _check_method(method: str) -> None:
+    if not isinstance(method, str):
+        raise TypeError(f"method must be a string, got {method!r}")
     if method not in METHODS:
         raise ValueError(f"method = {method!r} is out of range: allowed one of {', '.join(map(repr, METHODS))}")
+
+
+def _tolerance(name: str, value, default: float, method: str, low: float) -> float:
+    """A quadrature tolerance: ``None`` means the default; only ``method="quadrature"`` takes one."""
+    if value is None:
+        return default
+    if method != "quadrature":
+        raise ValueError(f"{name} applies only to method='quadrature' (got method={method!r})")
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    value = float(value)
+    high = _core.QUAD_MAX_TOL
+    if not (math.isfinite(value) and low <= value <= high):
+        raise ValueError(f"{name} = {value} is out of range: allowed [{low:g}, {high:g}]")
+    return value
+
+
+def _tolerances(method: str, rtol, atol) -> tuple[float, float]:
+    return (
+        _tolerance("rtol", rtol, DEFAULT_RTOL, method, 0.0),
+        _tolerance("atol", atol, DEFAULT_ATOL, method, _core.QUAD_MIN_ATOL),
+    )
+
+
+def _warn_unconverged(d: dict, where: str = "") -> None:
+    if not d["converged"]:
+        worst = float(np.max(np.concatenate([d["error_given_los"], d["error_given_nlos"]])))
+        warnings.warn(
+            f"quadrature outage{where} did not reach the tolerance in {d['levels']} levels "
+            f"({d['directions']} directions); error estimate {worst:.3g} is in stderr",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 def outage(
@@ -79,26 +127,34 @@ def outage(
     geometry: str = "exact3d",
     antennas: Optional[Sequence[int]] = None,
     method: str = "mc",
+    *,
+    rtol: Optional[float] = None,
+    atol: Optional[float] = None,
 ) -> OutageResult:
     """Outage probability of every link for a UAV at ``uav`` (3,) serving ``sbs`` (M_s, 2).
 
-    Monte Carlo over the shared fluctuation (``samples`` draws from ``seed``),
-    parallel in Rust with the GIL released; bit-identical for the same seed
-    whatever the thread count, and the same draws at every position (common
-    random numbers).
+    ``method="mc"``: Monte Carlo over the shared fluctuation (``samples`` draws
+    from ``seed``), parallel in Rust with the GIL released; bit-identical for the
+    same seed whatever the thread count, and the same draws at every position
+    (common random numbers).
+
+    ``method="quadrature"``: deterministic polar quadrature over the fluctuation
+    (``samples`` and ``seed`` are not used). It refines until two levels agree
+    within ``max(atol, rtol * q)`` for every conditional outage ``q`` (LoS and,
+    with ``nlos_loss_db``, NLoS); ``rtol`` in [0, 0.5] (default 1e-3), ``atol``
+    in [1e-15, 0.5] (default 1e-12). ``stderr`` then holds the error estimate;
+    a ``RuntimeWarning`` says when the level cap stopped it first.
     """
     _check_method(method)
     samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
     seed = as_count("seed", seed, 0, 2**63 - 1)
-    d = _core.outage(
-        scenario.core,
-        as_float_array("uav", uav),
-        as_float_array("sbs", sbs),
-        samples,
-        seed,
-        geometry,
-        as_antennas(antennas),
-    )
+    rtol, atol = _tolerances(method, rtol, atol)
+    args = (scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs))
+    if method == "quadrature":
+        d = _core.outage_quadrature(*args, geometry, as_antennas(antennas), rtol, atol)
+        _warn_unconverged(d)
+    else:
+        d = _core.outage(*args, samples, seed, geometry, as_antennas(antennas))
     return OutageResult(
         per_link=d["per_link"],
         stderr=d["stderr"],
@@ -123,6 +179,7 @@ class OutageBatch:
     samples: int
     seed: int
     geometry: str
+    method: str = "mc"
 
     @property
     def max(self) -> np.ndarray:
@@ -143,11 +200,20 @@ def outage_many(
     seed: int = 0,
     geometry: str = "exact3d",
     antennas: Optional[Sequence[int]] = None,
+    method: str = "mc",
+    *,
+    rtol: Optional[float] = None,
+    atol: Optional[float] = None,
 ) -> OutageBatch:
     """Outage at many UAV positions ``uavs`` (K, 3) over one SBS set, in one parallel call,
-    with the same fluctuation draws at every position."""
+    with the same fluctuation draws at every position (``method="mc"``) or by
+    quadrature, each position refined to ``rtol``/``atol`` (see ``outage``)."""
+    _check_method(method)
     samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
     seed = as_count("seed", seed, 0, 2**63 - 1)
+    rtol, atol = _tolerances(method, rtol, atol)
+    if method == "quadrature":
+        return _quadrature_many(scenario, uavs, sbs, samples, seed, geometry, antennas, rtol, atol)
     d = _core.outage_positions(
         scenario.core,
         as_float_array("uavs", uavs),
@@ -168,19 +234,49 @@ def outage_many(
     )
 
 
+def _quadrature_many(scenario, uavs, sbs, samples, seed, geometry, antennas, rtol, atol) -> OutageBatch:
+    uavs = as_float_array("uavs", uavs)
+    if uavs.ndim != 2 or uavs.shape[1] != 3:
+        raise ValueError(f"uavs has shape {uavs.shape}, expected (K, 3): x, y, z in m")
+    sbs = as_float_array("sbs", sbs)
+    antennas = as_antennas(antennas)
+    out = _core.outage_quadrature_jobs(scenario.core, [(u, sbs, antennas) for u in uavs], geometry, rtol, atol)
+    for k, d in enumerate(out):
+        _warn_unconverged(d, f" at uavs[{k}]")
+    m = sbs.shape[0]
+    stack = lambda key: np.array([d[key] for d in out], dtype=np.float64).reshape(len(out), m)  # noqa: E731
+    return OutageBatch(
+        per_link=stack("per_link"),
+        stderr=stack("stderr"),
+        p_los=stack("p_los"),
+        outage_given_los=stack("outage_given_los"),
+        samples=int(sum(d["samples"] for d in out)),
+        seed=seed,
+        geometry=geometry,
+        method="quadrature",
+    )
+
+
 def outage_jobs(
     scenario: Scenario,
     jobs: Sequence[tuple],
     samples: int = DEFAULT_SAMPLES,
     seed: int = 0,
     geometry: str = "exact3d",
+    method: str = "mc",
+    *,
+    rtol: Optional[float] = None,
+    atol: Optional[float] = None,
 ) -> list[OutageResult]:
     """Outage of independent topologies in one parallel call.
 
     ``jobs``: a sequence of ``(uav, sbs)`` or ``(uav, sbs, antennas)`` tuples.
+    ``method``, ``rtol``, ``atol`` as for ``outage``.
     """
+    _check_method(method)
     samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
     seed = as_count("seed", seed, 0, 2**63 - 1)
+    rtol, atol = _tolerances(method, rtol, atol)
     prepared = []
     for k, job in enumerate(jobs):
         if len(job) not in (2, 3):
@@ -189,7 +285,12 @@ def outage_jobs(
         prepared.append(
             (as_float_array(f"jobs[{k}].uav", job[0]), as_float_array(f"jobs[{k}].sbs", job[1]), antennas)
         )
-    out = _core.outage_jobs(scenario.core, prepared, samples, seed, geometry)
+    if method == "quadrature":
+        out = _core.outage_quadrature_jobs(scenario.core, prepared, geometry, rtol, atol)
+        for k, d in enumerate(out):
+            _warn_unconverged(d, f" of jobs[{k}]")
+    else:
+        out = _core.outage_jobs(scenario.core, prepared, samples, seed, geometry)
     return [
         OutageResult(
             per_link=d["per_link"],
@@ -199,7 +300,7 @@ def outage_jobs(
             samples=d["samples"],
             seed=seed,
             geometry=geometry,
-            method="mc",
+            method=method,
             p_out_th=scenario.p_out_th,
         )
         for d in out

@@ -11,6 +11,7 @@ use crate::channel::LinkSet;
 use crate::error::CoreError;
 use crate::geometry::Topology;
 use crate::outage::{self as mc, Job, McOptions, OutageEstimate};
+use crate::quadrature::{self as quad, QuadratureEstimate, QuadratureOptions};
 use crate::scenario::{Geometry, Scenario};
 
 fn to_py(e: CoreError) -> PyErr {
@@ -412,6 +413,78 @@ fn outage_jobs<'py>(
     ests.into_iter().map(|e| estimate_dict(py, e)).collect()
 }
 
+fn quadrature_options(geometry: &str, rtol: f64, atol: f64, max_levels: i64) -> PyResult<QuadratureOptions> {
+    let max_levels = u32::try_from(max_levels)
+        .map_err(|_| to_py(CoreError::out_of_range("max_levels", max_levels, &format!("an integer in [2, {}]", quad::MAX_LEVELS))))?;
+    let opts = QuadratureOptions { geometry: Geometry::parse(geometry).map_err(to_py)?, rtol, atol, max_levels };
+    opts.validate().map_err(to_py)?;
+    Ok(opts)
+}
+
+fn quadrature_dict<'py>(py: Python<'py>, q: QuadratureEstimate) -> PyResult<Bound<'py, PyDict>> {
+    let d = estimate_dict(py, q.estimate)?;
+    d.set_item("error_given_los", PyArray1::from_vec(py, q.error_given_los))?;
+    d.set_item("outage_given_nlos", PyArray1::from_vec(py, q.outage_given_nlos))?;
+    d.set_item("error_given_nlos", PyArray1::from_vec(py, q.error_given_nlos))?;
+    d.set_item("levels", q.levels)?;
+    d.set_item("directions", q.directions)?;
+    d.set_item("scan_step_rad", q.scan_step_rad)?;
+    d.set_item("r_max_rad", q.r_max_rad)?;
+    d.set_item("converged", q.converged)?;
+    Ok(d)
+}
+
+/// Deterministic outage of one topology by polar quadrature over the fluctuation.
+#[pyfunction]
+#[pyo3(signature = (scenario, uav, sbs, geometry = "exact3d", antennas = None,
+    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = quad::DEFAULT_MAX_LEVELS as i64))]
+#[allow(clippy::too_many_arguments)]
+fn outage_quadrature<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    uav: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    geometry: &str,
+    antennas: Option<Vec<i64>>,
+    rtol: f64,
+    atol: f64,
+    max_levels: i64,
+) -> PyResult<Bound<'py, PyDict>> {
+    let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
+    let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
+    let sc = &scenario.inner;
+    let est = py.detach(|| quad::outage_quadrature(sc, &job, &opts)).map_err(to_py)?;
+    quadrature_dict(py, est)
+}
+
+/// Quadrature outage of independent topologies in one parallel call: a list of dicts.
+/// `jobs` entries are `(uav, sbs, antennas or None)`.
+#[pyfunction]
+#[pyo3(signature = (scenario, jobs, geometry = "exact3d",
+    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = quad::DEFAULT_MAX_LEVELS as i64))]
+fn outage_quadrature_jobs<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    jobs: Vec<(PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>, Option<Vec<i64>>)>,
+    geometry: &str,
+    rtol: f64,
+    atol: f64,
+    max_levels: i64,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let jobs: Vec<Job> = jobs
+        .iter()
+        .enumerate()
+        .map(|(k, (u, s, a))| {
+            let t = topology(u, s).map_err(|e| PyValueError::new_err(format!("jobs[{k}]: {e}")))?;
+            Ok(Job { topology: t, antennas: antennas_arg(a.clone())? })
+        })
+        .collect::<PyResult<_>>()?;
+    let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
+    let sc = &scenario.inner;
+    let ests = py.detach(|| quad::outage_quadrature_batch(sc, &jobs, &opts)).map_err(to_py)?;
+    ests.into_iter().map(|e| quadrature_dict(py, e)).collect()
+}
+
 /// The fluctuation draws `outage` uses for a seed: `(theta_x, theta_y)` in radians.
 #[pyfunction]
 fn fluctuation_samples<'py>(
@@ -441,6 +514,11 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(outage_positions, m)?)?;
     m.add_function(wrap_pyfunction!(outage_jobs, m)?)?;
     m.add_function(wrap_pyfunction!(fluctuation_samples, m)?)?;
+    m.add_function(wrap_pyfunction!(outage_quadrature, m)?)?;
+    m.add_function(wrap_pyfunction!(outage_quadrature_jobs, m)?)?;
+    m.add("QUAD_MAX_LEVELS", quad::MAX_LEVELS)?;
+    m.add("QUAD_MIN_ATOL", quad::MIN_ATOL)?;
+    m.add("QUAD_MAX_TOL", quad::MAX_TOL)?;
     m.add("CHUNK", mc::CHUNK)?;
     m.add("MAX_SAMPLES", mc::MAX_SAMPLES)?;
     m.add("MAX_ELEMENTS", antenna::MAX_ELEMENTS)?;

@@ -130,7 +130,7 @@ def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
 
 
 def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
-    """``1 + log10(max(P, 1e-6)) / 6 * 2``: P = 1 -> 1, P <= 1e-6 -> -1."""
+    """``1 + log10(max(P, 1e-6)) / 3``, in [-1, 1]: P = 1 -> 1, P <= 1e-6 -> -1."""
     return 1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR
 
 
@@ -211,4 +211,5 @@ class UavThzBase(gym.Env):
         title = ""
         if self._last is not None:
             title = f"t = {self._time_s():.0f} s, P_out = {self._last.max:.3g}, M_s = {len(sbs)}"
-        return render_scene(self.scenario, np.array(self._path), sbs, w, h, title)
+        path = np.array(self._path) if self._path else self._pos[None, :]
+        return render_scene(self.scenario, path, sbs, w, h, title)

@@ -1,0 +1,247 @@
+"""The full variant: point-mass UAV, changing topology, a learner that generalises."""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+from gymnasium import spaces
+
+from ..outage import OutageResult
+from ..scenario import Scenario
+from . import kinematics
+from ._common import (
+    DEFAULT_OUTAGE_SAMPLES,
+    UavThzBase,
+    check_action,
+    check_int,
+    check_point,
+    normalised_log_outage,
+    normalised_position,
+    reward_of,
+)
+from .topology import TopologyProcess
+
+Job = tuple  # (uav (3,), sbs (M, 2), antennas (M,)): one outage evaluation for the core
+
+
+class UavThzEnv(UavThzBase):
+    """UAV serving a changing set of THz small cells (registered as ``thzcore/UavThz-v0``).
+
+    State: UAV position and velocity (SPEC section 7) and the active SBSs, which
+    change every ``T ~ U[t_min, t_max]`` s as in SPEC section 6 (SBSs sit in ``m_u``
+    antenna slots; see :mod:`thzcore.envs.topology`).
+
+    Observation
+        ``Box(-1, 1, (6 + 4 m_u,), float32)`` (30 for m_u = 6):
+
+        * ``[0:3]`` UAV position: ``2 x / W - 1``, ``2 y / W - 1``, ``2 (z - h_min) / (h_max - h_min) - 1``;
+        * ``[3:6]`` velocity ``v / v_max`` (``|v| <= v_max`` so each component is in [-1, 1]);
+        * then for each antenna slot ``j = 0..m_u-1`` four numbers: the SBS position relative
+          to the UAV on the ground, ``(x_j - x_u) / W`` and ``(y_j - y_u) / W`` (the vertical
+          offset is ``-z_u`` for every SBS and already in the position), the mask (1 active,
+          0 absent) and the link's outage at the current position ``1 + log10(max(P_out,j, 1e-6)) / 3``
+          (1 = certain outage, -1 = at most 1e-6). Absent slots hold ``(0, 0, 0, -1)``.
+    Action
+        ``Box(-1, 1, (3,), float32)``: commanded acceleration ``a_max * a / max(1, |a|)``
+        m/s^2 (the cube mapped into the ball of radius a_max: linear inside the unit ball,
+        radially scaled outside). Components outside [-1, 1] raise ValueError.
+        Motion (:func:`thzcore.envs.kinematics.accel_step`): ``|v| <= v_max`` by projecting
+        the new velocity onto the speed ball with a consistent displacement; a move leaving
+        ``[h_min, h_max]`` keeps the old altitude with zero vertical speed [stat_2]; a move
+        leaving ``[0, W]`` in x or y is clamped to the edge with that velocity component 0.
+    Reward
+        ``-ln(max(P_out, 1e-6))``, ``P_out = max_i P_out,i`` from the core at the new
+        position under the topology in force at the new time (a change that falls in the
+        step counts), in [0, 13.82]. Common random numbers: one outage seed per episode
+        (``outage_seed`` if given, else drawn from ``np_random`` at reset).
+    Starting state
+        Time 0, velocity 0, position ``start`` if given, else uniform in
+        ``[0, W]^2 x [h_min, h_max]``; initial topology as in SPEC section 6 (M_s uniform in
+        ``{m_s_min..m_u}``, SBSs uniform in the area, in slots ``0..M_s-1``).
+    Episode end
+        ``truncated`` at the step where the ``horizon_changes``-th topology change takes
+        effect (default 3, i.e. about 3 x 27.5 s); the last observation already shows the
+        new topology. ``terminated`` is always False: nothing in the model ends a mission
+        (the UAV cannot crash, the boundaries only stop it).
+    Arguments
+        scenario: ``thzcore.Scenario`` (default ``Scenario()``).
+        horizon_changes: topology changes per episode, [1, 1e6] (default 3).
+        start: None or a fixed (3,) start point in ``[0, W]^2 x [h_min, h_max]`` m.
+        outage_samples: Monte Carlo draws per outage estimate, [1, 2^36] (default 4096).
+        outage_seed: None (fresh per episode) or a fixed int in [0, 2^63 - 1] for every episode.
+        geometry: ``"exact3d"`` (default) or ``"paper"``.
+        outage_method: passed to ``thzcore.outage(method=...)`` (default ``"mc"``).
+        render_mode: None or ``"rgb_array"``; render_size: (width, height) px in [64, 4096].
+
+    Change times are checked at the control instants ``k dt``: a change due at ``t`` takes
+    effect at the first step ending at or after ``t``.
+
+    ``info`` (reset and step): ``outage``, ``outage_stderr``, ``worst_slot``, ``qos``,
+    per-slot arrays (length m_u) ``per_link_outage``, ``per_link_stderr``, ``sbs_positions``
+    (m), ``active_mask``; ``n_sbs``, ``outage_seed``, ``position`` (m), ``velocity`` (m/s),
+    ``time_s``, ``next_change_s``, ``time_to_change_s``, ``topology_changes`` (this episode),
+    and on steps ``changed`` (a change took effect in this step), ``stopped`` (axes a boundary
+    stopped) and ``acceleration`` (m/s^2 applied before any boundary stop).
+    """
+
+    def __init__(
+        self,
+        scenario: Optional[Scenario] = None,
+        horizon_changes: int = 3,
+        start: Any = None,
+        outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
+        outage_seed: Optional[int] = None,
+        geometry: str = "exact3d",
+        outage_method: str = "mc",
+        render_mode: Optional[str] = None,
+        render_size: tuple = (480, 480),
+    ):
+        self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode,
+                          render_size)
+        sc = self.scenario
+        self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
+        self.start = None if start is None else check_point(sc, "start", start)
+        self.obs_size = 6 + 4 * sc.m_u
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(self.obs_size,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self._pos = np.array([sc.area_m / 2.0, sc.area_m / 2.0, (sc.h_min + sc.h_max) / 2.0])
+        self._vel = np.zeros(3)
+        self._t = 0.0
+        self._steps = 0
+        self._n_changes = 0
+        self._topology: Optional[TopologyProcess] = None
+        self._pending: dict = {}
+
+    # -- gymnasium API ----------------------------------------------------------------------
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        job = self.begin_episode(seed)
+        return self.finish_reset(self.evaluate(*job))
+
+    def step(self, action):
+        job = self.prepare_step(action)
+        return self.finish_step(self.evaluate(*job))
+
+    # -- the two halves of reset and step (the vector env batches the outage in between) --
+
+    def begin_episode(self, seed: Optional[int]) -> Job:
+        """Draws the new episode's state; returns the outage job of its first observation."""
+        super().reset(seed=seed)
+        sc, rng = self.scenario, self.np_random
+        self._draw_outage_seed()
+        if self.start is None:
+            self._pos = np.array([
+                rng.uniform(0.0, sc.area_m), rng.uniform(0.0, sc.area_m), rng.uniform(sc.h_min, sc.h_max)
+            ])
+        else:
+            self._pos = self.start.copy()
+        self._vel = np.zeros(3)
+        self._t = 0.0
+        self._steps = 0
+        self._n_changes = 0
+        self._topology = TopologyProcess(sc, rng, start_time_s=0.0)
+        self._path = [self._pos.copy()]
+        self._pending = {}
+        return self._job()
+
+    def finish_reset(self, result: OutageResult):
+        self._last = result
+        return self._observation(), self._info()
+
+    def prepare_step(self, action) -> Job:
+        """Moves the UAV and the clock, applies due topology changes; returns the outage job."""
+        if self._topology is None:
+            raise RuntimeError("call reset() before step()")
+        a = check_action(action, (3,))
+        accel = a * (self.scenario.a_max / max(1.0, float(np.linalg.norm(a))))
+        move = kinematics.accel_step(self.scenario, self._pos, self._vel, accel)
+        self._pos, self._vel = move.position, move.velocity
+        self._steps += 1
+        self._t = self._steps * self.scenario.dt  # from the step count: no drift of a running sum
+        changes = self._topology.advance_to(self._t)
+        self._n_changes += len(changes)
+        self._path.append(self._pos.copy())
+        self._pending = {"move": move, "changed": bool(changes)}
+        return self._job()
+
+    def finish_step(self, result: OutageResult):
+        self._last = result
+        info = self._info()
+        move = self._pending["move"]
+        info.update(changed=self._pending["changed"], stopped=move.stopped, acceleration=move.acceleration)
+        return self._observation(), reward_of(result.max), False, self.truncation_due, info
+
+    _STATE = ("_pos", "_vel", "_t", "_steps", "_n_changes", "_topology", "_path", "_pending", "_outage_seed",
+              "_last")
+
+    def snapshot(self) -> dict:
+        """The episode state (not the generator), for the vector env's same-step autoreset.
+        ``begin_episode`` rebinds every one of these fields (it never mutates the old
+        objects), so a snapshot taken before it keeps the ended episode intact."""
+        return {name: getattr(self, name) for name in self._STATE}
+
+    def restore(self, state: dict) -> None:
+        for name, value in state.items():
+            setattr(self, name, value)
+
+    # -- pieces -------------------------------------------------------------------------------
+
+    @property
+    def truncation_due(self) -> bool:
+        """Whether the episode has reached its ``horizon_changes``-th topology change."""
+        return self._n_changes >= self.horizon_changes
+
+    @property
+    def position(self) -> np.ndarray:
+        return self._pos.copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self._vel.copy()
+
+    @property
+    def time_s(self) -> float:
+        return self._t
+
+    @property
+    def topology(self) -> TopologyProcess:
+        """The current episode's change process (its ``changes`` list is the history)."""
+        return self._topology
+
+    def _job(self) -> Job:
+        topo = self._topology
+        return self._pos.copy(), topo.active_positions, topo.slots
+
+    def _observation(self) -> np.ndarray:
+        sc, topo = self.scenario, self._topology
+        obs = np.empty(self.obs_size)
+        obs[0:3] = normalised_position(sc, self._pos)
+        obs[3:6] = self._vel / sc.v_max
+        slot = obs[6:].reshape(sc.m_u, 4)
+        slot[:] = (0.0, 0.0, 0.0, -1.0)
+        idx = topo.slots
+        slot[idx, 0] = (topo.positions[idx, 0] - self._pos[0]) / sc.area_m
+        slot[idx, 1] = (topo.positions[idx, 1] - self._pos[1]) / sc.area_m
+        slot[idx, 2] = 1.0
+        slot[idx, 3] = normalised_log_outage(self._last.per_link)
+        return np.clip(obs, -1.0, 1.0).astype(np.float32)  # the clip only absorbs round-off
+
+    def _info(self) -> dict:
+        topo = self._topology
+        info = self._slot_info(self._last, topo.slots, topo.active_positions)
+        info.update(
+            position=self._pos.copy(),
+            velocity=self._vel.copy(),
+            time_s=self._t,
+            next_change_s=topo.next_change_s,
+            time_to_change_s=topo.next_change_s - self._t,
+            topology_changes=self._n_changes,
+        )
+        return info
+
+    def _current_sbs(self) -> np.ndarray:
+        return self._topology.active_positions if self._topology is not None else np.zeros((0, 2))
+
+    def _time_s(self) -> float:
+        return self._t

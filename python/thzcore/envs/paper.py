@@ -1,0 +1,168 @@
+"""The paper variant: one fixed topology, position-only state, bounded displacements."""
+
+from __future__ import annotations
+
+from typing import Any, Optional
+
+import numpy as np
+from gymnasium import spaces
+
+from ..scenario import Scenario
+from . import kinematics
+from ._common import (
+    DEFAULT_OUTAGE_SAMPLES,
+    UavThzBase,
+    check_action,
+    check_int,
+    check_point,
+    check_sbs,
+    check_seed,
+    normalised_position,
+    reward_of,
+)
+from .topology import TopologyProcess
+
+
+class UavThzPaperEnv(UavThzBase):
+    """The paper's setting for Algorithm 1 (registered as ``thzcore/UavThzPaper-v0``).
+
+    One topology is fixed for the life of the env (until :meth:`set_topology`); every
+    episode flies ``episode_steps`` steps from the same start point (until
+    :meth:`set_start`), which in Algorithm 1 is the UAV's position when the topology
+    changed.
+
+    Observation
+        ``Box(-1, 1, (3,), float32)``: the UAV position, x and y as ``2 x / W - 1``,
+        z as ``2 (z - h_min) / (h_max - h_min) - 1``.
+    Action
+        ``Box(-1, 1, (3,), float32)``: a displacement ``d = a * max_step / max(1, |a|)``
+        with ``max_step = v_max dt + a_max dt^2 / 2`` (m), so ``|d| <= max_step``: linear
+        inside the unit ball, radially scaled to the sphere outside it. Components
+        outside [-1, 1] raise ValueError (no silent clipping).
+        Boundaries: a move leaving ``[h_min, h_max]`` keeps the old altitude [stat_2];
+        a move leaving ``[0, W]`` in x or y is clamped to the edge along that axis.
+    Reward
+        ``-ln(max(P_out, 1e-6))`` with ``P_out = max_i P_out,i`` from the core at the new
+        position (SPEC section 5), in [0, 13.82]. Common random numbers: every step of
+        an episode uses the same outage seed (``outage_seed`` if given, else one drawn
+        from the env's ``np_random`` at reset), so reward differences between positions
+        are not Monte Carlo noise.
+    Starting state
+        The start point (``start``, default the centre of the area at mid altitude);
+        the reset seed only affects the outage seed.
+    Episode end
+        ``truncated`` after ``episode_steps`` steps (default 10, the paper's). There is
+        no terminal state (``terminated`` is always False): the task is to reach and
+        hold the best hover point, and nothing ends the flight early.
+    Arguments
+        scenario: ``thzcore.Scenario`` (default ``Scenario()``).
+        sbs: (M, 2) SBS positions, m, 1 <= M <= m_u, in the area; default: drawn from
+            ``topology_seed`` as SPEC section 6 draws an initial topology.
+        topology_seed: int >= 0 (default 0), used when ``sbs`` is None.
+        start: (3,) start point in ``[0, W]^2 x [h_min, h_max]`` m.
+        episode_steps: steps per episode, [1, 1e6] (default 10).
+        outage_samples: Monte Carlo draws per outage estimate, [1, 2^36] (default 4096).
+        outage_seed: None (a fresh seed per episode from ``np_random``) or a fixed int
+            in [0, 2^63 - 1] used in every episode.
+        geometry: ``"exact3d"`` (default) or ``"paper"`` (SPEC section 3).
+        outage_method: passed to ``thzcore.outage(method=...)``; one of
+            ``thzcore.outage`` module's ``METHODS`` (default ``"mc"``).
+        render_mode: None or ``"rgb_array"``; render_size: (width, height) px in [64, 4096].
+
+    ``info`` (reset and step): ``outage`` (max), ``outage_stderr`` (of the worst link),
+    ``worst_slot``, ``qos``, per-antenna arrays of length m_u ``per_link_outage``,
+    ``per_link_stderr``, ``sbs_positions`` (m) and ``active_mask`` (entries of inactive
+    antennas are 0), ``n_sbs``, ``outage_seed``, ``position`` (m), ``step``,
+    ``max_step_m``, ``stopped`` (axes a boundary stopped, step only).
+    """
+
+    def __init__(
+        self,
+        scenario: Optional[Scenario] = None,
+        sbs: Any = None,
+        topology_seed: int = 0,
+        start: Any = None,
+        episode_steps: int = 10,
+        outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
+        outage_seed: Optional[int] = None,
+        geometry: str = "exact3d",
+        outage_method: str = "mc",
+        render_mode: Optional[str] = None,
+        render_size: tuple = (480, 480),
+    ):
+        self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode,
+                          render_size)
+        sc = self.scenario
+        self.episode_steps = check_int("episode_steps", episode_steps, 1, 10**6)
+        self.topology_seed = check_seed("topology_seed", topology_seed)
+        if self.topology_seed is None:
+            raise TypeError("topology_seed must be an int, got None")
+        if sbs is None:
+            process = TopologyProcess(sc, np.random.default_rng(self.topology_seed))
+            self.set_topology(process.active_positions)
+        else:
+            self.set_topology(sbs)
+        if start is None:
+            start = (sc.area_m / 2.0, sc.area_m / 2.0, (sc.h_min + sc.h_max) / 2.0)
+        self.set_start(start)
+        self.max_step_m = sc.max_step_m
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
+        self._pos = self.start.copy()
+        self._steps = 0
+
+    # -- caller controls ----------------------------------------------------------------------
+
+    def set_start(self, point: Any) -> None:
+        """Moves the start point of the following episodes (m, inside the flight box)."""
+        self.start = check_point(self.scenario, "start", point)
+
+    def set_topology(self, sbs: Any) -> None:
+        """Replaces the SBS set (M, 2) for the following episodes; SBS i uses antenna i."""
+        self.sbs = check_sbs(self.scenario, "sbs", sbs)
+        self.slots = np.arange(len(self.sbs))
+
+    # -- gymnasium API ----------------------------------------------------------------------
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+        super().reset(seed=seed)
+        self._draw_outage_seed()
+        self._pos = self.start.copy()
+        self._steps = 0
+        self._path = [self._pos.copy()]
+        self._last = self.evaluate(self._pos, self.sbs, self.slots)
+        return self._observation(), self._info()
+
+    def step(self, action):
+        a = check_action(action, (3,))
+        d = a * (self.max_step_m / max(1.0, float(np.linalg.norm(a))))
+        move = kinematics.displacement_step(self.scenario, self._pos, d)
+        self._pos = move.position
+        self._steps += 1
+        self._path.append(self._pos.copy())
+        self._last = self.evaluate(self._pos, self.sbs, self.slots)
+        info = self._info()
+        info["stopped"] = move.stopped
+        truncated = self._steps >= self.episode_steps
+        return self._observation(), reward_of(self._last.max), False, truncated, info
+
+    # -- pieces -------------------------------------------------------------------------------
+
+    @property
+    def position(self) -> np.ndarray:
+        """The UAV position now, m."""
+        return self._pos.copy()
+
+    def _observation(self) -> np.ndarray:
+        return np.clip(normalised_position(self.scenario, self._pos), -1.0, 1.0).astype(np.float32)
+
+    def _info(self) -> dict:
+        info = self._slot_info(self._last, self.slots, self.sbs)
+        info.update(position=self._pos.copy(), step=self._steps, max_step_m=self.max_step_m)
+        return info
+
+    def _current_sbs(self) -> np.ndarray:
+        return self.sbs
+
+    def _time_s(self) -> float:
+        return self._steps * self.scenario.dt

@@ -1,0 +1,165 @@
+"""N copies of the full variant whose outage estimates go to the core in one call."""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, Optional, Sequence, Union
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ..outage import outage_jobs
+from ._common import MAX_SEED, check_action, check_int, check_seed
+from .full import UavThzEnv
+
+
+class UavThzVectorEnv(VectorEnv):
+    """``num_envs`` independent :class:`UavThzEnv` copies stepped together.
+
+    A ``gymnasium.vector.VectorEnv`` so that any Gymnasium learner can use it;
+    :class:`thzcore.envs.sb3.UavThzSb3VecEnv` is the same batching as an SB3 ``VecEnv``.
+    Each :meth:`step` moves every copy, then evaluates the outage of all copies, and of
+    the first state of every copy that autoresets in this step, in ONE
+    ``thzcore.outage_jobs`` call (parallel in Rust, GIL released).
+
+    Autoreset: ``AutoresetMode.SAME_STEP``: a copy whose episode ends returns the first
+    observation of its next episode; the last observation and info of the ended episode
+    are in ``info["final_obs"]`` / ``info["final_info"]`` (masked by ``info["_final_obs"]``).
+
+    Outage seed: ``outage_jobs`` takes one seed for all jobs, so every copy uses the same
+    fixed outage seed (common random numbers across copies and episodes): ``outage_seed``
+    if given, else one drawn at the first seeded reset from the first copy's seed (or from
+    OS entropy when reset without a seed) and kept. Copy ``i`` then follows exactly the
+    trajectory of ``UavThzEnv(outage_seed=vec.outage_seed, **env_kwargs)`` reset with the
+    same seed and fed the same actions.
+
+    Arguments: ``num_envs`` in [1, 4096]; ``outage_seed`` None or an int in [0, 2^63 - 1];
+    ``env_kwargs``: the :class:`UavThzEnv` arguments (``render_mode`` is not supported
+    here; ``outage_method`` must be one ``thzcore.outage_jobs`` accepts, i.e. ``"mc"`` as
+    long as it has no ``method`` argument).
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+
+    def __init__(self, num_envs: int, outage_seed: Optional[int] = None, **env_kwargs: Any):
+        self.num_envs = check_int("num_envs", num_envs, 1, 4096)
+        self.fixed_outage_seed = check_seed("outage_seed", outage_seed)
+        if env_kwargs.get("render_mode") is not None:
+            raise ValueError("render_mode is out of range for the vector env: allowed None")
+        if "outage_seed" in env_kwargs:
+            raise TypeError("pass outage_seed to UavThzVectorEnv itself, not in env_kwargs")
+        self.envs = [UavThzEnv(**env_kwargs) for _ in range(self.num_envs)]
+        first = self.envs[0]
+        self.scenario = first.scenario
+        self._jobs_kwargs: dict = {}
+        if first.outage_method != "mc":
+            if "method" not in inspect.signature(outage_jobs).parameters:
+                raise ValueError(
+                    f"outage_method = {first.outage_method!r} is out of range for the vector env: "
+                    "allowed 'mc' (thzcore.outage_jobs has no method argument)"
+                )
+            self._jobs_kwargs["method"] = first.outage_method
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.render_mode = None
+        self._outage_seed: Optional[int] = self.fixed_outage_seed
+        self._set_outage_seed()
+
+    @property
+    def outage_seed(self) -> Optional[int]:
+        """The outage seed every copy uses (None before the first reset when not given)."""
+        return self._outage_seed
+
+    def _set_outage_seed(self) -> None:
+        for env in self.envs:
+            env.fixed_outage_seed = self._outage_seed
+
+    def _evaluate(self, jobs: list) -> list:
+        first = self.envs[0]
+        return outage_jobs(
+            self.scenario, jobs, samples=first.outage_samples, seed=self._outage_seed,
+            geometry=first.geometry, **self._jobs_kwargs,
+        )
+
+    def reset(self, *, seed: Union[None, int, Sequence[Optional[int]]] = None, options: Optional[dict] = None):
+        if seed is None or isinstance(seed, (int, np.integer)):
+            seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+        obs, info_list = self.reset_lists(seeds)
+        infos: dict = {}
+        for i, info in enumerate(info_list):
+            infos = self._add_info(infos, info, i)
+        return obs, infos
+
+    def step(self, actions):
+        obs, rewards, terminated, truncated, step_infos, ended = self.step_lists(actions)
+        infos: dict = {}
+        for i, (final_obs, final_info, reset_info) in ended.items():
+            infos = self._add_info(infos, {"final_obs": final_obs, "final_info": final_info}, i)
+            step_infos[i] = reset_info
+        for i in range(self.num_envs):
+            infos = self._add_info(infos, step_infos[i], i)
+        return obs, rewards, terminated, truncated, infos
+
+    def step_lists(self, actions):
+        """One step of every copy with per-copy info dicts (the form SB3 wants).
+
+        Returns ``obs`` (N, obs_size) float32 (a copy whose episode ended holds its next
+        episode's first observation), ``rewards`` (N,), ``terminated``, ``truncated`` (N,)
+        bool, ``step_infos`` (N dicts, the info of this step) and ``ended``: for each copy
+        that ended, ``{i: (final_obs, final_info, reset_info)}``.
+        """
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs, 3):
+            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {actions.shape}")
+        for a in actions:  # refuse a bad action before any copy moves
+            check_action(a, (3,))
+        jobs, ending = [], []
+        for env, a in zip(self.envs, actions):
+            jobs.append(env.prepare_step(a))
+        for i, env in enumerate(self.envs):
+            # truncation depends only on the topology change count, known before the outage
+            if env.truncation_due:
+                final_state = env.snapshot()
+                jobs.append(env.begin_episode(None))
+                ending.append((i, final_state, env.snapshot()))
+        results = self._evaluate(jobs)
+        obs = np.empty((self.num_envs, self.single_observation_space.shape[0]), dtype=np.float32)
+        rewards = np.empty(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        step_infos: list = [None] * self.num_envs
+        fresh = {}
+        for k, (i, final_state, fresh_state) in enumerate(ending):
+            fresh[i] = (fresh_state, results[self.num_envs + k])
+            self.envs[i].restore(final_state)
+        for i, env in enumerate(self.envs):
+            obs[i], rewards[i], terminated[i], truncated[i], step_infos[i] = env.finish_step(results[i])
+        ended = {}
+        for i, (fresh_state, res) in fresh.items():
+            env = self.envs[i]
+            final_obs = obs[i].copy()
+            env.restore(fresh_state)
+            obs[i], reset_info = env.finish_reset(res)
+            ended[i] = (final_obs, step_infos[i], reset_info)
+        return obs, rewards, terminated, truncated, step_infos, ended
+
+    def reset_lists(self, seeds: Sequence[Optional[int]]):
+        """Reset with one seed per copy; returns ``obs`` (N, obs_size) and N info dicts."""
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed must be None, an int or a sequence of {self.num_envs} seeds, got {len(seeds)}")
+        if self.fixed_outage_seed is None and (self._outage_seed is None or seeds[0] is not None):
+            self._outage_seed = int(np.random.default_rng(seeds[0]).integers(0, MAX_SEED))
+            self._set_outage_seed()
+        jobs = [env.begin_episode(s) for env, s in zip(self.envs, seeds)]
+        results = self._evaluate(jobs)
+        pairs = [env.finish_reset(res) for env, res in zip(self.envs, results)]
+        return np.stack([o for o, _ in pairs]), [info for _, info in pairs]
+
+    def close_extras(self, **kwargs: Any) -> None:
+        for env in self.envs:
+            env.close()

@@ -1,0 +1,246 @@
+"""Algorithm 1 of the paper on the ``paper`` variant: train TD3 on one topology
+from a start point, then fly the greedy trajectory under the kinematic limits."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from ..envs import UavThzPaperEnv
+from ..scenario import Scenario
+from . import checkpoint
+from .callbacks import EpisodeCheckpoint, EpisodeProgress, EpisodeRecorder
+from .config import TD3Config
+from .flight import Flight, fly_path
+from .reward import StartCentredReward
+
+
+class TrainingInterrupted(Exception):
+    """Ctrl-C during training; the checkpoint was saved first."""
+
+    def __init__(self, run_dir: Optional[Path]):
+        super().__init__(f"training interrupted; checkpoint saved in {run_dir}" if run_dir else "training interrupted")
+        self.run_dir = run_dir
+
+
+def make_td3(env, cfg: TD3Config, seed: int, tensorboard_log: Optional[str] = None):
+    """SB3 TD3 with the hyperparameters of ``cfg`` (actor and critics share ``net_arch``)."""
+    import torch
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    torch.set_num_threads(cfg.torch_threads)
+    n = env.action_space.shape[0]
+    noise = NormalActionNoise(mean=np.zeros(n), sigma=cfg.exploration_noise * np.ones(n))
+    return TD3(
+        "MlpPolicy",
+        env,
+        learning_rate=cfg.learning_rate,
+        buffer_size=cfg.buffer_size,
+        learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size,
+        tau=cfg.tau,
+        gamma=cfg.gamma,
+        train_freq=1,
+        gradient_steps=1,
+        action_noise=noise,
+        policy_delay=cfg.policy_delay,
+        target_policy_noise=cfg.target_policy_noise,
+        target_noise_clip=cfg.target_noise_clip,
+        policy_kwargs={"net_arch": list(cfg.net_arch)},
+        tensorboard_log=tensorboard_log,
+        seed=seed,
+        device=cfg.device,
+        verbose=0,
+    )
+
+
+def make_paper_env(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, cfg: TD3Config, outage_seed: int):
+    """The paper env for Algorithm 1; one outage seed for every episode, so the
+    reward is a fixed function of position (common random numbers)."""
+    return UavThzPaperEnv(
+        scenario=scenario,
+        sbs=sbs,
+        start=start,
+        episode_steps=cfg.episode_steps,
+        outage_samples=cfg.outage_samples,
+        outage_seed=outage_seed,
+        geometry=cfg.geometry,
+        outage_method=cfg.outage_method,
+    )
+
+
+@dataclasses.dataclass
+class Greedy:
+    """The deterministic policy's trajectory on the paper env."""
+
+    waypoints: np.ndarray
+    """(steps + 1, 3) positions, start first, m."""
+    outage: np.ndarray
+    """(steps + 1,) network outage at each waypoint (the env's estimate)."""
+    flight: Flight
+    """The waypoints flown under the kinematic limits."""
+
+
+def greedy_trajectory(model, env: UavThzPaperEnv) -> Greedy:
+    obs, info = env.reset()
+    points, outages = [env.position], [info["outage"]]
+    for _ in range(env.episode_steps):
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, _, _, info = env.step(action)
+        points.append(env.position)
+        outages.append(info["outage"])
+    waypoints = np.array(points)
+    return Greedy(waypoints, np.array(outages), fly_path(env.scenario, waypoints))
+
+
+@dataclasses.dataclass
+class PaperTrainer:
+    """Algorithm 1 with checkpoints; the model and its env survive topology changes.
+
+    ``run_dir``: where checkpoints, ``episodes.csv`` and TensorBoard logs go (None:
+    nothing is written). Rewards of every episode accumulate in ``history``.
+    """
+
+    scenario: Scenario
+    cfg: TD3Config
+    seed: int
+    run_dir: Optional[Path] = None
+    progress: bool = True
+    history: list = dataclasses.field(default_factory=list)
+    topology_index: int = 0
+
+    def __post_init__(self):
+        self.model = None
+        self.env: Optional[UavThzPaperEnv] = None
+        self.outage_seed = int(np.random.default_rng(self.seed).integers(0, 2**62))
+        if self.run_dir is not None:
+            self.run_dir = Path(self.run_dir)
+
+    # -- state ------------------------------------------------------------------------------
+
+    def _state(self) -> dict:
+        return {
+            "variant": "paper",
+            "seed": self.seed,
+            "outage_seed": self.outage_seed,
+            "cfg": self.cfg.to_dict(),
+            "scenario": self.scenario.to_dict(),
+            "sbs": self.env.sbs.tolist(),
+            "start": self.env.start.tolist(),
+            "topology_index": self.topology_index,
+            "episodes": self.history,
+        }
+
+    def save(self) -> None:
+        if self.run_dir is not None and self.model is not None:
+            checkpoint.save(self.run_dir, self.model, self._state())
+
+    @classmethod
+    def resume(cls, run_dir: Path, progress: bool = True) -> "PaperTrainer":
+        """A trainer in the state of the last checkpoint in ``run_dir``."""
+        state = checkpoint.load_state(run_dir)
+        if state is None:
+            raise ValueError(f"resume: {run_dir} holds no {checkpoint.STATE}")
+        if state.get("variant") != "paper":
+            raise ValueError(f"resume: {run_dir} holds a {state.get('variant')!r} run, not 'paper'")
+        tr = cls(
+            scenario=Scenario.from_dict(state["scenario"]),
+            cfg=TD3Config.from_dict(state["cfg"]),
+            seed=state["seed"],
+            run_dir=Path(run_dir),
+            progress=progress,
+            history=state["episodes"],
+            topology_index=state["topology_index"],
+        )
+        tr.outage_seed = state["outage_seed"]
+        tr.env = make_paper_env(tr.scenario, np.array(state["sbs"]), np.array(state["start"]), tr.cfg, tr.outage_seed)
+        tr.model = checkpoint.load_model(run_dir, StartCentredReward(tr.env), device=tr.cfg.device,
+                                          torch_threads=tr.cfg.torch_threads)
+        return tr
+
+    # -- Algorithm 1 ----------------------------------------------------------------------
+
+    def set_topology(self, sbs: np.ndarray, start: np.ndarray) -> None:
+        """Line 1 of Algorithm 1: a new topology, training from the UAV's position.
+        The networks carry over; the replay buffer is emptied because its rewards
+        belong to the old topology."""
+        if self.env is None:
+            self.env = make_paper_env(self.scenario, sbs, start, self.cfg, self.outage_seed)
+            tb = None if self.run_dir is None else str(self.run_dir / "tb")
+            self.model = make_td3(StartCentredReward(self.env), self.cfg, self.seed, tensorboard_log=tb)
+            return
+        self.env.set_topology(sbs)
+        self.env.set_start(start)
+        self.topology_index += 1
+        self.model.replay_buffer.reset()
+
+    def episodes_done_on_topology(self) -> int:
+        return sum(1 for e in self.history if e.get("topology", 0) == self.topology_index)
+
+    def train(self, episodes: Optional[int] = None) -> list:
+        """Trains until ``episodes`` (default cfg.episodes) episodes are done on the
+        current topology; returns this topology's episode records."""
+        if self.model is None:
+            raise ValueError("train: call set_topology(sbs, start) first")
+        target = self.cfg.episodes if episodes is None else episodes
+        todo = target - self.episodes_done_on_topology()
+        if todo > 0:
+            callbacks = [
+                _TaggedRecorder(self.run_dir, self.history, self.topology_index),
+                EpisodeCheckpoint(self.cfg.checkpoint_every, self.history, self.save),
+                EpisodeProgress(target, _TopologyView(self.history, self.topology_index),
+                                desc=f"topology {self.topology_index}", disable=not self.progress),
+            ]
+            try:
+                self.model.learn(
+                    total_timesteps=todo * self.cfg.episode_steps,
+                    callback=callbacks,
+                    reset_num_timesteps=False,
+                    tb_log_name=f"td3_topology{self.topology_index}",
+                )
+            except KeyboardInterrupt:
+                self.save()
+                raise TrainingInterrupted(self.run_dir) from None
+            self.save()
+        return [e for e in self.history if e.get("topology", 0) == self.topology_index]
+
+    def greedy(self) -> Greedy:
+        # A fresh env with the same topology, start and outage seed: the greedy
+        # rollout must not advance the training env's episode.
+        env = make_paper_env(self.scenario, self.env.sbs, self.env.start, self.cfg, self.outage_seed)
+        return greedy_trajectory(self.model, env)
+
+
+class _TaggedRecorder(EpisodeRecorder):
+    """Records episodes with the index of the topology they trained on."""
+
+    def __init__(self, run_dir, history, topology):
+        super().__init__(run_dir, history)
+        self.topology = topology
+
+    def _on_step(self) -> bool:
+        before = len(self.history)
+        super()._on_step()
+        if len(self.history) > before:
+            self.history[-1]["topology"] = self.topology
+        return True
+
+
+class _TopologyView:
+    """The episodes of one topology, as a live list view for the progress bar."""
+
+    def __init__(self, history: list, topology: int):
+        self._h, self._t = history, topology
+
+    def _items(self):
+        return [e for e in self._h if e.get("topology", 0) == self._t]
+
+    def __len__(self):
+        return len(self._items())
+
+    def __getitem__(self, k):
+        return self._items()[k]

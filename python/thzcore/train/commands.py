@@ -1,0 +1,188 @@
+"""``thz train`` and ``thz fly``: the command-line face of the trainer.
+
+Registered into the ``thz`` parser by :func:`add_parsers`; torch and
+stable-baselines3 are imported only when a command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .config import TD3Config
+
+# TD3Config fields that the shared options already cover.
+_SHARED = {"geometry": "geometry", "outage_samples": "samples", "outage_method": "method"}
+
+
+def _td3_options(p: argparse.ArgumentParser, argtype) -> None:
+    g = p.add_argument_group("TD3 and budget (any TD3Config field; options override --config)")
+    g.add_argument("--config", metavar="FILE.toml", help="read TD3Config fields from a TOML file")
+    doc = {f: f for f in TD3Config.field_names()}
+    for f in TD3Config.field_names():
+        if f in _SHARED:
+            continue
+        default = getattr(TD3Config(), f)
+        if f == "net_arch":
+            typ = argtype(lambda t: tuple(int(x) for x in t.split(",")), "widths")
+        elif isinstance(default, bool) or isinstance(default, str):
+            typ = str
+        elif isinstance(default, int):
+            typ = argtype(lambda t: int(t), "int")
+        else:
+            typ = argtype(lambda t: float(t), "float")
+        g.add_argument("--" + f.replace("_", "-"), dest="td3_" + f, type=typ, default=argparse.SUPPRESS,
+                       help=f"{doc[f]} (default {default if f != 'net_arch' else ','.join(map(str, default))})")
+
+
+def config_from_args(args) -> TD3Config:
+    base = TD3Config.from_toml(args.config) if getattr(args, "config", None) else TD3Config()
+    changes = {k[4:]: v for k, v in vars(args).items() if k.startswith("td3_")}
+    for field, opt in _SHARED.items():
+        value = getattr(args, opt, None)
+        if value is not None:
+            changes[field] = value
+    return base.replace(**changes) if changes else base
+
+
+def add_parsers(sub, common, argtype, point) -> None:
+    """Adds ``train`` and ``fly`` to the ``thz`` subparsers."""
+    from ..outage import METHODS
+
+    cnt = argtype(lambda t: int(t), "int")
+    p = sub.add_parser(
+        "train", parents=[common], help="Algorithm 1 (TD3) on one topology, or the generalising full policy",
+        description="Train TD3: Algorithm 1 on the paper variant for one topology (default), or --variant full.",
+    )
+    p.add_argument("--variant", choices=("paper", "full"), default="paper", help="which env (default paper)")
+    p.add_argument("--start", type=point, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
+    p.add_argument("--out", metavar="DIR", help="run directory (default runs/<variant>-seed<S>)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--samples", type=cnt, default=None, help="Monte Carlo draws per reward (default 4096)")
+    p.add_argument("--method", choices=METHODS, default=None, help="outage estimator of the reward (default mc)")
+    p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True,
+                   help="compare with `thz optimum` (default on)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    _td3_options(p, argtype)
+    p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser(
+        "fly", parents=[common], help="the dynamic network: Algorithm 1 at every topology change",
+        description="Fly through several topology changes: at each, Algorithm 1 from the current position "
+        "with the networks carried over (or a trained full policy acting directly), fly, hover.",
+    )
+    p.add_argument("--changes", type=cnt, default=3, help="topologies to fly through (default 3)")
+    p.add_argument("--policy", metavar="DIR", help="a `thz train --variant full` run to act with "
+                   "(default: Algorithm 1, trained on the fly)")
+    p.add_argument("--start", type=point, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
+    p.add_argument("--out", metavar="DIR", help="output directory (default runs/fly-seed<S>)")
+    p.add_argument("--samples", type=cnt, default=None, help="Monte Carlo draws per reward (default 4096)")
+    p.add_argument("--method", choices=METHODS, default=None, help="outage estimator (default mc)")
+    p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True,
+                   help="oracle optimum of every topology for the figure (default on)")
+    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
+                   help="progress bar on stderr (default: when stderr is a terminal)")
+    _td3_options(p, argtype)
+    p.set_defaults(func=cmd_fly)
+
+
+def _progress(args) -> bool:
+    return sys.stderr.isatty() if args.progress is None else bool(args.progress)
+
+
+def _topology(args, scenario):
+    """The SBSs given on the command line, else SPEC section 6's initial topology from --seed."""
+    from ..cli import sbs_from_args
+    from ..envs.topology import TopologyProcess
+
+    if args.sbs is None and args.sbs_file is None and args.random is None:
+        seed = args.topology_seed if args.topology_seed is not None else args.seed
+        return TopologyProcess(scenario, np.random.default_rng(seed)).active_positions
+    return sbs_from_args(args, scenario)
+
+
+def cmd_train(args) -> int:
+    from ..cli import scenario_from_args
+    from .algorithm1 import TrainingInterrupted
+
+    cfg = config_from_args(args)
+    out = Path(args.out or f"runs/{args.variant}-seed{args.seed}")
+    try:
+        if args.variant == "full":
+            from .full import train_full
+
+            scenario = scenario_from_args(args)
+            summary = train_full(scenario, cfg, seed=args.seed, run_dir=out, resume=args.resume,
+                                 progress=_progress(args))
+        else:
+            from .paper_run import run_paper
+
+            if args.resume:
+                scenario, sbs = None, None
+            else:
+                scenario = scenario_from_args(args)
+                sbs = _topology(args, scenario)
+            result = run_paper(scenario, sbs, cfg, seed=args.seed, run_dir=out, resume=args.resume,
+                               start=None if args.start is None else np.array(args.start),
+                               oracle=args.oracle, progress=_progress(args))
+            summary = _paper_summary(result)
+    except TrainingInterrupted as exc:
+        print(f"thz: {exc}; continue with: thz train --resume --out {out}", file=sys.stderr)
+        return 130
+    if args.json:
+        print(json.dumps(summary, indent=2, allow_nan=False))
+    else:
+        for k, v in summary.items():
+            print(f"{k:>26}: {v}")
+    return 0
+
+
+def _paper_summary(r: dict) -> dict:
+    s = {
+        "episodes": r["episodes"],
+        "convergence_episode": r["convergence_episode"],
+        "start_outage": round(r["start_outage"], 6),
+        "hover_point_m": [round(v, 2) for v in r["hover_point"]],
+        "hover_outage": round(r["hover"]["max"], 6),
+        "trajectory_time_s": round(r["trajectory_time_s"], 2),
+        "min_time_bound_s": round(r["min_time_bound_s"], 2),
+    }
+    if "oracle" in r:
+        s["oracle_point_m"] = [round(v, 2) for v in r["oracle"]["point"]]
+        s["oracle_outage"] = round(r["oracle"]["max"], 6)
+        s["hover_over_oracle"] = round(r["oracle"]["hover_over_oracle"], 4)
+        for name, b in r["baselines"].items():
+            s[f"{name}_outage"] = round(b["max"], 6)
+    return s
+
+
+def cmd_fly(args) -> int:
+    from ..cli import scenario_from_args
+    from .algorithm1 import TrainingInterrupted
+    from .dynamic import fly_dynamic
+
+    cfg = config_from_args(args)
+    scenario = scenario_from_args(args)
+    out = Path(args.out or f"runs/fly-seed{args.seed}")
+    try:
+        summary = fly_dynamic(scenario, cfg, seed=args.seed, changes=args.changes, run_dir=out,
+                              start=None if args.start is None else np.array(args.start),
+                              policy_dir=None if args.policy is None else Path(args.policy),
+                              oracle=args.oracle, progress=_progress(args))
+    except TrainingInterrupted as exc:
+        print(f"thz: {exc}", file=sys.stderr)
+        return 130
+    if args.json:
+        print(json.dumps(summary, indent=2, allow_nan=False))
+    else:
+        for seg in summary["segments"]:
+            print(f"topology {seg['topology']}: {seg['n_sbs']} SBSs, t = {seg['t_start_s']:.1f}..{seg['t_end_s']:.1f} s, "
+                  f"T_ep = {seg['trajectory_time_s']:.1f} s, hover outage {seg['hover_outage']:.4g}"
+                  + (f", oracle {seg['oracle_outage']:.4g}" if seg.get("oracle_outage") is not None else ""))
+        print(f"time series: {out / 'flight.csv'}; figure: {out / 'outage_time.png'}")
+    return 0
