@@ -28,17 +28,17 @@ SBS = np.array([[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 
 UAV = np.array([75.0, 75.0, 80.0])
 
 
-def worst_q(sigma_deg: float, geometry: str) -> float:
-    sc = thzcore.Scenario(sigma_theta_deg=sigma_deg)
+def worst_q(sigma_deg: float, geometry: str, pt_w: float) -> float:
+    sc = thzcore.Scenario(sigma_theta_deg=sigma_deg, pt_w=pt_w)
     return float(thzcore.outage(sc, UAV, SBS, geometry=geometry, method="quadrature", rtol=1e-6).outage_given_los.max())
 
 
-def sigma_for(target: float, geometry: str) -> float:
-    """Jitter (deg) at which the worst link's conditional outage is ``target`` (bisection in log q)."""
-    lo, hi = 0.3, 4.0
-    for _ in range(30):
+def sigma_for(target: float, geometry: str, pt_w: float) -> float:
+    """Jitter (deg) at which the worst link's conditional outage is ``target`` (bisection)."""
+    lo, hi = 0.3, 10.0
+    for _ in range(25):
         mid = 0.5 * (lo + hi)
-        if worst_q(mid, geometry) < target:
+        if worst_q(mid, geometry, pt_w) < target:
             lo = mid
         else:
             hi = mid
@@ -54,9 +54,9 @@ def best_time(fn, repeats: int) -> tuple[float, object]:
     return best, out
 
 
-def speed(geometry: str, target: float) -> dict:
-    sigma = sigma_for(target, geometry)
-    sc = thzcore.Scenario(sigma_theta_deg=sigma)
+def speed(geometry: str, target: float, pt_w: float) -> dict:
+    sigma = sigma_for(target, geometry, pt_w)
+    sc = thzcore.Scenario(sigma_theta_deg=sigma, pt_w=pt_w)
     ref = thzcore.outage(sc, UAV, SBS, geometry=geometry, method="quadrature", rtol=1e-7)
     i = int(np.argmax(ref.outage_given_los))
     p = float(ref.outage_given_los[i])
@@ -65,7 +65,7 @@ def speed(geometry: str, target: float) -> dict:
     n = math.ceil((1 - p) / (p * 0.01**2))
     tm, mc = best_time(lambda: thzcore.outage(sc, UAV, SBS, samples=n, seed=1, geometry=geometry), 1)
     m_err = abs(mc.outage_given_los[i] - p) / p
-    return dict(geometry=geometry, sigma_deg=sigma, p=p, quad_s=tq, quad_evals=q.samples, quad_relerr=q_err,
+    return dict(geometry=geometry, pt_w=pt_w, sigma_deg=sigma, p=p, quad_s=tq, quad_evals=q.samples, quad_relerr=q_err,
                 quad_reported=q.stderr[i] / q.p_los[i] / p, mc_samples=n, mc_s=tm, mc_relerr=m_err, speedup=tm / tq)
 
 
@@ -100,11 +100,13 @@ def main() -> None:
     args = ap.parse_args()
 
     print("time to 1% relative error, worst of 6 links (quadrature: best of 5; MC: one run at n = (1-p)/(p 1e-4))")
-    for geometry in ("exact3d", "paper"):
+    # 10 mW (the default: main-lobe-limited outage) in both geometries, and 1 W
+    # (20 dB more margin: outage at side-lobe nulls and re-entries, the hard case).
+    for geometry, pt_w in (("exact3d", 0.01), ("paper", 0.01), ("exact3d", 1.0)):
         for target in (1e-2, 1e-4):
-            r = speed(geometry, target)
+            r = speed(geometry, target, pt_w)
             print(
-                f"  {r['geometry']:7s} sigma={r['sigma_deg']:.3f} deg p={r['p']:.3e}: "
+                f"  {r['geometry']:7s} pt={r['pt_w']:g} W sigma={r['sigma_deg']:.3f} deg p={r['p']:.3e}: "
                 f"quadrature {r['quad_s'] * 1e3:.2f} ms ({r['quad_evals']} evals, rel err {r['quad_relerr']:.1e}, "
                 f"reported {r['quad_reported']:.1e}); MC {r['mc_s']:.2f} s ({r['mc_samples']:.2e} draws, "
                 f"rel err {r['mc_relerr']:.1e}); speed-up {r['speedup']:.0f}x"

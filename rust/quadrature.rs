@@ -29,8 +29,10 @@
 //! `lobe = 2 / N_max` radians (one side-lobe width of the largest array: every
 //! direction cosine moves by at most `|dTheta|`) and `d_l = min(4 * 2^l, 32)`
 //! points per lobe. Levels continue until two consecutive ones agree within
-//! `max(atol, rtol q)` for every link and both LoS states (from level 2 on,
-//! i.e. at least 64 against 32 directions); the difference plus the tail mass
+//! `max(atol, rtol q)` for every link and both LoS states, from level 2 on (at
+//! least 64 against 32 directions) and not before the directions put 4 points
+//! on every side-lobe width at radius 3 sigma (`n >= 8 pi 3 sigma / lobe`;
+//! coarser levels can agree by chance); the difference plus the tail mass
 //! is the reported error, the analogue of a Monte Carlo standard error. Once the
 //! scan density is capped, a level reuses the previous level's directions (the
 //! even ones) and computes only the new ones. No level is started beyond
@@ -72,6 +74,7 @@ const FIRST_DIRECTIONS: usize = 16;
 const FIRST_SCAN_DENSITY: usize = 4;
 const MAX_SCAN_DENSITY: usize = 32;
 const MIN_STOP_LEVEL: u32 = 2;
+const DIRECTIONS_PER_LOBE: f64 = 4.0;
 const MIN_SCAN_INTERVALS: usize = 8;
 const CHUNK_DIRS: usize = 8;
 const PROBE_ROUNDS: u32 = 6;
@@ -516,6 +519,17 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
     let lobe = 2.0 / n_max as f64;
     let inv_2s2 = 0.5 / (sigma * sigma);
 
+    // Levels may stop only once the directions resolve the angular structure:
+    // at radius r a side lobe spans lobe / r radians of w, and the trapezoid rule
+    // needs a few points per lobe there to be in its convergent regime (before
+    // that two levels can agree by chance). r_eff = 3 sigma carries all but 1e-4
+    // of the Rayleigh mass; 4 points per lobe width.
+    let r_eff = (3.0 * sigma).min(r_max);
+    let n_resolve = 2.0 * PI * r_eff * DIRECTIONS_PER_LOBE / lobe;
+    let mut min_stop = MIN_STOP_LEVEL;
+    while ((FIRST_DIRECTIONS << min_stop) as f64) < n_resolve && min_stop < MAX_LEVELS {
+        min_stop += 1;
+    }
     let mut prev: Option<Vec<f64>> = None;
     // per-direction masses of the last level and its scan size, reused when the
     // next level keeps the scan (the directions of level l are the even ones of l + 1)
@@ -532,7 +546,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
         let k = ((r_max * density as f64 / lobe).ceil() as usize).max(MIN_SCAN_INTERVALS);
         let reuse = last.as_ref().filter(|(k_last, _)| *k_last == k).map(|(_, v)| v);
         let fresh: Vec<usize> = if reuse.is_some() { (1..n).step_by(2).collect() } else { (0..n).collect() };
-        if level > MIN_STOP_LEVEL && evals + (fresh.len() * (k + 1)) as u64 > EVAL_BUDGET {
+        if level > min_stop && evals + (fresh.len() * (k + 1)) as u64 > EVAL_BUDGET {
             break; // the next level would exceed the budget: report the last one
         }
         (n_dirs, h) = (n, r_max / k as f64);
@@ -576,7 +590,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
         if let Some(p) = &prev {
             err = q.iter().zip(p).map(|(a, b)| (a - b).abs() + tail_mass).collect();
             let ok = q.iter().zip(&err).all(|(v, e)| *e <= opts.atol.max(opts.rtol * v));
-            if ok && level >= MIN_STOP_LEVEL {
+            if ok && level >= min_stop {
                 converged = true;
                 break;
             }

@@ -1,4 +1,4 @@
-"""The ``thz`` command line: ``thz outage``, ``thz map`` and ``thz optimum``.
+"""The ``thz`` command line: ``thz outage``, ``thz map``, ``thz optimum``, ``thz train``, ``thz fly``.
 
 Every Scenario field is an option (``--gamma-th-db 3``; per-antenna fields take
 ``20`` or ``20,20,24``; ``--nlos-loss-db blocked|<dB>``), applied on top of
@@ -153,7 +153,7 @@ def _common_parent() -> argparse.ArgumentParser:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="THz UAV fronthaul: outage calculator, outage maps, optimal hover point.")
-    sub = parser.add_subparsers(dest="command", metavar="{outage,map,optimum}", parser_class=_Parser)
+    sub = parser.add_subparsers(dest="command", metavar="{outage,map,optimum,train,fly}", parser_class=_Parser)
     sub.required = True
     common = _common_parent()
     point = _argtype(lambda t: parse_point(t, 3), "point")
@@ -210,6 +210,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
     p.set_defaults(func=cmd_optimum)
+
+    # Training needs the `train` extra, imported only when `thz train` / `thz fly` runs.
+    from .train.commands import add_parsers as add_train_parsers
+
+    add_train_parsers(sub, common, _argtype, point)
     return parser
 
 

@@ -1,18 +1,31 @@
 """TD3 training (stable-baselines3) for the UAV trajectory: Algorithm 1 on the
 paper variant, the generalising full variant, and the dynamic-network flight.
-Needs the ``train`` extra."""
+Needs the ``train`` extra.
 
-from .algorithm1 import Greedy, PaperTrainer, TrainingInterrupted, greedy_trajectory, make_td3
-from .config import TD3Config
-from .flight import Flight, fly_path
+Names are imported on first use, so ``thz outage`` (whose parser knows the
+training commands) never pays for importing torch.
+"""
 
-__all__ = [
-    "Flight",
-    "Greedy",
-    "PaperTrainer",
-    "TD3Config",
-    "TrainingInterrupted",
-    "fly_path",
-    "greedy_trajectory",
-    "make_td3",
-]
+from importlib import import_module
+
+_EXPORTS = {
+    "TD3Config": ".config",
+    "Flight": ".flight",
+    "fly_path": ".flight",
+    "Greedy": ".algorithm1",
+    "PaperTrainer": ".algorithm1",
+    "TrainingInterrupted": ".algorithm1",
+    "greedy_trajectory": ".algorithm1",
+    "make_td3": ".algorithm1",
+    "run_paper": ".paper_run",
+    "train_full": ".full",
+    "fly_dynamic": ".dynamic",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

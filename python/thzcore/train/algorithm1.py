@@ -140,8 +140,9 @@ class PaperTrainer:
             checkpoint.save(self.run_dir, self.model, self._state())
 
     @classmethod
-    def resume(cls, run_dir: Path, progress: bool = True) -> "PaperTrainer":
-        """A trainer in the state of the last checkpoint in ``run_dir``."""
+    def resume(cls, run_dir: Path, progress: bool = True, **cfg_changes) -> "PaperTrainer":
+        """A trainer in the state of the last checkpoint in ``run_dir``; ``cfg_changes``
+        override saved TD3Config fields (e.g. a larger ``episodes`` budget)."""
         state = checkpoint.load_state(run_dir)
         if state is None:
             raise ValueError(f"resume: {run_dir} holds no {checkpoint.STATE}")
@@ -149,7 +150,7 @@ class PaperTrainer:
             raise ValueError(f"resume: {run_dir} holds a {state.get('variant')!r} run, not 'paper'")
         tr = cls(
             scenario=Scenario.from_dict(state["scenario"]),
-            cfg=TD3Config.from_dict(state["cfg"]),
+            cfg=TD3Config.from_dict(state["cfg"]).replace(**cfg_changes),
             seed=state["seed"],
             run_dir=Path(run_dir),
             progress=progress,

@@ -15,38 +15,61 @@ import numpy as np
 
 from .config import TD3Config
 
-# TD3Config fields that the shared options already cover.
-_SHARED = {"geometry": "geometry", "outage_samples": "samples", "outage_method": "method"}
+# TD3Config fields that the shared options already cover (--geometry, --samples, --method).
+_SHARED = {"geometry", "outage_samples", "outage_method"}
 
 
 def _td3_options(p: argparse.ArgumentParser, argtype) -> None:
     g = p.add_argument_group("TD3 and budget (any TD3Config field; options override --config)")
     g.add_argument("--config", metavar="FILE.toml", help="read TD3Config fields from a TOML file")
-    doc = {f: f for f in TD3Config.field_names()}
+    doc = _field_docs()
     for f in TD3Config.field_names():
         if f in _SHARED:
             continue
         default = getattr(TD3Config(), f)
         if f == "net_arch":
-            typ = argtype(lambda t: tuple(int(x) for x in t.split(",")), "widths")
-        elif isinstance(default, bool) or isinstance(default, str):
-            typ = str
+            typ, metavar = argtype(lambda t: tuple(int(x) for x in t.split(",")), "widths"), "W[,W...]"
+        elif isinstance(default, str):
+            typ, metavar = str, "NAME"
         elif isinstance(default, int):
-            typ = argtype(lambda t: int(t), "int")
+            typ, metavar = argtype(lambda t: int(t), "int"), "N"
         else:
-            typ = argtype(lambda t: float(t), "float")
-        g.add_argument("--" + f.replace("_", "-"), dest="td3_" + f, type=typ, default=argparse.SUPPRESS,
+            typ, metavar = argtype(lambda t: float(t), "float"), "X"
+        g.add_argument("--" + f.replace("_", "-"), dest="td3_" + f, type=typ, metavar=metavar,
+                       default=argparse.SUPPRESS,
                        help=f"{doc[f]} (default {default if f != 'net_arch' else ','.join(map(str, default))})")
+
+
+def _field_docs() -> dict:
+    """First line of each TD3Config field's docstring, for --help."""
+    import ast
+    import inspect
+
+    tree = ast.parse(inspect.getsource(TD3Config))
+    body = tree.body[0].body
+    docs = {}
+    for node, nxt in zip(body, body[1:]):
+        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
+            docs[node.target.id] = str(nxt.value.value).strip().splitlines()[0]
+    return docs
+
+
+def config_changes(args) -> dict:
+    """The TD3Config fields given on the command line (``--geometry`` has a default
+    of its own, so it counts only in :func:`config_from_args`, not on resume)."""
+    changes = {k[4:]: v for k, v in vars(args).items() if k.startswith("td3_")}
+    if getattr(args, "samples", None) is not None:
+        changes["outage_samples"] = args.samples
+    if getattr(args, "method", None) is not None:
+        changes["outage_method"] = args.method
+    return changes
 
 
 def config_from_args(args) -> TD3Config:
     base = TD3Config.from_toml(args.config) if getattr(args, "config", None) else TD3Config()
-    changes = {k[4:]: v for k, v in vars(args).items() if k.startswith("td3_")}
-    for field, opt in _SHARED.items():
-        value = getattr(args, opt, None)
-        if value is not None:
-            changes[field] = value
-    return base.replace(**changes) if changes else base
+    # --geometry always has a value; its default must not override a --config file's choice.
+    geometry = base.geometry if args.geometry == "exact3d" else args.geometry
+    return base.replace(**config_changes(args), geometry=geometry)
 
 
 def add_parsers(sub, common, argtype, point) -> None:
@@ -129,7 +152,8 @@ def cmd_train(args) -> int:
                 sbs = _topology(args, scenario)
             result = run_paper(scenario, sbs, cfg, seed=args.seed, run_dir=out, resume=args.resume,
                                start=None if args.start is None else np.array(args.start),
-                               oracle=args.oracle, progress=_progress(args))
+                               oracle=args.oracle, progress=_progress(args),
+                               cfg_changes=config_changes(args) if args.resume else None)
             summary = _paper_summary(result)
     except TrainingInterrupted as exc:
         print(f"thz: {exc}; continue with: thz train --resume --out {out}", file=sys.stderr)

@@ -50,15 +50,17 @@ def run_paper(
     oracle: bool = True,
     progress: bool = True,
     eval_samples: Optional[int] = None,
+    cfg_changes: Optional[dict] = None,
 ) -> dict:
     """Trains (or resumes), flies the greedy trajectory, evaluates and writes the figures.
 
     The hover point, the start, the oracle and the baselines are all evaluated with
     the same final draws (the oracle's final samples and seed), so their outages
-    compare without Monte Carlo noise between them.
+    compare without Monte Carlo noise between them. On ``resume`` the saved run's
+    scenario, topology and config are used, with ``cfg_changes`` applied.
     """
     if resume:
-        trainer = PaperTrainer.resume(run_dir, progress=progress)
+        trainer = PaperTrainer.resume(run_dir, progress=progress, **(cfg_changes or {}))
         sbs, start = trainer.env.sbs, trainer.env.start
     else:
         start = default_start(scenario) if start is None else np.asarray(start, dtype=float)
