@@ -32,8 +32,11 @@
 //! `max(atol, rtol q)` for every link and both LoS states, from level 2 on (at
 //! least 64 against 32 directions) and not before the directions put 4 points
 //! on every side-lobe width at radius 3 sigma (`n >= 8 pi 3 sigma / lobe`;
-//! coarser levels can agree by chance); the difference plus the tail mass
-//! is the reported error, the analogue of a Monte Carlo standard error. Once the
+//! coarser levels can agree by chance). The reported error, the analogue of a
+//! Monte Carlo standard error, is `max(|q_l - q_(l-1)|, |q_(l-1) - q_(l-2)| / 2)`
+//! plus the tail mass: the last difference alone can be small by chance while
+//! the level errors still oscillate, so the estimate assumes no better than
+//! first-order convergence per doubling. Once the
 //! scan density is capped, a level reuses the previous level's directions (the
 //! even ones) and computes only the new ones. No level is started beyond
 //! `EVAL_BUDGET` SINR evaluations; the estimate then says it did not converge.
@@ -531,6 +534,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
         min_stop += 1;
     }
     let mut prev: Option<Vec<f64>> = None;
+    let mut diff_prev: Option<Vec<f64>> = None;
     // per-direction masses of the last level and its scan size, reused when the
     // next level keeps the scan (the directions of level l are the even ones of l + 1)
     let mut last: Option<(usize, Vec<f64>)> = None;
@@ -588,7 +592,17 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
         q = sum.iter().map(|s| s / n as f64).collect();
         done = level;
         if let Some(p) = &prev {
-            err = q.iter().zip(p).map(|(a, b)| (a - b).abs() + tail_mass).collect();
+            // The last difference alone can be small by chance (the level errors
+            // oscillate while side-lobe features are being resolved): the error
+            // estimate is the larger of it and half the difference before, i.e.
+            // it assumes no better than first-order convergence per doubling.
+            let diff: Vec<f64> = q.iter().zip(p).map(|(a, b)| (a - b).abs()).collect();
+            err = diff
+                .iter()
+                .enumerate()
+                .map(|(cm, d)| d.max(0.5 * diff_prev.as_ref().map_or(0.0, |v: &Vec<f64>| v[cm])) + tail_mass)
+                .collect();
+            diff_prev = Some(diff);
             let ok = q.iter().zip(&err).all(|(v, e)| *e <= opts.atol.max(opts.rtol * v));
             if ok && level >= min_stop {
                 converged = true;

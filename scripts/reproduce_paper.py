@@ -57,6 +57,7 @@ def main() -> None:
         "topologies": [r["seed"] for r in rows],
         "median_convergence_episode": med(lambda r: r["convergence_episode"]),
         "median_hover_over_oracle": med(lambda r: r["oracle"]["hover_over_oracle"]),
+        "median_last_waypoint_over_oracle": med(lambda r: r["oracle"]["last_waypoint_over_oracle"]),
         "median_trajectory_over_bound": med(lambda r: r["trajectory_time_s"] / max(r["min_time_bound_s"], 1e-9)),
         "median_centroid_best_z_over_oracle": med(lambda r: r["baselines"]["centroid_best_z"]["over_oracle"]),
         "median_centroid_z60_over_oracle": med(lambda r: r["baselines"]["centroid_z60"]["over_oracle"]),
@@ -70,6 +71,8 @@ def main() -> None:
             "hover_outage": r["hover"]["max"],
             "oracle_outage": r["oracle"]["max"],
             "hover_over_oracle": r["oracle"]["hover_over_oracle"],
+            "hover_waypoint": r["hover_waypoint"],
+            "last_waypoint_over_oracle": r["oracle"]["last_waypoint_over_oracle"],
             "trajectory_time_s": r["trajectory_time_s"],
             "min_time_bound_s": r["min_time_bound_s"],
             "oracle_min_time_s": r["oracle"]["min_time_s"],
@@ -80,15 +83,16 @@ def main() -> None:
     (out / "results.json").write_text(json.dumps({"summary": summary, "per_topology": per_topology}, indent=1))
 
     lines = [
-        "| topology | SBSs | converged (episode) | start | hover | oracle | hover/oracle | centroid best z / oracle "
-        "| centroid 60 m / oracle | T_ep (s) | bound (s) |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| topology | SBSs | converged (episode) | start | hover | oracle | hover/oracle | last waypoint/oracle "
+        "| centroid best z / oracle | centroid 60 m / oracle | T_ep (s) | bound (s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for p in per_topology:
         b = p["baselines"]
         lines.append(
             f"| {p['seed']} | {p['n_sbs']} | {p['convergence_episode']} | {p['start_outage']:.4f} | "
             f"{p['hover_outage']:.4f} | {p['oracle_outage']:.4f} | {p['hover_over_oracle']:.3f} | "
+            f"{p['last_waypoint_over_oracle']:.3f} | "
             f"{b['centroid_best_z']['over_oracle']:.3f} | {b['centroid_z60']['over_oracle']:.3f} | "
             f"{p['trajectory_time_s']:.1f} | {p['min_time_bound_s']:.1f} |"
         )

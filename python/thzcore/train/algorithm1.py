@@ -81,11 +81,16 @@ class Greedy:
     """(steps + 1, 3) positions, start first, m."""
     outage: np.ndarray
     """(steps + 1,) network outage at each waypoint (the env's estimate)."""
+    hover_index: int
+    """The waypoint the UAV stops at."""
     flight: Flight
-    """The waypoints flown under the kinematic limits."""
+    """The waypoints up to ``hover_index`` flown under the kinematic limits."""
 
 
-def greedy_trajectory(model, env: UavThzPaperEnv) -> Greedy:
+def greedy_trajectory(model, env: UavThzPaperEnv, hover: str = "best") -> Greedy:
+    """Rolls out the deterministic policy; the UAV flies to the best waypoint
+    (lowest outage under the env's common random numbers; the earliest on ties)
+    or, with ``hover="last"``, to the end of the rollout."""
     obs, info = env.reset()
     points, outages = [env.position], [info["outage"]]
     for _ in range(env.episode_steps):
@@ -93,8 +98,9 @@ def greedy_trajectory(model, env: UavThzPaperEnv) -> Greedy:
         obs, _, _, _, info = env.step(action)
         points.append(env.position)
         outages.append(info["outage"])
-    waypoints = np.array(points)
-    return Greedy(waypoints, np.array(outages), fly_path(env.scenario, waypoints))
+    waypoints, outages = np.array(points), np.array(outages)
+    stop = int(np.argmin(outages)) if hover == "best" else len(waypoints) - 1
+    return Greedy(waypoints, outages, stop, fly_path(env.scenario, waypoints[: stop + 1]))
 
 
 @dataclasses.dataclass
@@ -213,7 +219,7 @@ class PaperTrainer:
         # A fresh env with the same topology, start and outage seed: the greedy
         # rollout must not advance the training env's episode.
         env = make_paper_env(self.scenario, self.env.sbs, self.env.start, self.cfg, self.outage_seed)
-        return greedy_trajectory(self.model, env)
+        return greedy_trajectory(self.model, env, hover=self.cfg.hover)
 
 
 class _TaggedRecorder(EpisodeRecorder):

@@ -62,6 +62,10 @@ class TD3Config:
     """Outage estimator of the reward (one of thzcore.outage.METHODS)."""
     geometry: str = "exact3d"
     """Geometry of the channel model, "exact3d" or "paper"."""
+    hover: str = "best"
+    """Where the UAV stops on the greedy trajectory: "best" (the waypoint whose
+    reward was highest; the trained policy often passes the optimum and drifts on)
+    or "last" (the paper's literal end point after episode_steps steps)."""
     device: str = "cpu"
     """torch device."""
     torch_threads: int = 1
@@ -93,6 +97,8 @@ class TD3Config:
         _check_int("torch_threads", self.torch_threads, 1, 256)
         if self.outage_method not in METHODS:
             raise ValueError(f"outage_method = {self.outage_method!r} is out of range: allowed one of {METHODS}")
+        if self.hover not in ("best", "last"):
+            raise ValueError(f"hover = {self.hover!r} is out of range: allowed 'best' or 'last'")
         if self.geometry not in ("exact3d", "paper"):
             raise ValueError(f"geometry = {self.geometry!r} is out of range: allowed 'exact3d' or 'paper'")
 

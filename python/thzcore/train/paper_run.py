@@ -76,6 +76,7 @@ def run_paper(
     n_eval = opt.samples if opt is not None else (eval_samples or 500_000)
     eval_seed = opt.seed if opt is not None else seed + 1
     hover = outage(scenario, end, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
+    last = outage(scenario, greedy.waypoints[-1], sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
     at_start = outage(scenario, start, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
     bound = min_time_profile(float(np.linalg.norm(end - start)), scenario.v_max, scenario.a_max)
 
@@ -91,6 +92,9 @@ def run_paper(
         "convergence_episode": convergence_episode(rewards) if len(rewards) >= 2 else None,
         "greedy_waypoints": greedy.waypoints.tolist(),
         "hover_point": end.tolist(),
+        "hover_rule": cfg.hover,
+        "hover_waypoint": greedy.hover_index,
+        "last_waypoint_outage": last.max,
         "hover": {"per_link": hover.per_link.tolist(), "stderr": hover.stderr.tolist(), "max": hover.max,
                   "samples": hover.samples, "seed": hover.seed},
         "start_outage": at_start.max,
@@ -108,6 +112,7 @@ def run_paper(
             "max_stderr": opt.max_stderr,
             "min_time_s": opt.flight.total_time_s,
             "hover_over_oracle": hover.max / opt.max if opt.max > 0 else None,
+            "last_waypoint_over_oracle": last.max / opt.max if opt.max > 0 else None,
         }
         result["baselines"] = {
             b.name: {"point": b.point.tolist(), "max": b.max, "max_stderr": b.max_stderr,
