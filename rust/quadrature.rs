@@ -28,24 +28,27 @@
 //! uses `n = 16 * 2^l` directions and a scan step of `lobe / d_l` with
 //! `lobe = 2 / N_max` radians (one side-lobe width of the largest array: every
 //! direction cosine moves by at most `|dTheta|`) and `d_l = min(4 * 2^l, 32)`
-//! points per lobe. Levels continue until two consecutive ones agree within
-//! `max(atol, rtol q)` for every link and both LoS states, from level 2 on (at
-//! least 64 against 32 directions) and not before the directions put 4 points
-//! on every side-lobe width at radius 3 sigma (`n >= 8 pi 3 sigma / lobe`;
-//! coarser levels can agree by chance). The reported error, the analogue of a
-//! Monte Carlo standard error, is `max(|q_l - q_(l-1)|, |q_(l-1) - q_(l-2)| / 2)`
-//! plus the tail mass: the last difference alone can be small by chance while
-//! the level errors still oscillate, so the estimate assumes no better than
-//! first-order convergence per doubling. Once the
-//! scan density is capped, a level reuses the previous level's directions (the
-//! even ones) and computes only the new ones. No level is started beyond
-//! `EVAL_BUDGET` SINR evaluations; the estimate then says it did not converge.
+//! points per lobe (for N = 20: 5.7 deg / d_l, 0.36 deg at level 2). Once the
+//! scan density is capped, a level reuses the previous level's directions (its
+//! even ones) and computes only the new ones.
+//!
+//! Error control: the error estimate of level `l`, the analogue of a Monte
+//! Carlo standard error, is `max(|q_l - q_(l-1)|, |q_(l-1) - q_(l-2)| / 2)` plus
+//! the tail mass, per link and LoS state; the last difference alone can be small
+//! by chance while the level errors still oscillate, so the estimate assumes no
+//! better than first-order convergence per doubling. Refinement stops when every
+//! estimate is within `max(atol, rtol q)`, but not before level 2 (64 against 32
+//! directions) and not before the directions put 4 points on every side-lobe
+//! width at radius 3 sigma (`n >= 2 pi 3 sigma 4 / lobe`; coarser levels can
+//! agree by chance). No level is started beyond `EVAL_BUDGET` SINR evaluations
+//! or `max_levels`; the estimate then reports `converged = false`.
 //!
 //! Scan resolution and what it can miss: an outage interval (or a gap in one)
 //! narrower than the scan step whose dip does not show in three neighbouring
-//! scan points as a parabola crossing zero is missed at one level; the next
-//! level halves the step (down to lobe / 32), and the level comparison turns a
-//! miss into a large error estimate and another level.
+//! scan points as a parabola crossing zero (or falling below a quarter of the
+//! middle point's value) is missed at one level; the next level halves the step
+//! (down to lobe / 32) and doubles the directions, and the level comparison
+//! turns a miss into a large error estimate and another level.
 //!
 //! Determinism: directions are cut into fixed chunks of `CHUNK_DIRS`; each chunk
 //! is computed alone and the per-direction masses are summed in index order, so
@@ -141,7 +144,7 @@ pub struct QuadratureEstimate {
     pub scan_step_rad: f64,
     /// Radial cut-off, rad.
     pub r_max_rad: f64,
-    /// Whether two levels agreed within the tolerance.
+    /// Whether the error estimate reached `max(atol, rtol q)` everywhere.
     pub converged: bool,
 }
 
@@ -239,6 +242,8 @@ struct Bracket {
     iterations: u32,
     width_check: f64,
     bisect: bool,
+    /// First proposal (NaN: the secant).
+    guess: f64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -283,6 +288,33 @@ fn probe_point(p: &Probe, t: f64) -> f64 {
     t
 }
 
+/// First guess for the root in scan interval `[j h, (j+1) h]`: inverse cubic
+/// interpolation `r(f)` through the scan points `j-1..=j+2` (clipped to the
+/// scan), where `f` is strictly monotone over them; NaN otherwise. Its error
+/// is O(h^4) against O(h^2) for the secant, which saves Illinois steps.
+fn inverse_interpolation(j: usize, k: usize, h: f64, f: impl Fn(usize) -> f64) -> f64 {
+    let lo = j.saturating_sub(1);
+    let hi = (j + 2).min(k);
+    let idx: Vec<usize> = (lo..=hi).collect();
+    let fs: Vec<f64> = idx.iter().map(|&i| f(i)).collect();
+    let rising = fs[fs.len() - 1] > fs[0];
+    if !fs.windows(2).all(|w| if rising { w[1] > w[0] } else { w[1] < w[0] }) {
+        return f64::NAN;
+    }
+    // Lagrange form of r(f) at f = 0
+    let mut r = 0.0;
+    for (a, &ia) in idx.iter().enumerate() {
+        let mut w = ia as f64 * h;
+        for (b, _) in idx.iter().enumerate() {
+            if a != b {
+                w *= (0.0 - fs[b]) / (fs[a] - fs[b]);
+            }
+        }
+        r += w;
+    }
+    r
+}
+
 /// Conditional outage masses of each direction of a chunk: `(state, link)` per
 /// direction, and the number of SINR evaluations.
 fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
@@ -316,7 +348,8 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
             let (fa, fb) = (f_at(d, j, cm), f_at(d, j + 1, cm));
             if (fa < 0.0) != (fb < 0.0) {
                 let (a, b) = (j as f64 * plan.h, (j + 1) as f64 * plan.h);
-                brackets.push(Bracket { item, a, b, fa, fb, side: 0, iterations: 0, width_check: b - a, bisect: false });
+                let guess = inverse_interpolation(j, k, plan.h, |jj| f_at(d, jj, cm));
+                brackets.push(Bracket { item, a, b, fa, fb, side: 0, iterations: 0, width_check: b - a, bisect: false, guess });
             }
         }
         for j in 1..k {
@@ -368,7 +401,18 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
                 // crossing found: two brackets around t
                 let (lo, flo, hi, fhi) = if t < x1 { (x0, p.f[0], x1, p.f[1]) } else { (x1, p.f[1], x2, p.f[2]) };
                 for (a, fa, b, fb) in [(lo, flo, t, ft), (t, ft, hi, fhi)] {
-                    brackets.push(Bracket { item: p.item, a, b, fa, fb, side: 0, iterations: 0, width_check: b - a, bisect: false });
+                    brackets.push(Bracket {
+                        item: p.item,
+                        a,
+                        b,
+                        fa,
+                        fb,
+                        side: 0,
+                        iterations: 0,
+                        width_check: b - a,
+                        bisect: false,
+                        guess: f64::NAN,
+                    });
                 }
                 continue;
             }
@@ -392,7 +436,13 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
         let mut xs = Vec::with_capacity(live.len());
         for br in &live {
             let secant = (br.a * br.fb - br.b * br.fa) / (br.fb - br.fa);
-            let x = if br.bisect || !(secant > br.a && secant < br.b) { 0.5 * (br.a + br.b) } else { secant };
+            let x = if br.iterations == 0 && br.guess > br.a && br.guess < br.b {
+                br.guess
+            } else if br.bisect || !(secant > br.a && secant < br.b) {
+                0.5 * (br.a + br.b)
+            } else {
+                secant
+            };
             xs.push(x);
             props.push(point(item_dir(br.item), x));
         }

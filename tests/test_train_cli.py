@@ -76,3 +76,20 @@ def test_bad_training_input_exits_2_with_one_line(capsys, argv, match):
     code, _, err = run(capsys, argv)
     assert code == 2
     assert err.count("\n") == 1 and err.startswith("thz: error:") and match in err
+
+
+def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
+    run_dir = tmp_path / "full"
+    base = ["--learning-starts", "4", "--batch-size", "4", "--buffer-size", "16", "--samples", "64",
+            "--no-progress", "--out", str(run_dir), "--json"]
+    code, stdout, err = run(capsys, ["train", "--variant", "full", "--total-timesteps", "12", *base])
+    assert code == 0, err
+    assert json.loads(stdout)["timesteps"] == 12
+    code, stdout, err = run(capsys, ["train", "--variant", "full", "--resume", "--total-timesteps", "20", *base])
+    assert code == 0, err
+    assert json.loads(stdout)["timesteps"] == 20
+    code, stdout, err = run(capsys, ["fly", "--policy", str(run_dir), "--changes", "1", "--samples", "64",
+                                     "--no-oracle", "--out", str(tmp_path / "fly"), "--json"])
+    assert code == 0, err
+    segs = json.loads(stdout)["segments"]
+    assert len(segs) == 1 and 20.0 <= segs[0]["t_end_s"] <= 36.0

@@ -141,7 +141,7 @@ def cmd_train(args) -> int:
 
             scenario = scenario_from_args(args)
             summary = train_full(scenario, cfg, seed=args.seed, run_dir=out, resume=args.resume,
-                                 progress=_progress(args))
+                                 progress=_progress(args), cfg_changes=config_changes(args) if args.resume else None)
         else:
             from .paper_run import run_paper
 
@@ -205,8 +205,10 @@ def cmd_fly(args) -> int:
         print(json.dumps(summary, indent=2, allow_nan=False))
     else:
         for seg in summary["segments"]:
+            t_ep = seg["trajectory_time_s"]
             print(f"topology {seg['topology']}: {seg['n_sbs']} SBSs, t = {seg['t_start_s']:.1f}..{seg['t_end_s']:.1f} s, "
-                  f"T_ep = {seg['trajectory_time_s']:.1f} s, hover outage {seg['hover_outage']:.4g}"
+                  + (f"T_ep = {t_ep:.1f} s, " if t_ep is not None else "")
+                  + f"outage at the end {seg['hover_outage']:.4g}"
                   + (f", oracle {seg['oracle_outage']:.4g}" if seg.get("oracle_outage") is not None else ""))
         print(f"time series: {out / 'flight.csv'}; figure: {out / 'outage_time.png'}")
     return 0

@@ -58,16 +58,18 @@ def train_full(
     run_dir: Optional[Path],
     resume: bool = False,
     progress: bool = True,
+    cfg_changes: Optional[dict] = None,
 ) -> dict:
     """TD3 on the full variant for ``cfg.total_timesteps`` steps, checkpointed every
-    ``cfg.checkpoint_every * cfg.episode_steps`` steps; resumable."""
+    ``cfg.checkpoint_every * cfg.episode_steps`` steps; resumable (the saved config
+    with ``cfg_changes`` applied, e.g. a larger ``total_timesteps``)."""
     history: list = []
     if resume:
         state = checkpoint.load_state(run_dir)
         if state is None or state.get("variant") != "full":
             raise ValueError(f"resume: {run_dir} holds no 'full' run")
         scenario = Scenario.from_dict(state["scenario"])
-        cfg = TD3Config.from_dict(state["cfg"])
+        cfg = TD3Config.from_dict(state["cfg"]).replace(**(cfg_changes or {}))
         seed = state["seed"]
         history = state["episodes"]
         env = QosShiftedReward(make_full_env(scenario, cfg), scenario.p_out_th)
