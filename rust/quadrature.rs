@@ -40,8 +40,9 @@
 //! estimate is within `max(atol, rtol q)`, but not before level 2 (64 against 32
 //! directions) and not before the directions put 4 points on every side-lobe
 //! width at radius 3 sigma (`n >= 2 pi 3 sigma 4 / lobe`; coarser levels can
-//! agree by chance). No level is started beyond `EVAL_BUDGET` SINR evaluations
-//! or `max_levels`; the estimate then reports `converged = false`.
+//! agree by chance). No level is started beyond `max_levels` or when it would
+//! take the work past `WORK_BUDGET` (about 3 s); the estimate then reports
+//! `converged = false` with the error estimate of the last level.
 //!
 //! Scan resolution and what it can miss: an outage interval (or a gap in one)
 //! narrower than the scan step whose dip does not show in three neighbouring
@@ -85,8 +86,9 @@ const MIN_SCAN_INTERVALS: usize = 8;
 const CHUNK_DIRS: usize = 8;
 const PROBE_ROUNDS: u32 = 6;
 const MAX_ROOT_ITERATIONS: u32 = 100;
-/// SINR evaluations after which no further level is started (a few seconds for six links).
-pub const EVAL_BUDGET: u64 = 30_000_000;
+/// Work after which no further level is started, in units of one pattern
+/// recurrence step: 3e7 SINR evaluations of six links with N = 20 (about 3 s).
+pub const WORK_BUDGET: f64 = 3e7 * 36.0 * 20.0;
 
 /// Quadrature settings.
 #[derive(Debug, Clone, Copy)]
@@ -262,7 +264,8 @@ fn vertex(x: &[f64; 3], f: &[f64; 3], s: f64) -> Option<(f64, f64)> {
     let d01 = (f[1] - f[0]) / (x[1] - x[0]);
     let d12 = (f[2] - f[1]) / (x[2] - x[1]);
     let d012 = (d12 - d01) / (x[2] - x[0]);
-    if !(s * d012 > 0.0) {
+    // written so that a NaN curvature (coincident points) also declines
+    if s * d012 <= 0.0 || d012.is_nan() {
         return None;
     }
     let t = 0.5 * (x[0] + x[1]) - d01 / (2.0 * d012);
@@ -578,6 +581,8 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
     // that two levels can agree by chance). r_eff = 3 sigma carries all but 1e-4
     // of the Rayleigh mass; 4 points per lobe width.
     let r_eff = (3.0 * sigma).min(r_max);
+    // one SINR evaluation: m^2 patterns, each a recurrence of N_max steps
+    let work_per_eval = (m * m) as f64 * n_max as f64;
     let n_resolve = 2.0 * PI * r_eff * DIRECTIONS_PER_LOBE / lobe;
     let mut min_stop = MIN_STOP_LEVEL;
     while ((FIRST_DIRECTIONS << min_stop) as f64) < n_resolve && min_stop < MAX_LEVELS {
@@ -600,8 +605,11 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
         let k = ((r_max * density as f64 / lobe).ceil() as usize).max(MIN_SCAN_INTERVALS);
         let reuse = last.as_ref().filter(|(k_last, _)| *k_last == k).map(|(_, v)| v);
         let fresh: Vec<usize> = if reuse.is_some() { (1..n).step_by(2).collect() } else { (0..n).collect() };
-        if level > min_stop && evals + (fresh.len() * (k + 1)) as u64 > EVAL_BUDGET {
-            break; // the next level would exceed the budget: report the last one
+        // The next level would exceed the work budget (its scan plus about as
+        // much again for the roots): report the last one, unconverged. Levels 0
+        // and 1 always run, to have an error estimate.
+        if level >= 2 && (evals + 2 * (fresh.len() * (k + 1)) as u64) as f64 * work_per_eval > WORK_BUDGET {
+            break;
         }
         (n_dirs, h) = (n, r_max / k as f64);
         let tau: Vec<f64> = (0..nc * m)

@@ -111,7 +111,7 @@ def _warn_unconverged(d: dict, where: str = "") -> None:
     if not d["converged"]:
         worst = float(np.max(np.concatenate([d["error_given_los"], d["error_given_nlos"]])))
         warnings.warn(
-            f"quadrature outage{where} did not reach the tolerance in {d['levels']} levels "
+            f"quadrature outage{where} did not reach the tolerance by level {d['levels']} "
             f"({d['directions']} directions); error estimate {worst:.3g} is in stderr",
             RuntimeWarning,
             stacklevel=3,
