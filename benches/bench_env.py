@@ -23,8 +23,8 @@ def _scenario() -> thzcore.Scenario:
     return thzcore.Scenario(m_s_min=6)
 
 
-def bench_single(steps: int) -> tuple[float, float]:
-    env = UavThzEnv(_scenario(), horizon_changes=10**6)
+def bench_single(steps: int, method: str) -> tuple[float, float]:
+    env = UavThzEnv(_scenario(), horizon_changes=10**6, outage_method=method)
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 3)).astype(np.float32)
     for a in actions[:50]:  # warm-up (thread pool, caches)
@@ -41,8 +41,8 @@ def bench_single(steps: int) -> tuple[float, float]:
     return per_step, per_outage
 
 
-def bench_vector(steps: int, copies: int) -> float:
-    vec = UavThzVectorEnv(copies, outage_seed=0, scenario=_scenario(), horizon_changes=10**6)
+def bench_vector(steps: int, copies: int, method: str) -> float:
+    vec = UavThzVectorEnv(copies, outage_seed=0, scenario=_scenario(), horizon_changes=10**6, outage_method=method)
     vec.reset(seed=0)
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, copies, 3)).astype(np.float32)
     for a in actions[:20]:
@@ -57,15 +57,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=2000)
     parser.add_argument("--copies", type=int, nargs="+", default=[8, 32])
+    parser.add_argument("--methods", nargs="+", default=["quadrature", "mc"], choices=["quadrature", "mc"])
     args = parser.parse_args()
-    per_step, per_outage = bench_single(args.steps)
-    print(f"full variant, 6 SBSs, {DEFAULT_OUTAGE_SAMPLES} outage samples, {args.steps} steps:")
-    print(f"  UavThzEnv.step            {per_step * 1e3:.3f} ms/step")
-    print(f"  of which thzcore.outage   {per_outage * 1e3:.3f} ms/call")
-    for copies in args.copies:
-        vsteps = max(1, args.steps // copies)
-        per_copy = bench_vector(vsteps, copies)
-        print(f"  UavThzVectorEnv x{copies:<4d}    {per_copy * 1e3:.3f} ms/copy-step ({vsteps} steps)")
+    for method in args.methods:
+        per_step, per_outage = bench_single(args.steps, method)
+        what = f"{DEFAULT_OUTAGE_SAMPLES} draws" if method == "mc" else "default tolerance"
+        print(f"full variant, 6 SBSs, outage method {method} ({what}), {args.steps} random-action steps:")
+        print(f"  UavThzEnv.step            {per_step * 1e3:.3f} ms/step")
+        print(f"  thzcore.outage at the last position  {per_outage * 1e3:.3f} ms/call")
+        for copies in args.copies:
+            vsteps = max(1, args.steps // copies)
+            per_copy = bench_vector(vsteps, copies, method)
+            print(f"  UavThzVectorEnv x{copies:<4d}    {per_copy * 1e3:.3f} ms/copy-step ({vsteps} steps)")
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ def _core_reward(env, info):
     slots = np.flatnonzero(info["active_mask"])
     res = thzcore.outage(
         env.scenario, info["position"], info["sbs_positions"][slots], samples=SAMPLES,
-        seed=info["outage_seed"], geometry=env.geometry, antennas=slots,
+        seed=info["outage_seed"], geometry=env.geometry, antennas=slots, **env.outage_options,
     )
     return -math.log(max(res.max, 1e-6)), res, slots
 
@@ -101,6 +101,7 @@ def test_outage_method_is_passed_through_to_the_core(monkeypatch):
         _, reward, _, _, info = env.step(np.array([0.2, 0.1, 0.0], dtype=np.float32))
         slots = np.flatnonzero(info["active_mask"])
         res = real(env.scenario, info["position"], info["sbs_positions"][slots], samples=SAMPLES,
-                   seed=info["outage_seed"], antennas=slots, method=method)
+                   seed=info["outage_seed"], antennas=slots, **env.outage_options)
+        assert env.outage_options["method"] == method
         assert reward == -math.log(max(res.max, 1e-6))
         assert seen[-2:] == [method, method]

@@ -19,6 +19,14 @@ P_FLOOR = 1e-6
 """Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (SPEC section 5)."""
 LOG10_FLOOR = math.log10(P_FLOOR)
 MAX_SEED = 2**63 - 1
+DEFAULT_OUTAGE_METHOD = "quadrature"
+"""The reward's outage estimator: the deterministic quadrature (issue 6); ``"mc"``
+with ``outage_samples`` draws is the alternative."""
+REWARD_QUADRATURE_RTOL = 1e-2
+"""Relative tolerance of the reward's quadrature on each conditional outage. Measured
+on 200 random 6-SBS positions (benches/bench_env.py figures in the README): 1.2 ms a
+call against 2.2 ms at the core's default 1e-3, with actual errors of the network
+outage below 6e-5 relative (4096-draw Monte Carlo: 0.8 ms, median 0.7 %, up to 4 %)."""
 DEFAULT_OUTAGE_SAMPLES = 4096
 """Monte Carlo draws per step: one chunk of the core (stderr about 0.005 at P_out = 0.1)."""
 
@@ -152,6 +160,10 @@ class UavThzBase(gym.Env):
         self.outage_samples = check_int("outage_samples", outage_samples, 1, _core.MAX_SAMPLES)
         self.geometry = check_choice("geometry", geometry, tuple(GEOMETRIES))
         self.outage_method = check_choice("outage_method", outage_method, tuple(METHODS))
+        # The settings every outage call of this env passes on (its samples and seed aside).
+        self.outage_options = {"method": self.outage_method}
+        if self.outage_method == "quadrature":
+            self.outage_options["rtol"] = REWARD_QUADRATURE_RTOL
         self.fixed_outage_seed = check_seed("outage_seed", outage_seed)
         self.render_mode = check_choice("render_mode", render_mode, (None, *self.metadata["render_modes"]))
         self.render_size = check_render_size(render_size)
@@ -176,7 +188,7 @@ class UavThzBase(gym.Env):
         """The core's outage at ``position`` with this episode's seed and the env's settings."""
         return outage(
             self.scenario, position, sbs, samples=self.outage_samples, seed=self._outage_seed,
-            geometry=self.geometry, antennas=slots, method=self.outage_method,
+            geometry=self.geometry, antennas=slots, **self.outage_options,
         )
 
     def _slot_info(self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray) -> dict:

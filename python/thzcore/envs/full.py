@@ -11,6 +11,7 @@ from ..outage import OutageResult
 from ..scenario import Scenario
 from . import kinematics
 from ._common import (
+    DEFAULT_OUTAGE_METHOD,
     DEFAULT_OUTAGE_SAMPLES,
     UavThzBase,
     check_action,
@@ -53,8 +54,9 @@ class UavThzEnv(UavThzBase):
     Reward
         ``-ln(max(P_out, 1e-6))``, ``P_out = max_i P_out,i`` from the core at the new
         position under the topology in force at the new time (a change that falls in the
-        step counts), in [0, 13.82]. Common random numbers: one outage seed per episode
-        (``outage_seed`` if given, else drawn from ``np_random`` at reset).
+        step counts), in [0, 13.82]. The outage is the deterministic quadrature by
+        default; with ``outage_method="mc"``, common random numbers: one outage seed
+        per episode (``outage_seed`` if given, else drawn from ``np_random`` at reset).
     Starting state
         Time 0, velocity 0, position ``start`` if given, else uniform in
         ``[0, W]^2 x [h_min, h_max]``; initial topology as in SPEC section 6 (M_s uniform in
@@ -68,10 +70,11 @@ class UavThzEnv(UavThzBase):
         scenario: ``thzcore.Scenario`` (default ``Scenario()``).
         horizon_changes: topology changes per episode, [1, 1e6] (default 3).
         start: None or a fixed (3,) start point in ``[0, W]^2 x [h_min, h_max]`` m.
-        outage_samples: Monte Carlo draws per outage estimate, [1, 2^36] (default 4096).
+        outage_samples: Monte Carlo draws per outage estimate with ``outage_method="mc"``,
+            [1, 2^36] (default 4096).
         outage_seed: None (fresh per episode) or a fixed int in [0, 2^63 - 1] for every episode.
         geometry: ``"exact3d"`` (default) or ``"paper"``.
-        outage_method: passed to ``thzcore.outage(method=...)`` (default ``"mc"``).
+        outage_method: passed to ``thzcore.outage(method=...)`` (default ``"quadrature"``).
         render_mode: None or ``"rgb_array"``; render_size: (width, height) px in [64, 4096].
 
     Change times are checked at the control instants ``k dt``: a change due at ``t`` takes
@@ -93,7 +96,7 @@ class UavThzEnv(UavThzBase):
         outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
         outage_seed: Optional[int] = None,
         geometry: str = "exact3d",
-        outage_method: str = "mc",
+        outage_method: str = DEFAULT_OUTAGE_METHOD,
         render_mode: Optional[str] = None,
         render_size: tuple = (480, 480),
     ):

@@ -10,6 +10,7 @@ from gymnasium import spaces
 from ..scenario import Scenario
 from . import kinematics
 from ._common import (
+    DEFAULT_OUTAGE_METHOD,
     DEFAULT_OUTAGE_SAMPLES,
     UavThzBase,
     check_action,
@@ -43,10 +44,12 @@ class UavThzPaperEnv(UavThzBase):
         a move leaving ``[0, W]`` in x or y is clamped to the edge along that axis.
     Reward
         ``-ln(max(P_out, 1e-6))`` with ``P_out = max_i P_out,i`` from the core at the new
-        position (SPEC section 5), in [0, 13.82]. Common random numbers: every step of
-        an episode uses the same outage seed (``outage_seed`` if given, else one drawn
-        from the env's ``np_random`` at reset), so reward differences between positions
-        are not Monte Carlo noise.
+        position (SPEC section 5), in [0, 13.82]. By default the outage comes from the
+        deterministic quadrature (no estimation noise at all). With
+        ``outage_method="mc"``, common random numbers: every step of an episode uses the
+        same outage seed (``outage_seed`` if given, else one drawn from the env's
+        ``np_random`` at reset), so reward differences between positions are not Monte
+        Carlo noise.
     Starting state
         The start point (``start``, default the centre of the area at mid altitude);
         the reset seed only affects the outage seed.
@@ -61,12 +64,13 @@ class UavThzPaperEnv(UavThzBase):
         topology_seed: int >= 0 (default 0), used when ``sbs`` is None.
         start: (3,) start point in ``[0, W]^2 x [h_min, h_max]`` m.
         episode_steps: steps per episode, [1, 1e6] (default 10).
-        outage_samples: Monte Carlo draws per outage estimate, [1, 2^36] (default 4096).
+        outage_samples: Monte Carlo draws per outage estimate with ``outage_method="mc"``,
+            [1, 2^36] (default 4096).
         outage_seed: None (a fresh seed per episode from ``np_random``) or a fixed int
             in [0, 2^63 - 1] used in every episode.
         geometry: ``"exact3d"`` (default) or ``"paper"`` (SPEC section 3).
         outage_method: passed to ``thzcore.outage(method=...)``; one of
-            ``thzcore.outage`` module's ``METHODS`` (default ``"mc"``).
+            ``thzcore.outage`` module's ``METHODS`` (default ``"quadrature"``).
         render_mode: None or ``"rgb_array"``; render_size: (width, height) px in [64, 4096].
 
     ``info`` (reset and step): ``outage`` (max), ``outage_stderr`` (of the worst link),
@@ -86,7 +90,7 @@ class UavThzPaperEnv(UavThzBase):
         outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
         outage_seed: Optional[int] = None,
         geometry: str = "exact3d",
-        outage_method: str = "mc",
+        outage_method: str = DEFAULT_OUTAGE_METHOD,
         render_mode: Optional[str] = None,
         render_size: tuple = (480, 480),
     ):

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import inspect
 from typing import Any, Optional, Sequence, Union
 
 import numpy as np
@@ -36,8 +35,7 @@ class UavThzVectorEnv(VectorEnv):
 
     Arguments: ``num_envs`` in [1, 4096]; ``outage_seed`` None or an int in [0, 2^63 - 1];
     ``env_kwargs``: the :class:`UavThzEnv` arguments (``render_mode`` is not supported
-    here; ``outage_method`` must be one ``thzcore.outage_jobs`` accepts, i.e. ``"mc"`` as
-    long as it has no ``method`` argument).
+    here).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
@@ -52,14 +50,7 @@ class UavThzVectorEnv(VectorEnv):
         self.envs = [UavThzEnv(**env_kwargs) for _ in range(self.num_envs)]
         first = self.envs[0]
         self.scenario = first.scenario
-        self._jobs_kwargs: dict = {}
-        if first.outage_method != "mc":
-            if "method" not in inspect.signature(outage_jobs).parameters:
-                raise ValueError(
-                    f"outage_method = {first.outage_method!r} is out of range for the vector env: "
-                    "allowed 'mc' (thzcore.outage_jobs has no method argument)"
-                )
-            self._jobs_kwargs["method"] = first.outage_method
+        self._jobs_kwargs: dict = dict(first.outage_options)
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

@@ -58,8 +58,9 @@ class TD3Config:
     """Episodes between checkpoints (paper variant; the full variant uses x episode_steps x 10 steps), [1, 1e7]."""
     outage_samples: int = 4096
     """Monte Carlo draws per reward, [1, 2^36]."""
-    outage_method: str = "mc"
-    """Outage estimator of the reward (one of thzcore.outage.METHODS)."""
+    outage_method: str = "quadrature"
+    """Outage estimator of the reward (one of thzcore.outage.METHODS): the deterministic
+    quadrature by default, "mc" for Monte Carlo with ``outage_samples`` draws."""
     geometry: str = "exact3d"
     """Geometry of the channel model, "exact3d" or "paper"."""
     hover: str = "best"

@@ -95,7 +95,7 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
             positions.append(positions[-1])
         positions = np.array(positions)
         est = outage_many(scenario, positions, sbs, samples=cfg.outage_samples, seed=trainer.outage_seed,
-                          geometry=cfg.geometry, antennas=slots)
+                          geometry=cfg.geometry, antennas=slots, **trainer.env.outage_options)
         seg = {
             "topology": k,
             "n_sbs": len(sbs),

@@ -82,7 +82,7 @@ def run_paper(
 
     times, positions = greedy.flight.sampled(scenario.dt)
     along = outage_many(scenario, positions, sbs, samples=cfg.outage_samples, seed=trainer.outage_seed,
-                        geometry=cfg.geometry)
+                        geometry=cfg.geometry, **trainer.env.outage_options)
     result = {
         "seed": seed,
         "sbs": np.asarray(sbs).tolist(),
