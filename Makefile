@@ -28,15 +28,18 @@ test-python: build
 
 test: test-rust test-python
 
-# The default job: a seeded random topology's outage, then the optimal hover point.
+# The main job with the built-in defaults: Algorithm 1 (TD3) on a seeded topology,
+# compared with the oracle optimum; results and figures in runs/paper-seed0/ (replaced on each run).
 run: build
-	$(VENV)/bin/thz outage --random 6 --seed 1
+	$(VENV)/bin/thz train --overwrite
 
 bench-rust:
 	cargo bench --bench core
 
 bench-python: build
 	$(PY) benches/bench_outage.py
+	$(PY) benches/bench_quadrature.py --skip-agreement
+	$(PY) benches/bench_env.py
 
 bench: bench-rust bench-python
 

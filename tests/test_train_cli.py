@@ -93,3 +93,15 @@ def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
     assert code == 0, err
     segs = json.loads(stdout)["segments"]
     assert len(segs) == 1 and 20.0 <= segs[0]["t_end_s"] <= 36.0
+
+
+def test_train_refuses_to_overwrite_a_run_unless_asked(tmp_path, capsys):
+    argv = ["train", "--random", "3", "--episodes", "1", *TINY, "--no-oracle", "--no-progress",
+            "--out", str(tmp_path), "--json"]
+    assert run(capsys, argv)[0] == 0
+    code, _, err = run(capsys, argv)
+    assert code == 2 and "--resume" in err and "--overwrite" in err
+    code, stdout, err = run(capsys, [*argv, "--overwrite"])
+    assert code == 0, err
+    lines = (tmp_path / "episodes.csv").read_text().strip().splitlines()
+    assert len(lines) == 2  # header + the new run's one episode, nothing of the old run

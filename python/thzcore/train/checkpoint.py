@@ -33,6 +33,23 @@ def save(run_dir: Path, model, state: dict) -> None:
     _replace_atomically(tmp_state, run_dir / STATE)
 
 
+RUN_FILES = (MODEL, BUFFER, STATE, "episodes.csv", "result.json")
+
+
+def holds_run(run_dir: Path) -> bool:
+    """Whether ``run_dir`` has a checkpoint or an episode log of an earlier run."""
+    return any((Path(run_dir) / f).exists() for f in (STATE, "episodes.csv"))
+
+
+def clear(run_dir: Path) -> None:
+    """Removes an earlier run's files (not the directory's other contents)."""
+    import shutil
+
+    for f in RUN_FILES:
+        (Path(run_dir) / f).unlink(missing_ok=True)
+    shutil.rmtree(Path(run_dir) / "tb", ignore_errors=True)
+
+
 def load_state(run_dir: Path) -> Optional[dict]:
     path = Path(run_dir) / STATE
     if not path.exists():

@@ -85,6 +85,8 @@ def add_parsers(sub, common, argtype, point) -> None:
     p.add_argument("--start", type=point, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/<variant>-seed<S>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--overwrite", action="store_true",
+                   help="start afresh in an --out that already holds a run (its files are replaced)")
     p.add_argument("--samples", type=cnt, default=None, help="Monte Carlo draws per reward (default 4096)")
     p.add_argument("--method", choices=METHODS, default=None, help="outage estimator of the reward (default mc)")
     p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True,
@@ -133,8 +135,17 @@ def cmd_train(args) -> int:
     from ..cli import scenario_from_args
     from .algorithm1 import TrainingInterrupted
 
+    from . import checkpoint
+
     cfg = config_from_args(args)
     out = Path(args.out or f"runs/{args.variant}-seed{args.seed}")
+    if args.resume and args.overwrite:
+        raise ValueError("--resume and --overwrite exclude each other")
+    if not args.resume and checkpoint.holds_run(out):
+        if not args.overwrite:
+            raise ValueError(f"{out} already holds a training run: continue it with --resume, "
+                             "replace it with --overwrite, or choose another --out")
+        checkpoint.clear(out)
     try:
         if args.variant == "full":
             from .full import train_full

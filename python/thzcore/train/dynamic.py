@@ -25,6 +25,7 @@ from ..envs.topology import TopologyProcess
 from ..optimum import optimum
 from ..outage import outage_many
 from ..scenario import Scenario
+from . import checkpoint
 from .algorithm1 import PaperTrainer
 from .config import TD3Config
 from .paper_run import default_start
@@ -76,8 +77,10 @@ def fly_dynamic(
 
 def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress):
     process = TopologyProcess(scenario, np.random.default_rng(seed))
-    trainer = PaperTrainer(scenario, cfg, seed=seed, run_dir=None if run_dir is None else Path(run_dir) / "algorithm1",
-                           progress=progress)
+    train_dir = None if run_dir is None else Path(run_dir) / "algorithm1"
+    if train_dir is not None:
+        checkpoint.clear(train_dir)  # a flight always trains afresh; an old log must not mix in
+    trainer = PaperTrainer(scenario, cfg, seed=seed, run_dir=train_dir, progress=progress)
     rows, segments, t = [], [], 0.0
     dt = scenario.dt
     for k in range(changes):
@@ -120,7 +123,6 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
     from stable_baselines3 import TD3
 
     from ..envs import UavThzEnv
-    from . import checkpoint
 
     env = UavThzEnv(scenario=scenario, horizon_changes=changes, start=pos, outage_samples=cfg.outage_samples,
                     geometry=cfg.geometry, outage_method=cfg.outage_method)
