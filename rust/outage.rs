@@ -219,11 +219,8 @@ fn finish(links: &LinkSet, counts: &Counts, samples: u64) -> OutageEstimate {
         given_los[i] = x;
         // Per draw the estimator is Z = p X + (1 - p) Y, Y = NLoS outage (1 when blocked).
         let (mean, second) = match links.nlos_noise_factor {
-            None => (p * x + (1.0 - p), {
-                // Z = p X + (1 - p): Var Z = p^2 Var X
-                let ez2 = (p * p + 2.0 * p * (1.0 - p)) * x + (1.0 - p) * (1.0 - p);
-                ez2
-            }),
+            // Z = p X + (1 - p), X^2 = X: E[Z^2] = (p^2 + 2 p (1 - p)) E[X] + (1 - p)^2
+            None => (p * x + (1.0 - p), (p * p + 2.0 * p * (1.0 - p)) * x + (1.0 - p) * (1.0 - p)),
             Some(_) => {
                 let y = counts.nlos[i] as f64 / n;
                 let xy = counts.both[i] as f64 / n;

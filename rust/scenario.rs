@@ -140,7 +140,7 @@ impl Scenario {
             }
         }
         for (field, values) in [("n_uav", &self.n_uav), ("n_sbs", &self.n_sbs)] {
-            if let Some(v) = values.iter().find(|&&v| v < 1 || v > MAX_ELEMENTS) {
+            if let Some(v) = values.iter().find(|&&v| !(1..=MAX_ELEMENTS).contains(&v)) {
                 return Err(CoreError::out_of_range(
                     field,
                     v,

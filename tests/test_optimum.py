@@ -205,3 +205,18 @@ def test_optimum_result_to_dict_is_json_ready(asym_result):
     d = json.loads(json.dumps(r.to_dict(), allow_nan=False))
     assert d["max"] == r.max and d["point"] == r.point.tolist()
     assert {b["name"] for b in d["baselines"]} == {"centroid_best_z", "centroid_z60"}
+
+
+def test_quadrature_optimum_is_below_every_grid_cell_and_its_own_estimate(scenario):
+    # Deterministic objective: the refined optimum can only improve on the best
+    # grid cell, and its final value is the core's quadrature at that point.
+    sbs = np.array([[30.0, 40.0], [120.0, 50.0], [80.0, 130.0], [60.0, 60.0]])
+    r = optimum(scenario, sbs, seed=0, method="quadrature", **FAST)
+    xs = np.linspace(0, scenario.area_m, FAST["grid_xy"])
+    zs = np.linspace(scenario.h_min, scenario.h_max, FAST["grid_z"])
+    grid = np.array(np.meshgrid(xs, xs, zs, indexing="ij")).reshape(3, -1).T
+    cells = thzcore.outage_many(scenario, grid, sbs, method="quadrature").max
+    assert r.method == "quadrature"
+    assert r.search_value <= cells.min() + 1e-12
+    direct = thzcore.outage(scenario, r.point, sbs, method="quadrature")
+    assert r.max == pytest.approx(direct.max, rel=1e-12)

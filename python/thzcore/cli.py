@@ -186,6 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also plot max outage vs z above this point (OUT_DIR/NAME_profile.png/.csv)")
     p.add_argument("--profile-nz", type=cnt, default=101, help="altitudes of the profile (default 101)")
     p.add_argument("--mark-optimum", action="store_true", help="run `thz optimum` (defaults) and mark its point")
+    p.add_argument("--method", choices=METHODS, default=METHODS[0], help="outage estimator (default %(default)s)")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
     p.set_defaults(func=cmd_map)
@@ -205,6 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--final-seed", type=cnt, help="seed of the final evaluation (default SEED + 1)")
     p.add_argument("--refine-starts", type=cnt, default=DEFAULT_REFINE_STARTS,
                    help=f"grid points the refinement starts from (default {DEFAULT_REFINE_STARTS})")
+    p.add_argument("--method", choices=METHODS, default=METHODS[0],
+                   help="outage estimator of search and final evaluation (default %(default)s)")
     p.add_argument("--fixed-z", type=num, default=DEFAULT_FIXED_Z,
                    help=f"altitude of the fixed-altitude centroid baseline, m (default {DEFAULT_FIXED_Z:g})")
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
@@ -308,10 +311,11 @@ def cmd_map(args) -> int:
     lines = []
     if do_map:
         m = outage_map(scenario, sbs, z=args.z, nx=args.nx, nz=args.nz, samples=args.samples, seed=args.seed,
-                       geometry=args.geometry, chunk=args.chunk, progress=_progress(args))
+                       geometry=args.geometry, chunk=args.chunk, progress=_progress(args), method=args.method)
         opt_point = None
         if args.mark_optimum:
-            opt = optimum(scenario, sbs, seed=args.seed, geometry=args.geometry, progress=_progress(args))
+            opt = optimum(scenario, sbs, seed=args.seed, geometry=args.geometry, progress=_progress(args),
+                          method=args.method)
             opt_point = opt.point.tolist()
             summary["optimum"] = {"point": opt_point, "max": opt.max, "max_stderr": opt.max_stderr}
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -336,7 +340,7 @@ def cmd_map(args) -> int:
         lines.append(f"wrote {png}, {npz}, {csv_path}")
     if args.altitude_profile is not None:
         prof = altitude_profile(scenario, sbs, args.altitude_profile, nz=args.profile_nz, samples=args.samples,
-                                seed=args.seed, geometry=args.geometry)
+                                seed=args.seed, geometry=args.geometry, method=args.method)
         out_dir.mkdir(parents=True, exist_ok=True)
         ppng, pcsv = out_dir / f"{args.name}_profile.png", out_dir / f"{args.name}_profile.csv"
         prof.plot(ppng)
@@ -364,7 +368,7 @@ def cmd_optimum(args) -> int:
     r = optimum(scenario, sbs, start=args.start, seed=args.seed, geometry=args.geometry, grid_xy=args.grid_xy,
                 grid_z=args.grid_z, search_samples=args.samples, final_samples=args.final_samples,
                 final_seed=args.final_seed, refine_starts=args.refine_starts, fixed_z=args.fixed_z,
-                progress=_progress(args))
+                progress=_progress(args), method=args.method)
     if args.json:
         _emit_json({"command": "optimum", **r.to_dict(), "p_out_th": scenario.p_out_th, "sbs": sbs.tolist(),
                     "scenario": scenario.to_dict()})
@@ -374,10 +378,14 @@ def cmd_optimum(args) -> int:
     print(f"search: grid {g['shape'][0]} x {g['shape'][1]} x {g['shape'][2]} = {g['points']} points "
           f"(spacing {', '.join(f'{s:g}' for s in g['spacing_m'])} m), then compass search from "
           f"{len(ref['starts'])} starts ({ref['iterations']} iterations, {ref['evaluations']} evaluations in total); "
-          f"{r.search_samples} draws, seed {r.search_seed} at every candidate")
+          + (f"{r.search_samples} draws, seed {r.search_seed} at every candidate" if r.method == "mc"
+             else "deterministic quadrature at every candidate"))
     print(f"optimum hover point: {_fmt_point(r.point)} m (refined from {r.chosen_from}; "
           f"best grid point {_fmt_point(g['best_point'])} m at {g['best_value']:.4e})")
-    print(f"final evaluation: {r.samples} draws, seed {r.seed} (independent of the search)")
+    if r.method == "mc":
+        print(f"final evaluation: {r.samples} draws, seed {r.seed} (independent of the search)")
+    else:
+        print("final evaluation: quadrature (+- is its error estimate)")
     print(f"{'link':>4} {'x [m]':>8} {'y [m]':>8} {'P_LoS':>7} {'P_out':>10} {'+- stderr':>9}")
     for i in range(len(sbs)):
         print(f"{i:>4} {sbs[i, 0]:>8.2f} {sbs[i, 1]:>8.2f} {r.p_los[i]:>7.4f} {r.per_link[i]:>10.4e} "

@@ -73,11 +73,13 @@ def evaluate_points(
     chunk: int = DEFAULT_CHUNK,
     progress: bool = False,
     desc: str = "outage",
+    method: str = "mc",
 ) -> PointsEvaluation:
     """Outage at every row of ``positions`` (K, 3), m, in chunks of ``chunk`` positions.
 
-    Each chunk is one parallel ``outage_many`` call with the same ``seed``, so the
-    result equals a single call over all positions, bit for bit.
+    Each chunk is one parallel ``outage_many`` call with the same ``seed`` (and
+    ``method``: "mc" or the deterministic "quadrature", which ignores ``samples``
+    and ``seed``), so the result equals a single call over all positions, bit for bit.
     """
     pos = as_float_array("positions", positions)
     if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] == 0:
@@ -88,7 +90,7 @@ def evaluate_points(
     used_samples = None
     try:
         for start in range(0, len(pos), chunk):
-            batch = outage_many(scenario, pos[start : start + chunk], sbs, samples, seed, geometry)
+            batch = outage_many(scenario, pos[start : start + chunk], sbs, samples, seed, geometry, method=method)
             per_link.append(batch.per_link)
             stderr.append(batch.stderr)
             used_samples = batch.samples
@@ -270,6 +272,7 @@ def outage_map(
     geometry: str = "exact3d",
     chunk: int = DEFAULT_CHUNK,
     progress: bool = False,
+    method: str = "mc",
 ) -> OutageMap:
     """Network outage over an ``nx`` x ``nx`` grid covering the area ``[0, W]^2``.
 
@@ -282,7 +285,8 @@ def outage_map(
     zs = np.array([check_altitude(scenario, z)]) if z is not None else altitude_grid(scenario, nz)
     gy, gx, gz = np.meshgrid(xs, xs, zs, indexing="ij")  # [iy, ix, iz]
     positions = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
-    ev = evaluate_points(scenario, positions, sbs_arr, samples, seed, geometry, chunk, progress, "outage map")
+    ev = evaluate_points(scenario, positions, sbs_arr, samples, seed, geometry, chunk, progress, "outage map",
+                         method=method)
     m = ev.per_link.shape[1]
     shape = (len(xs), len(xs), len(zs))
     net = ev.max.reshape(shape)
@@ -367,6 +371,7 @@ def altitude_profile(
     samples: int = 4096,
     seed: int = 0,
     geometry: str = "exact3d",
+    method: str = "mc",
 ) -> AltitudeProfile:
     """Outage at ``nz`` altitudes over ``[h_min, h_max]`` above the ground point ``xy`` (m)."""
     xy_arr = as_float_array("xy", xy)
@@ -375,7 +380,7 @@ def altitude_profile(
     x, y = float(xy_arr[0]), float(xy_arr[1])
     zs = altitude_grid(scenario, nz)
     positions = np.column_stack([np.full_like(zs, x), np.full_like(zs, y), zs])
-    ev = evaluate_points(scenario, positions, sbs, samples, seed, geometry)
+    ev = evaluate_points(scenario, positions, sbs, samples, seed, geometry, method=method)
     return AltitudeProfile(
         xy=(x, y), zs=zs, max=ev.max, max_stderr=ev.max_stderr, per_link=ev.per_link,
         samples=ev.samples, seed=ev.seed, geometry=geometry,

@@ -180,6 +180,7 @@ class OptimumResult:
     seed: int
     """Seed of the final evaluation (independent of the search seed)."""
     geometry: str
+    method: str
     p_out_th: float
     search_value: float
     """Network outage at ``point`` under the search objective (``search_samples``, ``search_seed``)."""
@@ -232,6 +233,7 @@ class OptimumResult:
             "samples": self.samples,
             "seed": self.seed,
             "geometry": self.geometry,
+            "method": self.method,
             "search_value": self.search_value,
             "search_samples": self.search_samples,
             "search_seed": self.search_seed,
@@ -252,8 +254,10 @@ class OptimumResult:
 class _Objective:
     """Network outage under the search's common random numbers, with a cache of visited points."""
 
-    def __init__(self, scenario: Scenario, sbs: np.ndarray, samples: int, seed: int, geometry: str, progress: bool):
+    def __init__(self, scenario: Scenario, sbs: np.ndarray, samples: int, seed: int, geometry: str, progress: bool,
+                 method: str = "mc"):
         self.args = (scenario, sbs, samples, seed, geometry)
+        self.method = method
         self.progress = progress
         self.cache: dict = {}
         self.evaluations = 0
@@ -271,7 +275,7 @@ class _Objective:
         if todo:
             scenario, sbs, samples, seed, geometry = self.args
             ev = evaluate_points(scenario, np.array(todo), sbs, samples, seed, geometry,
-                                 progress=self.progress, desc=desc)
+                                 progress=self.progress, desc=desc, method=self.method)
             self.cache.update(zip(todo, ev.max.tolist()))
             self.evaluations += len(todo)
             self.calls += 1
@@ -369,8 +373,12 @@ def optimum(
     tol_m: float = DEFAULT_TOL_M,
     max_iter: int = DEFAULT_MAX_ITER,
     progress: bool = False,
+    method: str = "mc",
 ) -> OptimumResult:
     """Hover point minimising ``max_i P_out,i`` over ``[0, W]^2 x [h_min, h_max]`` for SBSs ``sbs`` (M_s, 2).
+
+    ``method``: the outage estimator of search and final evaluation, "mc" (default)
+    or the deterministic "quadrature" (``samples`` and seeds then play no role).
 
     ``seed``/``search_samples`` drive the grid and the refinement (common random
     numbers); ``final_seed`` (default ``seed + 1``) and ``final_samples`` the
@@ -409,7 +417,7 @@ def optimum(
                          f"allowed x, y in [0, area_m = {w:g}] m")
     start_arr = np.array([w / 2, w / 2, h_min]) if start is None else _check_point(scenario, "start", start)
     lo, hi = np.array([0.0, 0.0, h_min]), np.array([w, w, h_max])
-    objective = _Objective(scenario, sbs_arr, search_samples, seed, geometry, progress)
+    objective = _Objective(scenario, sbs_arr, search_samples, seed, geometry, progress, method)
 
     # 1. Coarse grid (both box faces included), in one or a few parallel calls.
     xs, zs = area_grid(scenario, grid_xy), altitude_grid(scenario, grid_z)
@@ -448,7 +456,7 @@ def optimum(
     # 3. Final evaluation: every refinement end and the baselines on the same fresh draws.
     nb = len(baseline_pts)
     final_pts = np.vstack([b[2] for b in baseline_pts] + [ends])
-    final = evaluate_points(scenario, final_pts, sbs_arr, final_samples, final_seed, geometry)
+    final = evaluate_points(scenario, final_pts, sbs_arr, final_samples, final_seed, geometry, method=method)
     baselines = tuple(
         PointOutage(name, desc, p, final.per_link[k], final.stderr[k], float(objective(p[None, :])[0]))
         for k, (name, desc, p) in enumerate(baseline_pts)
@@ -481,6 +489,7 @@ def optimum(
         samples=final.samples,
         seed=final_seed,
         geometry=geometry,
+        method=method,
         p_out_th=scenario.p_out_th,
         search_value=win_value,
         search_samples=int(search_samples),

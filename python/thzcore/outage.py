@@ -107,6 +107,28 @@ def _tolerances(method: str, rtol, atol) -> tuple[float, float]:
     )
 
 
+def _checked(method: str, samples, seed, rtol, atol) -> tuple[int, int, float, float]:
+    """The estimator settings every entry point takes, validated."""
+    _check_method(method)
+    samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
+    seed = as_count("seed", seed, 0, 2**63 - 1)
+    return (samples, seed, *_tolerances(method, rtol, atol))
+
+
+def _result(d: dict, scenario: Scenario, seed: int, geometry: str, method: str) -> OutageResult:
+    return OutageResult(
+        per_link=d["per_link"],
+        stderr=d["stderr"],
+        p_los=d["p_los"],
+        outage_given_los=d["outage_given_los"],
+        samples=d["samples"],
+        seed=seed,
+        geometry=geometry,
+        method=method,
+        p_out_th=scenario.p_out_th,
+    )
+
+
 def _warn_unconverged(d: dict, where: str = "") -> None:
     if not d["converged"]:
         worst = float(np.max(np.concatenate([d["error_given_los"], d["error_given_nlos"]])))
@@ -145,27 +167,14 @@ def outage(
     in [1e-15, 0.5] (default 1e-12). ``stderr`` then holds the error estimate;
     a ``RuntimeWarning`` says when the level cap stopped it first.
     """
-    _check_method(method)
-    samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
-    seed = as_count("seed", seed, 0, 2**63 - 1)
-    rtol, atol = _tolerances(method, rtol, atol)
+    samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
     args = (scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs))
     if method == "quadrature":
         d = _core.outage_quadrature(*args, geometry, as_antennas(antennas), rtol, atol)
         _warn_unconverged(d)
     else:
         d = _core.outage(*args, samples, seed, geometry, as_antennas(antennas))
-    return OutageResult(
-        per_link=d["per_link"],
-        stderr=d["stderr"],
-        p_los=d["p_los"],
-        outage_given_los=d["outage_given_los"],
-        samples=d["samples"],
-        seed=seed,
-        geometry=geometry,
-        method=method,
-        p_out_th=scenario.p_out_th,
-    )
+    return _result(d, scenario, seed, geometry, method)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,10 +217,7 @@ def outage_many(
     """Outage at many UAV positions ``uavs`` (K, 3) over one SBS set, in one parallel call,
     with the same fluctuation draws at every position (``method="mc"``) or by
     quadrature, each position refined to ``rtol``/``atol`` (see ``outage``)."""
-    _check_method(method)
-    samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
-    seed = as_count("seed", seed, 0, 2**63 - 1)
-    rtol, atol = _tolerances(method, rtol, atol)
+    samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
     if method == "quadrature":
         return _quadrature_many(scenario, uavs, sbs, samples, seed, geometry, antennas, rtol, atol)
     d = _core.outage_positions(
@@ -273,10 +279,7 @@ def outage_jobs(
     ``jobs``: a sequence of ``(uav, sbs)`` or ``(uav, sbs, antennas)`` tuples.
     ``method``, ``rtol``, ``atol`` as for ``outage``.
     """
-    _check_method(method)
-    samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
-    seed = as_count("seed", seed, 0, 2**63 - 1)
-    rtol, atol = _tolerances(method, rtol, atol)
+    samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
     prepared = []
     for k, job in enumerate(jobs):
         if len(job) not in (2, 3):
@@ -291,20 +294,7 @@ def outage_jobs(
             _warn_unconverged(d, f" of jobs[{k}]")
     else:
         out = _core.outage_jobs(scenario.core, prepared, samples, seed, geometry)
-    return [
-        OutageResult(
-            per_link=d["per_link"],
-            stderr=d["stderr"],
-            p_los=d["p_los"],
-            outage_given_los=d["outage_given_los"],
-            samples=d["samples"],
-            seed=seed,
-            geometry=geometry,
-            method=method,
-            p_out_th=scenario.p_out_th,
-        )
-        for d in out
-    ]
+    return [_result(d, scenario, seed, geometry, method) for d in out]
 
 
 def fluctuation_samples(scenario: Scenario, samples: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:

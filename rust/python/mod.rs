@@ -303,6 +303,14 @@ fn sinr<'py>(
     PyArray1::from_vec(py, out).reshape(vec![n, m])
 }
 
+fn mc_options(samples: i64, seed: i64, geometry: &str) -> PyResult<McOptions> {
+    Ok(McOptions {
+        samples: samples_arg(samples)?,
+        seed: seed_arg(seed)?,
+        geometry: Geometry::parse(geometry).map_err(to_py)?,
+    })
+}
+
 fn estimate_dict<'py>(py: Python<'py>, e: OutageEstimate) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("per_link", PyArray1::from_vec(py, e.per_link))?;
@@ -328,11 +336,7 @@ fn outage<'py>(
     antennas: Option<Vec<i64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
-    let opts = McOptions {
-        samples: samples_arg(samples)?,
-        seed: seed_arg(seed)?,
-        geometry: Geometry::parse(geometry).map_err(to_py)?,
-    };
+    let opts = mc_options(samples, seed, geometry)?;
     let sc = &scenario.inner;
     let est = py.detach(|| mc::outage(sc, &job, &opts)).map_err(to_py)?;
     estimate_dict(py, est)
@@ -365,11 +369,7 @@ fn outage_positions<'py>(
                 .map_err(|e| to_py(CoreError::Invalid(format!("uavs[{k}]: {e}"))))
         })
         .collect::<PyResult<_>>()?;
-    let opts = McOptions {
-        samples: samples_arg(samples)?,
-        seed: seed_arg(seed)?,
-        geometry: Geometry::parse(geometry).map_err(to_py)?,
-    };
+    let opts = mc_options(samples, seed, geometry)?;
     let sc = &scenario.inner;
     let ests = py.detach(|| mc::outage_batch(sc, &jobs, &opts)).map_err(to_py)?;
     let (k, m) = (ests.len(), ground.len());
@@ -403,11 +403,7 @@ fn outage_jobs<'py>(
             Ok(Job { topology: t, antennas: antennas_arg(a.clone())? })
         })
         .collect::<PyResult<_>>()?;
-    let opts = McOptions {
-        samples: samples_arg(samples)?,
-        seed: seed_arg(seed)?,
-        geometry: Geometry::parse(geometry).map_err(to_py)?,
-    };
+    let opts = mc_options(samples, seed, geometry)?;
     let sc = &scenario.inner;
     let ests = py.detach(|| mc::outage_batch(sc, &jobs, &opts)).map_err(to_py)?;
     ests.into_iter().map(|e| estimate_dict(py, e)).collect()
