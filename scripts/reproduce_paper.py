@@ -33,22 +33,30 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--out", default="runs/reproduce")
     ap.add_argument("--episodes", type=int, default=None, help="override TD3Config.episodes (default 150)")
+    ap.add_argument("--train-seeds", type=int, default=1,
+                    help="training seeds per topology (seed k, k + 100, ...); the table shows the first, "
+                    "results.json the spread over all")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     sc = thzcore.Scenario()
     cfg = TD3Config() if args.episodes is None else TD3Config(episodes=args.episodes)
 
-    rows = []
+    rows, extra = [], []
     for k in range(args.first_seed, args.first_seed + args.topologies):
         sbs = TopologyProcess(sc, np.random.default_rng(k)).active_positions
-        t0 = time.perf_counter()
-        r = run_paper(sc, sbs, cfg, seed=k, run_dir=out / f"topology-{k}", oracle=True, progress=False)
-        r["wall_s"] = time.perf_counter() - t0
-        rows.append(r)
-        print(f"topology {k}: {len(sbs)} SBSs, converged at episode {r['convergence_episode']}, "
-              f"hover/oracle {r['oracle']['hover_over_oracle']:.3f}, T_ep {r['trajectory_time_s']:.1f} s "
-              f"(bound {r['min_time_bound_s']:.1f} s), {r['wall_s']:.0f} s", flush=True)
+        for j in range(args.train_seeds):
+            seed = k + 100 * j
+            t0 = time.perf_counter()
+            name = f"topology-{k}" if j == 0 else f"topology-{k}-seed{seed}"
+            r = run_paper(sc, sbs, cfg, seed=seed, run_dir=out / name, oracle=True, progress=False)
+            r["wall_s"] = time.perf_counter() - t0
+            r["seed_set"] = j
+            (rows if j == 0 else extra).append(r)
+            print(f"topology {k}, training seed {seed}: {len(sbs)} SBSs, converged at episode "
+                  f"{r['convergence_episode']}, hover/oracle {r['oracle']['hover_over_oracle']:.3f}, "
+                  f"T_ep {r['trajectory_time_s']:.1f} s (bound {r['min_time_bound_s']:.1f} s), {r['wall_s']:.0f} s",
+                  flush=True)
 
     def med(key):
         return float(np.median([key(r) for r in rows]))
@@ -80,6 +88,19 @@ def main() -> None:
         }
         for r in rows
     ]
+    if extra:
+        # The same medians over every training seed: how much of the table is seed luck.
+        by_seed: dict = {}
+        for r in rows + extra:
+            by_seed.setdefault(r["seed_set"], []).append(r)
+        summary["per_training_seed_set"] = [
+            {
+                "seeds": [r["seed"] for r in group],
+                "median_hover_over_oracle": float(np.median([r["oracle"]["hover_over_oracle"] for r in group])),
+                "median_convergence_episode": float(np.median([r["convergence_episode"] for r in group])),
+            }
+            for _, group in sorted(by_seed.items())
+        ]
     (out / "results.json").write_text(json.dumps({"summary": summary, "per_topology": per_topology}, indent=1))
 
     lines = [
@@ -97,7 +118,10 @@ def main() -> None:
             f"{p['trajectory_time_s']:.1f} | {p['min_time_bound_s']:.1f} |"
         )
     lines.append("")
-    lines.append("Medians: " + ", ".join(f"{k} = {v:.3f}" for k, v in summary.items() if k != "topologies"))
+    lines.append("Medians: " + ", ".join(f"{k} = {v:.3f}" for k, v in summary.items() if isinstance(v, float)))
+    for group in summary.get("per_training_seed_set", []):
+        lines.append(f"Training seeds {group['seeds']}: median hover/oracle {group['median_hover_over_oracle']:.3f}, "
+                     f"median convergence episode {group['median_convergence_episode']:.0f}")
     (out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 

@@ -303,6 +303,19 @@ fn sinr<'py>(
     PyArray1::from_vec(py, out).reshape(vec![n, m])
 }
 
+/// One independent topology from Python: `(uav, sbs, antennas)`.
+type PyJob<'py> = (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>, Option<Vec<i64>>);
+
+fn jobs_arg(jobs: &[PyJob<'_>]) -> PyResult<Vec<Job>> {
+    jobs.iter()
+        .enumerate()
+        .map(|(k, (u, s, a))| {
+            let t = topology(u, s).map_err(|e| PyValueError::new_err(format!("jobs[{k}]: {e}")))?;
+            Ok(Job { topology: t, antennas: antennas_arg(a.clone())? })
+        })
+        .collect()
+}
+
 fn mc_options(samples: i64, seed: i64, geometry: &str) -> PyResult<McOptions> {
     Ok(McOptions {
         samples: samples_arg(samples)?,
@@ -390,19 +403,12 @@ fn outage_positions<'py>(
 fn outage_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
-    jobs: Vec<(PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>, Option<Vec<i64>>)>,
+    jobs: Vec<PyJob<'py>>,
     samples: i64,
     seed: i64,
     geometry: &str,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
-    let jobs: Vec<Job> = jobs
-        .iter()
-        .enumerate()
-        .map(|(k, (u, s, a))| {
-            let t = topology(u, s).map_err(|e| PyValueError::new_err(format!("jobs[{k}]: {e}")))?;
-            Ok(Job { topology: t, antennas: antennas_arg(a.clone())? })
-        })
-        .collect::<PyResult<_>>()?;
+    let jobs = jobs_arg(&jobs)?;
     let opts = mc_options(samples, seed, geometry)?;
     let sc = &scenario.inner;
     let ests = py.detach(|| mc::outage_batch(sc, &jobs, &opts)).map_err(to_py)?;
@@ -461,20 +467,13 @@ fn outage_quadrature<'py>(
 fn outage_quadrature_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
-    jobs: Vec<(PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>, Option<Vec<i64>>)>,
+    jobs: Vec<PyJob<'py>>,
     geometry: &str,
     rtol: f64,
     atol: f64,
     max_levels: i64,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
-    let jobs: Vec<Job> = jobs
-        .iter()
-        .enumerate()
-        .map(|(k, (u, s, a))| {
-            let t = topology(u, s).map_err(|e| PyValueError::new_err(format!("jobs[{k}]: {e}")))?;
-            Ok(Job { topology: t, antennas: antennas_arg(a.clone())? })
-        })
-        .collect::<PyResult<_>>()?;
+    let jobs = jobs_arg(&jobs)?;
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
     let sc = &scenario.inner;
     let ests = py.detach(|| quad::outage_quadrature_batch(sc, &jobs, &opts)).map_err(to_py)?;
