@@ -60,6 +60,11 @@ def test_fly_records_every_topology_change(tmp_path, capsys):
     assert np.all(np.diff(t) > 0)
     topo = np.array([int(r["topology"]) for r in rows])
     assert np.all(t[topo == 1] >= segs[1]["t_start_s"]) and np.all(t[topo == 0] < segs[0]["t_end_s"])
+    # per-link outage by antenna slot: as many filled slots as SBSs, and the max is their max
+    for r in rows:
+        links = [float(r[f"outage_antenna{j}"]) for j in range(6) if r[f"outage_antenna{j}"] != ""]
+        assert len(links) == segs[int(r["topology"])]["n_sbs"]
+        assert float(r["max_outage"]) == pytest.approx(max(links))
     assert (tmp_path / "outage_time.png").stat().st_size > 0
 
 

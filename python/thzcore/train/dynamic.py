@@ -60,7 +60,9 @@ def fly_dynamic(
         run_dir.mkdir(parents=True, exist_ok=True)
         with open(run_dir / "flight.csv", "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["t_s", "topology", "x", "y", "z", "max_outage"])
+            # Per-link outage by UAV antenna slot; a slot without an SBS is left empty.
+            w.writerow(["t_s", "topology", "x", "y", "z", "max_outage",
+                        *[f"outage_antenna{j}" for j in range(scenario.m_u)]])
             w.writerows(rows)
         series = []
         for seg in segments:
@@ -112,7 +114,11 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
             "oracle_outage": _oracle(scenario, sbs, pos, seed + k, cfg.geometry) if oracle else None,
         }
         segments.append(seg)
-        rows += [[float(tt), k, *map(float, p), float(m)] for tt, p, m in zip(times, positions, est.max)]
+        for tt, p, m, links in zip(times, positions, est.max, est.per_link):
+            by_slot = [""] * scenario.m_u
+            for slot, value in zip(slots, links):
+                by_slot[int(slot)] = float(value)
+            rows.append([float(tt), k, *map(float, p), float(m), *by_slot])
         pos, t = positions[-1].copy(), t_change
         process.advance_to(t_change)
     return rows, segments
@@ -131,7 +137,11 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
     torch.set_num_threads(cfg.torch_threads)
     model = TD3.load(Path(policy_dir) / checkpoint.MODEL, device=cfg.device)
     obs, info = env.reset(seed=seed)
-    rows = [[0.0, 0, *map(float, info["position"]), float(info["outage"])]]
+    def row(info, topo):
+        by_slot = [float(v) if on else "" for v, on in zip(info["per_link_outage"], info["active_mask"])]
+        return [float(info.get("time_s", 0.0)), topo, *map(float, info["position"]), float(info["outage"]), *by_slot]
+
+    rows = [row(info, 0)]
     topo, seg_start = 0, 0.0
     segments = []
 
@@ -156,6 +166,6 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
             start_pos = info["position"]
         if truncated:
             break
-        rows.append([float(info["time_s"]), topo, *map(float, info["position"]), float(info["outage"])])
+        rows.append(row(info, topo))
         last_info = info
     return rows, segments
