@@ -187,52 +187,59 @@ impl LinkSet {
         signal: &mut [[f64; LANES]],
         interference: &mut [[f64; LANES]],
     ) {
+        for i in 0..self.m {
+            (signal[i], interference[i]) = self.link_powers(i, f);
+        }
+    }
+
+    /// Signal and interference of link `i` alone for one block: row `i` of
+    /// [`Self::block_powers`] with the same arithmetic (so the same bits), at `1/m`
+    /// of the cost, for callers that need one link at a time.
+    #[inline(always)]
+    pub fn link_powers(&self, i: usize, f: &FluctuationBlock) -> ([f64; LANES], [f64; LANES]) {
         let m = self.m;
-        for i in 0..m {
-            let mut sig = [0.0; LANES];
-            let mut int = [0.0; LANES];
-            match self.geometry {
-                Geometry::Exact3d => {
-                    // w = R^T u_i: the SBS direction in the rotated body frame.
-                    let [ux, uy, uz] = self.dir[i];
-                    let mut w = [[0.0; LANES]; 3];
-                    for l in 0..LANES {
-                        let (ca, sa, cb, sb) = (f.cos_x[l], f.sin_x[l], f.cos_y[l], f.sin_y[l]);
-                        w[0][l] = cb * ux - sb * uz;
-                        w[1][l] = sb * sa * ux + ca * uy + cb * sa * uz;
-                        w[2][l] = sb * ca * ux - sa * uy + cb * ca * uz;
-                    }
-                    for j in 0..m {
-                        let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
-                        let mut cx = [0.0; LANES];
-                        let mut cy = [0.0; LANES];
-                        for l in 0..LANES {
-                            cx[l] = w[0][l] * ax[0] + w[1][l] * ax[1] + w[2][l] * ax[2];
-                            cy[l] = w[0][l] * ay[0] + w[1][l] * ay[1] + w[2][l] * ay[2];
-                        }
-                        let g = pattern_lanes(self.n_tx[j], &cx, &cy);
-                        accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
-                    }
+        let mut sig = [0.0; LANES];
+        let mut int = [0.0; LANES];
+        match self.geometry {
+            Geometry::Exact3d => {
+                // w = R^T u_i: the SBS direction in the rotated body frame.
+                let [ux, uy, uz] = self.dir[i];
+                let mut w = [[0.0; LANES]; 3];
+                for l in 0..LANES {
+                    let (ca, sa, cb, sb) = (f.cos_x[l], f.sin_x[l], f.cos_y[l], f.sin_y[l]);
+                    w[0][l] = cb * ux - sb * uz;
+                    w[1][l] = sb * sa * ux + ca * uy + cb * sa * uz;
+                    w[2][l] = sb * ca * ux - sa * uy + cb * ca * uz;
                 }
-                Geometry::Paper => {
-                    for j in 0..m {
-                        let k = i * m + j;
-                        let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
-                        let mut cx = [0.0; LANES];
-                        let mut cy = [0.0; LANES];
-                        for l in 0..LANES {
-                            // sin(theta_ij + Theta) by the addition theorem
-                            cx[l] = stx * f.cos_x[l] + ctx * f.sin_x[l];
-                            cy[l] = sty * f.cos_y[l] + cty * f.sin_y[l];
-                        }
-                        let g = pattern_lanes(self.n_tx[j], &cx, &cy);
-                        accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+                for j in 0..m {
+                    let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
+                    let mut cx = [0.0; LANES];
+                    let mut cy = [0.0; LANES];
+                    for l in 0..LANES {
+                        cx[l] = w[0][l] * ax[0] + w[1][l] * ax[1] + w[2][l] * ax[2];
+                        cy[l] = w[0][l] * ay[0] + w[1][l] * ay[1] + w[2][l] * ay[2];
                     }
+                    let g = pattern_lanes(self.n_tx[j], &cx, &cy);
+                    accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
                 }
             }
-            signal[i] = sig;
-            interference[i] = int;
+            Geometry::Paper => {
+                for j in 0..m {
+                    let k = i * m + j;
+                    let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
+                    let mut cx = [0.0; LANES];
+                    let mut cy = [0.0; LANES];
+                    for l in 0..LANES {
+                        // sin(theta_ij + Theta) by the addition theorem
+                        cx[l] = stx * f.cos_x[l] + ctx * f.sin_x[l];
+                        cy[l] = sty * f.cos_y[l] + cty * f.sin_y[l];
+                    }
+                    let g = pattern_lanes(self.n_tx[j], &cx, &cy);
+                    accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+                }
+            }
         }
+        (sig, int)
     }
 
     /// SINR of every link for given fluctuation angles, row-major `(samples, m)`.

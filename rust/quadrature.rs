@@ -207,6 +207,60 @@ fn eval_points_generic(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], out: &m
     }
 }
 
+/// `f` of one (state, link) item per point: `items[n] = c * m + i` for `pts[n]`.
+/// Points are grouped by link so each block evaluates one link's `m` patterns
+/// ([`LinkSet::link_powers`]) instead of all `m^2`; the values are bit-identical to
+/// the matching entries of [`eval_points`].
+fn eval_items(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports the features the variant is compiled for.
+            return unsafe { eval_items_avx512(links, noise, pts, items, out) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: as above.
+            return unsafe { eval_items_avx2(links, noise, pts, items, out) };
+        }
+    }
+    eval_items_generic(links, noise, pts, items, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn eval_items_avx512(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
+    eval_items_generic(links, noise, pts, items, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn eval_items_avx2(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
+    eval_items_generic(links, noise, pts, items, out)
+}
+
+#[inline(always)]
+fn eval_items_generic(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
+    let m = links.m;
+    let th = links.gamma_th;
+    let mut tx = [0.0; LANES];
+    let mut ty = [0.0; LANES];
+    for i in 0..m {
+        let idx: Vec<usize> = (0..pts.len()).filter(|&n| items[n] % m == i).collect();
+        for chunk in idx.chunks(LANES) {
+            for (l, &n) in chunk.iter().enumerate() {
+                tx[l] = pts[n][0];
+                ty[l] = pts[n][1];
+            }
+            let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
+            let (sig, int) = links.link_powers(i, &block);
+            for (l, &n) in chunk.iter().enumerate() {
+                // Same expression as the Monte Carlo test S < th (I + N).
+                out[n] = sig[l] - th * (int[l] + noise[items[n]]);
+            }
+        }
+    }
+}
+
 /// Rayleigh survival `exp(-r^2 / 2 sigma^2)`.
 #[inline]
 fn tail(r: f64, inv_2s2: f64) -> f64 {
@@ -377,6 +431,7 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
     let mut values = Vec::new();
     while !active.is_empty() {
         let mut props = Vec::with_capacity(active.len());
+        let mut prop_items = Vec::with_capacity(active.len());
         let mut ts = Vec::with_capacity(active.len());
         let mut keep = Vec::with_capacity(active.len());
         for p in &active {
@@ -385,6 +440,7 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
                     let t = probe_point(p, t);
                     ts.push(t);
                     props.push(point(item_dir(p.item), t));
+                    prop_items.push(item_cm(p.item));
                     keep.push(*p);
                 }
             }
@@ -392,13 +448,13 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
         if keep.is_empty() {
             break;
         }
-        values.resize(props.len() * per_point, 0.0);
-        eval_points(links, &plan.noise, &props, &mut values);
+        values.resize(props.len(), 0.0);
+        eval_items(links, &plan.noise, &props, &prop_items, &mut values);
         evals += props.len() as u64;
         active.clear();
         for (n, mut p) in keep.into_iter().enumerate() {
             let t = ts[n];
-            let ft = values[n * per_point + item_cm(p.item)];
+            let ft = values[n];
             let [x0, x1, x2] = p.x;
             if (ft < 0.0) != (p.s < 0.0) {
                 // crossing found: two brackets around t
@@ -436,6 +492,7 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
     let mut live: Vec<Bracket> = brackets;
     while !live.is_empty() {
         let mut props = Vec::with_capacity(live.len());
+        let mut prop_items = Vec::with_capacity(live.len());
         let mut xs = Vec::with_capacity(live.len());
         for br in &live {
             let secant = (br.a * br.fb - br.b * br.fa) / (br.fb - br.fa);
@@ -448,14 +505,15 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
             };
             xs.push(x);
             props.push(point(item_dir(br.item), x));
+            prop_items.push(item_cm(br.item));
         }
-        values.resize(props.len() * per_point, 0.0);
-        eval_points(links, &plan.noise, &props, &mut values);
+        values.resize(props.len(), 0.0);
+        eval_items(links, &plan.noise, &props, &prop_items, &mut values);
         evals += props.len() as u64;
         let mut next = Vec::with_capacity(live.len());
         for (n, mut br) in live.into_iter().enumerate() {
             let x = xs[n];
-            let fx = values[n * per_point + item_cm(br.item)];
+            let fx = values[n];
             if (fx < 0.0) == (br.fa < 0.0) {
                 br.a = x;
                 br.fa = fx;

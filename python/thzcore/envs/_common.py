@@ -24,9 +24,9 @@ DEFAULT_OUTAGE_METHOD = "quadrature"
 with ``outage_samples`` draws is the alternative."""
 REWARD_QUADRATURE_RTOL = 1e-2
 """Relative tolerance of the reward's quadrature on each conditional outage. Measured
-on 200 random 6-SBS positions (benches/bench_env.py figures in the README): 1.2 ms a
-call against 2.2 ms at the core's default 1e-3, with actual errors of the network
-outage below 6e-5 relative (4096-draw Monte Carlo: 0.8 ms, median 0.7 %, up to 4 %)."""
+on 200 random 6-SBS positions: 0.80 ms a call against 1.4 ms at the core's default
+1e-3, with actual errors of the network outage below 6e-5 relative (4096-draw Monte
+Carlo: 0.63 ms, median error 0.7 %, up to 4 %)."""
 DEFAULT_OUTAGE_SAMPLES = 4096
 """Monte Carlo draws per step: one chunk of the core (stderr about 0.005 at P_out = 0.1)."""
 
