@@ -152,7 +152,8 @@ def _common_parent() -> argparse.ArgumentParser:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description="THz UAV fronthaul: outage calculator, outage maps, optimal hover point.")
+    parser = _Parser(prog=PROG, description="THz UAV fronthaul: outage calculator, outage maps, optimal hover point, "
+                     "TD3 training (Algorithm 1) and the dynamic network.")
     sub = parser.add_subparsers(dest="command", metavar="{outage,map,optimum,train,fly}", parser_class=_Parser)
     sub.required = True
     common = _common_parent()
