@@ -32,6 +32,7 @@ import numpy as np
 from ._arrays import as_count, as_float_array
 from .channel import link_budget
 from .maps import altitude_grid, area_grid, evaluate_points
+from .outage import PerLinkSummary
 from .scenario import Scenario
 
 DEFAULT_GRID_XY = 16
@@ -133,7 +134,7 @@ def min_time_profile(distance: float, v_max: float, a_max: float) -> FlightProfi
 
 
 @dataclasses.dataclass(frozen=True)
-class PointOutage:
+class PointOutage(PerLinkSummary):
     """Final (high-sample) outage of one hover point."""
 
     name: str
@@ -143,14 +144,6 @@ class PointOutage:
     stderr: np.ndarray
     search_value: float
     """Network outage of this point under the search objective (search seed and samples)."""
-
-    @property
-    def max(self) -> float:
-        return float(np.max(self.per_link))
-
-    @property
-    def max_stderr(self) -> float:
-        return float(self.stderr[int(np.argmax(self.per_link))])
 
     def to_dict(self) -> dict:
         return {
@@ -166,7 +159,7 @@ class PointOutage:
 
 
 @dataclasses.dataclass(frozen=True)
-class OptimumResult:
+class OptimumResult(PerLinkSummary):
     """The best hover point, its final outage estimate, the baselines and the flight to it."""
 
     point: np.ndarray
@@ -197,22 +190,6 @@ class OptimumResult:
     grid: dict
     refinement: dict
     timing_s: dict
-
-    @property
-    def max(self) -> float:
-        return float(np.max(self.per_link))
-
-    @property
-    def argmax(self) -> int:
-        return int(np.argmax(self.per_link))
-
-    @property
-    def max_stderr(self) -> float:
-        return float(self.stderr[self.argmax])
-
-    @property
-    def qos(self) -> bool:
-        return bool(np.all(self.per_link < self.p_out_th))
 
     def baseline(self, name: str) -> PointOutage:
         for b in self.baselines:

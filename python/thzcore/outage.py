@@ -23,8 +23,33 @@ DEFAULT_ATOL = 1e-12
 """Default absolute tolerance of ``method="quadrature"`` on every conditional outage."""
 
 
+class PerLinkSummary:
+    """Network-level views of a result with ``per_link`` and ``stderr`` arrays
+    (and ``p_out_th`` for ``qos``)."""
+
+    @property
+    def max(self) -> float:
+        """Network outage max_i P_out,i."""
+        return float(np.max(self.per_link))
+
+    @property
+    def argmax(self) -> int:
+        """Index of the worst link."""
+        return int(np.argmax(self.per_link))
+
+    @property
+    def max_stderr(self) -> float:
+        """Standard error (or quadrature error estimate) of the worst link."""
+        return float(self.stderr[self.argmax])
+
+    @property
+    def qos(self) -> bool:
+        """Whether every link meets P_out,i < P_out,th."""
+        return bool(np.all(self.per_link < self.p_out_th))
+
+
 @dataclasses.dataclass(frozen=True)
-class OutageResult:
+class OutageResult(PerLinkSummary):
     """Outage of one topology seen from one UAV position."""
 
     per_link: np.ndarray
@@ -46,21 +71,6 @@ class OutageResult:
     geometry: str
     method: str
     p_out_th: float
-
-    @property
-    def max(self) -> float:
-        """Network outage max_i P_out,i."""
-        return float(np.max(self.per_link))
-
-    @property
-    def argmax(self) -> int:
-        """Index of the worst link."""
-        return int(np.argmax(self.per_link))
-
-    @property
-    def qos(self) -> bool:
-        """Whether every link meets P_out,i < P_out,th."""
-        return bool(np.all(self.per_link < self.p_out_th))
 
     def to_dict(self) -> dict:
         return {

@@ -82,18 +82,11 @@ def add_parsers(sub, common, argtype, point) -> None:
         description="Train TD3: Algorithm 1 on the paper variant for one topology (default), or --variant full.",
     )
     p.add_argument("--variant", choices=("paper", "full"), default="paper", help="which env (default paper)")
-    p.add_argument("--start", type=point, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/<variant>-seed<S>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--overwrite", action="store_true",
                    help="start afresh in an --out that already holds a run (its files are replaced)")
-    p.add_argument("--samples", type=cnt, default=None, help="Monte Carlo draws per reward (default 4096)")
-    p.add_argument("--method", choices=METHODS, default=None, help="outage estimator of the reward (default mc)")
-    p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True,
-                   help="compare with `thz optimum` (default on)")
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: when stderr is a terminal)")
-    _td3_options(p, argtype)
+    _run_options(p, argtype, point, METHODS, oracle_help="compare with `thz optimum` (default on)")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
@@ -104,16 +97,24 @@ def add_parsers(sub, common, argtype, point) -> None:
     p.add_argument("--changes", type=cnt, default=3, help="topologies to fly through (default 3)")
     p.add_argument("--policy", metavar="DIR", help="a `thz train --variant full` run to act with "
                    "(default: Algorithm 1, trained on the fly)")
-    p.add_argument("--start", type=point, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/fly-seed<S>)")
-    p.add_argument("--samples", type=cnt, default=None, help="Monte Carlo draws per reward (default 4096)")
-    p.add_argument("--method", choices=METHODS, default=None, help="outage estimator (default mc)")
-    p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True,
-                   help="oracle optimum of every topology for the figure (default on)")
+    _run_options(p, argtype, point, METHODS, oracle_help="oracle optimum of every topology for the figure (default on)")
+    p.set_defaults(func=cmd_fly)
+
+
+def _run_options(p, argtype, point, methods, oracle_help: str) -> None:
+    """The options ``train`` and ``fly`` share, then every TD3Config field."""
+    cnt = argtype(lambda t: int(t), "int")
+    default = TD3Config()
+    p.add_argument("--start", type=point, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
+    p.add_argument("--samples", type=cnt, default=None,
+                   help=f"Monte Carlo draws per reward with --method mc (default {default.outage_samples})")
+    p.add_argument("--method", choices=methods, default=None,
+                   help=f"outage estimator of the reward (default {default.outage_method})")
+    p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True, help=oracle_help)
     p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                    help="progress bar on stderr (default: when stderr is a terminal)")
     _td3_options(p, argtype)
-    p.set_defaults(func=cmd_fly)
 
 
 def _progress(args) -> bool:
