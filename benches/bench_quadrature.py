@@ -65,8 +65,20 @@ def speed(geometry: str, target: float, pt_w: float) -> dict:
     n = math.ceil((1 - p) / (p * 0.01**2))
     tm, mc = best_time(lambda: thzcore.outage(sc, UAV, SBS, samples=n, seed=1, geometry=geometry), 1)
     m_err = abs(mc.outage_given_los[i] - p) / p
-    return dict(geometry=geometry, pt_w=pt_w, sigma_deg=sigma, p=p, quad_s=tq, quad_evals=q.samples, quad_relerr=q_err,
-                quad_reported=q.stderr[i] / q.p_los[i] / p, mc_samples=n, mc_s=tm, mc_relerr=m_err, speedup=tm / tq)
+    return dict(
+        geometry=geometry,
+        pt_w=pt_w,
+        sigma_deg=sigma,
+        p=p,
+        quad_s=tq,
+        quad_evals=q.samples,
+        quad_relerr=q_err,
+        quad_reported=q.stderr[i] / q.p_los[i] / p,
+        mc_samples=n,
+        mc_s=tm,
+        mc_relerr=m_err,
+        speedup=tm / tq,
+    )
 
 
 def agreement(samples: int) -> tuple[float, float, float, int]:
@@ -88,7 +100,9 @@ def agreement(samples: int) -> tuple[float, float, float, int]:
         zmax = max(zmax, float(z.max()))
         links += len(p)
         worst.append(float(q.outage_given_los.max()))
-        print(f"  {k:2d} {geometry:7s} sigma={sc.sigma_theta_deg:.3f} M={len(p)} worst q={worst[-1]:.3e} max|z|={z.max():.2f}")
+        print(
+            f"  {k:2d} {geometry:7s} sigma={sc.sigma_theta_deg:.3f} M={len(p)} worst q={worst[-1]:.3e} max|z|={z.max():.2f}"
+        )
     print(f"  worst-link outages span {min(worst):.2e} .. {max(worst):.2e}")
     return zmax, tq_total, tm_total, links
 
@@ -114,7 +128,9 @@ def main() -> None:
     if not args.skip_agreement:
         print(f"agreement with Monte Carlo at {args.agreement_samples:.0e} draws (20 seeded topologies)")
         zmax, tq, tm, links = agreement(args.agreement_samples)
-        print(f"  {links} links: max |quadrature - MC| / stderr = {zmax:.2f}; time quadrature {tq:.2f} s, MC {tm:.1f} s")
+        print(
+            f"  {links} links: max |quadrature - MC| / stderr = {zmax:.2f}; time quadrature {tq:.2f} s, MC {tm:.1f} s"
+        )
 
 
 if __name__ == "__main__":

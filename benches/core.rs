@@ -12,14 +12,7 @@ use _core::{Geometry, Scenario, Topology};
 
 /// Six SBSs of a fixed topology under a UAV at 80 m (the README's example).
 fn six_links() -> Job {
-    let sbs = vec![
-        [77.0, 76.9],
-        [142.3, 45.9],
-        [8.0, 17.1],
-        [116.6, 73.1],
-        [50.3, 124.2],
-        [104.3, 99.2],
-    ];
+    let sbs = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
     Job { topology: Topology::new([75.0, 75.0, 80.0], sbs).unwrap(), antennas: None }
 }
 
@@ -47,9 +40,7 @@ fn bench_outage(c: &mut Criterion) {
             b.iter(|| outage(&sc, black_box(&job), &opts).unwrap())
         });
     }
-    g.bench_function("fluctuation_draws_1e5", |b| {
-        b.iter(|| fluctuation_samples(black_box(0.035), 1, 100_000))
-    });
+    g.bench_function("fluctuation_draws_1e5", |b| b.iter(|| fluctuation_samples(black_box(0.035), 1, 100_000)));
     g.finish();
 }
 

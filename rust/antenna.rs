@@ -206,10 +206,7 @@ fn sphere_integral(n: u32, theta_panels: usize, phi_points: usize) -> f64 {
         for (x, w) in gx.iter().zip(&gw) {
             let theta = mid + 0.5 * panel * x;
             let st = theta.sin();
-            let ring: f64 = cos_sin_phi
-                .iter()
-                .map(|&(c, s)| pattern_from_cosines(n, st * c, st * s))
-                .sum();
+            let ring: f64 = cos_sin_phi.iter().map(|&(c, s)| pattern_from_cosines(n, st * c, st * s)).sum();
             total += 0.5 * panel * w * st * ring * dphi;
         }
     }

@@ -32,12 +32,8 @@ pub struct FluctuationBlock {
 
 impl FluctuationBlock {
     pub fn from_angles(theta_x: &[f64], theta_y: &[f64]) -> Self {
-        let mut b = FluctuationBlock {
-            cos_x: [1.0; LANES],
-            sin_x: [0.0; LANES],
-            cos_y: [1.0; LANES],
-            sin_y: [0.0; LANES],
-        };
+        let mut b =
+            FluctuationBlock { cos_x: [1.0; LANES], sin_x: [0.0; LANES], cos_y: [1.0; LANES], sin_y: [0.0; LANES] };
         for l in 0..theta_x.len().min(LANES) {
             (b.sin_x[l], b.cos_x[l]) = sin_cos(theta_x[l]);
             (b.sin_y[l], b.cos_y[l]) = sin_cos(theta_y[l]);
@@ -107,9 +103,7 @@ pub fn check_antennas(antennas: &[usize], m_s: usize, m_u: usize) -> Result<()> 
             return Err(CoreError::out_of_range("antennas", a, &format!("[0, {m_u})")));
         }
         if seen[a] {
-            return Err(CoreError::Invalid(format!(
-                "antennas: index {a} appears twice; each antenna serves one SBS"
-            )));
+            return Err(CoreError::Invalid(format!("antennas: index {a} appears twice; each antenna serves one SBS")));
         }
         seen[a] = true;
     }
@@ -118,12 +112,7 @@ pub fn check_antennas(antennas: &[usize], m_s: usize, m_u: usize) -> Result<()> 
 
 impl LinkSet {
     /// `antennas[i]` is the UAV antenna serving SBS i (default: `0..M_s`).
-    pub fn new(
-        sc: &Scenario,
-        topo: &Topology,
-        antennas: Option<&[usize]>,
-        geometry: Geometry,
-    ) -> Result<Self> {
+    pub fn new(sc: &Scenario, topo: &Topology, antennas: Option<&[usize]>, geometry: Geometry) -> Result<Self> {
         let m = topo.len();
         let default: Vec<usize> = (0..m).collect();
         let antennas = antennas.unwrap_or(&default);
@@ -133,10 +122,7 @@ impl LinkSet {
         let noise = sc.noise_power_w();
         let distance_m = topo.distances();
         let elevation_deg = topo.elevations_deg();
-        let p_los: Vec<f64> = elevation_deg
-            .iter()
-            .map(|&e| los_probability(sc.los_a, sc.los_b, e))
-            .collect();
+        let p_los: Vec<f64> = elevation_deg.iter().map(|&e| los_probability(sc.los_a, sc.los_b, e)).collect();
         let gains: Vec<f64> = distance_m.iter().map(|&l| path_gain(lambda, sc.k_abs, l)).collect();
 
         let n_tx: Vec<u32> = antennas.iter().map(|&a| sc.n_uav[a]).collect();
@@ -181,12 +167,7 @@ impl LinkSet {
     /// `signal`, `interference` must have `m` entries. Always inlined so that the
     /// callers compiled for wider vector units carry it along.
     #[inline(always)]
-    pub fn block_powers(
-        &self,
-        f: &FluctuationBlock,
-        signal: &mut [[f64; LANES]],
-        interference: &mut [[f64; LANES]],
-    ) {
+    pub fn block_powers(&self, f: &FluctuationBlock, signal: &mut [[f64; LANES]], interference: &mut [[f64; LANES]]) {
         for i in 0..self.m {
             (signal[i], interference[i]) = self.link_powers(i, f);
         }
@@ -278,13 +259,7 @@ impl LinkSet {
 }
 
 #[inline(always)]
-fn accumulate(
-    desired: bool,
-    weight: f64,
-    g: &[f64; LANES],
-    sig: &mut [f64; LANES],
-    int: &mut [f64; LANES],
-) {
+fn accumulate(desired: bool, weight: f64, g: &[f64; LANES], sig: &mut [f64; LANES], int: &mut [f64; LANES]) {
     if desired {
         for l in 0..LANES {
             sig[l] = weight * g[l];

@@ -89,10 +89,8 @@ pub fn chunk_angles(sigma: f64, seed: u64, chunk: u64, count: usize) -> (Vec<f64
 /// All `samples` fluctuation draws of a seed, in order (the stream `outage` uses).
 pub fn fluctuation_samples(sigma: f64, seed: u64, samples: u64) -> (Vec<f64>, Vec<f64>) {
     let chunks = samples.div_ceil(CHUNK as u64);
-    let parts: Vec<(Vec<f64>, Vec<f64>)> = (0..chunks)
-        .into_par_iter()
-        .map(|c| chunk_angles(sigma, seed, c, chunk_len(samples, c)))
-        .collect();
+    let parts: Vec<(Vec<f64>, Vec<f64>)> =
+        (0..chunks).into_par_iter().map(|c| chunk_angles(sigma, seed, c, chunk_len(samples, c))).collect();
     let mut tx = Vec::with_capacity(samples as usize);
     let mut ty = Vec::with_capacity(samples as usize);
     for (a, b) in parts {
@@ -255,8 +253,13 @@ pub fn outage_batch(sc: &Scenario, jobs: &[Job], opts: &McOptions) -> Result<Vec
         .iter()
         .enumerate()
         .map(|(k, j)| {
-            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry)
-                .map_err(|e| if jobs.len() > 1 { CoreError::Invalid(format!("job {k}: {e}")) } else { e })
+            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry).map_err(|e| {
+                if jobs.len() > 1 {
+                    CoreError::Invalid(format!("job {k}: {e}"))
+                } else {
+                    e
+                }
+            })
         })
         .collect::<Result<_>>()?;
     let sigma = sc.sigma_theta_rad();
@@ -277,10 +280,7 @@ pub fn outage_batch(sc: &Scenario, jobs: &[Job], opts: &McOptions) -> Result<Vec
             let (job, c) = ((t / n_chunks) as usize, t % n_chunks);
             match &shared {
                 Some(chunks) => count_chunk(&links[job], &chunks[c as usize]),
-                None => count_chunk(
-                    &links[job],
-                    &ChunkBlocks::draw(sigma, opts.seed, c, chunk_len(opts.samples, c)),
-                ),
+                None => count_chunk(&links[job], &ChunkBlocks::draw(sigma, opts.seed, c, chunk_len(opts.samples, c))),
             }
         })
         .collect();

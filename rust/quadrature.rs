@@ -406,7 +406,18 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
             if (fa < 0.0) != (fb < 0.0) {
                 let (a, b) = (j as f64 * plan.h, (j + 1) as f64 * plan.h);
                 let guess = inverse_interpolation(j, k, plan.h, |jj| f_at(d, jj, cm));
-                brackets.push(Bracket { item, a, b, fa, fb, side: 0, iterations: 0, width_check: b - a, bisect: false, guess });
+                brackets.push(Bracket {
+                    item,
+                    a,
+                    b,
+                    fa,
+                    fb,
+                    side: 0,
+                    iterations: 0,
+                    width_check: b - a,
+                    bisect: false,
+                    guess,
+                });
             }
         }
         for j in 1..k {
@@ -606,8 +617,13 @@ pub fn outage_quadrature_batch(
         .iter()
         .enumerate()
         .map(|(k, j)| {
-            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry)
-                .map_err(|e| if jobs.len() > 1 { CoreError::Invalid(format!("job {k}: {e}")) } else { e })
+            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry).map_err(|e| {
+                if jobs.len() > 1 {
+                    CoreError::Invalid(format!("job {k}: {e}"))
+                } else {
+                    e
+                }
+            })
         })
         .collect::<Result<_>>()?;
     Ok(links.par_iter().map(|l| estimate(sc, l, opts)).collect())
@@ -670,9 +686,8 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
             break;
         }
         (n_dirs, h) = (n, r_max / k as f64);
-        let tau: Vec<f64> = (0..nc * m)
-            .map(|cm| 1e-3 * opts.atol.max(opts.rtol * prev.as_ref().map_or(0.0, |p| p[cm])))
-            .collect();
+        let tau: Vec<f64> =
+            (0..nc * m).map(|cm| 1e-3 * opts.atol.max(opts.rtol * prev.as_ref().map_or(0.0, |p| p[cm]))).collect();
         let plan = Plan { links, noise: noise.clone(), nc, inv_2s2, k, h, tau };
         let dirs: Vec<(f64, f64)> = fresh
             .iter()
@@ -681,8 +696,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
                 (w.cos(), w.sin())
             })
             .collect();
-        let parts: Vec<(Vec<f64>, u64)> =
-            dirs.par_chunks(CHUNK_DIRS).map(|chunk| chunk_masses(&plan, chunk)).collect();
+        let parts: Vec<(Vec<f64>, u64)> = dirs.par_chunks(CHUNK_DIRS).map(|chunk| chunk_masses(&plan, chunk)).collect();
         let mut computed = Vec::with_capacity(fresh.len() * nc * m);
         for (masses, e) in parts {
             evals += e;

@@ -23,11 +23,7 @@ impl Geometry {
         match name {
             "exact3d" => Ok(Geometry::Exact3d),
             "paper" => Ok(Geometry::Paper),
-            other => Err(CoreError::out_of_range(
-                "geometry",
-                format!("{other:?}"),
-                "one of \"exact3d\", \"paper\"",
-            )),
+            other => Err(CoreError::out_of_range("geometry", format!("{other:?}"), "one of \"exact3d\", \"paper\"")),
         }
     }
 
@@ -120,17 +116,9 @@ impl Scenario {
     /// Checks every field; the first violation is reported.
     pub fn validate(&self) -> Result<()> {
         if self.m_u < 1 || self.m_u > MAX_ANTENNAS {
-            return Err(CoreError::out_of_range(
-                "m_u",
-                self.m_u,
-                &format!("an integer in [1, {MAX_ANTENNAS}]"),
-            ));
+            return Err(CoreError::out_of_range("m_u", self.m_u, &format!("an integer in [1, {MAX_ANTENNAS}]")));
         }
-        for (field, len) in [
-            ("n_uav", self.n_uav.len()),
-            ("n_sbs", self.n_sbs.len()),
-            ("pt_w", self.pt_w.len()),
-        ] {
+        for (field, len) in [("n_uav", self.n_uav.len()), ("n_sbs", self.n_sbs.len()), ("pt_w", self.pt_w.len())] {
             if len != self.m_u {
                 return Err(CoreError::shape(
                     field,
@@ -141,48 +129,24 @@ impl Scenario {
         }
         for (field, values) in [("n_uav", &self.n_uav), ("n_sbs", &self.n_sbs)] {
             if let Some(v) = values.iter().find(|&&v| !(1..=MAX_ELEMENTS).contains(&v)) {
-                return Err(CoreError::out_of_range(
-                    field,
-                    v,
-                    &format!("an integer in [1, {MAX_ELEMENTS}]"),
-                ));
+                return Err(CoreError::out_of_range(field, v, &format!("an integer in [1, {MAX_ELEMENTS}]")));
             }
         }
         for &p in &self.pt_w {
             check("pt_w", p, p > 0.0 && p <= 1e3, "(0, 1000] W")?;
         }
         check("fc_hz", self.fc_hz, (1e8..=1e13).contains(&self.fc_hz), "[1e8, 1e13] Hz")?;
-        check(
-            "sigma_theta_deg",
-            self.sigma_theta_deg,
-            (0.0..=45.0).contains(&self.sigma_theta_deg),
-            "[0, 45] deg",
-        )?;
+        check("sigma_theta_deg", self.sigma_theta_deg, (0.0..=45.0).contains(&self.sigma_theta_deg), "[0, 45] deg")?;
         check("k_abs", self.k_abs, (0.0..=10.0).contains(&self.k_abs), "[0, 10] 1/m")?;
-        check(
-            "bandwidth_hz",
-            self.bandwidth_hz,
-            self.bandwidth_hz > 0.0 && self.bandwidth_hz <= 1e13,
-            "(0, 1e13] Hz",
-        )?;
-        check(
-            "noise_figure_db",
-            self.noise_figure_db,
-            (0.0..=50.0).contains(&self.noise_figure_db),
-            "[0, 50] dB",
-        )?;
+        check("bandwidth_hz", self.bandwidth_hz, self.bandwidth_hz > 0.0 && self.bandwidth_hz <= 1e13, "(0, 1e13] Hz")?;
+        check("noise_figure_db", self.noise_figure_db, (0.0..=50.0).contains(&self.noise_figure_db), "[0, 50] dB")?;
         check(
             "temperature_k",
             self.temperature_k,
             self.temperature_k > 0.0 && self.temperature_k <= 1e4,
             "(0, 1e4] K",
         )?;
-        check(
-            "gamma_th_db",
-            self.gamma_th_db,
-            (-50.0..=80.0).contains(&self.gamma_th_db),
-            "[-50, 80] dB",
-        )?;
+        check("gamma_th_db", self.gamma_th_db, (-50.0..=80.0).contains(&self.gamma_th_db), "[-50, 80] dB")?;
         check("los_a", self.los_a, self.los_a > 0.0 && self.los_a <= 100.0, "(0, 100]")?;
         check("los_b", self.los_b, self.los_b > 0.0 && self.los_b <= 10.0, "(0, 10]")?;
         if let Some(l) = self.nlos_loss_db {

@@ -33,9 +33,13 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--out", default="runs/reproduce")
     ap.add_argument("--episodes", type=int, default=None, help="override TD3Config.episodes (default 150)")
-    ap.add_argument("--train-seeds", type=int, default=1,
-                    help="training seeds per topology (seed k, k + 100, ...); the table shows the first, "
-                    "results.json the spread over all")
+    ap.add_argument(
+        "--train-seeds",
+        type=int,
+        default=1,
+        help="training seeds per topology (seed k, k + 100, ...); the table shows the first, "
+        "results.json the spread over all",
+    )
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -53,10 +57,12 @@ def main() -> None:
             r["wall_s"] = time.perf_counter() - t0
             r["seed_set"] = j
             (rows if j == 0 else extra).append(r)
-            print(f"topology {k}, training seed {seed}: {len(sbs)} SBSs, converged at episode "
-                  f"{r['convergence_episode']}, hover/oracle {r['oracle']['hover_over_oracle']:.3f}, "
-                  f"T_ep {r['trajectory_time_s']:.1f} s (bound {r['min_time_bound_s']:.1f} s), {r['wall_s']:.0f} s",
-                  flush=True)
+            print(
+                f"topology {k}, training seed {seed}: {len(sbs)} SBSs, converged at episode "
+                f"{r['convergence_episode']}, hover/oracle {r['oracle']['hover_over_oracle']:.3f}, "
+                f"T_ep {r['trajectory_time_s']:.1f} s (bound {r['min_time_bound_s']:.1f} s), {r['wall_s']:.0f} s",
+                flush=True,
+            )
 
     def med(key):
         return float(np.median([key(r) for r in rows]))
@@ -120,8 +126,10 @@ def main() -> None:
     lines.append("")
     lines.append("Medians: " + ", ".join(f"{k} = {v:.3f}" for k, v in summary.items() if isinstance(v, float)))
     for group in summary.get("per_training_seed_set", []):
-        lines.append(f"Training seeds {group['seeds']}: median hover/oracle {group['median_hover_over_oracle']:.3f}, "
-                     f"median convergence episode {group['median_convergence_episode']:.0f}")
+        lines.append(
+            f"Training seeds {group['seeds']}: median hover/oracle {group['median_hover_over_oracle']:.3f}, "
+            f"median convergence episode {group['median_convergence_episode']:.0f}"
+        )
     (out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
 
@@ -129,8 +137,15 @@ def main() -> None:
     shutil.copy(first / "rewards.png", out / "fig2_rewards.png")
     shutil.copy(first / "trajectory.png", out / "fig3_trajectory.png")
     plots.plot_outage_vs_time(
-        [{"times": r["outage_along_flight"]["times"], "outage": r["outage_along_flight"]["max"],
-          "label": f"topology {r['seed']} ({len(r['sbs'])} SBSs)", "oracle": r["oracle"]["max"]} for r in rows[:3]],
+        [
+            {
+                "times": r["outage_along_flight"]["times"],
+                "outage": r["outage_along_flight"]["max"],
+                "label": f"topology {r['seed']} ({len(r['sbs'])} SBSs)",
+                "oracle": r["oracle"]["max"],
+            }
+            for r in rows[:3]
+        ],
         out / "fig4_outage_time.png",
         title="max outage along the greedy trajectory",
     )

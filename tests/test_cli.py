@@ -31,8 +31,23 @@ def run_json(capsys, argv):
 
 
 def test_outage_json_equals_the_python_api(capsys):
-    d = run_json(capsys, ["outage", "--uav", "70,80,60", *SBS_ARGS, "--samples", "5000", "--seed", "7",
-                          "--gamma-th-db", "3", "--geometry", "paper"])
+    d = run_json(
+        capsys,
+        [
+            "outage",
+            "--uav",
+            "70,80,60",
+            *SBS_ARGS,
+            "--samples",
+            "5000",
+            "--seed",
+            "7",
+            "--gamma-th-db",
+            "3",
+            "--geometry",
+            "paper",
+        ],
+    )
     sc = thzcore.Scenario(gamma_th_db=3.0)
     ref = thzcore.outage(sc, [70, 80, 60], SBS, 5000, 7, geometry="paper")
     assert d["per_link"] == ref.per_link.tolist()
@@ -67,8 +82,25 @@ def test_outage_table_names_the_conditioning_and_the_qos_verdict(capsys):
 def test_options_override_the_scenario_file(tmp_path, capsys):
     toml = tmp_path / "s.toml"
     toml.write_text('[scenario]\nsigma_theta_deg = 1.0\ngamma_th_db = 8.0\nnlos_loss_db = "blocked"\n')
-    d = run_json(capsys, ["outage", "--scenario", str(toml), "--gamma-th-db", "4", "--nlos-loss-db", "25",
-                          "--n-uav", "20,20,24,20,20,20", "--uav", "70,80,60", *SBS_ARGS, "--samples", "2000"])
+    d = run_json(
+        capsys,
+        [
+            "outage",
+            "--scenario",
+            str(toml),
+            "--gamma-th-db",
+            "4",
+            "--nlos-loss-db",
+            "25",
+            "--n-uav",
+            "20,20,24,20,20,20",
+            "--uav",
+            "70,80,60",
+            *SBS_ARGS,
+            "--samples",
+            "2000",
+        ],
+    )
     sc = thzcore.Scenario(sigma_theta_deg=1.0, gamma_th_db=4.0, nlos_loss_db=25.0, n_uav=[20, 20, 24, 20, 20, 20])
     assert d["scenario"] == sc.to_dict()
     assert d["per_link"] == thzcore.outage(sc, [70, 80, 60], SBS, 2000, 0).per_link.tolist()
@@ -139,8 +171,12 @@ def test_bad_files_exit_2_with_one_line(tmp_path, capsys):
 
 
 def test_python_m_thzcore_reports_bad_input_without_traceback():
-    proc = subprocess.run([sys.executable, "-m", "thzcore", "outage", "--uav", "1,2,3", "--sbs", "1,nan"],
-                          capture_output=True, text=True, timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "thzcore", "outage", "--uav", "1,2,3", "--sbs", "1,nan"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and proc.stderr.startswith("thz: error: ")
@@ -150,30 +186,109 @@ def test_python_m_thzcore_reports_bad_input_without_traceback():
 
 
 def test_optimum_json_equals_the_python_api(capsys):
-    d = run_json(capsys, ["optimum", *SBS_ARGS, "--seed", "4", "--grid-xy", "5", "--grid-z", "3", "--samples", "512",
-                          "--final-samples", "4096", "--refine-starts", "2", "--start", "10,10,40"])
-    r = optimum(thzcore.Scenario(), np.array(SBS), start=(10, 10, 40), seed=4, grid_xy=5, grid_z=3,
-                search_samples=512, final_samples=4096, refine_starts=2)
+    d = run_json(
+        capsys,
+        [
+            "optimum",
+            *SBS_ARGS,
+            "--seed",
+            "4",
+            "--grid-xy",
+            "5",
+            "--grid-z",
+            "3",
+            "--samples",
+            "512",
+            "--final-samples",
+            "4096",
+            "--refine-starts",
+            "2",
+            "--start",
+            "10,10,40",
+        ],
+    )
+    r = optimum(
+        thzcore.Scenario(),
+        np.array(SBS),
+        start=(10, 10, 40),
+        seed=4,
+        grid_xy=5,
+        grid_z=3,
+        search_samples=512,
+        final_samples=4096,
+        refine_starts=2,
+    )
     ref = r.to_dict()
-    for key in ("point", "per_link", "stderr", "max", "p_los", "samples", "seed", "search_value", "baselines",
-                "flight", "grid", "start"):
+    for key in (
+        "point",
+        "per_link",
+        "stderr",
+        "max",
+        "p_los",
+        "samples",
+        "seed",
+        "search_value",
+        "baselines",
+        "flight",
+        "grid",
+        "start",
+    ):
         assert d[key] == ref[key], key
     assert d["scenario"] == thzcore.Scenario().to_dict() and d["sbs"] == SBS
 
 
 def test_optimum_table_reports_point_baselines_and_flight(capsys):
-    code, out, _ = run(capsys, ["optimum", *SBS_ARGS, "--grid-xy", "4", "--grid-z", "2", "--samples", "256",
-                                "--final-samples", "2048", "--refine-starts", "1"])
+    code, out, _ = run(
+        capsys,
+        [
+            "optimum",
+            *SBS_ARGS,
+            "--grid-xy",
+            "4",
+            "--grid-z",
+            "2",
+            "--samples",
+            "256",
+            "--final-samples",
+            "2048",
+            "--refine-starts",
+            "1",
+        ],
+    )
     assert code == 0
-    for needle in ("optimum hover point", "centroid_best_z", "centroid_z60", "minimum-time flight",
-                   "area centre at h_min (default)", "wall time"):
+    for needle in (
+        "optimum hover point",
+        "centroid_best_z",
+        "centroid_z60",
+        "minimum-time flight",
+        "area centre at h_min (default)",
+        "wall time",
+    ):
         assert needle in out
 
 
 def test_map_writes_png_npz_csv_and_reports_the_npz_minimum(tmp_path, capsys):
-    d = run_json(capsys, ["map", *SBS_ARGS, "--best-z", "--nx", "6", "--nz", "3", "--samples", "512",
-                          "--out-dir", str(tmp_path / "out"), "--altitude-profile", "75,75", "--profile-nz", "5",
-                          "--no-progress"])
+    d = run_json(
+        capsys,
+        [
+            "map",
+            *SBS_ARGS,
+            "--best-z",
+            "--nx",
+            "6",
+            "--nz",
+            "3",
+            "--samples",
+            "512",
+            "--out-dir",
+            str(tmp_path / "out"),
+            "--altitude-profile",
+            "75,75",
+            "--profile-nz",
+            "5",
+            "--no-progress",
+        ],
+    )
     png = tmp_path / "out" / "map.png"
     assert d["files"]["png"] == str(png) and png.stat().st_size > 5000
     assert png.read_bytes()[:4] == b"\x89PNG"
@@ -191,8 +306,10 @@ def test_map_writes_png_npz_csv_and_reports_the_npz_minimum(tmp_path, capsys):
 def test_help_exits_0_and_top_level_import_stays_free_of_plotting(capsys):
     assert main(["optimum", "--help"]) == 0
     assert "--gamma-th-db" in capsys.readouterr().out
-    code = "import sys, thzcore; bad = [m for m in ('matplotlib', 'tqdm', 'gymnasium', 'torch') if m in sys.modules]; " \
-           "sys.exit(1 if bad else 0)"
+    code = (
+        "import sys, thzcore; bad = [m for m in ('matplotlib', 'tqdm', 'gymnasium', 'torch') if m in sys.modules]; "
+        "sys.exit(1 if bad else 0)"
+    )
     assert subprocess.run([sys.executable, "-c", code], timeout=120).returncode == 0
 
 

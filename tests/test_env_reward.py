@@ -15,16 +15,23 @@ SAMPLES = 512
 def _core_reward(env, info):
     slots = np.flatnonzero(info["active_mask"])
     res = thzcore.outage(
-        env.scenario, info["position"], info["sbs_positions"][slots], samples=SAMPLES,
-        seed=info["outage_seed"], geometry=env.geometry, antennas=slots, **env.outage_options,
+        env.scenario,
+        info["position"],
+        info["sbs_positions"][slots],
+        samples=SAMPLES,
+        seed=info["outage_seed"],
+        geometry=env.geometry,
+        antennas=slots,
+        **env.outage_options,
     )
     return -math.log(max(res.max, 1e-6)), res, slots
 
 
 @pytest.mark.parametrize("geometry", ["exact3d", "paper"])
 def test_full_variant_reward_equals_minus_log_of_core_outage(geometry):
-    env = UavThzEnv(outage_samples=SAMPLES, geometry=geometry, horizon_changes=2,
-                    scenario=thzcore.Scenario(t_min=3.0, t_max=4.0))
+    env = UavThzEnv(
+        outage_samples=SAMPLES, geometry=geometry, horizon_changes=2, scenario=thzcore.Scenario(t_min=3.0, t_max=4.0)
+    )
     env.reset(seed=5)
     changed = False
     for _ in range(7):
@@ -100,8 +107,15 @@ def test_outage_method_is_passed_through_to_the_core(monkeypatch):
         env.reset(seed=2)
         _, reward, _, _, info = env.step(np.array([0.2, 0.1, 0.0], dtype=np.float32))
         slots = np.flatnonzero(info["active_mask"])
-        res = real(env.scenario, info["position"], info["sbs_positions"][slots], samples=SAMPLES,
-                   seed=info["outage_seed"], antennas=slots, **env.outage_options)
+        res = real(
+            env.scenario,
+            info["position"],
+            info["sbs_positions"][slots],
+            samples=SAMPLES,
+            seed=info["outage_seed"],
+            antennas=slots,
+            **env.outage_options,
+        )
         assert env.outage_options["method"] == method
         assert reward == -math.log(max(res.max, 1e-6))
         assert seen[-2:] == [method, method]

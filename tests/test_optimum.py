@@ -59,8 +59,9 @@ def test_min_time_phases_cover_the_distance_by_kinematics(d):
     total = 0.0
     for ph in f.phases:
         assert ph.end_speed == pytest.approx(ph.start_speed + ph.accel * ph.duration_s, abs=1e-12)
-        assert ph.distance_m == pytest.approx(0.5 * (ph.start_speed + ph.end_speed) * ph.duration_s, rel=1e-12,
-                                              abs=1e-12)
+        assert ph.distance_m == pytest.approx(
+            0.5 * (ph.start_speed + ph.end_speed) * ph.duration_s, rel=1e-12, abs=1e-12
+        )
         total += ph.distance_m
     assert total == pytest.approx(d, rel=1e-12)
     assert sum(ph.duration_s for ph in f.phases) == pytest.approx(f.total_time_s, rel=1e-12)
@@ -154,8 +155,11 @@ def test_optimum_stays_in_the_box_and_flies_from_the_default_start(scenario, asy
     np.testing.assert_array_equal(r.start, [75.0, 75.0, scenario.h_min])
     d = float(np.linalg.norm(r.point - r.start))
     assert r.flight.distance_m == pytest.approx(d)
-    expect = d / scenario.v_max + scenario.v_max / scenario.a_max if d >= scenario.v_max**2 / scenario.a_max \
+    expect = (
+        d / scenario.v_max + scenario.v_max / scenario.a_max
+        if d >= scenario.v_max**2 / scenario.a_max
         else 2 * math.sqrt(d / scenario.a_max)
+    )
     assert r.flight.total_time_s == pytest.approx(expect)
 
 

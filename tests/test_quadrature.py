@@ -95,14 +95,16 @@ def _single_link_case(geometry: str, c: float, target: float):
 
     def r0(w):
         # first radius along w where G_a falls to c (main lobe ends well before 0.09 rad)
-        return optimize.brentq(lambda r: gain(r * np.cos(w), r * np.sin(w)) - c_exact, 0.0, 0.09, xtol=1e-15, rtol=1e-15)
+        return optimize.brentq(
+            lambda r: gain(r * np.cos(w), r * np.sin(w)) - c_exact, 0.0, 0.09, xtol=1e-15, rtol=1e-15
+        )
 
     sigma = r0(0.3) / math.sqrt(2 * math.log(1 / target))
     sc = sc.replace(sigma_theta_deg=math.degrees(sigma))
     sigma = sc.sigma_theta_rad
 
     def integrand(w):
-        return math.exp(-r0(w) ** 2 / (2 * sigma**2)) / (2 * math.pi)
+        return math.exp(-(r0(w) ** 2) / (2 * sigma**2)) / (2 * math.pi)
 
     ref, abserr = integrate.quad(integrand, 0.0, 2 * math.pi, epsabs=0.0, epsrel=1e-13, limit=200)
     assert abserr < 1e-11 * ref

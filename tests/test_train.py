@@ -16,8 +16,9 @@ from thzcore.train import PaperTrainer, TD3Config, TrainingInterrupted, fly_path
 from thzcore.train import callbacks as cb  # noqa: E402
 from thzcore.train.paper_run import convergence_episode, run_paper  # noqa: E402
 
-TINY = dict(episodes=3, episode_steps=4, learning_starts=6, batch_size=8, buffer_size=64,
-            outage_samples=256, checkpoint_every=1)
+TINY = dict(
+    episodes=3, episode_steps=4, learning_starts=6, batch_size=8, buffer_size=64, outage_samples=256, checkpoint_every=1
+)
 
 
 def test_paper_defaults_are_the_papers_hyperparameters():
@@ -42,9 +43,19 @@ def test_model_is_built_with_the_config():
     assert widths == [256, 128, 1]
 
 
-@pytest.mark.parametrize("field, value", [("learning_rate", 0.0), ("gamma", 1.0), ("batch_size", 0),
-                                          ("buffer_size", 4), ("tau", 1.5), ("net_arch", (0,)),
-                                          ("outage_method", "guess"), ("episodes", 0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("learning_rate", 0.0),
+        ("gamma", 1.0),
+        ("batch_size", 0),
+        ("buffer_size", 4),
+        ("tau", 1.5),
+        ("net_arch", (0,)),
+        ("outage_method", "guess"),
+        ("episodes", 0),
+    ],
+)
 def test_bad_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         TD3Config(**{field: value})
@@ -64,10 +75,17 @@ def test_training_writes_a_loadable_checkpoint_and_resume_continues(tmp_path):
 
     sc = thzcore.Scenario()
     sbs = thzcore.random_topology(sc, 3, seed=1)
-    r = run_paper(sc, sbs, TD3Config(**TINY), seed=0, run_dir=tmp_path, oracle=False, progress=False,
-                  eval_samples=2000)
-    for name in ("checkpoint.zip", "replay_buffer.pkl", "state.json", "episodes.csv", "result.json",
-                 "rewards.png", "trajectory.png", "outage_time.png"):
+    r = run_paper(sc, sbs, TD3Config(**TINY), seed=0, run_dir=tmp_path, oracle=False, progress=False, eval_samples=2000)
+    for name in (
+        "checkpoint.zip",
+        "replay_buffer.pkl",
+        "state.json",
+        "episodes.csv",
+        "result.json",
+        "rewards.png",
+        "trajectory.png",
+        "outage_time.png",
+    ):
         assert (tmp_path / name).stat().st_size > 0, name
     assert r["episodes"] == 3 and len(r["episode_rewards"]) == 3
     model = TD3.load(tmp_path / "checkpoint.zip")
@@ -85,8 +103,9 @@ def test_training_writes_a_loadable_checkpoint_and_resume_continues(tmp_path):
 
 def test_ctrl_c_saves_a_checkpoint_before_stopping(tmp_path, monkeypatch):
     sc = thzcore.Scenario()
-    tr = PaperTrainer(sc, TD3Config(**{**TINY, "episodes": 10, "checkpoint_every": 100}), seed=0,
-                      run_dir=tmp_path, progress=False)
+    tr = PaperTrainer(
+        sc, TD3Config(**{**TINY, "episodes": 10, "checkpoint_every": 100}), seed=0, run_dir=tmp_path, progress=False
+    )
     tr.set_topology(thzcore.random_topology(sc, 3, seed=1), np.array([75.0, 75.0, 80.0]))
     original = cb.EpisodeCheckpoint._on_step
 
@@ -148,8 +167,11 @@ def test_straight_flight_takes_about_the_minimum_time(distance):
     f = fly_path(sc, np.array([a, b]))
     bound = min_time_profile(distance, sc.v_max, sc.a_max).total_time_s
     # Closed form of the bound, then the tracker: never faster, at most 2 tracker steps slower.
-    expected = 2 * math.sqrt(distance / sc.a_max) if distance < sc.v_max**2 / sc.a_max else \
-        distance / sc.v_max + sc.v_max / sc.a_max
+    expected = (
+        2 * math.sqrt(distance / sc.a_max)
+        if distance < sc.v_max**2 / sc.a_max
+        else distance / sc.v_max + sc.v_max / sc.a_max
+    )
     assert bound == pytest.approx(expected)
     assert bound - 1e-9 <= f.duration_s <= bound + 2 * sc.dt / 10 + 1e-9
 
@@ -165,8 +187,9 @@ def test_figures_are_non_empty_pictures(tmp_path):
     files = [
         plots.plot_rewards(np.linspace(20, 25, 60), tmp_path / "r.png"),
         plots.plot_trajectory_3d(sc, sbs, pos, tmp_path / "t.png", optimum=pos[-1]),
-        plots.plot_outage_vs_time([{"times": [0, 1, 2], "outage": [0.2, 0.1, 0.08], "oracle": 0.07}],
-                                  tmp_path / "o.png"),
+        plots.plot_outage_vs_time(
+            [{"times": [0, 1, 2], "outage": [0.2, 0.1, 0.08], "oracle": 0.07}], tmp_path / "o.png"
+        ),
     ]
     for f in files:
         img = mpimg.imread(f)

@@ -10,8 +10,18 @@ pytest.importorskip("stable_baselines3")
 
 from thzcore.cli import main  # noqa: E402
 
-TINY = ["--episode-steps", "3", "--learning-starts", "4", "--batch-size", "4", "--buffer-size", "16",
-        "--samples", "128"]
+TINY = [
+    "--episode-steps",
+    "3",
+    "--learning-starts",
+    "4",
+    "--batch-size",
+    "4",
+    "--buffer-size",
+    "16",
+    "--samples",
+    "128",
+]
 
 
 def run(capsys, argv):
@@ -22,23 +32,55 @@ def run(capsys, argv):
 
 def test_train_writes_results_and_resume_extends_the_budget(tmp_path, capsys):
     out = tmp_path / "run"
-    code, stdout, err = run(capsys, ["train", "--random", "3", "--seed", "1", "--episodes", "2", *TINY,
-                                     "--no-oracle", "--no-progress", "--out", str(out), "--json"])
+    code, stdout, err = run(
+        capsys,
+        [
+            "train",
+            "--random",
+            "3",
+            "--seed",
+            "1",
+            "--episodes",
+            "2",
+            *TINY,
+            "--no-oracle",
+            "--no-progress",
+            "--out",
+            str(out),
+            "--json",
+        ],
+    )
     assert code == 0, err
     summary = json.loads(stdout)
     assert summary["episodes"] == 2
     result = json.loads((out / "result.json").read_text())
     assert len(result["episode_rewards"]) == 2 and result["cfg"]["episode_steps"] == 3
-    code, stdout, err = run(capsys, ["train", "--resume", "--episodes", "4", "--no-oracle", "--no-progress",
-                                     "--out", str(out), "--json"])
+    code, stdout, err = run(
+        capsys, ["train", "--resume", "--episodes", "4", "--no-oracle", "--no-progress", "--out", str(out), "--json"]
+    )
     assert code == 0, err
     state = json.loads((out / "state.json").read_text())
     assert state["num_timesteps"] == 4 * 3 and len(state["episodes"]) == 4
 
 
 def test_train_with_oracle_reports_the_comparison(tmp_path, capsys):
-    code, stdout, err = run(capsys, ["train", "--sbs", "40,40", "--sbs", "110,90", "--episodes", "1", *TINY,
-                                     "--no-progress", "--out", str(tmp_path), "--json"])
+    code, stdout, err = run(
+        capsys,
+        [
+            "train",
+            "--sbs",
+            "40,40",
+            "--sbs",
+            "110,90",
+            "--episodes",
+            "1",
+            *TINY,
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ],
+    )
     assert code == 0, err
     s = json.loads(stdout)
     assert s["hover_over_oracle"] == pytest.approx(s["hover_outage"] / s["oracle_outage"], rel=1e-3)
@@ -46,8 +88,24 @@ def test_train_with_oracle_reports_the_comparison(tmp_path, capsys):
 
 
 def test_fly_records_every_topology_change(tmp_path, capsys):
-    code, stdout, err = run(capsys, ["fly", "--changes", "2", "--seed", "3", "--episodes", "1", *TINY,
-                                     "--no-oracle", "--no-progress", "--out", str(tmp_path), "--json"])
+    code, stdout, err = run(
+        capsys,
+        [
+            "fly",
+            "--changes",
+            "2",
+            "--seed",
+            "3",
+            "--episodes",
+            "1",
+            *TINY,
+            "--no-oracle",
+            "--no-progress",
+            "--out",
+            str(tmp_path),
+            "--json",
+        ],
+    )
     assert code == 0, err
     summary = json.loads(stdout)
     segs = summary["segments"]
@@ -85,24 +143,61 @@ def test_bad_training_input_exits_2_with_one_line(capsys, argv, match):
 
 def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
     run_dir = tmp_path / "full"
-    base = ["--learning-starts", "4", "--batch-size", "4", "--buffer-size", "16", "--samples", "64",
-            "--no-progress", "--out", str(run_dir), "--json"]
+    base = [
+        "--learning-starts",
+        "4",
+        "--batch-size",
+        "4",
+        "--buffer-size",
+        "16",
+        "--samples",
+        "64",
+        "--no-progress",
+        "--out",
+        str(run_dir),
+        "--json",
+    ]
     code, stdout, err = run(capsys, ["train", "--variant", "full", "--total-timesteps", "12", *base])
     assert code == 0, err
     assert json.loads(stdout)["timesteps"] == 12
     code, stdout, err = run(capsys, ["train", "--variant", "full", "--resume", "--total-timesteps", "20", *base])
     assert code == 0, err
     assert json.loads(stdout)["timesteps"] == 20
-    code, stdout, err = run(capsys, ["fly", "--policy", str(run_dir), "--changes", "1", "--samples", "64",
-                                     "--no-oracle", "--out", str(tmp_path / "fly"), "--json"])
+    code, stdout, err = run(
+        capsys,
+        [
+            "fly",
+            "--policy",
+            str(run_dir),
+            "--changes",
+            "1",
+            "--samples",
+            "64",
+            "--no-oracle",
+            "--out",
+            str(tmp_path / "fly"),
+            "--json",
+        ],
+    )
     assert code == 0, err
     segs = json.loads(stdout)["segments"]
     assert len(segs) == 1 and 20.0 <= segs[0]["t_end_s"] <= 36.0
 
 
 def test_train_refuses_to_overwrite_a_run_unless_asked(tmp_path, capsys):
-    argv = ["train", "--random", "3", "--episodes", "1", *TINY, "--no-oracle", "--no-progress",
-            "--out", str(tmp_path), "--json"]
+    argv = [
+        "train",
+        "--random",
+        "3",
+        "--episodes",
+        "1",
+        *TINY,
+        "--no-oracle",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        "--json",
+    ]
     assert run(capsys, argv)[0] == 0
     code, _, err = run(capsys, argv)
     assert code == 2 and "--resume" in err and "--overwrite" in err

@@ -75,9 +75,7 @@ class LinkBudget:
 
 def link_budget(scenario: Scenario, uav, sbs, antennas: Optional[Sequence[int]] = None) -> LinkBudget:
     """Distances, elevations, P_LoS, path gains, received power and SNR of every link."""
-    d = _core.link_budget(
-        scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs), as_antennas(antennas)
-    )
+    d = _core.link_budget(scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs), as_antennas(antennas))
     return LinkBudget(**d)
 
 

@@ -204,8 +204,13 @@ class OutageMap:
             for iy, y in enumerate(self.ys):
                 for ix, x in enumerate(self.xs):
                     w.writerow(
-                        [repr(float(x)), repr(float(y)), repr(float(self.best_z[iy, ix])),
-                         repr(float(self.max[iy, ix])), repr(float(self.max_stderr[iy, ix]))]
+                        [
+                            repr(float(x)),
+                            repr(float(y)),
+                            repr(float(self.best_z[iy, ix])),
+                            repr(float(self.max[iy, ix])),
+                            repr(float(self.max_stderr[iy, ix])),
+                        ]
                         + [repr(float(v)) for v in self.per_link[iy, ix]]
                     )
         return path
@@ -226,18 +231,36 @@ class OutageMap:
             vmin, vmax = float(vals.min()), float(vals.max())
             if vmax <= vmin:  # a flat map still needs a valid log range
                 vmax = vmin * 1.01
-            mesh = ax.pcolormesh(self.xs, self.ys, vals, shading="nearest", cmap="viridis",
-                                 norm=LogNorm(vmin=vmin, vmax=vmax))
+            mesh = ax.pcolormesh(
+                self.xs, self.ys, vals, shading="nearest", cmap="viridis", norm=LogNorm(vmin=vmin, vmax=vmax)
+            )
             label = "network outage max_i P_out,i"
             fig.colorbar(mesh, ax=ax, label=label + (" (best z per cell)" if self.mode == "best-z" else ""))
-            ax.scatter(self.sbs[:, 0], self.sbs[:, 1], marker="^", s=70, c="red", edgecolors="white",
-                       label="SBS", zorder=3)
+            ax.scatter(
+                self.sbs[:, 0], self.sbs[:, 1], marker="^", s=70, c="red", edgecolors="white", label="SBS", zorder=3
+            )
             cell = self.optimum_cell()
-            ax.scatter([cell["point"][0]], [cell["point"][1]], marker="x", s=90, c="white", linewidths=2.5,
-                       label=f"best cell: {cell['max']:.3g} at z={cell['point'][2]:.0f} m", zorder=4)
+            ax.scatter(
+                [cell["point"][0]],
+                [cell["point"][1]],
+                marker="x",
+                s=90,
+                c="white",
+                linewidths=2.5,
+                label=f"best cell: {cell['max']:.3g} at z={cell['point'][2]:.0f} m",
+                zorder=4,
+            )
             if optimum_point is not None:
-                ax.scatter([optimum_point[0]], [optimum_point[1]], marker="*", s=180, c="gold",
-                           edgecolors="black", label=f"optimum (z={optimum_point[2]:.1f} m)", zorder=5)
+                ax.scatter(
+                    [optimum_point[0]],
+                    [optimum_point[1]],
+                    marker="*",
+                    s=180,
+                    c="gold",
+                    edgecolors="black",
+                    label=f"optimum (z={optimum_point[2]:.1f} m)",
+                    zorder=5,
+                )
             ax.set_xlabel("x [m]")
             ax.set_ylabel("y [m]")
             ax.set_aspect("equal")
@@ -285,8 +308,9 @@ def outage_map(
     zs = np.array([check_altitude(scenario, z)]) if z is not None else altitude_grid(scenario, nz)
     gy, gx, gz = np.meshgrid(xs, xs, zs, indexing="ij")  # [iy, ix, iz]
     positions = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
-    ev = evaluate_points(scenario, positions, sbs_arr, samples, seed, geometry, chunk, progress, "outage map",
-                         method=method)
+    ev = evaluate_points(
+        scenario, positions, sbs_arr, samples, seed, geometry, chunk, progress, "outage map", method=method
+    )
     m = ev.per_link.shape[1]
     shape = (len(xs), len(xs), len(zs))
     net = ev.max.reshape(shape)
@@ -333,8 +357,10 @@ class AltitudeProfile:
             w = csv.writer(fh)
             w.writerow(["z", "max_outage", "max_stderr"] + [f"p_out_{i}" for i in range(self.per_link.shape[1])])
             for k, z in enumerate(self.zs):
-                w.writerow([repr(float(z)), repr(float(self.max[k])), repr(float(self.max_stderr[k]))]
-                           + [repr(float(v)) for v in self.per_link[k]])
+                w.writerow(
+                    [repr(float(z)), repr(float(self.max[k])), repr(float(self.max_stderr[k]))]
+                    + [repr(float(v)) for v in self.per_link[k]]
+                )
         return path
 
     def plot(self, path: PathLike) -> Path:
@@ -352,8 +378,10 @@ class AltitudeProfile:
             ax.set_yscale("log")
             ax.set_xlabel("UAV altitude z [m]")
             ax.set_ylabel("outage probability")
-            ax.set_title(f"altitude profile above ({self.xy[0]:g}, {self.xy[1]:g}) m, "
-                         f"{self.samples} draws, seed {self.seed}", fontsize=9)
+            ax.set_title(
+                f"altitude profile above ({self.xy[0]:g}, {self.xy[1]:g}) m, {self.samples} draws, seed {self.seed}",
+                fontsize=9,
+            )
             ax.legend(fontsize=7, ncol=2)
             ax.grid(True, which="both", alpha=0.3)
             fig.tight_layout()
@@ -382,6 +410,12 @@ def altitude_profile(
     positions = np.column_stack([np.full_like(zs, x), np.full_like(zs, y), zs])
     ev = evaluate_points(scenario, positions, sbs, samples, seed, geometry, method=method)
     return AltitudeProfile(
-        xy=(x, y), zs=zs, max=ev.max, max_stderr=ev.max_stderr, per_link=ev.per_link,
-        samples=ev.samples, seed=ev.seed, geometry=geometry,
+        xy=(x, y),
+        zs=zs,
+        max=ev.max,
+        max_stderr=ev.max_stderr,
+        per_link=ev.per_link,
+        samples=ev.samples,
+        seed=ev.seed,
+        geometry=geometry,
     )

@@ -231,8 +231,16 @@ class OptimumResult(PerLinkSummary):
 class _Objective:
     """Network outage under the search's common random numbers, with a cache of visited points."""
 
-    def __init__(self, scenario: Scenario, sbs: np.ndarray, samples: int, seed: int, geometry: str, progress: bool,
-                 method: str = "mc"):
+    def __init__(
+        self,
+        scenario: Scenario,
+        sbs: np.ndarray,
+        samples: int,
+        seed: int,
+        geometry: str,
+        progress: bool,
+        method: str = "mc",
+    ):
         self.args = (scenario, sbs, samples, seed, geometry)
         self.method = method
         self.progress = progress
@@ -251,8 +259,17 @@ class _Objective:
         todo = sorted({k for k in keys if k not in self.cache})
         if todo:
             scenario, sbs, samples, seed, geometry = self.args
-            ev = evaluate_points(scenario, np.array(todo), sbs, samples, seed, geometry,
-                                 progress=self.progress, desc=desc, method=self.method)
+            ev = evaluate_points(
+                scenario,
+                np.array(todo),
+                sbs,
+                samples,
+                seed,
+                geometry,
+                progress=self.progress,
+                desc=desc,
+                method=self.method,
+            )
             self.cache.update(zip(todo, ev.max.tolist()))
             self.evaluations += len(todo)
             self.calls += 1
@@ -390,8 +407,9 @@ def optimum(
     if outside.size:
         i = int(outside[0])
         # The search box and the centroid baselines assume the SBSs lie in the area.
-        raise ValueError(f"sbs[{i}] = ({sbs_arr[i, 0]:g}, {sbs_arr[i, 1]:g}) is out of range: "
-                         f"allowed x, y in [0, area_m = {w:g}] m")
+        raise ValueError(
+            f"sbs[{i}] = ({sbs_arr[i, 0]:g}, {sbs_arr[i, 1]:g}) is out of range: allowed x, y in [0, area_m = {w:g}] m"
+        )
     start_arr = np.array([w / 2, w / 2, h_min]) if start is None else _check_point(scenario, "start", start)
     lo, hi = np.array([0.0, 0.0, h_min]), np.array([w, w, h_max])
     objective = _Objective(scenario, sbs_arr, search_samples, seed, geometry, progress, method)
@@ -406,16 +424,26 @@ def optimum(
     # Baselines: the SBS centroid, at its best altitude (1-D grid) and at fixed_z.
     centroid = sbs_arr.mean(axis=0)
     bz = altitude_grid(scenario, baseline_z_points)
-    bz_vals = objective(np.column_stack([np.full_like(bz, centroid[0]), np.full_like(bz, centroid[1]), bz]),
-                        desc="baseline altitudes")
+    bz_vals = objective(
+        np.column_stack([np.full_like(bz, centroid[0]), np.full_like(bz, centroid[1]), bz]), desc="baseline altitudes"
+    )
     kz = int(np.argmin(bz_vals))
-    baseline_pts = [("centroid_best_z",
-                     f"above the SBS centroid at its best altitude (best of {len(bz)} over [h_min, h_max])",
-                     np.array([centroid[0], centroid[1], bz[kz]]))]
+    baseline_pts = [
+        (
+            "centroid_best_z",
+            f"above the SBS centroid at its best altitude (best of {len(bz)} over [h_min, h_max])",
+            np.array([centroid[0], centroid[1], bz[kz]]),
+        )
+    ]
     omitted = []
     if h_min <= fixed_z <= h_max:
-        baseline_pts.append((f"centroid_z{fixed_z:g}", f"above the SBS centroid at a fixed {fixed_z:g} m",
-                             np.array([centroid[0], centroid[1], fixed_z])))
+        baseline_pts.append(
+            (
+                f"centroid_z{fixed_z:g}",
+                f"above the SBS centroid at a fixed {fixed_z:g} m",
+                np.array([centroid[0], centroid[1], fixed_z]),
+            )
+        )
     else:
         omitted.append(f"centroid at {fixed_z:g} m: outside [h_min, h_max] = [{h_min:g}, {h_max:g}] m")
 
@@ -425,8 +453,7 @@ def optimum(
     start_names = [f"grid#{r}" for r in range(len(grid_best))] + [b[0] for b in baseline_pts]
     start_pts = np.vstack([grid_pts[grid_best]] + [b[2] for b in baseline_pts])
     start_vals = objective(start_pts)
-    ends, end_vals, iterations = _compass_search(objective, start_pts, start_vals, spacing / 2, lo, hi,
-                                                 tol_m, max_iter)
+    ends, end_vals, iterations = _compass_search(objective, start_pts, start_vals, spacing / 2, lo, hi, tol_m, max_iter)
     win = int(np.argmin(end_vals))  # first (best grid start) on ties
     t_refine = time.perf_counter()
 
@@ -489,8 +516,10 @@ def optimum(
         },
         refinement={
             "method": "compass search, common random numbers, steps halved to < tol_m",
-            "starts": [{"name": n, "point": p.tolist(), "value": float(v), "end": e.tolist(), "end_value": float(ev)}
-                       for n, p, v, e, ev in zip(start_names, start_pts, start_vals, ends, end_vals)],
+            "starts": [
+                {"name": n, "point": p.tolist(), "value": float(v), "end": e.tolist(), "end_value": float(ev)}
+                for n, p, v, e, ev in zip(start_names, start_pts, start_vals, ends, end_vals)
+            ],
             "iterations": iterations,
             "tol_m": tol_m,
             "evaluations": objective.evaluations,

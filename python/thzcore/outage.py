@@ -295,9 +295,7 @@ def outage_jobs(
         if len(job) not in (2, 3):
             raise ValueError(f"jobs[{k}] must be (uav, sbs) or (uav, sbs, antennas)")
         antennas = as_antennas(job[2]) if len(job) == 3 else None
-        prepared.append(
-            (as_float_array(f"jobs[{k}].uav", job[0]), as_float_array(f"jobs[{k}].sbs", job[1]), antennas)
-        )
+        prepared.append((as_float_array(f"jobs[{k}].uav", job[0]), as_float_array(f"jobs[{k}].sbs", job[1]), antennas))
     if method == "quadrature":
         out = _core.outage_quadrature_jobs(scenario.core, prepared, geometry, rtol, atol)
         for k, d in enumerate(out):

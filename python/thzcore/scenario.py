@@ -151,8 +151,7 @@ class Scenario:
         unknown = set(data) - set(cls.field_names())
         if unknown:
             raise ValueError(
-                f"unknown Scenario field(s): {', '.join(sorted(unknown))}; "
-                f"known: {', '.join(cls.field_names())}"
+                f"unknown Scenario field(s): {', '.join(sorted(unknown))}; known: {', '.join(cls.field_names())}"
             )
         return cls(**dict(data))
 

@@ -386,7 +386,9 @@ fn outage_positions<'py>(
     let sc = &scenario.inner;
     let ests = py.detach(|| mc::outage_batch(sc, &jobs, &opts)).map_err(to_py)?;
     let (k, m) = (ests.len(), ground.len());
-    let stack = |f: &dyn Fn(&OutageEstimate) -> &Vec<f64>| -> Vec<f64> { ests.iter().flat_map(|e| f(e).iter().copied()).collect() };
+    let stack = |f: &dyn Fn(&OutageEstimate) -> &Vec<f64>| -> Vec<f64> {
+        ests.iter().flat_map(|e| f(e).iter().copied()).collect()
+    };
     let d = PyDict::new(py);
     d.set_item("per_link", PyArray1::from_vec(py, stack(&|e| &e.per_link)).reshape(vec![k, m])?)?;
     d.set_item("stderr", PyArray1::from_vec(py, stack(&|e| &e.stderr)).reshape(vec![k, m])?)?;
@@ -416,8 +418,9 @@ fn outage_jobs<'py>(
 }
 
 fn quadrature_options(geometry: &str, rtol: f64, atol: f64, max_levels: i64) -> PyResult<QuadratureOptions> {
-    let max_levels = u32::try_from(max_levels)
-        .map_err(|_| to_py(CoreError::out_of_range("max_levels", max_levels, &format!("an integer in [2, {}]", quad::MAX_LEVELS))))?;
+    let max_levels = u32::try_from(max_levels).map_err(|_| {
+        to_py(CoreError::out_of_range("max_levels", max_levels, &format!("an integer in [2, {}]", quad::MAX_LEVELS)))
+    })?;
     let opts = QuadratureOptions { geometry: Geometry::parse(geometry).map_err(to_py)?, rtol, atol, max_levels };
     opts.validate().map_err(to_py)?;
     Ok(opts)

@@ -33,6 +33,7 @@ DEFAULT_OUTAGE_SAMPLES = 4096
 
 # -- argument checks (ValueError naming the argument and its range; TypeError for wrong types) --
 
+
 def check_int(name: str, value: Any, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
@@ -116,25 +117,30 @@ def check_action(action: Any, shape: tuple) -> np.ndarray:
 
 # -- observation pieces --------------------------------------------------------------------
 
+
 def normalised_position(scenario: Scenario, p: np.ndarray) -> np.ndarray:
     """x, y: ``2 x / W - 1``; z: ``2 (z - h_min) / (h_max - h_min) - 1``; all in [-1, 1]."""
     w = scenario.area_m
-    return np.array([
-        2.0 * p[0] / w - 1.0,
-        2.0 * p[1] / w - 1.0,
-        2.0 * (p[2] - scenario.h_min) / (scenario.h_max - scenario.h_min) - 1.0,
-    ])
+    return np.array(
+        [
+            2.0 * p[0] / w - 1.0,
+            2.0 * p[1] / w - 1.0,
+            2.0 * (p[2] - scenario.h_min) / (scenario.h_max - scenario.h_min) - 1.0,
+        ]
+    )
 
 
 def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
     """Inverse of :func:`normalised_position`, m."""
     w = scenario.area_m
     q = np.asarray(q, dtype=np.float64)
-    return np.array([
-        (q[0] + 1.0) * w / 2.0,
-        (q[1] + 1.0) * w / 2.0,
-        scenario.h_min + (q[2] + 1.0) * (scenario.h_max - scenario.h_min) / 2.0,
-    ])
+    return np.array(
+        [
+            (q[0] + 1.0) * w / 2.0,
+            (q[1] + 1.0) * w / 2.0,
+            scenario.h_min + (q[2] + 1.0) * (scenario.h_max - scenario.h_min) / 2.0,
+        ]
+    )
 
 
 def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
@@ -149,13 +155,15 @@ def reward_of(p_out_max: float) -> float:
 
 # -- the base env ------------------------------------------------------------------------------
 
+
 class UavThzBase(gym.Env):
     """Shared machinery of :class:`UavThzPaperEnv` and :class:`UavThzEnv` (not registered)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def _init_common(self, scenario, outage_samples, geometry, outage_method, outage_seed, render_mode,
-                     render_size) -> None:
+    def _init_common(
+        self, scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size
+    ) -> None:
         self.scenario = check_scenario(scenario)
         self.outage_samples = check_int("outage_samples", outage_samples, 1, _core.MAX_SAMPLES)
         self.geometry = check_choice("geometry", geometry, tuple(GEOMETRIES))
@@ -187,8 +195,14 @@ class UavThzBase(gym.Env):
     def evaluate(self, position: np.ndarray, sbs: np.ndarray, slots: np.ndarray) -> OutageResult:
         """The core's outage at ``position`` with this episode's seed and the env's settings."""
         return outage(
-            self.scenario, position, sbs, samples=self.outage_samples, seed=self._outage_seed,
-            geometry=self.geometry, antennas=slots, **self.outage_options,
+            self.scenario,
+            position,
+            sbs,
+            samples=self.outage_samples,
+            seed=self._outage_seed,
+            geometry=self.geometry,
+            antennas=slots,
+            **self.outage_options,
         )
 
     def _slot_info(self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray) -> dict:

@@ -100,8 +100,7 @@ class UavThzEnv(UavThzBase):
         render_mode: Optional[str] = None,
         render_size: tuple = (480, 480),
     ):
-        self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode,
-                          render_size)
+        self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
         sc = self.scenario
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
         self.start = None if start is None else check_point(sc, "start", start)
@@ -134,9 +133,9 @@ class UavThzEnv(UavThzBase):
         sc, rng = self.scenario, self.np_random
         self._draw_outage_seed()
         if self.start is None:
-            self._pos = np.array([
-                rng.uniform(0.0, sc.area_m), rng.uniform(0.0, sc.area_m), rng.uniform(sc.h_min, sc.h_max)
-            ])
+            self._pos = np.array(
+                [rng.uniform(0.0, sc.area_m), rng.uniform(0.0, sc.area_m), rng.uniform(sc.h_min, sc.h_max)]
+            )
         else:
             self._pos = self.start.copy()
         self._vel = np.zeros(3)
@@ -175,8 +174,7 @@ class UavThzEnv(UavThzBase):
         info.update(changed=self._pending["changed"], stopped=move.stopped, acceleration=move.acceleration)
         return self._observation(), reward_of(result.max), False, self.truncation_due, info
 
-    _STATE = ("_pos", "_vel", "_t", "_steps", "_n_changes", "_topology", "_path", "_pending", "_outage_seed",
-              "_last")
+    _STATE = ("_pos", "_vel", "_t", "_steps", "_n_changes", "_topology", "_path", "_pending", "_outage_seed", "_last")
 
     def snapshot(self) -> dict:
         """The episode state (not the generator), for the vector env's same-step autoreset.

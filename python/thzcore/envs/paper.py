@@ -94,8 +94,7 @@ class UavThzPaperEnv(UavThzBase):
         render_mode: Optional[str] = None,
         render_size: tuple = (480, 480),
     ):
-        self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode,
-                          render_size)
+        self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
         sc = self.scenario
         self.episode_steps = check_int("episode_steps", episode_steps, 1, 10**6)
         self.topology_seed = check_seed("topology_seed", topology_seed)

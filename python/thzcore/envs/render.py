@@ -10,8 +10,9 @@ import numpy as np
 from ..scenario import Scenario
 
 
-def render_scene(scenario: Scenario, path: np.ndarray, sbs: np.ndarray, width: int, height: int,
-                 title: str = "") -> np.ndarray:
+def render_scene(
+    scenario: Scenario, path: np.ndarray, sbs: np.ndarray, width: int, height: int, title: str = ""
+) -> np.ndarray:
     """An (height, width, 3) uint8 image.
 
     ``path``: (K, 3) UAV positions so far (m), the last one is the UAV now;

@@ -24,8 +24,7 @@ class UavThzSb3VecEnv(VecEnv):
 
     def __init__(self, num_envs: int, outage_seed: Optional[int] = None, **env_kwargs: Any):
         self.vector = UavThzVectorEnv(num_envs, outage_seed=outage_seed, **env_kwargs)
-        super().__init__(self.vector.num_envs, self.vector.single_observation_space,
-                         self.vector.single_action_space)
+        super().__init__(self.vector.num_envs, self.vector.single_observation_space, self.vector.single_action_space)
         self._actions: Optional[np.ndarray] = None
 
     @property

@@ -45,8 +45,9 @@ class TopologyProcess:
       happens and leaves the set as it was.)
     """
 
-    def __init__(self, scenario: Scenario, rng: np.random.Generator, start_time_s: float = 0.0,
-                 sbs: Optional[np.ndarray] = None):
+    def __init__(
+        self, scenario: Scenario, rng: np.random.Generator, start_time_s: float = 0.0, sbs: Optional[np.ndarray] = None
+    ):
         """``sbs``: optional (M_s, 2) initial positions (m) instead of the random draw;
         they take slots ``0..M_s-1``. The change times are drawn in either case."""
         self.scenario = scenario

@@ -71,8 +71,12 @@ class UavThzVectorEnv(VectorEnv):
     def _evaluate(self, jobs: list) -> list:
         first = self.envs[0]
         return outage_jobs(
-            self.scenario, jobs, samples=first.outage_samples, seed=self._outage_seed,
-            geometry=first.geometry, **self._jobs_kwargs,
+            self.scenario,
+            jobs,
+            samples=first.outage_samples,
+            seed=self._outage_seed,
+            geometry=first.geometry,
+            **self._jobs_kwargs,
         )
 
     def reset(self, *, seed: Union[None, int, Sequence[Optional[int]]] = None, options: Optional[dict] = None):

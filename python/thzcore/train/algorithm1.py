@@ -165,8 +165,9 @@ class PaperTrainer:
         )
         tr.outage_seed = state["outage_seed"]
         tr.env = make_paper_env(tr.scenario, np.array(state["sbs"]), np.array(state["start"]), tr.cfg, tr.outage_seed)
-        tr.model = checkpoint.load_model(run_dir, StartCentredReward(tr.env), device=tr.cfg.device,
-                                          torch_threads=tr.cfg.torch_threads)
+        tr.model = checkpoint.load_model(
+            run_dir, StartCentredReward(tr.env), device=tr.cfg.device, torch_threads=tr.cfg.torch_threads
+        )
         return tr
 
     # -- Algorithm 1 ----------------------------------------------------------------------
@@ -199,8 +200,12 @@ class PaperTrainer:
             callbacks = [
                 _TaggedRecorder(self.run_dir, self.history, self.topology_index),
                 EpisodeCheckpoint(self.cfg.checkpoint_every, self.history, self.save),
-                EpisodeProgress(target, _TopologyView(self.history, self.topology_index),
-                                desc=f"topology {self.topology_index}", disable=not self.progress),
+                EpisodeProgress(
+                    target,
+                    _TopologyView(self.history, self.topology_index),
+                    desc=f"topology {self.topology_index}",
+                    disable=not self.progress,
+                ),
             ]
             try:
                 self.model.learn(

@@ -89,8 +89,9 @@ class EpisodeProgress(BaseCallback):
     def _on_training_start(self) -> None:
         from tqdm.auto import tqdm
 
-        self._bar = tqdm(total=self.total, initial=min(self._seen, self.total), desc=self.desc, unit="ep",
-                         disable=self.disable)
+        self._bar = tqdm(
+            total=self.total, initial=min(self._seen, self.total), desc=self.desc, unit="ep", disable=self.disable
+        )
 
     def _on_step(self) -> bool:
         if self._bar is not None and len(self.history) > self._seen:

@@ -35,9 +35,14 @@ def _td3_options(p: argparse.ArgumentParser, argtype) -> None:
             typ, metavar = argtype(lambda t: int(t), "int"), "N"
         else:
             typ, metavar = argtype(lambda t: float(t), "float"), "X"
-        g.add_argument("--" + f.replace("_", "-"), dest="td3_" + f, type=typ, metavar=metavar,
-                       default=argparse.SUPPRESS,
-                       help=f"{doc[f]} (default {default if f != 'net_arch' else ','.join(map(str, default))})")
+        g.add_argument(
+            "--" + f.replace("_", "-"),
+            dest="td3_" + f,
+            type=typ,
+            metavar=metavar,
+            default=argparse.SUPPRESS,
+            help=f"{doc[f]} (default {default if f != 'net_arch' else ','.join(map(str, default))})",
+        )
 
 
 def _field_docs() -> dict:
@@ -78,25 +83,35 @@ def add_parsers(sub, common, argtype, point) -> None:
 
     cnt = argtype(lambda t: int(t), "int")
     p = sub.add_parser(
-        "train", parents=[common], help="Algorithm 1 (TD3) on one topology, or the generalising full policy",
+        "train",
+        parents=[common],
+        help="Algorithm 1 (TD3) on one topology, or the generalising full policy",
         description="Train TD3: Algorithm 1 on the paper variant for one topology (default), or --variant full.",
     )
     p.add_argument("--variant", choices=("paper", "full"), default="paper", help="which env (default paper)")
     p.add_argument("--out", metavar="DIR", help="run directory (default runs/<variant>-seed<S>)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    p.add_argument("--overwrite", action="store_true",
-                   help="start afresh in an --out that already holds a run (its files are replaced)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="start afresh in an --out that already holds a run (its files are replaced)",
+    )
     _run_options(p, argtype, point, METHODS, oracle_help="compare with `thz optimum` (default on)")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
-        "fly", parents=[common], help="the dynamic network: Algorithm 1 at every topology change",
+        "fly",
+        parents=[common],
+        help="the dynamic network: Algorithm 1 at every topology change",
         description="Fly through several topology changes: at each, Algorithm 1 from the current position "
         "with the networks carried over (or a trained full policy acting directly), fly, hover.",
     )
     p.add_argument("--changes", type=cnt, default=3, help="topologies to fly through (default 3)")
-    p.add_argument("--policy", metavar="DIR", help="a `thz train --variant full` run to act with "
-                   "(default: Algorithm 1, trained on the fly)")
+    p.add_argument(
+        "--policy",
+        metavar="DIR",
+        help="a `thz train --variant full` run to act with (default: Algorithm 1, trained on the fly)",
+    )
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/fly-seed<S>)")
     _run_options(p, argtype, point, METHODS, oracle_help="oracle optimum of every topology for the figure (default on)")
     p.set_defaults(func=cmd_fly)
@@ -107,13 +122,25 @@ def _run_options(p, argtype, point, methods, oracle_help: str) -> None:
     cnt = argtype(lambda t: int(t), "int")
     default = TD3Config()
     p.add_argument("--start", type=point, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
-    p.add_argument("--samples", type=cnt, default=None,
-                   help=f"Monte Carlo draws per reward with --method mc (default {default.outage_samples})")
-    p.add_argument("--method", choices=methods, default=None,
-                   help=f"outage estimator of the reward (default {default.outage_method})")
+    p.add_argument(
+        "--samples",
+        type=cnt,
+        default=None,
+        help=f"Monte Carlo draws per reward with --method mc (default {default.outage_samples})",
+    )
+    p.add_argument(
+        "--method",
+        choices=methods,
+        default=None,
+        help=f"outage estimator of the reward (default {default.outage_method})",
+    )
     p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True, help=oracle_help)
-    p.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
-                   help="progress bar on stderr (default: when stderr is a terminal)")
+    p.add_argument(
+        "--progress",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="progress bar on stderr (default: when stderr is a terminal)",
+    )
     _td3_options(p, argtype)
 
 
@@ -144,16 +171,25 @@ def cmd_train(args) -> int:
         raise ValueError("--resume and --overwrite exclude each other")
     if not args.resume and checkpoint.holds_run(out):
         if not args.overwrite:
-            raise ValueError(f"{out} already holds a training run: continue it with --resume, "
-                             "replace it with --overwrite, or choose another --out")
+            raise ValueError(
+                f"{out} already holds a training run: continue it with --resume, "
+                "replace it with --overwrite, or choose another --out"
+            )
         checkpoint.clear(out)
     try:
         if args.variant == "full":
             from .full import train_full
 
             scenario = scenario_from_args(args)
-            summary = train_full(scenario, cfg, seed=args.seed, run_dir=out, resume=args.resume,
-                                 progress=_progress(args), cfg_changes=config_changes(args) if args.resume else None)
+            summary = train_full(
+                scenario,
+                cfg,
+                seed=args.seed,
+                run_dir=out,
+                resume=args.resume,
+                progress=_progress(args),
+                cfg_changes=config_changes(args) if args.resume else None,
+            )
         else:
             from .paper_run import run_paper
 
@@ -162,10 +198,18 @@ def cmd_train(args) -> int:
             else:
                 scenario = scenario_from_args(args)
                 sbs = _topology(args, scenario)
-            result = run_paper(scenario, sbs, cfg, seed=args.seed, run_dir=out, resume=args.resume,
-                               start=None if args.start is None else np.array(args.start),
-                               oracle=args.oracle, progress=_progress(args),
-                               cfg_changes=config_changes(args) if args.resume else None)
+            result = run_paper(
+                scenario,
+                sbs,
+                cfg,
+                seed=args.seed,
+                run_dir=out,
+                resume=args.resume,
+                start=None if args.start is None else np.array(args.start),
+                oracle=args.oracle,
+                progress=_progress(args),
+                cfg_changes=config_changes(args) if args.resume else None,
+            )
             summary = _paper_summary(result)
     except TrainingInterrupted as exc:
         print(f"thz: {exc}; continue with: thz train --resume --out {out}", file=sys.stderr)
@@ -206,10 +250,17 @@ def cmd_fly(args) -> int:
     scenario = scenario_from_args(args)
     out = Path(args.out or f"runs/fly-seed{args.seed}")
     try:
-        summary = fly_dynamic(scenario, cfg, seed=args.seed, changes=args.changes, run_dir=out,
-                              start=None if args.start is None else np.array(args.start),
-                              policy_dir=None if args.policy is None else Path(args.policy),
-                              oracle=args.oracle, progress=_progress(args))
+        summary = fly_dynamic(
+            scenario,
+            cfg,
+            seed=args.seed,
+            changes=args.changes,
+            run_dir=out,
+            start=None if args.start is None else np.array(args.start),
+            policy_dir=None if args.policy is None else Path(args.policy),
+            oracle=args.oracle,
+            progress=_progress(args),
+        )
     except TrainingInterrupted as exc:
         print(f"thz: {exc}", file=sys.stderr)
         return 130
@@ -218,9 +269,11 @@ def cmd_fly(args) -> int:
     else:
         for seg in summary["segments"]:
             t_ep = seg["trajectory_time_s"]
-            print(f"topology {seg['topology']}: {seg['n_sbs']} SBSs, t = {seg['t_start_s']:.1f}..{seg['t_end_s']:.1f} s, "
-                  + (f"T_ep = {t_ep:.1f} s, " if t_ep is not None else "")
-                  + f"outage at the end {seg['hover_outage']:.4g}"
-                  + (f", oracle {seg['oracle_outage']:.4g}" if seg.get("oracle_outage") is not None else ""))
+            print(
+                f"topology {seg['topology']}: {seg['n_sbs']} SBSs, t = {seg['t_start_s']:.1f}..{seg['t_end_s']:.1f} s, "
+                + (f"T_ep = {t_ep:.1f} s, " if t_ep is not None else "")
+                + f"outage at the end {seg['hover_outage']:.4g}"
+                + (f", oracle {seg['oracle_outage']:.4g}" if seg.get("oracle_outage") is not None else "")
+            )
         print(f"time series: {out / 'flight.csv'}; figure: {out / 'outage_time.png'}")
     return 0

@@ -134,8 +134,10 @@ class TD3Config:
 def _check_float(name, value, low, high, low_open=False, high_open=False):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise TypeError(f"{name} must be a number, got {value!r}")
-    ok = math.isfinite(value) and (value > low if low_open else value >= low) and (
-        value < high if high_open else value <= high
+    ok = (
+        math.isfinite(value)
+        and (value > low if low_open else value >= low)
+        and (value < high if high_open else value <= high)
     )
     if not ok:
         lo, hi = ("(" if low_open else "["), (")" if high_open else "]")

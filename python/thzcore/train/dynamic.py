@@ -53,26 +53,32 @@ def fly_dynamic(
         rows, segments = _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle)
     else:
         rows, segments = _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress)
-    summary = {"seed": seed, "changes": changes, "policy": "full" if policy_dir else "algorithm1",
-               "segments": segments}
+    summary = {"seed": seed, "changes": changes, "policy": "full" if policy_dir else "algorithm1", "segments": segments}
     if run_dir is not None:
         run_dir = Path(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
         with open(run_dir / "flight.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             # Per-link outage by UAV antenna slot; a slot without an SBS is left empty.
-            w.writerow(["t_s", "topology", "x", "y", "z", "max_outage",
-                        *[f"outage_antenna{j}" for j in range(scenario.m_u)]])
+            w.writerow(
+                ["t_s", "topology", "x", "y", "z", "max_outage", *[f"outage_antenna{j}" for j in range(scenario.m_u)]]
+            )
             w.writerows(rows)
         series = []
         for seg in segments:
             sel = [r for r in rows if r[1] == seg["topology"]]
             t0 = seg["t_start_s"]
-            series.append({"times": [r[0] - t0 for r in sel], "outage": [r[5] for r in sel],
-                           "label": f"topology {seg['topology'] + 1} ({seg['n_sbs']} SBSs)",
-                           "oracle": seg.get("oracle_outage")})
-        plots.plot_outage_vs_time(series, run_dir / "outage_time.png",
-                                  title="max outage along the trajectory after each topology change")
+            series.append(
+                {
+                    "times": [r[0] - t0 for r in sel],
+                    "outage": [r[5] for r in sel],
+                    "label": f"topology {seg['topology'] + 1} ({seg['n_sbs']} SBSs)",
+                    "oracle": seg.get("oracle_outage"),
+                }
+            )
+        plots.plot_outage_vs_time(
+            series, run_dir / "outage_time.png", title="max outage along the trajectory after each topology change"
+        )
         (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))
     return summary
 
@@ -99,8 +105,16 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
             times.append(times[-1] + dt)
             positions.append(positions[-1])
         positions = np.array(positions)
-        est = outage_many(scenario, positions, sbs, samples=cfg.outage_samples, seed=trainer.outage_seed,
-                          geometry=cfg.geometry, antennas=slots, **trainer.env.outage_options)
+        est = outage_many(
+            scenario,
+            positions,
+            sbs,
+            samples=cfg.outage_samples,
+            seed=trainer.outage_seed,
+            geometry=cfg.geometry,
+            antennas=slots,
+            **trainer.env.outage_options,
+        )
         seg = {
             "topology": k,
             "n_sbs": len(sbs),
@@ -130,13 +144,20 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
 
     from ..envs import UavThzEnv
 
-    env = UavThzEnv(scenario=scenario, horizon_changes=changes, start=pos, outage_samples=cfg.outage_samples,
-                    geometry=cfg.geometry, outage_method=cfg.outage_method)
+    env = UavThzEnv(
+        scenario=scenario,
+        horizon_changes=changes,
+        start=pos,
+        outage_samples=cfg.outage_samples,
+        geometry=cfg.geometry,
+        outage_method=cfg.outage_method,
+    )
     if not (Path(policy_dir) / checkpoint.MODEL).exists():
         raise ValueError(f"--policy: no {checkpoint.MODEL} in {policy_dir}")
     torch.set_num_threads(cfg.torch_threads)
     model = TD3.load(Path(policy_dir) / checkpoint.MODEL, device=cfg.device)
     obs, info = env.reset(seed=seed)
+
     def row(info, topo):
         by_slot = [float(v) if on else "" for v, on in zip(info["per_link_outage"], info["active_mask"])]
         return [float(info.get("time_s", 0.0)), topo, *map(float, info["position"]), float(info["outage"]), *by_slot]
@@ -146,12 +167,20 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
     segments = []
 
     def close_segment(end_t, info_at_end, sbs, start_pos):
-        segments.append({
-            "topology": topo, "n_sbs": int(len(sbs)), "sbs": sbs.tolist(), "t_start_s": seg_start, "t_end_s": end_t,
-            "trajectory_time_s": None, "interrupted": False,
-            "hover_point": [float(v) for v in info_at_end["position"]], "hover_outage": float(info_at_end["outage"]),
-            "oracle_outage": _oracle(scenario, sbs, start_pos, seed + topo, cfg.geometry) if oracle else None,
-        })
+        segments.append(
+            {
+                "topology": topo,
+                "n_sbs": int(len(sbs)),
+                "sbs": sbs.tolist(),
+                "t_start_s": seg_start,
+                "t_end_s": end_t,
+                "trajectory_time_s": None,
+                "interrupted": False,
+                "hover_point": [float(v) for v in info_at_end["position"]],
+                "hover_outage": float(info_at_end["outage"]),
+                "oracle_outage": _oracle(scenario, sbs, start_pos, seed + topo, cfg.geometry) if oracle else None,
+            }
+        )
 
     sbs_now = info["sbs_positions"][info["active_mask"]]
     start_pos, last_info = info["position"], info

@@ -47,8 +47,9 @@ class _StepCheckpoint(BaseCallback):
 
 
 def make_full_env(scenario: Scenario, cfg: TD3Config) -> UavThzEnv:
-    return UavThzEnv(scenario=scenario, outage_samples=cfg.outage_samples, geometry=cfg.geometry,
-                     outage_method=cfg.outage_method)
+    return UavThzEnv(
+        scenario=scenario, outage_samples=cfg.outage_samples, geometry=cfg.geometry, outage_method=cfg.outage_method
+    )
 
 
 def train_full(
@@ -82,13 +83,25 @@ def train_full(
 
     def save():
         if run_dir is not None:
-            checkpoint.save(run_dir, model, {"variant": "full", "seed": seed, "cfg": cfg.to_dict(),
-                                             "scenario": scenario.to_dict(), "episodes": history})
+            checkpoint.save(
+                run_dir,
+                model,
+                {
+                    "variant": "full",
+                    "seed": seed,
+                    "cfg": cfg.to_dict(),
+                    "scenario": scenario.to_dict(),
+                    "episodes": history,
+                },
+            )
 
     todo = cfg.total_timesteps - int(model.num_timesteps)
     if todo > 0:
-        callbacks = [EpisodeRecorder(run_dir, history), _StepCheckpoint(cfg.checkpoint_every * cfg.episode_steps, save),
-                     StepProgress(todo, desc="full", disable=not progress)]
+        callbacks = [
+            EpisodeRecorder(run_dir, history),
+            _StepCheckpoint(cfg.checkpoint_every * cfg.episode_steps, save),
+            StepProgress(todo, desc="full", disable=not progress),
+        ]
         if run_dir is not None:
             Path(run_dir).mkdir(parents=True, exist_ok=True)
         try:
@@ -99,8 +112,12 @@ def train_full(
         save()
     rewards = [e["reward"] for e in history]
     if run_dir is not None and len(rewards) >= 1:
-        plots.plot_rewards(rewards, Path(run_dir) / "rewards.png", window=min(40, max(1, len(rewards) // 4)),
-                           title="TD3, full variant: episode reward")
+        plots.plot_rewards(
+            rewards,
+            Path(run_dir) / "rewards.png",
+            window=min(40, max(1, len(rewards) // 4)),
+            title="TD3, full variant: episode reward",
+        )
     return {
         "timesteps": int(model.num_timesteps),
         "episodes": len(history),

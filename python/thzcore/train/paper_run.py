@@ -81,8 +81,15 @@ def run_paper(
     bound = min_time_profile(float(np.linalg.norm(end - start)), scenario.v_max, scenario.a_max)
 
     times, positions = greedy.flight.sampled(scenario.dt)
-    along = outage_many(scenario, positions, sbs, samples=cfg.outage_samples, seed=trainer.outage_seed,
-                        geometry=cfg.geometry, **trainer.env.outage_options)
+    along = outage_many(
+        scenario,
+        positions,
+        sbs,
+        samples=cfg.outage_samples,
+        seed=trainer.outage_seed,
+        geometry=cfg.geometry,
+        **trainer.env.outage_options,
+    )
     result = {
         "seed": seed,
         "sbs": np.asarray(sbs).tolist(),
@@ -95,8 +102,13 @@ def run_paper(
         "hover_rule": cfg.hover,
         "hover_waypoint": greedy.hover_index,
         "last_waypoint_outage": last.max,
-        "hover": {"per_link": hover.per_link.tolist(), "stderr": hover.stderr.tolist(), "max": hover.max,
-                  "samples": hover.samples, "seed": hover.seed},
+        "hover": {
+            "per_link": hover.per_link.tolist(),
+            "stderr": hover.stderr.tolist(),
+            "max": hover.max,
+            "samples": hover.samples,
+            "seed": hover.seed,
+        },
         "start_outage": at_start.max,
         "trajectory_time_s": greedy.flight.duration_s,
         "min_time_bound_s": bound.total_time_s,
@@ -115,23 +127,41 @@ def run_paper(
             "last_waypoint_over_oracle": last.max / opt.max if opt.max > 0 else None,
         }
         result["baselines"] = {
-            b.name: {"point": b.point.tolist(), "max": b.max, "max_stderr": b.max_stderr,
-                     "over_oracle": b.max / opt.max if opt.max > 0 else None,
-                     "min_time_s": min_time_profile(float(np.linalg.norm(b.point - start)),
-                                                    scenario.v_max, scenario.a_max).total_time_s}
+            b.name: {
+                "point": b.point.tolist(),
+                "max": b.max,
+                "max_stderr": b.max_stderr,
+                "over_oracle": b.max / opt.max if opt.max > 0 else None,
+                "min_time_s": min_time_profile(
+                    float(np.linalg.norm(b.point - start)), scenario.v_max, scenario.a_max
+                ).total_time_s,
+            }
             for b in opt.baselines
         }
     if run_dir is not None:
         run_dir = Path(run_dir)
         run_dir.mkdir(parents=True, exist_ok=True)
-        plots.plot_rewards(rewards, run_dir / "rewards.png", window=MA_WINDOW,
-                           title="TD3 (Algorithm 1): episode reward")
-        plots.plot_trajectory_3d(scenario, sbs, greedy.flight.positions, run_dir / "trajectory.png",
-                                 optimum=None if opt is None else opt.point, waypoints=greedy.waypoints,
-                                 title=f"greedy trajectory, T_ep = {greedy.flight.duration_s:.1f} s")
+        plots.plot_rewards(
+            rewards, run_dir / "rewards.png", window=MA_WINDOW, title="TD3 (Algorithm 1): episode reward"
+        )
+        plots.plot_trajectory_3d(
+            scenario,
+            sbs,
+            greedy.flight.positions,
+            run_dir / "trajectory.png",
+            optimum=None if opt is None else opt.point,
+            waypoints=greedy.waypoints,
+            title=f"greedy trajectory, T_ep = {greedy.flight.duration_s:.1f} s",
+        )
         plots.plot_outage_vs_time(
-            [{"times": times, "outage": along.max, "label": "along the greedy trajectory",
-              "oracle": None if opt is None else opt.max}],
+            [
+                {
+                    "times": times,
+                    "outage": along.max,
+                    "label": "along the greedy trajectory",
+                    "oracle": None if opt is None else opt.max,
+                }
+            ],
             run_dir / "outage_time.png",
         )
         (run_dir / "result.json").write_text(json.dumps(result, indent=1, allow_nan=False))
