@@ -317,3 +317,11 @@ def random_topology(scenario: Scenario, m: int, seed: int) -> np.ndarray:
     m = as_count("m", m, 1, scenario.m_u)
     rng = np.random.default_rng(seed)
     return rng.uniform(0.0, scenario.area_m, size=(m, 2))
+
+
+def initial_topology(scenario: Scenario, rng: np.random.Generator) -> np.ndarray:
+    """The initial SBS set of the topology process (docs/model.md#topology): ``M_s``
+    uniform in ``{m_s_min .. m_u}``, positions uniform in the area, drawn from ``rng``
+    in that order (``thzcore.envs.TopologyProcess`` goes on drawing from the same ``rng``)."""
+    n = int(rng.integers(scenario.m_s_min, scenario.m_u + 1))
+    return rng.uniform(0.0, scenario.area_m, size=(n, 2))

@@ -17,6 +17,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..outage import initial_topology
 from ..scenario import Scenario
 
 
@@ -55,13 +56,9 @@ class TopologyProcess:
         m_u = scenario.m_u
         self.positions = np.zeros((m_u, 2))
         self.active = np.zeros(m_u, dtype=bool)
-        if sbs is None:
-            n = int(rng.integers(scenario.m_s_min, m_u + 1))
-            self.positions[:n] = rng.uniform(0.0, scenario.area_m, size=(n, 2))
-        else:
-            sbs = np.asarray(sbs, dtype=np.float64)
-            n = sbs.shape[0]
-            self.positions[:n] = sbs
+        sbs = initial_topology(scenario, rng) if sbs is None else np.asarray(sbs, dtype=np.float64)
+        n = sbs.shape[0]
+        self.positions[:n] = sbs
         self.active[:n] = True
         self.changes: list[TopologyChange] = []
         self.next_change_s = float(start_time_s) + self._draw_interval()

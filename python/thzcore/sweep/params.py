@@ -1,0 +1,129 @@
+"""Checks of task parameters, used as ``Annotated`` metadata in a task's signature.
+
+Each check turns a value read from a spec (TOML numbers, strings, arrays) into the
+canonical Python value the task receives and its inputs hash is computed from, or
+raises ``ValueError`` naming the parameter and its allowed range (``TypeError`` for
+a value of the wrong kind). ``describe()`` is the allowed range as shown by
+``thz sweep --list-tasks``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+
+class Check(Protocol):
+    def __call__(self, name: str, value: Any) -> Any: ...
+
+    def describe(self) -> str: ...
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+@dataclasses.dataclass(frozen=True)
+class Count:
+    """An integer in ``[low, high]``; a float with an integer value (``1e5``) is accepted."""
+
+    low: int
+    high: int
+
+    def __call__(self, name: str, value: Any) -> int:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise TypeError(f"{name} must be an integer, got {value!r}")
+        if not self.low <= value <= self.high:
+            raise ValueError(f"{name} = {value} is out of range: allowed [{self.low}, {self.high}]")
+        return value
+
+    def describe(self) -> str:
+        return f"integer in [{self.low}, {self.high}]"
+
+
+@dataclasses.dataclass(frozen=True)
+class Real:
+    """A finite float in ``[low, high]`` (``(low, ...`` when ``low_open``)."""
+
+    low: float
+    high: float
+    low_open: bool = False
+
+    def __call__(self, name: str, value: Any) -> float:
+        if not _is_number(value):
+            raise TypeError(f"{name} must be a number, got {value!r}")
+        value = float(value)
+        above = value > self.low if self.low_open else value >= self.low
+        if not (math.isfinite(value) and above and value <= self.high):
+            raise ValueError(f"{name} = {value!r} is out of range: allowed {self.describe()}")
+        return value
+
+    def describe(self) -> str:
+        return f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
+
+
+@dataclasses.dataclass(frozen=True)
+class Choice:
+    """One of a fixed set of strings."""
+
+    choices: tuple[str, ...]
+
+    def __call__(self, name: str, value: Any) -> str:
+        if not isinstance(value, str):
+            raise TypeError(f"{name} must be a string, got {value!r}")
+        if value not in self.choices:
+            raise ValueError(f"{name} = {value!r} is out of range: allowed {self.describe()}")
+        return value
+
+    def describe(self) -> str:
+        return "one of " + ", ".join(repr(c) for c in self.choices)
+
+
+@dataclasses.dataclass(frozen=True)
+class Flag:
+    """A TOML boolean."""
+
+    def __call__(self, name: str, value: Any) -> bool:
+        if not isinstance(value, bool):
+            raise TypeError(f"{name} must be true or false, got {value!r}")
+        return value
+
+    def describe(self) -> str:
+        return "true or false"
+
+
+@dataclasses.dataclass(frozen=True)
+class Point:
+    """``dims`` finite coordinates in m, as a list of floats."""
+
+    dims: int = 3
+
+    def __call__(self, name: str, value: Any) -> list[float]:
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != self.dims:
+            raise ValueError(f"{name} = {value!r} is out of range: allowed {self.describe()}")
+        out = []
+        for v in value:
+            if not _is_number(v) or not math.isfinite(float(v)):
+                raise ValueError(f"{name} = {value!r} is out of range: allowed {self.describe()}")
+            out.append(float(v))
+        return out
+
+    def describe(self) -> str:
+        return f"{self.dims} finite coordinates [{', '.join('xyz'[: self.dims])}] in m"
+
+
+@dataclasses.dataclass(frozen=True)
+class Maybe:
+    """``inner``, or absent: TOML has no null, so the default ``None`` means "not given"."""
+
+    inner: Any
+
+    def __call__(self, name: str, value: Any) -> Any:
+        return None if value is None else self.inner(name, value)
+
+    def describe(self) -> str:
+        return str(self.inner.describe())

@@ -1,0 +1,207 @@
+"""The built-in sweep tasks. Each is one function over one grid point (see :mod:`.registry`).
+
+Defaults are the library's own (read from the functions' signatures and module
+constants), so a sweep computes exactly what the matching ``thz`` command or API
+call computes.
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Annotated, Any
+
+from .. import _core
+from ..channel import GEOMETRIES
+from ..maps import check_altitude, outage_map
+from ..optimum import (
+    DEFAULT_FINAL_SAMPLES,
+    DEFAULT_FIXED_Z,
+    DEFAULT_GRID_XY,
+    DEFAULT_GRID_Z,
+    DEFAULT_REFINE_STARTS,
+    DEFAULT_SEARCH_SAMPLES,
+    _check_point,
+    optimum,
+)
+from ..outage import DEFAULT_SAMPLES, METHODS, outage
+from .params import Choice, Count, Flag, Maybe, Point, Real
+from .registry import TaskContext, task
+from ..scenario import Scenario
+
+Seed = Annotated[int, Count(0, 2**63 - 2)]
+Samples = Annotated[int, Count(1, _core.MAX_SAMPLES)]
+Method = Annotated[str, Choice(METHODS)]
+Geometry = Annotated[str, Choice(GEOMETRIES)]
+Position = Annotated[list[float], Point(3)]
+GridSize = Annotated[int, Count(2, 1000)]
+Altitudes = Annotated[int, Count(1, 1000)]
+
+
+def _default(fn: Any, name: str) -> Any:
+    return inspect.signature(fn).parameters[name].default
+
+
+def _start_in_box(scenario: Scenario, params: dict[str, Any]) -> None:
+    if params["start"] is not None:
+        _check_point(scenario, "params.start", params["start"])
+
+
+def _altitude_in_range(scenario: Scenario, params: dict[str, Any]) -> None:
+    if params["z"] is not None:
+        check_altitude(scenario, params["z"], "params.z")
+
+
+@task("outage", "outage of every link at one UAV position (thzcore.outage)")
+def outage_at_point(
+    ctx: TaskContext,
+    *,
+    uav: Position,
+    samples: Samples = DEFAULT_SAMPLES,
+    seed: Seed = 0,
+    method: Method = "mc",
+    geometry: Geometry = "exact3d",
+    rtol: Annotated[float | None, Maybe(Real(0.0, _core.QUAD_MAX_TOL))] = None,
+) -> dict[str, Any]:
+    r = outage(ctx.scenario, uav, ctx.sbs, samples, seed, geometry, method=method, rtol=rtol)
+    return {
+        "max": r.max,
+        "max_stderr": r.max_stderr,
+        "argmax": r.argmax,
+        "qos": r.qos,
+        "per_link": r.per_link,
+        "stderr": r.stderr,
+        "p_los": r.p_los,
+        "samples": r.samples,
+    }
+
+
+@task("optimum", "the oracle hover point and its baselines (thzcore.optimum)", check=_start_in_box)
+def optimum_point(
+    ctx: TaskContext,
+    *,
+    seed: Seed = 0,
+    method: Method = "mc",
+    geometry: Geometry = "exact3d",
+    grid_xy: GridSize = DEFAULT_GRID_XY,
+    grid_z: Altitudes = DEFAULT_GRID_Z,
+    search_samples: Samples = DEFAULT_SEARCH_SAMPLES,
+    final_samples: Samples = DEFAULT_FINAL_SAMPLES,
+    refine_starts: Annotated[int, Count(1, 1000)] = DEFAULT_REFINE_STARTS,
+    fixed_z: Annotated[float, Real(-1e4, 1e4)] = DEFAULT_FIXED_Z,
+    start: Annotated[list[float] | None, Maybe(Point(3))] = None,
+) -> dict[str, Any]:
+    r = optimum(
+        ctx.scenario,
+        ctx.sbs,
+        start=start,
+        seed=seed,
+        geometry=geometry,
+        grid_xy=grid_xy,
+        grid_z=grid_z,
+        search_samples=search_samples,
+        final_samples=final_samples,
+        refine_starts=refine_starts,
+        fixed_z=fixed_z,
+        method=method,
+    )
+    out: dict[str, Any] = {
+        "point": r.point,
+        "max": r.max,
+        "max_stderr": r.max_stderr,
+        "argmax": r.argmax,
+        "qos": r.qos,
+        "per_link": r.per_link,
+        "stderr": r.stderr,
+        "search_value": r.search_value,
+        "chosen_from": r.chosen_from,
+        "flight_time_s": r.flight.total_time_s,
+    }
+    best_z = r.baseline("centroid_best_z")
+    out.update({"centroid_best_z_point": best_z.point, "centroid_best_z_max": best_z.max})
+    fixed = [b for b in r.baselines if b.name != "centroid_best_z"]
+    out["centroid_fixed_z_max"] = fixed[0].max if fixed else None
+    return out
+
+
+@task(
+    "map",
+    "network outage over an x-y grid, fixed or best altitude per cell (thzcore.outage_map)",
+    check=_altitude_in_range,
+)
+def map_grid(
+    ctx: TaskContext,
+    *,
+    z: Annotated[float | None, Maybe(Real(0.0, 1e4))] = None,
+    nx: GridSize = _default(outage_map, "nx"),
+    nz: Altitudes = _default(outage_map, "nz"),
+    samples: Samples = _default(outage_map, "samples"),
+    seed: Seed = 0,
+    method: Method = "mc",
+    geometry: Geometry = "exact3d",
+) -> dict[str, Any]:
+    m = outage_map(ctx.scenario, ctx.sbs, z=z, nx=nx, nz=nz, samples=samples, seed=seed, geometry=geometry, method=method)
+    cell = m.optimum_cell()
+    return {
+        "best_point": cell["point"],
+        "best_max": cell["max"],
+        "best_max_stderr": cell["max_stderr"],
+        "worst_max": float(m.max.max()),
+        "xs": m.xs,
+        "map_max": m.max,
+        "map_best_z": m.best_z,
+    }
+
+
+@task(
+    "train",
+    "Algorithm 1 (TD3) on one topology, judged against the oracle (thz train)",
+    td3=True,
+    check=_start_in_box,
+)
+def train_algorithm1(
+    ctx: TaskContext,
+    *,
+    seed: Seed = 0,
+    start: Annotated[list[float] | None, Maybe(Point(3))] = None,
+    oracle: Annotated[bool, Flag()] = True,
+) -> dict[str, Any]:
+    import numpy as np
+
+    from ..train.paper_run import run_paper
+
+    r = run_paper(
+        ctx.scenario,
+        ctx.sbs,
+        ctx.td3,
+        seed=seed,
+        run_dir=None,
+        start=None if start is None else np.array(start),
+        oracle=oracle,
+        progress=False,
+    )
+    out: dict[str, Any] = {
+        "hover_point": r["hover_point"],
+        "hover_max": r["hover"]["max"],
+        "last_waypoint_max": r["last_waypoint_outage"],
+        "start_max": r["start_outage"],
+        "convergence_episode": r["convergence_episode"],
+        "episodes": r["episodes"],
+        "trajectory_time_s": r["trajectory_time_s"],
+        "min_time_bound_s": r["min_time_bound_s"],
+        "path_length_m": r["path_length_m"],
+        "episode_rewards": r["episode_rewards"],
+    }
+    if oracle:
+        o = r["oracle"]
+        out.update(
+            {
+                "oracle_point": o["point"],
+                "oracle_max": o["max"],
+                "hover_over_oracle": o["hover_over_oracle"],
+                "last_waypoint_over_oracle": o["last_waypoint_over_oracle"],
+            }
+        )
+        for name, b in r["baselines"].items():
+            key = "centroid_best_z" if name == "centroid_best_z" else "centroid_fixed_z"
+            out[f"{key}_over_oracle"] = b["over_oracle"]
+    return out
