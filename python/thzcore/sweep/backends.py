@@ -11,6 +11,7 @@ tasks x threads <= the CPUs Ray was given there.
 
 from __future__ import annotations
 
+import importlib
 import ipaddress
 import logging
 import os
@@ -45,7 +46,7 @@ class SerialBackend:
     def __enter__(self) -> SerialBackend:
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         pass
 
     def run(self, jobs: Iterable[Job], on_record: OnRecord) -> None:
@@ -53,10 +54,19 @@ class SerialBackend:
             on_record(execute(job))
 
 
+def _ray() -> Any:
+    """The ``ray`` module (imported only by this backend; its API is untyped here)."""
+    try:
+        return importlib.import_module("ray")
+    except ImportError:
+        raise ImportError(
+            "the ray backend needs Ray: pip install 'thzcore[sweep]' (or run with --backend serial)"
+        ) from None
+
+
 def _ray_execute(job: Job) -> dict[str, Any]:
     """``execute`` on a Ray worker, with the node it ran on."""
-    import ray
-
+    ray = _ray()
     record = execute(job)
     record["node_id"] = ray.get_runtime_context().get_node_id()
     record["node_ip"] = ray.util.get_node_ip_address()
@@ -93,12 +103,7 @@ class RayBackend:
         self.nodes: list[dict[str, Any]] = []
 
     def __enter__(self) -> RayBackend:
-        try:
-            import ray
-        except ImportError:
-            raise ImportError(
-                "the ray backend needs Ray: pip install 'thzcore[sweep]' (or run with --backend serial)"
-            ) from None
+        ray = _ray()
         if not ray.is_initialized():
             kwargs: dict[str, Any] = {"logging_level": logging.WARNING, "log_to_driver": False}
             if self.address is None:
@@ -128,11 +133,9 @@ class RayBackend:
             )
         return self
 
-    def __exit__(self, *exc: Any) -> None:
+    def __exit__(self, *exc: object) -> None:
         if self._owned:
-            import ray
-
-            ray.shutdown()
+            _ray().shutdown()
             self._owned = False
 
     @property
@@ -141,11 +144,10 @@ class RayBackend:
 
     @property
     def total_cpus(self) -> float:
-        return sum(n.get("Resources", {}).get("CPU", 0.0) for n in self.nodes)
+        return float(sum(n.get("Resources", {}).get("CPU", 0.0) for n in self.nodes))
 
     def run(self, jobs: Iterable[Job], on_record: OnRecord) -> None:
-        import ray
-
+        ray = _ray()
         remote = ray.remote(_ray_execute).options(
             num_cpus=self.threads,
             runtime_env={"env_vars": {"RAYON_NUM_THREADS": str(self.threads)}},
@@ -177,7 +179,7 @@ class RayBackend:
 
 def execute_failed(job: Job, exc: BaseException) -> dict[str, Any]:
     """The record of a job whose Ray task failed outside the task function."""
-    from datetime import datetime, timezone
+    from datetime import UTC, datetime
 
     return {
         "key": job.key,
@@ -188,5 +190,5 @@ def execute_failed(job: Job, exc: BaseException) -> dict[str, Any]:
         "node_id": None,
         "node_ip": None,
         "rayon_num_threads": None,
-        "finished_at": datetime.now(timezone.utc).isoformat(timespec="milliseconds"),
+        "finished_at": datetime.now(UTC).isoformat(timespec="milliseconds"),
     }

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 SUMMARY = "parameter sweeps on Ray (thz sweep)"
@@ -21,7 +22,9 @@ def _positive_int(text: str) -> int:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep spec (see thzcore.sweep.spec)")
-    p.add_argument("--out", metavar="FILE.parquet", help="the results table (default: the spec's out, else SPEC.parquet)")
+    p.add_argument(
+        "--out", metavar="FILE.parquet", help="the results table (default: the spec's out, else SPEC.parquet)"
+    )
     p.add_argument("--csv", action="store_true", help="also write the table as CSV beside it")
     p.add_argument(
         "--backend", choices=("ray", "serial"), default="ray", help="Ray tasks or this process (default ray)"
@@ -50,7 +53,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="progress bar on stderr (default: when stderr is a terminal)",
     )
-    p.add_argument("--dry-run", action="store_true", help="check the spec, print the grid and what is left; run nothing")
+    p.add_argument(
+        "--dry-run", action="store_true", help="check the spec, print the grid and what is left; run nothing"
+    )
     p.add_argument("--list-tasks", action="store_true", help="print every task with its parameters and exit")
 
 
@@ -67,7 +72,9 @@ def run(args: Any) -> int:
     spec = load_spec(args.spec)
     if args.dry_run:
         points = plan(spec)
-        out = args.out or spec.out
+        out = Path(args.out) if args.out else spec.out
+        if out is None:
+            raise ValueError("give --out FILE.parquet")
         store = ResultStore(out)
         left = sum(not store.done(p.job.key) for p in points)
         print(f"{spec.source}: task {spec.task}, {len(points)} points, {left} to compute; table {out}")

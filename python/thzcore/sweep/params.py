@@ -56,11 +56,11 @@ class Real:
     def __call__(self, name: str, value: Any) -> float:
         if not _is_number(value):
             raise TypeError(f"{name} must be a number, got {value!r}")
-        value = float(value)
-        above = value > self.low if self.low_open else value >= self.low
-        if not (math.isfinite(value) and above and value <= self.high):
-            raise ValueError(f"{name} = {value!r} is out of range: allowed {self.describe()}")
-        return value
+        x = float(value)
+        above = x > self.low if self.low_open else x >= self.low
+        if not (math.isfinite(x) and above and x <= self.high):
+            raise ValueError(f"{name} = {x!r} is out of range: allowed {self.describe()}")
+        return x
 
     def describe(self) -> str:
         return f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"

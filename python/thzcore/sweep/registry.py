@@ -26,7 +26,7 @@ import time
 import typing
 import warnings
 from collections.abc import Callable, Mapping
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any
 
 import numpy as np
@@ -195,7 +195,7 @@ def execute(job: Job) -> dict[str, Any]:
         "node_id": None,
         "node_ip": None,
         "rayon_num_threads": int(threads) if threads and threads.isdigit() else None,
-        "finished_at": datetime.now(timezone.utc).isoformat(timespec="milliseconds"),
+        "finished_at": datetime.now(UTC).isoformat(timespec="milliseconds"),
     }
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import sys
 import time
 from collections.abc import Mapping
@@ -59,10 +60,10 @@ class _Progress:
     """A tqdm bar on stderr when enabled and tqdm is installed."""
 
     def __init__(self, total: int, initial: int, enabled: bool):
-        self.bar = None
+        self.bar: Any = None
         if enabled:
             try:
-                from tqdm import tqdm
+                tqdm = importlib.import_module("tqdm").tqdm
             except ImportError:  # tqdm is optional; the numbers do not depend on it
                 return
             self.bar = tqdm(total=total, initial=initial, desc="sweep", unit="task", file=sys.stderr)

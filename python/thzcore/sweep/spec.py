@@ -109,7 +109,7 @@ class SweepSpec:
         if unknown:
             raise fail(f"unknown key(s) {', '.join(map(repr, unknown))}; known: {', '.join(TOP_LEVEL)}")
         if "task" not in data:
-            raise fail("no task given (task = \"...\")")
+            raise fail('no task given (task = "...")')
         try:
             taskdef = get_task(data["task"])
         except ValueError as exc:
@@ -344,7 +344,7 @@ def plan(spec: SweepSpec) -> list[GridPoint]:
     seen: dict[str, int] = {}
     combos = itertools.product(*[range(len(g[0].values)) for g in groups])
     for index, combo in enumerate(combos):
-        values = {a.name: a.values[i] for g, i in zip(groups, combo) for a in g}
+        values = {a.name: a.values[i] for g, i in zip(groups, combo, strict=True) for a in g}
         given = {f"{ns}.{k}": v for ns in NAMESPACES for k, v in spec.fixed[ns].items()} | values
         try:
             point = _resolve(taskdef, index, given)

@@ -14,6 +14,7 @@ bits the task computed.
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 from collections.abc import Iterable, Mapping
@@ -35,13 +36,12 @@ def csv_path(out: Path) -> Path:
     return out.with_suffix(".csv")
 
 
-def _pyarrow() -> Any:
+def _pyarrow(module: str = "pyarrow") -> Any:
+    """``pyarrow`` or one of its modules (pyarrow ships no type information)."""
     try:
-        import pyarrow as pa
-        import pyarrow.parquet  # noqa: F401
+        return importlib.import_module(module)
     except ImportError:
         raise ImportError("thz sweep writes Parquet with pyarrow: pip install 'thzcore[sweep]'") from None
-    return pa
 
 
 class ResultStore:
@@ -77,8 +77,7 @@ class ResultStore:
 
     def _read_table(self) -> None:
         """Rows of an earlier table whose journal is gone (a table copied elsewhere, say)."""
-        import pyarrow.parquet as pq
-
+        pq = _pyarrow("pyarrow.parquet")
         rows = pq.read_table(self.out).to_pylist()
         for row in rows:
             outputs = {
@@ -161,8 +160,7 @@ class ResultStore:
 
     def write(self, points: list[GridPoint], csv: bool = False) -> Any:
         """Writes the Parquet table (and CSV) atomically; returns the table."""
-        import pyarrow.parquet as pq
-
+        pq = _pyarrow("pyarrow.parquet")
         tbl = self.table(points)
         self.out.parent.mkdir(parents=True, exist_ok=True)
         if self._fh is not None:
@@ -199,9 +197,7 @@ def _column(pa: Any, name: str, values: list[Any]) -> Any:
 
 def write_csv(table: Any, path: Path) -> Path:
     """The table as CSV; list columns as JSON text."""
-    import pyarrow as pa
-    import pyarrow.csv as pacsv
-
+    pa, pacsv = _pyarrow(), _pyarrow("pyarrow.csv")
     cols = {}
     for name in table.column_names:
         col = table.column(name)

@@ -24,9 +24,9 @@ from ..optimum import (
     optimum,
 )
 from ..outage import DEFAULT_SAMPLES, METHODS, outage
+from ..scenario import Scenario
 from .params import Choice, Count, Flag, Maybe, Point, Real
 from .registry import TaskContext, task
-from ..scenario import Scenario
 
 Seed = Annotated[int, Count(0, 2**63 - 2)]
 Samples = Annotated[int, Count(1, _core.MAX_SAMPLES)]
@@ -39,6 +39,11 @@ Altitudes = Annotated[int, Count(1, 1000)]
 
 def _default(fn: Any, name: str) -> Any:
     return inspect.signature(fn).parameters[name].default
+
+
+MAP_NX = _default(outage_map, "nx")
+MAP_NZ = _default(outage_map, "nz")
+MAP_SAMPLES = _default(outage_map, "samples")
 
 
 def _start_in_box(scenario: Scenario, params: dict[str, Any]) -> None:
@@ -132,14 +137,16 @@ def map_grid(
     ctx: TaskContext,
     *,
     z: Annotated[float | None, Maybe(Real(0.0, 1e4))] = None,
-    nx: GridSize = _default(outage_map, "nx"),
-    nz: Altitudes = _default(outage_map, "nz"),
-    samples: Samples = _default(outage_map, "samples"),
+    nx: GridSize = MAP_NX,
+    nz: Altitudes = MAP_NZ,
+    samples: Samples = MAP_SAMPLES,
     seed: Seed = 0,
     method: Method = "mc",
     geometry: Geometry = "exact3d",
 ) -> dict[str, Any]:
-    m = outage_map(ctx.scenario, ctx.sbs, z=z, nx=nx, nz=nz, samples=samples, seed=seed, geometry=geometry, method=method)
+    m = outage_map(
+        ctx.scenario, ctx.sbs, z=z, nx=nx, nz=nz, samples=samples, seed=seed, geometry=geometry, method=method
+    )
     cell = m.optimum_cell()
     return {
         "best_point": cell["point"],
