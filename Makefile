@@ -7,7 +7,7 @@ STAMP := $(VENV)/.deps-installed
 .PHONY: setup build test test-rust test-python run bench bench-rust bench-python clean
 
 # The venv with maturin; the package's own dependencies (pyproject.toml, extras
-# train and dev: torch among them, installed once into the venv) come with `build`.
+# train, dev and sweep: torch and ray among them, installed once into the venv) come with `build`.
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip "maturin>=1.7,<2"
@@ -18,7 +18,7 @@ setup: $(STAMP)
 # Release build of the extension into the venv (a stale .so from an old layout is removed first).
 build: $(STAMP)
 	rm -f python/thzcore/_core*.so
-	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --extras train,dev
+	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --extras train,dev,sweep
 
 test-rust:
 	cargo test --release
