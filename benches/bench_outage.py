@@ -17,9 +17,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(__file__))
-import numpy_reference as ref  # noqa: E402
-
-import thzcore  # noqa: E402
+import numpy_reference as ref
+import thzcore
 
 SBS = np.array([[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]])
 UAV = np.array([75.0, 75.0, 80.0])

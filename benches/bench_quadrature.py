@@ -101,7 +101,8 @@ def agreement(samples: int) -> tuple[float, float, float, int]:
         links += len(p)
         worst.append(float(q.outage_given_los.max()))
         print(
-            f"  {k:2d} {geometry:7s} sigma={sc.sigma_theta_deg:.3f} M={len(p)} worst q={worst[-1]:.3e} max|z|={z.max():.2f}"
+            f"  {k:2d} {geometry:7s} sigma={sc.sigma_theta_deg:.3f} M={len(p)} worst q={worst[-1]:.3e} "
+            f"max|z|={z.max():.2f}"
         )
     print(f"  worst-link outages span {min(worst):.2e} .. {max(worst):.2e}")
     return zmax, tq_total, tm_total, links

@@ -52,7 +52,10 @@ def test_gain_matches_the_sine_ratio_away_from_singularities():
     n = 13
     rng = np.random.default_rng(0)
     px, py = rng.uniform(-3, 3, (2, 1000))
-    d = lambda p: np.sin(n * p / 2) / (n * np.sin(p / 2))  # noqa: E731
+
+    def d(p):
+        return np.sin(n * p / 2) / (n * np.sin(p / 2))
+
     np.testing.assert_allclose(thzcore.array_gain(n, px, py), (d(px) * d(py)) ** 2, atol=1e-13)
 
 

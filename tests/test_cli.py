@@ -1,5 +1,6 @@
 """The `thz` command line: outputs equal the Python API, bad input exits 2 with one line (issue 3)."""
 
+import argparse
 import json
 import subprocess
 import sys
@@ -8,7 +9,7 @@ import numpy as np
 import pytest
 
 import thzcore
-from thzcore.cli import main
+from thzcore.cli import build_parser, main
 from thzcore.optimum import optimum
 
 SBS = [[30.0, 40.0], [120.0, 50.0], [80.0, 130.0]]
@@ -68,7 +69,7 @@ def test_outage_median_sinr_is_the_median_over_los_fluctuation_draws(capsys):
     g = thzcore.sinr(sc, [70, 80, 60], SBS, tx, ty, los=True)
     np.testing.assert_allclose(d["median_sinr_db_given_los"], 10 * np.log10(np.median(g, axis=0)), rtol=1e-12)
     # Consistency with the estimator: Pr[SINR < th | LoS] is below 1/2 exactly when the median is above th.
-    for med, pl in zip(d["median_sinr_db_given_los"], d["outage_given_los"]):
+    for med, pl in zip(d["median_sinr_db_given_los"], d["outage_given_los"], strict=True):
         assert (med > sc.gamma_th_db) == (pl < 0.5)
 
 
@@ -125,7 +126,7 @@ BAD = [
     (["outage", "--uav", "70,80,60", *SBS_ARGS, "--gamma-th-db", "x3"], "--gamma-th-db"),
     (["outage", "--uav", "70,80,60", *SBS_ARGS, "--no-such-field", "1"], "unrecognized"),
     (["outage", "--uav", "70,80,60", *SBS_ARGS, "--sigma-theta-deg", "90"], "sigma_theta_deg"),
-    (["outage", "--uav", "70,80,60", *SBS_ARGS, "--m-u", "2"], ""),
+    (["outage", "--uav", "70,80,60", *SBS_ARGS, "--m-u", "2"], "m_s_min = 3 is out of range"),
     (["outage", "--uav", "70,80,60", *SBS_ARGS, "--samples", "0"], "samples"),
     (["outage", "--uav", "70,80,60", *SBS_ARGS, "--nlos-loss-db", "sometimes"], "--nlos-loss-db"),
     (["outage", "--uav", "70,80,0", *SBS_ARGS], "altitude"),
@@ -329,3 +330,92 @@ def test_every_scenario_field_is_an_option(capsys):
         argv += ["--" + f.name.replace("_", "-"), value]
     d = run_json(capsys, ["outage", "--uav", "70,80,60", *SBS_ARGS, "--samples", "500", *argv])
     assert d["scenario"] == thzcore.Scenario().to_dict()
+
+
+# -- the parser itself ---------------------------------------------------------------------
+
+
+def _subparsers():
+    parser = build_parser()
+    (sub,) = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    return sub.choices
+
+
+def test_every_integer_option_parses_integers_the_same_way():
+    """An option that reads "7" as the int 7 also takes "7.0" and "1e3" and refuses "7.5"."""
+    checked = set()
+    for name, sub in _subparsers().items():
+        for action in sub._actions:
+            if action.type is None or not action.option_strings:
+                continue
+            try:
+                value = action.type("7")
+            except (argparse.ArgumentTypeError, ValueError, TypeError):
+                continue
+            if not (isinstance(value, int) and value == 7):
+                continue
+            flag = action.option_strings[0]
+            assert action.type("7.0") == 7 and action.type("1e3") == 1000, (name, flag)
+            with pytest.raises(argparse.ArgumentTypeError, match="not an integer"):
+                action.type("7.5")
+            checked.add(flag)
+    assert {"--samples", "--episodes", "--seed", "--m-u", "--nx", "--batch-size", "--changes"} <= checked
+
+
+@pytest.mark.parametrize("command", ["outage", "train"])
+def test_samples_and_episodes_take_integer_valued_numbers(capsys, command):
+    base = [command, *SBS_ARGS] + (["--uav", "70,80,60"] if command == "outage" else [])
+    args = build_parser().parse_args(base + ["--samples", "2.0"])
+    assert args.samples == 2 and isinstance(args.samples, int)
+    code, _, err = run(capsys, base + ["--samples", "2.5"])
+    assert code == 2 and "argument --samples: '2.5' is not an integer" in err
+    if command == "train":
+        assert build_parser().parse_args(base + ["--episodes", "2.0"]).td3_episodes == 2
+        code, _, err = run(capsys, base + ["--episodes", "2.5"])
+        assert code == 2 and "argument --episodes: '2.5' is not an integer" in err
+
+
+def test_explicit_options_beat_the_config_file(tmp_path):
+    from thzcore.cli.training import config_from_args
+
+    cfg = tmp_path / "td3.toml"
+    cfg.write_text('[td3]\ngeometry = "paper"\nepisodes = 7\noutage_samples = 99\n')
+    parse = build_parser().parse_args
+    from_file = config_from_args(parse(["train", "--config", str(cfg)]))
+    assert (from_file.geometry, from_file.episodes, from_file.outage_samples) == ("paper", 7, 99)
+    given = config_from_args(
+        parse(["train", "--config", str(cfg), "--geometry", "exact3d", "--episodes", "3", "--samples", "5"])
+    )
+    assert (given.geometry, given.episodes, given.outage_samples) == ("exact3d", 3, 5)
+
+
+def test_building_the_parser_imports_no_learning_or_plotting_stack():
+    code = (
+        "import sys; from thzcore.cli import build_parser; build_parser(); "
+        "bad = [m for m in ('matplotlib', 'gymnasium', 'torch', 'stable_baselines3') if m in sys.modules]; "
+        "print(bad); sys.exit(1 if bad else 0)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def test_library_modules_never_import_the_command_line():
+    """The CLI imports the library, never the other way round (no import cycle)."""
+    import ast
+    from pathlib import Path
+
+    package = Path(thzcore.__file__).parent
+    offenders = []
+    for path in package.rglob("*.py"):
+        rel = path.relative_to(package)
+        if rel.parts[0] in ("cli", "__main__.py"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                ours = node.level > 0 or (node.module or "").split(".")[0] == "thzcore"
+                parts = (node.module or "").split(".") + [a.name for a in node.names]
+                if ours and "cli" in parts:
+                    offenders.append(str(rel))
+            elif isinstance(node, ast.Import):
+                offenders += [str(rel) for a in node.names if a.name.split(".")[:2] == ["thzcore", "cli"]]
+    assert offenders == []

@@ -90,9 +90,8 @@ def test_reward_floor_when_no_draw_is_in_outage():
 
 
 def test_outage_method_is_passed_through_to_the_core(monkeypatch):
-    from thzcore.outage import METHODS
-
     import thzcore.envs._common as common
+    from thzcore.outage import METHODS
 
     seen = []
     real = common.outage

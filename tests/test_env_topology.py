@@ -42,7 +42,7 @@ def test_change_sizes_stay_in_spec_ranges_and_survivors_keep_slot_and_position()
     sc = SC.replace(t_min=1.0, t_max=1.0)
     rng = np.random.default_rng(1)
     seen_md, seen_mc = set(), set()
-    for trial in range(40):
+    for _trial in range(40):
         proc = TopologyProcess(sc, rng)
         for k in range(1, 30):
             before_active = proc.active.copy()

@@ -109,7 +109,7 @@ def test_sb3_vec_env_matches_dummy_vec_env_of_single_envs():
         np.testing.assert_array_equal(o1, o2)
         np.testing.assert_array_equal(r1, r2)
         np.testing.assert_array_equal(d1, d2)
-        for x, y, done in zip(i1, i2, d1):
+        for x, y, done in zip(i1, i2, d1, strict=True):
             assert x["TimeLimit.truncated"] == y["TimeLimit.truncated"]
             if done:
                 np.testing.assert_array_equal(x["terminal_observation"], y["terminal_observation"])

@@ -83,10 +83,10 @@ def _single_link_case(geometry: str, c: float, target: float):
         s = np.sin(psi / 2)
         return 1.0 if abs(s) < 1e-300 else (np.sin(n * psi / 2) / (n * s)) ** 2
 
-    if geometry == "exact3d":
-        gain = lambda tx, ty: d2(np.pi * np.sin(ty)) * d2(np.pi * np.sin(tx) * np.cos(ty))  # noqa: E731
-    else:
-        gain = lambda tx, ty: d2(np.pi * np.sin(tx)) * d2(np.pi * np.sin(ty))  # noqa: E731
+    def gain(tx, ty):
+        if geometry == "exact3d":
+            return d2(np.pi * np.sin(ty)) * d2(np.pi * np.sin(tx) * np.cos(ty))
+        return d2(np.pi * np.sin(tx)) * d2(np.pi * np.sin(ty))
 
     base = thzcore.Scenario(n_uav=n, n_sbs=n)
     snr = thzcore.link_budget(base, uav, sbs).snr[0]

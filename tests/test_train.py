@@ -9,12 +9,12 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-import thzcore  # noqa: E402
-from thzcore.optimum import min_time_profile  # noqa: E402
-from thzcore.plots import moving_average  # noqa: E402
-from thzcore.train import PaperTrainer, TD3Config, TrainingInterrupted, fly_path  # noqa: E402
-from thzcore.train import callbacks as cb  # noqa: E402
-from thzcore.train.paper_run import convergence_episode, run_paper  # noqa: E402
+import thzcore
+from thzcore.optimum import min_time_profile
+from thzcore.plots import moving_average
+from thzcore.train import PaperTrainer, TD3Config, TrainingInterrupted, fly_path
+from thzcore.train import callbacks as cb
+from thzcore.train.paper_run import convergence_episode, run_paper
 
 TINY = dict(
     episodes=3, episode_steps=4, learning_starts=6, batch_size=8, buffer_size=64, outage_samples=256, checkpoint_every=1
@@ -136,7 +136,10 @@ def test_short_training_improves_the_greedy_return_on_an_easy_topology():
         before = tr.greedy()
         tr.train()
         after = tr.greedy()
-        ret = lambda g: float(np.sum(-np.log(np.maximum(g.outage[1:], 1e-6))))  # noqa: E731
+
+        def ret(g):
+            return float(np.sum(-np.log(np.maximum(g.outage[1:], 1e-6))))
+
         gains.append(ret(after) - ret(before))
         assert after.outage[-1] < 0.7 * after.outage[0]
     assert min(gains) > 1.0, gains

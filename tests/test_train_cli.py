@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from thzcore.cli import main  # noqa: E402
+from thzcore.cli import main
 
 TINY = [
     "--episode-steps",

@@ -14,6 +14,8 @@ from .channel import (
     sinr,
     spatial_angles,
 )
+from .maps import AltitudeProfile, OutageMap, altitude_profile, outage_map
+from .optimum import FlightProfile, OptimumResult, PointOutage, min_time_profile, optimum
 from .outage import (
     OutageBatch,
     OutageResult,
@@ -24,8 +26,6 @@ from .outage import (
     random_topology,
 )
 from .scenario import Scenario
-from .maps import AltitudeProfile, OutageMap, altitude_profile, outage_map
-from .optimum import FlightProfile, OptimumResult, PointOutage, min_time_profile, optimum
 
 __version__ = "0.1.0"
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -18,7 +18,7 @@ def as_float_array(name: str, value) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float64)
 
 
-def as_antennas(value: Optional[Sequence[int]]) -> Optional[list[int]]:
+def as_antennas(value: Sequence[int] | None) -> list[int] | None:
     if value is None:
         return None
     arr = np.asarray(value)

@@ -5,7 +5,7 @@ name says ``_deg``. Every function raises ``ValueError`` for bad values (naming
 the argument and the allowed range) and ``TypeError`` for wrong types.
 """
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -33,7 +33,7 @@ class CoreScenario:
         gamma_th_db: float,
         los_a: float,
         los_b: float,
-        nlos_loss_db: Optional[float],
+        nlos_loss_db: float | None,
         p_out_th: float,
         area_m: float,
         h_min: float,
@@ -57,7 +57,7 @@ def g0_quadrature(n: int, rtol: float = 1e-12) -> tuple[float, float]: ...
 def array_gain(n: int, psi_x: F64, psi_y: F64) -> F64: ...
 def spatial_angles(uav: F64, sbs: F64) -> dict[str, F64]: ...
 def link_budget(
-    scenario: CoreScenario, uav: F64, sbs: F64, antennas: Optional[Sequence[int]] = None
+    scenario: CoreScenario, uav: F64, sbs: F64, antennas: Sequence[int] | None = None
 ) -> dict[str, F64]: ...
 def sinr(
     scenario: CoreScenario,
@@ -67,7 +67,7 @@ def sinr(
     theta_y: F64,
     geometry: str = "exact3d",
     los: bool = True,
-    antennas: Optional[Sequence[int]] = None,
+    antennas: Sequence[int] | None = None,
 ) -> F64: ...
 def outage(
     scenario: CoreScenario,
@@ -76,7 +76,7 @@ def outage(
     samples: int,
     seed: int,
     geometry: str = "exact3d",
-    antennas: Optional[Sequence[int]] = None,
+    antennas: Sequence[int] | None = None,
 ) -> dict[str, object]: ...
 def outage_positions(
     scenario: CoreScenario,
@@ -85,11 +85,11 @@ def outage_positions(
     samples: int,
     seed: int,
     geometry: str = "exact3d",
-    antennas: Optional[Sequence[int]] = None,
+    antennas: Sequence[int] | None = None,
 ) -> dict[str, object]: ...
 def outage_jobs(
     scenario: CoreScenario,
-    jobs: Sequence[tuple[F64, F64, Optional[Sequence[int]]]],
+    jobs: Sequence[tuple[F64, F64, Sequence[int] | None]],
     samples: int,
     seed: int,
     geometry: str = "exact3d",
@@ -105,14 +105,14 @@ def outage_quadrature(
     uav: F64,
     sbs: F64,
     geometry: str = "exact3d",
-    antennas: Optional[Sequence[int]] = None,
+    antennas: Sequence[int] | None = None,
     rtol: float = 1e-3,
     atol: float = 1e-12,
     max_levels: int = 10,
 ) -> dict[str, object]: ...
 def outage_quadrature_jobs(
     scenario: CoreScenario,
-    jobs: Sequence[tuple[F64, F64, Optional[Sequence[int]]]],
+    jobs: Sequence[tuple[F64, F64, Sequence[int] | None]],
     geometry: str = "exact3d",
     rtol: float = 1e-3,
     atol: float = 1e-12,

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -12,6 +12,8 @@ from ._arrays import as_antennas, as_float_array
 from .scenario import Scenario
 
 GEOMETRIES = ("exact3d", "paper")
+"""Geometry models of the channel (docs/model.md#geometry)."""
+DEFAULT_GEOMETRY = "exact3d"
 
 
 def g0(n: int) -> float:
@@ -73,7 +75,7 @@ class LinkBudget:
         return 10.0 * np.log10(self.snr)
 
 
-def link_budget(scenario: Scenario, uav, sbs, antennas: Optional[Sequence[int]] = None) -> LinkBudget:
+def link_budget(scenario: Scenario, uav, sbs, antennas: Sequence[int] | None = None) -> LinkBudget:
     """Distances, elevations, P_LoS, path gains, received power and SNR of every link."""
     d = _core.link_budget(scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs), as_antennas(antennas))
     return LinkBudget(**d)
@@ -87,7 +89,7 @@ def sinr(
     theta_y,
     geometry: str = "exact3d",
     los: bool = True,
-    antennas: Optional[Sequence[int]] = None,
+    antennas: Sequence[int] | None = None,
 ) -> np.ndarray:
     """SINR (linear) of every link for given fluctuation angles.
 

@@ -12,8 +12,8 @@ import csv
 import dataclasses
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -26,7 +26,7 @@ DEFAULT_CHUNK = 2048
 P_FLOOR = 1e-6
 """Smallest value drawn on a log colour scale (SPEC section 5's reward floor)."""
 
-PathLike = Union[str, Path]
+PathLike = str | Path
 
 
 @dataclasses.dataclass(frozen=True)
@@ -215,7 +215,7 @@ class OutageMap:
                     )
         return path
 
-    def plot(self, path: PathLike, optimum_point: Optional[Sequence[float]] = None, title: str = "") -> Path:
+    def plot(self, path: PathLike, optimum_point: Sequence[float] | None = None, title: str = "") -> Path:
         """PNG heat map of the network outage on a log colour scale, SBSs and optima marked.
 
         The grid's best cell is always marked; ``optimum_point`` (x, y, z), e.g. from
@@ -287,7 +287,7 @@ def _pyplot():
 def outage_map(
     scenario: Scenario,
     sbs,
-    z: Optional[float] = None,
+    z: float | None = None,
     nx: int = 31,
     nz: int = 11,
     samples: int = 4096,
@@ -315,7 +315,10 @@ def outage_map(
     shape = (len(xs), len(xs), len(zs))
     net = ev.max.reshape(shape)
     best = np.argmin(net, axis=2)  # lowest altitude index on ties
-    take = lambda a: np.take_along_axis(a.reshape(shape), best[..., None], axis=2)[..., 0]  # noqa: E731
+
+    def take(a: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(a.reshape(shape), best[..., None], axis=2)[..., 0]
+
     per_link = np.stack([take(ev.per_link[:, i]) for i in range(m)], axis=-1)
     return OutageMap(
         xs=xs,
@@ -368,7 +371,10 @@ class AltitudeProfile:
         plt = _pyplot()
         fig, ax = plt.subplots(figsize=(6.4, 4.4))
         try:
-            floor = lambda a: np.maximum(a, P_FLOOR)  # noqa: E731  (log axis; raw values are in the CSV)
+
+            def floor(a: np.ndarray) -> np.ndarray:  # the log axis; the CSV keeps the raw values
+                return np.maximum(a, P_FLOOR)
+
             # The network curve goes underneath, so the worst link stays visible on top of it.
             ax.plot(self.zs, floor(self.max), "-", color="0.25", lw=4, alpha=0.45, label="max (network)")
             for i in range(self.per_link.shape[1]):

@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -270,7 +270,7 @@ class _Objective:
                 desc=desc,
                 method=self.method,
             )
-            self.cache.update(zip(todo, ev.max.tolist()))
+            self.cache.update(zip(todo, ev.max.tolist(), strict=True))
             self.evaluations += len(todo)
             self.calls += 1
         return np.array([self.cache[k] for k in keys])
@@ -353,14 +353,14 @@ def _check_point(scenario: Scenario, name: str, p) -> np.ndarray:
 def optimum(
     scenario: Scenario,
     sbs,
-    start: Optional[Sequence[float]] = None,
+    start: Sequence[float] | None = None,
     seed: int = 0,
     geometry: str = "exact3d",
     grid_xy: int = DEFAULT_GRID_XY,
     grid_z: int = DEFAULT_GRID_Z,
     search_samples: int = DEFAULT_SEARCH_SAMPLES,
     final_samples: int = DEFAULT_FINAL_SAMPLES,
-    final_seed: Optional[int] = None,
+    final_seed: int | None = None,
     refine_starts: int = DEFAULT_REFINE_STARTS,
     baseline_z_points: int = DEFAULT_BASELINE_Z_POINTS,
     fixed_z: float = DEFAULT_FIXED_Z,
@@ -518,7 +518,7 @@ def optimum(
             "method": "compass search, common random numbers, steps halved to < tol_m",
             "starts": [
                 {"name": n, "point": p.tolist(), "value": float(v), "end": e.tolist(), "end_value": float(ev)}
-                for n, p, v, e, ev in zip(start_names, start_pts, start_vals, ends, end_vals)
+                for n, p, v, e, ev in zip(start_names, start_pts, start_vals, ends, end_vals, strict=True)
             ],
             "iterations": iterations,
             "tol_m": tol_m,

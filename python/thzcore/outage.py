@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import warnings
-from typing import Optional, Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -17,6 +17,7 @@ DEFAULT_SAMPLES = 100_000
 METHODS = ("mc", "quadrature")
 """Outage estimators: ``"mc"`` (Monte Carlo, the default) and ``"quadrature"``
 (deterministic polar quadrature, ``rust/quadrature.rs``)."""
+DEFAULT_METHOD = "mc"
 DEFAULT_RTOL = 1e-3
 """Default relative tolerance of ``method="quadrature"`` on every conditional outage."""
 DEFAULT_ATOL = 1e-12
@@ -157,11 +158,11 @@ def outage(
     samples: int = DEFAULT_SAMPLES,
     seed: int = 0,
     geometry: str = "exact3d",
-    antennas: Optional[Sequence[int]] = None,
+    antennas: Sequence[int] | None = None,
     method: str = "mc",
     *,
-    rtol: Optional[float] = None,
-    atol: Optional[float] = None,
+    rtol: float | None = None,
+    atol: float | None = None,
 ) -> OutageResult:
     """Outage probability of every link for a UAV at ``uav`` (3,) serving ``sbs`` (M_s, 2).
 
@@ -218,11 +219,11 @@ def outage_many(
     samples: int = DEFAULT_SAMPLES,
     seed: int = 0,
     geometry: str = "exact3d",
-    antennas: Optional[Sequence[int]] = None,
+    antennas: Sequence[int] | None = None,
     method: str = "mc",
     *,
-    rtol: Optional[float] = None,
-    atol: Optional[float] = None,
+    rtol: float | None = None,
+    atol: float | None = None,
 ) -> OutageBatch:
     """Outage at many UAV positions ``uavs`` (K, 3) over one SBS set, in one parallel call,
     with the same fluctuation draws at every position (``method="mc"``) or by
@@ -260,7 +261,10 @@ def _quadrature_many(scenario, uavs, sbs, samples, seed, geometry, antennas, rto
     for k, d in enumerate(out):
         _warn_unconverged(d, f" at uavs[{k}]")
     m = sbs.shape[0]
-    stack = lambda key: np.array([d[key] for d in out], dtype=np.float64).reshape(len(out), m)  # noqa: E731
+
+    def stack(key: str) -> np.ndarray:
+        return np.array([d[key] for d in out], dtype=np.float64).reshape(len(out), m)
+
     return OutageBatch(
         per_link=stack("per_link"),
         stderr=stack("stderr"),
@@ -281,8 +285,8 @@ def outage_jobs(
     geometry: str = "exact3d",
     method: str = "mc",
     *,
-    rtol: Optional[float] = None,
-    atol: Optional[float] = None,
+    rtol: float | None = None,
+    atol: float | None = None,
 ) -> list[OutageResult]:
     """Outage of independent topologies in one parallel call.
 

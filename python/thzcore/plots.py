@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 
@@ -51,8 +51,8 @@ def plot_trajectory_3d(
     sbs: np.ndarray,
     positions: np.ndarray,
     path: Path,
-    optimum: Optional[np.ndarray] = None,
-    waypoints: Optional[np.ndarray] = None,
+    optimum: np.ndarray | None = None,
+    waypoints: np.ndarray | None = None,
     title: str = "",
 ) -> Path:
     """Paper Fig. 3: the flown trajectory with the SBSs, start, end and the oracle optimum."""

@@ -6,12 +6,13 @@ import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any
 
 from . import _core
+from ._fields import param
 
-PerAntennaInt = Union[int, Sequence[int]]
-PerAntennaFloat = Union[float, Sequence[float]]
+PerAntennaInt = int | Sequence[int]
+PerAntennaFloat = float | Sequence[float]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,56 +26,33 @@ class Scenario:
     ``ValueError`` naming the field and its allowed range.
     """
 
-    n_uav: PerAntennaInt = 20
-    """Elements per side of each UAV array N_u, [1, 512]."""
-    n_sbs: PerAntennaInt = 20
-    """Elements per side of each SBS array N_s, [1, 512]."""
-    pt_w: PerAntennaFloat = 0.01
-    """Transmit power per UAV antenna, W, (0, 1000]."""
-    fc_hz: float = 140e9
-    """Carrier frequency, Hz, [1e8, 1e13]."""
-    sigma_theta_deg: float = 2.0
-    """Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45]."""
-    k_abs: float = 2.13e-4
-    """Molecular absorption (power) coefficient K, 1/m, [0, 10]."""
-    bandwidth_hz: float = 10e9
-    """Receiver bandwidth, Hz, (0, 1e13]."""
-    noise_figure_db: float = 10.0
-    """Receiver noise figure, dB, [0, 50]."""
-    temperature_k: float = 290.0
-    """Noise temperature, K, (0, 1e4]."""
-    gamma_th_db: float = 5.0
-    """SINR threshold for outage, dB, [-50, 80]."""
-    los_a: float = 9.61
-    """Al-Hourani LoS constant a (urban), (0, 100]."""
-    los_b: float = 0.16
-    """Al-Hourani LoS constant b (urban), (0, 10]."""
-    nlos_loss_db: Optional[float] = None
-    """Excess NLoS loss, dB, [0, 200]; None means an NLoS link is blocked."""
-    p_out_th: float = 0.1
-    """QoS bound: every link needs P_out,i < p_out_th, (0, 1)."""
-    area_m: float = 150.0
-    """Side W of the square service area [0, W]^2, m, (0, 1e5]."""
-    h_min: float = 30.0
-    """Lowest allowed UAV altitude, m, (0, 1e4]."""
-    h_max: float = 130.0
-    """Highest allowed UAV altitude, m, (h_min, 1e4]."""
-    v_max: float = 8.0
-    """UAV speed limit, m/s, (0, 1000]."""
-    a_max: float = 4.0
-    """UAV acceleration limit, m/s^2, (0, 1000]."""
-    dt: float = 1.0
-    """Control step, s, (0, 100]."""
-    m_u: int = 6
-    """Antennas on the UAV = most SBSs served at once, [1, 64]."""
-    m_s_min: int = 3
-    """Fewest active SBSs, [1, m_u]."""
-    m_d_max: int = 2
-    """Most SBSs that disconnect at one topology change, [0, m_u]."""
-    t_min: float = 20.0
-    """Shortest time between topology changes, s, (0, 1e6]."""
-    t_max: float = 35.0
-    """Longest time between topology changes, s, [t_min, 1e6]."""
+    n_uav: PerAntennaInt = param(20, "Elements per side of each UAV array N_u, [1, 512].", per_antenna=True)
+    n_sbs: PerAntennaInt = param(20, "Elements per side of each SBS array N_s, [1, 512].", per_antenna=True)
+    pt_w: PerAntennaFloat = param(0.01, "Transmit power per UAV antenna, W, (0, 1000].", per_antenna=True)
+    fc_hz: float = param(140e9, "Carrier frequency, Hz, [1e8, 1e13].")
+    sigma_theta_deg: float = param(2.0, "Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45].")
+    k_abs: float = param(2.13e-4, "Molecular absorption (power) coefficient K, 1/m, [0, 10].")
+    bandwidth_hz: float = param(10e9, "Receiver bandwidth, Hz, (0, 1e13].")
+    noise_figure_db: float = param(10.0, "Receiver noise figure, dB, [0, 50].")
+    temperature_k: float = param(290.0, "Noise temperature, K, (0, 1e4].")
+    gamma_th_db: float = param(5.0, "SINR threshold for outage, dB, [-50, 80].")
+    los_a: float = param(9.61, "Al-Hourani LoS constant a (urban), (0, 100].")
+    los_b: float = param(0.16, "Al-Hourani LoS constant b (urban), (0, 10].")
+    nlos_loss_db: float | None = param(
+        None, "Excess NLoS loss, dB, [0, 200]; None means an NLoS link is blocked.", none_text="blocked"
+    )
+    p_out_th: float = param(0.1, "QoS bound: every link needs P_out,i < p_out_th, (0, 1).")
+    area_m: float = param(150.0, "Side W of the square service area [0, W]^2, m, (0, 1e5].")
+    h_min: float = param(30.0, "Lowest allowed UAV altitude, m, (0, 1e4].")
+    h_max: float = param(130.0, "Highest allowed UAV altitude, m, (h_min, 1e4].")
+    v_max: float = param(8.0, "UAV speed limit, m/s, (0, 1000].")
+    a_max: float = param(4.0, "UAV acceleration limit, m/s^2, (0, 1000].")
+    dt: float = param(1.0, "Control step, s, (0, 100].")
+    m_u: int = param(6, "Antennas on the UAV = most SBSs served at once, [1, 64].")
+    m_s_min: int = param(3, "Fewest active SBSs, [1, m_u].")
+    m_d_max: int = param(2, "Most SBSs that disconnect at one topology change, [0, m_u].")
+    t_min: float = param(20.0, "Shortest time between topology changes, s, (0, 1e6].")
+    t_max: float = param(35.0, "Longest time between topology changes, s, [t_min, 1e6].")
 
     _core_handle: Any = dataclasses.field(init=False, repr=False, compare=False, default=None)
 
@@ -114,7 +92,7 @@ class Scenario:
         return kwargs
 
     @property
-    def core(self) -> "_core.CoreScenario":
+    def core(self) -> _core.CoreScenario:
         """The validated handle the Rust functions take."""
         return self._core_handle
 
@@ -127,7 +105,7 @@ class Scenario:
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in cls.fields())
 
-    def replace(self, **changes: Any) -> "Scenario":
+    def replace(self, **changes: Any) -> Scenario:
         """A copy with some fields changed (validated again)."""
         unknown = set(changes) - set(self.field_names())
         if unknown:
@@ -147,7 +125,7 @@ class Scenario:
         return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "Scenario":
+    def from_dict(cls, data: Mapping[str, Any]) -> Scenario:
         unknown = set(data) - set(cls.field_names())
         if unknown:
             raise ValueError(
@@ -156,7 +134,7 @@ class Scenario:
         return cls(**dict(data))
 
     @classmethod
-    def from_toml(cls, path: Union[str, Path]) -> "Scenario":
+    def from_toml(cls, path: str | Path) -> Scenario:
         """Reads fields from a TOML file (top level or a ``[scenario]`` table)."""
         try:
             import tomllib

@@ -7,9 +7,10 @@ so the CLI can turn it into a one-line error.
 from __future__ import annotations
 
 import csv
+import decimal
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -17,11 +18,11 @@ from .outage import random_topology
 from .scenario import Scenario
 
 
-def _prefix(name: Optional[str]) -> str:
+def _prefix(name: str | None) -> str:
     return f"{name}: " if name else ""
 
 
-def parse_float(text: str, name: Optional[str] = None) -> float:
+def parse_float(text: str, name: str | None = None) -> float:
     """A finite float from ``text``; ValueError (naming ``name`` when given) otherwise."""
     try:
         value = float(text.strip())
@@ -32,20 +33,28 @@ def parse_float(text: str, name: Optional[str] = None) -> float:
     return value
 
 
-def parse_int(text: str, name: Optional[str] = None) -> int:
-    """An integer from ``text`` (``20`` or ``20.0``); ValueError (naming ``name`` when given) otherwise."""
-    t = text.strip()
+MAX_INT_DIGITS = 40
+"""Longest integer (decimal digits) the parser builds; every range check happens after it."""
+
+
+def parse_int(text: str, name: str | None = None) -> int:
+    """An integer from ``text``: ``20``, ``20.0`` and ``1e5`` are integers, ``2.5`` is not.
+
+    Parsed exactly (``decimal``), so a large count never loses digits to float rounding.
+    ValueError (naming ``name`` when given) otherwise.
+    """
     try:
-        return int(t)
-    except ValueError:
-        pass
-    value = parse_float(t, name)
-    if not value.is_integer():
+        value = decimal.Decimal(text.strip())
+    except (decimal.InvalidOperation, AttributeError):
+        raise ValueError(f"{_prefix(name)}{text!r} is not an integer") from None
+    if not value.is_finite() or value != value.to_integral_value():
         raise ValueError(f"{_prefix(name)}{text!r} is not an integer")
+    if value.adjusted() > MAX_INT_DIGITS:  # every count and seed of the model fits far below
+        raise ValueError(f"{_prefix(name)}{text!r} is too large an integer")
     return int(value)
 
 
-def parse_point(text: str, dims: int, name: Optional[str] = None) -> tuple[float, ...]:
+def parse_point(text: str, dims: int, name: str | None = None) -> tuple[float, ...]:
     """``dims`` comma-separated finite numbers, e.g. ``"75,75,60"``."""
     parts = text.split(",")
     if len(parts) != dims:
@@ -54,7 +63,7 @@ def parse_point(text: str, dims: int, name: Optional[str] = None) -> tuple[float
     return tuple(parse_float(p, name) for p in parts)
 
 
-def read_sbs_csv(path: Union[str, Path]) -> np.ndarray:
+def read_sbs_csv(path: str | Path) -> np.ndarray:
     """SBS ground positions (M, 2), m, from a CSV file with a header naming columns ``x`` and ``y``.
 
     Other columns are ignored; blank lines are skipped. OSError if the file is
@@ -82,9 +91,9 @@ def read_sbs_csv(path: Union[str, Path]) -> np.ndarray:
 
 def resolve_sbs(
     scenario: Scenario,
-    sbs: Optional[Sequence[str]] = None,
-    sbs_file: Optional[Union[str, Path]] = None,
-    random_m: Optional[int] = None,
+    sbs: Sequence[str] | None = None,
+    sbs_file: str | Path | None = None,
+    random_m: int | None = None,
     topology_seed: int = 0,
 ) -> np.ndarray:
     """The SBS positions (M, 2) from exactly one of: ``X,Y`` strings, a CSV file, or ``random_m`` seeded SBSs."""

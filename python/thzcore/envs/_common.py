@@ -4,7 +4,7 @@ observation scaling, the ``info`` dict and rendering."""
 from __future__ import annotations
 
 import math
-from typing import Any, Optional
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -57,7 +57,7 @@ def check_scenario(scenario: Any) -> Scenario:
     return scenario
 
 
-def check_seed(name: str, value: Any) -> Optional[int]:
+def check_seed(name: str, value: Any) -> int | None:
     return None if value is None else check_int(name, value, 0, MAX_SEED)
 
 
@@ -177,7 +177,7 @@ class UavThzBase(gym.Env):
         self.render_size = check_render_size(render_size)
         self._outage_seed = 0
         self._path: list[np.ndarray] = []
-        self._last: Optional[OutageResult] = None
+        self._last: OutageResult | None = None
 
     def _draw_outage_seed(self) -> None:
         """Common random numbers: one seed for every outage estimate of the episode,

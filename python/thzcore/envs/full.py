@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -90,14 +90,14 @@ class UavThzEnv(UavThzBase):
 
     def __init__(
         self,
-        scenario: Optional[Scenario] = None,
+        scenario: Scenario | None = None,
         horizon_changes: int = 3,
         start: Any = None,
         outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
-        outage_seed: Optional[int] = None,
+        outage_seed: int | None = None,
         geometry: str = "exact3d",
         outage_method: str = DEFAULT_OUTAGE_METHOD,
-        render_mode: Optional[str] = None,
+        render_mode: str | None = None,
         render_size: tuple = (480, 480),
     ):
         self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
@@ -112,12 +112,12 @@ class UavThzEnv(UavThzBase):
         self._t = 0.0
         self._steps = 0
         self._n_changes = 0
-        self._topology: Optional[TopologyProcess] = None
+        self._topology: TopologyProcess | None = None
         self._pending: dict = {}
 
     # -- gymnasium API ----------------------------------------------------------------------
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         job = self.begin_episode(seed)
         return self.finish_reset(self.evaluate(*job))
 
@@ -127,7 +127,7 @@ class UavThzEnv(UavThzBase):
 
     # -- the two halves of reset and step (the vector env batches the outage in between) --
 
-    def begin_episode(self, seed: Optional[int]) -> Job:
+    def begin_episode(self, seed: int | None) -> Job:
         """Draws the new episode's state; returns the outage job of its first observation."""
         super().reset(seed=seed)
         sc, rng = self.scenario, self.np_random

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -82,16 +82,16 @@ class UavThzPaperEnv(UavThzBase):
 
     def __init__(
         self,
-        scenario: Optional[Scenario] = None,
+        scenario: Scenario | None = None,
         sbs: Any = None,
         topology_seed: int = 0,
         start: Any = None,
         episode_steps: int = 10,
         outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
-        outage_seed: Optional[int] = None,
+        outage_seed: int | None = None,
         geometry: str = "exact3d",
         outage_method: str = DEFAULT_OUTAGE_METHOD,
-        render_mode: Optional[str] = None,
+        render_mode: str | None = None,
         render_size: tuple = (480, 480),
     ):
         self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
@@ -127,7 +127,7 @@ class UavThzPaperEnv(UavThzBase):
 
     # -- gymnasium API ----------------------------------------------------------------------
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self._draw_outage_seed()
         self._pos = self.start.copy()

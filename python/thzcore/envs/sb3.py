@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
@@ -22,10 +22,10 @@ class UavThzSb3VecEnv(VecEnv):
     :meth:`seed` apply at the next :meth:`reset` (copy i gets ``seed + i``).
     """
 
-    def __init__(self, num_envs: int, outage_seed: Optional[int] = None, **env_kwargs: Any):
+    def __init__(self, num_envs: int, outage_seed: int | None = None, **env_kwargs: Any):
         self.vector = UavThzVectorEnv(num_envs, outage_seed=outage_seed, **env_kwargs)
         super().__init__(self.vector.num_envs, self.vector.single_observation_space, self.vector.single_action_space)
-        self._actions: Optional[np.ndarray] = None
+        self._actions: np.ndarray | None = None
 
     @property
     def envs(self) -> list:

@@ -13,7 +13,6 @@ order, so the same generator state gives the same process.
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
 
 import numpy as np
 
@@ -46,7 +45,7 @@ class TopologyProcess:
     """
 
     def __init__(
-        self, scenario: Scenario, rng: np.random.Generator, start_time_s: float = 0.0, sbs: Optional[np.ndarray] = None
+        self, scenario: Scenario, rng: np.random.Generator, start_time_s: float = 0.0, sbs: np.ndarray | None = None
     ):
         """``sbs``: optional (M_s, 2) initial positions (m) instead of the random draw;
         they take slots ``0..M_s-1``. The change times are drawn in either case."""

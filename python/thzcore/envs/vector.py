@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional, Sequence, Union
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -40,7 +41,7 @@ class UavThzVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int, outage_seed: Optional[int] = None, **env_kwargs: Any):
+    def __init__(self, num_envs: int, outage_seed: int | None = None, **env_kwargs: Any):
         self.num_envs = check_int("num_envs", num_envs, 1, 4096)
         self.fixed_outage_seed = check_seed("outage_seed", outage_seed)
         if env_kwargs.get("render_mode") is not None:
@@ -56,11 +57,11 @@ class UavThzVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.render_mode = None
-        self._outage_seed: Optional[int] = self.fixed_outage_seed
+        self._outage_seed: int | None = self.fixed_outage_seed
         self._set_outage_seed()
 
     @property
-    def outage_seed(self) -> Optional[int]:
+    def outage_seed(self) -> int | None:
         """The outage seed every copy uses (None before the first reset when not given)."""
         return self._outage_seed
 
@@ -79,7 +80,7 @@ class UavThzVectorEnv(VectorEnv):
             **self._jobs_kwargs,
         )
 
-    def reset(self, *, seed: Union[None, int, Sequence[Optional[int]]] = None, options: Optional[dict] = None):
+    def reset(self, *, seed: None | int | Sequence[int | None] = None, options: dict | None = None):
         if seed is None or isinstance(seed, (int, np.integer)):
             seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
         else:
@@ -114,7 +115,7 @@ class UavThzVectorEnv(VectorEnv):
         for a in actions:  # refuse a bad action before any copy moves
             check_action(a, (3,))
         jobs, ending = [], []
-        for env, a in zip(self.envs, actions):
+        for env, a in zip(self.envs, actions, strict=True):
             jobs.append(env.prepare_step(a))
         for i, env in enumerate(self.envs):
             # truncation depends only on the topology change count, known before the outage
@@ -143,16 +144,16 @@ class UavThzVectorEnv(VectorEnv):
             ended[i] = (final_obs, step_infos[i], reset_info)
         return obs, rewards, terminated, truncated, step_infos, ended
 
-    def reset_lists(self, seeds: Sequence[Optional[int]]):
+    def reset_lists(self, seeds: Sequence[int | None]):
         """Reset with one seed per copy; returns ``obs`` (N, obs_size) and N info dicts."""
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed must be None, an int or a sequence of {self.num_envs} seeds, got {len(seeds)}")
         if self.fixed_outage_seed is None and (self._outage_seed is None or seeds[0] is not None):
             self._outage_seed = int(np.random.default_rng(seeds[0]).integers(0, MAX_SEED))
             self._set_outage_seed()
-        jobs = [env.begin_episode(s) for env, s in zip(self.envs, seeds)]
+        jobs = [env.begin_episode(s) for env, s in zip(self.envs, seeds, strict=True)]
         results = self._evaluate(jobs)
-        pairs = [env.finish_reset(res) for env, res in zip(self.envs, results)]
+        pairs = [env.finish_reset(res) for env, res in zip(self.envs, results, strict=True)]
         return np.stack([o for o, _ in pairs]), [info for _, info in pairs]
 
     def close_extras(self, **kwargs: Any) -> None:

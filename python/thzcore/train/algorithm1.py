@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -21,12 +20,12 @@ from .reward import StartCentredReward
 class TrainingInterrupted(Exception):
     """Ctrl-C during training; the checkpoint was saved first."""
 
-    def __init__(self, run_dir: Optional[Path]):
+    def __init__(self, run_dir: Path | None):
         super().__init__(f"training interrupted; checkpoint saved in {run_dir}" if run_dir else "training interrupted")
         self.run_dir = run_dir
 
 
-def make_td3(env, cfg: TD3Config, seed: int, tensorboard_log: Optional[str] = None):
+def make_td3(env, cfg: TD3Config, seed: int, tensorboard_log: str | None = None):
     """SB3 TD3 with the hyperparameters of ``cfg`` (actor and critics share ``net_arch``)."""
     import torch
     from stable_baselines3 import TD3
@@ -114,14 +113,14 @@ class PaperTrainer:
     scenario: Scenario
     cfg: TD3Config
     seed: int
-    run_dir: Optional[Path] = None
+    run_dir: Path | None = None
     progress: bool = True
     history: list = dataclasses.field(default_factory=list)
     topology_index: int = 0
 
     def __post_init__(self):
         self.model = None
-        self.env: Optional[UavThzPaperEnv] = None
+        self.env: UavThzPaperEnv | None = None
         self.outage_seed = int(np.random.default_rng(self.seed).integers(0, 2**62))
         if self.run_dir is not None:
             self.run_dir = Path(self.run_dir)
@@ -146,7 +145,7 @@ class PaperTrainer:
             checkpoint.save(self.run_dir, self.model, self._state())
 
     @classmethod
-    def resume(cls, run_dir: Path, progress: bool = True, **cfg_changes) -> "PaperTrainer":
+    def resume(cls, run_dir: Path, progress: bool = True, **cfg_changes) -> PaperTrainer:
         """A trainer in the state of the last checkpoint in ``run_dir``; ``cfg_changes``
         override saved TD3Config fields (e.g. a larger ``episodes`` budget)."""
         state = checkpoint.load_state(run_dir)
@@ -189,7 +188,7 @@ class PaperTrainer:
     def episodes_done_on_topology(self) -> int:
         return sum(1 for e in self.history if e.get("topology", 0) == self.topology_index)
 
-    def train(self, episodes: Optional[int] = None) -> list:
+    def train(self, episodes: int | None = None) -> list:
         """Trains until ``episodes`` (default cfg.episodes) episodes are done on the
         current topology; returns this topology's episode records."""
         if self.model is None:

@@ -4,8 +4,8 @@ checkpoints every N episodes, and a progress bar."""
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable, Optional
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -19,7 +19,7 @@ class EpisodeRecorder(BaseCallback):
     network outage at the last step), final x, y, z.
     """
 
-    def __init__(self, run_dir: Optional[Path], history: list, verbose: int = 0):
+    def __init__(self, run_dir: Path | None, history: list, verbose: int = 0):
         super().__init__(verbose)
         self.history = history
         self._current = 0.0

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 MODEL = "checkpoint.zip"
 BUFFER = "replay_buffer.pkl"
@@ -50,7 +50,7 @@ def clear(run_dir: Path) -> None:
     shutil.rmtree(Path(run_dir) / "tb", ignore_errors=True)
 
 
-def load_state(run_dir: Path) -> Optional[dict]:
+def load_state(run_dir: Path) -> dict | None:
     path = Path(run_dir) / STATE
     if not path.exists():
         return None

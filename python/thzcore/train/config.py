@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping, Union
+from typing import Any
 
+from .._fields import param
 from ..outage import METHODS
+
+HOVER_RULES = ("best", "last")
+"""Where the UAV stops on the greedy trajectory (``TD3Config.hover``)."""
 
 
 def _tomllib():
@@ -26,52 +31,47 @@ class TD3Config:
     or a TOML file (a top-level table or ``[td3]``).
     """
 
-    net_arch: tuple = (256, 128)
-    """Hidden layers of the actor and of each twin critic."""
-    learning_rate: float = 1e-4
-    """Adam step size of actor and critics, (0, 1)."""
-    gamma: float = 0.9
-    """Discount factor, [0, 1)."""
-    batch_size: int = 32
-    """Mini-batch size, [1, 65536]."""
-    buffer_size: int = 1000
-    """Replay buffer capacity in transitions, [batch_size, 1e8]."""
-    tau: float = 0.01
-    """Polyak averaging factor of the target networks, (0, 1]."""
-    policy_delay: int = 2
-    """Critic updates per actor (and target) update, [1, 1000]."""
-    target_policy_noise: float = 0.2
-    """Std of the target policy smoothing noise (action units), [0, 10]."""
-    target_noise_clip: float = 0.5
-    """Clip of the target policy smoothing noise, [0, 10]."""
-    exploration_noise: float = 0.1
-    """Std of the Gaussian exploration noise added to actions, [0, 10] (SB3 default: none)."""
-    learning_starts: int = 100
-    """Uniformly random steps before learning starts (SB3's default; the paper is silent), [0, 1e9]."""
-    episodes: int = 150
-    """Episodes of Algorithm 1 per topology (paper variant), [1, 1e7]."""
-    episode_steps: int = 10
-    """Steps per episode (paper variant), [1, 1e6]."""
-    total_timesteps: int = 60_000
-    """Training budget of the generalising ``full`` variant, [1, 1e10]."""
-    checkpoint_every: int = 25
-    """Episodes between checkpoints (paper variant; the full variant uses x episode_steps x 10 steps), [1, 1e7]."""
-    outage_samples: int = 4096
-    """Monte Carlo draws per reward, [1, 2^36]."""
-    outage_method: str = "quadrature"
-    """Outage estimator of the reward (one of thzcore.outage.METHODS): the deterministic
-    quadrature by default, "mc" for Monte Carlo with ``outage_samples`` draws."""
-    geometry: str = "exact3d"
-    """Geometry of the channel model, "exact3d" or "paper"."""
-    hover: str = "best"
-    """Where the UAV stops on the greedy trajectory: "best" (the waypoint whose
-    reward was highest; the trained policy often passes the optimum and drifts on)
-    or "last" (the paper's literal end point after episode_steps steps)."""
-    device: str = "cpu"
-    """torch device."""
-    torch_threads: int = 1
-    """torch CPU threads, [1, 256]: one is fastest for these small networks, and it
-    leaves the other cores to the Rust outage core."""
+    net_arch: tuple = param((256, 128), "Hidden layers of the actor and of each twin critic.")
+    learning_rate: float = param(1e-4, "Adam step size of actor and critics, (0, 1).")
+    gamma: float = param(0.9, "Discount factor, [0, 1).")
+    batch_size: int = param(32, "Mini-batch size, [1, 65536].")
+    buffer_size: int = param(1000, "Replay buffer capacity in transitions, [batch_size, 1e8].")
+    tau: float = param(0.01, "Polyak averaging factor of the target networks, (0, 1].")
+    policy_delay: int = param(2, "Critic updates per actor (and target) update, [1, 1000].")
+    target_policy_noise: float = param(0.2, "Std of the target policy smoothing noise (action units), [0, 10].")
+    target_noise_clip: float = param(0.5, "Clip of the target policy smoothing noise, [0, 10].")
+    exploration_noise: float = param(
+        0.1, "Std of the Gaussian exploration noise added to actions, [0, 10] (SB3 default: none)."
+    )
+    learning_starts: int = param(
+        100, "Uniformly random steps before learning starts (SB3's default; the paper is silent), [0, 1e9]."
+    )
+    episodes: int = param(150, "Episodes of Algorithm 1 per topology (paper variant), [1, 1e7].")
+    episode_steps: int = param(10, "Steps per episode (paper variant), [1, 1e6].")
+    total_timesteps: int = param(60_000, "Training budget of the generalising ``full`` variant, [1, 1e10].")
+    checkpoint_every: int = param(
+        25, "Episodes between checkpoints (paper variant; the full variant uses x episode_steps x 10 steps), [1, 1e7]."
+    )
+    outage_samples: int = param(4096, "Monte Carlo draws per reward, [1, 2^36].")
+    outage_method: str = param(
+        "quadrature",
+        "Outage estimator of the reward (one of thzcore.outage.METHODS): the deterministic quadrature by "
+        "default, 'mc' for Monte Carlo with ``outage_samples`` draws.",
+    )
+    geometry: str = param("exact3d", "Geometry of the channel model, 'exact3d' or 'paper'.")
+    hover: str = param(
+        "best",
+        "Where the UAV stops on the greedy trajectory: 'best' (the waypoint whose reward was highest; the "
+        "trained policy often passes the optimum and drifts on) or 'last' (the paper's literal end point "
+        "after episode_steps steps).",
+        choices=HOVER_RULES,
+    )
+    device: str = param("cpu", "torch device.")
+    torch_threads: int = param(
+        1,
+        "torch CPU threads, [1, 256]: one is fastest for these small networks, and it leaves the other "
+        "cores to the Rust outage core.",
+    )
 
     def __post_init__(self) -> None:
         arch = self.net_arch
@@ -98,8 +98,8 @@ class TD3Config:
         _check_int("torch_threads", self.torch_threads, 1, 256)
         if self.outage_method not in METHODS:
             raise ValueError(f"outage_method = {self.outage_method!r} is out of range: allowed one of {METHODS}")
-        if self.hover not in ("best", "last"):
-            raise ValueError(f"hover = {self.hover!r} is out of range: allowed 'best' or 'last'")
+        if self.hover not in HOVER_RULES:
+            raise ValueError(f"hover = {self.hover!r} is out of range: allowed one of {HOVER_RULES}")
         if self.geometry not in ("exact3d", "paper"):
             raise ValueError(f"geometry = {self.geometry!r} is out of range: allowed 'exact3d' or 'paper'")
 
@@ -107,7 +107,7 @@ class TD3Config:
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls))
 
-    def replace(self, **changes: Any) -> "TD3Config":
+    def replace(self, **changes: Any) -> TD3Config:
         unknown = set(changes) - set(self.field_names())
         if unknown:
             raise ValueError(f"unknown TD3Config field(s): {', '.join(sorted(unknown))}")
@@ -119,11 +119,11 @@ class TD3Config:
         return d
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "TD3Config":
+    def from_dict(cls, data: Mapping[str, Any]) -> TD3Config:
         return cls().replace(**dict(data))
 
     @classmethod
-    def from_toml(cls, path: Union[str, Path]) -> "TD3Config":
+    def from_toml(cls, path: str | Path) -> TD3Config:
         with open(path, "rb") as fh:
             data = _tomllib().load(fh)
         if isinstance(data.get("td3"), dict):

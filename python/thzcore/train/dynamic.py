@@ -16,7 +16,6 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -31,7 +30,7 @@ from .config import TD3Config
 from .paper_run import default_start
 
 
-def _oracle(scenario, sbs, start, seed, geometry) -> Optional[float]:
+def _oracle(scenario, sbs, start, seed, geometry) -> float | None:
     return optimum(scenario, sbs, start=start, seed=seed, geometry=geometry).max
 
 
@@ -40,9 +39,9 @@ def fly_dynamic(
     cfg: TD3Config,
     seed: int,
     changes: int,
-    run_dir: Optional[Path],
-    start: Optional[np.ndarray] = None,
-    policy_dir: Optional[Path] = None,
+    run_dir: Path | None,
+    start: np.ndarray | None = None,
+    policy_dir: Path | None = None,
     oracle: bool = True,
     progress: bool = True,
 ) -> dict:
@@ -128,9 +127,9 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
             "oracle_outage": _oracle(scenario, sbs, pos, seed + k, cfg.geometry) if oracle else None,
         }
         segments.append(seg)
-        for tt, p, m, links in zip(times, positions, est.max, est.per_link):
+        for tt, p, m, links in zip(times, positions, est.max, est.per_link, strict=True):
             by_slot = [""] * scenario.m_u
-            for slot, value in zip(slots, links):
+            for slot, value in zip(slots, links, strict=True):
                 by_slot[int(slot)] = float(value)
             rows.append([float(tt), k, *map(float, p), float(m), *by_slot])
         pos, t = positions[-1].copy(), t_change
@@ -159,7 +158,7 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
     obs, info = env.reset(seed=seed)
 
     def row(info, topo):
-        by_slot = [float(v) if on else "" for v, on in zip(info["per_link_outage"], info["active_mask"])]
+        by_slot = [float(v) if on else "" for v, on in zip(info["per_link_outage"], info["active_mask"], strict=True)]
         return [float(info.get("time_s", 0.0)), topo, *map(float, info["position"]), float(info["outage"]), *by_slot]
 
     rows = [row(info, 0)]

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Optional
 
 import gymnasium as gym
 import numpy as np
@@ -56,10 +55,10 @@ def train_full(
     scenario: Scenario,
     cfg: TD3Config,
     seed: int,
-    run_dir: Optional[Path],
+    run_dir: Path | None,
     resume: bool = False,
     progress: bool = True,
-    cfg_changes: Optional[dict] = None,
+    cfg_changes: dict | None = None,
 ) -> dict:
     """TD3 on the full variant for ``cfg.total_timesteps`` steps, checkpointed every
     ``cfg.checkpoint_every * cfg.episode_steps`` steps; resumable (the saved config

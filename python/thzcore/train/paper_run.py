@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -44,13 +43,13 @@ def run_paper(
     sbs: np.ndarray,
     cfg: TD3Config,
     seed: int,
-    run_dir: Optional[Path],
-    start: Optional[np.ndarray] = None,
+    run_dir: Path | None,
+    start: np.ndarray | None = None,
     resume: bool = False,
     oracle: bool = True,
     progress: bool = True,
-    eval_samples: Optional[int] = None,
-    cfg_changes: Optional[dict] = None,
+    eval_samples: int | None = None,
+    cfg_changes: dict | None = None,
 ) -> dict:
     """Trains (or resumes), flies the greedy trajectory, evaluates and writes the figures.
 

@@ -1,87 +1,44 @@
-"""``thz train`` and ``thz fly``: the command-line face of the trainer.
+"""The training commands: ``thz train`` and ``thz fly``.
 
-Registered into the ``thz`` parser by :func:`add_parsers`; torch and
-stable-baselines3 are imported only when a command runs.
+The parser needs only :class:`thzcore.train.TD3Config`; torch, stable-baselines3 and
+gymnasium (the ``train`` extra) are imported when a command runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from .config import TD3Config
+from ..outage import METHODS
+from ..scenario import Scenario
+from ..train.config import TD3Config
+from .common import (
+    INT,
+    POINT,
+    add_field_options,
+    add_progress_option,
+    field_changes,
+    progress_enabled,
+    sbs_from_args,
+    sbs_given,
+    scenario_from_args,
+    topology_seed,
+)
 
-# TD3Config fields that the shared options already cover (--geometry, --samples, --method).
-_SHARED = {"geometry", "outage_samples", "outage_method"}
+SUMMARY = "TD3 training (Algorithm 1), the dynamic network"
 
-
-def _td3_options(p: argparse.ArgumentParser, argtype) -> None:
-    g = p.add_argument_group("TD3 and budget (any TD3Config field; options override --config)")
-    g.add_argument("--config", metavar="FILE.toml", help="read TD3Config fields from a TOML file")
-    doc = _field_docs()
-    for f in TD3Config.field_names():
-        if f in _SHARED:
-            continue
-        default = getattr(TD3Config(), f)
-        if f == "net_arch":
-            typ, metavar = argtype(lambda t: tuple(int(x) for x in t.split(",")), "widths"), "W[,W...]"
-        elif isinstance(default, str):
-            typ, metavar = str, "NAME"
-        elif isinstance(default, int):
-            typ, metavar = argtype(lambda t: int(t), "int"), "N"
-        else:
-            typ, metavar = argtype(lambda t: float(t), "float"), "X"
-        g.add_argument(
-            "--" + f.replace("_", "-"),
-            dest="td3_" + f,
-            type=typ,
-            metavar=metavar,
-            default=argparse.SUPPRESS,
-            help=f"{doc[f]} (default {default if f != 'net_arch' else ','.join(map(str, default))})",
-        )
+_SHARED_OPTIONS = {"samples": "outage_samples", "method": "outage_method", "geometry": "geometry"}
+"""Options of every command that set a TD3Config field: option dest -> field."""
 
 
-def _field_docs() -> dict:
-    """First line of each TD3Config field's docstring, for --help."""
-    import ast
-    import inspect
-
-    tree = ast.parse(inspect.getsource(TD3Config))
-    body = tree.body[0].body
-    docs = {}
-    for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(nxt, ast.Expr) and isinstance(nxt.value, ast.Constant):
-            docs[node.target.id] = str(nxt.value.value).strip().splitlines()[0]
-    return docs
-
-
-def config_changes(args) -> dict:
-    """The TD3Config fields given on the command line (``--geometry`` has a default
-    of its own, so it counts only in :func:`config_from_args`, not on resume)."""
-    changes = {k[4:]: v for k, v in vars(args).items() if k.startswith("td3_")}
-    if getattr(args, "samples", None) is not None:
-        changes["outage_samples"] = args.samples
-    if getattr(args, "method", None) is not None:
-        changes["outage_method"] = args.method
-    return changes
-
-
-def config_from_args(args) -> TD3Config:
-    base = TD3Config.from_toml(args.config) if getattr(args, "config", None) else TD3Config()
-    # --geometry always has a value; its default must not override a --config file's choice.
-    geometry = base.geometry if args.geometry == "exact3d" else args.geometry
-    return base.replace(**config_changes(args), geometry=geometry)
-
-
-def add_parsers(sub, common, argtype, point) -> None:
+def register(sub: Any, common: argparse.ArgumentParser) -> None:
     """Adds ``train`` and ``fly`` to the ``thz`` subparsers."""
-    from ..outage import METHODS
-
-    cnt = argtype(lambda t: int(t), "int")
     p = sub.add_parser(
         "train",
         parents=[common],
@@ -96,7 +53,7 @@ def add_parsers(sub, common, argtype, point) -> None:
         action="store_true",
         help="start afresh in an --out that already holds a run (its files are replaced)",
     )
-    _run_options(p, argtype, point, METHODS, oracle_help="compare with `thz optimum` (default on)")
+    add_run_options(p, oracle_help="compare with `thz optimum` (default on)")
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
@@ -106,64 +63,72 @@ def add_parsers(sub, common, argtype, point) -> None:
         description="Fly through several topology changes: at each, Algorithm 1 from the current position "
         "with the networks carried over (or a trained full policy acting directly), fly, hover.",
     )
-    p.add_argument("--changes", type=cnt, default=3, help="topologies to fly through (default 3)")
+    p.add_argument("--changes", type=INT, default=3, help="topologies to fly through (default 3)")
     p.add_argument(
         "--policy",
         metavar="DIR",
         help="a `thz train --variant full` run to act with (default: Algorithm 1, trained on the fly)",
     )
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/fly-seed<S>)")
-    _run_options(p, argtype, point, METHODS, oracle_help="oracle optimum of every topology for the figure (default on)")
+    add_run_options(p, oracle_help="oracle optimum of every topology for the figure (default on)")
     p.set_defaults(func=cmd_fly)
 
 
-def _run_options(p, argtype, point, methods, oracle_help: str) -> None:
+def add_run_options(p: argparse.ArgumentParser, oracle_help: str) -> None:
     """The options ``train`` and ``fly`` share, then every TD3Config field."""
-    cnt = argtype(lambda t: int(t), "int")
     default = TD3Config()
-    p.add_argument("--start", type=point, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
+    p.add_argument("--start", type=POINT, metavar="X,Y,Z", help="start point, m (default: area centre, mid altitude)")
     p.add_argument(
         "--samples",
-        type=cnt,
+        type=INT,
         default=None,
         help=f"Monte Carlo draws per reward with --method mc (default {default.outage_samples})",
     )
     p.add_argument(
         "--method",
-        choices=methods,
+        choices=METHODS,
         default=None,
         help=f"outage estimator of the reward (default {default.outage_method})",
     )
     p.add_argument("--oracle", action=argparse.BooleanOptionalAction, default=True, help=oracle_help)
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
-    _td3_options(p, argtype)
+    add_progress_option(p)
+    g = p.add_argument_group("TD3 and budget (any TD3Config field; options override --config)")
+    g.add_argument("--config", metavar="FILE.toml", help="read TD3Config fields from a TOML file")
+    add_field_options(g, dataclasses.fields(TD3Config), "td3_", skip=_SHARED_OPTIONS.values())
 
 
-def _progress(args) -> bool:
-    return sys.stderr.isatty() if args.progress is None else bool(args.progress)
+def config_changes(args: argparse.Namespace) -> dict[str, Any]:
+    """The TD3Config fields given on the command line (options left out are absent)."""
+    changes = field_changes(args, "td3_")
+    for option, name in _SHARED_OPTIONS.items():
+        value = getattr(args, option, None)
+        if value is not None:
+            changes[name] = value
+    return changes
 
 
-def _topology(args, scenario):
-    """The SBSs given on the command line, else SPEC section 6's initial topology from --seed."""
-    from ..cli import sbs_from_args
+def config_from_args(args: argparse.Namespace) -> TD3Config:
+    """``--config`` (or the defaults) with every option given on the command line applied."""
+    base = TD3Config.from_toml(args.config) if getattr(args, "config", None) else TD3Config()
+    return base.replace(**config_changes(args))
+
+
+def _topology(args: argparse.Namespace, scenario: Scenario) -> np.ndarray:
+    """The SBSs given on the command line, else the initial topology of the network dynamics from --seed."""
     from ..envs.topology import TopologyProcess
 
-    if args.sbs is None and args.sbs_file is None and args.random is None:
-        seed = args.topology_seed if args.topology_seed is not None else args.seed
-        return TopologyProcess(scenario, np.random.default_rng(seed)).active_positions
+    if not sbs_given(args):
+        return TopologyProcess(scenario, np.random.default_rng(topology_seed(args))).active_positions
     return sbs_from_args(args, scenario)
 
 
-def cmd_train(args) -> int:
-    from ..cli import scenario_from_args
-    from .algorithm1 import TrainingInterrupted
+def _start(args: argparse.Namespace) -> np.ndarray | None:
+    return None if args.start is None else np.array(args.start)
 
-    from . import checkpoint
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from ..train import checkpoint
+    from ..train.algorithm1 import TrainingInterrupted
 
     cfg = config_from_args(args)
     out = Path(args.out or f"runs/{args.variant}-seed{args.seed}")
@@ -176,22 +141,22 @@ def cmd_train(args) -> int:
                 "replace it with --overwrite, or choose another --out"
             )
         checkpoint.clear(out)
+    resume_changes = config_changes(args) if args.resume else None
     try:
         if args.variant == "full":
-            from .full import train_full
+            from ..train.full import train_full
 
-            scenario = scenario_from_args(args)
             summary = train_full(
-                scenario,
+                scenario_from_args(args),
                 cfg,
                 seed=args.seed,
                 run_dir=out,
                 resume=args.resume,
-                progress=_progress(args),
-                cfg_changes=config_changes(args) if args.resume else None,
+                progress=progress_enabled(args),
+                cfg_changes=resume_changes,
             )
         else:
-            from .paper_run import run_paper
+            from ..train.paper_run import run_paper
 
             if args.resume:
                 scenario, sbs = None, None
@@ -205,10 +170,10 @@ def cmd_train(args) -> int:
                 seed=args.seed,
                 run_dir=out,
                 resume=args.resume,
-                start=None if args.start is None else np.array(args.start),
+                start=_start(args),
                 oracle=args.oracle,
-                progress=_progress(args),
-                cfg_changes=config_changes(args) if args.resume else None,
+                progress=progress_enabled(args),
+                cfg_changes=resume_changes,
             )
             summary = _paper_summary(result)
     except TrainingInterrupted as exc:
@@ -222,7 +187,7 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _paper_summary(r: dict) -> dict:
+def _paper_summary(r: dict[str, Any]) -> dict[str, Any]:
     s = {
         "episodes": r["episodes"],
         "convergence_episode": r["convergence_episode"],
@@ -241,10 +206,9 @@ def _paper_summary(r: dict) -> dict:
     return s
 
 
-def cmd_fly(args) -> int:
-    from ..cli import scenario_from_args
-    from .algorithm1 import TrainingInterrupted
-    from .dynamic import fly_dynamic
+def cmd_fly(args: argparse.Namespace) -> int:
+    from ..train.algorithm1 import TrainingInterrupted
+    from ..train.dynamic import fly_dynamic
 
     cfg = config_from_args(args)
     scenario = scenario_from_args(args)
@@ -256,10 +220,10 @@ def cmd_fly(args) -> int:
             seed=args.seed,
             changes=args.changes,
             run_dir=out,
-            start=None if args.start is None else np.array(args.start),
+            start=_start(args),
             policy_dir=None if args.policy is None else Path(args.policy),
             oracle=args.oracle,
-            progress=_progress(args),
+            progress=progress_enabled(args),
         )
     except TrainingInterrupted as exc:
         print(f"thz: {exc}", file=sys.stderr)

@@ -1,27 +1,17 @@
-"""The ``thz`` command line: ``thz outage``, ``thz map``, ``thz optimum``, ``thz train``, ``thz fly``.
-
-Every Scenario field is an option (``--gamma-th-db 3``; per-antenna fields take
-``20`` or ``20,20,24``; ``--nlos-loss-db blocked|<dB>``), applied on top of
-``--scenario file.toml`` when given. Any bad input ends with exit status 2 and
-one line ``thz: error: ...`` on stderr, never a traceback.
-"""
+"""The calculator commands: ``thz outage``, ``thz map`` and ``thz optimum``."""
 
 from __future__ import annotations
 
 import argparse
-import ast
-import inspect
-import json
-import sys
 import time
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Any
 
 import numpy as np
 
-from .channel import GEOMETRIES, link_budget, sinr
-from .maps import DEFAULT_CHUNK, altitude_profile, outage_map
-from .optimum import (
+from ..channel import link_budget, sinr
+from ..maps import DEFAULT_CHUNK, altitude_profile, outage_map
+from ..optimum import (
     DEFAULT_FINAL_SAMPLES,
     DEFAULT_FIXED_Z,
     DEFAULT_GRID_XY,
@@ -30,170 +20,45 @@ from .optimum import (
     DEFAULT_SEARCH_SAMPLES,
     optimum,
 )
-from .outage import DEFAULT_SAMPLES, METHODS, fluctuation_samples, outage
-from .scenario import Scenario
-from .topology_io import parse_float, parse_int, parse_point, resolve_sbs
+from ..outage import DEFAULT_METHOD, DEFAULT_SAMPLES, METHODS, fluctuation_samples, outage
+from .common import (
+    FLOAT,
+    GROUND,
+    INT,
+    POINT,
+    CliError,
+    add_progress_option,
+    emit_json,
+    fmt_point,
+    geometry_from_args,
+    progress_enabled,
+    sbs_from_args,
+    scenario_from_args,
+)
 
-PROG = "thz"
+SUMMARY = "outage calculator, outage maps, optimal hover point"
+
 MEDIAN_SINR_MAX_DRAWS = 100_000
 """Cap on the fluctuation draws behind the table's median SINR (memory: draws x links floats)."""
 
 
-class CliError(Exception):
-    """A usage error; reported as one line and exit status 2."""
+def _add_method(p: argparse.ArgumentParser, what: str = "outage estimator") -> None:
+    p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"{what} (default %(default)s)")
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse that raises instead of printing usage and exiting, so main() owns the message."""
-
-    def error(self, message: str):  # type: ignore[override]
-        raise CliError(message)
-
-
-# -- option types ------------------------------------------------------------------------
-
-
-def _argtype(fn, name: str):
-    """Wraps a parser so argparse reports our message (ArgumentTypeError) instead of its own."""
-
-    def parse(text: str):
-        try:
-            return fn(text)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(str(exc)) from None
-
-    parse.__name__ = name
-    return parse
-
-
-def _per_antenna(cast):
-    def parse(text: str):
-        parts = text.split(",")
-        values = tuple(cast(p) for p in parts)
-        return values[0] if len(values) == 1 else values
-
-    return parse
-
-
-def _nlos(text: str):
-    if text.strip().lower() == "blocked":
-        return None
-    try:
-        return parse_float(text)
-    except ValueError:
-        raise ValueError(f"{text!r} is neither a number of dB nor 'blocked'") from None
-
-
-def _field_docs() -> dict:
-    """The attribute docstrings of Scenario's fields (for --help), read from its source."""
-    try:
-        tree = ast.parse(inspect.getsource(Scenario))
-    except (OSError, TypeError, SyntaxError):  # no source (frozen install): help without docs
-        return {}
-    body = tree.body[0].body
-    docs = {}
-    for a, b in zip(body, body[1:]):
-        if (
-            isinstance(a, ast.AnnAssign)
-            and isinstance(a.target, ast.Name)
-            and isinstance(b, ast.Expr)
-            and isinstance(getattr(b, "value", None), ast.Constant)
-            and isinstance(b.value.value, str)
-        ):
-            docs[a.target.id] = b.value.value.strip()
-    return docs
-
-
-def _field_parser(field) -> tuple:
-    """(type function, metavar) of the option for one Scenario field."""
-    annot = str(field.type)
-    if field.name == "nlos_loss_db":
-        return _argtype(_nlos, "dB|blocked"), "DB|blocked"
-    if "PerAntennaInt" in annot:
-        return _argtype(_per_antenna(parse_int), "ints"), "N[,N...]"
-    if "PerAntennaFloat" in annot:
-        return _argtype(_per_antenna(parse_float), "floats"), "X[,X...]"
-    if annot == "int":
-        return _argtype(parse_int, "int"), "N"
-    return _argtype(parse_float, "float"), "X"
-
-
-def _count(text: str) -> int:
-    return parse_int(text)
-
-
-# -- parser ------------------------------------------------------------------------------
-
-
-def _common_parent() -> argparse.ArgumentParser:
-    p = _Parser(add_help=False)
-    sc = p.add_argument_group("scenario (any field of thzcore.Scenario; options override --scenario)")
-    sc.add_argument("--scenario", metavar="FILE.toml", help="read Scenario fields from a TOML file")
-    docs = _field_docs()
-    for f in Scenario.fields():
-        typ, metavar = _field_parser(f)
-        default = "blocked" if f.name == "nlos_loss_db" and f.default is None else f.default
-        sc.add_argument(
-            "--" + f.name.replace("_", "-"),
-            dest="scn_" + f.name,
-            type=typ,
-            metavar=metavar,
-            default=argparse.SUPPRESS,
-            help=f"{docs.get(f.name, f.name)} (default {default})".replace("%", "%%"),
-        )
-    topo = p.add_argument_group("topology (exactly one of --sbs, --sbs-file, --random)")
-    topo.add_argument("--sbs", action="append", metavar="X,Y", help="an SBS ground position in m (repeat per SBS)")
-    topo.add_argument("--sbs-file", metavar="FILE.csv", help="CSV file with header x,y and one SBS per row")
-    topo.add_argument(
-        "--random",
-        type=_argtype(_count, "int"),
-        metavar="M",
-        help="M SBSs uniform in the area (thzcore.random_topology)",
-    )
-    topo.add_argument(
-        "--topology-seed",
-        type=_argtype(_count, "int"),
-        metavar="S",
-        help="seed of --random (default: the value of --seed)",
-    )
-    mc = p.add_argument_group("estimation")
-    mc.add_argument(
-        "--seed",
-        type=_argtype(_count, "int"),
-        default=0,
-        metavar="S",
-        help="Monte Carlo seed (default 0); also the --random topology seed unless --topology-seed",
-    )
-    mc.add_argument("--geometry", choices=GEOMETRIES, default="exact3d", help="geometry model (default exact3d)")
-    mc.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    return p
-
-
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog=PROG,
-        description="THz UAV fronthaul: outage calculator, outage maps, optimal hover point, "
-        "TD3 training (Algorithm 1) and the dynamic network.",
-    )
-    sub = parser.add_subparsers(dest="command", metavar="{outage,map,optimum,train,fly}", parser_class=_Parser)
-    sub.required = True
-    common = _common_parent()
-    point = _argtype(lambda t: parse_point(t, 3), "point")
-    ground = _argtype(lambda t: parse_point(t, 2), "xy")
-    num = _argtype(parse_float, "float")
-    cnt = _argtype(_count, "int")
-
+def register(sub: Any, common: argparse.ArgumentParser) -> None:
+    """Adds ``outage``, ``map`` and ``optimum`` to the ``thz`` subparsers."""
     p = sub.add_parser(
         "outage",
         parents=[common],
         help="outage of every link for one UAV position",
         description="Outage probability of every link for one UAV position.",
     )
-    p.add_argument("--uav", type=point, required=True, metavar="X,Y,Z", help="UAV position, m")
+    p.add_argument("--uav", type=POINT, required=True, metavar="X,Y,Z", help="UAV position, m")
     p.add_argument(
-        "--samples", type=cnt, default=DEFAULT_SAMPLES, help=f"Monte Carlo draws (default {DEFAULT_SAMPLES})"
+        "--samples", type=INT, default=DEFAULT_SAMPLES, help=f"Monte Carlo draws (default {DEFAULT_SAMPLES})"
     )
-    p.add_argument("--method", choices=METHODS, default=METHODS[0], help="outage estimator (default %(default)s)")
+    _add_method(p)
     p.set_defaults(func=cmd_outage)
 
     p = sub.add_parser(
@@ -203,13 +68,13 @@ def build_parser() -> argparse.ArgumentParser:
         description="Network outage max_i P_out,i over an x-y grid; optional altitude profile.",
     )
     zg = p.add_mutually_exclusive_group()
-    zg.add_argument("--z", type=num, metavar="Z", help="map at this altitude, m (within [h_min, h_max])")
+    zg.add_argument("--z", type=FLOAT, metavar="Z", help="map at this altitude, m (within [h_min, h_max])")
     zg.add_argument("--best-z", action="store_true", help="each cell takes the best of --nz altitudes")
-    p.add_argument("--nx", type=cnt, default=31, help="grid points per side over [0, W] (default 31)")
-    p.add_argument("--nz", type=cnt, default=11, help="altitudes over [h_min, h_max] for --best-z (default 11)")
-    p.add_argument("--samples", type=cnt, default=4096, help="draws per grid point (default 4096)")
+    p.add_argument("--nx", type=INT, default=31, help="grid points per side over [0, W] (default 31)")
+    p.add_argument("--nz", type=INT, default=11, help="altitudes over [h_min, h_max] for --best-z (default 11)")
+    p.add_argument("--samples", type=INT, default=4096, help="draws per grid point (default 4096)")
     p.add_argument(
-        "--chunk", type=cnt, default=DEFAULT_CHUNK, help=f"positions per core call (default {DEFAULT_CHUNK})"
+        "--chunk", type=INT, default=DEFAULT_CHUNK, help=f"positions per core call (default {DEFAULT_CHUNK})"
     )
     p.add_argument("--out-dir", default="out", help="directory of the outputs (default out/)")
     p.add_argument("--name", default="map", help="file name stem of the outputs (default map)")
@@ -218,19 +83,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--csv", help="grid table path (default OUT_DIR/NAME.csv)")
     p.add_argument(
         "--altitude-profile",
-        type=ground,
+        type=GROUND,
         metavar="X,Y",
         help="also plot max outage vs z above this point (OUT_DIR/NAME_profile.png/.csv)",
     )
-    p.add_argument("--profile-nz", type=cnt, default=101, help="altitudes of the profile (default 101)")
+    p.add_argument("--profile-nz", type=INT, default=101, help="altitudes of the profile (default 101)")
     p.add_argument("--mark-optimum", action="store_true", help="run `thz optimum` (defaults) and mark its point")
-    p.add_argument("--method", choices=METHODS, default=METHODS[0], help="outage estimator (default %(default)s)")
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
+    _add_method(p)
+    add_progress_option(p)
     p.set_defaults(func=cmd_map)
 
     p = sub.add_parser(
@@ -241,109 +101,62 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--start",
-        type=point,
+        type=POINT,
         metavar="X,Y,Z",
         help="start of the minimum-time flight, m (default: area centre at h_min)",
     )
     p.add_argument(
-        "--grid-xy", type=cnt, default=DEFAULT_GRID_XY, help=f"coarse grid points per side (default {DEFAULT_GRID_XY})"
+        "--grid-xy", type=INT, default=DEFAULT_GRID_XY, help=f"coarse grid points per side (default {DEFAULT_GRID_XY})"
     )
     p.add_argument(
-        "--grid-z", type=cnt, default=DEFAULT_GRID_Z, help=f"coarse grid altitudes (default {DEFAULT_GRID_Z})"
+        "--grid-z", type=INT, default=DEFAULT_GRID_Z, help=f"coarse grid altitudes (default {DEFAULT_GRID_Z})"
     )
     p.add_argument(
         "--samples",
-        type=cnt,
+        type=INT,
         default=DEFAULT_SEARCH_SAMPLES,
         help=f"draws per candidate in the search (default {DEFAULT_SEARCH_SAMPLES})",
     )
     p.add_argument(
         "--final-samples",
-        type=cnt,
+        type=INT,
         default=DEFAULT_FINAL_SAMPLES,
         help=f"draws of the final evaluation (default {DEFAULT_FINAL_SAMPLES})",
     )
-    p.add_argument("--final-seed", type=cnt, help="seed of the final evaluation (default SEED + 1)")
+    p.add_argument("--final-seed", type=INT, help="seed of the final evaluation (default SEED + 1)")
     p.add_argument(
         "--refine-starts",
-        type=cnt,
+        type=INT,
         default=DEFAULT_REFINE_STARTS,
         help=f"grid points the refinement starts from (default {DEFAULT_REFINE_STARTS})",
     )
-    p.add_argument(
-        "--method",
-        choices=METHODS,
-        default=METHODS[0],
-        help="outage estimator of search and final evaluation (default %(default)s)",
-    )
+    _add_method(p, "outage estimator of search and final evaluation")
     p.add_argument(
         "--fixed-z",
-        type=num,
+        type=FLOAT,
         default=DEFAULT_FIXED_Z,
         help=f"altitude of the fixed-altitude centroid baseline, m (default {DEFAULT_FIXED_Z:g})",
     )
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
+    add_progress_option(p)
     p.set_defaults(func=cmd_optimum)
-
-    # Training needs the `train` extra, imported only when `thz train` / `thz fly` runs.
-    from .train.commands import add_parsers as add_train_parsers
-
-    add_train_parsers(sub, common, _argtype, point)
-    return parser
-
-
-# -- shared input handling -------------------------------------------------------------------
-
-
-def scenario_from_args(args) -> Scenario:
-    """The TOML file's scenario (or the defaults) with every given field option applied."""
-    base = Scenario()
-    if args.scenario:
-        try:
-            base = Scenario.from_toml(args.scenario)
-        except ValueError as exc:  # TOML syntax, unknown or out-of-range field: say which file
-            raise ValueError(f"{args.scenario}: {exc}") from None
-    changes = {k[4:]: v for k, v in vars(args).items() if k.startswith("scn_")}
-    return base.replace(**changes) if changes else base
-
-
-def sbs_from_args(args, scenario: Scenario) -> np.ndarray:
-    seed = args.topology_seed if args.topology_seed is not None else args.seed
-    return resolve_sbs(scenario, args.sbs, args.sbs_file, args.random, seed)
-
-
-def _emit_json(obj: dict) -> None:
-    print(json.dumps(obj, indent=2, allow_nan=False))
-
-
-def _fmt_point(p) -> str:
-    return "(" + ", ".join(f"{float(v):.2f}" for v in p) + ")"
-
-
-def _progress(args) -> bool:
-    return sys.stderr.isatty() if args.progress is None else bool(args.progress)
 
 
 # -- thz outage -----------------------------------------------------------------------------
 
 
-def cmd_outage(args) -> int:
+def cmd_outage(args: argparse.Namespace) -> int:
+    geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)
     uav = np.array(args.uav)
-    res = outage(scenario, uav, sbs, args.samples, args.seed, args.geometry, method=args.method)
+    res = outage(scenario, uav, sbs, args.samples, args.seed, geometry, method=args.method)
     lb = link_budget(scenario, uav, sbs)
     # The median is taken over the fluctuation draws of the same seed, given LoS (NLoS is a
     # separate, analytically mixed state, so the conditional median is the informative one).
     n_med = min(args.samples, MEDIAN_SINR_MAX_DRAWS)
     tx, ty = fluctuation_samples(scenario, n_med, args.seed)
     with np.errstate(divide="ignore"):
-        med_db = 10.0 * np.log10(np.median(sinr(scenario, uav, sbs, tx, ty, args.geometry, los=True), axis=0))
+        med_db = 10.0 * np.log10(np.median(sinr(scenario, uav, sbs, tx, ty, geometry, los=True), axis=0))
     if args.json:
         out = {
             "command": "outage",
@@ -357,13 +170,13 @@ def cmd_outage(args) -> int:
             "sbs": sbs.tolist(),
             "scenario": scenario.to_dict(),
         }
-        _emit_json(out)
+        emit_json(out)
         return 0
     if res.method == "mc":
         how, err = f"{res.samples} Monte Carlo draws, seed {res.seed}; +- is the standard error", "+- stderr"
     else:  # a deterministic estimator: `samples` counts SINR evaluations, `stderr` is its error estimate
         how, err = f"{res.samples} SINR evaluations; +- is the estimator's error estimate", "+- error"
-    print(f"UAV at {_fmt_point(uav)} m, {len(sbs)} SBS(s); geometry {res.geometry}, method {res.method}: {how}")
+    print(f"UAV at {fmt_point(uav)} m, {len(sbs)} SBS(s); geometry {res.geometry}, method {res.method}: {how}")
     print(
         f"median SINR: over {n_med} fluctuation draws given LoS (seed {args.seed}); P_out mixes in P_NLoS analytically"
     )
@@ -386,7 +199,8 @@ def cmd_outage(args) -> int:
 # -- thz map --------------------------------------------------------------------------------
 
 
-def cmd_map(args) -> int:
+def cmd_map(args: argparse.Namespace) -> int:
+    geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)
     do_map = args.z is not None or args.best_z
@@ -394,11 +208,11 @@ def cmd_map(args) -> int:
         raise CliError("give --z Z or --best-z for the map (or --altitude-profile X,Y for a profile only)")
     out_dir = Path(args.out_dir)
     t0 = time.perf_counter()
-    summary: dict = {
+    summary: dict[str, Any] = {
         "command": "map",
         "samples": args.samples,
         "seed": args.seed,
-        "geometry": args.geometry,
+        "geometry": geometry,
         "sbs": sbs.tolist(),
         "scenario": scenario.to_dict(),
         "files": {},
@@ -413,15 +227,15 @@ def cmd_map(args) -> int:
             nz=args.nz,
             samples=args.samples,
             seed=args.seed,
-            geometry=args.geometry,
+            geometry=geometry,
             chunk=args.chunk,
-            progress=_progress(args),
+            progress=progress_enabled(args),
             method=args.method,
         )
         opt_point = None
         if args.mark_optimum:
             opt = optimum(
-                scenario, sbs, seed=args.seed, geometry=args.geometry, progress=_progress(args), method=args.method
+                scenario, sbs, seed=args.seed, geometry=geometry, progress=progress_enabled(args), method=args.method
             )
             opt_point = opt.point.tolist()
             summary["optimum"] = {"point": opt_point, "max": opt.max, "max_stderr": opt.max_stderr}
@@ -447,12 +261,12 @@ def cmd_map(args) -> int:
         lines += [
             f"outage map: {len(m.xs)} x {len(m.ys)} grid over [0, {scenario.area_m:g}] m, {z_text}, "
             f"{m.samples} draws, seed {m.seed}, geometry {m.geometry}",
-            f"best cell: {_fmt_point(cell['point'])} m, max outage {cell['max']:.4e} +- {cell['max_stderr']:.1e}; "
+            f"best cell: {fmt_point(cell['point'])} m, max outage {cell['max']:.4e} +- {cell['max_stderr']:.1e}; "
             f"worst cell {float(m.max.max()):.4e}",
         ]
         if opt_point is not None:
             lines.append(
-                f"optimum (thz optimum): {_fmt_point(opt_point)} m, max outage "
+                f"optimum (thz optimum): {fmt_point(opt_point)} m, max outage "
                 f"{summary['optimum']['max']:.4e} +- {summary['optimum']['max_stderr']:.1e}"
             )
         lines.append(f"wrote {png}, {npz}, {csv_path}")
@@ -464,7 +278,7 @@ def cmd_map(args) -> int:
             nz=args.profile_nz,
             samples=args.samples,
             seed=args.seed,
-            geometry=args.geometry,
+            geometry=geometry,
             method=args.method,
         )
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -487,7 +301,7 @@ def cmd_map(args) -> int:
         ]
     summary["wall_time_s"] = time.perf_counter() - t0
     if args.json:
-        _emit_json(summary)
+        emit_json(summary)
     else:
         print("\n".join(lines + [f"wall time {summary['wall_time_s']:.2f} s"]))
     return 0
@@ -496,7 +310,8 @@ def cmd_map(args) -> int:
 # -- thz optimum ----------------------------------------------------------------------------
 
 
-def cmd_optimum(args) -> int:
+def cmd_optimum(args: argparse.Namespace) -> int:
+    geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)
     r = optimum(
@@ -504,7 +319,7 @@ def cmd_optimum(args) -> int:
         sbs,
         start=args.start,
         seed=args.seed,
-        geometry=args.geometry,
+        geometry=geometry,
         grid_xy=args.grid_xy,
         grid_z=args.grid_z,
         search_samples=args.samples,
@@ -512,11 +327,11 @@ def cmd_optimum(args) -> int:
         final_seed=args.final_seed,
         refine_starts=args.refine_starts,
         fixed_z=args.fixed_z,
-        progress=_progress(args),
+        progress=progress_enabled(args),
         method=args.method,
     )
     if args.json:
-        _emit_json(
+        emit_json(
             {
                 "command": "optimum",
                 **r.to_dict(),
@@ -539,8 +354,8 @@ def cmd_optimum(args) -> int:
         )
     )
     print(
-        f"optimum hover point: {_fmt_point(r.point)} m (refined from {r.chosen_from}; "
-        f"best grid point {_fmt_point(g['best_point'])} m at {g['best_value']:.4e})"
+        f"optimum hover point: {fmt_point(r.point)} m (refined from {r.chosen_from}; "
+        f"best grid point {fmt_point(g['best_point'])} m at {g['best_value']:.4e})"
     )
     if r.method == "mc":
         print(f"final evaluation: {r.samples} draws, seed {r.seed} (independent of the search)")
@@ -557,7 +372,7 @@ def cmd_optimum(args) -> int:
     )
     print("baselines (same final draws):")
     for b in r.baselines:
-        print(f"  {b.name:<16} {_fmt_point(b.point)} m: {b.max:.4e} +- {b.max_stderr:.2e}  ({b.description})")
+        print(f"  {b.name:<16} {fmt_point(b.point)} m: {b.max:.4e} +- {b.max_stderr:.2e}  ({b.description})")
     for note in ref["baselines_omitted"]:
         print(f"  omitted: {note}")
     if ref["switched_on_final"]:
@@ -569,7 +384,7 @@ def cmd_optimum(args) -> int:
     kind = "never reaches v_max" if f.triangular else f"cruise {f.phases[1].duration_s:.2f} s at v_max"
     budget = 0.5 * (scenario.t_min + scenario.t_max)
     print(
-        f"minimum-time flight from {_fmt_point(r.start)} m ({where}): {f.distance_m:.2f} m in "
+        f"minimum-time flight from {fmt_point(r.start)} m ({where}): {f.distance_m:.2f} m in "
         f"{f.total_time_s:.2f} s (accelerate {f.phases[0].duration_s:.2f} s, {kind}, brake "
         f"{f.phases[2].duration_s:.2f} s; peak {f.peak_speed:.2f} m/s); "
         f"{'within' if f.total_time_s <= budget else 'OVER'} (T_min + T_max)/2 = {budget:g} s"
@@ -579,39 +394,3 @@ def cmd_optimum(args) -> int:
         f"final {r.timing_s['final']:.2f})"
     )
     return 0
-
-
-# -- entry point ------------------------------------------------------------------------------
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc) or type(exc).__name__
-    return " ".join(text.split())
-
-
-def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Runs ``thz`` with ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
-    try:
-        args = build_parser().parse_args(argv)
-    except SystemExit as exc:  # --help / --version print and exit through argparse
-        return int(exc.code or 0)
-    except CliError as exc:
-        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
-    try:
-        return int(args.func(args))
-    except BrokenPipeError:  # the reader (e.g. `| head`) went away: not an input error
-        sys.stderr.close()
-        return 1
-    except (CliError, ValueError, TypeError, OSError) as exc:
-        # Bad user input (including the core's range checks and TOML syntax errors,
-        # which are ValueErrors); anything else is a bug and keeps its traceback.
-        print(f"{PROG}: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,0 +1,5 @@
+"""``python -m thzcore.cli``: the ``thz`` command line."""
+
+from . import main
+
+raise SystemExit(main())
