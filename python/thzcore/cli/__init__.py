@@ -1,4 +1,5 @@
-"""The ``thz`` command line: ``thz outage``, ``thz map``, ``thz optimum``, ``thz train``, ``thz fly``.
+"""The ``thz`` command line: ``thz outage``, ``thz map``, ``thz optimum``, ``thz train``, ``thz fly``,
+``thz sweep``.
 
 Every Scenario field is an option (``--gamma-th-db 3``; per-antenna fields take
 ``20`` or ``20,20,24``; ``--nlos-loss-db blocked|<dB>``), applied on top of
@@ -15,10 +16,10 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from . import calculator, training
+from . import calculator, sweep, training
 from .common import PROG, CliError, Parser, common_parent, one_line
 
-COMMAND_GROUPS = (calculator, training)
+COMMAND_GROUPS = (calculator, training, sweep)
 """The modules whose ``register(sub, common)`` adds subcommands, in ``--help`` order."""
 
 

@@ -11,7 +11,7 @@ import inspect
 from typing import Annotated, Any
 
 from .. import _core
-from ..channel import GEOMETRIES
+from ..channel import DEFAULT_GEOMETRY, GEOMETRIES
 from ..maps import check_altitude, outage_map
 from ..optimum import (
     DEFAULT_FINAL_SAMPLES,
@@ -23,7 +23,7 @@ from ..optimum import (
     _check_point,
     optimum,
 )
-from ..outage import DEFAULT_SAMPLES, METHODS, outage
+from ..outage import DEFAULT_METHOD, DEFAULT_SAMPLES, METHODS, outage
 from ..scenario import Scenario
 from .params import Choice, Count, Flag, Maybe, Point, Real
 from .registry import TaskContext, task
@@ -63,8 +63,8 @@ def outage_at_point(
     uav: Position,
     samples: Samples = DEFAULT_SAMPLES,
     seed: Seed = 0,
-    method: Method = "mc",
-    geometry: Geometry = "exact3d",
+    method: Method = DEFAULT_METHOD,
+    geometry: Geometry = DEFAULT_GEOMETRY,
     rtol: Annotated[float | None, Maybe(Real(0.0, _core.QUAD_MAX_TOL))] = None,
 ) -> dict[str, Any]:
     r = outage(ctx.scenario, uav, ctx.sbs, samples, seed, geometry, method=method, rtol=rtol)
@@ -85,8 +85,8 @@ def optimum_point(
     ctx: TaskContext,
     *,
     seed: Seed = 0,
-    method: Method = "mc",
-    geometry: Geometry = "exact3d",
+    method: Method = DEFAULT_METHOD,
+    geometry: Geometry = DEFAULT_GEOMETRY,
     grid_xy: GridSize = DEFAULT_GRID_XY,
     grid_z: Altitudes = DEFAULT_GRID_Z,
     search_samples: Samples = DEFAULT_SEARCH_SAMPLES,
@@ -141,8 +141,8 @@ def map_grid(
     nz: Altitudes = MAP_NZ,
     samples: Samples = MAP_SAMPLES,
     seed: Seed = 0,
-    method: Method = "mc",
-    geometry: Geometry = "exact3d",
+    method: Method = DEFAULT_METHOD,
+    geometry: Geometry = DEFAULT_GEOMETRY,
 ) -> dict[str, Any]:
     m = outage_map(
         ctx.scenario, ctx.sbs, z=z, nx=nx, nz=nz, samples=samples, seed=seed, geometry=geometry, method=method

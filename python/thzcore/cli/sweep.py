@@ -1,4 +1,8 @@
-"""``thz sweep SPEC.toml``: the command-line face of :func:`thzcore.sweep.run`."""
+"""``thz sweep SPEC.toml``: the command-line face of :func:`thzcore.sweep.run`.
+
+The parser needs nothing beyond the standard library; pyarrow and Ray (the ``sweep``
+extra) are imported when the command runs.
+"""
 
 from __future__ import annotations
 
@@ -7,24 +11,21 @@ import sys
 from pathlib import Path
 from typing import Any
 
-SUMMARY = "parameter sweeps on Ray (thz sweep)"
+from .common import INT, add_progress_option, progress_enabled
+
+SUMMARY = "parameter sweeps on Ray"
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{value} is out of range: allowed an integer >= 1")
-    return value
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep spec (see thzcore.sweep.spec)")
-    p.add_argument(
-        "--out", metavar="FILE.parquet", help="the results table (default: the spec's out, else SPEC.parquet)"
+def register(sub: Any, common: argparse.ArgumentParser) -> None:
+    """Adds ``sweep`` to the ``thz`` subparsers (it takes no scenario options: the spec holds them)."""
+    p = sub.add_parser(
+        "sweep",
+        help="run every point of a sweep spec as a Ray task into a Parquet table",
+        description="Run a sweep spec (TOML): one task per grid point, rows in a Parquet table keyed by a hash "
+        "of their inputs; a rerun computes only the missing rows.",
     )
+    p.add_argument("spec", nargs="?", metavar="SPEC.toml", help="the sweep spec")
+    p.add_argument("--out", metavar="FILE.parquet", help="results table (default: the spec's out, else SPEC.parquet)")
     p.add_argument("--csv", action="store_true", help="also write the table as CSV beside it")
     p.add_argument(
         "--backend", choices=("ray", "serial"), default="ray", help="Ray tasks or this process (default ray)"
@@ -34,10 +35,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="HOST:PORT|auto",
         help="join a running Ray cluster (default: an embedded local Ray on this machine's cores)",
     )
-    p.add_argument("--num-cpus", type=_positive_int, metavar="N", help="CPUs of the embedded Ray (default: all)")
+    p.add_argument("--num-cpus", type=INT, metavar="N", help="CPUs of the embedded Ray (default: all cores)")
     p.add_argument(
         "--threads-per-task",
-        type=_positive_int,
+        type=INT,
         default=1,
         metavar="N",
         help="Ray CPUs and RAYON_NUM_THREADS of each task, so tasks x threads <= cores (default 1)",
@@ -47,22 +48,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="ADDR",
         help="address of the embedded Ray node (default: env THZCORE_RAY_NODE_IP, else Ray's choice)",
     )
-    p.add_argument(
-        "--progress",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="progress bar on stderr (default: when stderr is a terminal)",
-    )
-    p.add_argument(
-        "--dry-run", action="store_true", help="check the spec, print the grid and what is left; run nothing"
-    )
-    p.add_argument("--list-tasks", action="store_true", help="print every task with its parameters and exit")
+    add_progress_option(p)
+    p.add_argument("--dry-run", action="store_true", help="check the spec, print the grid and what is left")
+    p.add_argument("--list-tasks", action="store_true", help="print every task with its parameters")
+    p.set_defaults(func=cmd_sweep)
 
 
-def run(args: Any) -> int:
-    from . import SweepInterrupted, describe_tasks, load_spec, plan
-    from . import run as run_sweep
-    from .store import ResultStore
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from ..sweep import SweepInterrupted, describe_tasks, load_spec, plan, run
+    from ..sweep.store import ResultStore
 
     if args.list_tasks:
         print(describe_tasks())
@@ -75,13 +69,11 @@ def run(args: Any) -> int:
         out = Path(args.out) if args.out else spec.out
         if out is None:
             raise ValueError("give --out FILE.parquet")
-        store = ResultStore(out)
-        left = sum(not store.done(p.job.key) for p in points)
+        left = sum(not ResultStore(out).done(p.job.key) for p in points)
         print(f"{spec.source}: task {spec.task}, {len(points)} points, {left} to compute; table {out}")
         return 0
-    progress = sys.stderr.isatty() if args.progress is None else bool(args.progress)
     try:
-        result = run_sweep(
+        result = run(
             spec,
             out=args.out,
             backend=args.backend,
@@ -90,7 +82,7 @@ def run(args: Any) -> int:
             threads_per_task=args.threads_per_task,
             node_ip_address=args.node_ip_address,
             csv=args.csv,
-            progress=progress,
+            progress=progress_enabled(args),
         )
     except SweepInterrupted as exc:
         print(f"thz: interrupted: {exc.result.summary()}", file=sys.stderr)
@@ -98,6 +90,6 @@ def run(args: Any) -> int:
     print(result.summary())
     if result.failed:
         errors = [e for e in result.table.column("error").to_pylist() if e is not None]
-        print(f"{result.failed} task(s) failed; first error: {errors[0] if errors else '?'}", file=sys.stderr)
+        print(f"thz: {result.failed} task(s) failed; first error: {errors[0]}", file=sys.stderr)
         return 1
     return 0
