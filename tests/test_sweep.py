@@ -1,0 +1,271 @@
+"""``thz sweep`` / ``thzcore.sweep.run`` on the serial backend: the grid, the checks of a
+spec, the outputs against direct API calls, resuming, fail-soft, Ctrl-C (issue 11).
+The Ray backend is tested in test_sweep_ray.py."""
+
+import itertools
+import json
+from typing import Annotated
+
+import numpy as np
+import pytest
+
+pytest.importorskip("pyarrow")
+import pyarrow.parquet as pq
+
+import thzcore
+from thzcore.cli import main
+from thzcore.outage import initial_topology
+from thzcore.sweep import SpecError, SweepInterrupted, TaskContext, load_spec, plan, run, task
+from thzcore.sweep.params import Count
+from thzcore.sweep.store import journal_path
+
+OUTAGE = {
+    "task": "outage",
+    "params": {"uav": [75, 75, 80], "samples": 3000},
+    "topology": {"kind": "uniform", "m": 3},
+}
+
+
+def spec(**changes):
+    d = json.loads(json.dumps(OUTAGE))
+    for k, v in changes.items():
+        d[k] = v
+    return d
+
+
+def serial(s, out, **kw):
+    return run(s, out=out, backend="serial", **kw)
+
+
+# -- the grid ------------------------------------------------------------------------------
+
+
+def test_product_grid_order_and_values():
+    s = load_spec(
+        spec(
+            axes={
+                "scenario.sigma_theta_deg": [1, 2.5],
+                "topology.seed": {"range": [3, 9, 2]},
+                "params.seed": {"linspace": [0, 4, 3]},
+            }
+        )
+    )
+    pts = plan(s)
+    expected = list(itertools.product([1.0, 2.5], [3, 5, 7], [0, 2, 4]))
+    got = [(p.given["scenario.sigma_theta_deg"], p.given["topology.seed"], p.given["params.seed"]) for p in pts]
+    assert got == expected  # the first axis varies slowest
+    assert [p.index for p in pts] == list(range(18))
+    assert all(isinstance(p.given["params.seed"], int) for p in pts)  # linspace 0.0, 2.0 -> integer seeds
+
+
+def test_zip_and_zip_groups():
+    z = plan(load_spec(spec(combine="zip", axes={"scenario.n_uav": [8, 16], "scenario.n_sbs": [10, 20]})))
+    assert [(p.given["scenario.n_uav"], p.given["scenario.n_sbs"]) for p in z] == [(8, 10), (16, 20)]
+    g = plan(
+        load_spec(
+            spec(
+                zip=[["scenario.n_uav", "scenario.n_sbs"]],
+                axes={"scenario.n_uav": [8, 16], "topology.seed": [0, 1, 2], "scenario.n_sbs": [10, 20]},
+            )
+        )
+    )
+    got = [(p.given["scenario.n_uav"], p.given["scenario.n_sbs"], p.given["topology.seed"]) for p in g]
+    assert got == [(8, 10, 0), (8, 10, 1), (8, 10, 2), (16, 20, 0), (16, 20, 1), (16, 20, 2)]
+
+
+def test_topologies_are_the_library_draws():
+    pts = plan(load_spec(spec(topology={"seed": 4})))  # kind "initial": the topology process's first draw
+    sc = thzcore.Scenario()
+    assert pts[0].job.sbs == initial_topology(sc, np.random.default_rng(4)).tolist()
+    pts = plan(load_spec(spec(topology={"kind": "uniform", "m": 5, "seed": 4})))
+    assert pts[0].job.sbs == thzcore.random_topology(sc, 5, 4).tolist()
+    pts = plan(load_spec(spec(topology={"sbs": [[1, 2], [3, 4]]})))
+    assert pts[0].job.sbs == [[1.0, 2.0], [3.0, 4.0]]
+
+
+def test_key_is_a_hash_of_every_input():
+    base = plan(load_spec(spec()))[0].job.key
+    # The same inputs written differently: a float field as an integer, a default given explicitly.
+    assert plan(load_spec(spec(scenario={"sigma_theta_deg": 2})))[0].job.key == base
+    assert plan(load_spec(spec(params={**OUTAGE["params"], "seed": 0, "method": "mc"})))[0].job.key == base
+    changed = [
+        spec(scenario={"sigma_theta_deg": 2.5}),
+        spec(params={**OUTAGE["params"], "seed": 1}),
+        spec(topology={"kind": "uniform", "m": 3, "seed": 1}),
+        spec(params={**OUTAGE["params"], "uav": [75, 75, 81]}),
+    ]
+    keys = {plan(load_spec(s))[0].job.key for s in changed}
+    assert len(keys) == 4 and base not in keys
+
+
+# -- bad specs ------------------------------------------------------------------------------
+
+BAD = [
+    (spec(task="nope"), "task = 'nope' is out of range"),
+    (spec(scenario={"n_uavs": 20}), "unknown Scenario field scenario.n_uavs"),
+    (spec(params={"uav": [1, 2, 3], "sample": 5}), "unknown parameter params.sample"),
+    (spec(td3={"gamma": 0.5}), "does not train"),
+    (spec(topology={"kind": "uniform", "m": 3, "count": 2}), "unknown key topology.count"),
+    (spec(axes={"scenario.n_uav": []}), "axes.scenario.n_uav is empty"),
+    (spec(axes={"n_uav": [1]}), "needs a namespace"),
+    (spec(combine="zip", axes={"scenario.n_uav": [8, 16], "topology.seed": [0, 1, 2]}), "equal lengths"),
+    (spec(combine="outer"), "combine = 'outer' is out of range"),
+    (spec(axes={"scenario.n_uav": [20, 0]}), "point 1 (scenario.n_uav=0): n_uav"),
+    (spec(axes={"params.seed": [0, -1]}), "params.seed = -1 is out of range"),
+    (spec(axes={"scenario.sigma_theta_deg": [2, 90]}), "sigma_theta_deg"),
+    (spec(topology={"kind": "uniform", "m": 7}), "topology.m = 7 is out of range"),
+    (spec(params={"samples": 5}), "needs params.uav"),
+    (spec(axes={"params.seed": [1, 1]}), "have the same inputs"),
+    ({"task": "map", "params": {"z": 200.0}}, "params.z = 200.0 is out of range"),
+    ({"task": "optimum", "params": {"start": [75, 75, 10]}}, "params.start"),
+    (spec(scenario={"sigma_theta_deg": 2}, axes={"scenario.sigma_theta_deg": [1, 2]}), "both in [scenario]"),
+]
+
+
+@pytest.mark.parametrize("bad, needle", BAD, ids=[n for _, n in BAD])
+def test_bad_spec_is_refused_before_any_task(tmp_path, bad, needle):
+    out = tmp_path / "t.parquet"
+    with pytest.raises((SpecError, ValueError), match=None) as exc:
+        serial(bad, out)
+    assert needle in str(exc.value)
+    assert not out.exists() and not journal_path(out).exists()
+
+
+def test_cli_bad_spec_exits_2_with_one_line(tmp_path, capsys):
+    p = tmp_path / "bad.toml"
+    p.write_text('task = "outage"\n[params]\nuav = [75, 75, 80]\n[axes]\n"scenario.n_uav" = []\n')
+    assert main(["sweep", str(p), "--backend", "serial"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.count("\n") == 1 and err.startswith("thz: error: ") and "is empty" in err
+    assert not (tmp_path / "bad.parquet").exists()
+    p.write_text("task = [")
+    assert main(["sweep", str(p)]) == 2
+    assert capsys.readouterr().err.startswith(f"thz: error: {p}: ")
+
+
+# -- outputs, resuming, fail-soft -------------------------------------------------------------------
+
+
+def test_outputs_equal_direct_calls(tmp_path):
+    s = spec(axes={"scenario.sigma_theta_deg": [1.0, 3.0], "topology.seed": [0, 1]})
+    r = serial(s, tmp_path / "o.parquet", csv=True)
+    rows = r.table.to_pylist()
+    assert (r.points, r.computed, r.failed, len(rows)) == (4, 4, 0, 4)
+    for row in rows:
+        sc = thzcore.Scenario(sigma_theta_deg=row["scenario.sigma_theta_deg"])
+        sbs = thzcore.random_topology(sc, 3, row["topology.seed"])
+        ref = thzcore.outage(sc, [75, 75, 80], sbs, samples=3000, seed=0)
+        assert row["per_link"] == ref.per_link.tolist() and row["max"] == ref.max and row["sbs"] == sbs.tolist()
+        assert row["error"] is None and row["wall_time_s"] > 0 and row["node_id"] is None
+        assert json.loads(row["inputs"])["scenario"]["sigma_theta_deg"] == row["scenario.sigma_theta_deg"]
+    assert pq.read_table(r.out).to_pylist() == rows
+    header = (tmp_path / "o.csv").read_text().splitlines()[0]
+    assert header.startswith('"index","key","task"') and len((tmp_path / "o.csv").read_text().splitlines()) == 5
+
+
+def test_optimum_and_map_tasks_equal_direct_calls(tmp_path):
+    small = {"grid_xy": 4, "grid_z": 3, "search_samples": 256, "final_samples": 2000}
+    r = serial({"task": "optimum", "params": small, "topology": {"seed": 2}}, tmp_path / "opt.parquet")
+    row = r.table.to_pylist()[0]
+    sc = thzcore.Scenario()
+    sbs = initial_topology(sc, np.random.default_rng(2))
+    ref = thzcore.optimum(sc, sbs, seed=0, **small)
+    assert row["point"] == ref.point.tolist() and row["max"] == ref.max
+    assert row["centroid_best_z_max"] == ref.baseline("centroid_best_z").max
+    r = serial(
+        {"task": "map", "params": {"nx": 5, "z": 60.0, "samples": 500}, "topology": {"seed": 2}}, tmp_path / "m.parquet"
+    )
+    row = r.table.to_pylist()[0]
+    m = thzcore.outage_map(sc, sbs, z=60.0, nx=5, samples=500)
+    assert row["map_max"] == m.max.tolist() and row["best_max"] == m.optimum_cell()["max"]
+
+
+def test_rerun_skips_done_rows_and_computes_each_missing_one_once(tmp_path):
+    out = tmp_path / "r.parquet"
+    s = spec(axes={"topology.seed": {"range": [0, 6]}})
+    first = serial(s, out)
+    again = serial(s, out)
+    assert (again.skipped, again.computed) == (6, 0)
+    assert again.table.to_pylist() == first.table.to_pylist()  # same wall times: nothing recomputed
+    lines = journal_path(out).read_text().splitlines()
+    assert len(lines) == 6
+    # Lose rows 1 and 4 and cut the last line short, as a kill during a write would.
+    kept = [lines[0], lines[2], lines[3]]
+    journal_path(out).write_text("\n".join(kept) + "\n" + lines[5][: len(lines[5]) // 2])
+    third = serial(s, out)
+    assert (third.skipped, third.computed) == (3, 3)
+    final = third.table.to_pylist()
+    assert [r["key"] for r in final] == [r["key"] for r in first.table.to_pylist()]
+    before = {r["key"]: r for r in first.table.to_pylist()}
+    unchanged = [r for r in final if r["finished_at"] == before[r["key"]]["finished_at"]]
+    assert {r["index"] for r in unchanged} == {0, 2, 3}
+    assert len(journal_path(out).read_text().splitlines()) == 6  # the cut line was dropped, 3 appended
+    # A grown grid computes only the new points.
+    grown = serial(spec(axes={"topology.seed": {"range": [0, 8]}}), out)
+    assert (grown.skipped, grown.computed, len(grown.table)) == (6, 2, 8)
+
+
+def test_table_alone_is_enough_to_resume(tmp_path):
+    out = tmp_path / "t.parquet"
+    s = spec(axes={"topology.seed": [0, 1, 2]})
+    first = serial(s, out)
+    journal_path(out).unlink()
+    again = serial(s, out)
+    assert (again.skipped, again.computed) == (3, 0)
+    assert again.table.column("max").to_pylist() == first.table.column("max").to_pylist()
+
+
+def test_failing_task_is_recorded_and_the_sweep_goes_on(tmp_path, capsys):
+    # rtol is refused at run time by thzcore.outage for method "mc" (not by the spec checks).
+    s = spec(axes={"params.method": ["mc", "quadrature"], "params.rtol": [0.01, 0.02]})
+    out = tmp_path / "f.parquet"
+    r = serial(s, out)
+    rows = r.table.to_pylist()
+    assert (r.computed, r.failed) == (4, 2)
+    for row in rows:
+        if row["params.method"] == "mc":
+            assert row["error"].startswith("ValueError: rtol applies only to method='quadrature'")
+            assert row["max"] is None
+        else:
+            assert row["error"] is None and 0 < row["max"] < 1
+    again = serial(s, out)
+    assert (again.skipped, again.computed, again.failed) == (2, 2, 2)  # failed rows run again
+    path = tmp_path / "f.toml"
+    path.write_text('task = "outage"\n[params]\nuav = [75, 75, 80]\nrtol = 0.01\n[topology]\nkind = "uniform"\nm = 3\n')
+    assert main(["sweep", str(path), "--backend", "serial"]) == 1
+    out_text, err = capsys.readouterr()
+    assert "1 computed (1 failed)" in out_text and "first error: ValueError: rtol applies" in err
+
+
+Small = Annotated[int, Count(-1, 100)]
+
+
+@task("test_interruptible", "test only: Ctrl-C arrives during point `stop`")
+def _interruptible(ctx: TaskContext, *, i: Small = 0, stop: Small = -1) -> dict:
+    if i == stop:
+        raise KeyboardInterrupt
+    return {"i": i, "n": len(ctx.sbs)}
+
+
+def test_ctrl_c_keeps_every_finished_row(tmp_path):
+    out = tmp_path / "c.parquet"
+    s = {"task": "test_interruptible", "params": {"stop": 3}, "axes": {"params.i": {"range": [0, 6]}}}
+    with pytest.raises(SweepInterrupted) as exc:
+        serial(s, out)
+    assert exc.value.result.interrupted and exc.value.result.computed == 3
+    assert pq.read_table(out).column("params.i").to_pylist() == [0, 1, 2]
+    assert "interrupted" in exc.value.result.summary()
+
+
+def test_a_task_is_one_function_with_checked_parameters():
+    from thzcore.sweep.registry import TASKS
+
+    t = TASKS["test_interruptible"]
+    assert list(t.params) == ["i", "stop"] and t.params["i"].default == 0
+    with pytest.raises(ValueError, match=r"params.i = -5 is out of range: allowed \[-1, 100\]"):
+        t.resolve({"i": -5})
+    with pytest.raises(TypeError, match="needs one check"):
+
+        @task("test_unchecked", "no check")
+        def _bad(ctx: TaskContext, *, x: int = 0) -> dict:
+            return {}
