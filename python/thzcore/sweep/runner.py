@@ -40,7 +40,9 @@ class SweepResult:
 
     def summary(self) -> str:
         stop = "interrupted" if self.interrupted else "done"
-        where = f" on {len(self.node_addresses)} Ray node(s)" if self.backend == "ray" else ""
+        where = ""
+        if self.node_addresses:
+            where = f" on {len(self.node_addresses)} Ray node(s) ({', '.join(sorted(self.node_addresses))})"
         text = (
             f"sweep {stop}: {self.points} points, {self.skipped} already done, {self.computed} computed "
             f"({self.failed} failed){where} in {self.wall_time_s:.1f} s; table {self.out}"
@@ -142,10 +144,15 @@ def run(
                 engine.run((p.job for p in todo), on_record)
     except KeyboardInterrupt:
         interrupted = True
-    finally:
+    except BaseException:
         bar.close()
-        table = store.write(points, csv=csv)
+        if counts["computed"]:  # keep what finished before the failure
+            store.write(points, csv=csv)
         store.close()
+        raise
+    bar.close()
+    table = store.write(points, csv=csv)
+    store.close()
     result = SweepResult(
         out=out_path,
         table=table,
