@@ -5,7 +5,9 @@ Run: ``.venv/bin/python benches/bench_sweep.py [--cheap 400] [--heavy 8]``.
 Two tasks, each over ``topology.seed`` (6 SBSs, uniform):
 
 * cheap: outage at one point by quadrature (default tolerance), about a millisecond;
-* heavy: ``thzcore.optimum`` with its defaults, seconds.
+* heavy: ``thzcore.optimum`` with its defaults, seconds;
+* training (``--train N``, default 4): Algorithm 1 with 40 episodes and no oracle, one
+  training seed per task; Python- and torch-bound (one torch thread), seconds.
 
 For each, in one process and in this order: a plain Python loop over the same calls
 (the baseline; the Rust core uses every core), ``run(..., backend="serial")``, and
@@ -40,10 +42,29 @@ def spec(task: str, n: int, params: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+TRAIN_EPISODES = 40
+
+
+def train_spec(n: int) -> dict[str, Any]:
+    return {
+        "task": "train",
+        "topology": {"kind": "uniform", "m": 6, "seed": 1},
+        "params": {"oracle": False},
+        "td3": {"episodes": TRAIN_EPISODES},
+        "axes": {"params.seed": {"range": [0, n]}},
+    }
+
+
 def loop(task: str, n: int, params: dict[str, Any]) -> float:
     sc = thzcore.Scenario()
     t0 = time.perf_counter()
     for seed in range(n):
+        if task == "train":
+            from thzcore.train import TD3Config, run_paper
+
+            sbs = thzcore.random_topology(sc, 6, 1)
+            run_paper(sc, sbs, TD3Config(episodes=TRAIN_EPISODES), seed, None, oracle=False, progress=False)
+            continue
         sbs = thzcore.random_topology(sc, 6, seed)
         if task == "outage":
             thzcore.outage(sc, params["uav"], sbs, method=params["method"])
@@ -63,6 +84,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cheap", type=int, default=400, help="cheap tasks (default 400)")
     ap.add_argument("--heavy", type=int, default=8, help="heavy tasks (default 8)")
+    ap.add_argument("--train", type=int, default=4, help="training tasks (default 4; 0 skips them)")
     args = ap.parse_args()
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("THZCORE_RAY_NODE_IP", "127.0.0.2")
@@ -90,11 +112,13 @@ def main() -> None:
         ("outage at a point (quadrature)", "outage", args.cheap, {"uav": [75.0, 75.0, 80.0], "method": "quadrature"}),
         ("optimum (defaults)", "optimum", args.heavy, {}),
     ]
+    if args.train:
+        cases.append((f"train ({TRAIN_EPISODES} episodes)", "train", args.train, {}))
     print(f"{'task':<32} {'backend':<22} {'tasks':>5} {'wall s':>8} {'tasks/s':>9} {'per task':>10} {'overhead':>10}")
     for label, task, n, params in cases:
         base = loop(task, n, params)
         rows = [("plain loop", base)]
-        s = spec(task, n, params)
+        s = train_spec(n) if task == "train" else spec(task, n, params)
         rows.append(("sweep serial", timed_sweep(s, tmp / f"{task}-serial.parquet", backend="serial")))
         rows.append(
             (
@@ -102,7 +126,7 @@ def main() -> None:
                 timed_sweep(s, tmp / f"{task}-ray.parquet", backend="ray", threads_per_task=1),
             )
         )
-        if task == "optimum" and cores > 1:
+        if task != "outage" and cores > 1:
             rows.append(
                 (
                     f"sweep ray 1x{cores} threads",

@@ -269,3 +269,51 @@ def test_a_task_is_one_function_with_checked_parameters():
         @task("test_unchecked", "no check")
         def _bad(ctx: TaskContext, *, x: int = 0) -> dict:
             return {}
+
+
+TINY_TD3 = {
+    "episodes": 2,
+    "episode_steps": 3,
+    "learning_starts": 4,
+    "batch_size": 4,
+    "buffer_size": 16,
+    "outage_samples": 128,
+    "outage_method": "mc",
+}
+
+
+def test_train_task_equals_run_paper(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from thzcore.train import TD3Config, run_paper
+
+    s = {
+        "task": "train",
+        "topology": {"kind": "uniform", "m": 3, "seed": 5},
+        "params": {"oracle": False},
+        "td3": TINY_TD3,
+        "combine": "zip",
+        "axes": {"params.seed": [0, 1], "td3.gamma": [0.9, 0.5]},
+    }
+    r = serial(s, tmp_path / "train.parquet")
+    assert (r.computed, r.failed) == (2, 0)
+    sc = thzcore.Scenario()
+    sbs = thzcore.random_topology(sc, 3, 5)
+    for row in r.table.to_pylist():
+        cfg = TD3Config(**TINY_TD3, gamma=row["td3.gamma"])
+        ref = run_paper(sc, sbs, cfg, row["params.seed"], None, oracle=False, progress=False)
+        assert row["episode_rewards"] == ref["episode_rewards"] and row["hover_point"] == ref["hover_point"]
+        assert json.loads(row["inputs"])["td3"]["gamma"] == row["td3.gamma"]
+
+
+def test_cli_lists_tasks_and_dry_runs(tmp_path, capsys):
+    assert main(["sweep", "--list-tasks"]) == 0
+    out = capsys.readouterr().out
+    for name in ("outage", "optimum", "map", "train"):
+        assert f"\n{name}: " in "\n" + out
+    assert "params.uav: 3 finite coordinates" in out and "required" in out
+    p = tmp_path / "d.toml"
+    p.write_text('task = "outage"\n[params]\nuav = [75, 75, 80]\nsamples = 100\n[axes]\n"topology.seed" = [1, 2, 3]\n')
+    assert main(["sweep", str(p), "--backend", "serial"]) == 0
+    (tmp_path / "d.rows.jsonl").write_text("\n".join((tmp_path / "d.rows.jsonl").read_text().splitlines()[:1]) + "\n")
+    assert main(["sweep", str(p), "--dry-run"]) == 0
+    assert f"{p}: task outage, 3 points, 2 to compute; table {tmp_path / 'd.parquet'}" in capsys.readouterr().out
