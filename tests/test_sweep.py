@@ -282,6 +282,7 @@ TINY_TD3 = {
 }
 
 
+@pytest.mark.slow
 def test_train_task_equals_run_paper(tmp_path):
     pytest.importorskip("stable_baselines3")
     from thzcore.train import TD3Config, run_paper

@@ -173,8 +173,13 @@ class RayBackend:
                         record = execute_failed(job, exc)
                     on_record(record)
         finally:
+            # Ctrl-C in a terminal reaches the embedded Ray's processes too; cancelling
+            # into a Ray that is already gone must not hide the interrupt.
             for ref in inflight:
-                ray.cancel(ref, force=True)
+                try:
+                    ray.cancel(ref, force=True)
+                except Exception:
+                    break
 
 
 def execute_failed(job: Job, exc: BaseException) -> dict[str, Any]:
