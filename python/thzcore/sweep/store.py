@@ -155,7 +155,7 @@ class ResultStore:
             values = [row.get(name) for row in rows]
             columns[name] = _column(pa, name, values)
         if not rows:
-            return pa.table({n: pa.array([], type=pa.string()) for n in META_HEAD})
+            return pa.table({n: pa.array([], type=pa.int64() if n == "index" else pa.string()) for n in META_HEAD})
         return pa.table(columns)
 
     def write(self, points: list[GridPoint], csv: bool = False) -> Any:
