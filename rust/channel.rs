@@ -177,6 +177,7 @@ impl LinkSet {
     /// [`Self::block_powers`] with the same arithmetic (so the same bits), at `1/m`
     /// of the cost, for callers that need one link at a time.
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
     pub fn link_powers(&self, i: usize, f: &FluctuationBlock) -> ([f64; LANES], [f64; LANES]) {
         let m = self.m;
         let mut sig = [0.0; LANES];

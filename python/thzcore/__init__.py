@@ -3,6 +3,8 @@
 The physics is computed in Rust (``thzcore._core``); this package is the Python face.
 """
 
+from importlib import metadata as _metadata
+
 from .channel import (
     GEOMETRIES,
     LinkBudget,
@@ -27,7 +29,8 @@ from .outage import (
 )
 from .scenario import Scenario
 
-__version__ = "0.1.0"
+__version__ = _metadata.version("thzcore")
+"""The installed distribution's version (one source: Cargo.toml, via maturin)."""
 
 __all__ = [
     "GEOMETRIES",

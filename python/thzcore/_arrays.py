@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+"""A float64 numpy array (positions in m, angles in rad, probabilities)."""
 
 
-def as_float_array(name: str, value) -> np.ndarray:
+def as_float_array(name: str, value: npt.ArrayLike) -> FloatArray:
     """A C-contiguous float64 array; TypeError for non-numeric input."""
     try:
         arr = np.asarray(value)
@@ -18,7 +22,7 @@ def as_float_array(name: str, value) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.float64)
 
 
-def as_antennas(value: Sequence[int] | None) -> list[int] | None:
+def as_antennas(value: npt.ArrayLike | None) -> list[int] | None:
     if value is None:
         return None
     arr = np.asarray(value)
@@ -27,13 +31,13 @@ def as_antennas(value: Sequence[int] | None) -> list[int] | None:
     return [int(a) for a in arr]
 
 
-def as_count(name: str, value, low: int, high: int) -> int:
+def as_count(name: str, value: Any, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         else:
             raise TypeError(f"{name} must be an integer, got {value!r}")
-    value = int(value)
-    if not low <= value <= high:
-        raise ValueError(f"{name} = {value} is out of range: allowed [{low}, {high}]")
-    return value
+    count = int(value)
+    if not low <= count <= high:
+        raise ValueError(f"{name} = {count} is out of range: allowed [{low}, {high}]")
+    return count

@@ -1,4 +1,5 @@
-"""Type stubs of the Rust extension ``thzcore._core`` (hand-written; keep in step with rust/python/mod.rs).
+"""Type stubs of the Rust extension ``thzcore._core`` (hand-written; ``python -m mypy.stubtest
+thzcore._core`` checks them against the built module, keep them in step with rust/python/mod.rs).
 
 Arrays are float64 numpy arrays; positions in metres, angles in radians unless a
 name says ``_deg``. Every function raises ``ValueError`` for bad values (naming
@@ -6,20 +7,53 @@ the argument and the allowed range) and ``TypeError`` for wrong types.
 """
 
 from collections.abc import Sequence
+from typing import Literal, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
 
-F64 = npt.NDArray[np.float64]
+_F64 = npt.NDArray[np.float64]
+_Geometry = Literal["exact3d", "paper"]
+_Job = tuple[_F64, _F64, Sequence[int] | None]
+
+__all__ = [
+    "CoreScenario",
+    "g0",
+    "g0_quadrature",
+    "array_gain",
+    "spatial_angles",
+    "link_budget",
+    "sinr",
+    "outage",
+    "outage_positions",
+    "outage_jobs",
+    "fluctuation_samples",
+    "outage_quadrature",
+    "outage_quadrature_jobs",
+    "QUAD_MAX_LEVELS",
+    "QUAD_MIN_ATOL",
+    "QUAD_MAX_TOL",
+    "CHUNK",
+    "MAX_SAMPLES",
+    "MAX_ELEMENTS",
+    "MAX_ANTENNAS",
+]
 
 CHUNK: int
+"""Monte Carlo draws per chunk (one ChaCha8 stream each)."""
 MAX_SAMPLES: int
 MAX_ELEMENTS: int
 MAX_ANTENNAS: int
+QUAD_MAX_LEVELS: int
+QUAD_MIN_ATOL: float
+QUAD_MAX_TOL: float
 
+@final
 class CoreScenario:
-    def __init__(
-        self,
+    """A validated scenario, built once on the Python side and passed to every call."""
+
+    def __new__(
+        cls,
         *,
         n_uav: Sequence[int],
         n_sbs: Sequence[int],
@@ -46,75 +80,101 @@ class CoreScenario:
         m_d_max: int,
         t_min: float,
         t_max: float,
-    ) -> None: ...
+    ) -> CoreScenario: ...
     @property
     def noise_power_w(self) -> float: ...
     @property
     def wavelength_m(self) -> float: ...
 
+class _SpatialAngles(TypedDict):
+    theta_x: _F64
+    theta_y: _F64
+    separation: _F64
+    elevation_deg: _F64
+
+class _LinkBudget(TypedDict):
+    distance_m: _F64
+    elevation_deg: _F64
+    p_los: _F64
+    path_gain: _F64
+    rx_power_w: _F64
+    snr: _F64
+
+class _Estimate(TypedDict):
+    """Outage of one topology (``outage_positions``: arrays of shape (K, M_s))."""
+
+    per_link: _F64
+    stderr: _F64
+    outage_given_los: _F64
+    p_los: _F64
+    samples: int
+
+class _QuadratureEstimate(_Estimate):
+    error_given_los: _F64
+    outage_given_nlos: _F64
+    error_given_nlos: _F64
+    levels: int
+    directions: int
+    scan_step_rad: float
+    r_max_rad: float
+    converged: bool
+
 def g0(n: int) -> float: ...
 def g0_quadrature(n: int, rtol: float = 1e-12) -> tuple[float, float]: ...
-def array_gain(n: int, psi_x: F64, psi_y: F64) -> F64: ...
-def spatial_angles(uav: F64, sbs: F64) -> dict[str, F64]: ...
-def link_budget(
-    scenario: CoreScenario, uav: F64, sbs: F64, antennas: Sequence[int] | None = None
-) -> dict[str, F64]: ...
+def array_gain(n: int, psi_x: _F64, psi_y: _F64) -> _F64: ...
+def spatial_angles(uav: _F64, sbs: _F64) -> _SpatialAngles: ...
+def link_budget(scenario: CoreScenario, uav: _F64, sbs: _F64, antennas: Sequence[int] | None = None) -> _LinkBudget: ...
 def sinr(
     scenario: CoreScenario,
-    uav: F64,
-    sbs: F64,
-    theta_x: F64,
-    theta_y: F64,
-    geometry: str = "exact3d",
+    uav: _F64,
+    sbs: _F64,
+    theta_x: _F64,
+    theta_y: _F64,
+    geometry: _Geometry = "exact3d",
     los: bool = True,
     antennas: Sequence[int] | None = None,
-) -> F64: ...
+) -> _F64: ...
 def outage(
     scenario: CoreScenario,
-    uav: F64,
-    sbs: F64,
+    uav: _F64,
+    sbs: _F64,
     samples: int,
     seed: int,
-    geometry: str = "exact3d",
+    geometry: _Geometry = "exact3d",
     antennas: Sequence[int] | None = None,
-) -> dict[str, object]: ...
+) -> _Estimate: ...
 def outage_positions(
     scenario: CoreScenario,
-    uavs: F64,
-    sbs: F64,
+    uavs: _F64,
+    sbs: _F64,
     samples: int,
     seed: int,
-    geometry: str = "exact3d",
+    geometry: _Geometry = "exact3d",
     antennas: Sequence[int] | None = None,
-) -> dict[str, object]: ...
+) -> _Estimate: ...
 def outage_jobs(
     scenario: CoreScenario,
-    jobs: Sequence[tuple[F64, F64, Sequence[int] | None]],
+    jobs: Sequence[_Job],
     samples: int,
     seed: int,
-    geometry: str = "exact3d",
-) -> list[dict[str, object]]: ...
-def fluctuation_samples(sigma_rad: float, samples: int, seed: int) -> tuple[F64, F64]: ...
-
-QUAD_MAX_LEVELS: int
-QUAD_MIN_ATOL: float
-QUAD_MAX_TOL: float
-
+    geometry: _Geometry = "exact3d",
+) -> list[_Estimate]: ...
+def fluctuation_samples(sigma_rad: float, samples: int, seed: int) -> tuple[_F64, _F64]: ...
 def outage_quadrature(
     scenario: CoreScenario,
-    uav: F64,
-    sbs: F64,
-    geometry: str = "exact3d",
+    uav: _F64,
+    sbs: _F64,
+    geometry: _Geometry = "exact3d",
     antennas: Sequence[int] | None = None,
-    rtol: float = 1e-3,
-    atol: float = 1e-12,
-    max_levels: int = 10,
-) -> dict[str, object]: ...
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+) -> _QuadratureEstimate: ...
 def outage_quadrature_jobs(
     scenario: CoreScenario,
-    jobs: Sequence[tuple[F64, F64, Sequence[int] | None]],
-    geometry: str = "exact3d",
-    rtol: float = 1e-3,
-    atol: float = 1e-12,
-    max_levels: int = 10,
-) -> list[dict[str, object]]: ...
+    jobs: Sequence[_Job],
+    geometry: _Geometry = "exact3d",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+) -> list[_QuadratureEstimate]: ...

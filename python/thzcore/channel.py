@@ -3,17 +3,20 @@
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from typing import Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from . import _core
-from ._arrays import as_antennas, as_float_array
+from ._arrays import FloatArray, as_antennas, as_float_array
 from .scenario import Scenario
 
-GEOMETRIES = ("exact3d", "paper")
+Geometry = Literal["exact3d", "paper"]
+"""The name of a geometry model."""
+GEOMETRIES: tuple[Geometry, ...] = ("exact3d", "paper")
 """Geometry models of the channel (docs/model.md#geometry)."""
-DEFAULT_GEOMETRY = "exact3d"
+DEFAULT_GEOMETRY: Geometry = "exact3d"
 
 
 def g0(n: int) -> float:
@@ -26,7 +29,7 @@ def g0_quadrature(n: int, rtol: float = 1e-12) -> tuple[float, float]:
     return _core.g0_quadrature(n, rtol)
 
 
-def array_gain(n: int, psi_x, psi_y) -> np.ndarray:
+def array_gain(n: int, psi_x: npt.ArrayLike, psi_y: npt.ArrayLike) -> FloatArray:
     """Normalised power pattern ``(D_N(psi_x) D_N(psi_y))^2`` in [0, 1], elementwise.
 
     ``psi`` are inter-element phases in radians (``k d sin(theta) cos(phi)`` ...);
@@ -40,17 +43,17 @@ def array_gain(n: int, psi_x, psi_y) -> np.ndarray:
 class SpatialAngles:
     """Angles between links seen from the UAV (radians; rows i, columns j)."""
 
-    theta_x: np.ndarray
+    theta_x: FloatArray
     """The paper's x-z plane angle theta_x_ij [s2]."""
-    theta_y: np.ndarray
+    theta_y: FloatArray
     """The paper's y-z plane angle theta_y_ij [s2]."""
-    separation: np.ndarray
+    separation: FloatArray
     """True 3-D angle between the directions to S_i and S_j."""
-    elevation_deg: np.ndarray
+    elevation_deg: FloatArray
     """Elevation of the UAV seen from each SBS, degrees."""
 
 
-def spatial_angles(uav, sbs) -> SpatialAngles:
+def spatial_angles(uav: npt.ArrayLike, sbs: npt.ArrayLike) -> SpatialAngles:
     """Spatial angles of every SBS pair for a UAV at ``uav`` (3,) and SBSs ``sbs`` (M_s, 2)."""
     d = _core.spatial_angles(as_float_array("uav", uav), as_float_array("sbs", sbs))
     return SpatialAngles(**d)
@@ -60,22 +63,24 @@ def spatial_angles(uav, sbs) -> SpatialAngles:
 class LinkBudget:
     """Per-link budget without fluctuation, in LoS at boresight."""
 
-    distance_m: np.ndarray
-    elevation_deg: np.ndarray
-    p_los: np.ndarray
-    path_gain: np.ndarray
+    distance_m: FloatArray
+    elevation_deg: FloatArray
+    p_los: FloatArray
+    path_gain: FloatArray
     """Power path gain (lambda / 4 pi L)^2 exp(-K L), linear."""
-    rx_power_w: np.ndarray
+    rx_power_w: FloatArray
     """P_t G0(N_u) G0(N_s) g, W."""
-    snr: np.ndarray
+    snr: FloatArray
     """rx_power_w / noise power, linear."""
 
     @property
-    def snr_db(self) -> np.ndarray:
-        return 10.0 * np.log10(self.snr)
+    def snr_db(self) -> FloatArray:
+        return np.asarray(10.0 * np.log10(self.snr), dtype=np.float64)
 
 
-def link_budget(scenario: Scenario, uav, sbs, antennas: Sequence[int] | None = None) -> LinkBudget:
+def link_budget(
+    scenario: Scenario, uav: npt.ArrayLike, sbs: npt.ArrayLike, antennas: npt.ArrayLike | None = None
+) -> LinkBudget:
     """Distances, elevations, P_LoS, path gains, received power and SNR of every link."""
     d = _core.link_budget(scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs), as_antennas(antennas))
     return LinkBudget(**d)
@@ -83,14 +88,14 @@ def link_budget(scenario: Scenario, uav, sbs, antennas: Sequence[int] | None = N
 
 def sinr(
     scenario: Scenario,
-    uav,
-    sbs,
-    theta_x,
-    theta_y,
-    geometry: str = "exact3d",
+    uav: npt.ArrayLike,
+    sbs: npt.ArrayLike,
+    theta_x: npt.ArrayLike,
+    theta_y: npt.ArrayLike,
+    geometry: Geometry = DEFAULT_GEOMETRY,
     los: bool = True,
-    antennas: Sequence[int] | None = None,
-) -> np.ndarray:
+    antennas: npt.ArrayLike | None = None,
+) -> FloatArray:
     """SINR (linear) of every link for given fluctuation angles.
 
     ``theta_x``, ``theta_y``: 1-D arrays of fluctuation angles in radians (one

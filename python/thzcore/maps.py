@@ -14,11 +14,14 @@ import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ._arrays import as_count, as_float_array
-from .outage import outage_many
+from .channel import DEFAULT_GEOMETRY, Geometry
+from .outage import DEFAULT_METHOD, Method, outage_many
 from .scenario import Scenario
 
 DEFAULT_CHUNK = 2048
@@ -43,16 +46,16 @@ class PointsEvaluation:
     @property
     def max(self) -> np.ndarray:
         """Network outage max_i P_out,i at every position."""
-        return self.per_link.max(axis=1)
+        return np.asarray(np.max(self.per_link, axis=1), dtype=np.float64)
 
     @property
     def max_stderr(self) -> np.ndarray:
         """Standard error of the worst link at every position."""
-        worst = self.per_link.argmax(axis=1)
-        return np.take_along_axis(self.stderr, worst[:, None], axis=1)[:, 0]
+        worst = np.argmax(self.per_link, axis=1)
+        return np.asarray(np.take_along_axis(self.stderr, worst[:, None], axis=1)[:, 0], dtype=np.float64)
 
 
-def _progress_bar(total: int, enabled: bool, desc: str):
+def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
     """A tqdm bar on stderr, or None when disabled or tqdm is not installed."""
     if not enabled:
         return None
@@ -65,15 +68,15 @@ def _progress_bar(total: int, enabled: bool, desc: str):
 
 def evaluate_points(
     scenario: Scenario,
-    positions,
-    sbs,
+    positions: npt.ArrayLike,
+    sbs: npt.ArrayLike,
     samples: int,
     seed: int,
-    geometry: str = "exact3d",
+    geometry: Geometry = DEFAULT_GEOMETRY,
     chunk: int = DEFAULT_CHUNK,
     progress: bool = False,
     desc: str = "outage",
-    method: str = "mc",
+    method: Method = DEFAULT_METHOD,
 ) -> PointsEvaluation:
     """Outage at every row of ``positions`` (K, 3), m, in chunks of ``chunk`` positions.
 
@@ -87,7 +90,7 @@ def evaluate_points(
     chunk = as_count("chunk", chunk, 1, 10**9)
     bar = _progress_bar(len(pos), progress and len(pos) > chunk, desc)
     per_link, stderr = [], []
-    used_samples = None
+    used_samples = 0
     try:
         for start in range(0, len(pos), chunk):
             batch = outage_many(scenario, pos[start : start + chunk], sbs, samples, seed, geometry, method=method)
@@ -103,7 +106,7 @@ def evaluate_points(
         positions=pos,
         per_link=np.concatenate(per_link),
         stderr=np.concatenate(stderr),
-        samples=int(used_samples),
+        samples=used_samples,
         seed=int(seed),
         geometry=geometry,
     )
@@ -155,14 +158,14 @@ class OutageMap:
     samples: int
     seed: int
     geometry: str
-    scenario: dict
+    scenario: dict[str, Any]
 
     @property
     def mode(self) -> str:
         """``"fixed"`` (one altitude) or ``"best-z"`` (best altitude per cell)."""
         return "fixed" if len(self.zs) == 1 else "best-z"
 
-    def optimum_cell(self) -> dict:
+    def optimum_cell(self) -> dict[str, Any]:
         """The grid cell with the lowest network outage (first one in row-major order on ties)."""
         flat = int(np.argmin(self.max))
         iy, ix = np.unravel_index(flat, self.max.shape)
@@ -274,7 +277,7 @@ class OutageMap:
         return Path(path)
 
 
-def _pyplot():
+def _pyplot() -> Any:
     """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
@@ -286,16 +289,16 @@ def _pyplot():
 
 def outage_map(
     scenario: Scenario,
-    sbs,
+    sbs: npt.ArrayLike,
     z: float | None = None,
     nx: int = 31,
     nz: int = 11,
     samples: int = 4096,
     seed: int = 0,
-    geometry: str = "exact3d",
+    geometry: Geometry = DEFAULT_GEOMETRY,
     chunk: int = DEFAULT_CHUNK,
     progress: bool = False,
-    method: str = "mc",
+    method: Method = DEFAULT_METHOD,
 ) -> OutageMap:
     """Network outage over an ``nx`` x ``nx`` grid covering the area ``[0, W]^2``.
 
@@ -340,7 +343,7 @@ def outage_map(
 class AltitudeProfile:
     """Network outage versus altitude above one ground point."""
 
-    xy: tuple
+    xy: tuple[Any, ...]
     zs: np.ndarray
     max: np.ndarray
     max_stderr: np.ndarray
@@ -350,7 +353,7 @@ class AltitudeProfile:
     seed: int
     geometry: str
 
-    def best(self) -> dict:
+    def best(self) -> dict[str, Any]:
         k = int(np.argmin(self.max))
         return {"z": float(self.zs[k]), "max": float(self.max[k]), "max_stderr": float(self.max_stderr[k])}
 
@@ -373,7 +376,7 @@ class AltitudeProfile:
         try:
 
             def floor(a: np.ndarray) -> np.ndarray:  # the log axis; the CSV keeps the raw values
-                return np.maximum(a, P_FLOOR)
+                return np.asarray(np.maximum(a, P_FLOOR), dtype=np.float64)
 
             # The network curve goes underneath, so the worst link stays visible on top of it.
             ax.plot(self.zs, floor(self.max), "-", color="0.25", lw=4, alpha=0.45, label="max (network)")
@@ -399,13 +402,13 @@ class AltitudeProfile:
 
 def altitude_profile(
     scenario: Scenario,
-    sbs,
+    sbs: npt.ArrayLike,
     xy: Sequence[float],
     nz: int = 101,
     samples: int = 4096,
     seed: int = 0,
-    geometry: str = "exact3d",
-    method: str = "mc",
+    geometry: Geometry = DEFAULT_GEOMETRY,
+    method: Method = DEFAULT_METHOD,
 ) -> AltitudeProfile:
     """Outage at ``nz`` altitudes over ``[h_min, h_max]`` above the ground point ``xy`` (m)."""
     xy_arr = as_float_array("xy", xy)

@@ -25,14 +25,15 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from ._arrays import as_count, as_float_array
-from .channel import link_budget
+from .channel import DEFAULT_GEOMETRY, Geometry, link_budget
 from .maps import altitude_grid, area_grid, evaluate_points
-from .outage import PerLinkSummary
+from .outage import DEFAULT_METHOD, Method, PerLinkSummary
 from .scenario import Scenario
 
 DEFAULT_GRID_XY = 16
@@ -60,7 +61,7 @@ class FlightPhase:
     end_speed: float
     accel: float
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
 
@@ -73,7 +74,7 @@ class FlightProfile:
     a_max: float
     total_time_s: float
     peak_speed: float
-    phases: tuple
+    phases: tuple[Any, ...]
     """(accelerate, cruise, decelerate); the cruise lasts 0 s when v_max is never reached."""
 
     @property
@@ -81,7 +82,7 @@ class FlightProfile:
         """True when the UAV never reaches v_max (distance < v_max^2 / a_max)."""
         return self.distance_m < self.v_max**2 / self.a_max
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "distance_m": self.distance_m,
             "v_max": self.v_max,
@@ -145,7 +146,7 @@ class PointOutage(PerLinkSummary):
     search_value: float
     """Network outage of this point under the search objective (search seed and samples)."""
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
             "description": self.description,
@@ -182,14 +183,14 @@ class OptimumResult(PerLinkSummary):
     chosen_from: str
     """Which start the winning refinement began at (``grid#k`` or a baseline's name), or
     ``baseline:<name>`` when the final-draw guard picked an unrefined baseline point."""
-    baselines: tuple
+    baselines: tuple[PointOutage, ...]
     """``PointOutage`` of each baseline, evaluated with the same final draws."""
     start: np.ndarray
     start_is_default: bool
     flight: FlightProfile
-    grid: dict
-    refinement: dict
-    timing_s: dict
+    grid: dict[str, Any]
+    refinement: dict[str, Any]
+    timing_s: dict[str, Any]
 
     def baseline(self, name: str) -> PointOutage:
         for b in self.baselines:
@@ -197,7 +198,7 @@ class OptimumResult(PerLinkSummary):
                 return b
         raise KeyError(name)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "point": self.point.tolist(),
             "per_link": self.per_link.tolist(),
@@ -237,19 +238,19 @@ class _Objective:
         sbs: np.ndarray,
         samples: int,
         seed: int,
-        geometry: str,
+        geometry: Geometry,
         progress: bool,
-        method: str = "mc",
-    ):
+        method: Method = DEFAULT_METHOD,
+    ) -> None:
         self.args = (scenario, sbs, samples, seed, geometry)
         self.method = method
         self.progress = progress
-        self.cache: dict = {}
+        self.cache: dict[tuple[float, ...], float] = {}
         self.evaluations = 0
         self.calls = 0
 
     @staticmethod
-    def _key(p: np.ndarray) -> tuple:
+    def _key(p: np.ndarray) -> tuple[float, ...]:
         # Exact coordinates: the cached value must be the value at exactly this point.
         return tuple(float(v) for v in p)
 
@@ -337,7 +338,7 @@ def _compass_search(
     return pos, val, iterations
 
 
-def _check_point(scenario: Scenario, name: str, p) -> np.ndarray:
+def _check_point(scenario: Scenario, name: str, p: npt.ArrayLike) -> np.ndarray:
     arr = as_float_array(name, p)
     if arr.shape != (3,) or not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be three finite coordinates (x, y, z) in m, got {p!r}")
@@ -352,10 +353,10 @@ def _check_point(scenario: Scenario, name: str, p) -> np.ndarray:
 
 def optimum(
     scenario: Scenario,
-    sbs,
-    start: Sequence[float] | None = None,
+    sbs: npt.ArrayLike,
+    start: npt.ArrayLike | None = None,
     seed: int = 0,
-    geometry: str = "exact3d",
+    geometry: Geometry = DEFAULT_GEOMETRY,
     grid_xy: int = DEFAULT_GRID_XY,
     grid_z: int = DEFAULT_GRID_Z,
     search_samples: int = DEFAULT_SEARCH_SAMPLES,
@@ -367,7 +368,7 @@ def optimum(
     tol_m: float = DEFAULT_TOL_M,
     max_iter: int = DEFAULT_MAX_ITER,
     progress: bool = False,
-    method: str = "mc",
+    method: Method = DEFAULT_METHOD,
 ) -> OptimumResult:
     """Hover point minimising ``max_i P_out,i`` over ``[0, W]^2 x [h_min, h_max]`` for SBSs ``sbs`` (M_s, 2).
 

@@ -6,18 +6,29 @@ import dataclasses
 import math
 import warnings
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+import numpy.typing as npt
 
 from . import _core
-from ._arrays import as_antennas, as_count, as_float_array
+from ._arrays import FloatArray, as_antennas, as_count, as_float_array
+from .channel import DEFAULT_GEOMETRY, Geometry
 from .scenario import Scenario
 
+if TYPE_CHECKING:
+    from ._core import _Estimate, _QuadratureEstimate
+
+Method = Literal["mc", "quadrature"]
+"""The name of an outage estimator."""
+Job = tuple[npt.ArrayLike, npt.ArrayLike] | tuple[npt.ArrayLike, npt.ArrayLike, npt.ArrayLike | None]
+"""One independent topology: ``(uav, sbs)`` or ``(uav, sbs, antennas)``."""
+
 DEFAULT_SAMPLES = 100_000
-METHODS = ("mc", "quadrature")
+METHODS: tuple[Method, ...] = ("mc", "quadrature")
 """Outage estimators: ``"mc"`` (Monte Carlo, the default) and ``"quadrature"``
 (deterministic polar quadrature, ``rust/quadrature.rs``)."""
-DEFAULT_METHOD = "mc"
+DEFAULT_METHOD: Method = "mc"
 DEFAULT_RTOL = 1e-3
 """Default relative tolerance of ``method="quadrature"`` on every conditional outage."""
 DEFAULT_ATOL = 1e-12
@@ -27,6 +38,10 @@ DEFAULT_ATOL = 1e-12
 class PerLinkSummary:
     """Network-level views of a result with ``per_link`` and ``stderr`` arrays
     (and ``p_out_th`` for ``qos``)."""
+
+    per_link: FloatArray
+    stderr: FloatArray
+    p_out_th: float
 
     @property
     def max(self) -> float:
@@ -53,27 +68,27 @@ class PerLinkSummary:
 class OutageResult(PerLinkSummary):
     """Outage of one topology seen from one UAV position."""
 
-    per_link: np.ndarray
+    per_link: FloatArray
     """P_out,i of every link (LoS mixed in analytically)."""
-    stderr: np.ndarray
+    stderr: FloatArray
     """Monte Carlo: standard error of ``per_link`` (0 when no draw was in outage:
     then the true value is below about 3 / samples). Quadrature: the error
     estimate of ``per_link`` (difference of the last two refinement levels plus
     the truncated Rayleigh tail)."""
-    p_los: np.ndarray
+    p_los: FloatArray
     """LoS probability of every link."""
-    outage_given_los: np.ndarray
+    outage_given_los: FloatArray
     """Pr[gamma_i < gamma_th | LoS]."""
     samples: int
     """Monte Carlo: fluctuation draws. Quadrature: SINR evaluations (fluctuation
     points, all links at once) over all refinement levels."""
     seed: int
     """The seed passed (quadrature draws nothing and ignores it)."""
-    geometry: str
-    method: str
+    geometry: Geometry
+    method: Method
     p_out_th: float
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "per_link": self.per_link.tolist(),
             "stderr": self.stderr.tolist(),
@@ -89,14 +104,14 @@ class OutageResult(PerLinkSummary):
         }
 
 
-def _check_method(method: str) -> None:
+def _check_method(method: object) -> None:
     if not isinstance(method, str):
         raise TypeError(f"method must be a string, got {method!r}")
     if method not in METHODS:
         raise ValueError(f"method = {method!r} is out of range: allowed one of {', '.join(map(repr, METHODS))}")
 
 
-def _tolerance(name: str, value, default: float, method: str, low: float) -> float:
+def _tolerance(name: str, value: Any, default: float, method: str, low: float) -> float:
     """A quadrature tolerance: ``None`` means the default; only ``method="quadrature"`` takes one."""
     if value is None:
         return default
@@ -104,29 +119,29 @@ def _tolerance(name: str, value, default: float, method: str, low: float) -> flo
         raise ValueError(f"{name} applies only to method='quadrature' (got method={method!r})")
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise TypeError(f"{name} must be a real number, got {value!r}")
-    value = float(value)
+    tol = float(value)
     high = _core.QUAD_MAX_TOL
-    if not (math.isfinite(value) and low <= value <= high):
-        raise ValueError(f"{name} = {value} is out of range: allowed [{low:g}, {high:g}]")
-    return value
+    if not (math.isfinite(tol) and low <= tol <= high):
+        raise ValueError(f"{name} = {tol} is out of range: allowed [{low:g}, {high:g}]")
+    return tol
 
 
-def _tolerances(method: str, rtol, atol) -> tuple[float, float]:
+def _tolerances(method: str, rtol: Any, atol: Any) -> tuple[float, float]:
     return (
         _tolerance("rtol", rtol, DEFAULT_RTOL, method, 0.0),
         _tolerance("atol", atol, DEFAULT_ATOL, method, _core.QUAD_MIN_ATOL),
     )
 
 
-def _checked(method: str, samples, seed, rtol, atol) -> tuple[int, int, float, float]:
+def _checked(method: str, samples: Any, seed: Any, rtol: Any, atol: Any) -> tuple[int, int, float, float]:
     """The estimator settings every entry point takes, validated."""
     _check_method(method)
-    samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
-    seed = as_count("seed", seed, 0, 2**63 - 1)
-    return (samples, seed, *_tolerances(method, rtol, atol))
+    n = as_count("samples", samples, 1, _core.MAX_SAMPLES)
+    s = as_count("seed", seed, 0, 2**63 - 1)
+    return (n, s, *_tolerances(method, rtol, atol))
 
 
-def _result(d: dict, scenario: Scenario, seed: int, geometry: str, method: str) -> OutageResult:
+def _result(d: _Estimate, scenario: Scenario, seed: int, geometry: Geometry, method: Method) -> OutageResult:
     return OutageResult(
         per_link=d["per_link"],
         stderr=d["stderr"],
@@ -140,7 +155,7 @@ def _result(d: dict, scenario: Scenario, seed: int, geometry: str, method: str) 
     )
 
 
-def _warn_unconverged(d: dict, where: str = "") -> None:
+def _warn_unconverged(d: _QuadratureEstimate, where: str = "") -> None:
     if not d["converged"]:
         worst = float(np.max(np.concatenate([d["error_given_los"], d["error_given_nlos"]])))
         warnings.warn(
@@ -153,13 +168,13 @@ def _warn_unconverged(d: dict, where: str = "") -> None:
 
 def outage(
     scenario: Scenario,
-    uav,
-    sbs,
+    uav: npt.ArrayLike,
+    sbs: npt.ArrayLike,
     samples: int = DEFAULT_SAMPLES,
     seed: int = 0,
-    geometry: str = "exact3d",
-    antennas: Sequence[int] | None = None,
-    method: str = "mc",
+    geometry: Geometry = DEFAULT_GEOMETRY,
+    antennas: npt.ArrayLike | None = None,
+    method: Method = DEFAULT_METHOD,
     *,
     rtol: float | None = None,
     atol: float | None = None,
@@ -179,48 +194,48 @@ def outage(
     a ``RuntimeWarning`` says when the level cap stopped it first.
     """
     samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
-    args = (scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs))
+    core, u, s, a = scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs), as_antennas(antennas)
     if method == "quadrature":
-        d = _core.outage_quadrature(*args, geometry, as_antennas(antennas), rtol, atol)
-        _warn_unconverged(d)
-    else:
-        d = _core.outage(*args, samples, seed, geometry, as_antennas(antennas))
-    return _result(d, scenario, seed, geometry, method)
+        q = _core.outage_quadrature(core, u, s, geometry, a, rtol, atol)
+        _warn_unconverged(q)
+        return _result(q, scenario, seed, geometry, method)
+    return _result(_core.outage(core, u, s, samples, seed, geometry, a), scenario, seed, geometry, method)
 
 
 @dataclasses.dataclass(frozen=True)
 class OutageBatch:
     """Outage at K UAV positions over one SBS set: arrays of shape (K, M_s)."""
 
-    per_link: np.ndarray
-    stderr: np.ndarray
-    p_los: np.ndarray
-    outage_given_los: np.ndarray
+    per_link: FloatArray
+    stderr: FloatArray
+    p_los: FloatArray
+    outage_given_los: FloatArray
     samples: int
     seed: int
-    geometry: str
-    method: str = "mc"
+    geometry: Geometry
+    method: Method = DEFAULT_METHOD
 
     @property
-    def max(self) -> np.ndarray:
+    def max(self) -> FloatArray:
         """Network outage at each position, (K,)."""
-        return self.per_link.max(axis=1)
+        return np.asarray(np.max(self.per_link, axis=1), dtype=np.float64)
 
     @property
-    def max_stderr(self) -> np.ndarray:
+    def max_stderr(self) -> FloatArray:
         """Standard error of the worst link at each position, (K,)."""
-        return np.take_along_axis(self.stderr, self.per_link.argmax(axis=1)[:, None], axis=1)[:, 0]
+        worst = np.argmax(self.per_link, axis=1)[:, None]
+        return np.asarray(np.take_along_axis(self.stderr, worst, axis=1)[:, 0], dtype=np.float64)
 
 
 def outage_many(
     scenario: Scenario,
-    uavs,
-    sbs,
+    uavs: npt.ArrayLike,
+    sbs: npt.ArrayLike,
     samples: int = DEFAULT_SAMPLES,
     seed: int = 0,
-    geometry: str = "exact3d",
-    antennas: Sequence[int] | None = None,
-    method: str = "mc",
+    geometry: Geometry = DEFAULT_GEOMETRY,
+    antennas: npt.ArrayLike | None = None,
+    method: Method = DEFAULT_METHOD,
     *,
     rtol: float | None = None,
     atol: float | None = None,
@@ -230,7 +245,7 @@ def outage_many(
     quadrature, each position refined to ``rtol``/``atol`` (see ``outage``)."""
     samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
     if method == "quadrature":
-        return _quadrature_many(scenario, uavs, sbs, samples, seed, geometry, antennas, rtol, atol)
+        return _quadrature_many(scenario, uavs, sbs, seed, geometry, antennas, rtol, atol)
     d = _core.outage_positions(
         scenario.core,
         as_float_array("uavs", uavs),
@@ -251,18 +266,27 @@ def outage_many(
     )
 
 
-def _quadrature_many(scenario, uavs, sbs, samples, seed, geometry, antennas, rtol, atol) -> OutageBatch:
-    uavs = as_float_array("uavs", uavs)
-    if uavs.ndim != 2 or uavs.shape[1] != 3:
-        raise ValueError(f"uavs has shape {uavs.shape}, expected (K, 3): x, y, z in m")
-    sbs = as_float_array("sbs", sbs)
-    antennas = as_antennas(antennas)
-    out = _core.outage_quadrature_jobs(scenario.core, [(u, sbs, antennas) for u in uavs], geometry, rtol, atol)
+def _quadrature_many(
+    scenario: Scenario,
+    uavs: npt.ArrayLike,
+    sbs: npt.ArrayLike,
+    seed: int,
+    geometry: Geometry,
+    antennas: npt.ArrayLike | None,
+    rtol: float,
+    atol: float,
+) -> OutageBatch:
+    points = as_float_array("uavs", uavs)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"uavs has shape {points.shape}, expected (K, 3): x, y, z in m")
+    ground = as_float_array("sbs", sbs)
+    slots = as_antennas(antennas)
+    out = _core.outage_quadrature_jobs(scenario.core, [(u, ground, slots) for u in points], geometry, rtol, atol)
     for k, d in enumerate(out):
         _warn_unconverged(d, f" at uavs[{k}]")
-    m = sbs.shape[0]
+    m = ground.shape[0]
 
-    def stack(key: str) -> np.ndarray:
+    def stack(key: Literal["per_link", "stderr", "p_los", "outage_given_los"]) -> FloatArray:
         return np.array([d[key] for d in out], dtype=np.float64).reshape(len(out), m)
 
     return OutageBatch(
@@ -279,11 +303,11 @@ def _quadrature_many(scenario, uavs, sbs, samples, seed, geometry, antennas, rto
 
 def outage_jobs(
     scenario: Scenario,
-    jobs: Sequence[tuple],
+    jobs: Sequence[Job],
     samples: int = DEFAULT_SAMPLES,
     seed: int = 0,
-    geometry: str = "exact3d",
-    method: str = "mc",
+    geometry: Geometry = DEFAULT_GEOMETRY,
+    method: Method = DEFAULT_METHOD,
     *,
     rtol: float | None = None,
     atol: float | None = None,
@@ -294,30 +318,30 @@ def outage_jobs(
     ``method``, ``rtol``, ``atol`` as for ``outage``.
     """
     samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
-    prepared = []
+    prepared: list[_core._Job] = []
     for k, job in enumerate(jobs):
         if len(job) not in (2, 3):
             raise ValueError(f"jobs[{k}] must be (uav, sbs) or (uav, sbs, antennas)")
         antennas = as_antennas(job[2]) if len(job) == 3 else None
         prepared.append((as_float_array(f"jobs[{k}].uav", job[0]), as_float_array(f"jobs[{k}].sbs", job[1]), antennas))
     if method == "quadrature":
-        out = _core.outage_quadrature_jobs(scenario.core, prepared, geometry, rtol, atol)
-        for k, d in enumerate(out):
-            _warn_unconverged(d, f" of jobs[{k}]")
-    else:
-        out = _core.outage_jobs(scenario.core, prepared, samples, seed, geometry)
+        quad = _core.outage_quadrature_jobs(scenario.core, prepared, geometry, rtol, atol)
+        for k, q in enumerate(quad):
+            _warn_unconverged(q, f" of jobs[{k}]")
+        return [_result(q, scenario, seed, geometry, method) for q in quad]
+    out = _core.outage_jobs(scenario.core, prepared, samples, seed, geometry)
     return [_result(d, scenario, seed, geometry, method) for d in out]
 
 
-def fluctuation_samples(scenario: Scenario, samples: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def fluctuation_samples(scenario: Scenario, samples: int, seed: int = 0) -> tuple[FloatArray, FloatArray]:
     """The fluctuation draws ``(theta_x, theta_y)`` (radians) that ``outage`` uses for ``seed``."""
-    samples = as_count("samples", samples, 1, _core.MAX_SAMPLES)
-    seed = as_count("seed", seed, 0, 2**63 - 1)
-    return _core.fluctuation_samples(scenario.sigma_theta_rad, samples, seed)
+    n = as_count("samples", samples, 1, _core.MAX_SAMPLES)
+    s = as_count("seed", seed, 0, 2**63 - 1)
+    return _core.fluctuation_samples(scenario.sigma_theta_rad, n, s)
 
 
-def random_topology(scenario: Scenario, m: int, seed: int) -> np.ndarray:
+def random_topology(scenario: Scenario, m: int, seed: int) -> FloatArray:
     """``m`` SBS positions uniform in the area, from ``seed`` (numpy PCG64)."""
-    m = as_count("m", m, 1, scenario.m_u)
+    count = as_count("m", m, 1, scenario.m_u)
     rng = np.random.default_rng(seed)
-    return rng.uniform(0.0, scenario.area_m, size=(m, 2))
+    return rng.uniform(0.0, scenario.area_m, size=(count, 2))

@@ -4,11 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
+
+from ._arrays import FloatArray
+from .scenario import Scenario
 
 
-def _pyplot():
+def _pyplot() -> Any:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -17,13 +22,13 @@ def _pyplot():
     return plt
 
 
-def moving_average(values: Sequence[float], window: int) -> np.ndarray:
+def moving_average(values: npt.ArrayLike, window: int) -> FloatArray:
     """Trailing mean over the last ``window`` values (fewer at the start)."""
     v = np.asarray(values, dtype=float)
     c = np.concatenate([[0.0], np.cumsum(v)])
     k = np.arange(1, len(v) + 1)
     lo = np.maximum(0, k - window)
-    return (c[k] - c[lo]) / (k - lo)
+    return np.asarray((c[k] - c[lo]) / (k - lo), dtype=np.float64)
 
 
 def plot_rewards(rewards: Sequence[float], path: Path, window: int = 40, title: str = "") -> Path:
@@ -47,7 +52,7 @@ def plot_rewards(rewards: Sequence[float], path: Path, window: int = 40, title: 
 
 
 def plot_trajectory_3d(
-    scenario,
+    scenario: Scenario,
     sbs: np.ndarray,
     positions: np.ndarray,
     path: Path,
@@ -72,9 +77,9 @@ def plot_trajectory_3d(
     ax.scatter(*p[-1], s=80, color="tab:red", marker="X", label="end")
     if optimum is not None:
         ax.scatter(*np.asarray(optimum), s=120, color="gold", edgecolor="black", marker="*", label="oracle optimum")
-    w = scenario.area_m
-    ax.set_xlim(0, w)
-    ax.set_ylim(0, w)
+    side = scenario.area_m
+    ax.set_xlim(0, side)
+    ax.set_ylim(0, side)
     ax.set_zlim(0, scenario.h_max)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
@@ -88,7 +93,7 @@ def plot_trajectory_3d(
     return Path(path)
 
 
-def plot_outage_vs_time(series: Sequence[dict], path: Path, title: str = "") -> Path:
+def plot_outage_vs_time(series: Sequence[dict[str, Any]], path: Path, title: str = "") -> Path:
     """Paper Fig. 4: max outage vs time along the trajectory, one curve per topology.
 
     Each entry: ``times`` (s), ``outage`` (network max outage), ``label`` and

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -54,7 +55,7 @@ class Scenario:
     t_min: float = param(20.0, "Shortest time between topology changes, s, (0, 1e6].")
     t_max: float = param(35.0, "Longest time between topology changes, s, [t_min, 1e6].")
 
-    _core_handle: Any = dataclasses.field(init=False, repr=False, compare=False, default=None)
+    _core_handle: _core.CoreScenario = dataclasses.field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         handle = _core.CoreScenario(**self._core_kwargs())
@@ -62,7 +63,7 @@ class Scenario:
 
     # -- conversion -----------------------------------------------------------------
 
-    def _per_antenna(self, name: str, cast: type) -> list:
+    def _per_antenna(self, name: str, cast: type[int] | type[float]) -> list[int] | list[float]:
         value = getattr(self, name)
         if isinstance(value, (str, bytes)):
             raise TypeError(f"{name} must be a number or a sequence of numbers, got {value!r}")
@@ -70,17 +71,14 @@ class Scenario:
             values = [v for v in value]
         else:
             values = [value] * self.m_u if isinstance(self.m_u, int) else [value]
-        out = []
+        if cast is float:
+            return [float(v) for v in values]
         for v in values:
-            if cast is int:
-                if isinstance(v, bool) or not float(v).is_integer():
-                    raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, 512]")
-                out.append(int(v))
-            else:
-                out.append(float(v))
-        return out
+            if isinstance(v, bool) or not float(v).is_integer():
+                raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, 512]")
+        return [int(v) for v in values]
 
-    def _core_kwargs(self) -> dict:
+    def _core_kwargs(self) -> dict[str, Any]:
         for name in ("m_u", "m_s_min", "m_d_max"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
@@ -97,7 +95,7 @@ class Scenario:
         return self._core_handle
 
     @classmethod
-    def fields(cls) -> tuple:
+    def fields(cls) -> tuple[dataclasses.Field[Any], ...]:
         """The public parameter fields, in declaration order."""
         return tuple(f for f in dataclasses.fields(cls) if f.init)
 
@@ -112,9 +110,9 @@ class Scenario:
             raise ValueError(f"unknown Scenario field(s): {', '.join(sorted(unknown))}")
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping of every field (per-antenna values as given)."""
-        out = {}
+        out: dict[str, Any] = {}
         for name in self.field_names():
             v = getattr(self, name)
             if isinstance(v, Sequence) and not isinstance(v, str):
@@ -136,10 +134,6 @@ class Scenario:
     @classmethod
     def from_toml(cls, path: str | Path) -> Scenario:
         """Reads fields from a TOML file (top level or a ``[scenario]`` table)."""
-        try:
-            import tomllib
-        except ModuleNotFoundError:  # Python 3.10
-            import tomli as tomllib  # type: ignore[no-redef]
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
         if "scenario" in data and isinstance(data["scenario"], dict):
@@ -165,7 +159,7 @@ class Scenario:
 
     @property
     def gamma_th(self) -> float:
-        return 10.0 ** (self.gamma_th_db / 10.0)
+        return float(10.0 ** (self.gamma_th_db / 10.0))
 
     @property
     def sigma_theta_rad(self) -> float:

@@ -71,8 +71,8 @@ def read_sbs_csv(path: str | Path) -> np.ndarray:
     """
     path = Path(path)
     with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
-    rows = [(n, r) for n, r in enumerate(rows, start=1) if any(c.strip() for c in r)]
+        numbered = [(n, r) for n, r in enumerate(csv.reader(fh), start=1)]
+    rows = [(n, r) for n, r in numbered if any(c.strip() for c in r)]
     if not rows:
         raise ValueError(f"{path}: empty SBS file; expected a header x,y and one row per SBS")
     header = [c.strip().lower() for c in rows[0][1]]
@@ -104,4 +104,5 @@ def resolve_sbs(
         return np.array([parse_point(s, 2, "--sbs") for s in sbs], dtype=float)
     if sbs_file is not None:
         return read_sbs_csv(sbs_file)
+    assert random_m is not None  # exactly one of the three was given
     return random_topology(scenario, random_m, topology_seed)

@@ -417,7 +417,15 @@ fn outage_jobs<'py>(
     ests.into_iter().map(|e| estimate_dict(py, e)).collect()
 }
 
-fn quadrature_options(geometry: &str, rtol: f64, atol: f64, max_levels: i64) -> PyResult<QuadratureOptions> {
+/// `None` for a tolerance or the level cap means the core's default (exported as `QUAD_DEFAULT_*`).
+fn quadrature_options(
+    geometry: &str,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+) -> PyResult<QuadratureOptions> {
+    let (rtol, atol) = (rtol.unwrap_or(quad::DEFAULT_RTOL), atol.unwrap_or(quad::DEFAULT_ATOL));
+    let max_levels = max_levels.unwrap_or(i64::from(quad::DEFAULT_MAX_LEVELS));
     let max_levels = u32::try_from(max_levels).map_err(|_| {
         to_py(CoreError::out_of_range("max_levels", max_levels, &format!("an integer in [2, {}]", quad::MAX_LEVELS)))
     })?;
@@ -442,7 +450,7 @@ fn quadrature_dict<'py>(py: Python<'py>, q: QuadratureEstimate) -> PyResult<Boun
 /// Deterministic outage of one topology by polar quadrature over the fluctuation.
 #[pyfunction]
 #[pyo3(signature = (scenario, uav, sbs, geometry = "exact3d", antennas = None,
-    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = quad::DEFAULT_MAX_LEVELS as i64))]
+    rtol = None, atol = None, max_levels = None))]
 #[allow(clippy::too_many_arguments)]
 fn outage_quadrature<'py>(
     py: Python<'py>,
@@ -451,9 +459,9 @@ fn outage_quadrature<'py>(
     sbs: PyReadonlyArrayDyn<'py, f64>,
     geometry: &str,
     antennas: Option<Vec<i64>>,
-    rtol: f64,
-    atol: f64,
-    max_levels: i64,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
@@ -466,15 +474,15 @@ fn outage_quadrature<'py>(
 /// `jobs` entries are `(uav, sbs, antennas or None)`.
 #[pyfunction]
 #[pyo3(signature = (scenario, jobs, geometry = "exact3d",
-    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = quad::DEFAULT_MAX_LEVELS as i64))]
+    rtol = None, atol = None, max_levels = None))]
 fn outage_quadrature_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
     jobs: Vec<PyJob<'py>>,
     geometry: &str,
-    rtol: f64,
-    atol: f64,
-    max_levels: i64,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let jobs = jobs_arg(&jobs)?;
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
@@ -483,14 +491,12 @@ fn outage_quadrature_jobs<'py>(
     ests.into_iter().map(|e| quadrature_dict(py, e)).collect()
 }
 
+/// `(theta_x, theta_y)` arrays, radians.
+type AnglePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
 /// The fluctuation draws `outage` uses for a seed: `(theta_x, theta_y)` in radians.
 #[pyfunction]
-fn fluctuation_samples<'py>(
-    py: Python<'py>,
-    sigma_rad: f64,
-    samples: i64,
-    seed: i64,
-) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+fn fluctuation_samples<'py>(py: Python<'py>, sigma_rad: f64, samples: i64, seed: i64) -> PyResult<AnglePair<'py>> {
     if !(sigma_rad.is_finite() && sigma_rad >= 0.0) {
         return Err(to_py(CoreError::out_of_range("sigma_rad", sigma_rad, "[0, inf)")));
     }

@@ -20,7 +20,7 @@ from typing import Any, NoReturn, TypeVar
 import numpy as np
 
 from .._fields import doc_of
-from ..channel import DEFAULT_GEOMETRY, GEOMETRIES
+from ..channel import DEFAULT_GEOMETRY, GEOMETRIES, Geometry
 from ..scenario import Scenario
 from ..topology_io import parse_float, parse_int, parse_point, resolve_sbs
 
@@ -188,9 +188,10 @@ def progress_enabled(args: argparse.Namespace) -> bool:
     return sys.stderr.isatty() if args.progress is None else bool(args.progress)
 
 
-def geometry_from_args(args: argparse.Namespace) -> str:
-    """``--geometry``, or the API's default when it was not given."""
-    return str(args.geometry) if args.geometry is not None else DEFAULT_GEOMETRY
+def geometry_from_args(args: argparse.Namespace) -> Geometry:
+    """``--geometry`` (argparse checked its choices), or the API's default when it was not given."""
+    geometry: Geometry = args.geometry if args.geometry is not None else DEFAULT_GEOMETRY
+    return geometry
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:

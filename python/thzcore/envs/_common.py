@@ -10,8 +10,8 @@ import gymnasium as gym
 import numpy as np
 
 from .. import _core
-from ..channel import GEOMETRIES
-from ..outage import METHODS, OutageResult, outage
+from ..channel import GEOMETRIES, Geometry
+from ..outage import METHODS, Method, OutageResult, outage
 from ..scenario import Scenario
 from .render import render_scene
 
@@ -19,7 +19,7 @@ P_FLOOR = 1e-6
 """Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (SPEC section 5)."""
 LOG10_FLOOR = math.log10(P_FLOOR)
 MAX_SEED = 2**63 - 1
-DEFAULT_OUTAGE_METHOD = "quadrature"
+DEFAULT_OUTAGE_METHOD: Method = "quadrature"
 """The reward's outage estimator: the deterministic quadrature (issue 6); ``"mc"``
 with ``outage_samples`` draws is the alternative."""
 REWARD_QUADRATURE_RTOL = 1e-2
@@ -37,13 +37,13 @@ DEFAULT_OUTAGE_SAMPLES = 4096
 def check_int(name: str, value: Any, low: int, high: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    value = int(value)
-    if not low <= value <= high:
-        raise ValueError(f"{name} = {value} is out of range: allowed an integer in [{low}, {high}]")
-    return value
+    number = int(value)
+    if not low <= number <= high:
+        raise ValueError(f"{name} = {number} is out of range: allowed an integer in [{low}, {high}]")
+    return number
 
 
-def check_choice(name: str, value: Any, allowed: tuple) -> Any:
+def check_choice(name: str, value: Any, allowed: tuple[Any, ...]) -> Any:
     if value not in allowed:
         raise ValueError(f"{name} = {value!r} is out of range: allowed one of {', '.join(map(repr, allowed))}")
     return value
@@ -104,7 +104,7 @@ def check_sbs(scenario: Scenario, name: str, value: Any) -> np.ndarray:
     return s.copy()
 
 
-def check_action(action: Any, shape: tuple) -> np.ndarray:
+def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     """The agent's action: finite, the right shape, every component in [-1, 1]
     (the action space; out-of-space actions are refused, not clipped)."""
     a = np.asarray(action, dtype=np.float64)
@@ -145,7 +145,7 @@ def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
 
 def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
     """``1 + log10(max(P, 1e-6)) / 3``, in [-1, 1]: P = 1 -> 1, P <= 1e-6 -> -1."""
-    return 1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR
+    return np.asarray(1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR, dtype=np.float64)
 
 
 def reward_of(p_out_max: float) -> float:
@@ -156,20 +156,28 @@ def reward_of(p_out_max: float) -> float:
 # -- the base env ------------------------------------------------------------------------------
 
 
-class UavThzBase(gym.Env):
+class UavThzBase(gym.Env[np.ndarray, np.ndarray]):
     """Shared machinery of :class:`UavThzPaperEnv` and :class:`UavThzEnv` (not registered)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    _pos: np.ndarray
 
     def _init_common(
-        self, scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size
+        self,
+        scenario: Scenario | None,
+        outage_samples: int,
+        geometry: Geometry,
+        outage_method: Method,
+        outage_seed: int | None,
+        render_mode: str | None,
+        render_size: tuple[int, int],
     ) -> None:
         self.scenario = check_scenario(scenario)
         self.outage_samples = check_int("outage_samples", outage_samples, 1, _core.MAX_SAMPLES)
         self.geometry = check_choice("geometry", geometry, tuple(GEOMETRIES))
         self.outage_method = check_choice("outage_method", outage_method, tuple(METHODS))
         # The settings every outage call of this env passes on (its samples and seed aside).
-        self.outage_options = {"method": self.outage_method}
+        self.outage_options: dict[str, Any] = {"method": self.outage_method}
         if self.outage_method == "quadrature":
             self.outage_options["rtol"] = REWARD_QUADRATURE_RTOL
         self.fixed_outage_seed = check_seed("outage_seed", outage_seed)
@@ -205,7 +213,7 @@ class UavThzBase(gym.Env):
             **self.outage_options,
         )
 
-    def _slot_info(self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray) -> dict:
+    def _slot_info(self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray) -> dict[str, Any]:
         """Per-slot (= per UAV antenna) arrays of length m_u; entries of inactive slots are 0."""
         m_u = self.scenario.m_u
         mask = np.zeros(m_u, dtype=bool)
@@ -229,7 +237,20 @@ class UavThzBase(gym.Env):
             "outage_seed": self._outage_seed,
         }
 
-    def render(self):
+    @property
+    def last_result(self) -> OutageResult:
+        """The outage at the current position (after ``reset``)."""
+        if self._last is None:
+            raise RuntimeError("call reset() first")
+        return self._last
+
+    def _current_sbs(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _time_s(self) -> float:
+        raise NotImplementedError
+
+    def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
         w, h = self.render_size

@@ -7,7 +7,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from ..outage import OutageResult
+from ..channel import DEFAULT_GEOMETRY, Geometry
+from ..outage import Method, OutageResult
 from ..scenario import Scenario
 from . import kinematics
 from ._common import (
@@ -23,7 +24,8 @@ from ._common import (
 )
 from .topology import TopologyProcess
 
-Job = tuple  # (uav (3,), sbs (M, 2), antennas (M,)): one outage evaluation for the core
+Job = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""One outage evaluation for the core: uav (3,), sbs (M, 2), antennas (M,)."""
 
 
 class UavThzEnv(UavThzBase):
@@ -95,11 +97,11 @@ class UavThzEnv(UavThzBase):
         start: Any = None,
         outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
         outage_seed: int | None = None,
-        geometry: str = "exact3d",
-        outage_method: str = DEFAULT_OUTAGE_METHOD,
+        geometry: Geometry = DEFAULT_GEOMETRY,
+        outage_method: Method = DEFAULT_OUTAGE_METHOD,
         render_mode: str | None = None,
-        render_size: tuple = (480, 480),
-    ):
+        render_size: tuple[int, int] = (480, 480),
+    ) -> None:
         self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
         sc = self.scenario
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
@@ -113,15 +115,17 @@ class UavThzEnv(UavThzBase):
         self._steps = 0
         self._n_changes = 0
         self._topology: TopologyProcess | None = None
-        self._pending: dict = {}
+        self._pending: dict[str, Any] = {}
 
     # -- gymnasium API ----------------------------------------------------------------------
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         job = self.begin_episode(seed)
         return self.finish_reset(self.evaluate(*job))
 
-    def step(self, action):
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         job = self.prepare_step(action)
         return self.finish_step(self.evaluate(*job))
 
@@ -147,27 +151,26 @@ class UavThzEnv(UavThzBase):
         self._pending = {}
         return self._job()
 
-    def finish_reset(self, result: OutageResult):
+    def finish_reset(self, result: OutageResult) -> tuple[np.ndarray, dict[str, Any]]:
         self._last = result
         return self._observation(), self._info()
 
-    def prepare_step(self, action) -> Job:
+    def prepare_step(self, action: Any) -> Job:
         """Moves the UAV and the clock, applies due topology changes; returns the outage job."""
-        if self._topology is None:
-            raise RuntimeError("call reset() before step()")
+        process = self._process()
         a = check_action(action, (3,))
         accel = a * (self.scenario.a_max / max(1.0, float(np.linalg.norm(a))))
         move = kinematics.accel_step(self.scenario, self._pos, self._vel, accel)
         self._pos, self._vel = move.position, move.velocity
         self._steps += 1
         self._t = self._steps * self.scenario.dt  # from the step count: no drift of a running sum
-        changes = self._topology.advance_to(self._t)
+        changes = process.advance_to(self._t)
         self._n_changes += len(changes)
         self._path.append(self._pos.copy())
         self._pending = {"move": move, "changed": bool(changes)}
         return self._job()
 
-    def finish_step(self, result: OutageResult):
+    def finish_step(self, result: OutageResult) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self._last = result
         info = self._info()
         move = self._pending["move"]
@@ -176,13 +179,13 @@ class UavThzEnv(UavThzBase):
 
     _STATE = ("_pos", "_vel", "_t", "_steps", "_n_changes", "_topology", "_path", "_pending", "_outage_seed", "_last")
 
-    def snapshot(self) -> dict:
+    def snapshot(self) -> dict[str, Any]:
         """The episode state (not the generator), for the vector env's same-step autoreset.
         ``begin_episode`` rebinds every one of these fields (it never mutates the old
         objects), so a snapshot taken before it keeps the ended episode intact."""
         return {name: getattr(self, name) for name in self._STATE}
 
-    def restore(self, state: dict) -> None:
+    def restore(self, state: dict[str, Any]) -> None:
         for name, value in state.items():
             setattr(self, name, value)
 
@@ -208,14 +211,19 @@ class UavThzEnv(UavThzBase):
     @property
     def topology(self) -> TopologyProcess:
         """The current episode's change process (its ``changes`` list is the history)."""
+        return self._process()
+
+    def _process(self) -> TopologyProcess:
+        if self._topology is None:
+            raise RuntimeError("call reset() before step()")
         return self._topology
 
     def _job(self) -> Job:
-        topo = self._topology
+        topo = self._process()
         return self._pos.copy(), topo.active_positions, topo.slots
 
     def _observation(self) -> np.ndarray:
-        sc, topo = self.scenario, self._topology
+        sc, topo = self.scenario, self._process()
         obs = np.empty(self.obs_size)
         obs[0:3] = normalised_position(sc, self._pos)
         obs[3:6] = self._vel / sc.v_max
@@ -225,12 +233,12 @@ class UavThzEnv(UavThzBase):
         slot[idx, 0] = (topo.positions[idx, 0] - self._pos[0]) / sc.area_m
         slot[idx, 1] = (topo.positions[idx, 1] - self._pos[1]) / sc.area_m
         slot[idx, 2] = 1.0
-        slot[idx, 3] = normalised_log_outage(self._last.per_link)
+        slot[idx, 3] = normalised_log_outage(self.last_result.per_link)
         return np.clip(obs, -1.0, 1.0).astype(np.float32)  # the clip only absorbs round-off
 
-    def _info(self) -> dict:
-        topo = self._topology
-        info = self._slot_info(self._last, topo.slots, topo.active_positions)
+    def _info(self) -> dict[str, Any]:
+        topo = self._process()
+        info = self._slot_info(self.last_result, topo.slots, topo.active_positions)
         info.update(
             position=self._pos.copy(),
             velocity=self._vel.copy(),

@@ -51,7 +51,9 @@ def clip_norm(vec: np.ndarray, limit: float) -> np.ndarray:
     return vec.copy()
 
 
-def _apply_bounds(scenario: Scenario, old: np.ndarray, new: np.ndarray, vel: np.ndarray):
+def _apply_bounds(
+    scenario: Scenario, old: np.ndarray, new: np.ndarray, vel: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The boundary rules of the module docstring, applied to a tentative move."""
     new = new.copy()
     vel = vel.copy()

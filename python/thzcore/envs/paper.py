@@ -7,6 +7,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from ..channel import DEFAULT_GEOMETRY, Geometry
+from ..outage import Method
 from ..scenario import Scenario
 from . import kinematics
 from ._common import (
@@ -89,11 +91,11 @@ class UavThzPaperEnv(UavThzBase):
         episode_steps: int = 10,
         outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
         outage_seed: int | None = None,
-        geometry: str = "exact3d",
-        outage_method: str = DEFAULT_OUTAGE_METHOD,
+        geometry: Geometry = DEFAULT_GEOMETRY,
+        outage_method: Method = DEFAULT_OUTAGE_METHOD,
         render_mode: str | None = None,
-        render_size: tuple = (480, 480),
-    ):
+        render_size: tuple[int, int] = (480, 480),
+    ) -> None:
         self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
         sc = self.scenario
         self.episode_steps = check_int("episode_steps", episode_steps, 1, 10**6)
@@ -127,7 +129,9 @@ class UavThzPaperEnv(UavThzBase):
 
     # -- gymnasium API ----------------------------------------------------------------------
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self._draw_outage_seed()
         self._pos = self.start.copy()
@@ -136,7 +140,7 @@ class UavThzPaperEnv(UavThzBase):
         self._last = self.evaluate(self._pos, self.sbs, self.slots)
         return self._observation(), self._info()
 
-    def step(self, action):
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = check_action(action, (3,))
         d = a * (self.max_step_m / max(1.0, float(np.linalg.norm(a))))
         move = kinematics.displacement_step(self.scenario, self._pos, d)
@@ -147,7 +151,7 @@ class UavThzPaperEnv(UavThzBase):
         info = self._info()
         info["stopped"] = move.stopped
         truncated = self._steps >= self.episode_steps
-        return self._observation(), reward_of(self._last.max), False, truncated, info
+        return self._observation(), reward_of(self.last_result.max), False, truncated, info
 
     # -- pieces -------------------------------------------------------------------------------
 
@@ -157,10 +161,10 @@ class UavThzPaperEnv(UavThzBase):
         return self._pos.copy()
 
     def _observation(self) -> np.ndarray:
-        return np.clip(normalised_position(self.scenario, self._pos), -1.0, 1.0).astype(np.float32)
+        return np.clip(normalised_position(self.scenario, self._pos), -1.0, 1.0).astype(np.float32)  # type: ignore[no-any-return]
 
-    def _info(self) -> dict:
-        info = self._slot_info(self._last, self.slots, self.sbs)
+    def _info(self) -> dict[str, Any]:
+        info = self._slot_info(self.last_result, self.slots, self.sbs)
         info.update(position=self._pos.copy(), step=self._steps, max_step_m=self.max_step_m)
         return info
 

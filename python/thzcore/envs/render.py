@@ -5,6 +5,8 @@ Uses matplotlib's object API on an Agg canvas (no pyplot state, no display neede
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..scenario import Scenario
@@ -23,7 +25,7 @@ def render_scene(
 
     dpi = 100
     fig = Figure(figsize=(width / dpi, height / dpi), dpi=dpi)
-    canvas = FigureCanvasAgg(fig)
+    canvas: Any = FigureCanvasAgg(fig)  # matplotlib leaves draw() and buffer_rgba() untyped
     ax = fig.add_subplot(projection="3d")
     w = scenario.area_m
     ax.set_xlim(0.0, w)

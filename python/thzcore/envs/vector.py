@@ -9,9 +9,19 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..outage import outage_jobs
+from ..outage import OutageResult, outage_jobs
 from ._common import MAX_SEED, check_action, check_int, check_seed
-from .full import UavThzEnv
+from .full import Job, UavThzEnv
+
+StepLists = tuple[
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    np.ndarray,
+    list[dict[str, Any]],
+    dict[int, tuple[np.ndarray, dict[str, Any], dict[str, Any]]],
+]
+"""``obs``, ``rewards``, ``terminated``, ``truncated``, per-copy infos and the copies that ended."""
 
 
 class UavThzVectorEnv(VectorEnv):
@@ -51,7 +61,7 @@ class UavThzVectorEnv(VectorEnv):
         self.envs = [UavThzEnv(**env_kwargs) for _ in range(self.num_envs)]
         first = self.envs[0]
         self.scenario = first.scenario
-        self._jobs_kwargs: dict = dict(first.outage_options)
+        self._jobs_kwargs: dict[str, Any] = dict(first.outage_options)
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -69,8 +79,10 @@ class UavThzVectorEnv(VectorEnv):
         for env in self.envs:
             env.fixed_outage_seed = self._outage_seed
 
-    def _evaluate(self, jobs: list) -> list:
+    def _evaluate(self, jobs: list[Job]) -> list[OutageResult]:
         first = self.envs[0]
+        if self._outage_seed is None:
+            raise RuntimeError("call reset() before step()")
         return outage_jobs(
             self.scenario,
             jobs,
@@ -80,20 +92,22 @@ class UavThzVectorEnv(VectorEnv):
             **self._jobs_kwargs,
         )
 
-    def reset(self, *, seed: None | int | Sequence[int | None] = None, options: dict | None = None):
+    def reset(
+        self, *, seed: None | int | Sequence[int | None] = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         if seed is None or isinstance(seed, (int, np.integer)):
             seeds = [None if seed is None else int(seed) + i for i in range(self.num_envs)]
         else:
             seeds = list(seed)
         obs, info_list = self.reset_lists(seeds)
-        infos: dict = {}
+        infos: dict[str, Any] = {}
         for i, info in enumerate(info_list):
             infos = self._add_info(infos, info, i)
         return obs, infos
 
-    def step(self, actions):
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         obs, rewards, terminated, truncated, step_infos, ended = self.step_lists(actions)
-        infos: dict = {}
+        infos: dict[str, Any] = {}
         for i, (final_obs, final_info, reset_info) in ended.items():
             infos = self._add_info(infos, {"final_obs": final_obs, "final_info": final_info}, i)
             step_infos[i] = reset_info
@@ -101,7 +115,7 @@ class UavThzVectorEnv(VectorEnv):
             infos = self._add_info(infos, step_infos[i], i)
         return obs, rewards, terminated, truncated, infos
 
-    def step_lists(self, actions):
+    def step_lists(self, actions: Any) -> StepLists:
         """One step of every copy with per-copy info dicts (the form SB3 wants).
 
         Returns ``obs`` (N, obs_size) float32 (a copy whose episode ended holds its next
@@ -114,7 +128,8 @@ class UavThzVectorEnv(VectorEnv):
             raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {actions.shape}")
         for a in actions:  # refuse a bad action before any copy moves
             check_action(a, (3,))
-        jobs, ending = [], []
+        jobs: list[Job] = []
+        ending: list[tuple[int, dict[str, Any], dict[str, Any]]] = []
         for env, a in zip(self.envs, actions, strict=True):
             jobs.append(env.prepare_step(a))
         for i, env in enumerate(self.envs):
@@ -124,18 +139,18 @@ class UavThzVectorEnv(VectorEnv):
                 jobs.append(env.begin_episode(None))
                 ending.append((i, final_state, env.snapshot()))
         results = self._evaluate(jobs)
-        obs = np.empty((self.num_envs, self.single_observation_space.shape[0]), dtype=np.float32)
+        obs = np.empty((self.num_envs, self.envs[0].obs_size), dtype=np.float32)
         rewards = np.empty(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
-        step_infos: list = [None] * self.num_envs
-        fresh = {}
+        step_infos: list[Any] = [None] * self.num_envs
+        fresh: dict[int, tuple[dict[str, Any], OutageResult]] = {}
         for k, (i, final_state, fresh_state) in enumerate(ending):
             fresh[i] = (fresh_state, results[self.num_envs + k])
             self.envs[i].restore(final_state)
         for i, env in enumerate(self.envs):
             obs[i], rewards[i], terminated[i], truncated[i], step_infos[i] = env.finish_step(results[i])
-        ended = {}
+        ended: dict[int, tuple[np.ndarray, dict[str, Any], dict[str, Any]]] = {}
         for i, (fresh_state, res) in fresh.items():
             env = self.envs[i]
             final_obs = obs[i].copy()
@@ -144,7 +159,7 @@ class UavThzVectorEnv(VectorEnv):
             ended[i] = (final_obs, step_infos[i], reset_info)
         return obs, rewards, terminated, truncated, step_infos, ended
 
-    def reset_lists(self, seeds: Sequence[int | None]):
+    def reset_lists(self, seeds: Sequence[int | None]) -> tuple[np.ndarray, list[dict[str, Any]]]:
         """Reset with one seed per copy; returns ``obs`` (N, obs_size) and N info dicts."""
         if len(seeds) != self.num_envs:
             raise ValueError(f"seed must be None, an int or a sequence of {self.num_envs} seeds, got {len(seeds)}")

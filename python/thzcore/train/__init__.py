@@ -7,6 +7,7 @@ training commands) never pays for importing torch.
 """
 
 from importlib import import_module
+from typing import Any
 
 _EXPORTS = {
     "TD3Config": ".config",
@@ -25,7 +26,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name], __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

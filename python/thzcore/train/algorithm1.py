@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -14,7 +15,7 @@ from . import checkpoint
 from .callbacks import EpisodeCheckpoint, EpisodeProgress, EpisodeRecorder
 from .config import TD3Config
 from .flight import Flight, fly_path
-from .reward import StartCentredReward
+from .reward import ShiftedReward
 
 
 class TrainingInterrupted(Exception):
@@ -25,7 +26,7 @@ class TrainingInterrupted(Exception):
         self.run_dir = run_dir
 
 
-def make_td3(env, cfg: TD3Config, seed: int, tensorboard_log: str | None = None):
+def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = None) -> Any:
     """SB3 TD3 with the hyperparameters of ``cfg`` (actor and critics share ``net_arch``)."""
     import torch
     from stable_baselines3 import TD3
@@ -57,7 +58,9 @@ def make_td3(env, cfg: TD3Config, seed: int, tensorboard_log: str | None = None)
     )
 
 
-def make_paper_env(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, cfg: TD3Config, outage_seed: int):
+def make_paper_env(
+    scenario: Scenario, sbs: np.ndarray, start: np.ndarray, cfg: TD3Config, outage_seed: int
+) -> UavThzPaperEnv:
     """The paper env for Algorithm 1; one outage seed for every episode, so the
     reward is a fixed function of position (common random numbers)."""
     return UavThzPaperEnv(
@@ -86,7 +89,7 @@ class Greedy:
     """The waypoints up to ``hover_index`` flown under the kinematic limits."""
 
 
-def greedy_trajectory(model, env: UavThzPaperEnv, hover: str = "best") -> Greedy:
+def greedy_trajectory(model: Any, env: UavThzPaperEnv, hover: str = "best") -> Greedy:
     """Rolls out the deterministic policy; the UAV flies to the best waypoint
     (lowest outage under the env's common random numbers; the earliest on ties)
     or, with ``hover="last"``, to the end of the rollout."""
@@ -97,9 +100,9 @@ def greedy_trajectory(model, env: UavThzPaperEnv, hover: str = "best") -> Greedy
         obs, _, _, _, info = env.step(action)
         points.append(env.position)
         outages.append(info["outage"])
-    waypoints, outages = np.array(points), np.array(outages)
-    stop = int(np.argmin(outages)) if hover == "best" else len(waypoints) - 1
-    return Greedy(waypoints, outages, stop, fly_path(env.scenario, waypoints[: stop + 1]))
+    waypoints, values = np.array(points), np.array(outages)
+    stop = int(np.argmin(values)) if hover == "best" else len(waypoints) - 1
+    return Greedy(waypoints, values, stop, fly_path(env.scenario, waypoints[: stop + 1]))
 
 
 @dataclasses.dataclass
@@ -115,27 +118,34 @@ class PaperTrainer:
     seed: int
     run_dir: Path | None = None
     progress: bool = True
-    history: list = dataclasses.field(default_factory=list)
+    history: list[dict[str, Any]] = dataclasses.field(default_factory=list)
     topology_index: int = 0
 
-    def __post_init__(self):
-        self.model = None
+    def __post_init__(self) -> None:
+        self.model: Any = None  # the SB3 TD3 model, once set_topology() made it
         self.env: UavThzPaperEnv | None = None
         self.outage_seed = int(np.random.default_rng(self.seed).integers(0, 2**62))
         if self.run_dir is not None:
             self.run_dir = Path(self.run_dir)
 
+    @property
+    def paper_env(self) -> UavThzPaperEnv:
+        """The training env (after :meth:`set_topology`)."""
+        if self.env is None:
+            raise ValueError("call set_topology(sbs, start) first")
+        return self.env
+
     # -- state ------------------------------------------------------------------------------
 
-    def _state(self) -> dict:
+    def _state(self) -> dict[str, Any]:
         return {
             "variant": "paper",
             "seed": self.seed,
             "outage_seed": self.outage_seed,
             "cfg": self.cfg.to_dict(),
             "scenario": self.scenario.to_dict(),
-            "sbs": self.env.sbs.tolist(),
-            "start": self.env.start.tolist(),
+            "sbs": self.paper_env.sbs.tolist(),
+            "start": self.paper_env.start.tolist(),
             "topology_index": self.topology_index,
             "episodes": self.history,
         }
@@ -145,7 +155,7 @@ class PaperTrainer:
             checkpoint.save(self.run_dir, self.model, self._state())
 
     @classmethod
-    def resume(cls, run_dir: Path, progress: bool = True, **cfg_changes) -> PaperTrainer:
+    def resume(cls, run_dir: Path, progress: bool = True, **cfg_changes: Any) -> PaperTrainer:
         """A trainer in the state of the last checkpoint in ``run_dir``; ``cfg_changes``
         override saved TD3Config fields (e.g. a larger ``episodes`` budget)."""
         state = checkpoint.load_state(run_dir)
@@ -165,7 +175,7 @@ class PaperTrainer:
         tr.outage_seed = state["outage_seed"]
         tr.env = make_paper_env(tr.scenario, np.array(state["sbs"]), np.array(state["start"]), tr.cfg, tr.outage_seed)
         tr.model = checkpoint.load_model(
-            run_dir, StartCentredReward(tr.env), device=tr.cfg.device, torch_threads=tr.cfg.torch_threads
+            run_dir, ShiftedReward(tr.env), device=tr.cfg.device, torch_threads=tr.cfg.torch_threads
         )
         return tr
 
@@ -178,7 +188,7 @@ class PaperTrainer:
         if self.env is None:
             self.env = make_paper_env(self.scenario, sbs, start, self.cfg, self.outage_seed)
             tb = None if self.run_dir is None else str(self.run_dir / "tb")
-            self.model = make_td3(StartCentredReward(self.env), self.cfg, self.seed, tensorboard_log=tb)
+            self.model = make_td3(ShiftedReward(self.env), self.cfg, self.seed, tensorboard_log=tb)
             return
         self.env.set_topology(sbs)
         self.env.set_start(start)
@@ -188,7 +198,7 @@ class PaperTrainer:
     def episodes_done_on_topology(self) -> int:
         return sum(1 for e in self.history if e.get("topology", 0) == self.topology_index)
 
-    def train(self, episodes: int | None = None) -> list:
+    def train(self, episodes: int | None = None) -> list[dict[str, Any]]:
         """Trains until ``episodes`` (default cfg.episodes) episodes are done on the
         current topology; returns this topology's episode records."""
         if self.model is None:
@@ -222,14 +232,14 @@ class PaperTrainer:
     def greedy(self) -> Greedy:
         # A fresh env with the same topology, start and outage seed: the greedy
         # rollout must not advance the training env's episode.
-        env = make_paper_env(self.scenario, self.env.sbs, self.env.start, self.cfg, self.outage_seed)
+        env = make_paper_env(self.scenario, self.paper_env.sbs, self.paper_env.start, self.cfg, self.outage_seed)
         return greedy_trajectory(self.model, env, hover=self.cfg.hover)
 
 
 class _TaggedRecorder(EpisodeRecorder):
     """Records episodes with the index of the topology they trained on."""
 
-    def __init__(self, run_dir, history, topology):
+    def __init__(self, run_dir: Path | None, history: list[dict[str, Any]], topology: int) -> None:
         super().__init__(run_dir, history)
         self.topology = topology
 
@@ -244,14 +254,14 @@ class _TaggedRecorder(EpisodeRecorder):
 class _TopologyView:
     """The episodes of one topology, as a live list view for the progress bar."""
 
-    def __init__(self, history: list, topology: int):
+    def __init__(self, history: list[dict[str, Any]], topology: int) -> None:
         self._h, self._t = history, topology
 
-    def _items(self):
+    def _items(self) -> list[dict[str, Any]]:
         return [e for e in self._h if e.get("topology", 0) == self._t]
 
-    def __len__(self):
+    def __len__(self) -> int:
         return len(self._items())
 
-    def __getitem__(self, k):
+    def __getitem__(self, k: int) -> dict[str, Any]:
         return self._items()[k]

@@ -6,9 +6,17 @@ from __future__ import annotations
 import csv
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
+
+
+class EpisodeLog(Protocol):
+    """What the progress bar reads: the number of episodes and the last one."""
+
+    def __len__(self) -> int: ...
+    def __getitem__(self, k: int, /) -> dict[str, Any]: ...
 
 
 class EpisodeRecorder(BaseCallback):
@@ -19,7 +27,7 @@ class EpisodeRecorder(BaseCallback):
     network outage at the last step), final x, y, z.
     """
 
-    def __init__(self, run_dir: Path | None, history: list, verbose: int = 0):
+    def __init__(self, run_dir: Path | None, history: list[dict[str, Any]], verbose: int = 0) -> None:
         super().__init__(verbose)
         self.history = history
         self._current = 0.0
@@ -59,7 +67,7 @@ class EpisodeCheckpoint(BaseCallback):
     """Calls ``save()`` every ``every`` finished episodes (and never loses the last one:
     the trainer saves again at the end and on Ctrl-C)."""
 
-    def __init__(self, every: int, history: list, save: Callable[[], None]):
+    def __init__(self, every: int, history: list[dict[str, Any]], save: Callable[[], None]) -> None:
         super().__init__()
         self.every = every
         self.history = history
@@ -77,13 +85,13 @@ class EpisodeCheckpoint(BaseCallback):
 class EpisodeProgress(BaseCallback):
     """A tqdm bar over episodes showing the last episode reward and outage."""
 
-    def __init__(self, total: int, history: list, desc: str = "train", disable: bool = False):
+    def __init__(self, total: int, history: EpisodeLog, desc: str = "train", disable: bool = False) -> None:
         super().__init__()
         self.total = total
         self.history = history
         self.desc = desc
         self.disable = disable
-        self._bar = None
+        self._bar: Any = None
         self._seen = len(history)
 
     def _on_training_start(self) -> None:
@@ -109,12 +117,12 @@ class EpisodeProgress(BaseCallback):
 class StepProgress(BaseCallback):
     """A tqdm bar over timesteps (the full variant, whose episodes vary in length)."""
 
-    def __init__(self, total: int, desc: str = "train", disable: bool = False):
+    def __init__(self, total: int, desc: str = "train", disable: bool = False) -> None:
         super().__init__()
         self.total = total
         self.desc = desc
         self.disable = disable
-        self._bar = None
+        self._bar: Any = None
 
     def _on_training_start(self) -> None:
         from tqdm.auto import tqdm

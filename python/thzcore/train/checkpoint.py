@@ -17,7 +17,7 @@ def _replace_atomically(tmp: Path, final: Path) -> None:
     os.replace(tmp, final)
 
 
-def save(run_dir: Path, model, state: dict) -> None:
+def save(run_dir: Path, model: Any, state: dict[str, Any]) -> None:
     """Writes model, replay buffer and ``state`` (JSON-ready) into ``run_dir``."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -50,14 +50,15 @@ def clear(run_dir: Path) -> None:
     shutil.rmtree(Path(run_dir) / "tb", ignore_errors=True)
 
 
-def load_state(run_dir: Path) -> dict | None:
+def load_state(run_dir: Path) -> dict[str, Any] | None:
     path = Path(run_dir) / STATE
     if not path.exists():
         return None
-    return json.loads(path.read_text())
+    state: dict[str, Any] = json.loads(path.read_text())
+    return state
 
 
-def load_model(run_dir: Path, env, device: str = "cpu", torch_threads: int = 1) -> Any:
+def load_model(run_dir: Path, env: Any, device: str = "cpu", torch_threads: int = 1) -> Any:
     """The TD3 model of a run directory, attached to ``env``, with its replay buffer."""
     import torch
     from stable_baselines3 import TD3

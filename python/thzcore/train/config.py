@@ -4,23 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from .._fields import param
-from ..outage import METHODS
+from ..channel import Geometry
+from ..outage import METHODS, Method
 
 HOVER_RULES = ("best", "last")
 """Where the UAV stops on the greedy trajectory (``TD3Config.hover``)."""
-
-
-def _tomllib():
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
-    return tomllib
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,7 +25,7 @@ class TD3Config:
     or a TOML file (a top-level table or ``[td3]``).
     """
 
-    net_arch: tuple = param((256, 128), "Hidden layers of the actor and of each twin critic.")
+    net_arch: tuple[int, ...] = param((256, 128), "Hidden layers of the actor and of each twin critic.")
     learning_rate: float = param(1e-4, "Adam step size of actor and critics, (0, 1).")
     gamma: float = param(0.9, "Discount factor, [0, 1).")
     batch_size: int = param(32, "Mini-batch size, [1, 65536].")
@@ -53,12 +47,12 @@ class TD3Config:
         25, "Episodes between checkpoints (paper variant; the full variant uses x episode_steps x 10 steps), [1, 1e7]."
     )
     outage_samples: int = param(4096, "Monte Carlo draws per reward, [1, 2^36].")
-    outage_method: str = param(
+    outage_method: Method = param(
         "quadrature",
         "Outage estimator of the reward (one of thzcore.outage.METHODS): the deterministic quadrature by "
         "default, 'mc' for Monte Carlo with ``outage_samples`` draws.",
     )
-    geometry: str = param("exact3d", "Geometry of the channel model, 'exact3d' or 'paper'.")
+    geometry: Geometry = param("exact3d", "Geometry of the channel model, 'exact3d' or 'paper'.")
     hover: str = param(
         "best",
         "Where the UAV stops on the greedy trajectory: 'best' (the waypoint whose reward was highest; the "
@@ -74,10 +68,10 @@ class TD3Config:
     )
 
     def __post_init__(self) -> None:
-        arch = self.net_arch
-        if isinstance(arch, (str, bytes)) or not hasattr(arch, "__iter__"):
-            raise TypeError(f"net_arch must be a sequence of layer widths, got {arch!r}")
-        arch = tuple(arch)
+        given: Any = self.net_arch  # from TOML or a caller: any sequence, checked here
+        if isinstance(given, (str, bytes)) or not hasattr(given, "__iter__"):
+            raise TypeError(f"net_arch must be a sequence of layer widths, got {given!r}")
+        arch = tuple(given)
         if not arch or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in arch):
             raise ValueError(f"net_arch = {arch!r} is out of range: allowed 1+ integer widths in [1, 65536]")
         object.__setattr__(self, "net_arch", arch)
@@ -113,7 +107,7 @@ class TD3Config:
             raise ValueError(f"unknown TD3Config field(s): {', '.join(sorted(unknown))}")
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
         return d
@@ -125,13 +119,15 @@ class TD3Config:
     @classmethod
     def from_toml(cls, path: str | Path) -> TD3Config:
         with open(path, "rb") as fh:
-            data = _tomllib().load(fh)
+            data = tomllib.load(fh)
         if isinstance(data.get("td3"), dict):
             data = data["td3"]
         return cls.from_dict(data)
 
 
-def _check_float(name, value, low, high, low_open=False, high_open=False):
+def _check_float(
+    name: str, value: Any, low: float, high: float, low_open: bool = False, high_open: bool = False
+) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise TypeError(f"{name} must be a number, got {value!r}")
     ok = (
@@ -144,7 +140,7 @@ def _check_float(name, value, low, high, low_open=False, high_open=False):
         raise ValueError(f"{name} = {value!r} is out of range: allowed {lo}{low}, {high}{hi}")
 
 
-def _check_int(name, value, low, high):
+def _check_int(name: str, value: Any, low: int, high: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         raise TypeError(f"{name} must be an int, got {value!r}")
     if not low <= value <= high:

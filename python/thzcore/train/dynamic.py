@@ -16,10 +16,12 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from .. import plots
+from ..channel import Geometry
 from ..envs.topology import TopologyProcess
 from ..optimum import optimum
 from ..outage import outage_many
@@ -29,8 +31,12 @@ from .algorithm1 import PaperTrainer
 from .config import TD3Config
 from .paper_run import default_start
 
+Row = list[Any]
+"""One line of flight.csv: time, topology, x, y, z, max outage, then one entry per antenna slot."""
+Segment = dict[str, Any]
 
-def _oracle(scenario, sbs, start, seed, geometry) -> float | None:
+
+def _oracle(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, seed: int, geometry: Geometry) -> float:
     return optimum(scenario, sbs, start=start, seed=seed, geometry=geometry).max
 
 
@@ -44,7 +50,7 @@ def fly_dynamic(
     policy_dir: Path | None = None,
     oracle: bool = True,
     progress: bool = True,
-) -> dict:
+) -> dict[str, Any]:
     if not 1 <= changes <= 1000:
         raise ValueError(f"changes = {changes} is out of range: allowed [1, 1000]")
     pos = default_start(scenario) if start is None else np.asarray(start, dtype=float)
@@ -82,13 +88,24 @@ def fly_dynamic(
     return summary
 
 
-def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress):
+def _fly_algorithm1(
+    scenario: Scenario,
+    cfg: TD3Config,
+    seed: int,
+    changes: int,
+    pos: np.ndarray,
+    run_dir: Path | None,
+    oracle: bool,
+    progress: bool,
+) -> tuple[list[Row], list[Segment]]:
     process = TopologyProcess(scenario, np.random.default_rng(seed))
     train_dir = None if run_dir is None else Path(run_dir) / "algorithm1"
     if train_dir is not None:
         checkpoint.clear(train_dir)  # a flight always trains afresh; an old log must not mix in
     trainer = PaperTrainer(scenario, cfg, seed=seed, run_dir=train_dir, progress=progress)
-    rows, segments, t = [], [], 0.0
+    rows: list[Row] = []
+    segments: list[Segment] = []
+    t = 0.0
     dt = scenario.dt
     for k in range(changes):
         sbs, slots = process.active_positions, process.slots
@@ -98,12 +115,12 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
         flight = trainer.greedy().flight
         rel, path = flight.sampled(dt)
         keep = t + rel < t_change
-        times, positions = list(t + rel[keep]), list(path[keep])
+        times, points = list(t + rel[keep]), list(path[keep])
         # Hover at the last point reached until the change.
         while times[-1] + dt < t_change:
             times.append(times[-1] + dt)
-            positions.append(positions[-1])
-        positions = np.array(positions)
+            points.append(points[-1])
+        positions = np.array(points)
         est = outage_many(
             scenario,
             positions,
@@ -112,7 +129,7 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
             seed=trainer.outage_seed,
             geometry=cfg.geometry,
             antennas=slots,
-            **trainer.env.outage_options,
+            **trainer.paper_env.outage_options,
         )
         seg = {
             "topology": k,
@@ -128,7 +145,7 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
         }
         segments.append(seg)
         for tt, p, m, links in zip(times, positions, est.max, est.per_link, strict=True):
-            by_slot = [""] * scenario.m_u
+            by_slot: list[float | str] = [""] * scenario.m_u
             for slot, value in zip(slots, links, strict=True):
                 by_slot[int(slot)] = float(value)
             rows.append([float(tt), k, *map(float, p), float(m), *by_slot])
@@ -137,7 +154,9 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
     return rows, segments
 
 
-def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
+def _fly_full_policy(
+    scenario: Scenario, cfg: TD3Config, seed: int, changes: int, pos: np.ndarray, policy_dir: Path, oracle: bool
+) -> tuple[list[Row], list[Segment]]:
     import torch
     from stable_baselines3 import TD3
 
@@ -157,7 +176,7 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
     model = TD3.load(Path(policy_dir) / checkpoint.MODEL, device=cfg.device)
     obs, info = env.reset(seed=seed)
 
-    def row(info, topo):
+    def row(info: dict[str, Any], topo: int) -> Row:
         by_slot = [float(v) if on else "" for v, on in zip(info["per_link_outage"], info["active_mask"], strict=True)]
         return [float(info.get("time_s", 0.0)), topo, *map(float, info["position"]), float(info["outage"]), *by_slot]
 
@@ -165,7 +184,7 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
     topo, seg_start = 0, 0.0
     segments = []
 
-    def close_segment(end_t, info_at_end, sbs, start_pos):
+    def close_segment(end_t: float, info_at_end: dict[str, Any], sbs: np.ndarray, start_pos: np.ndarray) -> None:
         segments.append(
             {
                 "topology": topo,

@@ -40,7 +40,7 @@ class Flight:
 
     @property
     def end(self) -> np.ndarray:
-        return self.positions[-1]
+        return np.asarray(self.positions[-1])
 
     @property
     def path_length_m(self) -> float:

@@ -4,9 +4,10 @@ during the episode; the observation carries the SBSs and their outages)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
@@ -17,25 +18,11 @@ from . import checkpoint
 from .algorithm1 import TrainingInterrupted, make_td3
 from .callbacks import EpisodeRecorder, StepProgress
 from .config import TD3Config
-
-
-class QosShiftedReward(gym.Wrapper):
-    """Learns on ``ln(P_out,th / P_out) = r + ln(P_out,th)``: a constant shift of the
-    paper's reward (policy-invariant, see :mod:`thzcore.train.reward`) that is 0 at
-    the QoS bound, so the critic starts near its targets."""
-
-    def __init__(self, env: gym.Env, p_out_th: float):
-        super().__init__(env)
-        self.shift = math.log(p_out_th)
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        info["paper_reward"] = float(reward)
-        return obs, float(reward) + self.shift, terminated, truncated, info
+from .reward import ShiftedReward
 
 
 class _StepCheckpoint(BaseCallback):
-    def __init__(self, every: int, save):
+    def __init__(self, every: int, save: Callable[[], None]) -> None:
         super().__init__()
         self.every, self.save = every, save
 
@@ -58,13 +45,15 @@ def train_full(
     run_dir: Path | None,
     resume: bool = False,
     progress: bool = True,
-    cfg_changes: dict | None = None,
-) -> dict:
+    cfg_changes: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """TD3 on the full variant for ``cfg.total_timesteps`` steps, checkpointed every
     ``cfg.checkpoint_every * cfg.episode_steps`` steps; resumable (the saved config
     with ``cfg_changes`` applied, e.g. a larger ``total_timesteps``)."""
-    history: list = []
+    history: list[dict[str, Any]] = []
     if resume:
+        if run_dir is None:
+            raise ValueError("resume: give the run directory (--out)")
         state = checkpoint.load_state(run_dir)
         if state is None or state.get("variant") != "full":
             raise ValueError(f"resume: {run_dir} holds no 'full' run")
@@ -72,15 +61,15 @@ def train_full(
         cfg = TD3Config.from_dict(state["cfg"]).replace(**(cfg_changes or {}))
         seed = state["seed"]
         history = state["episodes"]
-        env = QosShiftedReward(make_full_env(scenario, cfg), scenario.p_out_th)
+        env = ShiftedReward(make_full_env(scenario, cfg), math.log(scenario.p_out_th))
         model = checkpoint.load_model(run_dir, env, device=cfg.device, torch_threads=cfg.torch_threads)
     else:
-        env = QosShiftedReward(make_full_env(scenario, cfg), scenario.p_out_th)
+        env = ShiftedReward(make_full_env(scenario, cfg), math.log(scenario.p_out_th))
         env.reset(seed=seed)
         tb = None if run_dir is None else str(Path(run_dir) / "tb")
         model = make_td3(env, cfg, seed, tensorboard_log=tb)
 
-    def save():
+    def save() -> None:
         if run_dir is not None:
             checkpoint.save(
                 run_dir,

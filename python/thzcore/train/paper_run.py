@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from .. import plots
 from ..optimum import min_time_profile, optimum
@@ -23,7 +25,7 @@ CONVERGED_WITHIN = 0.05
 """The moving average has converged once it stays within 5% of its final value."""
 
 
-def convergence_episode(rewards, window: int = MA_WINDOW, within: float = CONVERGED_WITHIN) -> int:
+def convergence_episode(rewards: npt.ArrayLike, window: int = MA_WINDOW, within: float = CONVERGED_WITHIN) -> int:
     """First episode (1-based) from which the ``window``-episode moving average stays
     within ``within`` (relative) of its final value."""
     ma = plots.moving_average(rewards, window)
@@ -39,8 +41,8 @@ def default_start(scenario: Scenario) -> np.ndarray:
 
 
 def run_paper(
-    scenario: Scenario,
-    sbs: np.ndarray,
+    scenario: Scenario | None,
+    sbs: np.ndarray | None,
     cfg: TD3Config,
     seed: int,
     run_dir: Path | None,
@@ -49,8 +51,8 @@ def run_paper(
     oracle: bool = True,
     progress: bool = True,
     eval_samples: int | None = None,
-    cfg_changes: dict | None = None,
-) -> dict:
+    cfg_changes: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """Trains (or resumes), flies the greedy trajectory, evaluates and writes the figures.
 
     The hover point, the start, the oracle and the baselines are all evaluated with
@@ -59,13 +61,17 @@ def run_paper(
     scenario, topology and config are used, with ``cfg_changes`` applied.
     """
     if resume:
+        if run_dir is None:
+            raise ValueError("resume: give the run directory (--out)")
         trainer = PaperTrainer.resume(run_dir, progress=progress, **(cfg_changes or {}))
-        sbs, start = trainer.env.sbs, trainer.env.start
     else:
-        start = default_start(scenario) if start is None else np.asarray(start, dtype=float)
+        if scenario is None or sbs is None:
+            raise ValueError("a new run needs a scenario and the SBS positions")
+        first = default_start(scenario) if start is None else np.asarray(start, dtype=float)
         trainer = PaperTrainer(scenario, cfg, seed=seed, run_dir=run_dir, progress=progress)
-        trainer.set_topology(np.asarray(sbs, dtype=float), start)
-    scenario, cfg = trainer.scenario, trainer.cfg
+        trainer.set_topology(np.asarray(sbs, dtype=float), first)
+    env = trainer.paper_env
+    scenario, cfg, sbs, start = trainer.scenario, trainer.cfg, env.sbs, env.start
     episodes = trainer.train()
     rewards = [e["reward"] for e in episodes]
     greedy = trainer.greedy()
@@ -87,7 +93,7 @@ def run_paper(
         samples=cfg.outage_samples,
         seed=trainer.outage_seed,
         geometry=cfg.geometry,
-        **trainer.env.outage_options,
+        **env.outage_options,
     )
     result = {
         "seed": seed,
