@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.deps-installed
 
-.PHONY: setup build test test-rust test-python run bench bench-rust bench-python clean
+.PHONY: setup build lint lint-rust lint-python test test-rust test-python run bench bench-rust bench-python clean
 
 # The venv with maturin; the package's own dependencies (pyproject.toml, extras
 # train and dev: torch among them, installed once into the venv) come with `build`.
@@ -19,6 +19,22 @@ setup: $(STAMP)
 build: $(STAMP)
 	rm -f python/thzcore/_core*.so
 	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --extras train,dev
+
+# The lint gate (CI runs it before the tests; .pre-commit-config.yaml mirrors it).
+# clippy runs twice: the pure core, and the core with the Python bindings.
+lint-rust:
+	cargo fmt --check
+	cargo clippy --all-targets -- -D warnings
+	PYO3_PYTHON=$(abspath $(PY)) cargo clippy --all-targets --features python -- -D warnings
+
+# mypy and stubtest read the built extension, so they come after `build`.
+lint-python: build
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	$(PY) -m mypy
+	$(PY) -m mypy.stubtest thzcore._core
+
+lint: lint-rust lint-python
 
 test-rust:
 	cargo test --release
