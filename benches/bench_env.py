@@ -15,7 +15,7 @@ import numpy as np
 
 import thzcore
 from thzcore.envs import UavThzEnv, UavThzVectorEnv
-from thzcore.envs._common import DEFAULT_OUTAGE_SAMPLES
+from thzcore.outage import REWARD_SAMPLES
 
 
 def _scenario() -> thzcore.Scenario:
@@ -61,7 +61,7 @@ def main() -> None:
     args = parser.parse_args()
     for method in args.methods:
         per_step, per_outage = bench_single(args.steps, method)
-        what = f"{DEFAULT_OUTAGE_SAMPLES} draws" if method == "mc" else "default tolerance"
+        what = f"{REWARD_SAMPLES} draws" if method == "mc" else "default tolerance"
         print(f"full variant, 6 SBSs, outage method {method} ({what}), {args.steps} random-action steps:")
         print(f"  UavThzEnv.step            {per_step * 1e3:.3f} ms/step")
         print(f"  thzcore.outage at the last position  {per_outage * 1e3:.3f} ms/call")

@@ -34,10 +34,25 @@ def test_bad_positions_raise_value_error(scenario, uav, sbs, match):
         thzcore.sinr(scenario, uav, sbs, [0.0], [0.0])
 
 
-@pytest.mark.parametrize("samples", [0, -1, 2**40])
+@pytest.mark.parametrize("samples", [0, -1, 2**40, 2**64, -(2**70)])
 def test_sample_count_out_of_range(scenario, samples):
-    with pytest.raises(ValueError, match="samples"):
+    """The core checks the count; one beyond 64 bits is out of range too, not an OverflowError."""
+    with pytest.raises(ValueError, match=rf"samples = {samples} is out of range: allowed \[1, 68719476736\]"):
         thzcore.outage(scenario, UAV, SBS, samples=samples)
+    with pytest.raises(ValueError, match="samples"):
+        thzcore.outage_many(scenario, [UAV], SBS, samples=samples)
+    with pytest.raises(ValueError, match="samples"):
+        thzcore.fluctuation_samples(scenario, samples, 0)
+
+
+@pytest.mark.parametrize("seed", [-1, 2**63, 2**80])
+def test_seed_out_of_range(scenario, seed):
+    bound = thzcore._core.MAX_SEED
+    assert bound == 2**63 - 1  # seeds cross the FFI as non-negative 64-bit signed integers
+    with pytest.raises(ValueError, match=rf"seed = {seed} is out of range: allowed \[0, {bound}\]"):
+        thzcore.outage(scenario, UAV, SBS, samples=10, seed=seed)
+    with pytest.raises(ValueError, match="seed"):
+        thzcore.outage_jobs(scenario, [(UAV, SBS)], samples=10, seed=seed)
 
 
 def test_wrong_types_raise_type_error(scenario):
@@ -56,11 +71,6 @@ def test_unknown_geometry_and_method(scenario):
         thzcore.outage(scenario, UAV, SBS, samples=10, geometry="flat")
     with pytest.raises(ValueError, match="method"):
         thzcore.outage(scenario, UAV, SBS, samples=10, method="guess")
-
-
-def test_negative_seed(scenario):
-    with pytest.raises(ValueError, match="seed"):
-        thzcore.outage(scenario, UAV, SBS, samples=10, seed=-1)
 
 
 @pytest.mark.parametrize("n", [0, -3, 10_000])

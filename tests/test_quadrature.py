@@ -216,7 +216,7 @@ def test_unconverged_quadrature_warns():
         (dict(method="quadrature", rtol=-0.1), ValueError, r"rtol = -0.1 is out of range: allowed \[0, 0.5\]"),
         (dict(method="quadrature", rtol=0.9), ValueError, "rtol"),
         (dict(method="quadrature", rtol=float("nan")), ValueError, "rtol"),
-        (dict(method="quadrature", atol=0.0), ValueError, r"atol = 0.0 is out of range: allowed \[1e-15, 0.5\]"),
+        (dict(method="quadrature", atol=0.0), ValueError, r"atol = 0 is out of range: allowed \[1e-15, 0.5\]"),
         (dict(method="quadrature", atol=float("inf")), ValueError, "atol"),
         (dict(method="quadrature", rtol="1e-3"), TypeError, "rtol"),
         (dict(method="quadrature", atol=True), TypeError, "atol"),

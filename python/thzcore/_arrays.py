@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import numpy.typing as npt
 
@@ -29,15 +27,3 @@ def as_antennas(value: npt.ArrayLike | None) -> list[int] | None:
     if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
         raise TypeError(f"antennas must be a 1-D sequence of integer indices, got {value!r}")
     return [int(a) for a in arr]
-
-
-def as_count(name: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise TypeError(f"{name} must be an integer, got {value!r}")
-    count = int(value)
-    if not low <= count <= high:
-        raise ValueError(f"{name} = {count} is out of range: allowed [{low}, {high}]")
-    return count

@@ -30,6 +30,9 @@ __all__ = [
     "fluctuation_samples",
     "outage_quadrature",
     "outage_quadrature_jobs",
+    "QUAD_DEFAULT_RTOL",
+    "QUAD_DEFAULT_ATOL",
+    "QUAD_DEFAULT_MAX_LEVELS",
     "QUAD_MAX_LEVELS",
     "QUAD_MIN_ATOL",
     "QUAD_MAX_TOL",
@@ -37,16 +40,31 @@ __all__ = [
     "MAX_SAMPLES",
     "MAX_ELEMENTS",
     "MAX_ANTENNAS",
+    "MAX_SEED",
+    "GEOMETRIES",
+    "SCENARIO_DEFAULTS",
 ]
 
 CHUNK: int
 """Monte Carlo draws per chunk (one ChaCha8 stream each)."""
 MAX_SAMPLES: int
+"""Most Monte Carlo draws of one call."""
+MAX_SEED: int
+"""Largest seed (seeds are integers in [0, MAX_SEED])."""
 MAX_ELEMENTS: int
+"""Most elements per side of an array."""
 MAX_ANTENNAS: int
+"""Most UAV antennas (``m_u``)."""
+QUAD_DEFAULT_RTOL: float
+QUAD_DEFAULT_ATOL: float
+QUAD_DEFAULT_MAX_LEVELS: int
 QUAD_MAX_LEVELS: int
 QUAD_MIN_ATOL: float
 QUAD_MAX_TOL: float
+GEOMETRIES: tuple[_Geometry, ...]
+"""The geometry models, the default first."""
+SCENARIO_DEFAULTS: dict[str, int | float | None]
+"""The core's default scenario (per-antenna fields as one value for every antenna)."""
 
 @final
 class CoreScenario:

@@ -14,9 +14,9 @@ from .scenario import Scenario
 
 Geometry = Literal["exact3d", "paper"]
 """The name of a geometry model."""
-GEOMETRIES: tuple[Geometry, ...] = ("exact3d", "paper")
-"""Geometry models of the channel (docs/model.md#geometry)."""
-DEFAULT_GEOMETRY: Geometry = "exact3d"
+GEOMETRIES: tuple[Geometry, ...] = _core.GEOMETRIES
+"""Geometry models of the channel, the default first (docs/model.md#geometry)."""
+DEFAULT_GEOMETRY: Geometry = GEOMETRIES[0]
 
 
 def g0(n: int) -> float:

@@ -19,15 +19,15 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ._arrays import as_count, as_float_array
+from ._arrays import as_float_array
+from ._checks import check_int
 from .channel import DEFAULT_GEOMETRY, Geometry
-from .outage import DEFAULT_METHOD, Method, outage_many
+from .outage import DEFAULT_METHOD, P_FLOOR, Method, outage_many
+from .plots import pyplot
 from .scenario import Scenario
 
 DEFAULT_CHUNK = 2048
 """UAV positions per ``outage_many`` call (one progress-bar tick)."""
-P_FLOOR = 1e-6
-"""Smallest value drawn on a log colour scale (SPEC section 5's reward floor)."""
 
 PathLike = str | Path
 
@@ -87,7 +87,7 @@ def evaluate_points(
     pos = as_float_array("positions", positions)
     if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] == 0:
         raise ValueError(f"positions must have shape (K, 3) with K >= 1, got {pos.shape}")
-    chunk = as_count("chunk", chunk, 1, 10**9)
+    chunk = check_int("chunk", chunk, 1, 10**9)
     bar = _progress_bar(len(pos), progress and len(pos) > chunk, desc)
     per_link, stderr = [], []
     used_samples = 0
@@ -124,7 +124,7 @@ def check_altitude(scenario: Scenario, z: float, name: str = "z") -> float:
 
 def altitude_grid(scenario: Scenario, nz: int) -> np.ndarray:
     """``nz`` altitudes evenly spaced over ``[h_min, h_max]`` (both ends included), m."""
-    nz = as_count("nz", nz, 1, 100_000)
+    nz = check_int("nz", nz, 1, 100_000)
     if nz == 1:
         return np.array([0.5 * (scenario.h_min + scenario.h_max)])
     return np.linspace(scenario.h_min, scenario.h_max, nz)
@@ -132,7 +132,7 @@ def altitude_grid(scenario: Scenario, nz: int) -> np.ndarray:
 
 def area_grid(scenario: Scenario, n: int) -> np.ndarray:
     """``n`` coordinates evenly spaced over ``[0, W]`` (both edges included), m."""
-    n = as_count("nx", n, 2, 100_000)
+    n = check_int("nx", n, 2, 100_000)
     return np.linspace(0.0, scenario.area_m, n)
 
 
@@ -225,7 +225,7 @@ class OutageMap:
         ``thzcore.optimum``, is marked too when given. Values below ``P_FLOOR`` are
         drawn at the floor (the saved arrays keep the raw values).
         """
-        plt = _pyplot()
+        plt = pyplot()
         from matplotlib.colors import LogNorm
 
         vals = np.maximum(self.max, P_FLOOR)
@@ -275,16 +275,6 @@ class OutageMap:
         finally:
             plt.close(fig)
         return Path(path)
-
-
-def _pyplot() -> Any:
-    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def outage_map(
@@ -371,7 +361,7 @@ class AltitudeProfile:
 
     def plot(self, path: PathLike) -> Path:
         """PNG of the network outage and every link's outage versus altitude (log y axis)."""
-        plt = _pyplot()
+        plt = pyplot()
         fig, ax = plt.subplots(figsize=(6.4, 4.4))
         try:
 

@@ -30,7 +30,9 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ._arrays import as_count, as_float_array
+from . import _core
+from ._arrays import as_float_array
+from ._checks import check_flight_point, check_int
 from .channel import DEFAULT_GEOMETRY, Geometry, link_budget
 from .maps import altitude_grid, area_grid, evaluate_points
 from .outage import DEFAULT_METHOD, Method, PerLinkSummary
@@ -338,19 +340,6 @@ def _compass_search(
     return pos, val, iterations
 
 
-def _check_point(scenario: Scenario, name: str, p: npt.ArrayLike) -> np.ndarray:
-    arr = as_float_array(name, p)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be three finite coordinates (x, y, z) in m, got {p!r}")
-    w = scenario.area_m
-    if not (0 <= arr[0] <= w and 0 <= arr[1] <= w and scenario.h_min <= arr[2] <= scenario.h_max):
-        raise ValueError(
-            f"{name} = ({arr[0]:g}, {arr[1]:g}, {arr[2]:g}) is out of range: allowed x, y in [0, {w:g}] m, "
-            f"z in [h_min, h_max] = [{scenario.h_min:g}, {scenario.h_max:g}] m"
-        )
-    return arr
-
-
 def optimum(
     scenario: Scenario,
     sbs: npt.ArrayLike,
@@ -389,15 +378,15 @@ def optimum(
     sbs_arr = as_float_array("sbs", sbs)
     if sbs_arr.ndim != 2 or sbs_arr.shape[1] != 2 or len(sbs_arr) == 0:
         raise ValueError(f"sbs must have shape (M_s, 2) with M_s >= 1, got {sbs_arr.shape}")
-    seed = as_count("seed", seed, 0, 2**63 - 2)
-    final_seed = seed + 1 if final_seed is None else as_count("final_seed", final_seed, 0, 2**63 - 1)
+    seed = check_int("seed", seed, 0, _core.MAX_SEED - 1)  # the final seed defaults to seed + 1
+    final_seed = seed + 1 if final_seed is None else check_int("final_seed", final_seed, 0, _core.MAX_SEED)
     if final_seed == seed:
         raise ValueError(f"final_seed = {final_seed} is out of range: it must differ from seed = {seed}")
-    grid_xy = as_count("grid_xy", grid_xy, 2, 1000)
-    grid_z = as_count("grid_z", grid_z, 1, 1000)
-    refine_starts = as_count("refine_starts", refine_starts, 1, 1000)
-    baseline_z_points = as_count("baseline_z_points", baseline_z_points, 1, 100_000)
-    max_iter = as_count("max_iter", max_iter, 0, 100_000)
+    grid_xy = check_int("grid_xy", grid_xy, 2, 1000)
+    grid_z = check_int("grid_z", grid_z, 1, 1000)
+    refine_starts = check_int("refine_starts", refine_starts, 1, 1000)
+    baseline_z_points = check_int("baseline_z_points", baseline_z_points, 1, 100_000)
+    max_iter = check_int("max_iter", max_iter, 0, 100_000)
     tol_m = _positive("tol_m", tol_m)
     fixed_z = float(fixed_z)
     if not math.isfinite(fixed_z):
@@ -411,7 +400,7 @@ def optimum(
         raise ValueError(
             f"sbs[{i}] = ({sbs_arr[i, 0]:g}, {sbs_arr[i, 1]:g}) is out of range: allowed x, y in [0, area_m = {w:g}] m"
         )
-    start_arr = np.array([w / 2, w / 2, h_min]) if start is None else _check_point(scenario, "start", start)
+    start_arr = np.array([w / 2, w / 2, h_min]) if start is None else check_flight_point(scenario, "start", start)
     lo, hi = np.array([0.0, 0.0, h_min]), np.array([w, w, h_max])
     objective = _Objective(scenario, sbs_arr, search_samples, seed, geometry, progress, method)
 

@@ -12,7 +12,8 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
-from ._arrays import FloatArray, as_antennas, as_count, as_float_array
+from ._arrays import FloatArray, as_antennas, as_float_array
+from ._checks import check_int
 from .channel import DEFAULT_GEOMETRY, Geometry
 from .scenario import Scenario
 
@@ -29,10 +30,30 @@ METHODS: tuple[Method, ...] = ("mc", "quadrature")
 """Outage estimators: ``"mc"`` (Monte Carlo, the default) and ``"quadrature"``
 (deterministic polar quadrature, ``rust/quadrature.rs``)."""
 DEFAULT_METHOD: Method = "mc"
-DEFAULT_RTOL = 1e-3
-"""Default relative tolerance of ``method="quadrature"`` on every conditional outage."""
-DEFAULT_ATOL = 1e-12
-"""Default absolute tolerance of ``method="quadrature"`` on every conditional outage."""
+DEFAULT_RTOL: float = _core.QUAD_DEFAULT_RTOL
+"""Default relative tolerance of ``method="quadrature"`` on every conditional outage (the core's)."""
+DEFAULT_ATOL: float = _core.QUAD_DEFAULT_ATOL
+"""Default absolute tolerance of ``method="quadrature"`` on every conditional outage (the core's)."""
+
+P_FLOOR = 1e-6
+"""Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` and of log-scale outage
+plots (docs/model.md#outage-and-reward)."""
+REWARD_METHOD: Method = "quadrature"
+"""The estimator of the environments' reward: the deterministic quadrature; ``"mc"``
+with ``REWARD_SAMPLES`` draws is the alternative."""
+REWARD_QUADRATURE_RTOL = 1e-2
+"""Relative tolerance of the reward's quadrature on each conditional outage. Measured
+on 200 random 6-SBS positions: 0.80 ms a call against 1.4 ms at the core's default
+1e-3, with actual errors of the network outage below 6e-5 relative (4096-draw Monte
+Carlo: 0.63 ms, median error 0.7 %, up to 4 %)."""
+REWARD_SAMPLES = 4096
+"""Monte Carlo draws per reward with ``method="mc"``: one chunk of the core (stderr
+about 0.005 at P_out = 0.1)."""
+
+
+def reward_of(p_out_max: float) -> float:
+    """The reward ``-ln(max(P_out, P_FLOOR))``, in [0, 13.8] (docs/model.md#outage-and-reward)."""
+    return -math.log(max(float(p_out_max), P_FLOOR))
 
 
 class PerLinkSummary:
@@ -111,34 +132,16 @@ def _check_method(method: object) -> None:
         raise ValueError(f"method = {method!r} is out of range: allowed one of {', '.join(map(repr, METHODS))}")
 
 
-def _tolerance(name: str, value: Any, default: float, method: str, low: float) -> float:
-    """A quadrature tolerance: ``None`` means the default; only ``method="quadrature"`` takes one."""
+def _tolerance(name: str, value: float | None, method: str) -> float | None:
+    """A quadrature tolerance; ``None`` leaves the core's default. The core checks the range;
+    a bool, which the bindings would read as 0 or 1, is refused here as the wrong type."""
     if value is None:
-        return default
+        return None
     if method != "quadrature":
         raise ValueError(f"{name} applies only to method='quadrature' (got method={method!r})")
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+    if isinstance(value, bool):
         raise TypeError(f"{name} must be a real number, got {value!r}")
-    tol = float(value)
-    high = _core.QUAD_MAX_TOL
-    if not (math.isfinite(tol) and low <= tol <= high):
-        raise ValueError(f"{name} = {tol} is out of range: allowed [{low:g}, {high:g}]")
-    return tol
-
-
-def _tolerances(method: str, rtol: Any, atol: Any) -> tuple[float, float]:
-    return (
-        _tolerance("rtol", rtol, DEFAULT_RTOL, method, 0.0),
-        _tolerance("atol", atol, DEFAULT_ATOL, method, _core.QUAD_MIN_ATOL),
-    )
-
-
-def _checked(method: str, samples: Any, seed: Any, rtol: Any, atol: Any) -> tuple[int, int, float, float]:
-    """The estimator settings every entry point takes, validated."""
-    _check_method(method)
-    n = as_count("samples", samples, 1, _core.MAX_SAMPLES)
-    s = as_count("seed", seed, 0, 2**63 - 1)
-    return (n, s, *_tolerances(method, rtol, atol))
+    return value
 
 
 def _result(d: _Estimate, scenario: Scenario, seed: int, geometry: Geometry, method: Method) -> OutageResult:
@@ -193,7 +196,8 @@ def outage(
     in [1e-15, 0.5] (default 1e-12). ``stderr`` then holds the error estimate;
     a ``RuntimeWarning`` says when the level cap stopped it first.
     """
-    samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
+    _check_method(method)
+    rtol, atol = _tolerance("rtol", rtol, method), _tolerance("atol", atol, method)
     core, u, s, a = scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs), as_antennas(antennas)
     if method == "quadrature":
         q = _core.outage_quadrature(core, u, s, geometry, a, rtol, atol)
@@ -243,7 +247,8 @@ def outage_many(
     """Outage at many UAV positions ``uavs`` (K, 3) over one SBS set, in one parallel call,
     with the same fluctuation draws at every position (``method="mc"``) or by
     quadrature, each position refined to ``rtol``/``atol`` (see ``outage``)."""
-    samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
+    _check_method(method)
+    rtol, atol = _tolerance("rtol", rtol, method), _tolerance("atol", atol, method)
     if method == "quadrature":
         return _quadrature_many(scenario, uavs, sbs, seed, geometry, antennas, rtol, atol)
     d = _core.outage_positions(
@@ -273,8 +278,8 @@ def _quadrature_many(
     seed: int,
     geometry: Geometry,
     antennas: npt.ArrayLike | None,
-    rtol: float,
-    atol: float,
+    rtol: float | None,
+    atol: float | None,
 ) -> OutageBatch:
     points = as_float_array("uavs", uavs)
     if points.ndim != 2 or points.shape[1] != 3:
@@ -317,7 +322,8 @@ def outage_jobs(
     ``jobs``: a sequence of ``(uav, sbs)`` or ``(uav, sbs, antennas)`` tuples.
     ``method``, ``rtol``, ``atol`` as for ``outage``.
     """
-    samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
+    _check_method(method)
+    rtol, atol = _tolerance("rtol", rtol, method), _tolerance("atol", atol, method)
     prepared: list[_core._Job] = []
     for k, job in enumerate(jobs):
         if len(job) not in (2, 3):
@@ -335,13 +341,11 @@ def outage_jobs(
 
 def fluctuation_samples(scenario: Scenario, samples: int, seed: int = 0) -> tuple[FloatArray, FloatArray]:
     """The fluctuation draws ``(theta_x, theta_y)`` (radians) that ``outage`` uses for ``seed``."""
-    n = as_count("samples", samples, 1, _core.MAX_SAMPLES)
-    s = as_count("seed", seed, 0, 2**63 - 1)
-    return _core.fluctuation_samples(scenario.sigma_theta_rad, n, s)
+    return _core.fluctuation_samples(scenario.sigma_theta_rad, samples, seed)
 
 
 def random_topology(scenario: Scenario, m: int, seed: int) -> FloatArray:
     """``m`` SBS positions uniform in the area, from ``seed`` (numpy PCG64)."""
-    count = as_count("m", m, 1, scenario.m_u)
+    count = check_int("m", m, 1, scenario.m_u)
     rng = np.random.default_rng(seed)
     return rng.uniform(0.0, scenario.area_m, size=(count, 2))

@@ -13,10 +13,11 @@ from ._arrays import FloatArray
 from .scenario import Scenario
 
 
-def _pyplot() -> Any:
+def pyplot() -> Any:
+    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
-    matplotlib.use("Agg")
+    matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
     return plt
@@ -33,7 +34,7 @@ def moving_average(values: npt.ArrayLike, window: int) -> FloatArray:
 
 def plot_rewards(rewards: Sequence[float], path: Path, window: int = 40, title: str = "") -> Path:
     """Paper Fig. 2: episode reward and its ``window``-episode moving average."""
-    plt = _pyplot()
+    plt = pyplot()
     r = np.asarray(rewards, dtype=float)
     ep = np.arange(1, len(r) + 1)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
@@ -61,7 +62,7 @@ def plot_trajectory_3d(
     title: str = "",
 ) -> Path:
     """Paper Fig. 3: the flown trajectory with the SBSs, start, end and the oracle optimum."""
-    plt = _pyplot()
+    plt = pyplot()
     fig = plt.figure(figsize=(6.4, 5.2), dpi=120)
     ax = fig.add_subplot(projection="3d")
     sbs = np.asarray(sbs)
@@ -99,7 +100,7 @@ def plot_outage_vs_time(series: Sequence[dict[str, Any]], path: Path, title: str
     Each entry: ``times`` (s), ``outage`` (network max outage), ``label`` and
     optionally ``oracle`` (the optimum's outage, drawn dashed in the same colour).
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
     for k, s in enumerate(series):
         color = f"C{k}"

@@ -12,6 +12,9 @@ from typing import Any
 from . import _core
 from ._fields import param
 
+_DEFAULTS = _core.SCENARIO_DEFAULTS
+"""The core's default scenario: the one source of every default below."""
+
 PerAntennaInt = int | Sequence[int]
 PerAntennaFloat = float | Sequence[float]
 
@@ -27,33 +30,41 @@ class Scenario:
     ``ValueError`` naming the field and its allowed range.
     """
 
-    n_uav: PerAntennaInt = param(20, "Elements per side of each UAV array N_u, [1, 512].", per_antenna=True)
-    n_sbs: PerAntennaInt = param(20, "Elements per side of each SBS array N_s, [1, 512].", per_antenna=True)
-    pt_w: PerAntennaFloat = param(0.01, "Transmit power per UAV antenna, W, (0, 1000].", per_antenna=True)
-    fc_hz: float = param(140e9, "Carrier frequency, Hz, [1e8, 1e13].")
-    sigma_theta_deg: float = param(2.0, "Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45].")
-    k_abs: float = param(2.13e-4, "Molecular absorption (power) coefficient K, 1/m, [0, 10].")
-    bandwidth_hz: float = param(10e9, "Receiver bandwidth, Hz, (0, 1e13].")
-    noise_figure_db: float = param(10.0, "Receiver noise figure, dB, [0, 50].")
-    temperature_k: float = param(290.0, "Noise temperature, K, (0, 1e4].")
-    gamma_th_db: float = param(5.0, "SINR threshold for outage, dB, [-50, 80].")
-    los_a: float = param(9.61, "Al-Hourani LoS constant a (urban), (0, 100].")
-    los_b: float = param(0.16, "Al-Hourani LoS constant b (urban), (0, 10].")
-    nlos_loss_db: float | None = param(
-        None, "Excess NLoS loss, dB, [0, 200]; None means an NLoS link is blocked.", none_text="blocked"
+    n_uav: PerAntennaInt = param(
+        _DEFAULTS["n_uav"], "Elements per side of each UAV array N_u, [1, 512].", per_antenna=True
     )
-    p_out_th: float = param(0.1, "QoS bound: every link needs P_out,i < p_out_th, (0, 1).")
-    area_m: float = param(150.0, "Side W of the square service area [0, W]^2, m, (0, 1e5].")
-    h_min: float = param(30.0, "Lowest allowed UAV altitude, m, (0, 1e4].")
-    h_max: float = param(130.0, "Highest allowed UAV altitude, m, (h_min, 1e4].")
-    v_max: float = param(8.0, "UAV speed limit, m/s, (0, 1000].")
-    a_max: float = param(4.0, "UAV acceleration limit, m/s^2, (0, 1000].")
-    dt: float = param(1.0, "Control step, s, (0, 100].")
-    m_u: int = param(6, "Antennas on the UAV = most SBSs served at once, [1, 64].")
-    m_s_min: int = param(3, "Fewest active SBSs, [1, m_u].")
-    m_d_max: int = param(2, "Most SBSs that disconnect at one topology change, [0, m_u].")
-    t_min: float = param(20.0, "Shortest time between topology changes, s, (0, 1e6].")
-    t_max: float = param(35.0, "Longest time between topology changes, s, [t_min, 1e6].")
+    n_sbs: PerAntennaInt = param(
+        _DEFAULTS["n_sbs"], "Elements per side of each SBS array N_s, [1, 512].", per_antenna=True
+    )
+    pt_w: PerAntennaFloat = param(_DEFAULTS["pt_w"], "Transmit power per UAV antenna, W, (0, 1000].", per_antenna=True)
+    fc_hz: float = param(_DEFAULTS["fc_hz"], "Carrier frequency, Hz, [1e8, 1e13].")
+    sigma_theta_deg: float = param(
+        _DEFAULTS["sigma_theta_deg"], "Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45]."
+    )
+    k_abs: float = param(_DEFAULTS["k_abs"], "Molecular absorption (power) coefficient K, 1/m, [0, 10].")
+    bandwidth_hz: float = param(_DEFAULTS["bandwidth_hz"], "Receiver bandwidth, Hz, (0, 1e13].")
+    noise_figure_db: float = param(_DEFAULTS["noise_figure_db"], "Receiver noise figure, dB, [0, 50].")
+    temperature_k: float = param(_DEFAULTS["temperature_k"], "Noise temperature, K, (0, 1e4].")
+    gamma_th_db: float = param(_DEFAULTS["gamma_th_db"], "SINR threshold for outage, dB, [-50, 80].")
+    los_a: float = param(_DEFAULTS["los_a"], "Al-Hourani LoS constant a (urban), (0, 100].")
+    los_b: float = param(_DEFAULTS["los_b"], "Al-Hourani LoS constant b (urban), (0, 10].")
+    nlos_loss_db: float | None = param(
+        _DEFAULTS["nlos_loss_db"],
+        "Excess NLoS loss, dB, [0, 200]; None means an NLoS link is blocked.",
+        none_text="blocked",
+    )
+    p_out_th: float = param(_DEFAULTS["p_out_th"], "QoS bound: every link needs P_out,i < p_out_th, (0, 1).")
+    area_m: float = param(_DEFAULTS["area_m"], "Side W of the square service area [0, W]^2, m, (0, 1e5].")
+    h_min: float = param(_DEFAULTS["h_min"], "Lowest allowed UAV altitude, m, (0, 1e4].")
+    h_max: float = param(_DEFAULTS["h_max"], "Highest allowed UAV altitude, m, (h_min, 1e4].")
+    v_max: float = param(_DEFAULTS["v_max"], "UAV speed limit, m/s, (0, 1000].")
+    a_max: float = param(_DEFAULTS["a_max"], "UAV acceleration limit, m/s^2, (0, 1000].")
+    dt: float = param(_DEFAULTS["dt"], "Control step, s, (0, 100].")
+    m_u: int = param(_DEFAULTS["m_u"], "Antennas on the UAV = most SBSs served at once, [1, 64].")
+    m_s_min: int = param(_DEFAULTS["m_s_min"], "Fewest active SBSs, [1, m_u].")
+    m_d_max: int = param(_DEFAULTS["m_d_max"], "Most SBSs that disconnect at one topology change, [0, m_u].")
+    t_min: float = param(_DEFAULTS["t_min"], "Shortest time between topology changes, s, (0, 1e6].")
+    t_max: float = param(_DEFAULTS["t_max"], "Longest time between topology changes, s, [t_min, 1e6].")
 
     _core_handle: _core.CoreScenario = dataclasses.field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
 
@@ -75,7 +86,7 @@ class Scenario:
             return [float(v) for v in values]
         for v in values:
             if isinstance(v, bool) or not float(v).is_integer():
-                raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, 512]")
+                raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, {_core.MAX_ELEMENTS}]")
         return [int(v) for v in values]
 
     def _core_kwargs(self) -> dict[str, Any]:
@@ -138,8 +149,9 @@ class Scenario:
             data = tomllib.load(fh)
         if "scenario" in data and isinstance(data["scenario"], dict):
             data = data["scenario"]
-        if data.get("nlos_loss_db") == "blocked":
-            data = {**data, "nlos_loss_db": None}
+        # A field whose None has a word (nlos_loss_db = "blocked") takes that word in TOML, which has no null.
+        words = {f.name: f.metadata["none_text"] for f in cls.fields() if "none_text" in f.metadata}
+        data = {k: None if k in words and v == words[k] else v for k, v in data.items()}
         return cls.from_dict(data)
 
     # -- derived quantities ------------------------------------------------------------

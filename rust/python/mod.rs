@@ -2,9 +2,9 @@
 //! the mapping of `CoreError` to Python exceptions. No physics lives here.
 
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyOverflowError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyTuple};
 
 use crate::antenna;
 use crate::channel::LinkSet;
@@ -170,15 +170,42 @@ fn antennas_arg(antennas: Option<Vec<i64>>) -> PyResult<Option<Vec<usize>>> {
         .transpose()
 }
 
-fn samples_arg(samples: i64) -> PyResult<u64> {
-    u64::try_from(samples)
-        .ok()
-        .filter(|&s| (1..=mc::MAX_SAMPLES).contains(&s))
-        .ok_or_else(|| to_py(CoreError::out_of_range("samples", samples, &format!("[1, {}]", mc::MAX_SAMPLES))))
+/// A Python int argument: `Err(text)` holds one too large for i64, so that it is reported
+/// as out of range (ValueError) like any other, not as pyo3's OverflowError.
+struct Int(Result<i64, String>);
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Int {
+    type Error = PyErr;
+
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        match obj.extract::<i64>() {
+            Ok(v) => Ok(Int(Ok(v))),
+            Err(e) if e.is_instance_of::<PyOverflowError>(obj.py()) => Ok(Int(Err(obj.to_string()))),
+            Err(e) => Err(e),
+        }
+    }
 }
 
-fn seed_arg(seed: i64) -> PyResult<u64> {
-    u64::try_from(seed).map_err(|_| to_py(CoreError::out_of_range("seed", seed, "[0, 2^63)")))
+/// Largest seed the core takes (seeds cross the FFI as non-negative i64).
+const MAX_SEED: u64 = i64::MAX as u64;
+
+fn samples_arg(samples: Int) -> PyResult<u64> {
+    let allowed = || format!("[1, {}]", mc::MAX_SAMPLES);
+    match samples.0 {
+        Ok(v) => u64::try_from(v)
+            .ok()
+            .filter(|&s| (1..=mc::MAX_SAMPLES).contains(&s))
+            .ok_or_else(|| to_py(CoreError::out_of_range("samples", v, &allowed()))),
+        Err(text) => Err(to_py(CoreError::out_of_range("samples", text, &allowed()))),
+    }
+}
+
+fn seed_arg(seed: Int) -> PyResult<u64> {
+    let allowed = format!("[0, {MAX_SEED}]");
+    match seed.0 {
+        Ok(v) => u64::try_from(v).map_err(|_| to_py(CoreError::out_of_range("seed", v, &allowed))),
+        Err(text) => Err(to_py(CoreError::out_of_range("seed", text, &allowed))),
+    }
 }
 
 /// G0(N) by the exact lattice sum (cached).
@@ -316,7 +343,7 @@ fn jobs_arg(jobs: &[PyJob<'_>]) -> PyResult<Vec<Job>> {
         .collect()
 }
 
-fn mc_options(samples: i64, seed: i64, geometry: &str) -> PyResult<McOptions> {
+fn mc_options(samples: Int, seed: Int, geometry: &str) -> PyResult<McOptions> {
     Ok(McOptions {
         samples: samples_arg(samples)?,
         seed: seed_arg(seed)?,
@@ -343,8 +370,8 @@ fn outage<'py>(
     scenario: &PyScenario,
     uav: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
-    samples: i64,
-    seed: i64,
+    samples: Int,
+    seed: Int,
     geometry: &str,
     antennas: Option<Vec<i64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -365,8 +392,8 @@ fn outage_positions<'py>(
     scenario: &PyScenario,
     uavs: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
-    samples: i64,
-    seed: i64,
+    samples: Int,
+    seed: Int,
     geometry: &str,
     antennas: Option<Vec<i64>>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -406,8 +433,8 @@ fn outage_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
     jobs: Vec<PyJob<'py>>,
-    samples: i64,
-    seed: i64,
+    samples: Int,
+    seed: Int,
     geometry: &str,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let jobs = jobs_arg(&jobs)?;
@@ -496,13 +523,73 @@ type AnglePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 /// The fluctuation draws `outage` uses for a seed: `(theta_x, theta_y)` in radians.
 #[pyfunction]
-fn fluctuation_samples<'py>(py: Python<'py>, sigma_rad: f64, samples: i64, seed: i64) -> PyResult<AnglePair<'py>> {
+fn fluctuation_samples<'py>(py: Python<'py>, sigma_rad: f64, samples: Int, seed: Int) -> PyResult<AnglePair<'py>> {
     if !(sigma_rad.is_finite() && sigma_rad >= 0.0) {
         return Err(to_py(CoreError::out_of_range("sigma_rad", sigma_rad, "[0, inf)")));
     }
     let (samples, seed) = (samples_arg(samples)?, seed_arg(seed)?);
     let (tx, ty) = py.detach(|| mc::fluctuation_samples(sigma_rad, seed, samples));
     Ok((PyArray1::from_vec(py, tx), PyArray1::from_vec(py, ty)))
+}
+
+/// `Scenario::default()` as a dict of Python values (per-antenna fields as one value:
+/// the default gives every antenna the same), the defaults of `thzcore.Scenario`.
+fn scenario_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    // Destructured, so a new Scenario field fails to compile here until it is exported.
+    let Scenario {
+        n_uav,
+        n_sbs,
+        pt_w,
+        fc_hz,
+        sigma_theta_deg,
+        k_abs,
+        bandwidth_hz,
+        noise_figure_db,
+        temperature_k,
+        gamma_th_db,
+        los_a,
+        los_b,
+        nlos_loss_db,
+        p_out_th,
+        area_m,
+        h_min,
+        h_max,
+        v_max,
+        a_max,
+        dt,
+        m_u,
+        m_s_min,
+        m_d_max,
+        t_min,
+        t_max,
+    } = Scenario::default();
+    let d = PyDict::new(py);
+    d.set_item("n_uav", n_uav[0])?;
+    d.set_item("n_sbs", n_sbs[0])?;
+    d.set_item("pt_w", pt_w[0])?;
+    d.set_item("fc_hz", fc_hz)?;
+    d.set_item("sigma_theta_deg", sigma_theta_deg)?;
+    d.set_item("k_abs", k_abs)?;
+    d.set_item("bandwidth_hz", bandwidth_hz)?;
+    d.set_item("noise_figure_db", noise_figure_db)?;
+    d.set_item("temperature_k", temperature_k)?;
+    d.set_item("gamma_th_db", gamma_th_db)?;
+    d.set_item("los_a", los_a)?;
+    d.set_item("los_b", los_b)?;
+    d.set_item("nlos_loss_db", nlos_loss_db)?;
+    d.set_item("p_out_th", p_out_th)?;
+    d.set_item("area_m", area_m)?;
+    d.set_item("h_min", h_min)?;
+    d.set_item("h_max", h_max)?;
+    d.set_item("v_max", v_max)?;
+    d.set_item("a_max", a_max)?;
+    d.set_item("dt", dt)?;
+    d.set_item("m_u", m_u)?;
+    d.set_item("m_s_min", m_s_min)?;
+    d.set_item("m_d_max", m_d_max)?;
+    d.set_item("t_min", t_min)?;
+    d.set_item("t_max", t_max)?;
+    Ok(d)
 }
 
 #[pymodule]
@@ -520,6 +607,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fluctuation_samples, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature_jobs, m)?)?;
+    m.add("QUAD_DEFAULT_RTOL", quad::DEFAULT_RTOL)?;
+    m.add("QUAD_DEFAULT_ATOL", quad::DEFAULT_ATOL)?;
+    m.add("QUAD_DEFAULT_MAX_LEVELS", quad::DEFAULT_MAX_LEVELS)?;
     m.add("QUAD_MAX_LEVELS", quad::MAX_LEVELS)?;
     m.add("QUAD_MIN_ATOL", quad::MIN_ATOL)?;
     m.add("QUAD_MAX_TOL", quad::MAX_TOL)?;
@@ -527,5 +617,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_SAMPLES", mc::MAX_SAMPLES)?;
     m.add("MAX_ELEMENTS", antenna::MAX_ELEMENTS)?;
     m.add("MAX_ANTENNAS", crate::scenario::MAX_ANTENNAS)?;
+    m.add("MAX_SEED", MAX_SEED)?;
+    m.add("GEOMETRIES", PyTuple::new(m.py(), [Geometry::Exact3d.name(), Geometry::Paper.name()])?)?;
+    m.add("SCENARIO_DEFAULTS", scenario_defaults(m.py())?)?;
     Ok(())
 }

@@ -10,43 +10,24 @@ import gymnasium as gym
 import numpy as np
 
 from .. import _core
+from .._checks import check_choice, check_int, finite_array
 from ..channel import GEOMETRIES, Geometry
-from ..outage import METHODS, Method, OutageResult, outage
+from ..outage import (
+    METHODS,
+    P_FLOOR,
+    REWARD_QUADRATURE_RTOL,
+    Method,
+    OutageResult,
+    outage,
+)
 from ..scenario import Scenario
 from .render import render_scene
 
-P_FLOOR = 1e-6
-"""Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (SPEC section 5)."""
 LOG10_FLOOR = math.log10(P_FLOOR)
-MAX_SEED = 2**63 - 1
-DEFAULT_OUTAGE_METHOD: Method = "quadrature"
-"""The reward's outage estimator: the deterministic quadrature (issue 6); ``"mc"``
-with ``outage_samples`` draws is the alternative."""
-REWARD_QUADRATURE_RTOL = 1e-2
-"""Relative tolerance of the reward's quadrature on each conditional outage. Measured
-on 200 random 6-SBS positions: 0.80 ms a call against 1.4 ms at the core's default
-1e-3, with actual errors of the network outage below 6e-5 relative (4096-draw Monte
-Carlo: 0.63 ms, median error 0.7 %, up to 4 %)."""
-DEFAULT_OUTAGE_SAMPLES = 4096
-"""Monte Carlo draws per step: one chunk of the core (stderr about 0.005 at P_out = 0.1)."""
+MAX_SEED = _core.MAX_SEED
 
 
 # -- argument checks (ValueError naming the argument and its range; TypeError for wrong types) --
-
-
-def check_int(name: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    number = int(value)
-    if not low <= number <= high:
-        raise ValueError(f"{name} = {number} is out of range: allowed an integer in [{low}, {high}]")
-    return number
-
-
-def check_choice(name: str, value: Any, allowed: tuple[Any, ...]) -> Any:
-    if value not in allowed:
-        raise ValueError(f"{name} = {value!r} is out of range: allowed one of {', '.join(map(repr, allowed))}")
-    return value
 
 
 def check_scenario(scenario: Any) -> Scenario:
@@ -69,39 +50,15 @@ def check_render_size(value: Any) -> tuple[int, int]:
     return check_int("render_size[0]", w, 64, 4096), check_int("render_size[1]", h, 64, 4096)
 
 
-def _finite_array(name: str, value: Any, shape_text: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric array of shape {shape_text}, got {value!r}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} = {value!r} is out of range: allowed finite numbers")
-    return arr
-
-
-def check_point(scenario: Scenario, name: str, value: Any) -> np.ndarray:
-    """A UAV position (3,) inside ``[0, W]^2 x [h_min, h_max]``."""
-    p = _finite_array(name, value, "(3,)")
-    if p.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got {p.shape}")
-    w = scenario.area_m
-    if not (0.0 <= p[0] <= w and 0.0 <= p[1] <= w and scenario.h_min <= p[2] <= scenario.h_max):
-        raise ValueError(
-            f"{name} = {p.tolist()} is out of range: allowed x, y in [0, {w}] m and "
-            f"z in [{scenario.h_min}, {scenario.h_max}] m"
-        )
-    return p.copy()
-
-
 def check_sbs(scenario: Scenario, name: str, value: Any) -> np.ndarray:
     """SBS ground positions (M, 2), 1 <= M <= m_u, inside ``[0, W]^2``."""
-    s = _finite_array(name, value, "(M, 2)")
+    s = finite_array(name, value, "(M, 2)")
     if s.ndim != 2 or s.shape[1] != 2 or not 1 <= s.shape[0] <= scenario.m_u:
         raise ValueError(f"{name} must have shape (M, 2) with M in [1, {scenario.m_u}] (m_u), got {s.shape}")
     w = scenario.area_m
     if np.any(s < 0.0) or np.any(s > w):
         raise ValueError(f"{name} is out of range: allowed coordinates in [0, {w}] m")
-    return s.copy()
+    return s
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -146,11 +103,6 @@ def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
 def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
     """``1 + log10(max(P, 1e-6)) / 3``, in [-1, 1]: P = 1 -> 1, P <= 1e-6 -> -1."""
     return np.asarray(1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR, dtype=np.float64)
-
-
-def reward_of(p_out_max: float) -> float:
-    """SPEC section 5: ``-ln(max(P_out, 1e-6))``, in [0, 13.8]."""
-    return -math.log(max(p_out_max, P_FLOOR))
 
 
 # -- the base env ------------------------------------------------------------------------------

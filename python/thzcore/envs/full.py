@@ -7,20 +7,16 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from .._checks import check_flight_point, check_int
 from ..channel import DEFAULT_GEOMETRY, Geometry
-from ..outage import Method, OutageResult
+from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, OutageResult, reward_of
 from ..scenario import Scenario
 from . import kinematics
 from ._common import (
-    DEFAULT_OUTAGE_METHOD,
-    DEFAULT_OUTAGE_SAMPLES,
     UavThzBase,
     check_action,
-    check_int,
-    check_point,
     normalised_log_outage,
     normalised_position,
-    reward_of,
 )
 from .topology import TopologyProcess
 
@@ -95,17 +91,17 @@ class UavThzEnv(UavThzBase):
         scenario: Scenario | None = None,
         horizon_changes: int = 3,
         start: Any = None,
-        outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
+        outage_samples: int = REWARD_SAMPLES,
         outage_seed: int | None = None,
         geometry: Geometry = DEFAULT_GEOMETRY,
-        outage_method: Method = DEFAULT_OUTAGE_METHOD,
+        outage_method: Method = REWARD_METHOD,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
     ) -> None:
         self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
         sc = self.scenario
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
-        self.start = None if start is None else check_point(sc, "start", start)
+        self.start = None if start is None else check_flight_point(sc, "start", start)
         self.obs_size = 6 + 4 * sc.m_u
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(self.obs_size,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)

@@ -7,21 +7,17 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from .._checks import check_flight_point, check_int
 from ..channel import DEFAULT_GEOMETRY, Geometry
-from ..outage import Method
+from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, reward_of
 from ..scenario import Scenario
 from . import kinematics
 from ._common import (
-    DEFAULT_OUTAGE_METHOD,
-    DEFAULT_OUTAGE_SAMPLES,
     UavThzBase,
     check_action,
-    check_int,
-    check_point,
     check_sbs,
     check_seed,
     normalised_position,
-    reward_of,
 )
 from .topology import TopologyProcess
 
@@ -89,10 +85,10 @@ class UavThzPaperEnv(UavThzBase):
         topology_seed: int = 0,
         start: Any = None,
         episode_steps: int = 10,
-        outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
+        outage_samples: int = REWARD_SAMPLES,
         outage_seed: int | None = None,
         geometry: Geometry = DEFAULT_GEOMETRY,
-        outage_method: Method = DEFAULT_OUTAGE_METHOD,
+        outage_method: Method = REWARD_METHOD,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
     ) -> None:
@@ -120,7 +116,7 @@ class UavThzPaperEnv(UavThzBase):
 
     def set_start(self, point: Any) -> None:
         """Moves the start point of the following episodes (m, inside the flight box)."""
-        self.start = check_point(self.scenario, "start", point)
+        self.start = check_flight_point(self.scenario, "start", point)
 
     def set_topology(self, sbs: Any) -> None:
         """Replaces the SBS set (M, 2) for the following episodes; SBS i uses antenna i."""

@@ -9,8 +9,9 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from .._checks import check_int
 from ..outage import OutageResult, outage_jobs
-from ._common import MAX_SEED, check_action, check_int, check_seed
+from ._common import MAX_SEED, check_action, check_seed
 from .full import Job, UavThzEnv
 
 StepLists = tuple[

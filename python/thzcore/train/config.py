@@ -3,18 +3,23 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from .._fields import param
-from ..channel import Geometry
-from ..outage import METHODS, Method
+from .. import _core
+from .._checks import check_choice
+from .._fields import Range, check_fields, param
+from ..channel import DEFAULT_GEOMETRY, GEOMETRIES, Geometry
+from ..outage import METHODS, REWARD_METHOD, REWARD_SAMPLES, Method
 
 HOVER_RULES = ("best", "last")
 """Where the UAV stops on the greedy trajectory (``TD3Config.hover``)."""
+
+
+def _count(low: float, high: float) -> Range:
+    return Range(low, high, integer=True)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,46 +30,56 @@ class TD3Config:
     or a TOML file (a top-level table or ``[td3]``).
     """
 
-    net_arch: tuple[int, ...] = param((256, 128), "Hidden layers of the actor and of each twin critic.")
-    learning_rate: float = param(1e-4, "Adam step size of actor and critics, (0, 1).")
-    gamma: float = param(0.9, "Discount factor, [0, 1).")
-    batch_size: int = param(32, "Mini-batch size, [1, 65536].")
-    buffer_size: int = param(1000, "Replay buffer capacity in transitions, [batch_size, 1e8].")
-    tau: float = param(0.01, "Polyak averaging factor of the target networks, (0, 1].")
-    policy_delay: int = param(2, "Critic updates per actor (and target) update, [1, 1000].")
-    target_policy_noise: float = param(0.2, "Std of the target policy smoothing noise (action units), [0, 10].")
-    target_noise_clip: float = param(0.5, "Clip of the target policy smoothing noise, [0, 10].")
+    net_arch: tuple[int, ...] = param((256, 128), "Hidden layers of the actor and of each twin critic (widths 1-65536)")
+    learning_rate: float = param(1e-4, "Adam step size of actor and critics", allowed=Range(0, 1, True, True))
+    gamma: float = param(0.9, "Discount factor", allowed=Range(0, 1, high_open=True))
+    batch_size: int = param(32, "Mini-batch size", allowed=_count(1, 65536))
+    buffer_size: int = param(1000, "Replay buffer capacity in transitions, at least batch_size", allowed=_count(1, 1e8))
+    tau: float = param(0.01, "Polyak averaging factor of the target networks", allowed=Range(0, 1, low_open=True))
+    policy_delay: int = param(2, "Critic updates per actor (and target) update", allowed=_count(1, 1000))
+    target_policy_noise: float = param(
+        0.2, "Std of the target policy smoothing noise (action units)", allowed=Range(0, 10)
+    )
+    target_noise_clip: float = param(0.5, "Clip of the target policy smoothing noise", allowed=Range(0, 10))
     exploration_noise: float = param(
-        0.1, "Std of the Gaussian exploration noise added to actions, [0, 10] (SB3 default: none)."
+        0.1, "Std of the Gaussian exploration noise added to actions (SB3 default: none)", allowed=Range(0, 10)
     )
     learning_starts: int = param(
-        100, "Uniformly random steps before learning starts (SB3's default; the paper is silent), [0, 1e9]."
+        100,
+        "Uniformly random steps before learning starts (SB3's default; the paper is silent)",
+        allowed=_count(0, 1e9),
     )
-    episodes: int = param(150, "Episodes of Algorithm 1 per topology (paper variant), [1, 1e7].")
-    episode_steps: int = param(10, "Steps per episode (paper variant), [1, 1e6].")
-    total_timesteps: int = param(60_000, "Training budget of the generalising ``full`` variant, [1, 1e10].")
+    episodes: int = param(150, "Episodes of Algorithm 1 per topology (paper variant)", allowed=_count(1, 1e7))
+    episode_steps: int = param(10, "Steps per episode (paper variant)", allowed=_count(1, 1e6))
+    total_timesteps: int = param(
+        60_000, "Training budget of the generalising ``full`` variant", allowed=_count(1, 1e10)
+    )
     checkpoint_every: int = param(
-        25, "Episodes between checkpoints (paper variant; the full variant uses x episode_steps x 10 steps), [1, 1e7]."
+        25,
+        "Episodes between checkpoints (paper variant; the full variant uses x episode_steps x 10 steps)",
+        allowed=_count(1, 1e7),
     )
-    outage_samples: int = param(4096, "Monte Carlo draws per reward, [1, 2^36].")
+    outage_samples: int = param(REWARD_SAMPLES, "Monte Carlo draws per reward", allowed=_count(1, _core.MAX_SAMPLES))
     outage_method: Method = param(
-        "quadrature",
-        "Outage estimator of the reward (one of thzcore.outage.METHODS): the deterministic quadrature by "
-        "default, 'mc' for Monte Carlo with ``outage_samples`` draws.",
+        REWARD_METHOD,
+        "Outage estimator of the reward: the deterministic quadrature by default, 'mc' for Monte Carlo "
+        "with ``outage_samples`` draws",
+        choices=METHODS,
     )
-    geometry: Geometry = param("exact3d", "Geometry of the channel model, 'exact3d' or 'paper'.")
+    geometry: Geometry = param(DEFAULT_GEOMETRY, "Geometry of the channel model", choices=GEOMETRIES)
     hover: str = param(
         "best",
         "Where the UAV stops on the greedy trajectory: 'best' (the waypoint whose reward was highest; the "
         "trained policy often passes the optimum and drifts on) or 'last' (the paper's literal end point "
-        "after episode_steps steps).",
+        "after episode_steps steps)",
         choices=HOVER_RULES,
     )
-    device: str = param("cpu", "torch device.")
+    device: str = param("cpu", "torch device")
     torch_threads: int = param(
         1,
-        "torch CPU threads, [1, 256]: one is fastest for these small networks, and it leaves the other "
-        "cores to the Rust outage core.",
+        "torch CPU threads: one is fastest for these small networks, and it leaves the other cores to the "
+        "Rust outage core",
+        allowed=_count(1, 256),
     )
 
     def __post_init__(self) -> None:
@@ -75,27 +90,15 @@ class TD3Config:
         if not arch or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in arch):
             raise ValueError(f"net_arch = {arch!r} is out of range: allowed 1+ integer widths in [1, 65536]")
         object.__setattr__(self, "net_arch", arch)
-        _check_float("learning_rate", self.learning_rate, 0.0, 1.0, low_open=True, high_open=True)
-        _check_float("gamma", self.gamma, 0.0, 1.0, high_open=True)
-        _check_float("tau", self.tau, 0.0, 1.0, low_open=True)
-        for name in ("target_policy_noise", "target_noise_clip", "exploration_noise"):
-            _check_float(name, getattr(self, name), 0.0, 10.0)
-        _check_int("batch_size", self.batch_size, 1, 65536)
-        _check_int("buffer_size", self.buffer_size, self.batch_size, 10**8)
-        _check_int("policy_delay", self.policy_delay, 1, 1000)
-        _check_int("learning_starts", self.learning_starts, 0, 10**9)
-        _check_int("episodes", self.episodes, 1, 10**7)
-        _check_int("episode_steps", self.episode_steps, 1, 10**6)
-        _check_int("total_timesteps", self.total_timesteps, 1, 10**10)
-        _check_int("checkpoint_every", self.checkpoint_every, 1, 10**7)
-        _check_int("outage_samples", self.outage_samples, 1, 2**36)
-        _check_int("torch_threads", self.torch_threads, 1, 256)
-        if self.outage_method not in METHODS:
-            raise ValueError(f"outage_method = {self.outage_method!r} is out of range: allowed one of {METHODS}")
-        if self.hover not in HOVER_RULES:
-            raise ValueError(f"hover = {self.hover!r} is out of range: allowed one of {HOVER_RULES}")
-        if self.geometry not in ("exact3d", "paper"):
-            raise ValueError(f"geometry = {self.geometry!r} is out of range: allowed 'exact3d' or 'paper'")
+        check_fields(self)
+        if self.buffer_size < self.batch_size:
+            raise ValueError(
+                f"buffer_size = {self.buffer_size} is out of range: allowed [batch_size = {self.batch_size}, 1e8]"
+            )
+        for f in dataclasses.fields(self):
+            choices = f.metadata.get("choices")
+            if choices is not None:
+                check_choice(f.name, getattr(self, f.name), choices)
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -123,25 +126,3 @@ class TD3Config:
         if isinstance(data.get("td3"), dict):
             data = data["td3"]
         return cls.from_dict(data)
-
-
-def _check_float(
-    name: str, value: Any, low: float, high: float, low_open: bool = False, high_open: bool = False
-) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"{name} must be a number, got {value!r}")
-    ok = (
-        math.isfinite(value)
-        and (value > low if low_open else value >= low)
-        and (value < high if high_open else value <= high)
-    )
-    if not ok:
-        lo, hi = ("(" if low_open else "["), (")" if high_open else "]")
-        raise ValueError(f"{name} = {value!r} is out of range: allowed {lo}{low}, {high}{hi}")
-
-
-def _check_int(name: str, value: Any, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise TypeError(f"{name} must be an int, got {value!r}")
-    if not low <= value <= high:
-        raise ValueError(f"{name} = {value} is out of range: allowed [{low}, {high}]")

@@ -18,7 +18,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..envs._common import reward_of
+from ..outage import reward_of
 
 
 class ShiftedReward(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
