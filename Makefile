@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.deps-installed
 
-.PHONY: setup build lint lint-rust lint-python test test-rust test-python run bench bench-rust bench-python clean
+.PHONY: setup build lint lint-rust lint-python test test-rust test-python mutants mutants-python mutants-rust run bench bench-rust bench-python clean
 
 # The venv with maturin; the package's own dependencies (pyproject.toml, extras
 # train and dev: torch among them, installed once into the venv) come with `build`.
@@ -43,6 +43,18 @@ test-python: build
 	$(PY) -m pytest -q
 
 test: test-rust test-python
+
+# On demand, not in CI (tens of minutes): every hand-made mutant must make its named tests
+# fail, then cargo-mutants mutates the pure core (.cargo/mutants.toml; MUTANTS_ARGS narrows
+# it, e.g. MUTANTS_ARGS="--file rust/scenario.rs"). Survivors are listed, not hidden.
+mutants: mutants-python mutants-rust
+
+mutants-python: build
+	$(PY) scripts/mutants.py
+
+mutants-rust:
+	cargo mutants --version >/dev/null 2>&1 || cargo install --locked cargo-mutants
+	cargo mutants $(MUTANTS_ARGS)
 
 # The main job with the built-in defaults: Algorithm 1 (TD3) on a seeded topology,
 # compared with the oracle optimum; results and figures in runs/paper-seed0/ (replaced on each run).

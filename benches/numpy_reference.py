@@ -1,6 +1,6 @@
 """A plain vectorised numpy implementation of the Monte Carlo outage estimator.
 
-It is written from SPEC sections 2-5 independently of the Rust core, so it serves
+It is written from the model (docs/model.md, antenna to outage) independently of the Rust core, so it serves
 twice: as the baseline of ``bench_outage.py`` and, in the tests, as a second
 implementation that must count exactly the same outage events on the same draws.
 Nothing in the package imports it.
@@ -49,12 +49,30 @@ def panel_axes(u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return x, y
 
 
-def outage_given_los(
+def paper_angles(uav: np.ndarray, sbs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's spatial angles theta_x_ij, theta_y_ij (law of cosines in the x-z and
+    y-z planes, argument clipped to [-1, 1]), (M, M) radians, 0 on the diagonal."""
+    out = []
+    for axis in (0, 1):
+        du = uav[axis] - sbs[:, axis]
+        z2 = uav[2] ** 2
+        num = du[:, None] ** 2 + du[None, :] ** 2 + 2 * z2 - (sbs[:, None, axis] - sbs[None, :, axis]) ** 2
+        den = 2 * np.sqrt((du[:, None] ** 2 + z2) * (du[None, :] ** 2 + z2))
+        theta = np.arccos(np.clip(num / den, -1.0, 1.0))
+        np.fill_diagonal(theta, 0.0)
+        out.append(theta)
+    return out[0], out[1]
+
+
+def sinr(
     uav: np.ndarray,
     sbs: np.ndarray,
     theta_x: np.ndarray,
     theta_y: np.ndarray,
     *,
+    geometry: str = "exact3d",
+    los: bool = True,
+    nlos_loss_db: float | None = None,
     n: int = 20,
     n_s: int = 20,
     pt_w: float = 0.01,
@@ -63,40 +81,62 @@ def outage_given_los(
     bandwidth_hz: float = 10e9,
     noise_figure_db: float = 10.0,
     temperature_k: float = 290.0,
-    gamma_th_db: float = 5.0,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per-link outage indicators in LoS for each draw (exact3d geometry).
+) -> np.ndarray:
+    """SINR (S, M) of every link for each fluctuation draw.
 
-    Returns ``(indicators (S, M) bool, sinr (S, M))``.
+    ``geometry="exact3d"``: the panel frames rotate with the body, ``R = R_y(ty) R_x(tx)``;
+    ``"paper"``: separable pattern of the paper's spatial angles plus the fluctuation.
+    ``los=False``: the NLoS state, in which an excess loss ``nlos_loss_db`` scales signal
+    and interference alike (``None``: the link is blocked, SINR 0).
     """
+    uav, sbs = np.asarray(uav, float), np.asarray(sbs, float)
+    theta_x, theta_y = np.asarray(theta_x, float), np.asarray(theta_y, float)
     lam = C / fc_hz
     s3 = np.column_stack([sbs, np.zeros(len(sbs))])
     d = s3 - uav
     dist = np.linalg.norm(d, axis=1)
     u = d / dist[:, None]
-    ax, ay = panel_axes(u)
     g = (lam / (4 * np.pi * dist)) ** 2 * np.exp(-k_abs * dist)
     noise = K_B * temperature_k * bandwidth_hz * 10 ** (noise_figure_db / 10)
     g0u, g0s = g0_lattice(n), g0_lattice(n_s)
 
-    # Body rotation R = R_y(ty) R_x(tx) for every draw, (S, 3, 3).
-    ca, sa, cb, sb = np.cos(theta_x), np.sin(theta_x), np.cos(theta_y), np.sin(theta_y)
-    zero, one = np.zeros_like(ca), np.ones_like(ca)
-    rx = np.stack([one, zero, zero, zero, ca, -sa, zero, sa, ca], axis=-1).reshape(-1, 3, 3)
-    ry = np.stack([cb, zero, sb, zero, one, zero, -sb, zero, cb], axis=-1).reshape(-1, 3, 3)
-    rot = ry @ rx
-    # Direction cosines of u_i along the rotated axes of antenna j: u_i . (R x'_j), (S, M_i, M_j).
-    cx = u @ (rot @ ax.T)
-    cy = u @ (rot @ ay.T)
+    if geometry == "exact3d":
+        ax, ay = panel_axes(u)
+        # Body rotation R = R_y(ty) R_x(tx) for every draw, (S, 3, 3).
+        ca, sa, cb, sb = np.cos(theta_x), np.sin(theta_x), np.cos(theta_y), np.sin(theta_y)
+        zero, one = np.zeros_like(ca), np.ones_like(ca)
+        rx = np.stack([one, zero, zero, zero, ca, -sa, zero, sa, ca], axis=-1).reshape(-1, 3, 3)
+        ry = np.stack([cb, zero, sb, zero, one, zero, -sb, zero, cb], axis=-1).reshape(-1, 3, 3)
+        rot = ry @ rx
+        # Direction cosines of u_i along the rotated axes of antenna j: u_i . (R x'_j), (S, M_i, M_j).
+        cx = u @ (rot @ ax.T)
+        cy = u @ (rot @ ay.T)
+    elif geometry == "paper":
+        tx_ij, ty_ij = paper_angles(uav, sbs)
+        cx = np.sin(tx_ij[None] + theta_x[:, None, None])
+        cy = np.sin(ty_ij[None] + theta_y[:, None, None])
+    else:
+        raise ValueError(f"geometry {geometry!r}")
     gains = pattern(n, cx, cy)  # gains[s, i, j]: pattern of antenna j toward S_i
 
     power = pt_w * g0u * g0s * gains * g[None, :, None]
+    if not los:
+        if nlos_loss_db is None:
+            return np.zeros((len(theta_x), len(sbs)))
+        power = power * 10 ** (-nlos_loss_db / 10)
     m = len(sbs)
     eye = np.eye(m, dtype=bool)
     signal = power[:, eye]
     interference = np.where(eye[None], 0.0, power).sum(axis=2)
-    sinr = signal / (interference + noise)
-    return sinr < 10 ** (gamma_th_db / 10), sinr
+    return signal / (interference + noise)
+
+
+def outage_given_los(
+    uav: np.ndarray, sbs: np.ndarray, theta_x: np.ndarray, theta_y: np.ndarray, *, gamma_th_db: float = 5.0, **kw
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-link outage indicators in LoS for each draw: ``(indicators (S, M) bool, sinr (S, M))``."""
+    g = sinr(uav, sbs, theta_x, theta_y, los=True, **kw)
+    return g < 10 ** (gamma_th_db / 10), g
 
 
 def los_probability(uav: np.ndarray, sbs: np.ndarray, a: float = 9.61, b: float = 0.16) -> np.ndarray:
@@ -105,9 +145,15 @@ def los_probability(uav: np.ndarray, sbs: np.ndarray, a: float = 9.61, b: float 
     return 1.0 / (1.0 + a * np.exp(-b * (elev - a)))
 
 
-def outage(uav, sbs, theta_x, theta_y, **kw) -> np.ndarray:
-    """P_out,i = 1 - P_LoS (1 - Pr[gamma < th | LoS]) with NLoS blocked."""
+def outage(uav, sbs, theta_x, theta_y, *, gamma_th_db: float = 5.0, nlos_loss_db: float | None = None, **kw):
+    """P_out,i = P_LoS q_LoS + (1 - P_LoS) q_NLoS, q the fraction of draws in outage in each
+    state (q_NLoS = 1 when NLoS is blocked)."""
     uav, sbs = np.asarray(uav, float), np.asarray(sbs, float)
-    ind, _ = outage_given_los(uav, sbs, theta_x, theta_y, **kw)
+    th = 10 ** (gamma_th_db / 10)
+    q_los = (sinr(uav, sbs, theta_x, theta_y, los=True, **kw) < th).mean(axis=0)
+    if nlos_loss_db is None:
+        q_nlos = np.ones(len(sbs))
+    else:
+        q_nlos = (sinr(uav, sbs, theta_x, theta_y, los=False, nlos_loss_db=nlos_loss_db, **kw) < th).mean(axis=0)
     p_los = los_probability(uav, sbs)
-    return 1.0 - p_los * (1.0 - ind.mean(axis=0))
+    return p_los * q_los + (1.0 - p_los) * q_nlos

@@ -44,26 +44,36 @@ def test_los_probability_is_al_hourani(scenario):
         assert b.p_los[k] == pytest.approx(want, rel=1e-13)
 
 
-def test_sinr_equals_the_numpy_reference_on_the_same_draws(scenario):
+@pytest.mark.parametrize("geometry", ["exact3d", "paper"])
+@pytest.mark.parametrize("los, nlos_loss_db", [(True, None), (False, 10.0), (False, None)])
+def test_sinr_equals_the_numpy_reference_on_the_same_draws(scenario, geometry, los, nlos_loss_db):
     import numpy_reference as ref
 
-    sbs = thzcore.random_topology(scenario, 6, seed=5)
+    sc = scenario.replace(nlos_loss_db=nlos_loss_db)
+    sbs = thzcore.random_topology(sc, 6, seed=5)
     uav = np.array([70.0, 80.0, 90.0])
-    tx, ty = thzcore.fluctuation_samples(scenario, 3000, seed=2)
-    ours = thzcore.sinr(scenario, uav, sbs, tx, ty)
-    _, theirs = ref.outage_given_los(uav, sbs, tx, ty)
+    tx, ty = thzcore.fluctuation_samples(sc, 3000, seed=2)
+    ours = thzcore.sinr(sc, uav, sbs, tx, ty, geometry=geometry, los=los)
+    theirs = ref.sinr(uav, sbs, tx, ty, geometry=geometry, los=los, nlos_loss_db=nlos_loss_db)
     np.testing.assert_allclose(ours, theirs, rtol=1e-9)
 
 
-def test_monte_carlo_counts_the_same_outages_as_the_numpy_reference(scenario):
+@pytest.mark.parametrize("geometry", ["exact3d", "paper"])
+@pytest.mark.parametrize("nlos_loss_db", [None, 6.0])
+def test_monte_carlo_counts_the_same_outages_as_the_numpy_reference(scenario, geometry, nlos_loss_db):
+    """On the same draws both implementations count the same outage events: equal to round-off,
+    with NLoS blocked or mixed in, in both geometries, on the paper's geometry of a 150 m area."""
     import numpy_reference as ref
 
+    sc = scenario.replace(nlos_loss_db=nlos_loss_db)
     for seed in range(3):
-        sbs = thzcore.random_topology(scenario, 6, seed=10 + seed)
+        sbs = thzcore.random_topology(sc, 6, seed=10 + seed)
         uav = np.array([60.0 + 10 * seed, 75.0, 60.0 + 20 * seed])
-        res = thzcore.outage(scenario, uav, sbs, samples=20_000, seed=seed)
-        tx, ty = thzcore.fluctuation_samples(scenario, 20_000, seed=seed)
-        np.testing.assert_allclose(res.per_link, ref.outage(uav, sbs, tx, ty), atol=1e-12)
+        res = thzcore.outage(sc, uav, sbs, samples=20_000, seed=seed, geometry=geometry)
+        tx, ty = thzcore.fluctuation_samples(sc, 20_000, seed=seed)
+        want = ref.outage(uav, sbs, tx, ty, geometry=geometry, nlos_loss_db=nlos_loss_db)
+        np.testing.assert_allclose(res.per_link, want, atol=1e-12)
+        assert 0.0 < want.min() and want.max() < 1.0  # a case where counting matters
 
 
 def test_nlos_sinr_is_zero_when_blocked_and_scaled_by_the_excess_loss(scenario):
@@ -73,9 +83,19 @@ def test_nlos_sinr_is_zero_when_blocked_and_scaled_by_the_excess_loss(scenario):
     lossy = scenario.replace(nlos_loss_db=10.0)
     los = thzcore.sinr(lossy, uav, sbs, tx, ty, los=True)
     nlos = thzcore.sinr(lossy, uav, sbs, tx, ty, los=False)
-    # gamma = S / (I + N): with S, I scaled by 0.1, 1/gamma_nlos - 1/gamma_los = 9 N / S
-    assert np.all(nlos < los)
-    assert np.all(nlos > los / 10)
+    # gamma = S / (I + N). NLoS scales S and I by eta = 10^(-L/10), so
+    # 1/gamma_nlos - 1/gamma_los = (1/eta - 1) N / S: for two losses the ratio of these
+    # differences is (10^(L2/10) - 1) / (10^(L1/10) - 1), whatever S, I and N are.
+    deeper = scenario.replace(nlos_loss_db=20.0)
+    nlos2 = thzcore.sinr(deeper, uav, sbs, tx, ty, los=False)
+    np.testing.assert_allclose((1 / nlos2 - 1 / los) / (1 / nlos - 1 / los), (100 - 1) / (10 - 1), rtol=1e-9)
+    # One link has no interference: gamma = S / N, so NLoS is exactly eta times LoS.
+    alone = [[60.0, 70.0]]
+    ratio = thzcore.sinr(lossy, uav, alone, tx, ty, los=False) / thzcore.sinr(lossy, uav, alone, tx, ty, los=True)
+    np.testing.assert_allclose(ratio, 0.1, rtol=1e-12)
+    # no excess loss: NLoS is LoS
+    flat = scenario.replace(nlos_loss_db=0.0)
+    np.testing.assert_array_equal(thzcore.sinr(flat, uav, sbs, tx, ty, los=False), thzcore.sinr(flat, uav, sbs, tx, ty))
 
 
 def test_exact3d_equals_paper_geometry_for_collinear_sbs_without_fluctuation(scenario):

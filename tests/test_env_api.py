@@ -17,7 +17,7 @@ IDS = [envs.FULL_ID, envs.PAPER_ID]
 
 @pytest.mark.parametrize("env_id", IDS)
 def test_gymnasium_env_checker_passes(env_id):
-    env = gym.make(env_id, outage_samples=64)  # through make: the checker also tries render modes
+    env = gym.make(env_id, outage_method="mc", outage_samples=64)  # through make: the checker also tries render modes
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the checker reports API problems as warnings
         gym_check_env(env.unwrapped)
@@ -27,12 +27,12 @@ def test_gymnasium_env_checker_passes(env_id):
 def test_sb3_env_checker_passes(env_id):
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # SB3 reports unsupported spaces etc. as warnings
-        sb3_check_env(gym.make(env_id, outage_samples=64).unwrapped, warn=True)
+        sb3_check_env(gym.make(env_id, outage_method="mc", outage_samples=64).unwrapped, warn=True)
 
 
 @pytest.mark.parametrize("cls", [envs.UavThzEnv, envs.UavThzPaperEnv])
 def test_spaces_are_float32_unit_boxes(cls):
-    env = cls(outage_samples=16)
+    env = cls(outage_method="mc", outage_samples=16)
     for space in (env.observation_space, env.action_space):
         assert space.dtype == np.float32
         assert np.all(space.low == -1.0) and np.all(space.high == 1.0)
@@ -40,7 +40,7 @@ def test_spaces_are_float32_unit_boxes(cls):
 
 
 def test_default_full_observation_has_six_plus_four_per_antenna():
-    env = envs.UavThzEnv(outage_samples=16)
+    env = envs.UavThzEnv(outage_method="mc", outage_samples=16)
     assert env.observation_space.shape == (6 + 4 * env.scenario.m_u,)
 
 
@@ -58,7 +58,7 @@ def test_core_package_imports_without_gymnasium():
 
 @pytest.mark.parametrize("cls", [envs.UavThzEnv, envs.UavThzPaperEnv])
 def test_rgb_array_render_is_an_image_that_changes_with_the_path(cls):
-    env = cls(outage_samples=16, render_mode="rgb_array", render_size=(160, 120))
+    env = cls(outage_method="mc", outage_samples=16, render_mode="rgb_array", render_size=(160, 120))
     env.reset(seed=3)
     first = env.render()
     assert first.shape == (120, 160, 3) and first.dtype == np.uint8
@@ -69,6 +69,6 @@ def test_rgb_array_render_is_an_image_that_changes_with_the_path(cls):
 
 
 def test_render_is_none_without_render_mode():
-    env = envs.UavThzPaperEnv(outage_samples=16)
+    env = envs.UavThzPaperEnv(outage_method="mc", outage_samples=16)
     env.reset(seed=0)
     assert env.render() is None

@@ -66,20 +66,34 @@ def test_wrong_types_raise_type_error(cls):
 @pytest.mark.parametrize("cls", BOTH)
 @pytest.mark.parametrize("action", [[1.5, 0.0, 0.0], [np.nan, 0.0, 0.0], [0.0, 0.0]])
 def test_out_of_space_actions_raise_value_error(cls, action):
-    env = cls(outage_samples=8)
+    env = cls(outage_method="mc", outage_samples=8)
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(np.array(action, dtype=np.float32))
 
 
 def test_set_start_and_set_topology_validate():
-    env = UavThzPaperEnv(outage_samples=8)
+    env = UavThzPaperEnv(outage_method="mc", outage_samples=8)
     with pytest.raises(ValueError, match="start"):
         env.set_start((75.0, 75.0, 131.0))
     with pytest.raises(ValueError, match="sbs"):
         env.set_topology(np.full((2, 2), -5.0))
 
 
+@pytest.mark.parametrize("cls", BOTH)
+def test_the_env_checks_against_its_own_scenario(cls):
+    """A valid custom scenario is taken (the env is built) and its bounds, not the
+    defaults', decide what a start point may be."""
+    low = thzcore.Scenario(area_m=80.0, h_min=20.0, h_max=50.0)
+    env = cls(scenario=low, start=(80.0, 0.0, 50.0), outage_method="mc", outage_samples=8)
+    assert env.scenario is low
+    _, info = env.reset(seed=0)
+    np.testing.assert_array_equal(info["position"], [80.0, 0.0, 50.0])
+    for start in ((81.0, 0.0, 50.0), (75.0, 75.0, 60.0), (40.0, 40.0, 19.0)):  # valid under the defaults
+        with pytest.raises(ValueError, match=r"allowed x, y in \[0, 80.0\] m and z in \[20.0, 50.0\] m"):
+            cls(scenario=low, start=start)
+
+
 def test_scenario_validation_still_comes_from_the_core():
-    with pytest.raises(ValueError, match="v_max"):
-        UavThzEnv(scenario=thzcore.Scenario().replace(v_max=-1.0))
+    with pytest.raises(ValueError, match=r"v_max = -1 is out of range: allowed \(0, 1000\] m/s"):
+        thzcore.Scenario(v_max=-1.0)

@@ -28,29 +28,29 @@ def _rollout(env, seed, steps, action_seed):
 
 
 def test_full_variant_same_seed_same_episode():
-    a = _rollout(UavThzEnv(FAST, outage_samples=32, horizon_changes=3), 42, 60, 0)
-    b = _rollout(UavThzEnv(FAST, outage_samples=32, horizon_changes=3), 42, 60, 0)
+    a = _rollout(UavThzEnv(FAST, outage_method="mc", outage_samples=32, horizon_changes=3), 42, 60, 0)
+    b = _rollout(UavThzEnv(FAST, outage_method="mc", outage_samples=32, horizon_changes=3), 42, 60, 0)
     for key in ("obs", "reward", "pos", "sbs", "trunc"):
         np.testing.assert_array_equal(a[key], b[key])
     assert a["changes"] == b["changes"]
     assert a["trunc"].any()  # the rollout crossed an episode boundary (autoreset path covered)
-    c = _rollout(UavThzEnv(FAST, outage_samples=32, horizon_changes=3), 43, 60, 0)
+    c = _rollout(UavThzEnv(FAST, outage_method="mc", outage_samples=32, horizon_changes=3), 43, 60, 0)
     assert not np.array_equal(a["pos"][0], c["pos"][0])
     assert not np.array_equal(a["reward"], c["reward"])
 
 
 def test_paper_variant_same_seed_same_episode_and_fixed_topology():
-    a = _rollout(UavThzPaperEnv(outage_samples=32, topology_seed=3), 7, 25, 1)
-    b = _rollout(UavThzPaperEnv(outage_samples=32, topology_seed=3), 7, 25, 1)
+    a = _rollout(UavThzPaperEnv(outage_method="mc", outage_samples=32, topology_seed=3), 7, 25, 1)
+    b = _rollout(UavThzPaperEnv(outage_method="mc", outage_samples=32, topology_seed=3), 7, 25, 1)
     for key in ("obs", "reward", "pos", "sbs"):
         np.testing.assert_array_equal(a[key], b[key])
     assert (a["sbs"] == a["sbs"][0]).all()  # one topology for the env's life
-    other = UavThzPaperEnv(outage_samples=32, topology_seed=4)
+    other = UavThzPaperEnv(outage_method="mc", outage_samples=32, topology_seed=4)
     assert not np.array_equal(other.sbs, UavThzPaperEnv(topology_seed=3).sbs)
 
 
 def test_paper_start_point_persists_across_resets_until_moved():
-    env = UavThzPaperEnv(outage_samples=16)
+    env = UavThzPaperEnv(outage_method="mc", outage_samples=16)
     sc = env.scenario
     default = np.array([sc.area_m / 2, sc.area_m / 2, (sc.h_min + sc.h_max) / 2])
     for seed in (0, 1, None):

@@ -71,7 +71,7 @@ def _check_full_step(before_p, before_v, info):
 
 
 def test_random_rollout_of_full_variant_respects_the_limits_at_every_step():
-    env = UavThzEnv(outage_samples=8, horizon_changes=10**6)
+    env = UavThzEnv(outage_method="mc", outage_samples=8, horizon_changes=10**6)
     _, info = env.reset(seed=11)
     rng = np.random.default_rng(5)
     stops = np.zeros(3, dtype=int)
@@ -80,15 +80,20 @@ def test_random_rollout_of_full_variant_respects_the_limits_at_every_step():
         bias = np.array([np.sin(k / 97.0), np.cos(k / 131.0), np.sin(k / 53.0)])
         action = np.clip(bias + rng.uniform(-0.6, 0.6, 3), -1.0, 1.0).astype(np.float32)
         before_p, before_v = info["position"], info["velocity"]
-        _, _, terminated, truncated, info = env.step(action)
+        obs, _, terminated, truncated, info = env.step(action)
         assert not terminated and not truncated
         _check_full_step(before_p, before_v, info)
         stops += info["stopped"]
+        # the observation decodes to the state: position over the box, velocity over v_max
+        sc = env.scenario
+        lo, hi = np.array([0.0, 0.0, sc.h_min]), np.array([sc.area_m, sc.area_m, sc.h_max])
+        np.testing.assert_allclose(lo + (obs[0:3] + 1.0) / 2.0 * (hi - lo), info["position"], atol=1e-4)
+        np.testing.assert_allclose(obs[3:6] * sc.v_max, info["velocity"], atol=1e-5)
     assert np.all(stops > 0), stops  # every boundary rule was exercised
 
 
 def test_random_rollout_of_paper_variant_respects_step_bound_and_altitude_rule():
-    env = UavThzPaperEnv(outage_samples=8, episode_steps=10)
+    env = UavThzPaperEnv(outage_method="mc", outage_samples=8, episode_steps=10)
     rng = np.random.default_rng(9)
     start = np.array([10.0, 140.0, SC.h_min + 3.0])
     env.set_start(start)
@@ -116,7 +121,7 @@ def test_random_rollout_of_paper_variant_respects_step_bound_and_altitude_rule()
 
 
 def test_full_variant_action_is_scaled_into_the_a_max_ball():
-    env = UavThzEnv(outage_samples=8, start=(75.0, 75.0, 80.0))
+    env = UavThzEnv(outage_method="mc", outage_samples=8, start=(75.0, 75.0, 80.0))
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([1.0, 1.0, 1.0], dtype=np.float32))
     # from rest: v = a dt with |a| = a_max along the diagonal

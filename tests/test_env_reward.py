@@ -27,10 +27,15 @@ def _core_reward(env, info):
     return -math.log(max(res.max, 1e-6)), res, slots
 
 
+@pytest.mark.parametrize("method", ["mc", "quadrature"])
 @pytest.mark.parametrize("geometry", ["exact3d", "paper"])
-def test_full_variant_reward_equals_minus_log_of_core_outage(geometry):
+def test_full_variant_reward_equals_minus_log_of_core_outage(geometry, method):
     env = UavThzEnv(
-        outage_samples=SAMPLES, geometry=geometry, horizon_changes=2, scenario=thzcore.Scenario(t_min=3.0, t_max=4.0)
+        outage_method=method,
+        outage_samples=SAMPLES,
+        geometry=geometry,
+        horizon_changes=2,
+        scenario=thzcore.Scenario(t_min=3.0, t_max=4.0),
     )
     env.reset(seed=5)
     changed = False
@@ -49,9 +54,10 @@ def test_full_variant_reward_equals_minus_log_of_core_outage(geometry):
     assert changed  # one of the checked steps had a new topology
 
 
-def test_paper_variant_reward_equals_minus_log_of_core_outage():
+@pytest.mark.parametrize("method", ["mc", "quadrature"])
+def test_paper_variant_reward_equals_minus_log_of_core_outage(method):
     sbs = np.array([[40.0, 40.0], [110.0, 50.0], [70.0, 120.0]])
-    env = UavThzPaperEnv(sbs=sbs, outage_samples=SAMPLES)
+    env = UavThzPaperEnv(sbs=sbs, outage_method=method, outage_samples=SAMPLES)
     env.reset(seed=1)
     for _ in range(5):
         _, reward, _, _, info = env.step(env.action_space.sample())
@@ -61,18 +67,24 @@ def test_paper_variant_reward_equals_minus_log_of_core_outage():
 
 
 def test_common_random_numbers_hovering_gives_identical_rewards_within_an_episode():
-    env = UavThzPaperEnv(outage_samples=SAMPLES)
-    env.reset(seed=3)
-    _, r1, _, _, _ = env.step(np.array([0.3, -0.2, 0.1], dtype=np.float32))
+    """Monte Carlo rewards (the quadrature has no draws to share): hovering gives the same
+    reward at every step of an episode, although another seed at the same point does not."""
+    env = UavThzPaperEnv(outage_method="mc", outage_samples=SAMPLES)
+    _, info = env.reset(seed=3)
+    _, r1, _, _, info = env.step(np.array([0.3, -0.2, 0.1], dtype=np.float32))
     rewards = [env.step(np.zeros(3, dtype=np.float32))[1] for _ in range(4)]
     assert rewards == [r1] * 4  # same position, same draws: no fresh Monte Carlo noise
+    # the control: the estimate at that point does depend on the seed (so equality above is CRN)
+    sbs, pos = info["sbs_positions"][info["active_mask"]], info["position"]
+    others = {thzcore.outage(env.scenario, pos, sbs, SAMPLES, seed=s).max for s in range(5)}
+    assert len(others) > 1
 
 
 def test_fresh_outage_seed_each_episode_unless_fixed():
-    env = UavThzPaperEnv(outage_samples=16)
+    env = UavThzPaperEnv(outage_method="mc", outage_samples=16)
     seeds = {env.reset()[1]["outage_seed"] for _ in range(5)}
     assert len(seeds) == 5
-    fixed = UavThzPaperEnv(outage_samples=16, outage_seed=77)
+    fixed = UavThzPaperEnv(outage_method="mc", outage_samples=16, outage_seed=77)
     assert {fixed.reset()[1]["outage_seed"] for _ in range(3)} == {77}
 
 
@@ -81,7 +93,7 @@ def test_reward_floor_when_no_draw_is_in_outage():
     # ~ 9.6 exp(-800)), no jitter, no interference, SNR ~ 20 dB above the 5 dB threshold:
     # no draw is in outage, P_out = 0 and the reward is the floor -ln(1e-6)
     sc = thzcore.Scenario(los_b=10.0, sigma_theta_deg=0.0)
-    env = UavThzPaperEnv(sc, sbs=[[75.0, 75.0]], start=(75.0, 75.0, 50.0), outage_samples=SAMPLES)
+    env = UavThzPaperEnv(sc, sbs=[[75.0, 75.0]], start=(75.0, 75.0, 50.0), outage_method="mc", outage_samples=SAMPLES)
     _, info = env.reset(seed=0)
     assert info["outage"] == 0.0
     _, reward, _, _, info = env.step(np.zeros(3, dtype=np.float32))

@@ -11,7 +11,7 @@ SC = thzcore.Scenario()
 
 
 def test_change_takes_effect_at_the_first_step_at_or_after_the_drawn_time():
-    env = UavThzEnv(outage_samples=8, horizon_changes=4)
+    env = UavThzEnv(outage_method="mc", outage_samples=8, horizon_changes=4)
     _, info = env.reset(seed=21)
     due = info["next_change_s"]
     assert SC.t_min <= due <= SC.t_max
@@ -93,7 +93,7 @@ def test_change_intervals_are_uniform_between_t_min_and_t_max():
 
 def test_several_changes_due_within_one_step_are_all_applied():
     sc = SC.replace(t_min=0.3, t_max=0.4)
-    env = UavThzEnv(sc, outage_samples=8, horizon_changes=100)
+    env = UavThzEnv(sc, outage_method="mc", outage_samples=8, horizon_changes=100)
     env.reset(seed=2)
     _, _, _, _, info = env.step(np.zeros(3, dtype=np.float32))
     assert info["topology_changes"] >= 2  # dt = 1 s holds at least two 0.4 s gaps

@@ -8,7 +8,7 @@ import thzcore.envs.vector as vector_module
 from thzcore.envs import UavThzEnv, UavThzVectorEnv
 
 FAST = thzcore.Scenario(t_min=3.0, t_max=6.0)
-KW = dict(scenario=FAST, outage_samples=64, horizon_changes=2)
+KW = dict(scenario=FAST, outage_method="mc", outage_samples=64, horizon_changes=2)
 
 
 def test_vector_env_matches_independent_envs_including_autoreset(monkeypatch):

@@ -211,6 +211,7 @@ def test_optimum_result_to_dict_is_json_ready(asym_result):
     assert {b["name"] for b in d["baselines"]} == {"centroid_best_z", "centroid_z60"}
 
 
+@pytest.mark.slow
 def test_quadrature_optimum_is_below_every_grid_cell_and_its_own_estimate(scenario):
     # Deterministic objective: the refined optimum can only improve on the best
     # grid cell, and its final value is the core's quadrature at that point.

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import thzcore
 
@@ -96,6 +97,7 @@ print(r.per_link.tobytes().hex(), r.stderr.tobytes().hex(), b.per_link.tobytes()
 """
 
 
+@pytest.mark.slow
 def test_results_are_bit_identical_whatever_the_thread_count():
     outputs = set()
     for threads in ("1", "2", "3"):
@@ -111,7 +113,6 @@ def test_result_reports_max_argmax_and_qos(scenario):
     uav, sbs = [75.0, 75.0, 80.0], thzcore.random_topology(scenario, 4, seed=2)
     res = thzcore.outage(scenario, uav, sbs, samples=10_000, seed=0)
     assert res.max == res.per_link.max() and res.per_link[res.argmax] == res.max
-    assert res.qos == bool(np.all(res.per_link < scenario.p_out_th))
     d = res.to_dict()
     assert d["samples"] == 10_000 and d["geometry"] == "exact3d" and len(d["per_link"]) == 4
 
@@ -124,3 +125,17 @@ def test_paper_geometry_runs_and_agrees_at_nadir(scenario):
     p = thzcore.outage(sc, uav, sbs, samples=100_000, seed=2, geometry="paper")
     assert 0.02 < e.outage_given_los[0] < 0.98
     assert abs(e.per_link[0] - p.per_link[0]) < 4 * math.hypot(e.stderr[0], p.stderr[0])
+
+
+def test_qos_is_decided_by_the_strict_bound_on_a_known_outage():
+    """One SBS below the UAV, no jitter, SNR far above the threshold: no LoS draw is in
+    outage, so P_out = 1 - P_LoS exactly (NLoS blocked), P_LoS from the Al-Hourani curve
+    at 90 deg. QoS holds for P_out,th above that value and fails at and below it."""
+    sc = thzcore.Scenario(sigma_theta_deg=0.0)
+    p_los = 1.0 / (1.0 + sc.los_a * math.exp(-sc.los_b * (90.0 - sc.los_a)))
+    p_out = 1.0 - p_los
+    uav, sbs = [75.0, 75.0, 40.0], [[75.0, 75.0]]
+    for th, qos in ((p_out * 1.01, True), (p_out, False), (p_out * 0.99, False)):
+        res = thzcore.outage(sc.replace(p_out_th=th), uav, sbs, samples=4096, seed=0)
+        assert res.per_link[0] == pytest.approx(p_out, rel=1e-12)
+        assert res.qos is qos

@@ -22,8 +22,16 @@ from thzcore.outage import METHODS
 MC_SAMPLES = 2_000_000
 
 
-def test_quadrature_is_a_listed_method():
-    assert METHODS[0] == "mc" and "quadrature" in METHODS
+def test_the_default_estimator_is_monte_carlo_and_quadrature_is_deterministic():
+    sc, uav, sbs = thzcore.Scenario(), [70.0, 80.0, 60.0], [[30.0, 40.0], [120.0, 50.0]]
+    default = thzcore.outage(sc, uav, sbs, samples=4096, seed=5)
+    mc = thzcore.outage(sc, uav, sbs, samples=4096, seed=5, method="mc")
+    assert default.method == "mc" and np.array_equal(default.per_link, mc.per_link)
+    other_seed = thzcore.outage(sc, uav, sbs, samples=4096, seed=6)
+    assert not np.array_equal(default.per_link, other_seed.per_link)  # MC draws depend on the seed
+    q = [thzcore.outage(sc, uav, sbs, samples=4096, seed=s, method="quadrature").per_link for s in (5, 6)]
+    assert np.array_equal(q[0], q[1]) and not np.array_equal(q[0], mc.per_link)
+    assert set(METHODS) == {"mc", "quadrature"}
 
 
 def _random_cases():
@@ -42,6 +50,7 @@ def _random_cases():
     return cases
 
 
+@pytest.mark.slow
 def test_quadrature_agrees_with_monte_carlo_on_20_random_topologies():
     worst = []
     for k, (sc, uav, sbs, geometry) in enumerate(_random_cases()):
@@ -164,6 +173,7 @@ def test_isotropic_elements_give_an_outage_of_exactly_zero_or_one(geometry):
     np.testing.assert_array_equal(res.outage_given_los, (boresight < sc.gamma_th).astype(float))
 
 
+@pytest.mark.slow
 def test_error_estimate_is_honest_where_side_lobes_matter():
     """High power and a wide jitter: outage intervals at side-lobe nulls and
     re-entries. The rtol = 1e-2 and 1e-3 answers must lie within their tolerance

@@ -29,6 +29,7 @@ def test_paper_defaults_are_the_papers_hyperparameters():
     assert (c.episodes, c.episode_steps) == (150, 10)
 
 
+@pytest.mark.slow
 def test_model_is_built_with_the_config():
     from thzcore.envs import UavThzPaperEnv
     from thzcore.train.algorithm1 import make_td3
@@ -59,6 +60,30 @@ def test_model_is_built_with_the_config():
 def test_bad_config_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         TD3Config(**{field: value})
+
+
+def test_reward_shifts_move_every_reward_by_one_constant():
+    """Start-centred: hovering at the start earns exactly 0 (common random numbers); a fixed
+    shift adds the constant. The paper's reward stays in info either way."""
+    import math
+
+    from thzcore.envs import UavThzEnv, UavThzPaperEnv
+    from thzcore.train.reward import ShiftedReward
+
+    env = ShiftedReward(UavThzPaperEnv(outage_method="mc", outage_samples=512))
+    _, info = env.reset(seed=0)
+    start_reward = -math.log(max(info["outage"], 1e-6))
+    _, r, _, _, info = env.step(np.zeros(3, dtype=np.float32))
+    assert r == 0.0 and info["paper_reward"] == start_reward
+    _, r, _, _, info = env.step(np.array([0.5, -0.3, 0.2], dtype=np.float32))
+    assert r == info["paper_reward"] - start_reward and r != 0.0
+    shift = math.log(0.1)
+    env = ShiftedReward(UavThzEnv(outage_method="mc", outage_samples=64), shift)
+    env.reset(seed=1)
+    for _ in range(3):
+        _, r, _, _, info = env.step(env.action_space.sample())
+        assert r == info["paper_reward"] + shift
+        assert math.isclose(r, math.log(0.1 / max(info["outage"], 1e-6)), rel_tol=1e-12, abs_tol=1e-12)
 
 
 def test_moving_average_and_convergence_episode_closed_forms():
@@ -121,6 +146,7 @@ def test_ctrl_c_saves_a_checkpoint_before_stopping(tmp_path, monkeypatch):
     assert len(state["episodes"]) == 2 and state["num_timesteps"] == 8
 
 
+@pytest.mark.slow
 def test_short_training_improves_the_greedy_return_on_an_easy_topology():
     # One SBS; the UAV starts low and far away, where the LoS probability is poor
     # (P_out ~ 0.6). Flying toward and above the SBS cuts the outage sharply, so a

@@ -30,6 +30,7 @@ def run(capsys, argv):
     return code, out, err
 
 
+@pytest.mark.slow
 def test_train_writes_results_and_resume_extends_the_budget(tmp_path, capsys):
     out = tmp_path / "run"
     code, stdout, err = run(
@@ -63,6 +64,7 @@ def test_train_writes_results_and_resume_extends_the_budget(tmp_path, capsys):
     assert state["num_timesteps"] == 4 * 3 and len(state["episodes"]) == 4
 
 
+@pytest.mark.slow
 def test_train_with_oracle_reports_the_comparison(tmp_path, capsys):
     code, stdout, err = run(
         capsys,
@@ -184,6 +186,7 @@ def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
     assert len(segs) == 1 and 20.0 <= segs[0]["t_end_s"] <= 36.0
 
 
+@pytest.mark.slow
 def test_train_refuses_to_overwrite_a_run_unless_asked(tmp_path, capsys):
     argv = [
         "train",

@@ -1,0 +1,184 @@
+"""Hand-made mutants: each breaks one thing a test claims to guard, and the named tests must fail.
+
+    python scripts/mutants.py [--only NAME ...] [--list]
+
+Every mutant replaces one exact snippet of one file, runs its test command, and puts
+the file back (also on Ctrl-C). A mutant of the Rust core that Python tests guard
+rebuilds the extension first (``maturin develop --release``, about a minute), and the
+clean extension is rebuilt at the end. A mutant whose snippet is no longer in the file
+is reported as ``stale`` (the code moved on: update the list). Exit status 1 when a
+mutant survives or is stale. ``make mutants`` runs this and cargo-mutants on the core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+PYTEST = [PY, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", "-o", "addopts="]
+
+
+@dataclasses.dataclass(frozen=True)
+class Mutant:
+    name: str
+    path: str
+    old: str
+    new: str
+    command: tuple[str, ...]
+    """The test run that must fail."""
+    rebuild: bool = False
+    """The mutant is in the Rust core and the command runs Python tests: rebuild the extension."""
+
+
+MUTANTS = [
+    Mutant(
+        "nlos-loss-as-amplitude",
+        "rust/channel.rs",
+        "10f64.powf(l / 10.0)",
+        "10f64.powf(l / 20.0)",
+        (*PYTEST, "tests/test_channel.py", "-k", "nlos or numpy_reference"),
+        rebuild=True,
+    ),
+    Mutant(
+        "los-probability-offset-sign",
+        "rust/channel.rs",
+        "(-b * (elevation_deg - a)).exp()",
+        "(-b * (elevation_deg + a)).exp()",
+        ("cargo", "test", "--release", "--quiet"),
+    ),
+    Mutant(
+        "noise-figure-as-amplitude",
+        "rust/scenario.rs",
+        "10f64.powf(self.noise_figure_db / 10.0)",
+        "10f64.powf(self.noise_figure_db / 20.0)",
+        ("cargo", "test", "--release", "--quiet", "scenario"),
+    ),
+    Mutant(
+        "fresh-outage-seed-per-call",
+        "python/thzcore/envs/_common.py",
+        "            seed=self._outage_seed,\n",
+        "            seed=int(self.np_random.integers(0, MAX_SEED)),\n",
+        (*PYTEST, "tests/test_env_reward.py"),
+    ),
+    Mutant(
+        "qos-not-strict",
+        "python/thzcore/outage.py",
+        "return bool(np.all(self.per_link < self.p_out_th))",
+        "return bool(np.all(self.per_link <= self.p_out_th))",
+        (*PYTEST, "tests/test_outage.py"),
+    ),
+    Mutant(
+        "reward-floor-moved",
+        "python/thzcore/outage.py",
+        "P_FLOOR = 1e-6\n",
+        "P_FLOOR = 1e-7\n",
+        (*PYTEST, "tests/test_env_reward.py"),
+    ),
+    Mutant(
+        "config-file-beats-explicit-geometry",
+        "python/thzcore/cli/training.py",
+        "    return base.replace(**config_changes(args))",
+        "    changes = config_changes(args)\n"
+        "    if changes.get('geometry') == 'exact3d':\n"
+        "        changes['geometry'] = base.geometry\n"
+        "    return base.replace(**changes)",
+        (*PYTEST, "tests/test_cli.py"),
+    ),
+    Mutant(
+        "integer-options-refuse-2.0",
+        "python/thzcore/cli/common.py",
+        'INT = argtype(parse_int, "int")',
+        'INT = argtype(int, "int")',
+        (*PYTEST, "tests/test_cli.py"),
+    ),
+    Mutant(
+        "scenario-file-beats-options",
+        "python/thzcore/cli/common.py",
+        "    return base.replace(**changes) if changes else base",
+        "    return base",
+        (*PYTEST, "tests/test_cli.py"),
+    ),
+    Mutant(
+        "disconnections-never-reach-their-maximum",
+        "python/thzcore/envs/topology.py",
+        "rng.integers(0, min(sc.m_d_max, m_s - sc.m_s_min) + 1)",
+        "rng.integers(0, max(1, min(sc.m_d_max, m_s - sc.m_s_min)))",
+        (*PYTEST, "tests/test_env_topology.py"),
+    ),
+    Mutant(
+        "altitude-rule-clamps",
+        "python/thzcore/envs/kinematics.py",
+        "        new[2] = old[2]",
+        "        new[2] = min(max(new[2], scenario.h_min), scenario.h_max)",
+        (*PYTEST, "tests/test_env_kinematics.py"),
+    ),
+    Mutant(
+        "velocity-scaled-by-a_max",
+        "python/thzcore/envs/full.py",
+        "obs[3:6] = self._vel / sc.v_max",
+        "obs[3:6] = self._vel / sc.a_max",
+        (*PYTEST, "tests/test_env_kinematics.py"),
+    ),
+    Mutant(
+        "reward-shift-sign",
+        "python/thzcore/train/reward.py",
+        "float(reward) + self.shift",
+        "float(reward) - self.shift",
+        (*PYTEST, "tests/test_train.py", "-k", "shift"),
+    ),
+]
+
+
+def build() -> None:
+    subprocess.run(["make", "build"], cwd=ROOT, check=True, stdout=subprocess.DEVNULL)
+
+
+def run(m: Mutant) -> str:
+    path = ROOT / m.path
+    original = path.read_text()
+    if original.count(m.old) != 1:
+        return "stale"
+    try:
+        path.write_text(original.replace(m.old, m.new))
+        if m.rebuild:
+            build()
+        proc = subprocess.run(m.command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return "killed" if proc.returncode != 0 else "SURVIVED"
+    finally:
+        path.write_text(original)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="*", help="names of the mutants to run (default: all)")
+    ap.add_argument("--list", action="store_true", help="list the mutants and exit")
+    args = ap.parse_args()
+    chosen = [m for m in MUTANTS if not args.only or m.name in args.only]
+    if args.list:
+        for m in chosen:
+            print(f"{m.name:<40} {m.path}")
+        return 0
+    results = []
+    try:
+        for m in chosen:
+            t0 = time.perf_counter()
+            verdict = run(m)
+            results.append((m, verdict))
+            print(f"{verdict:<9} {m.name:<40} {m.path:<34} {time.perf_counter() - t0:6.1f} s", flush=True)
+    finally:
+        if any(m.rebuild for m in chosen):
+            build()  # the clean extension back in place
+    bad = [m.name for m, v in results if v != "killed"]
+    tail = f"; not killed: {', '.join(bad)}" if bad else ""
+    print(f"{len(results) - len(bad)} of {len(results)} mutants killed{tail}")
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
