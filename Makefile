@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.deps-installed
 
-.PHONY: setup build test test-rust test-python run bench bench-rust bench-python clean
+.PHONY: setup build lint lint-rust lint-python test test-rust test-python mutants mutants-python mutants-rust run bench bench-rust bench-python clean
 
 # The venv with maturin; the package's own dependencies (pyproject.toml, extras
 # train, dev and sweep: torch and ray among them, installed once into the venv) come with `build`.
@@ -20,6 +20,22 @@ build: $(STAMP)
 	rm -f python/thzcore/_core*.so
 	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --extras train,dev,sweep
 
+# The lint gate (CI runs it before the tests; .pre-commit-config.yaml mirrors it).
+# clippy runs twice: the pure core, and the core with the Python bindings.
+lint-rust:
+	cargo fmt --check
+	cargo clippy --all-targets -- -D warnings
+	PYO3_PYTHON=$(abspath $(PY)) cargo clippy --all-targets --features python -- -D warnings
+
+# mypy and stubtest read the built extension, so they come after `build`.
+lint-python: build
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	$(PY) -m mypy
+	$(PY) -m mypy.stubtest thzcore._core
+
+lint: lint-rust lint-python
+
 test-rust:
 	cargo test --release
 
@@ -27,6 +43,18 @@ test-python: build
 	$(PY) -m pytest -q
 
 test: test-rust test-python
+
+# On demand, not in CI (tens of minutes): every hand-made mutant must make its named tests
+# fail, then cargo-mutants mutates the pure core (.cargo/mutants.toml; MUTANTS_ARGS narrows
+# it, e.g. MUTANTS_ARGS="--file rust/scenario.rs"). Survivors are listed, not hidden.
+mutants: mutants-python mutants-rust
+
+mutants-python: build
+	$(PY) scripts/mutants.py
+
+mutants-rust:
+	cargo mutants --version >/dev/null 2>&1 || cargo install --locked cargo-mutants
+	cargo mutants $(MUTANTS_ARGS)
 
 # The main job with the built-in defaults: Algorithm 1 (TD3) on a seeded topology,
 # compared with the oracle optimum; results and figures in runs/paper-seed0/ (replaced on each run).

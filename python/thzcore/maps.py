@@ -14,17 +14,20 @@ import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
-from ._arrays import as_count, as_float_array
-from .outage import outage_many
+from ._arrays import as_float_array
+from ._checks import check_int
+from .channel import DEFAULT_GEOMETRY, Geometry
+from .outage import DEFAULT_METHOD, P_FLOOR, Method, outage_many
+from .plots import pyplot
 from .scenario import Scenario
 
 DEFAULT_CHUNK = 2048
 """UAV positions per ``outage_many`` call (one progress-bar tick)."""
-P_FLOOR = 1e-6
-"""Smallest value drawn on a log colour scale (SPEC section 5's reward floor)."""
 
 PathLike = str | Path
 
@@ -43,16 +46,16 @@ class PointsEvaluation:
     @property
     def max(self) -> np.ndarray:
         """Network outage max_i P_out,i at every position."""
-        return self.per_link.max(axis=1)
+        return np.asarray(np.max(self.per_link, axis=1), dtype=np.float64)
 
     @property
     def max_stderr(self) -> np.ndarray:
         """Standard error of the worst link at every position."""
-        worst = self.per_link.argmax(axis=1)
-        return np.take_along_axis(self.stderr, worst[:, None], axis=1)[:, 0]
+        worst = np.argmax(self.per_link, axis=1)
+        return np.asarray(np.take_along_axis(self.stderr, worst[:, None], axis=1)[:, 0], dtype=np.float64)
 
 
-def _progress_bar(total: int, enabled: bool, desc: str):
+def _progress_bar(total: int, enabled: bool, desc: str) -> Any:
     """A tqdm bar on stderr, or None when disabled or tqdm is not installed."""
     if not enabled:
         return None
@@ -65,15 +68,15 @@ def _progress_bar(total: int, enabled: bool, desc: str):
 
 def evaluate_points(
     scenario: Scenario,
-    positions,
-    sbs,
+    positions: npt.ArrayLike,
+    sbs: npt.ArrayLike,
     samples: int,
     seed: int,
-    geometry: str = "exact3d",
+    geometry: Geometry = DEFAULT_GEOMETRY,
     chunk: int = DEFAULT_CHUNK,
     progress: bool = False,
     desc: str = "outage",
-    method: str = "mc",
+    method: Method = DEFAULT_METHOD,
 ) -> PointsEvaluation:
     """Outage at every row of ``positions`` (K, 3), m, in chunks of ``chunk`` positions.
 
@@ -84,10 +87,10 @@ def evaluate_points(
     pos = as_float_array("positions", positions)
     if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] == 0:
         raise ValueError(f"positions must have shape (K, 3) with K >= 1, got {pos.shape}")
-    chunk = as_count("chunk", chunk, 1, 10**9)
+    chunk = check_int("chunk", chunk, 1, 10**9)
     bar = _progress_bar(len(pos), progress and len(pos) > chunk, desc)
     per_link, stderr = [], []
-    used_samples = None
+    used_samples = 0
     try:
         for start in range(0, len(pos), chunk):
             batch = outage_many(scenario, pos[start : start + chunk], sbs, samples, seed, geometry, method=method)
@@ -103,7 +106,7 @@ def evaluate_points(
         positions=pos,
         per_link=np.concatenate(per_link),
         stderr=np.concatenate(stderr),
-        samples=int(used_samples),
+        samples=used_samples,
         seed=int(seed),
         geometry=geometry,
     )
@@ -121,7 +124,7 @@ def check_altitude(scenario: Scenario, z: float, name: str = "z") -> float:
 
 def altitude_grid(scenario: Scenario, nz: int) -> np.ndarray:
     """``nz`` altitudes evenly spaced over ``[h_min, h_max]`` (both ends included), m."""
-    nz = as_count("nz", nz, 1, 100_000)
+    nz = check_int("nz", nz, 1, 100_000)
     if nz == 1:
         return np.array([0.5 * (scenario.h_min + scenario.h_max)])
     return np.linspace(scenario.h_min, scenario.h_max, nz)
@@ -129,7 +132,7 @@ def altitude_grid(scenario: Scenario, nz: int) -> np.ndarray:
 
 def area_grid(scenario: Scenario, n: int) -> np.ndarray:
     """``n`` coordinates evenly spaced over ``[0, W]`` (both edges included), m."""
-    n = as_count("nx", n, 2, 100_000)
+    n = check_int("nx", n, 2, 100_000)
     return np.linspace(0.0, scenario.area_m, n)
 
 
@@ -155,14 +158,14 @@ class OutageMap:
     samples: int
     seed: int
     geometry: str
-    scenario: dict
+    scenario: dict[str, Any]
 
     @property
     def mode(self) -> str:
         """``"fixed"`` (one altitude) or ``"best-z"`` (best altitude per cell)."""
         return "fixed" if len(self.zs) == 1 else "best-z"
 
-    def optimum_cell(self) -> dict:
+    def optimum_cell(self) -> dict[str, Any]:
         """The grid cell with the lowest network outage (first one in row-major order on ties)."""
         flat = int(np.argmin(self.max))
         iy, ix = np.unravel_index(flat, self.max.shape)
@@ -222,7 +225,7 @@ class OutageMap:
         ``thzcore.optimum``, is marked too when given. Values below ``P_FLOOR`` are
         drawn at the floor (the saved arrays keep the raw values).
         """
-        plt = _pyplot()
+        plt = pyplot()
         from matplotlib.colors import LogNorm
 
         vals = np.maximum(self.max, P_FLOOR)
@@ -274,28 +277,18 @@ class OutageMap:
         return Path(path)
 
 
-def _pyplot():
-    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def outage_map(
     scenario: Scenario,
-    sbs,
+    sbs: npt.ArrayLike,
     z: float | None = None,
     nx: int = 31,
     nz: int = 11,
     samples: int = 4096,
     seed: int = 0,
-    geometry: str = "exact3d",
+    geometry: Geometry = DEFAULT_GEOMETRY,
     chunk: int = DEFAULT_CHUNK,
     progress: bool = False,
-    method: str = "mc",
+    method: Method = DEFAULT_METHOD,
 ) -> OutageMap:
     """Network outage over an ``nx`` x ``nx`` grid covering the area ``[0, W]^2``.
 
@@ -340,7 +333,7 @@ def outage_map(
 class AltitudeProfile:
     """Network outage versus altitude above one ground point."""
 
-    xy: tuple
+    xy: tuple[Any, ...]
     zs: np.ndarray
     max: np.ndarray
     max_stderr: np.ndarray
@@ -350,7 +343,7 @@ class AltitudeProfile:
     seed: int
     geometry: str
 
-    def best(self) -> dict:
+    def best(self) -> dict[str, Any]:
         k = int(np.argmin(self.max))
         return {"z": float(self.zs[k]), "max": float(self.max[k]), "max_stderr": float(self.max_stderr[k])}
 
@@ -368,12 +361,12 @@ class AltitudeProfile:
 
     def plot(self, path: PathLike) -> Path:
         """PNG of the network outage and every link's outage versus altitude (log y axis)."""
-        plt = _pyplot()
+        plt = pyplot()
         fig, ax = plt.subplots(figsize=(6.4, 4.4))
         try:
 
             def floor(a: np.ndarray) -> np.ndarray:  # the log axis; the CSV keeps the raw values
-                return np.maximum(a, P_FLOOR)
+                return np.asarray(np.maximum(a, P_FLOOR), dtype=np.float64)
 
             # The network curve goes underneath, so the worst link stays visible on top of it.
             ax.plot(self.zs, floor(self.max), "-", color="0.25", lw=4, alpha=0.45, label="max (network)")
@@ -399,13 +392,13 @@ class AltitudeProfile:
 
 def altitude_profile(
     scenario: Scenario,
-    sbs,
+    sbs: npt.ArrayLike,
     xy: Sequence[float],
     nz: int = 101,
     samples: int = 4096,
     seed: int = 0,
-    geometry: str = "exact3d",
-    method: str = "mc",
+    geometry: Geometry = DEFAULT_GEOMETRY,
+    method: Method = DEFAULT_METHOD,
 ) -> AltitudeProfile:
     """Outage at ``nz`` altitudes over ``[h_min, h_max]`` above the ground point ``xy`` (m)."""
     xy_arr = as_float_array("xy", xy)

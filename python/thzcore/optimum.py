@@ -25,14 +25,17 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
-from ._arrays import as_count, as_float_array
-from .channel import link_budget
+from . import _core
+from ._arrays import as_float_array
+from ._checks import check_flight_point, check_int
+from .channel import DEFAULT_GEOMETRY, Geometry, link_budget
 from .maps import altitude_grid, area_grid, evaluate_points
-from .outage import PerLinkSummary
+from .outage import DEFAULT_METHOD, Method, PerLinkSummary
 from .scenario import Scenario
 
 DEFAULT_GRID_XY = 16
@@ -60,7 +63,7 @@ class FlightPhase:
     end_speed: float
     accel: float
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
 
@@ -73,7 +76,7 @@ class FlightProfile:
     a_max: float
     total_time_s: float
     peak_speed: float
-    phases: tuple
+    phases: tuple[Any, ...]
     """(accelerate, cruise, decelerate); the cruise lasts 0 s when v_max is never reached."""
 
     @property
@@ -81,7 +84,7 @@ class FlightProfile:
         """True when the UAV never reaches v_max (distance < v_max^2 / a_max)."""
         return self.distance_m < self.v_max**2 / self.a_max
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "distance_m": self.distance_m,
             "v_max": self.v_max,
@@ -145,7 +148,7 @@ class PointOutage(PerLinkSummary):
     search_value: float
     """Network outage of this point under the search objective (search seed and samples)."""
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "name": self.name,
             "description": self.description,
@@ -182,14 +185,14 @@ class OptimumResult(PerLinkSummary):
     chosen_from: str
     """Which start the winning refinement began at (``grid#k`` or a baseline's name), or
     ``baseline:<name>`` when the final-draw guard picked an unrefined baseline point."""
-    baselines: tuple
+    baselines: tuple[PointOutage, ...]
     """``PointOutage`` of each baseline, evaluated with the same final draws."""
     start: np.ndarray
     start_is_default: bool
     flight: FlightProfile
-    grid: dict
-    refinement: dict
-    timing_s: dict
+    grid: dict[str, Any]
+    refinement: dict[str, Any]
+    timing_s: dict[str, Any]
 
     def baseline(self, name: str) -> PointOutage:
         for b in self.baselines:
@@ -197,7 +200,7 @@ class OptimumResult(PerLinkSummary):
                 return b
         raise KeyError(name)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "point": self.point.tolist(),
             "per_link": self.per_link.tolist(),
@@ -237,19 +240,19 @@ class _Objective:
         sbs: np.ndarray,
         samples: int,
         seed: int,
-        geometry: str,
+        geometry: Geometry,
         progress: bool,
-        method: str = "mc",
-    ):
+        method: Method = DEFAULT_METHOD,
+    ) -> None:
         self.args = (scenario, sbs, samples, seed, geometry)
         self.method = method
         self.progress = progress
-        self.cache: dict = {}
+        self.cache: dict[tuple[float, ...], float] = {}
         self.evaluations = 0
         self.calls = 0
 
     @staticmethod
-    def _key(p: np.ndarray) -> tuple:
+    def _key(p: np.ndarray) -> tuple[float, ...]:
         # Exact coordinates: the cached value must be the value at exactly this point.
         return tuple(float(v) for v in p)
 
@@ -337,25 +340,12 @@ def _compass_search(
     return pos, val, iterations
 
 
-def _check_point(scenario: Scenario, name: str, p) -> np.ndarray:
-    arr = as_float_array(name, p)
-    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be three finite coordinates (x, y, z) in m, got {p!r}")
-    w = scenario.area_m
-    if not (0 <= arr[0] <= w and 0 <= arr[1] <= w and scenario.h_min <= arr[2] <= scenario.h_max):
-        raise ValueError(
-            f"{name} = ({arr[0]:g}, {arr[1]:g}, {arr[2]:g}) is out of range: allowed x, y in [0, {w:g}] m, "
-            f"z in [h_min, h_max] = [{scenario.h_min:g}, {scenario.h_max:g}] m"
-        )
-    return arr
-
-
 def optimum(
     scenario: Scenario,
-    sbs,
-    start: Sequence[float] | None = None,
+    sbs: npt.ArrayLike,
+    start: npt.ArrayLike | None = None,
     seed: int = 0,
-    geometry: str = "exact3d",
+    geometry: Geometry = DEFAULT_GEOMETRY,
     grid_xy: int = DEFAULT_GRID_XY,
     grid_z: int = DEFAULT_GRID_Z,
     search_samples: int = DEFAULT_SEARCH_SAMPLES,
@@ -367,7 +357,7 @@ def optimum(
     tol_m: float = DEFAULT_TOL_M,
     max_iter: int = DEFAULT_MAX_ITER,
     progress: bool = False,
-    method: str = "mc",
+    method: Method = DEFAULT_METHOD,
 ) -> OptimumResult:
     """Hover point minimising ``max_i P_out,i`` over ``[0, W]^2 x [h_min, h_max]`` for SBSs ``sbs`` (M_s, 2).
 
@@ -388,15 +378,15 @@ def optimum(
     sbs_arr = as_float_array("sbs", sbs)
     if sbs_arr.ndim != 2 or sbs_arr.shape[1] != 2 or len(sbs_arr) == 0:
         raise ValueError(f"sbs must have shape (M_s, 2) with M_s >= 1, got {sbs_arr.shape}")
-    seed = as_count("seed", seed, 0, 2**63 - 2)
-    final_seed = seed + 1 if final_seed is None else as_count("final_seed", final_seed, 0, 2**63 - 1)
+    seed = check_int("seed", seed, 0, _core.MAX_SEED - 1)  # the final seed defaults to seed + 1
+    final_seed = seed + 1 if final_seed is None else check_int("final_seed", final_seed, 0, _core.MAX_SEED)
     if final_seed == seed:
         raise ValueError(f"final_seed = {final_seed} is out of range: it must differ from seed = {seed}")
-    grid_xy = as_count("grid_xy", grid_xy, 2, 1000)
-    grid_z = as_count("grid_z", grid_z, 1, 1000)
-    refine_starts = as_count("refine_starts", refine_starts, 1, 1000)
-    baseline_z_points = as_count("baseline_z_points", baseline_z_points, 1, 100_000)
-    max_iter = as_count("max_iter", max_iter, 0, 100_000)
+    grid_xy = check_int("grid_xy", grid_xy, 2, 1000)
+    grid_z = check_int("grid_z", grid_z, 1, 1000)
+    refine_starts = check_int("refine_starts", refine_starts, 1, 1000)
+    baseline_z_points = check_int("baseline_z_points", baseline_z_points, 1, 100_000)
+    max_iter = check_int("max_iter", max_iter, 0, 100_000)
     tol_m = _positive("tol_m", tol_m)
     fixed_z = float(fixed_z)
     if not math.isfinite(fixed_z):
@@ -410,7 +400,7 @@ def optimum(
         raise ValueError(
             f"sbs[{i}] = ({sbs_arr[i, 0]:g}, {sbs_arr[i, 1]:g}) is out of range: allowed x, y in [0, area_m = {w:g}] m"
         )
-    start_arr = np.array([w / 2, w / 2, h_min]) if start is None else _check_point(scenario, "start", start)
+    start_arr = np.array([w / 2, w / 2, h_min]) if start is None else check_flight_point(scenario, "start", start)
     lo, hi = np.array([0.0, 0.0, h_min]), np.array([w, w, h_max])
     objective = _Objective(scenario, sbs_arr, search_samples, seed, geometry, progress, method)
 
