@@ -262,7 +262,7 @@ def test_a_task_is_one_function_with_checked_parameters():
 
     t = TASKS["test_interruptible"]
     assert list(t.params) == ["i", "stop"] and t.params["i"].default == 0
-    with pytest.raises(ValueError, match=r"params.i = -5 is out of range: allowed \[-1, 100\]"):
+    with pytest.raises(ValueError, match=r"params.i = -5 is out of range: allowed an integer in \[-1, 100\]"):
         t.resolve({"i": -5})
     with pytest.raises(TypeError, match="needs one check"):
 
@@ -283,6 +283,7 @@ TINY_TD3 = {
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_train_task_equals_run_paper(tmp_path):
     pytest.importorskip("stable_baselines3")
     from thzcore.train import TD3Config, run_paper

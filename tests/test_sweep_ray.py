@@ -28,7 +28,8 @@ import pyarrow.parquet as pq
 from thzcore.sweep import run
 from thzcore.sweep.store import journal_path
 
-pytestmark = pytest.mark.slow
+# Ray start-up takes seconds to a minute on a loaded machine: a longer budget than the default.
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
 RUN_COLUMNS = {"wall_time_s", "finished_at", "node_id", "node_ip", "rayon_num_threads"}
 """Columns that say where and when a row ran; all others must agree between backends."""

@@ -14,6 +14,8 @@ import math
 from collections.abc import Sequence
 from typing import Any, Protocol
 
+from .._checks import check_choice, check_float, check_int
+
 
 class Check(Protocol):
     def __call__(self, name: str, value: Any) -> Any: ...
@@ -27,7 +29,7 @@ def _is_number(value: Any) -> bool:
 
 @dataclasses.dataclass(frozen=True)
 class Count:
-    """An integer in ``[low, high]``; a float with an integer value (``1e5``) is accepted."""
+    """An integer in ``[low, high]``; a float with an integer value (TOML ``1e5``) is accepted."""
 
     low: int
     high: int
@@ -35,11 +37,7 @@ class Count:
     def __call__(self, name: str, value: Any) -> int:
         if isinstance(value, float) and value.is_integer():
             value = int(value)
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise TypeError(f"{name} must be an integer, got {value!r}")
-        if not self.low <= value <= self.high:
-            raise ValueError(f"{name} = {value} is out of range: allowed [{self.low}, {self.high}]")
-        return value
+        return check_int(name, value, self.low, self.high)
 
     def describe(self) -> str:
         return f"integer in [{self.low}, {self.high}]"
@@ -54,13 +52,7 @@ class Real:
     low_open: bool = False
 
     def __call__(self, name: str, value: Any) -> float:
-        if not _is_number(value):
-            raise TypeError(f"{name} must be a number, got {value!r}")
-        x = float(value)
-        above = x > self.low if self.low_open else x >= self.low
-        if not (math.isfinite(x) and above and x <= self.high):
-            raise ValueError(f"{name} = {x!r} is out of range: allowed {self.describe()}")
-        return x
+        return check_float(name, value, self.low, self.high, low_open=self.low_open)
 
     def describe(self) -> str:
         return f"{'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
@@ -75,9 +67,7 @@ class Choice:
     def __call__(self, name: str, value: Any) -> str:
         if not isinstance(value, str):
             raise TypeError(f"{name} must be a string, got {value!r}")
-        if value not in self.choices:
-            raise ValueError(f"{name} = {value!r} is out of range: allowed {self.describe()}")
-        return value
+        return str(check_choice(name, value, self.choices))
 
     def describe(self) -> str:
         return "one of " + ", ".join(repr(c) for c in self.choices)

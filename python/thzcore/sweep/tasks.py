@@ -11,7 +11,8 @@ import inspect
 from typing import Annotated, Any
 
 from .. import _core
-from ..channel import DEFAULT_GEOMETRY, GEOMETRIES
+from .._checks import check_flight_point
+from ..channel import DEFAULT_GEOMETRY, GEOMETRIES, Geometry
 from ..maps import check_altitude, outage_map
 from ..optimum import (
     DEFAULT_FINAL_SAMPLES,
@@ -20,18 +21,17 @@ from ..optimum import (
     DEFAULT_GRID_Z,
     DEFAULT_REFINE_STARTS,
     DEFAULT_SEARCH_SAMPLES,
-    _check_point,
     optimum,
 )
-from ..outage import DEFAULT_METHOD, DEFAULT_SAMPLES, METHODS, outage
+from ..outage import DEFAULT_METHOD, DEFAULT_SAMPLES, METHODS, Method, outage
 from ..scenario import Scenario
 from .params import Choice, Count, Flag, Maybe, Point, Real
 from .registry import TaskContext, task
 
 Seed = Annotated[int, Count(0, 2**63 - 2)]
 Samples = Annotated[int, Count(1, _core.MAX_SAMPLES)]
-Method = Annotated[str, Choice(METHODS)]
-Geometry = Annotated[str, Choice(GEOMETRIES)]
+MethodParam = Annotated[Method, Choice(METHODS)]
+GeometryParam = Annotated[Geometry, Choice(GEOMETRIES)]
 Position = Annotated[list[float], Point(3)]
 GridSize = Annotated[int, Count(2, 1000)]
 Altitudes = Annotated[int, Count(1, 1000)]
@@ -48,7 +48,7 @@ MAP_SAMPLES = _default(outage_map, "samples")
 
 def _start_in_box(scenario: Scenario, params: dict[str, Any]) -> None:
     if params["start"] is not None:
-        _check_point(scenario, "params.start", params["start"])
+        check_flight_point(scenario, "params.start", params["start"])
 
 
 def _altitude_in_range(scenario: Scenario, params: dict[str, Any]) -> None:
@@ -63,8 +63,8 @@ def outage_at_point(
     uav: Position,
     samples: Samples = DEFAULT_SAMPLES,
     seed: Seed = 0,
-    method: Method = DEFAULT_METHOD,
-    geometry: Geometry = DEFAULT_GEOMETRY,
+    method: MethodParam = DEFAULT_METHOD,
+    geometry: GeometryParam = DEFAULT_GEOMETRY,
     rtol: Annotated[float | None, Maybe(Real(0.0, _core.QUAD_MAX_TOL))] = None,
 ) -> dict[str, Any]:
     r = outage(ctx.scenario, uav, ctx.sbs, samples, seed, geometry, method=method, rtol=rtol)
@@ -85,8 +85,8 @@ def optimum_point(
     ctx: TaskContext,
     *,
     seed: Seed = 0,
-    method: Method = DEFAULT_METHOD,
-    geometry: Geometry = DEFAULT_GEOMETRY,
+    method: MethodParam = DEFAULT_METHOD,
+    geometry: GeometryParam = DEFAULT_GEOMETRY,
     grid_xy: GridSize = DEFAULT_GRID_XY,
     grid_z: Altitudes = DEFAULT_GRID_Z,
     search_samples: Samples = DEFAULT_SEARCH_SAMPLES,
@@ -141,8 +141,8 @@ def map_grid(
     nz: Altitudes = MAP_NZ,
     samples: Samples = MAP_SAMPLES,
     seed: Seed = 0,
-    method: Method = DEFAULT_METHOD,
-    geometry: Geometry = DEFAULT_GEOMETRY,
+    method: MethodParam = DEFAULT_METHOD,
+    geometry: GeometryParam = DEFAULT_GEOMETRY,
 ) -> dict[str, Any]:
     m = outage_map(
         ctx.scenario, ctx.sbs, z=z, nx=nx, nz=nz, samples=samples, seed=seed, geometry=geometry, method=method
