@@ -12,8 +12,8 @@ Two tasks, each over ``topology.seed`` (6 SBSs, uniform):
 For each, in one process and in this order: a plain Python loop over the same calls
 (the baseline; the Rust core uses every core), ``run(..., backend="serial")``, and
 ``run(..., backend="ray")`` on an embedded local Ray with one task per core and
-RAYON_NUM_THREADS = 1 (warm: Ray started and its workers spawned before the clock
-starts; the start-up is timed apart), and for the heavy task also one task at a time
+RAYON_NUM_THREADS = 1 (warm: Ray started, its workers spawned and, for training, torch imported in them
+before the clock starts; the start-up is timed apart), and for the heavy task also one task at a time
 with 2 threads. Overhead per task = (backend wall - loop wall) / tasks; a negative
 value means the backend finished sooner than the loop. Ray binds 127.0.0.2 unless
 THZCORE_RAY_NODE_IP says otherwise; the load average is printed with the numbers.
@@ -45,12 +45,12 @@ def spec(task: str, n: int, params: dict[str, Any]) -> dict[str, Any]:
 TRAIN_EPISODES = 40
 
 
-def train_spec(n: int) -> dict[str, Any]:
+def train_spec(n: int, episodes: int = TRAIN_EPISODES) -> dict[str, Any]:
     return {
         "task": "train",
         "topology": {"kind": "uniform", "m": 6, "seed": 1},
         "params": {"oracle": False},
-        "td3": {"episodes": TRAIN_EPISODES},
+        "td3": {"episodes": episodes},
         "axes": {"params.seed": {"range": [0, n]}},
     }
 
@@ -82,8 +82,8 @@ def timed_sweep(s: dict[str, Any], out: Path, **kw: Any) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cheap", type=int, default=400, help="cheap tasks (default 400)")
-    ap.add_argument("--heavy", type=int, default=8, help="heavy tasks (default 8)")
+    ap.add_argument("--cheap", type=int, default=400, help="cheap tasks (default 400; 0 skips them)")
+    ap.add_argument("--heavy", type=int, default=8, help="heavy tasks (default 8; 0 skips them)")
     ap.add_argument("--train", type=int, default=4, help="training tasks (default 4; 0 skips them)")
     args = ap.parse_args()
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
@@ -116,6 +116,13 @@ def main() -> None:
         cases.append((f"train ({TRAIN_EPISODES} episodes)", "train", args.train, {}))
     print(f"{'task':<32} {'backend':<22} {'tasks':>5} {'wall s':>8} {'tasks/s':>9} {'per task':>10} {'overhead':>10}")
     for label, task, n, params in cases:
+        if n == 0:
+            continue
+        if task == "train":  # torch and SB3 imported here and in every Ray worker before the clock starts
+            loop(task, 1, params)
+            for threads in (1, cores):  # each threads-per-task setting has its own worker pool
+                warm_out = tmp / f"warm-train-{threads}.parquet"
+                timed_sweep(train_spec(cores, episodes=2), warm_out, backend="ray", threads_per_task=threads)
         base = loop(task, n, params)
         rows = [("plain loop", base)]
         s = train_spec(n) if task == "train" else spec(task, n, params)
