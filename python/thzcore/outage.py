@@ -352,7 +352,7 @@ def random_topology(scenario: Scenario, m: int, seed: int) -> FloatArray:
 
 
 def initial_topology(scenario: Scenario, rng: np.random.Generator) -> FloatArray:
-    """The initial SBS set of the topology process (docs/model.md#topology): ``M_s``
+    """The initial SBS set of the topology process (docs/model.md#network-dynamics): ``M_s``
     uniform in ``{m_s_min .. m_u}``, positions uniform in the area, drawn from ``rng``
     in that order (``thzcore.envs.TopologyProcess`` goes on drawing from the same ``rng``)."""
     n = int(rng.integers(scenario.m_s_min, scenario.m_u + 1))
