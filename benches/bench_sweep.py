@@ -92,7 +92,12 @@ def main() -> None:
     cores = len(os.sched_getaffinity(0))
     print(f"{cores} cores, load average at start {os.getloadavg()[0]:.1f}")
 
-    tmp = Path(tempfile.mkdtemp(prefix="bench-sweep-"))
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as d:
+        bench(Path(d), args, cores, ray)
+    print(f"load average at end {os.getloadavg()[0]:.1f}")
+
+
+def bench(tmp: Path, args: argparse.Namespace, cores: int, ray: Any) -> None:
     t0 = time.perf_counter()
     ray.init(
         address="local",
@@ -149,7 +154,6 @@ def main() -> None:
                 f"{per * scale:>8.2f}{unit:>2} {over * scale:>8.2f}{unit:>2}"
             )
     ray.shutdown()
-    print(f"load average at end {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
