@@ -123,27 +123,21 @@ def bench(tmp: Path, args: argparse.Namespace, cores: int, ray: Any) -> None:
     for label, task, n, params in cases:
         if n == 0:
             continue
-        if task == "train":  # torch and SB3 imported here and in every Ray worker before the clock starts
+        if task == "train":  # torch and SB3 imported in this process before the clock starts
             loop(task, 1, params)
-            for threads in (1, cores):  # each threads-per-task setting has its own worker pool
-                warm_out = tmp / f"warm-train-{threads}.parquet"
-                timed_sweep(train_spec(cores, episodes=2), warm_out, backend="ray", threads_per_task=threads)
         base = loop(task, n, params)
         rows = [("plain loop", base)]
         s = train_spec(n) if task == "train" else spec(task, n, params)
         rows.append(("sweep serial", timed_sweep(s, tmp / f"{task}-serial.parquet", backend="serial")))
-        rows.append(
-            (
-                f"sweep ray {cores}x1 thread",
-                timed_sweep(s, tmp / f"{task}-ray.parquet", backend="ray", threads_per_task=1),
-            )
-        )
-        if task != "outage" and cores > 1:
+        for threads in [1] + ([cores] if task != "outage" and cores > 1 else []):
+            # Each threads-per-task setting has its own worker pool (its runtime env), and Ray
+            # retires idle workers beyond its CPU count: warm this pool just before timing it.
+            if task == "train":
+                warm_out = tmp / f"warm-train-{threads}.parquet"
+                timed_sweep(train_spec(cores // threads, episodes=2), warm_out, backend="ray", threads_per_task=threads)
+            name = f"sweep ray {cores}x1 thread" if threads == 1 else f"sweep ray 1x{cores} threads"
             rows.append(
-                (
-                    f"sweep ray 1x{cores} threads",
-                    timed_sweep(s, tmp / f"{task}-ray2.parquet", backend="ray", threads_per_task=cores),
-                )
+                (name, timed_sweep(s, tmp / f"{task}-ray{threads}.parquet", backend="ray", threads_per_task=threads))
             )
         for name, wall in rows:
             per = wall / n
