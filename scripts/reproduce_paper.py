@@ -2,7 +2,7 @@
 
     python scripts/reproduce_paper.py [--topologies 5] [--out runs/reproduce]
 
-For each of N seeded random topologies (SPEC section 6's initial draw from seed k):
+For each of N seeded random topologies (docs/model.md#network-dynamics's initial draw from seed k):
 Algorithm 1 with the default TD3Config (150 episodes x 10 steps) from the area
 centre at mid altitude, the greedy trajectory flown under the kinematic limits,
 and the oracle optimum with its two baselines (`thzcore.optimum`), all evaluated

@@ -1,5 +1,5 @@
-"""SPEC section 7 holds at every step: acceleration and speed limits, a displacement
-consistent with the motion, the altitude rule [stat_2] and x, y inside the area."""
+"""docs/model.md#motion holds at every step: acceleration and speed limits, a displacement
+consistent with the motion, the altitude rule (docs/model.md#motion) and x, y inside the area."""
 
 import numpy as np
 import pytest
@@ -65,7 +65,7 @@ def _check_full_step(before_p, before_v, info):
         # constant effective acceleration over the step: displacement = mean velocity x dt
         np.testing.assert_allclose(p - before_p, 0.5 * (before_v + v) * dt, atol=1e-9)
     if stopped[2]:
-        assert p[2] == before_p[2]  # [stat_2]
+        assert p[2] == before_p[2]  # (docs/model.md#motion)
     else:
         assert p[2] == pytest.approx(before_p[2] + 0.5 * (before_v[2] + v[2]) * dt, abs=1e-9)
 

@@ -1,4 +1,4 @@
-"""SPEC section 6: the change process draws its times and sizes in the stated ranges, and
+"""docs/model.md#network-dynamics: the change process draws its times and sizes in the stated ranges, and
 the env applies each change at its drawn time."""
 
 import numpy as np

@@ -75,7 +75,7 @@ def _single_link_case(geometry: str, c: float, target: float):
 
     The core's outage test is ``S < gamma_th N``, i.e. ``G_a(Theta) < c`` with
     ``c = gamma_th / SNR_boresight``; ``gamma_th`` is chosen to give the wanted ``c``.
-    The pattern toward the SBS, derived from SPEC section 3 by hand:
+    The pattern toward the SBS, derived from docs/model.md#geometry by hand:
     * exact3d: u = -e_z, x' = e_x, y' = z' x x' = -e_y, R = R_y(ty) R_x(tx), so
       R^T u = (sin ty, -sin tx cos ty, -cos tx cos ty) and
       G_a = D(pi sin ty)^2 D(pi sin tx cos ty)^2;

@@ -44,9 +44,9 @@ class SpatialAngles:
     """Angles between links seen from the UAV (radians; rows i, columns j)."""
 
     theta_x: FloatArray
-    """The paper's x-z plane angle theta_x_ij [s2]."""
+    """The paper's x-z plane angle theta_x_ij (docs/model.md#geometry)."""
     theta_y: FloatArray
-    """The paper's y-z plane angle theta_y_ij [s2]."""
+    """The paper's y-z plane angle theta_y_ij (docs/model.md#geometry)."""
     separation: FloatArray
     """True 3-D angle between the directions to S_i and S_j."""
     elevation_deg: FloatArray

@@ -1,4 +1,4 @@
-"""Outage probability of every link (SPEC section 5): the user-facing estimator API."""
+"""Outage probability of every link (docs/model.md#outage-and-reward): the user-facing estimator API."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The parameter set of the model (SPEC section 9), validated by the Rust core."""
+"""The parameter set of the model (docs/model.md#defaults), validated by the Rust core."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
 Importing this package registers two ids:
 
 * ``thzcore/UavThz-v0`` -- :class:`UavThzEnv`, the full variant (default): point-mass
-  UAV with velocity, topology changing as in SPEC section 6;
+  UAV with velocity, topology changing as in docs/model.md#network-dynamics;
 * ``thzcore/UavThzPaper-v0`` -- :class:`UavThzPaperEnv`, the paper's Algorithm 1
   setting: fixed topology, 10 bounded displacements from a given start point.
 

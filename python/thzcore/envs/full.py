@@ -27,8 +27,8 @@ Job = tuple[np.ndarray, np.ndarray, np.ndarray]
 class UavThzEnv(UavThzBase):
     """UAV serving a changing set of THz small cells (registered as ``thzcore/UavThz-v0``).
 
-    State: UAV position and velocity (SPEC section 7) and the active SBSs, which
-    change every ``T ~ U[t_min, t_max]`` s as in SPEC section 6 (SBSs sit in ``m_u``
+    State: UAV position and velocity (docs/model.md#motion) and the active SBSs, which
+    change every ``T ~ U[t_min, t_max]`` s as in docs/model.md#network-dynamics (SBSs sit in ``m_u``
     antenna slots; see :mod:`thzcore.envs.topology`).
 
     Observation
@@ -47,7 +47,7 @@ class UavThzEnv(UavThzBase):
         radially scaled outside). Components outside [-1, 1] raise ValueError.
         Motion (:func:`thzcore.envs.kinematics.accel_step`): ``|v| <= v_max`` by projecting
         the new velocity onto the speed ball with a consistent displacement; a move leaving
-        ``[h_min, h_max]`` keeps the old altitude with zero vertical speed [stat_2]; a move
+        ``[h_min, h_max]`` keeps the old altitude with zero vertical speed (docs/model.md#motion); a move
         leaving ``[0, W]`` in x or y is clamped to the edge with that velocity component 0.
     Reward
         ``-ln(max(P_out, 1e-6))``, ``P_out = max_i P_out,i`` from the core at the new
@@ -57,7 +57,7 @@ class UavThzEnv(UavThzBase):
         per episode (``outage_seed`` if given, else drawn from ``np_random`` at reset).
     Starting state
         Time 0, velocity 0, position ``start`` if given, else uniform in
-        ``[0, W]^2 x [h_min, h_max]``; initial topology as in SPEC section 6 (M_s uniform in
+        ``[0, W]^2 x [h_min, h_max]``; initial topology as in docs/model.md#network-dynamics (M_s uniform in
         ``{m_s_min..m_u}``, SBSs uniform in the area, in slots ``0..M_s-1``).
     Episode end
         ``truncated`` at the step where the ``horizon_changes``-th topology change takes

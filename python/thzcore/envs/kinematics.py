@@ -1,16 +1,16 @@
-"""UAV motion (SPEC section 7): the point-mass model of the full variant and the
-bounded-displacement model of the paper variant, both with the altitude rule [stat_2].
+"""UAV motion (docs/model.md#motion): the point-mass model of the full variant and the
+bounded-displacement model of the paper variant, both with the altitude rule.
 
 Pure numpy on (3,) float64 arrays; no randomness. Units: m, m/s, m/s^2, s.
 
 Boundary handling, the same in both models:
 
-* **Altitude [stat_2].** A move whose new altitude would leave ``[h_min, h_max]``
+* **Altitude.** A move whose new altitude would leave ``[h_min, h_max]``
   keeps the old altitude, and the vertical speed becomes 0.
 * **x, y.** A move whose new x (or y) would leave ``[0, area_m]`` is stopped at the
   edge: that coordinate is clamped to the edge and that velocity component becomes
   0 (the UAV "touches the fence and stops" along that axis; the other axes move on).
-  Clamping, rather than keeping the old coordinate as [stat_2] does for altitude,
+  Clamping, rather than keeping the old coordinate as the altitude rule does,
   lets the UAV reach hover points on the edge of the area.
 
 These stops are imposed by the boundary, not commanded, so on a step where one
@@ -64,14 +64,14 @@ def _apply_bounds(
             vel[axis] = 0.0
             stopped[axis] = True
     if new[2] < scenario.h_min or new[2] > scenario.h_max:
-        new[2] = old[2]  # [stat_2]: keep the old altitude
+        new[2] = old[2]  # keep the old altitude (docs/model.md#motion)
         vel[2] = 0.0
         stopped[2] = True
     return new, vel, stopped
 
 
 def accel_step(scenario: Scenario, position: np.ndarray, velocity: np.ndarray, accel: np.ndarray) -> MotionStep:
-    """One step of the point-mass model [aa1] [ab1] under a constant commanded acceleration.
+    """One step of the point-mass model (docs/model.md#motion) under a constant commanded acceleration.
 
     ``accel`` must already satisfy ``|accel| <= a_max`` (the env scales its action so).
     Nominal motion: ``v' = v + a dt``. If ``|v'| > v_max`` the new velocity is

@@ -38,11 +38,11 @@ class UavThzPaperEnv(UavThzBase):
         with ``max_step = v_max dt + a_max dt^2 / 2`` (m), so ``|d| <= max_step``: linear
         inside the unit ball, radially scaled to the sphere outside it. Components
         outside [-1, 1] raise ValueError (no silent clipping).
-        Boundaries: a move leaving ``[h_min, h_max]`` keeps the old altitude [stat_2];
+        Boundaries: a move leaving ``[h_min, h_max]`` keeps the old altitude (docs/model.md#motion);
         a move leaving ``[0, W]`` in x or y is clamped to the edge along that axis.
     Reward
         ``-ln(max(P_out, 1e-6))`` with ``P_out = max_i P_out,i`` from the core at the new
-        position (SPEC section 5), in [0, 13.82]. By default the outage comes from the
+        position (docs/model.md#outage-and-reward), in [0, 13.82]. By default the outage comes from the
         deterministic quadrature (no estimation noise at all). With
         ``outage_method="mc"``, common random numbers: every step of an episode uses the
         same outage seed (``outage_seed`` if given, else one drawn from the env's
@@ -58,7 +58,7 @@ class UavThzPaperEnv(UavThzBase):
     Arguments
         scenario: ``thzcore.Scenario`` (default ``Scenario()``).
         sbs: (M, 2) SBS positions, m, 1 <= M <= m_u, in the area; default: drawn from
-            ``topology_seed`` as SPEC section 6 draws an initial topology.
+            ``topology_seed`` as docs/model.md#network-dynamics draws an initial topology.
         topology_seed: int >= 0 (default 0), used when ``sbs`` is None.
         start: (3,) start point in ``[0, W]^2 x [h_min, h_max]`` m.
         episode_steps: steps per episode, [1, 1e6] (default 10).
@@ -66,7 +66,7 @@ class UavThzPaperEnv(UavThzBase):
             [1, 2^36] (default 4096).
         outage_seed: None (a fresh seed per episode from ``np_random``) or a fixed int
             in [0, 2^63 - 1] used in every episode.
-        geometry: ``"exact3d"`` (default) or ``"paper"`` (SPEC section 3).
+        geometry: ``"exact3d"`` (default) or ``"paper"`` (docs/model.md#geometry).
         outage_method: passed to ``thzcore.outage(method=...)``; one of
             ``thzcore.outage`` module's ``METHODS`` (default ``"quadrature"``).
         render_mode: None or ``"rgb_array"``; render_size: (width, height) px in [64, 4096].

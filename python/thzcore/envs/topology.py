@@ -1,4 +1,4 @@
-"""The SBS change process of SPEC section 6, held in ``m_u`` antenna slots.
+"""The SBS change process of docs/model.md#network-dynamics, held in ``m_u`` antenna slots.
 
 Slot ``j`` is UAV antenna ``j``. An active SBS occupies one slot for its whole life:
 a disconnecting SBS frees its slot, a connecting SBS takes the lowest free slot.
@@ -30,7 +30,7 @@ class TopologyChange:
 
 
 class TopologyProcess:
-    """Active SBS set and its seeded change times (SPEC section 6).
+    """Active SBS set and its seeded change times (docs/model.md#network-dynamics).
 
     * Initial ``M_s`` uniform in ``{m_s_min .. m_u}``, positions uniform in the area.
     * Inter-change times ``T ~ U[t_min, t_max]`` s. The k-th change is due at

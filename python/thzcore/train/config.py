@@ -1,4 +1,4 @@
-"""Every knob of a training run in one dataclass (SPEC section 8 defaults)."""
+"""Every knob of a training run in one dataclass (docs/model.md#learning defaults)."""
 
 from __future__ import annotations
 

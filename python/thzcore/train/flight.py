@@ -1,4 +1,4 @@
-"""Flying a waypoint path under the kinematic limits (SPEC section 7).
+"""Flying a waypoint path under the kinematic limits (docs/model.md#motion).
 
 The policy of the paper variant outputs displacements; consecutive ones need not
 respect the acceleration limit (from rest the UAV cannot move 10 m in the first
