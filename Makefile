@@ -4,16 +4,24 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.deps-installed
 
-.PHONY: setup build lint lint-rust lint-python test test-rust test-python mutants mutants-python mutants-rust run bench bench-rust bench-python clean
+.PHONY: setup lock build lint lint-rust lint-python test test-rust test-python mutants mutants-python mutants-rust run bench bench-rust bench-python clean
 
-# The venv with maturin; the package's own dependencies (pyproject.toml, extras
-# train and dev: torch among them, installed once into the venv) come with `build`.
-$(STAMP): pyproject.toml
+# The venv with the recorded stack: every Python dependency of the package and of its
+# extras train and dev (torch among them), pinned in requirements/lock.txt (`make lock`
+# writes it from pyproject.toml), so test results come from a known set of versions.
+$(STAMP): pyproject.toml requirements/lock.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade pip "maturin>=1.7,<2"
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements/lock.txt
 	touch $(STAMP)
 
 setup: $(STAMP)
+
+# Re-resolves the lock from pyproject.toml for Python 3.11 on x86-64 Linux (CI's platform).
+lock: $(STAMP)
+	cd requirements && ../$(PY) -m uv pip compile ../pyproject.toml --extra train --extra dev \
+		--python-version 3.11 --python-platform x86_64-unknown-linux-gnu \
+		--custom-compile-command "make lock" -o lock.txt
 
 # Release build of the extension into the venv (a stale .so from an old layout is removed first).
 build: $(STAMP)

@@ -419,3 +419,25 @@ def test_library_modules_never_import_the_command_line():
             elif isinstance(node, ast.Import):
                 offenders += [str(rel) for a in node.names if a.name.split(".")[:2] == ["thzcore", "cli"]]
     assert offenders == []
+
+
+@pytest.mark.parametrize(
+    "hidden, argv, extra",
+    [
+        ("matplotlib", ["map", "--sbs", "30,40", "--z", "60", "--nx", "3", "--samples", "64"], "plot"),
+        ("stable_baselines3", ["train", "--random", "3", "--episodes", "1"], "train"),
+    ],
+)
+def test_a_missing_extra_is_one_line_naming_it(tmp_path, hidden, argv, extra):
+    """With the module made unimportable, the command stops before any work with the extra's name."""
+    code = (
+        f"import sys; sys.modules[{hidden!r}] = None; from thzcore.cli import main; "
+        f"sys.exit(main({argv + ['--out-dir' if argv[0] == 'map' else '--out', str(tmp_path / 'o')]!r}))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert (
+        proc.stderr == f"thz: error: {hidden} is not installed; it comes with the '{extra}' extra: "
+        f"pip install 'thzcore[{extra}]'\n"
+    )
+    assert not (tmp_path / "o").exists()

@@ -10,17 +10,14 @@ import numpy as np
 import numpy.typing as npt
 
 from ._arrays import FloatArray
+from ._extras import require
 from .scenario import Scenario
 
 
 def pyplot() -> Any:
-    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+    """matplotlib.pyplot on the file-only Agg backend (no display needed); the ``plot`` extra."""
+    require("matplotlib", "plot").use("Agg", force=True)
+    return require("matplotlib.pyplot", "plot")
 
 
 def moving_average(values: npt.ArrayLike, window: int) -> FloatArray:

@@ -15,6 +15,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from .._extras import MissingExtra
 from . import calculator, training
 from .common import PROG, CliError, Parser, common_parent, one_line
 
@@ -48,9 +49,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the reader (e.g. `| head`) went away: not an input error
         sys.stderr.close()
         return 1
-    except (CliError, ValueError, TypeError, OSError) as exc:
+    except (CliError, MissingExtra, ValueError, TypeError, OSError) as exc:
         # Bad user input (including the core's range checks and TOML syntax errors,
-        # which are ValueErrors); anything else is a bug and keeps its traceback.
+        # which are ValueErrors) or a missing optional dependency; anything else is a
+        # bug and keeps its traceback.
         print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from .._extras import require
 from ..channel import link_budget, sinr
 from ..maps import DEFAULT_CHUNK, altitude_profile, outage_map
 from ..optimum import (
@@ -200,6 +201,7 @@ def cmd_outage(args: argparse.Namespace) -> int:
 
 
 def cmd_map(args: argparse.Namespace) -> int:
+    require("matplotlib", "plot")  # before the grid is computed, not after
     geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .._extras import require
 from ..outage import METHODS
 from ..scenario import Scenario
 from ..train.config import TD3Config
@@ -126,7 +127,13 @@ def _start(args: argparse.Namespace) -> np.ndarray | None:
     return None if args.start is None else np.array(args.start)
 
 
+def _require_train_extra() -> None:
+    for module in ("gymnasium", "stable_baselines3", "torch", "matplotlib"):
+        require(module, "train")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    _require_train_extra()
     from ..train import checkpoint
     from ..train.algorithm1 import TrainingInterrupted
 
@@ -207,6 +214,7 @@ def _paper_summary(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
+    _require_train_extra()
     from ..train.algorithm1 import TrainingInterrupted
     from ..train.dynamic import fly_dynamic
 

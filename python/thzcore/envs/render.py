@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from .._extras import require
 from ..scenario import Scenario
 
 
@@ -20,6 +21,7 @@ def render_scene(
     ``path``: (K, 3) UAV positions so far (m), the last one is the UAV now;
     ``sbs``: (M, 2) active SBS positions on the ground (m).
     """
+    require("matplotlib", "plot")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
