@@ -1,5 +1,5 @@
 //! Uniform square array: Dirichlet kernel, normalised power pattern and the
-//! normalisation G0(N) (SPEC section 2). Element spacing is half a wavelength,
+//! normalisation G0(N) (docs/model.md#antenna). Element spacing is half a wavelength,
 //! so the inter-element phase for a direction cosine `c` is `k d c = pi c`.
 
 use std::collections::HashMap;
@@ -119,7 +119,7 @@ pub fn pattern_lanes(n: u32, cx: &[f64; LANES], cy: &[f64; LANES]) -> [f64; LANE
     out
 }
 
-/// `1/G0(N)` by the exact lattice-sum identity of SPEC section 2:
+/// `1/G0(N)` by the exact lattice-sum identity of docs/model.md#antenna:
 /// `N^-4 sum_{p,q} (N-|p|)(N-|q|) sinc(pi sqrt(p^2+q^2))`.
 pub fn inverse_g0_lattice(n: u32) -> f64 {
     let n_i = n as i64;

@@ -1,5 +1,5 @@
 //! Path gain, LoS probability, noise and the SINR of every link for a block of
-//! fluctuation samples (SPEC section 4). `LinkSet` precomputes everything that
+//! fluctuation samples (docs/model.md#channel). `LinkSet` precomputes everything that
 //! does not depend on the fluctuation, once per call.
 
 use std::f64::consts::PI;

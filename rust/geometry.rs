@@ -1,4 +1,4 @@
-//! Positions to pattern arguments (SPEC section 3): link directions, panel frames,
+//! Positions to pattern arguments (docs/model.md#geometry): link directions, panel frames,
 //! the fluctuation rotation, the paper's spatial angles and elevations.
 
 use nalgebra::{Matrix3, Vector3};
@@ -90,7 +90,7 @@ impl Topology {
             .collect()
     }
 
-    /// The paper's spatial angles [s2], radians, row-major `M_s x M_s`: `(theta_x, theta_y)`.
+    /// The paper's spatial angles (docs/model.md#geometry), radians, row-major `M_s x M_s`: `(theta_x, theta_y)`.
     pub fn paper_angles(&self) -> (Vec<f64>, Vec<f64>) {
         let m = self.len();
         let z2 = self.uav.z * self.uav.z;

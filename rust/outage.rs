@@ -1,5 +1,5 @@
 //! Monte Carlo outage over the shared UAV fluctuation, with LoS mixed
-//! analytically (SPEC section 5).
+//! analytically (docs/model.md#outage-and-reward).
 //!
 //! Reproducibility: samples are cut into fixed chunks of `CHUNK` draws; chunk c
 //! draws from ChaCha8 seeded with `seed` on stream `c`. Each chunk yields integer

@@ -1,4 +1,4 @@
-//! The parameter set of SPEC section 9 and its validation. Every check names the
+//! The parameter set of docs/model.md#defaults and its validation. Every check names the
 //! field and the allowed range; the bindings surface the message unchanged.
 
 use crate::antenna::MAX_ELEMENTS;
@@ -9,12 +9,12 @@ pub const BOLTZMANN: f64 = 1.380_649e-23;
 /// Largest number of UAV antennas (and so of simultaneous SBSs) the core accepts.
 pub const MAX_ANTENNAS: usize = 64;
 
-/// Which geometry turns positions into pattern arguments (SPEC section 3).
+/// Which geometry turns positions into pattern arguments (docs/model.md#geometry).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Geometry {
     /// Panel frames rotated by the fluctuation; direction cosines in 3-D.
     Exact3d,
-    /// The paper's separable spatial angles [s2] plus the fluctuation.
+    /// The paper's separable spatial angles (docs/model.md#geometry) plus the fluctuation.
     Paper,
 }
 

@@ -50,7 +50,8 @@ MUTANTS = [
         "rust/channel.rs",
         "(-b * (elevation_deg - a)).exp()",
         "(-b * (elevation_deg + a)).exp()",
-        ("cargo", "test", "--release", "--quiet"),
+        (*PYTEST, "tests/test_channel.py", "-k", "al_hourani"),
+        rebuild=True,
     ),
     Mutant(
         "noise-figure-as-amplitude",
