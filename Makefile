@@ -29,11 +29,12 @@ build: $(STAMP)
 	VIRTUAL_ENV=$(abspath $(VENV)) $(VENV)/bin/maturin develop --release --extras train,dev
 
 # The lint gate (CI runs it before the tests; .pre-commit-config.yaml mirrors it).
-# clippy runs twice: the pure core, and the core with the Python bindings.
+# clippy runs twice: the pure core, and the core with the Python bindings (pyo3's build
+# script needs an interpreter, the system's: the venv need not exist yet).
 lint-rust:
 	cargo fmt --check
 	cargo clippy --all-targets -- -D warnings
-	PYO3_PYTHON=$(abspath $(PY)) cargo clippy --all-targets --features python -- -D warnings
+	PYO3_PYTHON="$$(command -v $(PYTHON))" cargo clippy --all-targets --features python -- -D warnings
 
 # mypy and stubtest read the built extension, so they come after `build`.
 lint-python: build
