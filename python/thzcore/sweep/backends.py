@@ -153,33 +153,28 @@ class RayBackend:
             runtime_env={"env_vars": {"RAYON_NUM_THREADS": str(self.threads)}},
         )
         slots = max(1, int(self.total_cpus // self.threads))
-        window = 2 * slots + 4  # enough queued to keep every slot busy, few to cancel on Ctrl-C
+        window = 2 * slots + 4  # enough queued to keep every slot busy, few left running on Ctrl-C
         pending = iter(jobs)
         inflight: dict[Any, Job] = {}
-        try:
-            while True:
-                for job in pending:
-                    inflight[remote.remote(job)] = job
-                    if len(inflight) >= window:
-                        break
-                if not inflight:
-                    return
-                ready, _ = ray.wait(list(inflight), num_returns=1)
-                for ref in ready:
-                    job = inflight.pop(ref)
-                    try:
-                        record = ray.get(ref)
-                    except Exception as exc:  # the worker or its node died: recorded, the sweep goes on
-                        record = execute_failed(job, exc)
-                    on_record(record)
-        finally:
-            # Ctrl-C in a terminal reaches the embedded Ray's processes too; cancelling
-            # into a Ray that is already gone must not hide the interrupt.
-            for ref in inflight:
-                try:
-                    ray.cancel(ref, force=True)
-                except Exception:
+        # Ctrl-C propagates without ray.cancel: force-cancelling a task that is completing at
+        # that moment trips a check in Ray's core and kills the driver (seen with Ray 2.61).
+        # In-flight tasks end with the job: an embedded Ray is shut down on exit, and a
+        # cluster kills a job's workers when its driver disconnects.
+        while True:
+            for job in pending:
+                inflight[remote.remote(job)] = job
+                if len(inflight) >= window:
                     break
+            if not inflight:
+                return
+            ready, _ = ray.wait(list(inflight), num_returns=1)
+            for ref in ready:
+                job = inflight.pop(ref)
+                try:
+                    record = ray.get(ref)
+                except Exception as exc:  # the worker or its node died: recorded, the sweep goes on
+                    record = execute_failed(job, exc)
+                on_record(record)
 
 
 def execute_failed(job: Job, exc: BaseException) -> dict[str, Any]:
