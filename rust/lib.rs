@@ -10,6 +10,7 @@ pub mod geometry;
 pub mod outage;
 pub mod quadrature;
 pub mod scenario;
+mod simd;
 pub mod trig;
 
 #[cfg(feature = "python")]

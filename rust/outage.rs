@@ -16,6 +16,7 @@ use crate::channel::{FluctuationBlock, LinkSet};
 use crate::error::{CoreError, Result};
 use crate::geometry::Topology;
 use crate::scenario::{Geometry, Scenario};
+use crate::simd::dispatched;
 use crate::trig::sin_cos_turn;
 
 /// Draws per reproducible chunk (a multiple of `LANES`).
@@ -146,62 +147,34 @@ impl Counts {
     }
 }
 
-/// [`count_chunk_generic`] compiled for the widest vector unit the CPU has. The
-/// kernel uses no fused multiply-add and no reassociation, so every variant
-/// computes bit-identical counts; only the speed differs.
-fn count_chunk(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the features the variant is compiled for.
-            return unsafe { count_chunk_avx512(links, chunk) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: as above.
-            return unsafe { count_chunk_avx2(links, chunk) };
-        }
-    }
-    count_chunk_generic(links, chunk)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn count_chunk_avx512(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
-    count_chunk_generic(links, chunk)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn count_chunk_avx2(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
-    count_chunk_generic(links, chunk)
-}
-
-#[inline(always)]
-fn count_chunk_generic(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
-    let m = links.m;
-    let mut c = Counts::zero(m);
-    let mut sig = vec![[0.0; LANES]; m];
-    let mut int = vec![[0.0; LANES]; m];
-    let nlos_factor = links.nlos_noise_factor;
-    for (b, block) in chunk.blocks.iter().enumerate() {
-        let valid = (chunk.len - b * LANES).min(LANES);
-        links.block_powers(block, &mut sig, &mut int);
-        for i in 0..m {
-            let th = links.gamma_th;
-            let noise = links.noise_los[i];
-            for l in 0..valid {
-                // gamma < th  <=>  S < th (I + N): no division on the hot path.
-                let out_los = sig[i][l] < th * (int[i][l] + noise);
-                c.los[i] += out_los as u64;
-                if let Some(f) = nlos_factor {
-                    let out_nlos = sig[i][l] < th * (int[i][l] + noise * f);
-                    c.nlos[i] += out_nlos as u64;
-                    c.both[i] += (out_los && out_nlos) as u64;
+dispatched! {
+    /// Integer outage counts of one chunk, in the widest compiled variant (bit-identical in all).
+    fn count_chunk(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
+        let m = links.m;
+        let mut c = Counts::zero(m);
+        let mut sig = vec![[0.0; LANES]; m];
+        let mut int = vec![[0.0; LANES]; m];
+        let nlos_factor = links.nlos_noise_factor;
+        for (b, block) in chunk.blocks.iter().enumerate() {
+            let valid = (chunk.len - b * LANES).min(LANES);
+            links.block_powers(block, &mut sig, &mut int);
+            for i in 0..m {
+                let th = links.gamma_th;
+                let noise = links.noise_los[i];
+                for l in 0..valid {
+                    // gamma < th  <=>  S < th (I + N): no division on the hot path.
+                    let out_los = sig[i][l] < th * (int[i][l] + noise);
+                    c.los[i] += out_los as u64;
+                    if let Some(f) = nlos_factor {
+                        let out_nlos = sig[i][l] < th * (int[i][l] + noise * f);
+                        c.nlos[i] += out_nlos as u64;
+                        c.both[i] += (out_los && out_nlos) as u64;
+                    }
                 }
             }
         }
+        c
     }
-    c
 }
 
 fn finish(links: &LinkSet, counts: &Counts, samples: u64) -> OutageEstimate {

@@ -64,6 +64,7 @@ use crate::channel::{FluctuationBlock, LinkSet};
 use crate::error::{CoreError, Result};
 use crate::outage::{Job, OutageEstimate};
 use crate::scenario::{Geometry, Scenario};
+use crate::simd::dispatched;
 
 /// Default relative tolerance on every conditional outage.
 pub const DEFAULT_RTOL: f64 = 1e-3;
@@ -150,112 +151,60 @@ pub struct QuadratureEstimate {
     pub converged: bool,
 }
 
-/// `f` of every link and LoS state for fluctuation points `pts`, laid out
-/// `(point, state, link)`; `noise[c * m + i]` is the noise of link i in state c.
-fn eval_points(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], out: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the features the variant is compiled for.
-            return unsafe { eval_points_avx512(links, noise, pts, out) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: as above.
-            return unsafe { eval_points_avx2(links, noise, pts, out) };
-        }
-    }
-    eval_points_generic(links, noise, pts, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn eval_points_avx512(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], out: &mut [f64]) {
-    eval_points_generic(links, noise, pts, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn eval_points_avx2(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], out: &mut [f64]) {
-    eval_points_generic(links, noise, pts, out)
-}
-
-#[inline(always)]
-fn eval_points_generic(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], out: &mut [f64]) {
-    let m = links.m;
-    let nc = noise.len() / m;
-    let th = links.gamma_th;
-    let mut sig = vec![[0.0; LANES]; m];
-    let mut int = vec![[0.0; LANES]; m];
-    let mut tx = [0.0; LANES];
-    let mut ty = [0.0; LANES];
-    for (b, chunk) in pts.chunks(LANES).enumerate() {
-        for (l, p) in chunk.iter().enumerate() {
-            tx[l] = p[0];
-            ty[l] = p[1];
-        }
-        let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
-        links.block_powers(&block, &mut sig, &mut int);
-        for l in 0..chunk.len() {
-            let base = (b * LANES + l) * nc * m;
-            for c in 0..nc {
-                for i in 0..m {
-                    // Same expression as the Monte Carlo test S < th (I + N).
-                    out[base + c * m + i] = sig[i][l] - th * (int[i][l] + noise[c * m + i]);
+dispatched! {
+    /// `f` of every link and LoS state for fluctuation points `pts`, laid out
+    /// `(point, state, link)`; `noise[c * m + i]` is the noise of link i in state c.
+    fn eval_points(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], out: &mut [f64]) {
+        let m = links.m;
+        let nc = noise.len() / m;
+        let th = links.gamma_th;
+        let mut sig = vec![[0.0; LANES]; m];
+        let mut int = vec![[0.0; LANES]; m];
+        let mut tx = [0.0; LANES];
+        let mut ty = [0.0; LANES];
+        for (b, chunk) in pts.chunks(LANES).enumerate() {
+            for (l, p) in chunk.iter().enumerate() {
+                tx[l] = p[0];
+                ty[l] = p[1];
+            }
+            let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
+            links.block_powers(&block, &mut sig, &mut int);
+            for l in 0..chunk.len() {
+                let base = (b * LANES + l) * nc * m;
+                for c in 0..nc {
+                    for i in 0..m {
+                        // Same expression as the Monte Carlo test S < th (I + N).
+                        out[base + c * m + i] = sig[i][l] - th * (int[i][l] + noise[c * m + i]);
+                    }
                 }
             }
         }
     }
 }
 
-/// `f` of one (state, link) item per point: `items[n] = c * m + i` for `pts[n]`.
-/// Points are grouped by link so each block evaluates one link's `m` patterns
-/// ([`LinkSet::link_powers`]) instead of all `m^2`; the values are bit-identical to
-/// the matching entries of [`eval_points`].
-fn eval_items(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the features the variant is compiled for.
-            return unsafe { eval_items_avx512(links, noise, pts, items, out) };
-        }
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: as above.
-            return unsafe { eval_items_avx2(links, noise, pts, items, out) };
-        }
-    }
-    eval_items_generic(links, noise, pts, items, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn eval_items_avx512(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
-    eval_items_generic(links, noise, pts, items, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn eval_items_avx2(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
-    eval_items_generic(links, noise, pts, items, out)
-}
-
-#[inline(always)]
-fn eval_items_generic(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
-    let m = links.m;
-    let th = links.gamma_th;
-    let mut tx = [0.0; LANES];
-    let mut ty = [0.0; LANES];
-    for i in 0..m {
-        let idx: Vec<usize> = (0..pts.len()).filter(|&n| items[n] % m == i).collect();
-        for chunk in idx.chunks(LANES) {
-            for (l, &n) in chunk.iter().enumerate() {
-                tx[l] = pts[n][0];
-                ty[l] = pts[n][1];
-            }
-            let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
-            let (sig, int) = links.link_powers(i, &block);
-            for (l, &n) in chunk.iter().enumerate() {
-                // Same expression as the Monte Carlo test S < th (I + N).
-                out[n] = sig[l] - th * (int[l] + noise[items[n]]);
+dispatched! {
+    /// `f` of one (state, link) item per point: `items[n] = c * m + i` for `pts[n]`.
+    /// Points are grouped by link so each block evaluates one link's `m` patterns
+    /// ([`LinkSet::link_powers`]) instead of all `m^2`; the values are bit-identical to
+    /// the matching entries of [`eval_points`].
+    fn eval_items(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
+        let m = links.m;
+        let th = links.gamma_th;
+        let mut tx = [0.0; LANES];
+        let mut ty = [0.0; LANES];
+        for i in 0..m {
+            let idx: Vec<usize> = (0..pts.len()).filter(|&n| items[n] % m == i).collect();
+            for chunk in idx.chunks(LANES) {
+                for (l, &n) in chunk.iter().enumerate() {
+                    tx[l] = pts[n][0];
+                    ty[l] = pts[n][1];
+                }
+                let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
+                let (sig, int) = links.link_powers(i, &block);
+                for (l, &n) in chunk.iter().enumerate() {
+                    // Same expression as the Monte Carlo test S < th (I + N).
+                    out[n] = sig[l] - th * (int[l] + noise[items[n]]);
+                }
             }
         }
     }
