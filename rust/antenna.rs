@@ -83,18 +83,20 @@ pub fn pattern_from_cosines(n: u32, cx: f64, cy: f64) -> f64 {
 /// Lanes processed together by the hot loops: wide enough for AVX-512 doubles.
 pub const LANES: usize = 32;
 
-/// [`pattern_from_cosines`] over a block of lanes, written so the compiler keeps
-/// every lane in one vector register and runs the recurrence on all at once.
+/// Signed amplitude `D_N(pi cx) D_N(pi cy)` over a block of lanes, written so the
+/// compiler keeps every lane in one vector register and runs the recurrence on all
+/// at once. Its square is the power pattern; its sign flips across every null, which
+/// the quadrature uses to see null bands narrower than its scan (docs/model.md#quadrature).
 #[inline(always)]
-pub fn pattern_lanes(n: u32, cx: &[f64; LANES], cy: &[f64; LANES]) -> [f64; LANES] {
+pub fn amplitude_lanes(n: u32, cx: &[f64; LANES], cy: &[f64; LANES]) -> [f64; LANES] {
+    if n <= 1 {
+        return [1.0; LANES];
+    }
     let mut ax = [0.0; LANES];
     let mut ay = [0.0; LANES];
     for l in 0..LANES {
         ax[l] = 2.0 * cos_half_pi(cx[l]);
         ay[l] = 2.0 * cos_half_pi(cy[l]);
-    }
-    if n <= 1 {
-        return [1.0; LANES];
     }
     let mut px = [1.0; LANES];
     let mut py = [1.0; LANES];
@@ -113,8 +115,18 @@ pub fn pattern_lanes(n: u32, cx: &[f64; LANES], cy: &[f64; LANES]) -> [f64; LANE
     let inv_n2 = 1.0 / (n as f64 * n as f64);
     let mut out = [0.0; LANES];
     for l in 0..LANES {
-        let d = ux[l] * uy[l];
-        out[l] = d * d * (inv_n2 * inv_n2);
+        out[l] = ux[l] * uy[l] * inv_n2;
+    }
+    out
+}
+
+/// [`pattern_from_cosines`] over a block of lanes: the square of [`amplitude_lanes`].
+#[inline(always)]
+pub fn pattern_lanes(n: u32, cx: &[f64; LANES], cy: &[f64; LANES]) -> [f64; LANES] {
+    let a = amplitude_lanes(n, cx, cy);
+    let mut out = [0.0; LANES];
+    for l in 0..LANES {
+        out[l] = a[l] * a[l];
     }
     out
 }

@@ -4,7 +4,7 @@
 
 use std::f64::consts::PI;
 
-use crate::antenna::{g0, pattern_lanes, LANES};
+use crate::antenna::{amplitude_lanes, g0, LANES};
 use crate::error::{CoreError, Result};
 use crate::geometry::{panel_frame, Topology};
 use crate::scenario::{Geometry, Scenario};
@@ -178,49 +178,80 @@ impl LinkSet {
     /// of the cost, for callers that need one link at a time.
     #[inline(always)]
     pub fn link_powers(&self, i: usize, f: &FluctuationBlock) -> ([f64; LANES], [f64; LANES]) {
-        let m = self.m;
         let mut sig = [0.0; LANES];
         let mut int = [0.0; LANES];
+        let target = self.target(i, f);
+        for j in 0..self.m {
+            let a = self.amplitude(i, j, f, &target);
+            let mut g = [0.0; LANES];
+            for l in 0..LANES {
+                g[l] = a[l] * a[l];
+            }
+            accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+        }
+        (sig, int)
+    }
+
+    /// Signed amplitudes `D(psi_x) D(psi_y)` of every antenna j toward SBS i for one
+    /// block (`amp[j]`, `m` entries): the square of `amp[j]` is the pattern that
+    /// [`Self::link_powers`] weights, with the same arithmetic.
+    #[inline(always)]
+    pub fn link_amplitudes(&self, i: usize, f: &FluctuationBlock, amp: &mut [[f64; LANES]]) {
+        let target = self.target(i, f);
+        for (j, a) in amp.iter_mut().enumerate().take(self.m) {
+            *a = self.amplitude(i, j, f, &target);
+        }
+    }
+
+    /// Signed amplitude of antenna j toward SBS i alone for one block.
+    #[inline(always)]
+    pub fn pair_amplitude(&self, i: usize, j: usize, f: &FluctuationBlock) -> [f64; LANES] {
+        self.amplitude(i, j, f, &self.target(i, f))
+    }
+
+    /// exact3d: `w = R^T u_i`, the direction to SBS i in the rotated body frame
+    /// (unused by the paper geometry).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // one loop over lanes writes three arrays: it vectorises as written
+    fn target(&self, i: usize, f: &FluctuationBlock) -> [[f64; LANES]; 3] {
+        let mut w = [[0.0; LANES]; 3];
+        if self.geometry == Geometry::Exact3d {
+            let [ux, uy, uz] = self.dir[i];
+            for l in 0..LANES {
+                let (ca, sa, cb, sb) = (f.cos_x[l], f.sin_x[l], f.cos_y[l], f.sin_y[l]);
+                w[0][l] = cb * ux - sb * uz;
+                w[1][l] = sb * sa * ux + ca * uy + cb * sa * uz;
+                w[2][l] = sb * ca * ux - sa * uy + cb * ca * uz;
+            }
+        }
+        w
+    }
+
+    /// Signed amplitude of antenna j toward SBS i: the direction cosines along the
+    /// rotated panel axes (exact3d) or the paper's shifted spatial angles.
+    #[inline(always)]
+    fn amplitude(&self, i: usize, j: usize, f: &FluctuationBlock, w: &[[f64; LANES]; 3]) -> [f64; LANES] {
+        let mut cx = [0.0; LANES];
+        let mut cy = [0.0; LANES];
         match self.geometry {
             Geometry::Exact3d => {
-                // w = R^T u_i: the SBS direction in the rotated body frame.
-                let [ux, uy, uz] = self.dir[i];
-                let mut w = [[0.0; LANES]; 3];
+                let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
                 for l in 0..LANES {
-                    let (ca, sa, cb, sb) = (f.cos_x[l], f.sin_x[l], f.cos_y[l], f.sin_y[l]);
-                    w[0][l] = cb * ux - sb * uz;
-                    w[1][l] = sb * sa * ux + ca * uy + cb * sa * uz;
-                    w[2][l] = sb * ca * ux - sa * uy + cb * ca * uz;
-                }
-                for j in 0..m {
-                    let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
-                    let mut cx = [0.0; LANES];
-                    let mut cy = [0.0; LANES];
-                    for l in 0..LANES {
-                        cx[l] = w[0][l] * ax[0] + w[1][l] * ax[1] + w[2][l] * ax[2];
-                        cy[l] = w[0][l] * ay[0] + w[1][l] * ay[1] + w[2][l] * ay[2];
-                    }
-                    let g = pattern_lanes(self.n_tx[j], &cx, &cy);
-                    accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+                    cx[l] = w[0][l] * ax[0] + w[1][l] * ax[1] + w[2][l] * ax[2];
+                    cy[l] = w[0][l] * ay[0] + w[1][l] * ay[1] + w[2][l] * ay[2];
                 }
             }
             Geometry::Paper => {
-                for j in 0..m {
-                    let k = i * m + j;
-                    let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
-                    let mut cx = [0.0; LANES];
-                    let mut cy = [0.0; LANES];
-                    for l in 0..LANES {
-                        // sin(theta_ij + Theta) by the addition theorem
-                        cx[l] = stx * f.cos_x[l] + ctx * f.sin_x[l];
-                        cy[l] = sty * f.cos_y[l] + cty * f.sin_y[l];
-                    }
-                    let g = pattern_lanes(self.n_tx[j], &cx, &cy);
-                    accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+                let k = i * self.m + j;
+                let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
+                for l in 0..LANES {
+                    // sin(theta_ij + Theta) by the addition theorem
+                    cx[l] = stx * f.cos_x[l] + ctx * f.sin_x[l];
+                    cy[l] = sty * f.cos_y[l] + cty * f.sin_y[l];
                 }
             }
         }
-        (sig, int)
+        amplitude_lanes(self.n_tx[j], &cx, &cy)
     }
 
     /// SINR of every link for given fluctuation angles, row-major `(samples, m)`.

@@ -1,4 +1,5 @@
-//! Deterministic outage by polar quadrature over the shared fluctuation (issue 6).
+//! Deterministic outage by polar quadrature over the shared fluctuation
+//! (docs/model.md#quadrature).
 //!
 //! Every link sees the same `Theta = (Theta_x, Theta_y)`, i.i.d. `N(0, sigma^2)`.
 //! In polar form `Theta = r (cos w, sin w)` the direction `w` is uniform on
@@ -7,54 +8,71 @@
 //! `Pr[gamma_i < gamma_th | LoS] = (1 / 2 pi) int_0^{2 pi} M_i(w) dw`,
 //! `M_i(w) = sum over outage intervals [a, b] along the ray of exp(-a^2/2s^2) - exp(-b^2/2s^2)`.
 //!
-//! Per direction the outage intervals come from the sign of
-//! `f_i(r) = S_i - gamma_th (I_i + N_i)`, evaluated by [`LinkSet::block_powers`]
-//! (the Monte Carlo kernel, so the physics has one source of truth; `f < 0` is
-//! exactly the Monte Carlo outage test `S < gamma_th (I + N)`):
-//! 1. a uniform scan `r_k = k h` on `[0, r_max]`; `r_max` puts the Rayleigh tail
-//!    `exp(-r_max^2 / 2 sigma^2)` at `atol / 100`;
-//! 2. every sign change between scan points is a bracket; every scan point that
-//!    is a local extremum of `f` toward zero whose parabola through its
-//!    neighbours predicts a crossing (or a much deeper dip) is probed by
-//!    successive parabolic interpolation, which finds narrow outage dips (near a
-//!    null of the desired beam) and narrow non-outage bumps between scan points;
-//! 3. each bracket is refined by the Illinois variant of regula falsi with a
-//!    bisection safeguard, until the Rayleigh mass inside it is below
-//!    `1e-3 max(atol, rtol q)`;
-//! 4. the exact Rayleigh masses of the outage intervals are summed (the state
-//!    at `r_max` is taken to hold beyond it; the tail mass is added to the error).
+//! Each link is integrated on its own (its own directions, cut-off and
+//! convergence), from the LinkSet kernels that also drive the Monte Carlo, so the
+//! physics has one source of truth.
 //!
-//! Directions are `w_k = 2 pi k / n` (periodic trapezoid rule). Level `l`
-//! uses `n = 16 * 2^l` directions and a scan step of `lobe / d_l` with
-//! `lobe = 2 / N_max` radians (one side-lobe width of the largest array: every
-//! direction cosine moves by at most `|dTheta|`) and `d_l = min(4 * 2^l, 32)`
-//! points per lobe (for N = 20: 5.7 deg / d_l, 0.36 deg at level 2). Once the
-//! scan density is capped, a level reuses the previous level's directions (its
-//! even ones) and computes only the new ones.
+//! **Along a ray** (one link, one direction): the link is in outage in LoS state c
+//! where `|phi| < tau_c`, with `phi = sqrt(P_i G0_i) D(psi_x) D(psi_y)` the signed
+//! amplitude of the desired pattern and `tau_c = sqrt(gamma_th (I + N_c))`; that is
+//! exactly `S < gamma_th (I + N_c)`. The two margins `phi - tau_c` and `phi + tau_c`
+//! are smooth and every end of an outage interval is a simple zero of one of them.
+//! Working with `S - gamma_th (I + N)` instead hides the narrow outage bands at the
+//! nulls of the desired pattern (issue 12): `S` touches zero quadratically there,
+//! and a band narrower than the scan step can lie between two scan points that
+//! both show a comfortable margin. `phi` changes sign across the null, so the band
+//! always shows as two sign changes of the margins.
+//! 1. Scan `r_j = j h`, `h = min(lobe / 16, sigma / 4)`, `lobe = 2 / N_max` rad (one
+//!    side-lobe width: every direction cosine moves by at most `|dTheta|`), in
+//!    blocks of `LANES` points, until the Rayleigh tail beyond the last point is
+//!    below `CUT max(atol, rtol M)` for the ray's own outage mass `M` (or below
+//!    `atol / 100`); the tail is added to the error estimate.
+//! 2. Interferer nulls: where an interferer sustains an outage stretch and its
+//!    amplitude crosses zero (a sign change between samples, or a near miss seen
+//!    by a parabola), its zero is located on that one pattern and sampled, since a
+//!    narrow gap can open there.
+//! 3. Every sign change of a margin between samples is a bracket; every extremum
+//!    of a margin toward zero whose parabola through its neighbours predicts a
+//!    crossing (or a much deeper dip) is probed by successive parabolic
+//!    interpolation.
+//! 4. Brackets are refined by Illinois steps (inverse-cubic start, bisection
+//!    safeguard) until the Rayleigh mass inside is below `1e-3 max(atol, rtol M)`,
+//!    and the exact Rayleigh masses of the outage intervals are summed.
 //!
-//! Error control: the error estimate of level `l`, the analogue of a Monte
-//! Carlo standard error, is `max(|q_l - q_(l-1)|, |q_(l-1) - q_(l-2)| / 2)` plus
-//! the tail mass, per link and LoS state; the last difference alone can be small
-//! by chance while the level errors still oscillate, so the estimate assumes no
-//! better than first-order convergence per doubling. Refinement stops when every
-//! estimate is within `max(atol, rtol q)`, but not before level 2 (64 against 32
-//! directions) and not before the directions put 4 points on every side-lobe
-//! width at radius 3 sigma (`n >= 2 pi 3 sigma 4 / lobe`; coarser levels can
-//! agree by chance). No level is started beyond `max_levels` or when it would
-//! take the work past `WORK_BUDGET` (about 3 s); the estimate then reports
-//! `converged = false` with the error estimate of the last level.
+//! **Over directions**: `w = 2 pi key / 2^40` with dyadic keys; a round reuses every
+//! direction computed before. A link starts with the periodic trapezoid rule on
+//! `16 2^l` uniform directions. Where the link has side-lobe structure (some ray
+//! with more than one significant root, or a margin extremum within `NEAR tau` of
+//! zero: an island or band may lie between rays), `M(w)` is not smooth: where a ray
+//! becomes tangent to an outage boundary (two roots merge, e.g. near the corners
+//! where null bands cross) it behaves like `sqrt(|w - w_t|)`, and the uniform rule
+//! converges erratically, two levels agreeing by chance. Such a link goes adaptive
+//! once the uniform directions resolve side lobes: leaves `[a, b]` with their
+//! midpoints, Simpson's rule on each, and as the error of a leaf twice
+//! `|Simpson - trapezoid|`, or, for a leaf whose rays differ in their roots or pass
+//! near a feature, the larger of 8 times that and the width times the spread of `M`
+//! over its three rays (its three values can lie on a line while a cusp or an island
+//! sits between them). Leaves above an equal share of half the tolerance are split
+//! until the estimates sum to within it.
 //!
-//! Scan resolution and what it can miss: an outage interval (or a gap in one)
-//! narrower than the scan step whose dip does not show in three neighbouring
-//! scan points as a parabola crossing zero (or falling below a quarter of the
-//! middle point's value) is missed at one level; the next level halves the step
-//! (down to lobe / 32) and doubles the directions, and the level comparison
-//! turns a miss into a large error estimate and another level.
+//! **Error control** per link and state: uniform rule, `max(|q_l - q_(l-1)|,
+//! |q_(l-1) - q_(l-2)| / 2)` (no better than first-order convergence per doubling is
+//! assumed); adaptive, the sum of the leaf estimates, and no less than what the last
+//! round moved the result; plus, in both, the Rayleigh tail beyond the cut-offs. A
+//! link stops when its estimate is within `max(atol, rtol q)`, at level 1 or later
+//! and not before the directions put 4 points on every side-lobe width at radius 3
+//! sigma (`n >= 2 pi 3 sigma 4 / lobe`; coarser grids can agree by chance). No round
+//! is started beyond `max_levels` (adaptive: `3 max_levels` rounds) or past
+//! `WORK_BUDGET` (about 3 s); the link then reports `converged = false` with its last
+//! estimate. Checked against closed forms (the main-lobe contour; the null bands of a
+//! link straight below, `tests/single_link_reference.py`) and, for the angular rule,
+//! against a dense uniform grid on random scenarios (`honesty_sweep`).
 //!
-//! Determinism: directions are cut into fixed chunks of `CHUNK_DIRS`; each chunk
-//! is computed alone and the per-direction masses are summed in index order, so
-//! the result is bit-identical at any thread count.
+//! Determinism: a link's new directions are cut into fixed chunks of
+//! `CHUNK_DIRS`; each chunk is computed alone and the sums run over directions in
+//! key order, so the result is bit-identical at any thread count.
 
+use std::collections::BTreeMap;
 use std::f64::consts::PI;
 
 use rayon::prelude::*;
@@ -74,19 +92,38 @@ pub const DEFAULT_ATOL: f64 = 1e-12;
 pub const MIN_ATOL: f64 = 1e-15;
 /// Largest accepted tolerance (absolute or relative).
 pub const MAX_TOL: f64 = 0.5;
-/// Default and largest number of refinement levels (level 10 has 16384 directions).
+/// Default and largest number of refinement levels (level 10 has 16384 uniform directions).
 pub const DEFAULT_MAX_LEVELS: u32 = 10;
 pub const MAX_LEVELS: u32 = 12;
 
-const FIRST_DIRECTIONS: usize = 16;
-const FIRST_SCAN_DENSITY: usize = 4;
-const MAX_SCAN_DENSITY: usize = 32;
-const MIN_STOP_LEVEL: u32 = 2;
+const FIRST_DIRECTIONS: u64 = 16;
+const KEY_BITS: u32 = 40;
+const FULL_TURN: u64 = 1 << KEY_BITS;
+const SCAN_PER_LOBE: f64 = 16.0;
+const SCAN_PER_SIGMA: f64 = 4.0;
+/// The scan of a ray stops where the Rayleigh tail is below `CUT max(atol, rtol M)`.
+const CUT: f64 = 0.01;
+/// Root brackets are refined until their Rayleigh mass is below `ROOT_TOL max(atol, rtol M)`.
+const ROOT_TOL: f64 = 1e-3;
+const MIN_STOP_LEVEL: u32 = 1;
+/// A link with side-lobe structure goes adaptive from this uniform level on (64 directions) at the earliest.
+const FEATURED_START_LEVEL: u32 = 2;
+/// Smallest accepted `max_levels`: level 2 is the first with a two-difference estimate.
+const MIN_MAX_LEVELS: u32 = 2;
 const DIRECTIONS_PER_LOBE: f64 = 4.0;
-const MIN_SCAN_INTERVALS: usize = 8;
 const CHUNK_DIRS: usize = 8;
 const PROBE_ROUNDS: u32 = 6;
 const MAX_ROOT_ITERATIONS: u32 = 100;
+/// A margin extremum within this fraction of `tau` of zero marks a ray as near a
+/// feature: at the side-lobe-resolving spacing the ray nearest to an island centre
+/// sees its peak amplitude reduced by at most about 2 dB (a factor 0.8).
+const NEAR: f64 = 0.3;
+/// Most Illinois steps on an interferer's amplitude when locating its null.
+const NULL_ITERATIONS: u32 = 60;
+/// An interferer null matters where, without that interferer, the signal would come
+/// within this factor of the threshold (in power): its band can open a narrow gap
+/// in an outage interval.
+const NULL_RELEVANCE: f64 = 0.25;
 /// Work after which no further level is started, in units of one pattern
 /// recurrence step: 3e7 SINR evaluations of six links with N = 20 (about 3 s).
 pub const WORK_BUDGET: f64 = 3e7 * 36.0 * 20.0;
@@ -115,11 +152,11 @@ impl QuadratureOptions {
         if !(self.atol.is_finite() && (MIN_ATOL..=MAX_TOL).contains(&self.atol)) {
             return Err(CoreError::out_of_range("atol", self.atol, &format!("[{MIN_ATOL:e}, {MAX_TOL}]")));
         }
-        if !(MIN_STOP_LEVEL..=MAX_LEVELS).contains(&self.max_levels) {
+        if !(MIN_MAX_LEVELS..=MAX_LEVELS).contains(&self.max_levels) {
             return Err(CoreError::out_of_range(
                 "max_levels",
                 self.max_levels,
-                &format!("an integer in [{MIN_STOP_LEVEL}, {MAX_LEVELS}]"),
+                &format!("an integer in [{MIN_MAX_LEVELS}, {MAX_LEVELS}]"),
             ));
         }
         Ok(())
@@ -130,8 +167,9 @@ impl QuadratureOptions {
 #[derive(Debug, Clone, PartialEq)]
 pub struct QuadratureEstimate {
     /// `per_link`, `outage_given_los`, `p_los` as for Monte Carlo; `stderr` holds
-    /// the error estimate of `per_link`; `samples` counts SINR evaluations (one
-    /// fluctuation point, all links), over all levels.
+    /// the error estimate of `per_link`; `samples` counts SINR evaluations in units
+    /// of one fluctuation point for all links (`m` single-link evaluations), over
+    /// all levels.
     pub estimate: OutageEstimate,
     /// Error estimate of `outage_given_los`.
     pub error_given_los: Vec<f64>,
@@ -139,27 +177,83 @@ pub struct QuadratureEstimate {
     pub outage_given_nlos: Vec<f64>,
     /// Error estimate of `outage_given_nlos` (0 when blocked).
     pub error_given_nlos: Vec<f64>,
-    /// Index of the last level computed (0 when `sigma_theta = 0`).
+    /// Index of the last level computed, the largest over links (0 when `sigma_theta = 0`).
     pub levels: u32,
-    /// Directions of the last level.
+    /// Directions of the link that used the most.
     pub directions: usize,
-    /// Radial scan step of the last level, rad.
+    /// Radial scan step, rad.
     pub scan_step_rad: f64,
-    /// Radial cut-off, rad.
+    /// Largest radius scanned, rad.
     pub r_max_rad: f64,
     /// Whether the error estimate reached `max(atol, rtol q)` everywhere.
     pub converged: bool,
 }
 
+/// What the quadrature keeps per fluctuation point and link: `phi`, `tau_c` per
+/// LoS state and the signed amplitude of every antenna toward the SBS, laid out
+/// `[phi, tau_0 .. tau_(nc-1), amp_0 .. amp_(m-1)]`.
+struct Records {
+    m: usize,
+    nc: usize,
+}
+
+impl Records {
+    fn stride(&self) -> usize {
+        1 + self.nc + self.m
+    }
+}
+
+/// Everything about one call that the rays of every link share.
+struct Plan<'a> {
+    links: &'a LinkSet,
+    records: Records,
+    /// `sqrt(P_i G0_i)` per link.
+    sqrt_weight: Vec<f64>,
+    /// Noise per (state, link), transmit-referred.
+    noise: Vec<f64>,
+    nc: usize,
+    inv_2s2: f64,
+    /// Radial scan step and the last scan index (the tail beyond `k_limit h` is below `atol / 100`).
+    h: f64,
+    k_limit: usize,
+    rtol: f64,
+    atol: f64,
+}
+
+impl Plan<'_> {
+    /// The tolerance a ray with outage mass `mass` works to.
+    fn ray_tol(&self, mass: f64) -> f64 {
+        self.atol.max(self.rtol * mass)
+    }
+}
+
+/// Fills the record of link `i` from the amplitudes of lane `l`.
+#[inline(always)]
+fn record(plan: &Plan<'_>, i: usize, amp: &[[f64; LANES]], l: usize, rec: &mut [f64]) {
+    let links = plan.links;
+    let (m, nc) = (links.m, plan.nc);
+    // the interference of LinkSet::link_powers, term by term in the same order
+    let mut int = 0.0;
+    for (j, a) in amp.iter().enumerate().take(m) {
+        if j != i {
+            int += links.tx_weight[j] * (a[l] * a[l]);
+        }
+    }
+    rec[0] = plan.sqrt_weight[i] * amp[i][l];
+    for c in 0..nc {
+        rec[1 + c] = (links.gamma_th * (int + plan.noise[c * m + i])).sqrt();
+    }
+    for j in 0..m {
+        rec[1 + nc + j] = amp[j][l];
+    }
+}
+
 dispatched! {
-    /// `f` of every link and LoS state for fluctuation points `pts`, laid out
-    /// `(point, state, link)`; `noise[c * m + i]` is the noise of link i in state c.
-    fn eval_points(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], out: &mut [f64]) {
-        let m = links.m;
-        let nc = noise.len() / m;
-        let th = links.gamma_th;
-        let mut sig = vec![[0.0; LANES]; m];
-        let mut int = vec![[0.0; LANES]; m];
+    /// Records of link `i` at every point of `pts`, at `out[n stride..]`: one link's
+    /// `m` patterns per point.
+    fn eval_link(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
+        let stride = plan.records.stride();
+        let mut amp = vec![[0.0; LANES]; plan.links.m];
         let mut tx = [0.0; LANES];
         let mut ty = [0.0; LANES];
         for (b, chunk) in pts.chunks(LANES).enumerate() {
@@ -168,42 +262,31 @@ dispatched! {
                 ty[l] = p[1];
             }
             let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
-            links.block_powers(&block, &mut sig, &mut int);
+            plan.links.link_amplitudes(i, &block, &mut amp);
             for l in 0..chunk.len() {
-                let base = (b * LANES + l) * nc * m;
-                for c in 0..nc {
-                    for i in 0..m {
-                        // Same expression as the Monte Carlo test S < th (I + N).
-                        out[base + c * m + i] = sig[i][l] - th * (int[i][l] + noise[c * m + i]);
-                    }
-                }
+                let at = (b * LANES + l) * stride;
+                record(plan, i, &amp, l, &mut out[at..at + stride]);
             }
         }
     }
 }
 
 dispatched! {
-    /// `f` of one (state, link) item per point: `items[n] = c * m + i` for `pts[n]`.
-    /// Points are grouped by link so each block evaluates one link's `m` patterns
-    /// ([`LinkSet::link_powers`]) instead of all `m^2`; the values are bit-identical to
-    /// the matching entries of [`eval_points`].
-    fn eval_items(links: &LinkSet, noise: &[f64], pts: &[[f64; 2]], items: &[usize], out: &mut [f64]) {
-        let m = links.m;
-        let th = links.gamma_th;
+    /// Signed amplitude of antenna `js[n]` toward SBS `i` at `pts[n]`.
+    fn eval_pairs(links: &LinkSet, i: usize, pts: &[[f64; 2]], js: &[usize], out: &mut [f64]) {
         let mut tx = [0.0; LANES];
         let mut ty = [0.0; LANES];
-        for i in 0..m {
-            let idx: Vec<usize> = (0..pts.len()).filter(|&n| items[n] % m == i).collect();
+        for j in 0..links.m {
+            let idx: Vec<usize> = (0..pts.len()).filter(|&n| js[n] == j).collect();
             for chunk in idx.chunks(LANES) {
                 for (l, &n) in chunk.iter().enumerate() {
                     tx[l] = pts[n][0];
                     ty[l] = pts[n][1];
                 }
                 let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
-                let (sig, int) = links.link_powers(i, &block);
+                let a = links.pair_amplitude(i, j, &block);
                 for (l, &n) in chunk.iter().enumerate() {
-                    // Same expression as the Monte Carlo test S < th (I + N).
-                    out[n] = sig[l] - th * (int[l] + noise[items[n]]);
+                    out[n] = a[l];
                 }
             }
         }
@@ -222,20 +305,50 @@ fn mass(a: f64, b: f64, inv_2s2: f64) -> f64 {
     -tail(a, inv_2s2) * (-(b - a) * (b + a) * inv_2s2).exp_m1()
 }
 
-/// What one level needs to compute a chunk of directions.
-struct Plan<'a> {
-    links: &'a LinkSet,
-    /// Noise per (state, link), transmit-referred.
-    noise: Vec<f64>,
-    nc: usize,
-    inv_2s2: f64,
-    /// Scan intervals and step.
-    k: usize,
-    h: f64,
-    /// Mass tolerance per bracket, per (state, link).
-    tau: Vec<f64>,
+/// The samples along one ray: radii and records, sorted by radius.
+#[derive(Debug, Clone, Default)]
+struct Ray {
+    r: Vec<f64>,
+    rec: Vec<f64>,
 }
 
+impl Ray {
+    /// Outage mass in state c from the samples alone (an interval between two
+    /// samples counts by the share of its ends in outage): sets the ray's tolerances.
+    fn rough_mass(&self, c: usize, stride: usize, inv_2s2: f64) -> f64 {
+        let out = |n: usize| {
+            let rec = &self.rec[n * stride..(n + 1) * stride];
+            if rec[0].abs() < rec[1 + c] {
+                1.0
+            } else {
+                0.0
+            }
+        };
+        let last = self.r.len() - 1;
+        let mut total = out(last) * tail(self.r[last], inv_2s2);
+        for n in 0..last {
+            total += 0.5 * (out(n) + out(n + 1)) * mass(self.r[n], self.r[n + 1], inv_2s2);
+        }
+        total
+    }
+}
+
+/// What one ray contributes: per state the outage mass, the Rayleigh tail beyond
+/// its cut-off (an error bound: the state there is taken to hold beyond) and the
+/// number of roots; and the single-link evaluations it took.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct RayResult {
+    mass: [f64; 2],
+    tail: [f64; 2],
+    roots: [u32; 2],
+    /// A margin came within `NEAR` of zero at an extremum: an island or band of the
+    /// other state may lie close to this ray in a neighbouring direction.
+    near: [bool; 2],
+    r_end: f64,
+    evals: u64,
+}
+
+/// A sign change of a smooth function `g` in `[a, b]`, refined by Illinois steps.
 #[derive(Debug, Clone, Copy)]
 struct Bracket {
     item: usize,
@@ -249,6 +362,64 @@ struct Bracket {
     bisect: bool,
     /// First proposal (NaN: the secant).
     guess: f64,
+}
+
+impl Bracket {
+    fn new(item: usize, a: f64, fa: f64, b: f64, fb: f64, guess: f64) -> Self {
+        Bracket { item, a, b, fa, fb, side: 0, iterations: 0, width_check: b - a, bisect: false, guess }
+    }
+
+    /// The next point to evaluate: the first guess, the secant, or the midpoint.
+    fn proposal(&self) -> f64 {
+        let secant = (self.a * self.fb - self.b * self.fa) / (self.fb - self.fa);
+        if self.iterations == 0 && self.guess > self.a && self.guess < self.b {
+            self.guess
+        } else if self.bisect || !(secant > self.a && secant < self.b) {
+            0.5 * (self.a + self.b)
+        } else {
+            secant
+        }
+    }
+
+    /// Illinois update with the value `fx` at `x`; a bisection whenever four steps
+    /// did not halve the bracket.
+    fn update(&mut self, x: f64, fx: f64) {
+        if (fx < 0.0) == (self.fa < 0.0) {
+            self.a = x;
+            self.fa = fx;
+            if self.side == -1 {
+                self.fb *= 0.5;
+            }
+            self.side = -1;
+        } else {
+            self.b = x;
+            self.fb = fx;
+            if self.side == 1 {
+                self.fa *= 0.5;
+            }
+            self.side = 1;
+        }
+        self.iterations += 1;
+        self.bisect = false;
+        if self.iterations % 4 == 0 {
+            let w = self.b - self.a;
+            self.bisect = w > 0.5 * self.width_check;
+            self.width_check = w;
+        }
+    }
+
+    fn root(&self) -> f64 {
+        let secant = (self.a * self.fb - self.b * self.fa) / (self.fb - self.fa);
+        if secant >= self.a && secant <= self.b {
+            secant
+        } else {
+            0.5 * (self.a + self.b)
+        }
+    }
+
+    fn tiny(&self) -> bool {
+        self.b - self.a <= 4.0 * f64::EPSILON * self.b.abs().max(f64::MIN_POSITIVE)
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -283,6 +454,14 @@ fn probe_wanted(x: &[f64; 3], f: &[f64; 3], s: f64) -> Option<f64> {
     (s * v < 0.25 * s * f[1]).then_some(t)
 }
 
+/// Whether three samples have their middle one as the extremum closest to zero,
+/// all on one side of it; returns the side (+1 above, -1 below).
+fn extremum_toward_zero(f: &[f64; 3]) -> Option<f64> {
+    let neg = f[1] < 0.0;
+    let same = (f[0] < 0.0) == neg && (f[2] < 0.0) == neg;
+    (same && f[1].abs() < f[0].abs() && f[1].abs() <= f[2].abs()).then_some(if neg { -1.0 } else { 1.0 })
+}
+
 /// Keeps a probe point strictly inside the bracket and away from the middle point.
 fn probe_point(p: &Probe, t: f64) -> f64 {
     let [x0, x1, x2] = p.x;
@@ -294,145 +473,373 @@ fn probe_point(p: &Probe, t: f64) -> f64 {
     t
 }
 
-/// First guess for the root in scan interval `[j h, (j+1) h]`: inverse cubic
-/// interpolation `r(f)` through the scan points `j-1..=j+2` (clipped to the
-/// scan), where `f` is strictly monotone over them; NaN otherwise. Its error
-/// is O(h^4) against O(h^2) for the secant, which saves Illinois steps.
-fn inverse_interpolation(j: usize, k: usize, h: f64, f: impl Fn(usize) -> f64) -> f64 {
+/// First guess for the root of `g` between samples `j` and `j + 1`: inverse cubic
+/// interpolation `r(g)` through the samples `j-1..=j+2` (clipped to the ray), where
+/// `g` is strictly monotone over them; NaN otherwise. Its error is O(h^4) against
+/// O(h^2) for the secant, which saves Illinois steps.
+fn inverse_interpolation(r: &[f64], g: &[f64], j: usize) -> f64 {
     let lo = j.saturating_sub(1);
-    let hi = (j + 2).min(k);
-    let idx: Vec<usize> = (lo..=hi).collect();
-    let fs: Vec<f64> = idx.iter().map(|&i| f(i)).collect();
+    let hi = (j + 2).min(r.len() - 1);
+    let (xs, fs) = (&r[lo..=hi], &g[lo..=hi]);
     let rising = fs[fs.len() - 1] > fs[0];
     if !fs.windows(2).all(|w| if rising { w[1] > w[0] } else { w[1] < w[0] }) {
         return f64::NAN;
     }
-    // Lagrange form of r(f) at f = 0
-    let mut r = 0.0;
-    for (a, &ia) in idx.iter().enumerate() {
-        let mut w = ia as f64 * h;
-        for (b, _) in idx.iter().enumerate() {
+    // Lagrange form of r(g) at g = 0
+    let mut out = 0.0;
+    for a in 0..xs.len() {
+        let mut w = xs[a];
+        for b in 0..xs.len() {
             if a != b {
                 w *= (0.0 - fs[b]) / (fs[a] - fs[b]);
             }
         }
-        r += w;
+        out += w;
     }
-    r
+    out
 }
 
-/// Conditional outage masses of each direction of a chunk: `(state, link)` per
-/// direction, and the number of SINR evaluations.
-fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
-    let links = plan.links;
-    let (m, nc, k) = (links.m, plan.nc, plan.k);
-    let per_point = nc * m;
-    let items = dirs.len() * per_point;
-    let item_dir = |item: usize| item / per_point;
-    let item_cm = |item: usize| item % per_point;
-    let point = |d: usize, r: f64| [r * dirs[d].0, r * dirs[d].1];
-    let mut evals = 0u64;
+/// Item of one link's chunk of rays: ray `d`, state `c` and which margin (`s = 0`:
+/// `g = phi - tau_c`, `s = 1`: `g = phi + tau_c`). The link is in outage in state c
+/// where `g_0 < 0 < g_1`; every zero of either margin is an end of an outage interval.
+#[derive(Debug, Clone, Copy)]
+struct Items {
+    nc: usize,
+}
 
-    // 1. scan
-    let mut pts = Vec::with_capacity(dirs.len() * (k + 1));
-    for d in 0..dirs.len() {
-        for j in 0..=k {
-            pts.push(point(d, j as f64 * plan.h));
+impl Items {
+    fn id(&self, d: usize, c: usize, s: usize) -> usize {
+        (d * self.nc + c) * 2 + s
+    }
+    fn ray(&self, item: usize) -> usize {
+        item / (2 * self.nc)
+    }
+    fn state(&self, item: usize) -> usize {
+        (item / 2) % self.nc
+    }
+    /// Output slot `(d, c)` of an item.
+    fn slot(&self, item: usize) -> usize {
+        item / 2
+    }
+    fn margin(&self, item: usize, rec: &[f64]) -> f64 {
+        let tau = rec[1 + self.state(item)];
+        if item % 2 == 0 {
+            rec[0] - tau
+        } else {
+            rec[0] + tau
         }
     }
-    let mut scan = vec![0.0; pts.len() * per_point];
-    eval_points(links, &plan.noise, &pts, &mut scan);
-    evals += pts.len() as u64;
-    let f_at = |d: usize, j: usize, cm: usize| scan[(d * (k + 1) + j) * per_point + cm];
+}
 
-    // 2. brackets from sign changes, probes at extrema toward zero
+/// The rays of link `i` in directions `angles` (radians).
+fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
+    let nc = plan.nc;
+    let stride = plan.records.stride();
+    let dirs: Vec<(f64, f64)> = angles.iter().map(|w| (w.cos(), w.sin())).collect();
+    let mut evals = vec![0u64; dirs.len()];
+    let mut rays = scan(plan, i, &dirs, &mut evals);
+    let cuts: Vec<f64> = rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)).collect();
+    add_interferer_nulls(plan, i, &dirs, &mut rays, &mut evals);
+
+    // per-ray tolerance of each state from its rough mass
+    let items = Items { nc };
+    let tau: Vec<f64> = (0..dirs.len() * nc)
+        .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride, plan.inv_2s2)))
+        .collect();
+
+    let (mut brackets, probes) = brackets_and_probes(&rays, items, stride);
+    probe(plan, i, &dirs, items, probes, &mut brackets, &mut evals);
+    let roots = refine(plan, i, &dirs, items, brackets, &tau, &mut evals);
+
+    // masses of the outage intervals: both margins' zeros toggle the state
+    let mut out: Vec<RayResult> = (0..dirs.len())
+        .map(|d| RayResult {
+            mass: [0.0; 2],
+            tail: [0.0; 2],
+            roots: [0; 2],
+            near: [false; 2],
+            r_end: cuts[d],
+            evals: evals[d],
+        })
+        .collect();
+    let mut next = 0;
+    for (slot, &slot_tau) in tau.iter().enumerate() {
+        let (d, c) = (slot / nc, slot % nc);
+        let first = &rays[d].rec[..stride];
+        let mut inside = first[0].abs() < first[1 + c];
+        let (mut start, mut total, mut count) = (0.0, 0.0, 0);
+        // roots beyond which the ray holds less than a tenth of its tolerance do not count
+        let significant = 0.1 * slot_tau / ROOT_TOL;
+        while next < roots.len() && roots[next].0 == slot {
+            let x = roots[next].1;
+            if inside {
+                total += mass(start, x, plan.inv_2s2);
+            }
+            inside = !inside;
+            start = x;
+            count += u32::from(tail(x, plan.inv_2s2) >= significant);
+            next += 1;
+        }
+        if inside {
+            total += tail(start, plan.inv_2s2);
+        }
+        let r = &mut out[d];
+        r.near[c] = near_extremum(&rays[d], c, stride, significant, plan.inv_2s2);
+        r.mass[c] = total;
+        r.tail[c] = tail(cuts[d], plan.inv_2s2);
+        r.roots[c] = count;
+    }
+    out
+}
+
+/// Whether a margin of state c has an extremum toward zero within `NEAR tau_c` of it,
+/// where the Rayleigh tail is at least `min_tail`.
+fn near_extremum(ray: &Ray, c: usize, stride: usize, min_tail: f64, inv_2s2: f64) -> bool {
+    let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
+    (1..ray.r.len().saturating_sub(1)).take_while(|&n| tail(ray.r[n], inv_2s2) >= min_tail).any(|n| {
+        let tau = rec(n)[1 + c];
+        [-1.0, 1.0].iter().any(|&sign| {
+            let g = |k: usize| rec(k)[0] + sign * rec(k)[1 + c];
+            let f = [g(n - 1), g(n), g(n + 1)];
+            extremum_toward_zero(&f).is_some() && f[1].abs() < NEAR * tau
+        })
+    })
+}
+
+/// Step 1: uniform samples of every ray, in blocks of `LANES` radii, until the tail
+/// beyond the last is below `CUT` of the ray's tolerance.
+fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Vec<Ray> {
+    let stride = plan.records.stride();
+    let mut rays = vec![Ray::default(); dirs.len()];
+    let mut open: Vec<usize> = (0..dirs.len()).collect();
+    let mut start = 0;
+    let mut out = Vec::new();
+    while !open.is_empty() {
+        let end = (start + LANES).min(plan.k_limit + 1);
+        let radii: Vec<f64> = (start..end).map(|j| j as f64 * plan.h).collect();
+        let pts: Vec<[f64; 2]> =
+            open.iter().flat_map(|&d| radii.iter().map(move |&r| [r * dirs[d].0, r * dirs[d].1])).collect();
+        out.resize(pts.len() * stride, 0.0);
+        eval_link(plan, i, &pts, &mut out);
+        for (o, &d) in open.iter().enumerate() {
+            let block = &out[o * radii.len() * stride..(o + 1) * radii.len() * stride];
+            rays[d].r.extend_from_slice(&radii);
+            rays[d].rec.extend_from_slice(block);
+            evals[d] += radii.len() as u64;
+        }
+        start = end;
+        open.retain(|&d| {
+            let ray = &rays[d];
+            let last = *ray.r.last().unwrap_or(&0.0);
+            let t = tail(last, plan.inv_2s2);
+            start <= plan.k_limit
+                && (0..plan.nc).any(|c| t > CUT * plan.ray_tol(ray.rough_mass(c, stride, plan.inv_2s2)))
+        });
+    }
+    rays
+}
+
+/// Step 2: zeros of interferer amplitudes that can open a gap in an outage stretch,
+/// added to the rays' samples. Interferer j matters on a sample interval when one
+/// of its ends is in outage and, without j's interference, the signal would come
+/// within [`NULL_RELEVANCE`] of the threshold there. Its zero is bracketed by a
+/// sign change of its amplitude between two samples, or by a parabola through
+/// three samples that predicts a near miss (then the vertex is evaluated first);
+/// brackets are refined by Illinois steps on that one pattern.
+fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &mut [Ray], evals: &mut [u64]) {
+    let links = plan.links;
+    let (m, nc) = (links.m, plan.nc);
+    let stride = plan.records.stride();
+    if m < 2 {
+        return;
+    }
+    let point = |d: usize, r: f64| [r * dirs[d].0, r * dirs[d].1];
+    let relevant = |j: usize, rec: &[f64]| {
+        let (phi, a) = (rec[0], rec[1 + nc + j]);
+        let removed = links.gamma_th * links.tx_weight[j] * a * a;
+        (0..nc).any(|c| {
+            let tau2 = rec[1 + c] * rec[1 + c];
+            phi * phi < tau2 && phi * phi >= NULL_RELEVANCE * (tau2 - removed)
+        })
+    };
+    let mut brackets: Vec<(usize, usize, Bracket)> = Vec::new();
+    let mut vertices: Vec<(usize, usize, [f64; 3], [f64; 3])> = Vec::new();
+    for (d, ray) in rays.iter().enumerate() {
+        let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
+        for j in (0..m).filter(|&j| j != i) {
+            let amp = |n: usize| rec(n)[1 + nc + j];
+            for n in 0..ray.r.len() - 1 {
+                if !(relevant(j, rec(n)) || relevant(j, rec(n + 1))) {
+                    continue;
+                }
+                let (a0, a1) = (amp(n), amp(n + 1));
+                if (a0 < 0.0) != (a1 < 0.0) {
+                    brackets.push((d, j, Bracket::new(0, ray.r[n], a0, ray.r[n + 1], a1, f64::NAN)));
+                } else if n > 0 {
+                    let f = [amp(n - 1), a0, a1];
+                    let x = [ray.r[n - 1], ray.r[n], ray.r[n + 1]];
+                    if extremum_toward_zero(&f).is_some_and(|s| probe_wanted(&x, &f, s).is_some()) {
+                        vertices.push((d, j, x, f));
+                    }
+                }
+            }
+        }
+    }
+    let mut found: Vec<(usize, f64)> = Vec::new();
+    if !vertices.is_empty() {
+        let ts: Vec<f64> = vertices
+            .iter()
+            .map(|(_, _, x, f)| {
+                let s = if f[1] < 0.0 { -1.0 } else { 1.0 };
+                let t = vertex(x, f, s).map_or(x[1], |(t, _)| t);
+                t.clamp(x[0] + 1e-3 * (x[2] - x[0]), x[2] - 1e-3 * (x[2] - x[0]))
+            })
+            .collect();
+        let pts: Vec<[f64; 2]> = vertices.iter().zip(&ts).map(|(v, &t)| point(v.0, t)).collect();
+        let js: Vec<usize> = vertices.iter().map(|v| v.1).collect();
+        let mut at = vec![0.0; pts.len()];
+        eval_pairs(links, i, &pts, &js, &mut at);
+        for ((d, j, x, f), (&t, &ft)) in vertices.into_iter().zip(ts.iter().zip(&at)) {
+            evals[d] += 1;
+            if (ft < 0.0) != (f[1] < 0.0) {
+                let (lo, flo, hi, fhi) = if t < x[1] { (x[0], f[0], x[1], f[1]) } else { (x[1], f[1], x[2], f[2]) };
+                brackets.push((d, j, Bracket::new(0, lo, flo, t, ft, f64::NAN)));
+                brackets.push((d, j, Bracket::new(0, t, ft, hi, fhi, f64::NAN)));
+            } else {
+                found.push((d, t));
+            }
+        }
+    }
+    let mut live = brackets;
+    while !live.is_empty() {
+        let xs: Vec<f64> = live.iter().map(|(_, _, br)| br.proposal()).collect();
+        let pts: Vec<[f64; 2]> = live.iter().zip(&xs).map(|((d, _, _), &x)| point(*d, x)).collect();
+        let js: Vec<usize> = live.iter().map(|v| v.1).collect();
+        let mut at = vec![0.0; pts.len()];
+        eval_pairs(links, i, &pts, &js, &mut at);
+        let mut next = Vec::with_capacity(live.len());
+        for (n, (d, j, mut br)) in live.into_iter().enumerate() {
+            evals[d] += 1;
+            br.update(xs[n], at[n]);
+            if br.tiny() || br.b - br.a <= 1e-12 * br.b || br.iterations >= NULL_ITERATIONS {
+                found.push((d, br.root()));
+            } else {
+                next.push((d, j, br));
+            }
+        }
+        live = next;
+    }
+    if found.is_empty() {
+        return;
+    }
+    found.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    found.dedup();
+    let pts: Vec<[f64; 2]> = found.iter().map(|&(d, r)| point(d, r)).collect();
+    let mut out = vec![0.0; pts.len() * stride];
+    eval_link(plan, i, &pts, &mut out);
+    let mut n = 0;
+    for (d, ray) in rays.iter_mut().enumerate() {
+        let lo = n;
+        while n < found.len() && found[n].0 == d {
+            n += 1;
+        }
+        if lo == n {
+            continue;
+        }
+        evals[d] += (n - lo) as u64;
+        let old = std::mem::take(ray);
+        let (mut p, mut q) = (0, lo);
+        while p < old.r.len() || q < n {
+            if q == n || (p < old.r.len() && old.r[p] <= found[q].1) {
+                ray.r.push(old.r[p]);
+                ray.rec.extend_from_slice(&old.rec[p * stride..(p + 1) * stride]);
+                p += 1;
+            } else {
+                ray.r.push(found[q].1);
+                ray.rec.extend_from_slice(&out[q * stride..(q + 1) * stride]);
+                q += 1;
+            }
+        }
+    }
+}
+
+/// Step 3: a bracket at every sign change of a margin between samples and a probe
+/// at every extremum of a margin toward zero that its parabola says may cross.
+fn brackets_and_probes(rays: &[Ray], items: Items, stride: usize) -> (Vec<Bracket>, Vec<Probe>) {
     let mut brackets = Vec::new();
     let mut probes = Vec::new();
-    for item in 0..items {
-        let (d, cm) = (item_dir(item), item_cm(item));
-        for j in 0..k {
-            let (fa, fb) = (f_at(d, j, cm), f_at(d, j + 1, cm));
-            if (fa < 0.0) != (fb < 0.0) {
-                let (a, b) = (j as f64 * plan.h, (j + 1) as f64 * plan.h);
-                let guess = inverse_interpolation(j, k, plan.h, |jj| f_at(d, jj, cm));
-                brackets.push(Bracket {
-                    item,
-                    a,
-                    b,
-                    fa,
-                    fb,
-                    side: 0,
-                    iterations: 0,
-                    width_check: b - a,
-                    bisect: false,
-                    guess,
-                });
-            }
-        }
-        for j in 1..k {
-            let f = [f_at(d, j - 1, cm), f_at(d, j, cm), f_at(d, j + 1, cm)];
-            let neg = f[1] < 0.0;
-            if (f[0] < 0.0) != neg || (f[2] < 0.0) != neg {
-                continue;
-            }
-            if !(f[1].abs() < f[0].abs() && f[1].abs() <= f[2].abs()) {
-                continue;
-            }
-            let s = if neg { -1.0 } else { 1.0 };
-            let x = [(j - 1) as f64 * plan.h, j as f64 * plan.h, (j + 1) as f64 * plan.h];
-            if probe_wanted(&x, &f, s).is_some() {
-                probes.push(Probe { item, x, f, s, rounds: 0 });
+    let mut g = Vec::new();
+    for (d, ray) in rays.iter().enumerate() {
+        let r = &ray.r;
+        for c in 0..items.nc {
+            for s in 0..2 {
+                let item = items.id(d, c, s);
+                g.clear();
+                g.extend(ray.rec.chunks(stride).map(|rec| items.margin(item, rec)));
+                for j in 0..r.len() - 1 {
+                    if (g[j] < 0.0) != (g[j + 1] < 0.0) {
+                        let guess = inverse_interpolation(r, &g, j);
+                        brackets.push(Bracket::new(item, r[j], g[j], r[j + 1], g[j + 1], guess));
+                    }
+                }
+                for j in 1..r.len() - 1 {
+                    let f = [g[j - 1], g[j], g[j + 1]];
+                    let x = [r[j - 1], r[j], r[j + 1]];
+                    if let Some(sign) = extremum_toward_zero(&f) {
+                        if probe_wanted(&x, &f, sign).is_some() {
+                            probes.push(Probe { item, x, f, s: sign, rounds: 0 });
+                        }
+                    }
+                }
             }
         }
     }
+    (brackets, probes)
+}
 
-    // 3. probes: successive parabolic interpolation, all probes of the chunk batched
-    let mut active: Vec<Probe> = probes;
+/// Step 3b: successive parabolic interpolation of every probe (batched); a probe
+/// that finds a crossing turns into two brackets.
+fn probe(
+    plan: &Plan<'_>,
+    i: usize,
+    dirs: &[(f64, f64)],
+    items: Items,
+    mut active: Vec<Probe>,
+    brackets: &mut Vec<Bracket>,
+    evals: &mut [u64],
+) {
+    let stride = plan.records.stride();
     let mut values = Vec::new();
     while !active.is_empty() {
         let mut props = Vec::with_capacity(active.len());
-        let mut prop_items = Vec::with_capacity(active.len());
         let mut ts = Vec::with_capacity(active.len());
         let mut keep = Vec::with_capacity(active.len());
         for p in &active {
             if let Some(t) = probe_wanted(&p.x, &p.f, p.s) {
                 if p.rounds < PROBE_ROUNDS {
                     let t = probe_point(p, t);
+                    let d = items.ray(p.item);
                     ts.push(t);
-                    props.push(point(item_dir(p.item), t));
-                    prop_items.push(item_cm(p.item));
+                    props.push([t * dirs[d].0, t * dirs[d].1]);
                     keep.push(*p);
+                    evals[d] += 1;
                 }
             }
         }
         if keep.is_empty() {
             break;
         }
-        values.resize(props.len(), 0.0);
-        eval_items(links, &plan.noise, &props, &prop_items, &mut values);
-        evals += props.len() as u64;
+        values.resize(props.len() * stride, 0.0);
+        eval_link(plan, i, &props, &mut values);
         active.clear();
         for (n, mut p) in keep.into_iter().enumerate() {
             let t = ts[n];
-            let ft = values[n];
+            let ft = items.margin(p.item, &values[n * stride..(n + 1) * stride]);
             let [x0, x1, x2] = p.x;
             if (ft < 0.0) != (p.s < 0.0) {
-                // crossing found: two brackets around t
                 let (lo, flo, hi, fhi) = if t < x1 { (x0, p.f[0], x1, p.f[1]) } else { (x1, p.f[1], x2, p.f[2]) };
-                for (a, fa, b, fb) in [(lo, flo, t, ft), (t, ft, hi, fhi)] {
-                    brackets.push(Bracket {
-                        item: p.item,
-                        a,
-                        b,
-                        fa,
-                        fb,
-                        side: 0,
-                        iterations: 0,
-                        width_check: b - a,
-                        bisect: false,
-                        guess: f64::NAN,
-                    });
-                }
+                brackets.push(Bracket::new(p.item, lo, flo, t, ft, f64::NAN));
+                brackets.push(Bracket::new(p.item, t, ft, hi, fhi, f64::NAN));
                 continue;
             }
             let closer = p.s * ft < p.s * p.f[1];
@@ -446,94 +853,63 @@ fn chunk_masses(plan: &Plan<'_>, dirs: &[(f64, f64)]) -> (Vec<f64>, u64) {
             active.push(p);
         }
     }
+}
 
-    // 4. Illinois refinement of all brackets of the chunk, batched
-    let mut roots: Vec<(usize, f64)> = Vec::with_capacity(brackets.len());
-    let mut live: Vec<Bracket> = brackets;
+/// Step 4: Illinois refinement of every bracket (batched) until its Rayleigh mass is
+/// below the tolerance of its ray and state; returns `(slot, root)` sorted.
+fn refine(
+    plan: &Plan<'_>,
+    i: usize,
+    dirs: &[(f64, f64)],
+    items: Items,
+    mut live: Vec<Bracket>,
+    tau: &[f64],
+    evals: &mut [u64],
+) -> Vec<(usize, f64)> {
+    let stride = plan.records.stride();
+    let mut roots = Vec::with_capacity(live.len());
+    let mut values = Vec::new();
     while !live.is_empty() {
-        let mut props = Vec::with_capacity(live.len());
-        let mut prop_items = Vec::with_capacity(live.len());
-        let mut xs = Vec::with_capacity(live.len());
-        for br in &live {
-            let secant = (br.a * br.fb - br.b * br.fa) / (br.fb - br.fa);
-            let x = if br.iterations == 0 && br.guess > br.a && br.guess < br.b {
-                br.guess
-            } else if br.bisect || !(secant > br.a && secant < br.b) {
-                0.5 * (br.a + br.b)
-            } else {
-                secant
-            };
-            xs.push(x);
-            props.push(point(item_dir(br.item), x));
-            prop_items.push(item_cm(br.item));
-        }
-        values.resize(props.len(), 0.0);
-        eval_items(links, &plan.noise, &props, &prop_items, &mut values);
-        evals += props.len() as u64;
+        let xs: Vec<f64> = live.iter().map(Bracket::proposal).collect();
+        let props: Vec<[f64; 2]> = live
+            .iter()
+            .zip(&xs)
+            .map(|(br, &x)| {
+                let d = items.ray(br.item);
+                evals[d] += 1;
+                [x * dirs[d].0, x * dirs[d].1]
+            })
+            .collect();
+        values.resize(props.len() * stride, 0.0);
+        eval_link(plan, i, &props, &mut values);
         let mut next = Vec::with_capacity(live.len());
         for (n, mut br) in live.into_iter().enumerate() {
-            let x = xs[n];
-            let fx = values[n];
-            if (fx < 0.0) == (br.fa < 0.0) {
-                br.a = x;
-                br.fa = fx;
-                if br.side == -1 {
-                    br.fb *= 0.5;
-                }
-                br.side = -1;
-            } else {
-                br.b = x;
-                br.fb = fx;
-                if br.side == 1 {
-                    br.fa *= 0.5;
-                }
-                br.side = 1;
-            }
-            br.iterations += 1;
-            br.bisect = false;
-            if br.iterations % 4 == 0 {
-                // safeguard: four steps must at least halve the bracket
-                let w = br.b - br.a;
-                br.bisect = w > 0.5 * br.width_check;
-                br.width_check = w;
-            }
-            let tau = plan.tau[item_cm(br.item)];
-            let tiny = br.b - br.a <= 4.0 * f64::EPSILON * br.b.abs().max(f64::MIN_POSITIVE);
-            if mass(br.a, br.b, plan.inv_2s2) <= tau || tiny || br.iterations >= MAX_ROOT_ITERATIONS {
-                let secant = (br.a * br.fb - br.b * br.fa) / (br.fb - br.fa);
-                let r = if secant >= br.a && secant <= br.b { secant } else { 0.5 * (br.a + br.b) };
-                roots.push((br.item, r));
+            br.update(xs[n], items.margin(br.item, &values[n * stride..(n + 1) * stride]));
+            let slot = items.slot(br.item);
+            if mass(br.a, br.b, plan.inv_2s2) <= tau[slot] || br.tiny() || br.iterations >= MAX_ROOT_ITERATIONS {
+                roots.push((slot, br.root()));
             } else {
                 next.push(br);
             }
         }
         live = next;
     }
-
-    // 5. masses of the outage intervals, item by item
     roots.sort_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
-    let mut out = vec![0.0; items];
-    let mut r = 0;
-    for (item, slot) in out.iter_mut().enumerate() {
-        let (d, cm) = (item_dir(item), item_cm(item));
-        let mut inside = f_at(d, 0, cm) < 0.0;
-        let mut start = 0.0;
-        let mut total = 0.0;
-        while r < roots.len() && roots[r].0 == item {
-            let x = roots[r].1;
-            if inside {
-                total += mass(start, x, plan.inv_2s2);
-            }
-            inside = !inside;
-            start = x;
-            r += 1;
+    roots
+}
+
+/// Outage in every (state, link) at zero fluctuation, with exactly the Monte Carlo test.
+fn boresight(links: &LinkSet, noise: &[f64]) -> Vec<f64> {
+    let m = links.m;
+    let block = FluctuationBlock::from_angles(&[0.0], &[0.0]);
+    let mut q = vec![0.0; noise.len()];
+    for i in 0..m {
+        let (s, int) = links.link_powers(i, &block);
+        for c in 0..noise.len() / m {
+            q[c * m + i] = if s[0] < links.gamma_th * (int[0] + noise[c * m + i]) { 1.0 } else { 0.0 };
         }
-        if inside {
-            total += tail(start, plan.inv_2s2);
-        }
-        *slot = total;
     }
-    (out, evals)
+    q
 }
 
 /// Noise per (state, link): LoS, then NLoS when it is not blocked.
@@ -545,7 +921,252 @@ fn state_noise(links: &LinkSet) -> Vec<f64> {
     noise
 }
 
-/// Outage of one topology by polar quadrature (parallel over directions).
+fn angle(key: u64) -> f64 {
+    2.0 * PI * key as f64 / FULL_TURN as f64
+}
+
+/// One link's directions, their rays and its refinement state.
+///
+/// Uniform mode: the periodic trapezoid rule on `16 2^l` directions, level by level.
+/// Adaptive mode (entered once a ray shows side-lobe structure and the uniform
+/// directions resolve side lobes): leaves `[a, b]` with their midpoints, each
+/// integrated by Simpson's rule with `|Simpson - trapezoid|` as its error estimate;
+/// the leaves above their share of the tolerance are split until the estimates sum
+/// to within it. This stays honest at the `sqrt` cusps of `M(w)` where rays become
+/// tangent to an outage boundary, which make the uniform rule converge erratically.
+#[derive(Debug, Clone)]
+struct LinkQuad {
+    nc: usize,
+    rays: BTreeMap<u64, RayResult>,
+    /// Adaptive mode: leaf start -> leaf end (keys; the end may pass the full turn).
+    leaves: Option<BTreeMap<u64, u64>>,
+    q: [f64; 2],
+    err: [f64; 2],
+    /// Tolerance per state at the current estimate.
+    tol: [f64; 2],
+    diffs: Vec<[f64; 2]>,
+    featured: bool,
+    /// Uniform levels done (the next uniform level is this one).
+    uniform_levels: u32,
+    rounds: u32,
+    done: bool,
+    converged: bool,
+}
+
+/// Safety factor on the `|Simpson - trapezoid|` estimate of a leaf.
+const LEAF_SAFETY: f64 = 2.0;
+/// The same for a leaf whose rays differ in their number of significant roots.
+const TANGENT_SAFETY: f64 = 8.0;
+
+impl LinkQuad {
+    fn new(nc: usize) -> Self {
+        LinkQuad {
+            nc,
+            rays: BTreeMap::new(),
+            leaves: None,
+            q: [0.0; 2],
+            err: [f64::INFINITY; 2],
+            tol: [0.0; 2],
+            diffs: Vec::new(),
+            featured: false,
+            uniform_levels: 0,
+            rounds: 0,
+            done: false,
+            converged: false,
+        }
+    }
+
+    fn ray(&self, key: u64) -> &RayResult {
+        &self.rays[&(key % FULL_TURN)]
+    }
+
+    /// Periodic trapezoid sums of the masses and the tails over all (uniform) directions.
+    fn trapezoid(&self) -> ([f64; 2], [f64; 2]) {
+        let n = self.rays.len() as f64;
+        let (mut q, mut t) = ([0.0; 2], [0.0; 2]);
+        for r in self.rays.values() {
+            for c in 0..self.nc {
+                q[c] += r.mass[c] / n;
+                t[c] += r.tail[c] / n;
+            }
+        }
+        (q, t)
+    }
+
+    /// Simpson value, error estimate and tail of one leaf, per state.
+    fn leaf(&self, a: u64, b: u64) -> ([f64; 2], [f64; 2], [f64; 2]) {
+        let mid = a + (b - a) / 2;
+        let (ra, rm, rb) = (self.ray(a), self.ray(mid), self.ray(b));
+        let w = (b - a) as f64 / FULL_TURN as f64;
+        let (mut v, mut e, mut t) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+        for c in 0..self.nc {
+            let simpson = w / 6.0 * (ra.mass[c] + 4.0 * rm.mass[c] + rb.mass[c]);
+            let trapezoid = w / 4.0 * (ra.mass[c] + 2.0 * rm.mass[c] + rb.mass[c]);
+            v[c] = simpson;
+            let plain =
+                ra.roots[c] == rm.roots[c] && rm.roots[c] == rb.roots[c] && !(ra.near[c] || rm.near[c] || rb.near[c]);
+            e[c] = if plain {
+                LEAF_SAFETY * (simpson - trapezoid).abs()
+            } else {
+                // The rays differ in their roots (or pass near a feature): a tangent ray may
+                // lie inside, or an island between the rays, where M has
+                // a sqrt cusp that three points can miss (they may even lie on a line). The
+                // error is then bounded by the width times the spread of M, which the
+                // three values stand in for.
+                let spread = ra.mass[c].max(rm.mass[c]).max(rb.mass[c]) - ra.mass[c].min(rm.mass[c]).min(rb.mass[c]);
+                (TANGENT_SAFETY * (simpson - trapezoid).abs()).max(w * spread)
+            };
+            t[c] = w / 6.0 * (ra.tail[c] + 4.0 * rm.tail[c] + rb.tail[c]);
+        }
+        (v, e, t)
+    }
+
+    /// The uniform directions of level `level` not computed yet.
+    fn uniform_keys(&self, level: u32) -> Vec<u64> {
+        let step = FULL_TURN / (FIRST_DIRECTIONS << level);
+        (0..FULL_TURN / step).map(|k| k * step).filter(|k| !self.rays.contains_key(k)).collect()
+    }
+
+    /// Leaves whose error estimate exceeds an equal share of half the tolerance.
+    fn to_split(&self) -> Vec<(u64, u64)> {
+        let Some(leaves) = &self.leaves else { return Vec::new() };
+        let n = leaves.len() as f64;
+        leaves
+            .iter()
+            .filter(|(&a, &b)| {
+                let (_, e, _) = self.leaf(a, b);
+                b - a >= 4 && (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n)
+            })
+            .map(|(&a, &b)| (a, b))
+            .collect()
+    }
+
+    /// The directions the next round needs: the next uniform level, or the quarter
+    /// points of the leaves to split.
+    fn next_keys(&self) -> Vec<u64> {
+        if self.leaves.is_none() {
+            return self.uniform_keys(self.uniform_levels);
+        }
+        let mut keys: Vec<u64> = self
+            .to_split()
+            .iter()
+            .flat_map(|&(a, b)| {
+                let m = a + (b - a) / 2;
+                [(a + (m - a) / 2) % FULL_TURN, (m + (b - m) / 2) % FULL_TURN]
+            })
+            .collect();
+        keys.sort_unstable();
+        keys.dedup();
+        keys
+    }
+
+    /// Takes the computed rays of a round and closes it: splits the leaves that
+    /// asked for them, updates the estimate, its error and whether the link stops.
+    fn finish_round(&mut self, new: Vec<(u64, RayResult)>, plan: &Plan<'_>, resolve_level: u32, max_levels: u32) {
+        let split = self.to_split();
+        self.rays.extend(new);
+        self.rounds += 1;
+        if let Some(leaves) = &mut self.leaves {
+            for (a, b) in split {
+                let m = a + (b - a) / 2;
+                leaves.insert(a, m);
+                leaves.insert(m, b);
+            }
+        } else {
+            self.uniform_levels += 1;
+            self.featured |= self.rays.values().any(|r| r.roots.iter().any(|&n| n > 1) || r.near.iter().any(|&n| n));
+        }
+        let level = self.uniform_levels - 1;
+        if self.leaves.is_none() && self.featured && level >= resolve_level.max(FEATURED_START_LEVEL) {
+            // adaptive from here: leaves of two uniform steps with the middle direction inside
+            let step = FULL_TURN / (FIRST_DIRECTIONS << level);
+            let n = FULL_TURN / step;
+            self.leaves = Some((0..n / 2).map(|k| (2 * k * step, 2 * (k + 1) * step)).collect());
+        }
+        let (q, err, tails) = match &self.leaves {
+            Some(leaves) => {
+                let (mut q, mut e, mut t) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+                for (&a, &b) in leaves {
+                    let (v, err, tl) = self.leaf(a, b);
+                    for c in 0..self.nc {
+                        q[c] += v[c];
+                        e[c] += err[c];
+                        t[c] += tl[c];
+                    }
+                }
+                (q, e, t)
+            }
+            None => {
+                let (q, t) = self.trapezoid();
+                let mut e = [f64::INFINITY; 2];
+                if level > 0 {
+                    let mut d = [0.0; 2];
+                    for c in 0..self.nc {
+                        d[c] = (q[c] - self.q[c]).abs();
+                    }
+                    self.diffs.push(d);
+                    let before = if self.diffs.len() > 1 { self.diffs[self.diffs.len() - 2] } else { [0.0; 2] };
+                    for c in 0..self.nc {
+                        // no better than first-order convergence per doubling is assumed
+                        e[c] = d[c].max(0.5 * before[c]);
+                    }
+                }
+                (q, e, t)
+            }
+        };
+        let adaptive_before = self.leaves.is_some() && self.rounds > 1;
+        for c in 0..self.nc {
+            // adaptive: the leaf estimates, but never less than what the last round moved
+            let moved = if adaptive_before { (q[c] - self.q[c]).abs() } else { 0.0 };
+            self.err[c] = err[c].max(moved) + tails[c];
+            self.tol[c] = plan.atol.max(plan.rtol * q[c]);
+        }
+        self.q = q;
+        let ok = (0..self.nc).all(|c| self.err[c] <= self.tol[c]);
+        let adaptive = self.leaves.is_some();
+        if ok && (adaptive || (level >= resolve_level.max(MIN_STOP_LEVEL) && !self.featured)) {
+            self.converged = true;
+            self.done = true;
+        } else if !adaptive && level >= max_levels
+            || adaptive && (self.to_split().is_empty() || self.rounds > 3 * max_levels)
+        {
+            self.done = true;
+        }
+    }
+
+    /// Levels in the sense of the uniform rule: the finest spacing is `2 pi / (16 2^levels)`.
+    fn levels(&self) -> u32 {
+        let finest = match &self.leaves {
+            Some(leaves) => leaves.iter().map(|(&a, &b)| (b - a) / 2).min().unwrap_or(FULL_TURN),
+            None => FULL_TURN / (FIRST_DIRECTIONS << self.uniform_levels.saturating_sub(1)),
+        };
+        (FULL_TURN / FIRST_DIRECTIONS / finest.max(1)).max(1).ilog2()
+    }
+
+    fn link_evals(&self) -> u64 {
+        self.rays.values().map(|r| r.evals).sum()
+    }
+}
+
+/// Computes the rays `(link, keys)` of every task, in parallel, in a fixed order.
+fn run_tasks(plan: &Plan<'_>, tasks: &[(usize, Vec<u64>)]) -> Vec<Vec<(u64, RayResult)>> {
+    let chunks: Vec<(usize, usize, &[u64])> =
+        tasks.iter().enumerate().flat_map(|(t, (i, keys))| keys.chunks(CHUNK_DIRS).map(move |c| (t, *i, c))).collect();
+    let parts: Vec<(usize, Vec<(u64, RayResult)>)> = chunks
+        .par_iter()
+        .map(|&(t, i, keys)| {
+            let angles: Vec<f64> = keys.iter().map(|&k| angle(k)).collect();
+            (t, keys.iter().copied().zip(link_rays(plan, i, &angles)).collect())
+        })
+        .collect();
+    let mut out: Vec<Vec<(u64, RayResult)>> = vec![Vec::new(); tasks.len()];
+    for (t, rays) in parts {
+        out[t].extend(rays);
+    }
+    out
+}
+
+/// Outage of one topology by polar quadrature (parallel over links and directions).
 pub fn outage_quadrature(sc: &Scenario, job: &Job, opts: &QuadratureOptions) -> Result<QuadratureEstimate> {
     sc.validate()?;
     opts.validate()?;
@@ -554,7 +1175,7 @@ pub fn outage_quadrature(sc: &Scenario, job: &Job, opts: &QuadratureOptions) -> 
 }
 
 /// Quadrature outage of many topologies (each refined on its own; parallel over
-/// topologies and directions).
+/// topologies, links and directions).
 pub fn outage_quadrature_batch(
     sc: &Scenario,
     jobs: &[Job],
@@ -586,116 +1207,84 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
 
     if sigma == 0.0 {
         // No fluctuation: the outage indicator at boresight, exactly.
-        let mut f = vec![0.0; nc * m];
-        eval_points(links, &noise, &[[0.0, 0.0]], &mut f);
-        let q: Vec<f64> = f.iter().map(|&v| if v < 0.0 { 1.0 } else { 0.0 }).collect();
+        let q = boresight(links, &noise);
         return finish(links, &q, &vec![0.0; nc * m], 1, 0, 1, 0.0, 0.0, true);
     }
 
-    let tail_mass = 0.01 * opts.atol;
-    let r_max = sigma * (-2.0 * tail_mass.ln()).sqrt();
+    let r_limit = sigma * (-2.0 * (0.01 * opts.atol).ln()).sqrt();
     let n_max = links.n_tx.iter().copied().max().unwrap_or(1).max(1);
     let lobe = 2.0 / n_max as f64;
-    let inv_2s2 = 0.5 / (sigma * sigma);
-
-    // Levels may stop only once the directions resolve the angular structure:
-    // at radius r a side lobe spans lobe / r radians of w, and the trapezoid rule
-    // needs a few points per lobe there to be in its convergent regime (before
-    // that two levels can agree by chance). r_eff = 3 sigma carries all but 1e-4
-    // of the Rayleigh mass; 4 points per lobe width.
-    let r_eff = (3.0 * sigma).min(r_max);
-    // one SINR evaluation: m^2 patterns, each a recurrence of N_max steps
-    let work_per_eval = (m * m) as f64 * n_max as f64;
-    let n_resolve = 2.0 * PI * r_eff * DIRECTIONS_PER_LOBE / lobe;
-    let mut min_stop = MIN_STOP_LEVEL;
-    while ((FIRST_DIRECTIONS << min_stop) as f64) < n_resolve && min_stop < MAX_LEVELS {
-        min_stop += 1;
+    let h = (lobe / SCAN_PER_LOBE).min(sigma / SCAN_PER_SIGMA);
+    let plan = Plan {
+        links,
+        records: Records { m, nc },
+        sqrt_weight: links.tx_weight.iter().map(|w| w.sqrt()).collect(),
+        noise,
+        nc,
+        inv_2s2: 0.5 / (sigma * sigma),
+        h,
+        k_limit: (r_limit / h).ceil() as usize,
+        rtol: opts.rtol,
+        atol: opts.atol,
+    };
+    // With side-lobe structure a link goes adaptive only once the directions resolve
+    // it: at radius r a side lobe spans lobe / r radians of w, and a rule needs a few
+    // points per lobe there before its estimates mean anything (coarser grids can
+    // agree by chance). r_eff = 3 sigma carries all but 1e-4 of the Rayleigh mass;
+    // 4 points per lobe width.
+    let n_resolve = 2.0 * PI * (3.0 * sigma).min(r_limit) * DIRECTIONS_PER_LOBE / lobe;
+    let mut resolve_level = 0;
+    while ((FIRST_DIRECTIONS << resolve_level) as f64) < n_resolve && resolve_level < MAX_LEVELS {
+        resolve_level += 1;
     }
-    let mut prev: Option<Vec<f64>> = None;
-    let mut diff_prev: Option<Vec<f64>> = None;
-    // per-direction masses of the last level and its scan size, reused when the
-    // next level keeps the scan (the directions of level l are the even ones of l + 1)
-    let mut last: Option<(usize, Vec<f64>)> = None;
-    let mut q = vec![0.0; nc * m];
-    let mut err = vec![f64::INFINITY; nc * m];
-    let mut evals = 0u64;
-    let mut converged = false;
-    let (mut level, mut done) = (0, 0);
-    let (mut n_dirs, mut h) = (FIRST_DIRECTIONS, 0.0);
+    let work_per_eval = m as f64 * n_max as f64;
+    let mut quads: Vec<LinkQuad> = (0..m).map(|_| LinkQuad::new(nc)).collect();
     loop {
-        let n = FIRST_DIRECTIONS << level;
-        let density = (FIRST_SCAN_DENSITY << level).min(MAX_SCAN_DENSITY);
-        let k = ((r_max * density as f64 / lobe).ceil() as usize).max(MIN_SCAN_INTERVALS);
-        let reuse = last.as_ref().filter(|(k_last, _)| *k_last == k).map(|(_, v)| v);
-        let fresh: Vec<usize> = if reuse.is_some() { (1..n).step_by(2).collect() } else { (0..n).collect() };
-        // The next level would exceed the work budget (its scan plus about as
-        // much again for the roots): report the last one, unconverged. Levels 0
-        // and 1 always run, to have an error estimate.
-        if level >= 2 && (evals + 2 * (fresh.len() * (k + 1)) as u64) as f64 * work_per_eval > WORK_BUDGET {
+        let active: Vec<usize> = (0..m).filter(|&i| !quads[i].done).collect();
+        if active.is_empty() {
             break;
         }
-        (n_dirs, h) = (n, r_max / k as f64);
-        let tau: Vec<f64> =
-            (0..nc * m).map(|cm| 1e-3 * opts.atol.max(opts.rtol * prev.as_ref().map_or(0.0, |p| p[cm]))).collect();
-        let plan = Plan { links, noise: noise.clone(), nc, inv_2s2, k, h, tau };
-        let dirs: Vec<(f64, f64)> = fresh
+        let tasks: Vec<(usize, Vec<u64>)> = active.iter().map(|&i| (i, quads[i].next_keys())).collect();
+        // The round would take the work past the budget (its new directions at the
+        // rays' mean cost so far): stop with the last estimate, unconverged. The
+        // first two uniform levels always run, to have an error estimate.
+        let used: u64 = quads.iter().map(LinkQuad::link_evals).sum();
+        let projected: f64 = tasks
             .iter()
-            .map(|&j| {
-                let w = 2.0 * PI * j as f64 / n as f64;
-                (w.cos(), w.sin())
+            .map(|(i, keys)| {
+                let q = &quads[*i];
+                let per_ray =
+                    if q.rays.is_empty() { LANES as f64 } else { q.link_evals() as f64 / q.rays.len() as f64 };
+                keys.len() as f64 * per_ray
             })
-            .collect();
-        let parts: Vec<(Vec<f64>, u64)> = dirs.par_chunks(CHUNK_DIRS).map(|chunk| chunk_masses(&plan, chunk)).collect();
-        let mut computed = Vec::with_capacity(fresh.len() * nc * m);
-        for (masses, e) in parts {
-            evals += e;
-            computed.extend(masses);
-        }
-        let per_dir: Vec<f64> = match reuse {
-            // interleave: even directions from the last level, odd ones new
-            Some(old) => (0..n)
-                .flat_map(|j| {
-                    let src = if j % 2 == 0 { &old[(j / 2) * nc * m..] } else { &computed[(j / 2) * nc * m..] };
-                    src[..nc * m].iter().copied()
-                })
-                .collect(),
-            None => computed,
-        };
-        // fixed-order reduction: direction by direction
-        let mut sum = vec![0.0; nc * m];
-        for d in per_dir.chunks(nc * m) {
-            for (s, v) in sum.iter_mut().zip(d) {
-                *s += v;
+            .sum();
+        let started = active.iter().all(|&i| quads[i].uniform_levels >= 2);
+        if started && (used as f64 + projected) * work_per_eval > WORK_BUDGET {
+            for &i in &active {
+                quads[i].done = true;
             }
-        }
-        q = sum.iter().map(|s| s / n as f64).collect();
-        done = level;
-        if let Some(p) = &prev {
-            // The last difference alone can be small by chance (the level errors
-            // oscillate while side-lobe features are being resolved): the error
-            // estimate is the larger of it and half the difference before, i.e.
-            // it assumes no better than first-order convergence per doubling.
-            let diff: Vec<f64> = q.iter().zip(p).map(|(a, b)| (a - b).abs()).collect();
-            err = diff
-                .iter()
-                .enumerate()
-                .map(|(cm, d)| d.max(0.5 * diff_prev.as_ref().map_or(0.0, |v: &Vec<f64>| v[cm])) + tail_mass)
-                .collect();
-            diff_prev = Some(diff);
-            let ok = q.iter().zip(&err).all(|(v, e)| *e <= opts.atol.max(opts.rtol * v));
-            if ok && level >= min_stop {
-                converged = true;
-                break;
-            }
-        }
-        if level >= opts.max_levels {
             break;
         }
-        prev = Some(q.clone());
-        last = Some((k, per_dir));
-        level += 1;
+        let results = run_tasks(&plan, &tasks);
+        for ((i, _), rays) in tasks.iter().zip(results) {
+            quads[*i].finish_round(rays, &plan, resolve_level, opts.max_levels);
+        }
     }
-    finish(links, &q, &err, evals, done, n_dirs, h, r_max, converged)
+
+    let mut q = vec![0.0; nc * m];
+    let mut err = vec![0.0; nc * m];
+    for (i, lq) in quads.iter().enumerate() {
+        for c in 0..nc {
+            q[c * m + i] = lq.q[c];
+            err[c * m + i] = lq.err[c];
+        }
+    }
+    let evals = quads.iter().map(LinkQuad::link_evals).sum::<u64>().div_ceil(m as u64);
+    let levels = quads.iter().map(LinkQuad::levels).max().unwrap_or(0);
+    let directions = quads.iter().map(|l| l.rays.len()).max().unwrap_or(0);
+    let r_max = quads.iter().flat_map(|l| l.rays.values().map(|r| r.r_end)).fold(0.0, f64::max);
+    let converged = quads.iter().all(|l| l.converged);
+    finish(links, &q, &err, evals, levels, directions, h, r_max, converged)
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -861,5 +1450,137 @@ mod tests {
             let msg = outage_quadrature(&sc, &j, &o).unwrap_err().to_string();
             assert!(msg.contains(field), "{msg}");
         }
+    }
+
+    /// A fine uniform polar grid (8192 directions at half-offsets, a scan three times
+    /// denser, roots to 1e-9 relative): the reference of the angular rule. Its radial
+    /// part is checked against closed forms elsewhere; here it only needs the
+    /// directions to be far too many for any cusp or island to matter.
+    fn dense_grid(sc: &Scenario, links: &LinkSet) -> Vec<f64> {
+        let m = links.m;
+        let noise = state_noise(links);
+        let nc = noise.len() / m;
+        let sigma = sc.sigma_theta_rad();
+        let atol = 1e-15;
+        let r_limit = sigma * (-2.0 * (0.01f64 * atol).ln()).sqrt();
+        let n_max = links.n_tx.iter().copied().max().unwrap();
+        let h = (2.0 / n_max as f64 / (3.0 * SCAN_PER_LOBE)).min(sigma / (3.0 * SCAN_PER_SIGMA));
+        let plan = Plan {
+            links,
+            records: Records { m, nc },
+            sqrt_weight: links.tx_weight.iter().map(|w| w.sqrt()).collect(),
+            noise,
+            nc,
+            inv_2s2: 0.5 / (sigma * sigma),
+            h,
+            k_limit: (r_limit / h).ceil() as usize,
+            rtol: 1e-9,
+            atol,
+        };
+        let nd = 8192;
+        let angles: Vec<f64> = (0..nd).map(|d| 2.0 * PI * (d as f64 + 0.5) / nd as f64).collect();
+        let mut q = vec![0.0; nc * m];
+        for i in 0..m {
+            let rays: Vec<RayResult> = angles.par_chunks(CHUNK_DIRS).flat_map(|c| link_rays(&plan, i, c)).collect();
+            for c in 0..nc {
+                q[c * m + i] = rays.iter().map(|r| r.mass[c]).sum::<f64>() / nd as f64;
+            }
+        }
+        q
+    }
+
+    /// Checks every conditional outage of one case against the dense grid: within the
+    /// tolerance and within the reported error. Returns the worst actual / tolerance.
+    fn check_against_dense_grid(sc: &Scenario, job: &Job, geometry: Geometry, label: &str) -> f64 {
+        let links = LinkSet::new(sc, &job.topology, None, geometry).unwrap();
+        let reference = dense_grid(sc, &links);
+        let m = links.m;
+        let mut worst = 0.0f64;
+        for rtol in [1e-2, 1e-3] {
+            let est =
+                outage_quadrature(sc, job, &QuadratureOptions { rtol, ..QuadratureOptions::new(geometry) }).unwrap();
+            assert!(est.converged, "{label} rtol {rtol}");
+            for (k, &r) in reference.iter().enumerate() {
+                let (c, i) = (k / m, k % m);
+                let (q, e) = if c == 0 {
+                    (est.estimate.outage_given_los[i], est.error_given_los[i])
+                } else {
+                    (est.outage_given_nlos[i], est.error_given_nlos[i])
+                };
+                let actual = (q - r).abs();
+                assert!(actual <= e, "{label} rtol {rtol} state {c} link {i}: {q} vs {r}, reported {e}");
+                assert!(actual <= rtol * r + DEFAULT_ATOL, "{label} rtol {rtol} state {c} link {i}: {q} vs {r}");
+                worst = worst.max(actual / (rtol * r + DEFAULT_ATOL));
+            }
+        }
+        worst
+    }
+
+    /// Two cases where an earlier angular rule reported convergence with errors above
+    /// its estimate: (a) one high-margin link whose M(w) has sqrt cusps at rays
+    /// tangent to the null bands, where three points of a leaf happened to lie on a
+    /// line; (b) six links, one with a small non-outage island (a side-lobe peak just
+    /// above the threshold) that no ray of the 32-direction grid hit.
+    #[test]
+    fn error_estimate_covers_cusps_and_islands() {
+        let cusp = Scenario {
+            sigma_theta_deg: 5.0269248221432825,
+            pt_w: vec![8.24423189668529; 6],
+            gamma_th_db: -6.751142380568707,
+            ..Scenario::default()
+        };
+        let j = job(
+            [104.9177258221254, 117.57173439916095, 98.66096979252902],
+            vec![[21.762279854854956, 37.23244899786437]],
+        );
+        check_against_dense_grid(&cusp, &j, Geometry::Paper, "cusp");
+        let island = Scenario {
+            sigma_theta_deg: 4.428926917489093,
+            pt_w: vec![0.09283439778169379; 6],
+            gamma_th_db: 7.665597780406969,
+            ..Scenario::default()
+        };
+        let sbs = vec![
+            [143.9938876667975, 113.22724380757808],
+            [34.427836906534594, 93.33622353218288],
+            [69.08133091180316, 36.909350760689655],
+            [86.32889825099684, 71.33684070194457],
+            [105.62929606369171, 133.0743609525572],
+            [136.8283048458757, 59.33314200706226],
+        ];
+        let j = job([40.23856271908148, 44.22419472336178, 58.44781164759948], sbs);
+        check_against_dense_grid(&island, &j, Geometry::Exact3d, "island");
+    }
+
+    /// On demand (`cargo test --release -- --ignored honesty_sweep`; CASES, SEED):
+    /// random scenarios over jitter 0.5-6 deg, power 10 mW-10 W, threshold -10..10 dB,
+    /// 1-6 links, NLoS blocked or 10 dB, both geometries, against the dense grid.
+    #[test]
+    #[ignore]
+    fn honesty_sweep() {
+        let cases: u64 = std::env::var("CASES").map_or(40, |s| s.parse().unwrap());
+        let seed: u64 = std::env::var("SEED").map_or(0, |s| s.parse().unwrap());
+        let mut worst = 0.0f64;
+        for case in 0..cases {
+            let mut st = seed.wrapping_mul(1000).wrapping_add(case * 7919 + 12345);
+            let mut rnd = || {
+                st = st.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                (st >> 11) as f64 / (1u64 << 53) as f64
+            };
+            let sc = Scenario {
+                sigma_theta_deg: 0.5 + 5.5 * rnd(),
+                pt_w: vec![10f64.powf(-2.0 + 3.0 * rnd()); 6],
+                gamma_th_db: -10.0 + 20.0 * rnd(),
+                nlos_loss_db: if rnd() < 0.3 { Some(10.0) } else { None },
+                ..Scenario::default()
+            };
+            let geometry = if rnd() < 0.5 { Geometry::Exact3d } else { Geometry::Paper };
+            let m = 1 + (rnd() * 6.0) as usize;
+            let uav = [30.0 + 90.0 * rnd(), 30.0 + 90.0 * rnd(), 40.0 + 80.0 * rnd()];
+            let sbs: Vec<[f64; 2]> = (0..m).map(|_| [150.0 * rnd(), 150.0 * rnd()]).collect();
+            let label = format!("case {case}: {sc:?} {geometry:?} uav {uav:?} sbs {sbs:?}");
+            worst = worst.max(check_against_dense_grid(&sc, &job(uav, sbs), geometry, &label));
+        }
+        println!("worst actual / tolerance over {cases} cases: {worst:.3}");
     }
 }

@@ -17,6 +17,7 @@ import pytest
 from scipy import integrate, optimize
 
 import thzcore
+from single_link_reference import outage_below
 from thzcore.outage import METHODS
 
 MC_SAMPLES = 2_000_000
@@ -125,6 +126,46 @@ def test_rare_outage_of_a_single_link_matches_the_main_lobe_contour(geometry, c,
     assert res.per_link[0] == pytest.approx(1 - res.p_los[0] * (1 - q), rel=1e-15)
     # at 2e6 draws Monte Carlo sees nothing
     assert thzcore.outage(sc, uav, sbs, samples=MC_SAMPLES, seed=3, geometry=geometry).outage_given_los[0] == 0.0
+
+
+# Issue 12: one SBS straight below the UAV at 60 m, 10 W, gamma_th = -10 dB. The margin
+# at boresight is about 59 dB, so the link is in outage only in narrow bands around the
+# nulls of its pattern (a few 1e-4 rad wide, against a scan step of 6e-3 rad).
+NULL_BAND_UAV, NULL_BAND_SBS = [75.0, 75.0, 60.0], [[75.0, 75.0]]
+
+
+def _null_band_case(sigma_deg: float, geometry: str) -> tuple[thzcore.Scenario, float]:
+    sc = thzcore.Scenario(sigma_theta_deg=sigma_deg, pt_w=10.0, gamma_th_db=-10.0)
+    c = sc.gamma_th / thzcore.link_budget(sc, NULL_BAND_UAV, NULL_BAND_SBS).snr[0]
+    return sc, outage_below(20, c, sc.sigma_theta_rad, geometry)
+
+
+@pytest.mark.parametrize("geometry", ["exact3d", "paper"])
+@pytest.mark.parametrize("sigma_deg", [2.0, 3.0, 5.0])
+def test_null_bands_of_a_high_margin_link_match_an_independent_integral(sigma_deg, geometry):
+    """The quadrature against a 1-D integral of closed-form conditional outages
+    (tests/single_link_reference.py): within its tolerance, and its error estimate
+    covers the actual error. Before issue 12 the quadrature gave 2.09e-4 at 2 deg
+    (15 % low) with an estimate 200x below the error."""
+    sc, ref = _null_band_case(sigma_deg, geometry)
+    if (sigma_deg, geometry) == (2.0, "exact3d"):
+        # the issue's references: 1e8-draw Monte Carlo 2.46e-4, a fine polar grid 2.48e-4
+        assert 2.46e-4 < ref < 2.49e-4, ref
+    for rtol in (1e-2, 1e-3):
+        res = thzcore.outage(sc, NULL_BAND_UAV, NULL_BAND_SBS, geometry=geometry, method="quadrature", rtol=rtol)
+        q, reported = res.outage_given_los[0], res.stderr[0] / res.p_los[0]
+        assert abs(q - ref) <= rtol * ref, (rtol, q, ref)
+        assert abs(q - ref) <= reported, (rtol, q, ref, reported)
+
+
+@pytest.mark.parametrize("geometry", ["exact3d", "paper"])
+def test_null_band_reference_agrees_with_monte_carlo(geometry):
+    # the reference itself against 4e6 draws (5 deg: outage ~1.2e-2, 0.5 % standard error)
+    sc, ref = _null_band_case(5.0, geometry)
+    n = 4_000_000
+    mc = thzcore.outage(sc, NULL_BAND_UAV, NULL_BAND_SBS, samples=n, seed=12, geometry=geometry)
+    p = mc.outage_given_los[0]
+    assert abs(p - ref) < 4 * math.sqrt(ref * (1 - ref) / n), (p, ref)
 
 
 def _threshold_between(sinr_values) -> float:

@@ -57,15 +57,17 @@ class OutageResult(PerLinkSummary):
     stderr: np.ndarray
     """Monte Carlo: standard error of ``per_link`` (0 when no draw was in outage:
     then the true value is below about 3 / samples). Quadrature: the error
-    estimate of ``per_link`` (difference of the last two refinement levels plus
-    the truncated Rayleigh tail)."""
+    estimate of ``per_link`` (of the angular rule, from level differences or
+    adaptive leaf estimates, plus the Rayleigh tail beyond the radial cut-offs),
+    a bound on the actual error rather than a one-sigma figure."""
     p_los: np.ndarray
     """LoS probability of every link."""
     outage_given_los: np.ndarray
     """Pr[gamma_i < gamma_th | LoS]."""
     samples: int
-    """Monte Carlo: fluctuation draws. Quadrature: SINR evaluations (fluctuation
-    points, all links at once) over all refinement levels."""
+    """Monte Carlo: fluctuation draws. Quadrature: SINR evaluations over all
+    refinement levels, in units of one fluctuation point for all links (each link
+    is integrated on its own, so this is single-link evaluations / M_s)."""
     seed: int
     """The seed passed (quadrature draws nothing and ignores it)."""
     geometry: str
@@ -171,11 +173,12 @@ def outage(
     (common random numbers).
 
     ``method="quadrature"``: deterministic polar quadrature over the fluctuation
-    (``samples`` and ``seed`` are not used). It refines until two levels agree
-    within ``max(atol, rtol * q)`` for every conditional outage ``q`` (LoS and,
-    with ``nlos_loss_db``, NLoS); ``rtol`` in [0, 0.5] (default 1e-3), ``atol``
-    in [1e-15, 0.5] (default 1e-12). ``stderr`` then holds the error estimate;
-    a ``RuntimeWarning`` says when the level cap stopped it first.
+    (``samples`` and ``seed`` are not used). Each link refines until its error
+    estimate is within ``max(atol, rtol * q)`` for every conditional outage ``q``
+    (LoS and, with ``nlos_loss_db``, NLoS); ``rtol`` in [0, 0.5] (default 1e-3),
+    ``atol`` in [1e-15, 0.5] (default 1e-12). ``stderr`` then holds the error
+    estimate; a ``RuntimeWarning`` says when the level cap or the work budget
+    stopped it first.
     """
     samples, seed, rtol, atol = _checked(method, samples, seed, rtol, atol)
     args = (scenario.core, as_float_array("uav", uav), as_float_array("sbs", sbs))
