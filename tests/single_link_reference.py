@@ -56,7 +56,7 @@ def lobes(n: int) -> list[tuple[float, float, float, float]]:
     if edges[-1] < 1.0:
         edges.append(1.0)
     out = [(0.0, 0.0, edges[1], 1.0)]
-    for a, b in zip(edges[1:-1], edges[2:]):
+    for a, b in zip(edges[1:-1], edges[2:], strict=False):
         # peak: zero of the derivative, by bisection on a fine bracket
         u = np.linspace(a, b, 2001)
         k = int(np.argmax(d2(n, np.pi * u)))
