@@ -83,35 +83,69 @@ pub fn pattern_from_cosines(n: u32, cx: f64, cy: f64) -> f64 {
 /// Lanes processed together by the hot loops: wide enough for AVX-512 doubles.
 pub const LANES: usize = 32;
 
+/// [`cos_half_pi`] with fused multiply-adds (Horner steps `acc c^2 + a_k` in one
+/// rounding each): for the vectorised kernels, where the FMA is one instruction.
+#[inline(always)]
+pub fn cos_half_pi_fused(c: f64) -> f64 {
+    let c2 = c * c;
+    let mut acc = COS_HALF_PI_COEFFS[10];
+    let mut k = 10;
+    while k > 0 {
+        k -= 1;
+        acc = acc.mul_add(c2, COS_HALF_PI_COEFFS[k]);
+    }
+    acc
+}
+
+/// `U_{n-1}(x)` for every lane, `n >= 2`, by a binary ladder on the pairs
+/// `(T_k, U_{k-1})` (Chebyshev polynomials of both kinds) from `k = 1`:
+/// doubling `T_2k = 2 T_k^2 - 1`, `U_2k-1 = 2 T_k U_k-1`, and stepping
+/// `T_k+1 = x T_k - (1 - x^2) U_k-1`, `U_k = x U_k-1 + T_k`, following the bits of
+/// `n`. For `n = 20` that is 4 doublings and one step, 13 fused operations against
+/// 36 for the three-term recurrence, and a dependency chain 4 steps long instead
+/// of 18. The branches follow `n`, not the data, so every lane runs the same code.
+#[inline(always)]
+fn chebyshev_u_lanes(n: u32, x: &[f64; LANES]) -> [f64; LANES] {
+    let mut s = [0.0; LANES];
+    for l in 0..LANES {
+        s[l] = (-x[l]).mul_add(x[l], 1.0);
+    }
+    let mut t = *x;
+    let mut u = [1.0; LANES];
+    for bit in (0..31 - n.leading_zeros()).rev() {
+        for l in 0..LANES {
+            let tt = t[l] + t[l];
+            u[l] *= tt;
+            t[l] = tt.mul_add(t[l], -1.0);
+        }
+        if (n >> bit) & 1 == 1 {
+            for l in 0..LANES {
+                let next = x[l].mul_add(t[l], -(s[l] * u[l]));
+                u[l] = x[l].mul_add(u[l], t[l]);
+                t[l] = next;
+            }
+        }
+    }
+    u
+}
+
 /// Signed amplitude `D_N(pi cx) D_N(pi cy)` over a block of lanes, written so the
-/// compiler keeps every lane in one vector register and runs the recurrence on all
-/// at once. Its square is the power pattern; its sign flips across every null, which
-/// the quadrature uses to see null bands narrower than its scan (docs/model.md#quadrature).
+/// compiler keeps every lane in vector registers. Its square is the power pattern;
+/// its sign flips across every null, which the quadrature uses to see null bands
+/// narrower than its scan (docs/model.md#quadrature).
 #[inline(always)]
 pub fn amplitude_lanes(n: u32, cx: &[f64; LANES], cy: &[f64; LANES]) -> [f64; LANES] {
     if n <= 1 {
         return [1.0; LANES];
     }
-    let mut ax = [0.0; LANES];
-    let mut ay = [0.0; LANES];
+    let mut hx = [0.0; LANES];
+    let mut hy = [0.0; LANES];
     for l in 0..LANES {
-        ax[l] = 2.0 * cos_half_pi(cx[l]);
-        ay[l] = 2.0 * cos_half_pi(cy[l]);
+        hx[l] = cos_half_pi_fused(cx[l]);
+        hy[l] = cos_half_pi_fused(cy[l]);
     }
-    let mut px = [1.0; LANES];
-    let mut py = [1.0; LANES];
-    let mut ux = ax;
-    let mut uy = ay;
-    for _ in 2..n {
-        for l in 0..LANES {
-            let nx = ax[l] * ux[l] - px[l];
-            let ny = ay[l] * uy[l] - py[l];
-            px[l] = ux[l];
-            py[l] = uy[l];
-            ux[l] = nx;
-            uy[l] = ny;
-        }
-    }
+    let ux = chebyshev_u_lanes(n, &hx);
+    let uy = chebyshev_u_lanes(n, &hy);
     let inv_n2 = 1.0 / (n as f64 * n as f64);
     let mut out = [0.0; LANES];
     for l in 0..LANES {
@@ -282,6 +316,24 @@ mod tests {
             for l in 0..LANES {
                 let want = power_pattern(n, PI * cx[l], PI * cy[l]);
                 assert!((out[l] - want).abs() < 1e-13, "n={n} lane={l}");
+            }
+        }
+    }
+
+    #[test]
+    fn chebyshev_ladder_matches_the_recurrence() {
+        // x = cos(pi c / 2) for c over [-1, 1], including the nulls and boresight
+        let x: [f64; LANES] = std::array::from_fn(|l| (FRAC_PI_2 * (-1.0 + 2.0 * l as f64 / (LANES - 1) as f64)).cos());
+        for n in 2..=MAX_ELEMENTS {
+            let ladder = chebyshev_u_lanes(n, &x);
+            for l in 0..LANES {
+                let want = chebyshev_u_scaled(n, x[l]) * n as f64;
+                assert!(
+                    (ladder[l] - want).abs() <= 1e-12 * n as f64 * n as f64,
+                    "n={n} x={} {} {want}",
+                    x[l],
+                    ladder[l]
+                );
             }
         }
     }

@@ -2,13 +2,13 @@
 //! fluctuation samples (docs/model.md#channel). `LinkSet` precomputes everything that
 //! does not depend on the fluctuation, once per call.
 
-use std::f64::consts::PI;
+use std::f64::consts::{FRAC_PI_4, PI};
 
 use crate::antenna::{amplitude_lanes, g0, LANES};
 use crate::error::{CoreError, Result};
 use crate::geometry::{panel_frame, Topology};
 use crate::scenario::{Geometry, Scenario};
-use crate::trig::sin_cos;
+use crate::trig::{sin_cos, sin_cos_quarter};
 
 /// Power path gain `(lambda / (4 pi L))^2 exp(-K L)`.
 pub fn path_gain(wavelength: f64, k_abs: f64, distance: f64) -> f64 {
@@ -31,12 +31,29 @@ pub struct FluctuationBlock {
 }
 
 impl FluctuationBlock {
+    /// The block of the first `min(len, LANES)` angles; lanes beyond hold `Theta = 0`.
+    /// Same values as [`sin_cos`] lane by lane: the polynomial for every lane (the loop
+    /// vectorises), libm for the rare lanes beyond pi/4.
+    #[inline(always)]
     pub fn from_angles(theta_x: &[f64], theta_y: &[f64]) -> Self {
+        let n = theta_x.len().min(theta_y.len()).min(LANES);
+        let mut tx = [0.0; LANES];
+        let mut ty = [0.0; LANES];
+        tx[..n].copy_from_slice(&theta_x[..n]);
+        ty[..n].copy_from_slice(&theta_y[..n]);
         let mut b =
             FluctuationBlock { cos_x: [1.0; LANES], sin_x: [0.0; LANES], cos_y: [1.0; LANES], sin_y: [0.0; LANES] };
-        for l in 0..theta_x.len().min(LANES) {
-            (b.sin_x[l], b.cos_x[l]) = sin_cos(theta_x[l]);
-            (b.sin_y[l], b.cos_y[l]) = sin_cos(theta_y[l]);
+        for l in 0..LANES {
+            (b.sin_x[l], b.cos_x[l]) = sin_cos_quarter(tx[l]);
+            (b.sin_y[l], b.cos_y[l]) = sin_cos_quarter(ty[l]);
+        }
+        for l in 0..n {
+            if tx[l].abs() > FRAC_PI_4 {
+                (b.sin_x[l], b.cos_x[l]) = sin_cos(tx[l]);
+            }
+            if ty[l].abs() > FRAC_PI_4 {
+                (b.sin_y[l], b.cos_y[l]) = sin_cos(ty[l]);
+            }
         }
         b
     }
@@ -220,9 +237,11 @@ impl LinkSet {
             let [ux, uy, uz] = self.dir[i];
             for l in 0..LANES {
                 let (ca, sa, cb, sb) = (f.cos_x[l], f.sin_x[l], f.cos_y[l], f.sin_y[l]);
-                w[0][l] = cb * ux - sb * uz;
-                w[1][l] = sb * sa * ux + ca * uy + cb * sa * uz;
-                w[2][l] = sb * ca * ux - sa * uy + cb * ca * uz;
+                // R^T u with R = R_y(b) R_x(a), fused where a product meets a sum
+                w[0][l] = cb.mul_add(ux, -(sb * uz));
+                let p = sb.mul_add(ux, cb * uz);
+                w[1][l] = sa.mul_add(p, ca * uy);
+                w[2][l] = ca.mul_add(p, -(sa * uy));
             }
         }
         w
@@ -238,8 +257,8 @@ impl LinkSet {
             Geometry::Exact3d => {
                 let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
                 for l in 0..LANES {
-                    cx[l] = w[0][l] * ax[0] + w[1][l] * ax[1] + w[2][l] * ax[2];
-                    cy[l] = w[0][l] * ay[0] + w[1][l] * ay[1] + w[2][l] * ay[2];
+                    cx[l] = w[2][l].mul_add(ax[2], w[1][l].mul_add(ax[1], w[0][l] * ax[0]));
+                    cy[l] = w[2][l].mul_add(ay[2], w[1][l].mul_add(ay[1], w[0][l] * ay[0]));
                 }
             }
             Geometry::Paper => {
@@ -247,8 +266,8 @@ impl LinkSet {
                 let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
                 for l in 0..LANES {
                     // sin(theta_ij + Theta) by the addition theorem
-                    cx[l] = stx * f.cos_x[l] + ctx * f.sin_x[l];
-                    cy[l] = sty * f.cos_y[l] + cty * f.sin_y[l];
+                    cx[l] = stx.mul_add(f.cos_x[l], ctx * f.sin_x[l]);
+                    cy[l] = sty.mul_add(f.cos_y[l], cty * f.sin_y[l]);
                 }
             }
         }
@@ -298,7 +317,7 @@ fn accumulate(desired: bool, weight: f64, g: &[f64; LANES], sig: &mut [f64; LANE
         }
     } else {
         for l in 0..LANES {
-            int[l] += weight * g[l];
+            int[l] = weight.mul_add(g[l], int[l]);
         }
     }
 }

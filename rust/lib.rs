@@ -21,5 +21,7 @@ pub use channel::{LinkBudget, LinkSet};
 pub use error::{CoreError, Result};
 pub use geometry::Topology;
 pub use outage::{outage, outage_batch, Job, McOptions, OutageEstimate};
-pub use quadrature::{outage_quadrature, outage_quadrature_batch, QuadratureEstimate, QuadratureOptions};
+pub use quadrature::{
+    outage_quadrature, outage_quadrature_batch, outage_quadrature_positions, QuadratureEstimate, QuadratureOptions,
+};
 pub use scenario::{Geometry, Scenario};

@@ -62,29 +62,53 @@ pub struct McOptions {
     pub geometry: Geometry,
 }
 
-fn uniform_open01(rng: &mut ChaCha8Rng) -> f64 {
-    // 53 random bits, shifted into (0, 1] so that ln never sees 0.
-    ((rng.next_u64() >> 11) + 1) as f64 * (1.0 / (1u64 << 53) as f64)
-}
-
-fn uniform01(rng: &mut ChaCha8Rng) -> f64 {
-    (rng.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-}
-
 /// The fluctuation draws of chunk `chunk`: `count` pairs `(Theta_x, Theta_y)`,
-/// i.i.d. N(0, sigma^2), by Box-Muller (one pair per draw).
+/// i.i.d. N(0, sigma^2), by Box-Muller (one pair per draw, two 64-bit words).
 pub fn chunk_angles(sigma: f64, seed: u64, chunk: u64, count: usize) -> (Vec<f64>, Vec<f64>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(chunk);
-    let mut tx = Vec::with_capacity(count);
-    let mut ty = Vec::with_capacity(count);
-    for _ in 0..count {
-        let r = sigma * (-2.0 * uniform_open01(&mut rng).ln()).sqrt();
-        let (s, c) = sin_cos_turn(uniform01(&mut rng));
-        tx.push(r * c);
-        ty.push(r * s);
-    }
+    // the raw words first, in the order the draws use them: the little-endian bytes of
+    // the stream are the words next_u64 would return one by one
+    let mut bytes = vec![0u8; 16 * count];
+    rng.fill_bytes(&mut bytes);
+    let words: Vec<u64> = bytes.chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().unwrap())).collect();
+    let mut tx = vec![0.0; count];
+    let mut ty = vec![0.0; count];
+    box_muller(sigma, &words, &mut tx, &mut ty);
     (tx, ty)
+}
+
+dispatched! {
+    /// Box-Muller on pairs of words: radius `sigma sqrt(-2 ln u1)` with `u1` in (0, 1]
+    /// (53 random bits, shifted so that ln never sees 0) and phase `2 pi u2`, `u2` in
+    /// [0, 1). The logarithm is libm's (one loop); the rest vectorises (another).
+    fn box_muller(sigma: f64, words: &[u64], tx: &mut [f64], ty: &mut [f64]) {
+        const SCALE: f64 = 1.0 / (1u64 << 53) as f64;
+        for (k, x) in tx.iter_mut().enumerate() {
+            let u1 = ((words[2 * k] >> 11) + 1) as f64 * SCALE;
+            *x = sigma * (-2.0 * u1.ln()).sqrt();
+        }
+        for (k, (x, y)) in tx.iter_mut().zip(ty.iter_mut()).enumerate() {
+            let (s, c) = sin_cos_turn((words[2 * k + 1] >> 11) as f64 * SCALE);
+            let r = *x;
+            *x = r * c;
+            *y = r * s;
+        }
+    }
+}
+
+dispatched! {
+    /// The draws as blocks of lanes, ready for the SINR kernel.
+    fn angle_blocks(tx: &[f64], ty: &[f64]) -> Vec<FluctuationBlock> {
+        // a plain loop: an iterator's collect would be a function of its own, built
+        // without the variant's vector unit
+        let mut blocks = Vec::with_capacity(tx.len().div_ceil(LANES));
+        for s in (0..tx.len()).step_by(LANES) {
+            let e = (s + LANES).min(tx.len());
+            blocks.push(FluctuationBlock::from_angles(&tx[s..e], &ty[s..e]));
+        }
+        blocks
+    }
 }
 
 /// All `samples` fluctuation draws of a seed, in order (the stream `outage` uses).
@@ -114,14 +138,7 @@ struct ChunkBlocks {
 impl ChunkBlocks {
     fn draw(sigma: f64, seed: u64, chunk: u64, len: usize) -> Self {
         let (tx, ty) = chunk_angles(sigma, seed, chunk, len);
-        let blocks = (0..len)
-            .step_by(LANES)
-            .map(|s| {
-                let e = (s + LANES).min(len);
-                FluctuationBlock::from_angles(&tx[s..e], &ty[s..e])
-            })
-            .collect();
-        ChunkBlocks { blocks, len }
+        ChunkBlocks { blocks: angle_blocks(&tx, &ty), len }
     }
 }
 
@@ -285,6 +302,21 @@ mod tests {
         let tol = 5.0 * 0.25 * (2.0 / n).sqrt();
         assert!((var_x - 0.25).abs() < tol && (var_y - 0.25).abs() < tol, "{var_x} {var_y}");
         assert!(cov.abs() < 5.0 * 0.25 / n.sqrt(), "{cov}");
+    }
+
+    #[test]
+    fn box_muller_loops_equal_the_draw_by_draw_formula() {
+        // the dispatched two-loop Box-Muller against the plain formula, draw by draw
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        rng.set_stream(4);
+        let (tx, ty) = chunk_angles(0.03, 9, 4, 1000);
+        for k in 0..1000 {
+            let u1 = ((rng.next_u64() >> 11) + 1) as f64 / (1u64 << 53) as f64;
+            let u2 = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
+            let r = 0.03 * (-2.0 * u1.ln()).sqrt();
+            let (s, c) = sin_cos_turn(u2);
+            assert_eq!((tx[k].to_bits(), ty[k].to_bits()), ((r * c).to_bits(), (r * s).to_bits()), "draw {k}");
+        }
     }
 
     #[test]

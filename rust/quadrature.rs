@@ -22,15 +22,15 @@
 //! and a band narrower than the scan step can lie between two scan points that
 //! both show a comfortable margin. `phi` changes sign across the null, so the band
 //! always shows as two sign changes of the margins.
-//! 1. Scan `r_j = j h`, `h = min(lobe / 16, sigma / 4)`, `lobe = 2 / N_max` rad (one
-//!    side-lobe width: every direction cosine moves by at most `|dTheta|`), in
-//!    blocks of `LANES` points, until the Rayleigh tail beyond the last point is
-//!    below `CUT max(atol, rtol M)` for the ray's own outage mass `M` (or below
-//!    `atol / 100`); the tail is added to the error estimate.
-//! 2. Interferer nulls: where an interferer sustains an outage stretch and its
-//!    amplitude crosses zero (a sign change between samples, or a near miss seen
-//!    by a parabola), its zero is located on that one pattern and sampled, since a
-//!    narrow gap can open there.
+//! 1. Scan `r_j = j h`, `h = min(lobe / 8, sigma / 3)`, `lobe = 2 / N_max` rad (one
+//!    side-lobe width: every direction cosine moves by at most `|dTheta|`), 16
+//!    points (about 5 sigma) and then 8 at a time, until the Rayleigh tail beyond
+//!    the last point is below `CUT max(atol, rtol M)` (3 %) for the ray's own rough
+//!    outage mass `M` (or below `atol / 100`); that tail is added to the error.
+//! 2. Interferer nulls: where an interferer carries most of `gamma_th (I + N)` in an
+//!    outage stretch and its amplitude crosses zero (a sign change between samples,
+//!    or a near miss seen by a parabola), its zero is located on that one pattern
+//!    and sampled, since a narrow gap can open there.
 //! 3. Every sign change of a margin between samples is a bracket; every extremum
 //!    of a margin toward zero whose parabola through its neighbours predicts a
 //!    crossing (or a much deeper dip) is probed by successive parabolic
@@ -41,32 +41,36 @@
 //!
 //! **Over directions**: `w = 2 pi key / 2^40` with dyadic keys; a round reuses every
 //! direction computed before. A link starts with the periodic trapezoid rule on
-//! `16 2^l` uniform directions. Where the link has side-lobe structure (some ray
-//! with more than one significant root, or a margin extremum within `NEAR tau` of
-//! zero: an island or band may lie between rays), `M(w)` is not smooth: where a ray
-//! becomes tangent to an outage boundary (two roots merge, e.g. near the corners
-//! where null bands cross) it behaves like `sqrt(|w - w_t|)`, and the uniform rule
-//! converges erratically, two levels agreeing by chance. Such a link goes adaptive
-//! once the uniform directions resolve side lobes: leaves `[a, b]` with their
-//! midpoints, Simpson's rule on each, and as the error of a leaf twice
-//! `|Simpson - trapezoid|`, or, for a leaf whose rays differ in their roots or pass
-//! near a feature, the larger of 8 times that and the width times the spread of `M`
-//! over its three rays (its three values can lie on a line while a cusp or an island
-//! sits between them). Leaves above an equal share of half the tolerance are split
-//! until the estimates sum to within it.
+//! `8 2^l` uniform directions. Where it has side-lobe structure (some ray with more
+//! than one significant root, or a margin extremum within `NEAR tau` of zero),
+//! `M(w)` is not smooth: where a ray becomes tangent to an outage boundary (two
+//! roots merge, e.g. near the corners where null bands cross) it behaves like
+//! `sqrt(|w - w_t|)` and the uniform rule converges erratically, two levels agreeing
+//! by chance; and an island of the other state can sit between two rays. Such a
+//! link goes adaptive once the uniform directions resolve side lobes: leaves `[a, b]`
+//! with their midpoints, Simpson's rule on each, and as the error of a leaf twice the
+//! larger of `|Simpson - trapezoid|` and `|Simpson - quartic|` (the quartic through
+//! the neighbouring rays as well: three values can lie on a line, or the midpoint on
+//! the chord, where `M` curves strongly); for a leaf whose rays differ in their
+//! roots (a tangent ray inside), the larger of 4 times that and the width times the
+//! spread of `M` over its rays. Leaves above an equal share of half the tolerance
+//! are split until the estimates sum to within it, and leaves around a ray near a
+//! feature until their rays are 1/8 of a side lobe apart there (an island missed
+//! between them is at most about 0.06 lobe across).
 //!
 //! **Error control** per link and state: uniform rule, `max(|q_l - q_(l-1)|,
 //! |q_(l-1) - q_(l-2)| / 2)` (no better than first-order convergence per doubling is
 //! assumed); adaptive, the sum of the leaf estimates, and no less than what the last
 //! round moved the result; plus, in both, the Rayleigh tail beyond the cut-offs. A
-//! link stops when its estimate is within `max(atol, rtol q)`, at level 1 or later
-//! and not before the directions put 4 points on every side-lobe width at radius 3
-//! sigma (`n >= 2 pi 3 sigma 4 / lobe`; coarser grids can agree by chance). No round
-//! is started beyond `max_levels` (adaptive: `3 max_levels` rounds) or past
-//! `WORK_BUDGET` (about 3 s); the link then reports `converged = false` with its last
-//! estimate. Checked against closed forms (the main-lobe contour; the null bands of a
-//! link straight below, `tests/single_link_reference.py`) and, for the angular rule,
-//! against a dense uniform grid on random scenarios (`honesty_sweep`).
+//! link stops when its estimate is within `max(atol, rtol q)`, not before level 2
+//! (two differences) and not before the directions put 4 points on every side-lobe
+//! width at radius 3 sigma (`n >= 2 pi 3 sigma 4 / lobe`; coarser grids can agree by
+//! chance). No round is started beyond `max_levels` (adaptive: `3 max_levels`
+//! rounds) or past `WORK_BUDGET` (6e7 SINR samples, a few seconds); the link
+//! then reports `converged = false` with its last estimate. Checked against closed forms (the main-lobe
+//! contour; the null bands of a link straight below, `tests/single_link_reference.py`)
+//! and, for the angular rule, against a dense uniform grid on random scenarios
+//! (`honesty_sweep`).
 //!
 //! Determinism: a link's new directions are cut into fixed chunks of
 //! `CHUNK_DIRS`; each chunk is computed alone and the sums run over directions in
@@ -80,6 +84,7 @@ use rayon::prelude::*;
 use crate::antenna::LANES;
 use crate::channel::{FluctuationBlock, LinkSet};
 use crate::error::{CoreError, Result};
+use crate::geometry::Topology;
 use crate::outage::{Job, OutageEstimate};
 use crate::scenario::{Geometry, Scenario};
 use crate::simd::dispatched;
@@ -96,17 +101,20 @@ pub const MAX_TOL: f64 = 0.5;
 pub const DEFAULT_MAX_LEVELS: u32 = 10;
 pub const MAX_LEVELS: u32 = 12;
 
-const FIRST_DIRECTIONS: u64 = 16;
+const FIRST_DIRECTIONS: u64 = 8;
 const KEY_BITS: u32 = 40;
 const FULL_TURN: u64 = 1 << KEY_BITS;
-const SCAN_PER_LOBE: f64 = 16.0;
-const SCAN_PER_SIGMA: f64 = 4.0;
+const SCAN_PER_LOBE: f64 = 8.0;
+const SCAN_PER_SIGMA: f64 = 3.0;
+/// Scan points per ray in the first block (two rays fill the `LANES` of one kernel
+/// block); later blocks take half as many.
+const SCAN_BLOCK: usize = 16;
 /// The scan of a ray stops where the Rayleigh tail is below `CUT max(atol, rtol M)`.
-const CUT: f64 = 0.01;
+const CUT: f64 = 0.03;
 /// Root brackets are refined until their Rayleigh mass is below `ROOT_TOL max(atol, rtol M)`.
 const ROOT_TOL: f64 = 1e-3;
-const MIN_STOP_LEVEL: u32 = 1;
-/// A link with side-lobe structure goes adaptive from this uniform level on (64 directions) at the earliest.
+const MIN_STOP_LEVEL: u32 = 2;
+/// A link with side-lobe structure goes adaptive from this uniform level on (32 directions) at the earliest.
 const FEATURED_START_LEVEL: u32 = 2;
 /// Smallest accepted `max_levels`: level 2 is the first with a two-difference estimate.
 const MIN_MAX_LEVELS: u32 = 2;
@@ -118,15 +126,25 @@ const MAX_ROOT_ITERATIONS: u32 = 100;
 /// feature: at the side-lobe-resolving spacing the ray nearest to an island centre
 /// sees its peak amplitude reduced by at most about 2 dB (a factor 0.8).
 const NEAR: f64 = 0.3;
+/// Around a ray near a feature, rays are refined to this many side-lobe widths apart:
+/// an island missed between them is then at most about 0.06 lobe across (its peak
+/// within 2 % of the threshold).
+const NEAR_SPACING: f64 = 0.125;
 /// Most Illinois steps on an interferer's amplitude when locating its null.
 const NULL_ITERATIONS: u32 = 60;
-/// An interferer null matters where, without that interferer, the signal would come
-/// within this factor of the threshold (in power): its band can open a narrow gap
-/// in an outage interval.
+/// An interferer null matters where that interferer carries at least this share of
+/// `gamma_th (I + N)` (otherwise the rest keeps the threshold smooth across its null
+/// and any gap is as wide as a lobe, which the scan resolves) ...
+const NULL_DOMINANT: f64 = 0.5;
+/// ... and where, without that interferer, the signal would come within this factor
+/// of the threshold (in power): then a narrow gap can open in an outage interval.
 const NULL_RELEVANCE: f64 = 0.25;
-/// Work after which no further level is started, in units of one pattern
-/// recurrence step: 3e7 SINR evaluations of six links with N = 20 (about 3 s).
-pub const WORK_BUDGET: f64 = 3e7 * 36.0 * 20.0;
+/// Work after which no further round is started, in SINR samples summed over the
+/// links of a call. A sample costs about the same whatever the number of links and
+/// elements (the root and probe bookkeeping around it dominates): measured 140-160 ns
+/// with 2 and with 6 links of N = 20, on 2 cores at load average 7-8, so the budget
+/// is about 9 s there and a few seconds on an idle machine.
+pub const WORK_BUDGET: f64 = 6e7;
 
 /// Quadrature settings.
 #[derive(Debug, Clone, Copy)]
@@ -216,11 +234,33 @@ struct Plan<'a> {
     /// Radial scan step and the last scan index (the tail beyond `k_limit h` is below `atol / 100`).
     h: f64,
     k_limit: usize,
+    /// `tail(j h)` for `j = 0..=k_limit`.
+    tails: Vec<f64>,
     rtol: f64,
     atol: f64,
 }
 
-impl Plan<'_> {
+impl<'a> Plan<'a> {
+    /// `noise` per (state, link); scan step `h` up to `r_limit`.
+    fn new(links: &'a LinkSet, noise: Vec<f64>, sigma: f64, h: f64, r_limit: f64, rtol: f64, atol: f64) -> Self {
+        let (m, nc) = (links.m, noise.len() / links.m);
+        let inv_2s2 = 0.5 / (sigma * sigma);
+        let k_limit = (r_limit / h).ceil() as usize;
+        Plan {
+            links,
+            records: Records { m, nc },
+            sqrt_weight: links.tx_weight.iter().map(|w| w.sqrt()).collect(),
+            noise,
+            nc,
+            inv_2s2,
+            h,
+            k_limit,
+            tails: (0..=k_limit).map(|j| tail(j as f64 * h, inv_2s2)).collect(),
+            rtol,
+            atol,
+        }
+    }
+
     /// The tolerance a ray with outage mass `mass` works to.
     fn ray_tol(&self, mass: f64) -> f64 {
         self.atol.max(self.rtol * mass)
@@ -236,7 +276,7 @@ fn record(plan: &Plan<'_>, i: usize, amp: &[[f64; LANES]], l: usize, rec: &mut [
     let mut int = 0.0;
     for (j, a) in amp.iter().enumerate().take(m) {
         if j != i {
-            int += links.tx_weight[j] * (a[l] * a[l]);
+            int = links.tx_weight[j].mul_add(a[l] * a[l], int);
         }
     }
     rec[0] = plan.sqrt_weight[i] * amp[i][l];
@@ -305,17 +345,18 @@ fn mass(a: f64, b: f64, inv_2s2: f64) -> f64 {
     -tail(a, inv_2s2) * (-(b - a) * (b + a) * inv_2s2).exp_m1()
 }
 
-/// The samples along one ray: radii and records, sorted by radius.
+/// The samples along one ray: radii, their Rayleigh tails and records, sorted by radius.
 #[derive(Debug, Clone, Default)]
 struct Ray {
     r: Vec<f64>,
+    tail: Vec<f64>,
     rec: Vec<f64>,
 }
 
 impl Ray {
     /// Outage mass in state c from the samples alone (an interval between two
     /// samples counts by the share of its ends in outage): sets the ray's tolerances.
-    fn rough_mass(&self, c: usize, stride: usize, inv_2s2: f64) -> f64 {
+    fn rough_mass(&self, c: usize, stride: usize) -> f64 {
         let out = |n: usize| {
             let rec = &self.rec[n * stride..(n + 1) * stride];
             if rec[0].abs() < rec[1 + c] {
@@ -325,9 +366,9 @@ impl Ray {
             }
         };
         let last = self.r.len() - 1;
-        let mut total = out(last) * tail(self.r[last], inv_2s2);
+        let mut total = out(last) * self.tail[last];
         for n in 0..last {
-            total += 0.5 * (out(n) + out(n + 1)) * mass(self.r[n], self.r[n + 1], inv_2s2);
+            total += 0.5 * (out(n) + out(n + 1)) * (self.tail[n] - self.tail[n + 1]);
         }
         total
     }
@@ -341,9 +382,10 @@ struct RayResult {
     mass: [f64; 2],
     tail: [f64; 2],
     roots: [u32; 2],
-    /// A margin came within `NEAR` of zero at an extremum: an island or band of the
-    /// other state may lie close to this ray in a neighbouring direction.
-    near: [bool; 2],
+    /// Largest radius where a margin came within `NEAR` of zero at an extremum (0:
+    /// nowhere): an island of the other state may lie close to this ray there, in a
+    /// neighbouring direction.
+    near_r: [f64; 2],
     r_end: f64,
     evals: u64,
 }
@@ -544,10 +586,13 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
     // per-ray tolerance of each state from its rough mass
     let items = Items { nc };
     let tau: Vec<f64> = (0..dirs.len() * nc)
-        .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride, plan.inv_2s2)))
+        .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride)))
         .collect();
 
-    let (mut brackets, probes) = brackets_and_probes(&rays, items, stride);
+    // roots (and near extrema) beyond which the ray holds less than a tenth of its
+    // tolerance do not count
+    let significant: Vec<f64> = tau.iter().map(|t| 0.1 * t / ROOT_TOL).collect();
+    let (mut brackets, probes, near) = brackets_and_probes(&rays, items, stride, &significant);
     probe(plan, i, &dirs, items, probes, &mut brackets, &mut evals);
     let roots = refine(plan, i, &dirs, items, brackets, &tau, &mut evals);
 
@@ -557,19 +602,17 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
             mass: [0.0; 2],
             tail: [0.0; 2],
             roots: [0; 2],
-            near: [false; 2],
+            near_r: [0.0; 2],
             r_end: cuts[d],
             evals: evals[d],
         })
         .collect();
     let mut next = 0;
-    for (slot, &slot_tau) in tau.iter().enumerate() {
+    for slot in 0..tau.len() {
         let (d, c) = (slot / nc, slot % nc);
         let first = &rays[d].rec[..stride];
         let mut inside = first[0].abs() < first[1 + c];
         let (mut start, mut total, mut count) = (0.0, 0.0, 0);
-        // roots beyond which the ray holds less than a tenth of its tolerance do not count
-        let significant = 0.1 * slot_tau / ROOT_TOL;
         while next < roots.len() && roots[next].0 == slot {
             let x = roots[next].1;
             if inside {
@@ -577,14 +620,14 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
             }
             inside = !inside;
             start = x;
-            count += u32::from(tail(x, plan.inv_2s2) >= significant);
+            count += u32::from(tail(x, plan.inv_2s2) >= significant[slot]);
             next += 1;
         }
         if inside {
             total += tail(start, plan.inv_2s2);
         }
         let r = &mut out[d];
-        r.near[c] = near_extremum(&rays[d], c, stride, significant, plan.inv_2s2);
+        r.near_r[c] = near[slot];
         r.mass[c] = total;
         r.tail[c] = tail(cuts[d], plan.inv_2s2);
         r.roots[c] = count;
@@ -592,30 +635,24 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
     out
 }
 
-/// Whether a margin of state c has an extremum toward zero within `NEAR tau_c` of it,
-/// where the Rayleigh tail is at least `min_tail`.
-fn near_extremum(ray: &Ray, c: usize, stride: usize, min_tail: f64, inv_2s2: f64) -> bool {
-    let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
-    (1..ray.r.len().saturating_sub(1)).take_while(|&n| tail(ray.r[n], inv_2s2) >= min_tail).any(|n| {
-        let tau = rec(n)[1 + c];
-        [-1.0, 1.0].iter().any(|&sign| {
-            let g = |k: usize| rec(k)[0] + sign * rec(k)[1 + c];
-            let f = [g(n - 1), g(n), g(n + 1)];
-            extremum_toward_zero(&f).is_some() && f[1].abs() < NEAR * tau
-        })
-    })
-}
-
-/// Step 1: uniform samples of every ray, in blocks of `LANES` radii, until the tail
+/// Step 1: uniform samples of every ray, in blocks of `SCAN_BLOCK` radii, until the tail
 /// beyond the last is below `CUT` of the ray's tolerance.
 fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Vec<Ray> {
     let stride = plan.records.stride();
-    let mut rays = vec![Ray::default(); dirs.len()];
+    let cap = SCAN_BLOCK + SCAN_BLOCK / 2;
+    let mut rays: Vec<Ray> = (0..dirs.len())
+        .map(|_| Ray {
+            r: Vec::with_capacity(cap),
+            tail: Vec::with_capacity(cap),
+            rec: Vec::with_capacity(cap * stride),
+        })
+        .collect();
     let mut open: Vec<usize> = (0..dirs.len()).collect();
     let mut start = 0;
     let mut out = Vec::new();
     while !open.is_empty() {
-        let end = (start + LANES).min(plan.k_limit + 1);
+        // the first block reaches about 5 sigma; later ones extend in half steps
+        let end = (start + if start == 0 { SCAN_BLOCK } else { SCAN_BLOCK / 2 }).min(plan.k_limit + 1);
         let radii: Vec<f64> = (start..end).map(|j| j as f64 * plan.h).collect();
         let pts: Vec<[f64; 2]> =
             open.iter().flat_map(|&d| radii.iter().map(move |&r| [r * dirs[d].0, r * dirs[d].1])).collect();
@@ -624,16 +661,15 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Ve
         for (o, &d) in open.iter().enumerate() {
             let block = &out[o * radii.len() * stride..(o + 1) * radii.len() * stride];
             rays[d].r.extend_from_slice(&radii);
+            rays[d].tail.extend_from_slice(&plan.tails[start..end]);
             rays[d].rec.extend_from_slice(block);
             evals[d] += radii.len() as u64;
         }
         start = end;
         open.retain(|&d| {
             let ray = &rays[d];
-            let last = *ray.r.last().unwrap_or(&0.0);
-            let t = tail(last, plan.inv_2s2);
-            start <= plan.k_limit
-                && (0..plan.nc).any(|c| t > CUT * plan.ray_tol(ray.rough_mass(c, stride, plan.inv_2s2)))
+            let t = *ray.tail.last().unwrap_or(&1.0);
+            start <= plan.k_limit && (0..plan.nc).any(|c| t > CUT * plan.ray_tol(ray.rough_mass(c, stride)))
         });
     }
     rays
@@ -641,8 +677,9 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Ve
 
 /// Step 2: zeros of interferer amplitudes that can open a gap in an outage stretch,
 /// added to the rays' samples. Interferer j matters on a sample interval when one
-/// of its ends is in outage and, without j's interference, the signal would come
-/// within [`NULL_RELEVANCE`] of the threshold there. Its zero is bracketed by a
+/// of its ends is in outage, j carries at least [`NULL_DOMINANT`] of the threshold
+/// there and, without j's interference, the signal would come within
+/// [`NULL_RELEVANCE`] of it. Its zero is bracketed by a
 /// sign change of its amplitude between two samples, or by a parabola through
 /// three samples that predicts a near miss (then the vertex is evaluated first);
 /// brackets are refined by Illinois steps on that one pattern.
@@ -659,17 +696,39 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
         let removed = links.gamma_th * links.tx_weight[j] * a * a;
         (0..nc).any(|c| {
             let tau2 = rec[1 + c] * rec[1 + c];
-            phi * phi < tau2 && phi * phi >= NULL_RELEVANCE * (tau2 - removed)
+            phi * phi < tau2 && removed >= NULL_DOMINANT * tau2 && phi * phi >= NULL_RELEVANCE * (tau2 - removed)
         })
     };
     let mut brackets: Vec<(usize, usize, Bracket)> = Vec::new();
     let mut vertices: Vec<(usize, usize, [f64; 3], [f64; 3])> = Vec::new();
+    let mut candidate = Vec::new();
     for (d, ray) in rays.iter().enumerate() {
         let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
+        // samples where some interferer could matter (the strongest one decides)
+        candidate.clear();
+        for n in 0..ray.r.len() {
+            let rec = rec(n);
+            let phi2 = rec[0] * rec[0];
+            let ok = (0..nc).any(|c| phi2 < rec[1 + c] * rec[1 + c]) && {
+                let mut strongest = 0;
+                let mut most = f64::NEG_INFINITY;
+                for j in (0..m).filter(|&j| j != i) {
+                    let w = links.tx_weight[j] * rec[1 + nc + j] * rec[1 + nc + j];
+                    if w > most {
+                        (strongest, most) = (j, w);
+                    }
+                }
+                relevant(strongest, rec)
+            };
+            candidate.push(ok);
+        }
+        if !candidate.iter().any(|&c| c) {
+            continue;
+        }
         for j in (0..m).filter(|&j| j != i) {
             let amp = |n: usize| rec(n)[1 + nc + j];
             for n in 0..ray.r.len() - 1 {
-                if !(relevant(j, rec(n)) || relevant(j, rec(n + 1))) {
+                if !(candidate[n] || candidate[n + 1]) || !(relevant(j, rec(n)) || relevant(j, rec(n + 1))) {
                     continue;
                 }
                 let (a0, a1) = (amp(n), amp(n + 1));
@@ -752,10 +811,12 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
         while p < old.r.len() || q < n {
             if q == n || (p < old.r.len() && old.r[p] <= found[q].1) {
                 ray.r.push(old.r[p]);
+                ray.tail.push(old.tail[p]);
                 ray.rec.extend_from_slice(&old.rec[p * stride..(p + 1) * stride]);
                 p += 1;
             } else {
                 ray.r.push(found[q].1);
+                ray.tail.push(tail(found[q].1, plan.inv_2s2));
                 ray.rec.extend_from_slice(&out[q * stride..(q + 1) * stride]);
                 q += 1;
             }
@@ -764,14 +825,23 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
 }
 
 /// Step 3: a bracket at every sign change of a margin between samples and a probe
-/// at every extremum of a margin toward zero that its parabola says may cross.
-fn brackets_and_probes(rays: &[Ray], items: Items, stride: usize) -> (Vec<Bracket>, Vec<Probe>) {
+/// at every extremum of a margin toward zero that its parabola says may cross; and
+/// per (ray, state) the largest radius where a margin extremum comes within `NEAR tau`
+/// of zero and the Rayleigh tail is at least `min_tail` of that (ray, state) (0: none).
+fn brackets_and_probes(
+    rays: &[Ray],
+    items: Items,
+    stride: usize,
+    min_tail: &[f64],
+) -> (Vec<Bracket>, Vec<Probe>, Vec<f64>) {
     let mut brackets = Vec::new();
     let mut probes = Vec::new();
+    let mut near = vec![0.0f64; rays.len() * items.nc];
     let mut g = Vec::new();
     for (d, ray) in rays.iter().enumerate() {
         let r = &ray.r;
         for c in 0..items.nc {
+            let slot = d * items.nc + c;
             for s in 0..2 {
                 let item = items.id(d, c, s);
                 g.clear();
@@ -784,17 +854,21 @@ fn brackets_and_probes(rays: &[Ray], items: Items, stride: usize) -> (Vec<Bracke
                 }
                 for j in 1..r.len() - 1 {
                     let f = [g[j - 1], g[j], g[j + 1]];
-                    let x = [r[j - 1], r[j], r[j + 1]];
                     if let Some(sign) = extremum_toward_zero(&f) {
+                        let x = [r[j - 1], r[j], r[j + 1]];
                         if probe_wanted(&x, &f, sign).is_some() {
                             probes.push(Probe { item, x, f, s: sign, rounds: 0 });
+                        }
+                        let tau = ray.rec[j * stride + 1 + c];
+                        if ray.tail[j] >= min_tail[slot] && f[1].abs() < NEAR * tau {
+                            near[slot] = near[slot].max(r[j]);
                         }
                     }
                 }
             }
         }
     }
-    (brackets, probes)
+    (brackets, probes, near)
 }
 
 /// Step 3b: successive parabolic interpolation of every probe (batched); a probe
@@ -921,6 +995,29 @@ fn state_noise(links: &LinkSet) -> Vec<f64> {
     noise
 }
 
+/// Integral over `[0, w]` of the quartic through `(xs[k], ys[k])` (3-point
+/// Gauss-Legendre, exact for the quartic).
+fn quartic_integral(xs: &[f64; 5], ys: &[f64; 5], w: f64) -> f64 {
+    const NODES: [f64; 3] = [-0.774_596_669_241_483_4, 0.0, 0.774_596_669_241_483_4];
+    const WEIGHTS: [f64; 3] = [5.0 / 9.0, 8.0 / 9.0, 5.0 / 9.0];
+    let mut total = 0.0;
+    for (z, wt) in NODES.iter().zip(WEIGHTS) {
+        let x = 0.5 * w * (1.0 + z);
+        let mut p = 0.0;
+        for k in 0..5 {
+            let mut l = ys[k];
+            for j in 0..5 {
+                if j != k {
+                    l *= (x - xs[j]) / (xs[k] - xs[j]);
+                }
+            }
+            p += l;
+        }
+        total += 0.5 * w * wt * p;
+    }
+    total
+}
+
 fn angle(key: u64) -> f64 {
     2.0 * PI * key as f64 / FULL_TURN as f64
 }
@@ -937,9 +1034,13 @@ fn angle(key: u64) -> f64 {
 #[derive(Debug, Clone)]
 struct LinkQuad {
     nc: usize,
+    /// Side-lobe width `2 / N_max`, rad.
+    lobe: f64,
     rays: BTreeMap<u64, RayResult>,
     /// Adaptive mode: leaf start -> leaf end (keys; the end may pass the full turn).
     leaves: Option<BTreeMap<u64, u64>>,
+    /// Adaptive mode: the leaves the next round splits.
+    splits: Vec<(u64, u64)>,
     q: [f64; 2],
     err: [f64; 2],
     /// Tolerance per state at the current estimate.
@@ -959,11 +1060,13 @@ const LEAF_SAFETY: f64 = 2.0;
 const TANGENT_SAFETY: f64 = 8.0;
 
 impl LinkQuad {
-    fn new(nc: usize) -> Self {
+    fn new(nc: usize, lobe: f64) -> Self {
         LinkQuad {
             nc,
+            lobe,
             rays: BTreeMap::new(),
             leaves: None,
+            splits: Vec::new(),
             q: [0.0; 2],
             err: [f64::INFINITY; 2],
             tol: [0.0; 2],
@@ -997,28 +1100,58 @@ impl LinkQuad {
     fn leaf(&self, a: u64, b: u64) -> ([f64; 2], [f64; 2], [f64; 2]) {
         let mid = a + (b - a) / 2;
         let (ra, rm, rb) = (self.ray(a), self.ray(mid), self.ray(b));
-        let w = (b - a) as f64 / FULL_TURN as f64;
+        let ((ka, pa), (kb, pb)) = (self.before(a), self.after(b));
+        let unit = 1.0 / FULL_TURN as f64;
+        // positions in turns relative to a
+        let xs = [-(ka as f64) * unit, 0.0, (mid - a) as f64 * unit, (b - a) as f64 * unit, (b - a + kb) as f64 * unit];
+        let w = xs[3];
         let (mut v, mut e, mut t) = ([0.0; 2], [0.0; 2], [0.0; 2]);
         for c in 0..self.nc {
             let simpson = w / 6.0 * (ra.mass[c] + 4.0 * rm.mass[c] + rb.mass[c]);
             let trapezoid = w / 4.0 * (ra.mass[c] + 2.0 * rm.mass[c] + rb.mass[c]);
+            // The quartic through the neighbours too: three points can lie on a line (or
+            // the midpoint on the chord) where M curves strongly, e.g. where it falls by
+            // orders of magnitude across the leaf.
+            let quartic = quartic_integral(&xs, &[pa.mass[c], ra.mass[c], rm.mass[c], rb.mass[c], pb.mass[c]], w);
             v[c] = simpson;
-            let plain =
-                ra.roots[c] == rm.roots[c] && rm.roots[c] == rb.roots[c] && !(ra.near[c] || rm.near[c] || rb.near[c]);
+            let plain = ra.roots[c] == rm.roots[c] && rm.roots[c] == rb.roots[c];
+            let smooth = LEAF_SAFETY * (simpson - trapezoid).abs().max((simpson - quartic).abs());
             e[c] = if plain {
-                LEAF_SAFETY * (simpson - trapezoid).abs()
+                smooth
             } else {
-                // The rays differ in their roots (or pass near a feature): a tangent ray may
-                // lie inside, or an island between the rays, where M has
-                // a sqrt cusp that three points can miss (they may even lie on a line). The
-                // error is then bounded by the width times the spread of M, which the
-                // three values stand in for.
+                // The rays differ in their roots: a tangent ray may lie inside, where M has
+                // a sqrt cusp that the sample values can miss. The error is then bounded by the width times
+                // the spread of M, which the three values stand in for.
                 let spread = ra.mass[c].max(rm.mass[c]).max(rb.mass[c]) - ra.mass[c].min(rm.mass[c]).min(rb.mass[c]);
-                (TANGENT_SAFETY * (simpson - trapezoid).abs()).max(w * spread)
+                (TANGENT_SAFETY / LEAF_SAFETY * smooth).max(w * spread)
             };
             t[c] = w / 6.0 * (ra.tail[c] + 4.0 * rm.tail[c] + rb.tail[c]);
         }
         (v, e, t)
+    }
+
+    /// The computed direction before `key` (around the circle): its distance in keys and its ray.
+    fn before(&self, key: u64) -> (u64, &RayResult) {
+        let k = key % FULL_TURN;
+        match self.rays.range(..k).next_back() {
+            Some((p, r)) => (k - p, r),
+            None => {
+                let (p, r) = self.rays.iter().next_back().unwrap();
+                (k + FULL_TURN - p, r)
+            }
+        }
+    }
+
+    /// The computed direction after `key` (around the circle): its distance in keys and its ray.
+    fn after(&self, key: u64) -> (u64, &RayResult) {
+        let k = key % FULL_TURN;
+        match self.rays.range(k + 1..).next() {
+            Some((p, r)) => (p - k, r),
+            None => {
+                let (p, r) = self.rays.iter().next().unwrap();
+                (p + FULL_TURN - k, r)
+            }
+        }
     }
 
     /// The uniform directions of level `level` not computed yet.
@@ -1027,7 +1160,9 @@ impl LinkQuad {
         (0..FULL_TURN / step).map(|k| k * step).filter(|k| !self.rays.contains_key(k)).collect()
     }
 
-    /// Leaves whose error estimate exceeds an equal share of half the tolerance.
+    /// Leaves whose error estimate exceeds an equal share of half the tolerance, and
+    /// leaves around a ray that passes near a feature while their rays are more than
+    /// `NEAR_SPACING` side-lobe widths apart there (an island could hide between them).
     fn to_split(&self) -> Vec<(u64, u64)> {
         let Some(leaves) = &self.leaves else { return Vec::new() };
         let n = leaves.len() as f64;
@@ -1035,7 +1170,11 @@ impl LinkQuad {
             .iter()
             .filter(|(&a, &b)| {
                 let (_, e, _) = self.leaf(a, b);
-                b - a >= 4 && (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n)
+                let spacing = PI * (b - a) as f64 / FULL_TURN as f64;
+                let near = [a, a + (b - a) / 2, b]
+                    .iter()
+                    .any(|&k| self.ray(k).near_r.iter().any(|&r| spacing * r > NEAR_SPACING * self.lobe));
+                b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n))
             })
             .map(|(&a, &b)| (a, b))
             .collect()
@@ -1048,7 +1187,7 @@ impl LinkQuad {
             return self.uniform_keys(self.uniform_levels);
         }
         let mut keys: Vec<u64> = self
-            .to_split()
+            .splits
             .iter()
             .flat_map(|&(a, b)| {
                 let m = a + (b - a) / 2;
@@ -1063,7 +1202,7 @@ impl LinkQuad {
     /// Takes the computed rays of a round and closes it: splits the leaves that
     /// asked for them, updates the estimate, its error and whether the link stops.
     fn finish_round(&mut self, new: Vec<(u64, RayResult)>, plan: &Plan<'_>, resolve_level: u32, max_levels: u32) {
-        let split = self.to_split();
+        let split = std::mem::take(&mut self.splits);
         self.rays.extend(new);
         self.rounds += 1;
         if let Some(leaves) = &mut self.leaves {
@@ -1074,7 +1213,8 @@ impl LinkQuad {
             }
         } else {
             self.uniform_levels += 1;
-            self.featured |= self.rays.values().any(|r| r.roots.iter().any(|&n| n > 1) || r.near.iter().any(|&n| n));
+            self.featured |=
+                self.rays.values().any(|r| r.roots.iter().any(|&n| n > 1) || r.near_r.iter().any(|&n| n > 0.0));
         }
         let level = self.uniform_levels - 1;
         if self.leaves.is_none() && self.featured && level >= resolve_level.max(FEATURED_START_LEVEL) {
@@ -1122,13 +1262,14 @@ impl LinkQuad {
             self.tol[c] = plan.atol.max(plan.rtol * q[c]);
         }
         self.q = q;
+        self.splits = self.to_split();
         let ok = (0..self.nc).all(|c| self.err[c] <= self.tol[c]);
         let adaptive = self.leaves.is_some();
         if ok && (adaptive || (level >= resolve_level.max(MIN_STOP_LEVEL) && !self.featured)) {
             self.converged = true;
             self.done = true;
         } else if !adaptive && level >= max_levels
-            || adaptive && (self.to_split().is_empty() || self.rounds > 3 * max_levels)
+            || adaptive && (self.splits.is_empty() || self.rounds > 3 * max_levels)
         {
             self.done = true;
         }
@@ -1199,6 +1340,30 @@ pub fn outage_quadrature_batch(
     Ok(links.par_iter().map(|l| estimate(sc, l, opts)).collect())
 }
 
+/// Quadrature outage of K UAV positions over one SBS set with one antenna
+/// assignment, in one parallel call (what [`crate::outage::outage_batch`] is for
+/// Monte Carlo positions); each position is refined on its own.
+pub fn outage_quadrature_positions(
+    sc: &Scenario,
+    uavs: &[[f64; 3]],
+    sbs: &[[f64; 2]],
+    antennas: Option<&[usize]>,
+    opts: &QuadratureOptions,
+) -> Result<Vec<QuadratureEstimate>> {
+    sc.validate()?;
+    opts.validate()?;
+    let links: Vec<LinkSet> = uavs
+        .iter()
+        .enumerate()
+        .map(|(k, &uav)| {
+            Topology::new(uav, sbs.to_vec())
+                .and_then(|t| LinkSet::new(sc, &t, antennas, opts.geometry))
+                .map_err(|e| CoreError::Invalid(format!("uavs[{k}]: {e}")))
+        })
+        .collect::<Result<_>>()?;
+    Ok(links.par_iter().map(|l| estimate(sc, l, opts)).collect())
+}
+
 fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> QuadratureEstimate {
     let m = links.m;
     let noise = state_noise(links);
@@ -1215,18 +1380,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
     let n_max = links.n_tx.iter().copied().max().unwrap_or(1).max(1);
     let lobe = 2.0 / n_max as f64;
     let h = (lobe / SCAN_PER_LOBE).min(sigma / SCAN_PER_SIGMA);
-    let plan = Plan {
-        links,
-        records: Records { m, nc },
-        sqrt_weight: links.tx_weight.iter().map(|w| w.sqrt()).collect(),
-        noise,
-        nc,
-        inv_2s2: 0.5 / (sigma * sigma),
-        h,
-        k_limit: (r_limit / h).ceil() as usize,
-        rtol: opts.rtol,
-        atol: opts.atol,
-    };
+    let plan = Plan::new(links, noise, sigma, h, r_limit, opts.rtol, opts.atol);
     // With side-lobe structure a link goes adaptive only once the directions resolve
     // it: at radius r a side lobe spans lobe / r radians of w, and a rule needs a few
     // points per lobe there before its estimates mean anything (coarser grids can
@@ -1237,8 +1391,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
     while ((FIRST_DIRECTIONS << resolve_level) as f64) < n_resolve && resolve_level < MAX_LEVELS {
         resolve_level += 1;
     }
-    let work_per_eval = m as f64 * n_max as f64;
-    let mut quads: Vec<LinkQuad> = (0..m).map(|_| LinkQuad::new(nc)).collect();
+    let mut quads: Vec<LinkQuad> = (0..m).map(|_| LinkQuad::new(nc, lobe)).collect();
     loop {
         let active: Vec<usize> = (0..m).filter(|&i| !quads[i].done).collect();
         if active.is_empty() {
@@ -1254,12 +1407,12 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
             .map(|(i, keys)| {
                 let q = &quads[*i];
                 let per_ray =
-                    if q.rays.is_empty() { LANES as f64 } else { q.link_evals() as f64 / q.rays.len() as f64 };
+                    if q.rays.is_empty() { SCAN_BLOCK as f64 } else { q.link_evals() as f64 / q.rays.len() as f64 };
                 keys.len() as f64 * per_ray
             })
             .sum();
         let started = active.iter().all(|&i| quads[i].uniform_levels >= 2);
-        if started && (used as f64 + projected) * work_per_eval > WORK_BUDGET {
+        if started && used as f64 + projected > WORK_BUDGET {
             for &i in &active {
                 quads[i].done = true;
             }
@@ -1438,6 +1591,21 @@ mod tests {
     }
 
     #[test]
+    fn positions_equal_single_calls() {
+        let sc = Scenario { nlos_loss_db: Some(8.0), ..Scenario::default() };
+        let sbs = vec![[60.0, 50.0], [120.0, 90.0], [20.0, 130.0]];
+        let uavs = [[70.0, 75.0, 90.0], [30.0, 140.0, 45.0]];
+        let opts = QuadratureOptions { rtol: 1e-2, ..QuadratureOptions::new(Geometry::Exact3d) };
+        let got = outage_quadrature_positions(&sc, &uavs, &sbs, Some(&[2, 0, 5]), &opts).unwrap();
+        for (u, g) in uavs.iter().zip(&got) {
+            let j = Job { topology: Topology::new(*u, sbs.clone()).unwrap(), antennas: Some(vec![2, 0, 5]) };
+            assert_eq!(&outage_quadrature(&sc, &j, &opts).unwrap(), g);
+        }
+        let bad = outage_quadrature_positions(&sc, &[[70.0, 75.0, 90.0], [1.0, 1.0, -3.0]], &sbs, None, &opts);
+        assert!(bad.unwrap_err().to_string().contains("uavs[1]"));
+    }
+
+    #[test]
     fn options_are_validated() {
         let sc = Scenario::default();
         let j = job([70.0, 75.0, 90.0], vec![[60.0, 50.0]]);
@@ -1465,18 +1633,7 @@ mod tests {
         let r_limit = sigma * (-2.0 * (0.01f64 * atol).ln()).sqrt();
         let n_max = links.n_tx.iter().copied().max().unwrap();
         let h = (2.0 / n_max as f64 / (3.0 * SCAN_PER_LOBE)).min(sigma / (3.0 * SCAN_PER_SIGMA));
-        let plan = Plan {
-            links,
-            records: Records { m, nc },
-            sqrt_weight: links.tx_weight.iter().map(|w| w.sqrt()).collect(),
-            noise,
-            nc,
-            inv_2s2: 0.5 / (sigma * sigma),
-            h,
-            k_limit: (r_limit / h).ceil() as usize,
-            rtol: 1e-9,
-            atol,
-        };
+        let plan = Plan::new(links, noise, sigma, h, r_limit, 1e-9, atol);
         let nd = 8192;
         let angles: Vec<f64> = (0..nd).map(|d| 2.0 * PI * (d as f64 + 0.5) / nd as f64).collect();
         let mut q = vec![0.0; nc * m];
@@ -1582,5 +1739,36 @@ mod tests {
             worst = worst.max(check_against_dense_grid(&sc, &job(uav, sbs), geometry, &label));
         }
         println!("worst actual / tolerance over {cases} cases: {worst:.3}");
+    }
+}
+#[cfg(test)]
+mod scratch {
+    use super::*;
+    #[test]
+    #[ignore]
+    fn scratch_links() {
+        let sbs = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
+        let sc = Scenario::default();
+        let topo = crate::geometry::Topology::new([75.0, 75.0, 80.0], sbs).unwrap();
+        let links = LinkSet::new(&sc, &topo, None, Geometry::Exact3d).unwrap();
+        let rtol: f64 = std::env::var("RTOL").map_or(1e-2, |s| s.parse().unwrap());
+        let m = links.m;
+        let noise = state_noise(&links);
+        let sigma = sc.sigma_theta_rad();
+        let r_limit = sigma * (-2.0 * (0.01f64 * 1e-12).ln()).sqrt();
+        let h = (0.1 / SCAN_PER_LOBE).min(sigma / SCAN_PER_SIGMA);
+        let plan = Plan::new(&links, noise, sigma, h, r_limit, rtol, 1e-12);
+        for i in 0..m {
+            let mut lq = LinkQuad::new(1, 0.1);
+            while !lq.done {
+                let keys = lq.next_keys();
+                let r = run_tasks(&plan, &[(i, keys)]).remove(0);
+                lq.finish_round(r, &plan, 2, 10);
+            }
+            let nroots: Vec<u32> = lq.rays.values().map(|r| r.roots[0]).collect();
+            let near = lq.rays.values().filter(|r| r.near_r[0] > 0.0).count();
+            let per_ray = lq.link_evals() as f64 / lq.rays.len() as f64;
+            println!("link {i}: q={:.5e} err={:.2e} dirs={} featured={} adaptive={} near={} maxroots={} evals/ray={per_ray:.1} rounds={}", lq.q[0], lq.err[0], lq.rays.len(), lq.featured, lq.leaves.is_some(), near, nroots.iter().max().unwrap(), lq.rounds);
+        }
     }
 }

@@ -2,10 +2,12 @@
 //!
 //! [`dispatched!`] wraps a function body that is written as plain loops over
 //! `LANES` (and always inlines the kernels it calls): the body is compiled three
-//! times, for AVX-512F, for AVX2 and for the baseline target, and the wrapper picks
-//! the widest variant the CPU supports at run time. The kernels use no fused
-//! multiply-add and no reassociation (Rust never contracts `a * b + c` on its own),
-//! so every variant computes the same bits; only the speed differs.
+//! times, for AVX-512F with FMA, for AVX2 with FMA and for the baseline target, and
+//! the wrapper picks the widest variant the CPU supports at run time. The kernels
+//! write every fused multiply-add they want as `f64::mul_add` (exactly rounded:
+//! the FMA instruction where the variant has it, libm's software fma in the
+//! baseline build) and never reassociate (Rust never contracts `a * b + c` on its
+//! own), so every variant computes the same bits; only the speed differs.
 
 /// Defines `fn $name(args) -> ret { body }` whose body runs in the widest compiled
 /// variant the CPU supports. Arguments must be plain (no generic parameters, no `impl`).
@@ -18,19 +20,20 @@ macro_rules! dispatched {
 
             #[cfg(target_arch = "x86_64")]
             {
-                #[target_feature(enable = "avx512f")]
+                #[target_feature(enable = "avx512f,fma")]
                 unsafe fn avx512($($arg: $ty),*) $(-> $ret)? {
                     generic($($arg),*)
                 }
-                #[target_feature(enable = "avx2")]
+                #[target_feature(enable = "avx2,fma")]
                 unsafe fn avx2($($arg: $ty),*) $(-> $ret)? {
                     generic($($arg),*)
                 }
-                if std::arch::is_x86_feature_detected!("avx512f") {
+                let fma = std::arch::is_x86_feature_detected!("fma");
+                if fma && std::arch::is_x86_feature_detected!("avx512f") {
                     // SAFETY: the CPU supports the features the variant is compiled for.
                     return unsafe { avx512($($arg),*) };
                 }
-                if std::arch::is_x86_feature_detected!("avx2") {
+                if fma && std::arch::is_x86_feature_detected!("avx2") {
                     // SAFETY: as above.
                     return unsafe { avx2($($arg),*) };
                 }

@@ -57,23 +57,47 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
 }
 
 /// `(sin 2 pi u, cos 2 pi u)` for `u` in [0, 1): reduce to a quarter turn around
-/// the nearest multiple of pi/2 (the reduction is exact), then rotate.
+/// the nearest multiple of pi/2 (the reduction is exact), then rotate. The quadrant
+/// is applied by a swap and signs (multiplying by +-1 is exact), with no branch on the
+/// data, so loops over many draws vectorise.
 #[inline(always)]
 pub fn sin_cos_turn(u: f64) -> (f64, f64) {
     let t = 4.0 * u;
     let k = (t + 0.5).floor();
     let (s, c) = sin_cos_quarter((t - k) * FRAC_PI_2);
-    match (k as i64) & 3 {
-        0 => (s, c),
-        1 => (c, -s),
-        2 => (-s, -c),
-        _ => (-c, s),
-    }
+    // quadrant q: (sin, cos) = (s, c), (c, -s), (-s, -c), (-c, s)
+    let q = (k as i64) & 3;
+    let odd = q & 1 == 1;
+    let (a, b) = if odd { (c, s) } else { (s, c) };
+    let sign_sin = if q & 2 == 2 { -1.0 } else { 1.0 };
+    let sign_cos = if (q ^ (q >> 1)) & 1 == 1 { -1.0 } else { 1.0 };
+    (sign_sin * a, sign_cos * b)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn branch_free_quadrant_equals_the_match() {
+        // the quadrant rotation written as a match on k & 3, the obvious way
+        let by_match = |u: f64| {
+            let t = 4.0 * u;
+            let k = (t + 0.5).floor();
+            let (s, c) = sin_cos_quarter((t - k) * FRAC_PI_2);
+            match (k as i64) & 3 {
+                0 => (s, c),
+                1 => (c, -s),
+                2 => (-s, -c),
+                _ => (-c, s),
+            }
+        };
+        for k in 0..200_000 {
+            let u = k as f64 / 200_000.0;
+            let (a, b) = (sin_cos_turn(u), by_match(u));
+            assert!(a.0.to_bits() == b.0.to_bits() && a.1.to_bits() == b.1.to_bits(), "u = {u}");
+        }
+    }
 
     #[test]
     fn polynomials_match_libm() {

@@ -250,6 +250,44 @@ def test_quadrature_is_deterministic_and_batches_equal_single_calls():
         assert jobs[k].method == "quadrature"
 
 
+def test_quadrature_positions_entry_point_equals_single_calls_field_by_field():
+    # The one-call entry point for K positions against K single calls: every field.
+    sc = thzcore.Scenario(nlos_loss_db=10.0)
+    sbs = thzcore.random_topology(sc, 3, seed=8)
+    uavs = np.array([[60.0, 70.0, 50.0], [100.0, 30.0, 90.0], [20.0, 120.0, 70.0]])
+    d = thzcore._core.outage_quadrature_positions(sc.core, uavs, sbs, rtol=1e-2)
+    assert d["per_link"].shape == (3, 3) and d["converged"].shape == (3,)
+    total = 0
+    for k, u in enumerate(uavs):
+        one = thzcore._core.outage_quadrature(sc.core, u, sbs, rtol=1e-2)
+        for key in ("per_link", "stderr", "p_los", "outage_given_los", "error_given_los", "error_given_nlos"):
+            np.testing.assert_array_equal(d[key][k], one[key], err_msg=key)
+        np.testing.assert_array_equal(d["outage_given_nlos"][k], one["outage_given_nlos"])
+        assert (d["converged"][k], d["levels"][k], d["directions"][k]) == (
+            one["converged"],
+            one["levels"],
+            one["directions"],
+        )
+        total += one["samples"]
+    assert d["samples"] == total
+
+
+@pytest.mark.parametrize(
+    "uavs,match",
+    [
+        (np.zeros(3), r"uavs"),
+        (np.zeros((2, 2)), r"uavs"),
+        (np.array([[75.0, 75.0, 80.0], [75.0, 75.0, float("nan")]]), r"uavs"),
+        (np.array([[75.0, 75.0, 80.0], [77.0, 76.9, 0.0]]), r"uavs\[1\]"),
+    ],
+)
+def test_quadrature_positions_reject_bad_positions_by_name(uavs, match):
+    sc = thzcore.Scenario()
+    sbs = np.array([[77.0, 76.9], [142.3, 45.9]])
+    with pytest.raises(ValueError, match=match):
+        thzcore.outage_many(sc, uavs, sbs, method="quadrature")
+
+
 def test_unconverged_quadrature_warns():
     # An unreachable tolerance at the level cap: the estimate comes back with a warning.
     sc = thzcore.Scenario(sigma_theta_deg=5.0, pt_w=1.0)

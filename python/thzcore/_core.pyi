@@ -30,6 +30,7 @@ __all__ = [
     "fluctuation_samples",
     "outage_quadrature",
     "outage_quadrature_jobs",
+    "outage_quadrature_positions",
     "QUAD_DEFAULT_RTOL",
     "QUAD_DEFAULT_ATOL",
     "QUAD_DEFAULT_MAX_LEVELS",
@@ -137,6 +138,16 @@ class _QuadratureEstimate(_Estimate):
     r_max_rad: float
     converged: bool
 
+class _QuadraturePositions(_Estimate):
+    """``outage_quadrature_positions``: (K, M_s) arrays, (K,) ``converged``, ``levels``, ``directions``."""
+
+    error_given_los: _F64
+    outage_given_nlos: _F64
+    error_given_nlos: _F64
+    levels: npt.NDArray[np.uint32]
+    directions: npt.NDArray[np.uint64]
+    converged: npt.NDArray[np.bool_]
+
 def g0(n: int) -> float: ...
 def g0_quadrature(n: int, rtol: float = 1e-12) -> tuple[float, float]: ...
 def array_gain(n: int, psi_x: _F64, psi_y: _F64) -> _F64: ...
@@ -196,3 +207,13 @@ def outage_quadrature_jobs(
     atol: float | None = None,
     max_levels: int | None = None,
 ) -> list[_QuadratureEstimate]: ...
+def outage_quadrature_positions(
+    scenario: CoreScenario,
+    uavs: _F64,
+    sbs: _F64,
+    geometry: _Geometry = "exact3d",
+    antennas: Sequence[int] | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+) -> _QuadraturePositions: ...

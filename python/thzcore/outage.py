@@ -163,12 +163,16 @@ def _result(d: _Estimate, scenario: Scenario, seed: int, geometry: Geometry, met
 def _warn_unconverged(d: _QuadratureEstimate, where: str = "") -> None:
     if not d["converged"]:
         worst = float(np.max(np.concatenate([d["error_given_los"], d["error_given_nlos"]])))
-        warnings.warn(
-            f"quadrature outage{where} did not reach the tolerance by level {d['levels']} "
-            f"({d['directions']} directions); error estimate {worst:.3g} is in stderr",
-            RuntimeWarning,
-            stacklevel=3,
-        )
+        _warn_tolerance_missed(where, d["levels"], d["directions"], worst)
+
+
+def _warn_tolerance_missed(where: str, levels: int, directions: int, worst: float) -> None:
+    warnings.warn(
+        f"quadrature outage{where} did not reach the tolerance by level {levels} "
+        f"({directions} directions); error estimate {worst:.3g} is in stderr",
+        RuntimeWarning,
+        stacklevel=4,
+    )
 
 
 def outage(
@@ -284,25 +288,24 @@ def _quadrature_many(
     rtol: float | None,
     atol: float | None,
 ) -> OutageBatch:
-    points = as_float_array("uavs", uavs)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"uavs has shape {points.shape}, expected (K, 3): x, y, z in m")
-    ground = as_float_array("sbs", sbs)
-    slots = as_antennas(antennas)
-    out = _core.outage_quadrature_jobs(scenario.core, [(u, ground, slots) for u in points], geometry, rtol, atol)
-    for k, d in enumerate(out):
-        _warn_unconverged(d, f" at uavs[{k}]")
-    m = ground.shape[0]
-
-    def stack(key: Literal["per_link", "stderr", "p_los", "outage_given_los"]) -> FloatArray:
-        return np.array([d[key] for d in out], dtype=np.float64).reshape(len(out), m)
-
+    d = _core.outage_quadrature_positions(
+        scenario.core,
+        as_float_array("uavs", uavs),
+        as_float_array("sbs", sbs),
+        geometry,
+        as_antennas(antennas),
+        rtol,
+        atol,
+    )
+    for k in np.flatnonzero(~d["converged"]):
+        worst = float(max(np.max(d["error_given_los"][k]), np.max(d["error_given_nlos"][k])))
+        _warn_tolerance_missed(f" at uavs[{k}]", int(d["levels"][k]), int(d["directions"][k]), worst)
     return OutageBatch(
-        per_link=stack("per_link"),
-        stderr=stack("stderr"),
-        p_los=stack("p_los"),
-        outage_given_los=stack("outage_given_los"),
-        samples=int(sum(d["samples"] for d in out)),
+        per_link=d["per_link"],
+        stderr=d["stderr"],
+        p_los=d["p_los"],
+        outage_given_los=d["outage_given_los"],
+        samples=int(d["samples"]),
         seed=seed,
         geometry=geometry,
         method="quadrature",

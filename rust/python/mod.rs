@@ -518,6 +518,52 @@ fn outage_quadrature_jobs<'py>(
     ests.into_iter().map(|e| quadrature_dict(py, e)).collect()
 }
 
+/// Quadrature outage of K UAV positions over one SBS set, each refined on its own:
+/// dict of `(K, M_s)` arrays, `(K,)` arrays `converged`, `levels`, `directions`, and
+/// `samples` (the total).
+#[pyfunction]
+#[pyo3(signature = (scenario, uavs, sbs, geometry = "exact3d", antennas = None,
+    rtol = None, atol = None, max_levels = None))]
+#[allow(clippy::too_many_arguments)]
+fn outage_quadrature_positions<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    uavs: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    geometry: &str,
+    antennas: Option<Vec<i64>>,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let positions = points3("uavs", &uavs)?;
+    let ground = ground_points("sbs", &sbs)?;
+    let antennas = antennas_arg(antennas)?;
+    let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
+    let sc = &scenario.inner;
+    let ests = py
+        .detach(|| quad::outage_quadrature_positions(sc, &positions, &ground, antennas.as_deref(), &opts))
+        .map_err(to_py)?;
+    let (k, m) = (ests.len(), ground.len());
+    let stack = |f: &dyn Fn(&QuadratureEstimate) -> &Vec<f64>| -> Vec<f64> {
+        ests.iter().flat_map(|e| f(e).iter().copied()).collect()
+    };
+    let d = PyDict::new(py);
+    let table = |v: Vec<f64>| PyArray1::from_vec(py, v).reshape(vec![k, m]);
+    d.set_item("per_link", table(stack(&|e| &e.estimate.per_link))?)?;
+    d.set_item("stderr", table(stack(&|e| &e.estimate.stderr))?)?;
+    d.set_item("outage_given_los", table(stack(&|e| &e.estimate.outage_given_los))?)?;
+    d.set_item("p_los", table(stack(&|e| &e.estimate.p_los))?)?;
+    d.set_item("error_given_los", table(stack(&|e| &e.error_given_los))?)?;
+    d.set_item("outage_given_nlos", table(stack(&|e| &e.outage_given_nlos))?)?;
+    d.set_item("error_given_nlos", table(stack(&|e| &e.error_given_nlos))?)?;
+    d.set_item("samples", ests.iter().map(|e| e.estimate.samples).sum::<u64>())?;
+    d.set_item("converged", PyArray1::from_vec(py, ests.iter().map(|e| e.converged).collect::<Vec<bool>>()))?;
+    d.set_item("levels", PyArray1::from_vec(py, ests.iter().map(|e| e.levels).collect::<Vec<u32>>()))?;
+    d.set_item("directions", PyArray1::from_vec(py, ests.iter().map(|e| e.directions as u64).collect::<Vec<u64>>()))?;
+    Ok(d)
+}
+
 /// `(theta_x, theta_y)` arrays, radians.
 type AnglePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
@@ -607,6 +653,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fluctuation_samples, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature_jobs, m)?)?;
+    m.add_function(wrap_pyfunction!(outage_quadrature_positions, m)?)?;
     m.add("QUAD_DEFAULT_RTOL", quad::DEFAULT_RTOL)?;
     m.add("QUAD_DEFAULT_ATOL", quad::DEFAULT_ATOL)?;
     m.add("QUAD_DEFAULT_MAX_LEVELS", quad::DEFAULT_MAX_LEVELS)?;
