@@ -214,11 +214,11 @@ def test_isotropic_elements_give_an_outage_of_exactly_zero_or_one(geometry):
     np.testing.assert_array_equal(res.outage_given_los, (boresight < sc.gamma_th).astype(float))
 
 
-@pytest.mark.slow
 def test_error_estimate_is_honest_where_side_lobes_matter():
     """High power and a wide jitter: outage intervals at side-lobe nulls and
     re-entries. The rtol = 1e-2 and 1e-3 answers must lie within their tolerance
-    of a converged 1e-5 reference, and their reported errors must be positive."""
+    of a converged 1e-5 reference and within their own reported error (the
+    estimate bounds the error: an estimate 20x too small fails here)."""
     for k, geometry in enumerate(["exact3d", "paper"]):
         sc = thzcore.Scenario(sigma_theta_deg=3.0, pt_w=1.0, nlos_loss_db=6.0)
         sbs = thzcore.random_topology(sc, 4, seed=31 + k)
@@ -231,6 +231,8 @@ def test_error_estimate_is_honest_where_side_lobes_matter():
             assert np.all(np.abs(res.outage_given_los - ref.outage_given_los) <= rtol * ref.outage_given_los + 1e-12)
             assert np.all(np.abs(res.per_link - ref.per_link) <= rtol * ref.per_link + 1e-12)
             assert np.all(res.stderr > 0)
+            reported = res.stderr / res.p_los
+            assert np.all(np.abs(res.outage_given_los - ref.outage_given_los) <= reported)
 
 
 def test_quadrature_is_deterministic_and_batches_equal_single_calls():
