@@ -1024,7 +1024,7 @@ fn angle(key: u64) -> f64 {
 
 /// One link's directions, their rays and its refinement state.
 ///
-/// Uniform mode: the periodic trapezoid rule on `16 2^l` directions, level by level.
+/// Uniform mode: the periodic trapezoid rule on `8 2^l` directions, level by level.
 /// Adaptive mode (entered once a ray shows side-lobe structure and the uniform
 /// directions resolve side lobes): leaves `[a, b]` with their midpoints, each
 /// integrated by Simpson's rule with `|Simpson - trapezoid|` as its error estimate;
@@ -1275,7 +1275,7 @@ impl LinkQuad {
         }
     }
 
-    /// Levels in the sense of the uniform rule: the finest spacing is `2 pi / (16 2^levels)`.
+    /// Levels in the sense of the uniform rule: the finest spacing is `2 pi / (8 2^levels)`.
     fn levels(&self) -> u32 {
         let finest = match &self.leaves {
             Some(leaves) => leaves.iter().map(|(&a, &b)| (b - a) / 2).min().unwrap_or(FULL_TURN),
