@@ -3,6 +3,7 @@
 //! The math modules take and return plain Rust values; only `python` (behind the
 //! `python` cargo feature) knows about Python.
 
+pub mod allocate;
 pub mod antenna;
 pub mod channel;
 pub mod error;
@@ -15,6 +16,7 @@ pub mod trig;
 #[cfg(feature = "python")]
 mod python;
 
+pub use allocate::{allocate, allocate_batch, Allocation, AllocationOptions, StopReason, WarmStart};
 pub use antenna::{g0, g0_quadrature, power_pattern};
 pub use channel::{LinkBudget, LinkSet};
 pub use error::{CoreError, Result};
