@@ -67,7 +67,7 @@ use crate::error::{ensure_finite, CoreError, Result};
 use crate::geometry::Topology;
 use crate::outage::Job;
 use crate::quadrature::{outage_quadrature, QuadratureEstimate, QuadratureOptions};
-use crate::scenario::Scenario;
+use crate::scenario::{Geometry, Scenario};
 
 /// Smallest and largest default array size (elements per side).
 pub const DEFAULT_SIZE_MIN: u32 = 8;
@@ -169,13 +169,14 @@ pub struct AllocationOptions {
 }
 
 impl AllocationOptions {
-    pub fn new(quadrature: QuadratureOptions) -> Self {
+    /// Power and size on, the default sizes, and the quadrature at [`DEFAULT_RTOL`].
+    pub fn new(geometry: Geometry) -> Self {
         AllocationOptions {
             power: true,
             size: true,
             sizes: (DEFAULT_SIZE_MIN..=DEFAULT_SIZE_MAX).collect(),
             total_power_w: None,
-            quadrature: QuadratureOptions { rtol: DEFAULT_RTOL, ..quadrature },
+            quadrature: QuadratureOptions { rtol: DEFAULT_RTOL, ..QuadratureOptions::new(geometry) },
             tol: DEFAULT_TOL,
             max_evaluations: DEFAULT_MAX_EVALUATIONS,
             start: None,
@@ -978,13 +979,30 @@ impl SizeSpace<'_> {
 /// The candidate moves of one pass around `best`: the next-best own sizes of the
 /// bottleneck `b`, then sizes of the other antennas that send less side-lobe power
 /// toward SBS `b`, all among sizes whose capability is below the current max.
-fn moves(ctx: &Ctx<'_>, space: &SizeSpace<'_>, best: &Point, b: usize) -> Result<Vec<(usize, usize)>> {
+fn moves(ctx: &Ctx<'_>, space: &SizeSpace<'_>, best: &Point, b: usize) -> Result<Vec<Vec<u32>>> {
     let (m, tol, upper, sizes) = (ctx.m, ctx.tol, best.max, space.sizes);
     let current = |i: usize| sizes.iter().position(|&s| s == best.n[i]).unwrap_or(0);
     let useful = |i: usize, k: usize| k != current(i) && space.c(i, k) < upper * (1.0 - tol);
+    let with = |i: usize, k: usize| {
+        let mut n = best.n.clone();
+        n[i] = sizes[k];
+        n
+    };
+    // one place up or down in link i's window
+    let step = |i: usize, up: bool| -> usize {
+        let w = &space.windows[i];
+        let pos = w.iter().position(|&k| k == current(i)).unwrap_or(0);
+        w[if up { (pos + 1).min(w.len() - 1) } else { pos.saturating_sub(1) }]
+    };
+    let mut out: Vec<Vec<u32>> = [true, false].iter().map(|&up| with(b, step(b, up))).collect();
+    // Collective steps: every array one place larger (narrower beams, lower side lobes: the
+    // way out where interference dominates, which no single-link capability shows) or smaller.
+    for up in [true, false] {
+        out.push((0..m).map(|i| sizes[step(i, up)]).collect());
+    }
     let mut own: Vec<usize> = space.windows[b].iter().copied().filter(|&k| useful(b, k)).collect();
     own.sort_by(|&x, &y| space.c(b, x).total_cmp(&space.c(b, y)).then(x.cmp(&y)));
-    let mut out: Vec<(usize, usize)> = own.into_iter().take(OWN_MOVES).map(|k| (b, k)).collect();
+    out.extend(own.into_iter().take(OWN_MOVES).map(|k| with(b, k)));
     let links =
         LinkSet::new(&ctx.scenario_with(&best.p, &best.n), &ctx.job.topology, Some(&ctx.antennas), ctx.qopts.geometry)?;
     let sigma = ctx.sc.sigma_theta_rad();
@@ -1002,7 +1020,12 @@ fn moves(ctx: &Ctx<'_>, space: &SizeSpace<'_>, best: &Point, b: usize) -> Result
         others.extend(options.into_iter().take(INTERFERER_SIZES));
     }
     others.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
-    out.extend(others.into_iter().take(INTERFERER_MOVES).map(|(_, j, k)| (j, k)));
+    out.extend(others.into_iter().take(INTERFERER_MOVES).map(|(_, j, k)| with(j, k)));
+    // last, the neighbours of every other link (checked only when nothing above helps)
+    for j in (0..m).filter(|&j| j != b) {
+        out.extend([true, false].iter().map(|&up| with(j, step(j, up))));
+    }
+    out.retain(|n| n != &best.n);
     Ok(out)
 }
 
@@ -1013,7 +1036,6 @@ fn moves(ctx: &Ctx<'_>, space: &SizeSpace<'_>, best: &Point, b: usize) -> Result
 /// promising ones are balanced.
 fn local_search(ctx: &mut Ctx<'_>, space: &SizeSpace<'_>, state: &mut SizeState, balanced: bool) -> Result<StopReason> {
     let tol = ctx.tol;
-    let sizes = space.sizes;
     loop {
         let best = &state.best;
         if space.lower.is_some_and(|l| best.max - l <= tol * best.max) {
@@ -1030,12 +1052,10 @@ fn local_search(ctx: &mut Ctx<'_>, space: &SizeSpace<'_>, state: &mut SizeState,
             let log_p_max: Vec<f64> = ctx.p_max.iter().map(|p| p.ln()).collect();
             let u: Vec<f64> = state.best.p.iter().map(|p| p.ln()).collect();
             let mut screened: Vec<(f64, Vec<u32>)> = Vec::new();
-            for (i, k) in candidates {
+            for n in candidates {
                 if ctx.exhausted() {
                     break;
                 }
-                let mut n = state.best.n.clone();
-                n[i] = sizes[k];
                 if !state.tried.insert(n.clone()) {
                     continue;
                 }
@@ -1067,12 +1087,10 @@ fn local_search(ctx: &mut Ctx<'_>, space: &SizeSpace<'_>, state: &mut SizeState,
                 }
             }
         } else {
-            for (i, k) in candidates {
+            for n in candidates {
                 if ctx.exhausted() {
                     break;
                 }
-                let mut n = state.best.n.clone();
-                n[i] = sizes[k];
                 if !state.tried.insert(n.clone()) {
                     continue;
                 }

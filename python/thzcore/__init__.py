@@ -24,12 +24,16 @@ from .outage import (
     random_topology,
 )
 from .scenario import Scenario
+from .allocate import Allocation, allocate, allocate_jobs
 from .maps import AltitudeProfile, OutageMap, altitude_profile, outage_map
 from .optimum import FlightProfile, OptimumResult, PointOutage, min_time_profile, optimum
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Allocation",
+    "allocate",
+    "allocate_jobs",
     "GEOMETRIES",
     "LinkBudget",
     "OutageBatch",

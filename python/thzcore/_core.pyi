@@ -5,7 +5,7 @@ name says ``_deg``. Every function raises ``ValueError`` for bad values (naming
 the argument and the allowed range) and ``TypeError`` for wrong types.
 """
 
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -118,3 +118,47 @@ def outage_quadrature_jobs(
     atol: float = 1e-12,
     max_levels: int = 10,
 ) -> list[dict[str, object]]: ...
+
+ALLOC_DEFAULT_SIZE_MIN: int
+ALLOC_DEFAULT_SIZE_MAX: int
+ALLOC_DEFAULT_TOL: float
+ALLOC_DEFAULT_RTOL: float
+ALLOC_DEFAULT_MAX_EVALUATIONS: int
+ALLOC_MAX_EVALUATIONS: int
+
+def allocate(
+    scenario: CoreScenario,
+    uav: F64,
+    sbs: F64,
+    antennas: Optional[Sequence[int]] = None,
+    power: bool = True,
+    size: bool = True,
+    sizes: Optional[Sequence[int]] = None,
+    total_power_w: Optional[float] = None,
+    geometry: str = "exact3d",
+    rtol: float = 1e-2,
+    atol: float = 1e-12,
+    max_levels: int = 10,
+    tol: float = 1e-3,
+    max_evaluations: int = 40,
+    least_power: bool = True,
+    start_pt_w: Optional[Sequence[float]] = None,
+    start_n_uav: Optional[Sequence[int]] = None,
+    start_jacobian: Optional[Sequence[float]] = None,
+    size_window: Optional[int] = None,
+) -> dict[str, Any]: ...
+def allocate_jobs(
+    scenario: CoreScenario,
+    jobs: Sequence[tuple[F64, F64, Optional[Sequence[int]]]],
+    power: bool = True,
+    size: bool = True,
+    sizes: Optional[Sequence[int]] = None,
+    total_power_w: Optional[float] = None,
+    geometry: str = "exact3d",
+    rtol: float = 1e-2,
+    atol: float = 1e-12,
+    max_levels: int = 10,
+    tol: float = 1e-3,
+    max_evaluations: int = 40,
+    least_power: bool = True,
+) -> list[dict[str, Any]]: ...

@@ -6,6 +6,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::allocate::{self as alloc, Allocation, AllocationOptions, WarmStart};
 use crate::antenna;
 use crate::channel::LinkSet;
 use crate::error::CoreError;
@@ -483,6 +484,197 @@ fn outage_quadrature_jobs<'py>(
     ests.into_iter().map(|e| quadrature_dict(py, e)).collect()
 }
 
+/// An integer list as array sizes, each in [1, 512] (else a ValueError naming `field`).
+fn sizes_arg(field: &str, values: &[i64]) -> PyResult<Vec<u32>> {
+    values
+        .iter()
+        .map(|&v| {
+            u32::try_from(v).ok().filter(|s| (1..=antenna::MAX_ELEMENTS).contains(s)).ok_or_else(|| {
+                to_py(CoreError::out_of_range(field, v, &format!("integers in [1, {}]", antenna::MAX_ELEMENTS)))
+            })
+        })
+        .collect()
+}
+
+/// The allocation options, validated (see `AllocationOptions`).
+#[allow(clippy::too_many_arguments)]
+fn allocation_options(
+    power: bool,
+    size: bool,
+    sizes: Option<Vec<i64>>,
+    total_power_w: Option<f64>,
+    geometry: &str,
+    rtol: f64,
+    atol: f64,
+    max_levels: i64,
+    tol: f64,
+    max_evaluations: i64,
+    least_power: bool,
+    start_pt_w: Option<Vec<f64>>,
+    start_n_uav: Option<Vec<i64>>,
+    start_jacobian: Option<Vec<f64>>,
+    size_window: Option<i64>,
+) -> PyResult<AllocationOptions> {
+    let quadrature = quadrature_options(geometry, rtol, atol, max_levels)?;
+    let mut opts = AllocationOptions::new(quadrature.geometry);
+    opts.quadrature = quadrature;
+    opts.power = power;
+    opts.size = size;
+    if let Some(s) = sizes {
+        opts.sizes = sizes_arg("sizes", &s)?;
+    }
+    opts.total_power_w = total_power_w;
+    opts.tol = tol;
+    opts.max_evaluations = u32::try_from(max_evaluations).map_err(|_| {
+        to_py(CoreError::out_of_range(
+            "max_evaluations",
+            max_evaluations,
+            &format!("an integer in [1, {}]", alloc::MAX_EVALUATIONS),
+        ))
+    })?;
+    opts.least_power = least_power;
+    opts.size_window = size_window
+        .map(|w| usize::try_from(w).map_err(|_| to_py(CoreError::out_of_range("size_window", w, "None or [0, 512]"))))
+        .transpose()?;
+    if start_pt_w.is_some() || start_n_uav.is_some() || start_jacobian.is_some() {
+        opts.start = Some(WarmStart {
+            pt_w: start_pt_w,
+            n_uav: start_n_uav.map(|n| sizes_arg("start.n_uav", &n)).transpose()?,
+            jacobian: start_jacobian,
+        });
+    }
+    opts.validate().map_err(to_py)?;
+    Ok(opts)
+}
+
+fn allocation_dict<'py>(py: Python<'py>, a: Allocation) -> PyResult<Bound<'py, PyDict>> {
+    let m = a.antennas.len();
+    let d = PyDict::new(py);
+    let gap = a.gap();
+    d.set_item("antennas", a.antennas)?;
+    d.set_item("pt_w", PyArray1::from_vec(py, a.pt_w))?;
+    d.set_item("n_uav", a.n_uav)?;
+    d.set_item("p_max_w", PyArray1::from_vec(py, a.p_max_w))?;
+    d.set_item("before", quadrature_dict(py, a.before)?)?;
+    d.set_item("after", quadrature_dict(py, a.after)?)?;
+    d.set_item("lower_bound", a.lower_bound)?;
+    d.set_item("power_lower_bound", a.power_lower_bound)?;
+    d.set_item("gap", gap)?;
+    d.set_item("certified", a.certified)?;
+    d.set_item("stop", a.stop.name())?;
+    d.set_item("evaluations", a.evaluations)?;
+    d.set_item("link_evaluations", a.link_evaluations)?;
+    d.set_item("unconverged_evaluations", a.unconverged_evaluations)?;
+    d.set_item("history", PyArray1::from_vec(py, a.history))?;
+    d.set_item("jacobian", PyArray1::from_vec(py, a.jacobian).reshape(vec![m, m])?)?;
+    let ns = a.sizes.len();
+    let rows = if a.isolated.is_empty() { 0 } else { m };
+    d.set_item("isolated", PyArray1::from_vec(py, a.isolated).reshape(vec![rows, if rows == 0 { 0 } else { ns }])?)?;
+    d.set_item("sizes", a.sizes)?;
+    d.set_item("floor", PyArray1::from_vec(py, a.floor))?;
+    Ok(d)
+}
+
+/// Per-antenna power and array-size allocation of one topology (`rust/allocate.rs`).
+#[pyfunction]
+#[pyo3(signature = (scenario, uav, sbs, antennas = None, power = true, size = true, sizes = None,
+    total_power_w = None, geometry = "exact3d", rtol = alloc::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL,
+    max_levels = quad::DEFAULT_MAX_LEVELS as i64, tol = alloc::DEFAULT_TOL,
+    max_evaluations = alloc::DEFAULT_MAX_EVALUATIONS as i64, least_power = true, start_pt_w = None,
+    start_n_uav = None, start_jacobian = None, size_window = None))]
+#[allow(clippy::too_many_arguments)]
+fn allocate<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    uav: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    antennas: Option<Vec<i64>>,
+    power: bool,
+    size: bool,
+    sizes: Option<Vec<i64>>,
+    total_power_w: Option<f64>,
+    geometry: &str,
+    rtol: f64,
+    atol: f64,
+    max_levels: i64,
+    tol: f64,
+    max_evaluations: i64,
+    least_power: bool,
+    start_pt_w: Option<Vec<f64>>,
+    start_n_uav: Option<Vec<i64>>,
+    start_jacobian: Option<Vec<f64>>,
+    size_window: Option<i64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
+    let opts = allocation_options(
+        power,
+        size,
+        sizes,
+        total_power_w,
+        geometry,
+        rtol,
+        atol,
+        max_levels,
+        tol,
+        max_evaluations,
+        least_power,
+        start_pt_w,
+        start_n_uav,
+        start_jacobian,
+        size_window,
+    )?;
+    let sc = &scenario.inner;
+    let a = py.detach(|| alloc::allocate(sc, &job, &opts)).map_err(to_py)?;
+    allocation_dict(py, a)
+}
+
+/// Allocations of independent topologies in one parallel call (same options for all): a list of dicts.
+/// `jobs` entries are `(uav, sbs, antennas or None)`.
+#[pyfunction]
+#[pyo3(signature = (scenario, jobs, power = true, size = true, sizes = None, total_power_w = None,
+    geometry = "exact3d", rtol = alloc::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL,
+    max_levels = quad::DEFAULT_MAX_LEVELS as i64, tol = alloc::DEFAULT_TOL,
+    max_evaluations = alloc::DEFAULT_MAX_EVALUATIONS as i64, least_power = true))]
+#[allow(clippy::too_many_arguments)]
+fn allocate_jobs<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    jobs: Vec<PyJob<'py>>,
+    power: bool,
+    size: bool,
+    sizes: Option<Vec<i64>>,
+    total_power_w: Option<f64>,
+    geometry: &str,
+    rtol: f64,
+    atol: f64,
+    max_levels: i64,
+    tol: f64,
+    max_evaluations: i64,
+    least_power: bool,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let jobs = jobs_arg(&jobs)?;
+    let opts = allocation_options(
+        power,
+        size,
+        sizes,
+        total_power_w,
+        geometry,
+        rtol,
+        atol,
+        max_levels,
+        tol,
+        max_evaluations,
+        least_power,
+        None,
+        None,
+        None,
+        None,
+    )?;
+    let sc = &scenario.inner;
+    let out = py.detach(|| alloc::allocate_batch(sc, &jobs, &opts)).map_err(to_py)?;
+    out.into_iter().map(|a| allocation_dict(py, a)).collect()
+}
+
 /// The fluctuation draws `outage` uses for a seed: `(theta_x, theta_y)` in radians.
 #[pyfunction]
 fn fluctuation_samples<'py>(
@@ -514,6 +706,14 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fluctuation_samples, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature_jobs, m)?)?;
+    m.add_function(wrap_pyfunction!(allocate, m)?)?;
+    m.add_function(wrap_pyfunction!(allocate_jobs, m)?)?;
+    m.add("ALLOC_DEFAULT_SIZE_MIN", alloc::DEFAULT_SIZE_MIN)?;
+    m.add("ALLOC_DEFAULT_SIZE_MAX", alloc::DEFAULT_SIZE_MAX)?;
+    m.add("ALLOC_DEFAULT_TOL", alloc::DEFAULT_TOL)?;
+    m.add("ALLOC_DEFAULT_RTOL", alloc::DEFAULT_RTOL)?;
+    m.add("ALLOC_DEFAULT_MAX_EVALUATIONS", alloc::DEFAULT_MAX_EVALUATIONS)?;
+    m.add("ALLOC_MAX_EVALUATIONS", alloc::MAX_EVALUATIONS)?;
     m.add("QUAD_MAX_LEVELS", quad::MAX_LEVELS)?;
     m.add("QUAD_MIN_ATOL", quad::MIN_ATOL)?;
     m.add("QUAD_MAX_TOL", quad::MAX_TOL)?;
