@@ -330,6 +330,18 @@ impl<'a> Ctx<'a> {
         s
     }
 
+    /// `exp(u)` within the limits despite rounding: at most `P_max` each and `P_tot` in sum.
+    fn powers(&self, u: &[f64]) -> Vec<f64> {
+        let mut p: Vec<f64> = u.iter().zip(&self.p_max).map(|(v, &l)| v.exp().min(l)).collect();
+        if let Some(t) = self.total {
+            let sum: f64 = p.iter().sum();
+            if sum > t {
+                p.iter_mut().for_each(|v| *v *= t / sum * (1.0 - 4.0 * f64::EPSILON));
+            }
+        }
+        p
+    }
+
     fn exhausted(&self) -> bool {
         self.evaluations >= self.budget
     }
@@ -627,7 +639,7 @@ fn certify(ctx: &mut Ctx<'_>, n: &[u32], start: &[f64], jacobian: Option<&[f64]>
     let log_total = ctx.total.map(f64::ln);
     let mut u: Vec<f64> = start.iter().map(|p| p.ln()).collect();
     to_boundary(&mut u, &log_p_max, log_total);
-    let first = ctx.evaluate(&u.iter().map(|v| v.exp()).collect::<Vec<_>>(), n)?;
+    let first = ctx.evaluate(&ctx.powers(&u), n)?;
     let mut y = ctx.coordinates(&first.est);
     let mut lower = min_outage(&first);
     let mut upper = first.max;
@@ -652,7 +664,7 @@ fn certify(ctx: &mut Ctx<'_>, n: &[u32], start: &[f64], jacobian: Option<&[f64]>
         }
         let mut un: Vec<f64> = (0..m).map(|i| u[i] + du[i].clamp(-radius[i], radius[i])).collect();
         to_boundary(&mut un, &log_p_max, log_total);
-        let point = ctx.evaluate(&un.iter().map(|v| v.exp()).collect::<Vec<_>>(), n)?;
+        let point = ctx.evaluate(&ctx.powers(&un), n)?;
         let yn = ctx.coordinates(&point.est);
         let step: Vec<f64> = un.iter().zip(&u).map(|(a, b)| a - b).collect();
         let dy: Vec<f64> = yn.iter().zip(&y).map(|(a, b)| a - b).collect();
@@ -733,7 +745,7 @@ fn trim(ctx: &mut Ctx<'_>, n: &[u32], run: &mut Run, limit: u32) -> Result<()> {
             }
             .max(log_floor[i]);
         }
-        let point = ctx.evaluate(&u.iter().map(|v| v.exp()).collect::<Vec<_>>(), n)?;
+        let point = ctx.evaluate(&ctx.powers(&u), n)?;
         for &i in &open {
             let v = point.est.estimate.per_link[i];
             let z = log_z(v, ctx.floor[i]);
@@ -827,7 +839,7 @@ fn exact_power(ctx: &mut Ctx<'_>, n: &[u32], start: &[f64]) -> Result<Balanced> 
         let log_p_max: Vec<f64> = ctx.p_max.iter().map(|p| p.ln()).collect();
         let mut u: Vec<f64> = start.iter().map(|p| p.ln()).collect();
         to_boundary(&mut u, &log_p_max, ctx.total.map(f64::ln));
-        u.iter().map(|v| v.exp()).collect::<Vec<_>>()
+        ctx.powers(&u)
     };
     let (lower, p) = match found {
         Some((level, p)) => (level, p),
