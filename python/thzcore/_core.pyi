@@ -1,25 +1,76 @@
-"""Type stubs of the Rust extension ``thzcore._core`` (hand-written; keep in step with rust/python/mod.rs).
+"""Type stubs of the Rust extension ``thzcore._core`` (hand-written; ``python -m mypy.stubtest
+thzcore._core`` checks them against the built module, keep them in step with rust/python/mod.rs).
 
 Arrays are float64 numpy arrays; positions in metres, angles in radians unless a
 name says ``_deg``. Every function raises ``ValueError`` for bad values (naming
 the argument and the allowed range) and ``TypeError`` for wrong types.
 """
 
-from typing import Any, Optional, Sequence
+from collections.abc import Sequence
+from typing import Literal, TypedDict, final
 
 import numpy as np
 import numpy.typing as npt
 
-F64 = npt.NDArray[np.float64]
+_F64 = npt.NDArray[np.float64]
+_Geometry = Literal["exact3d", "paper"]
+_Job = tuple[_F64, _F64, Sequence[int] | None]
+
+__all__ = [
+    "CoreScenario",
+    "g0",
+    "g0_quadrature",
+    "array_gain",
+    "spatial_angles",
+    "link_budget",
+    "sinr",
+    "outage",
+    "outage_positions",
+    "outage_jobs",
+    "fluctuation_samples",
+    "outage_quadrature",
+    "outage_quadrature_jobs",
+    "QUAD_MAX_LEVELS",
+    "QUAD_MIN_ATOL",
+    "QUAD_MAX_TOL",
+    "CHUNK",
+    "MAX_SAMPLES",
+    "MAX_ELEMENTS",
+    "MAX_ANTENNAS",
+    "allocate",
+    "allocate_jobs",
+    "ALLOC_DEFAULT_SIZE_MIN",
+    "ALLOC_DEFAULT_SIZE_MAX",
+    "ALLOC_DEFAULT_TOL",
+    "ALLOC_DEFAULT_RTOL",
+    "ALLOC_DEFAULT_MAX_EVALUATIONS",
+    "ALLOC_MAX_EVALUATIONS",
+]
 
 CHUNK: int
+"""Monte Carlo draws per chunk (one ChaCha8 stream each)."""
 MAX_SAMPLES: int
 MAX_ELEMENTS: int
 MAX_ANTENNAS: int
+QUAD_MAX_LEVELS: int
+QUAD_MIN_ATOL: float
+QUAD_MAX_TOL: float
+ALLOC_DEFAULT_SIZE_MIN: int
+"""Smallest default UAV array size of the allocation (elements per side)."""
+ALLOC_DEFAULT_SIZE_MAX: int
+ALLOC_DEFAULT_TOL: float
+"""Default optimality gap of the allocation search."""
+ALLOC_DEFAULT_RTOL: float
+"""Default quadrature tolerance of the allocation's objective."""
+ALLOC_DEFAULT_MAX_EVALUATIONS: int
+ALLOC_MAX_EVALUATIONS: int
 
+@final
 class CoreScenario:
-    def __init__(
-        self,
+    """A validated scenario, built once on the Python side and passed to every call."""
+
+    def __new__(
+        cls,
         *,
         n_uav: Sequence[int],
         n_sbs: Sequence[int],
@@ -33,7 +84,7 @@ class CoreScenario:
         gamma_th_db: float,
         los_a: float,
         los_b: float,
-        nlos_loss_db: Optional[float],
+        nlos_loss_db: float | None,
         p_out_th: float,
         area_m: float,
         h_min: float,
@@ -46,119 +97,159 @@ class CoreScenario:
         m_d_max: int,
         t_min: float,
         t_max: float,
-    ) -> None: ...
+    ) -> CoreScenario: ...
     @property
     def noise_power_w(self) -> float: ...
     @property
     def wavelength_m(self) -> float: ...
 
+class _SpatialAngles(TypedDict):
+    theta_x: _F64
+    theta_y: _F64
+    separation: _F64
+    elevation_deg: _F64
+
+class _LinkBudget(TypedDict):
+    distance_m: _F64
+    elevation_deg: _F64
+    p_los: _F64
+    path_gain: _F64
+    rx_power_w: _F64
+    snr: _F64
+
+class _Estimate(TypedDict):
+    """Outage of one topology (``outage_positions``: arrays of shape (K, M_s))."""
+
+    per_link: _F64
+    stderr: _F64
+    outage_given_los: _F64
+    p_los: _F64
+    samples: int
+
+class _QuadratureEstimate(_Estimate):
+    error_given_los: _F64
+    outage_given_nlos: _F64
+    error_given_nlos: _F64
+    levels: int
+    directions: int
+    scan_step_rad: float
+    r_max_rad: float
+    converged: bool
+
 def g0(n: int) -> float: ...
 def g0_quadrature(n: int, rtol: float = 1e-12) -> tuple[float, float]: ...
-def array_gain(n: int, psi_x: F64, psi_y: F64) -> F64: ...
-def spatial_angles(uav: F64, sbs: F64) -> dict[str, F64]: ...
-def link_budget(
-    scenario: CoreScenario, uav: F64, sbs: F64, antennas: Optional[Sequence[int]] = None
-) -> dict[str, F64]: ...
+def array_gain(n: int, psi_x: _F64, psi_y: _F64) -> _F64: ...
+def spatial_angles(uav: _F64, sbs: _F64) -> _SpatialAngles: ...
+def link_budget(scenario: CoreScenario, uav: _F64, sbs: _F64, antennas: Sequence[int] | None = None) -> _LinkBudget: ...
 def sinr(
     scenario: CoreScenario,
-    uav: F64,
-    sbs: F64,
-    theta_x: F64,
-    theta_y: F64,
-    geometry: str = "exact3d",
+    uav: _F64,
+    sbs: _F64,
+    theta_x: _F64,
+    theta_y: _F64,
+    geometry: _Geometry = "exact3d",
     los: bool = True,
-    antennas: Optional[Sequence[int]] = None,
-) -> F64: ...
+    antennas: Sequence[int] | None = None,
+) -> _F64: ...
 def outage(
     scenario: CoreScenario,
-    uav: F64,
-    sbs: F64,
+    uav: _F64,
+    sbs: _F64,
     samples: int,
     seed: int,
-    geometry: str = "exact3d",
-    antennas: Optional[Sequence[int]] = None,
-) -> dict[str, object]: ...
+    geometry: _Geometry = "exact3d",
+    antennas: Sequence[int] | None = None,
+) -> _Estimate: ...
 def outage_positions(
     scenario: CoreScenario,
-    uavs: F64,
-    sbs: F64,
+    uavs: _F64,
+    sbs: _F64,
     samples: int,
     seed: int,
-    geometry: str = "exact3d",
-    antennas: Optional[Sequence[int]] = None,
-) -> dict[str, object]: ...
+    geometry: _Geometry = "exact3d",
+    antennas: Sequence[int] | None = None,
+) -> _Estimate: ...
 def outage_jobs(
     scenario: CoreScenario,
-    jobs: Sequence[tuple[F64, F64, Optional[Sequence[int]]]],
+    jobs: Sequence[_Job],
     samples: int,
     seed: int,
-    geometry: str = "exact3d",
-) -> list[dict[str, object]]: ...
-def fluctuation_samples(sigma_rad: float, samples: int, seed: int) -> tuple[F64, F64]: ...
-
-QUAD_MAX_LEVELS: int
-QUAD_MIN_ATOL: float
-QUAD_MAX_TOL: float
-
+    geometry: _Geometry = "exact3d",
+) -> list[_Estimate]: ...
+def fluctuation_samples(sigma_rad: float, samples: int, seed: int) -> tuple[_F64, _F64]: ...
 def outage_quadrature(
     scenario: CoreScenario,
-    uav: F64,
-    sbs: F64,
-    geometry: str = "exact3d",
-    antennas: Optional[Sequence[int]] = None,
-    rtol: float = 1e-3,
-    atol: float = 1e-12,
-    max_levels: int = 10,
-) -> dict[str, object]: ...
+    uav: _F64,
+    sbs: _F64,
+    geometry: _Geometry = "exact3d",
+    antennas: Sequence[int] | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+) -> _QuadratureEstimate: ...
 def outage_quadrature_jobs(
     scenario: CoreScenario,
-    jobs: Sequence[tuple[F64, F64, Optional[Sequence[int]]]],
-    geometry: str = "exact3d",
-    rtol: float = 1e-3,
-    atol: float = 1e-12,
-    max_levels: int = 10,
-) -> list[dict[str, object]]: ...
+    jobs: Sequence[_Job],
+    geometry: _Geometry = "exact3d",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+) -> list[_QuadratureEstimate]: ...
 
-ALLOC_DEFAULT_SIZE_MIN: int
-ALLOC_DEFAULT_SIZE_MAX: int
-ALLOC_DEFAULT_TOL: float
-ALLOC_DEFAULT_RTOL: float
-ALLOC_DEFAULT_MAX_EVALUATIONS: int
-ALLOC_MAX_EVALUATIONS: int
+class _Allocation(TypedDict):
+    antennas: list[int]
+    pt_w: _F64
+    n_uav: list[int]
+    p_max_w: _F64
+    before: _QuadratureEstimate
+    after: _QuadratureEstimate
+    lower_bound: float | None
+    power_lower_bound: float | None
+    gap: float | None
+    certified: bool
+    stop: str
+    evaluations: int
+    link_evaluations: int
+    unconverged_evaluations: int
+    history: _F64
+    jacobian: _F64
+    isolated: _F64
+    sizes: list[int]
+    floor: _F64
 
 def allocate(
     scenario: CoreScenario,
-    uav: F64,
-    sbs: F64,
-    antennas: Optional[Sequence[int]] = None,
+    uav: _F64,
+    sbs: _F64,
+    antennas: Sequence[int] | None = None,
     power: bool = True,
     size: bool = True,
-    sizes: Optional[Sequence[int]] = None,
-    total_power_w: Optional[float] = None,
-    geometry: str = "exact3d",
-    rtol: float = 1e-2,
-    atol: float = 1e-12,
-    max_levels: int = 10,
-    tol: float = 1e-3,
-    max_evaluations: int = 40,
+    sizes: Sequence[int] | None = None,
+    total_power_w: float | None = None,
+    geometry: _Geometry = "exact3d",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+    tol: float | None = None,
+    max_evaluations: int | None = None,
     least_power: bool = True,
-    start_pt_w: Optional[Sequence[float]] = None,
-    start_n_uav: Optional[Sequence[int]] = None,
-    start_jacobian: Optional[Sequence[float]] = None,
-    size_window: Optional[int] = None,
-) -> dict[str, Any]: ...
+    start_pt_w: Sequence[float] | None = None,
+    start_n_uav: Sequence[int] | None = None,
+    start_jacobian: Sequence[float] | None = None,
+    size_window: int | None = None,
+) -> _Allocation: ...
 def allocate_jobs(
     scenario: CoreScenario,
-    jobs: Sequence[tuple[F64, F64, Optional[Sequence[int]]]],
+    jobs: Sequence[_Job],
     power: bool = True,
     size: bool = True,
-    sizes: Optional[Sequence[int]] = None,
-    total_power_w: Optional[float] = None,
-    geometry: str = "exact3d",
-    rtol: float = 1e-2,
-    atol: float = 1e-12,
-    max_levels: int = 10,
-    tol: float = 1e-3,
-    max_evaluations: int = 40,
+    sizes: Sequence[int] | None = None,
+    total_power_w: float | None = None,
+    geometry: _Geometry = "exact3d",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+    tol: float | None = None,
+    max_evaluations: int | None = None,
     least_power: bool = True,
-) -> list[dict[str, Any]]: ...
+) -> list[_Allocation]: ...

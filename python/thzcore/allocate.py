@@ -25,14 +25,19 @@ import math
 import time
 import warnings
 from collections.abc import Mapping, Sequence
-from typing import Any, Union
+from typing import TYPE_CHECKING, Any, Union
 
 import numpy as np
+import numpy.typing as npt
 
 from . import _core
-from ._arrays import as_antennas, as_count, as_float_array
-from .outage import OutageResult, PerLinkSummary, _result
+from ._arrays import FloatArray, as_antennas, as_count, as_float_array
+from .channel import DEFAULT_GEOMETRY, Geometry
+from .outage import Job, OutageResult, PerLinkSummary, _result
 from .scenario import Scenario
+
+if TYPE_CHECKING:
+    from ._core import _Allocation
 
 DEFAULT_SIZES: tuple[int, ...] = tuple(range(_core.ALLOC_DEFAULT_SIZE_MIN, _core.ALLOC_DEFAULT_SIZE_MAX + 1))
 """Allowed UAV array sizes (elements per side, square arrays): 8..32."""
@@ -44,6 +49,8 @@ DEFAULT_MAX_EVALUATIONS: int = _core.ALLOC_DEFAULT_MAX_EVALUATIONS
 """Budget of all-link quadrature evaluations per allocation."""
 
 StartLike = Union["Allocation", Mapping[str, Any], None]
+"""A warm start: a previous :class:`Allocation`, or a mapping with ``pt_w`` / ``n_uav`` / ``jacobian``."""
+IntArray = npt.NDArray[np.int64]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,13 +60,13 @@ class Allocation(PerLinkSummary):
     ``per_link``/``stderr``/``max``/``qos`` refer to the outage after the allocation.
     """
 
-    antennas: np.ndarray
+    antennas: IntArray
     """Serving UAV antenna of each SBS."""
-    pt_w: np.ndarray
+    pt_w: FloatArray
     """Allocated transmit power of each link, W (in (0, p_max_w])."""
-    n_uav: np.ndarray
+    n_uav: IntArray
     """Allocated UAV array size of each link (elements per side)."""
-    p_max_w: np.ndarray
+    p_max_w: FloatArray
     """Per-antenna power limit of each link: the scenario's ``pt_w``, W."""
     before: OutageResult
     """Outage at the scenario's own powers and sizes."""
@@ -82,33 +89,29 @@ class Allocation(PerLinkSummary):
     """Single-link quadrature evaluations (capability curves)."""
     unconverged_evaluations: int
     """Quadrature evaluations that did not reach their tolerance."""
-    history: np.ndarray
+    history: FloatArray
     """Max outage of every all-link evaluation, in order (the convergence trace)."""
-    jacobian: np.ndarray
+    jacobian: FloatArray
     """(M, M) Broyden estimate of ``d ln(P_out,i - floor_i) / d ln p_j`` (a warm start)."""
     sizes: tuple[int, ...]
     """The allowed sizes searched (sorted)."""
-    isolated: np.ndarray
+    isolated: FloatArray
     """(M, len(sizes)) outage of each link alone at ``p_max_w`` for each size (NaN where not
     evaluated); (0, 0) when ``size`` is off."""
-    floor: np.ndarray
+    floor: FloatArray
     """Power-independent outage of each link: ``1 - P_LoS`` when NLoS is blocked, else 0."""
     power: bool
     size: bool
     total_power_w: float | None
     tol: float
     rtol: float
-    geometry: str
+    geometry: Geometry
     p_out_th: float
     wall_time_s: float
-
-    @property
-    def per_link(self) -> np.ndarray:
-        return self.after.per_link
-
-    @property
-    def stderr(self) -> np.ndarray:
-        return self.after.stderr
+    per_link: FloatArray
+    """``after.per_link``: P_out,i at the allocation."""
+    stderr: FloatArray
+    """``after.stderr``."""
 
     @property
     def max_before(self) -> float:
@@ -122,8 +125,8 @@ class Allocation(PerLinkSummary):
     def scenario(self, base: Scenario) -> Scenario:
         """``base`` with the serving antennas' ``pt_w`` and ``n_uav`` set to the allocation
         (to evaluate it with any estimator, e.g. ``thzcore.outage(alloc.scenario(sc), ...)``)."""
-        pt = base._per_antenna("pt_w", float)
-        n = base._per_antenna("n_uav", int)
+        pt = [float(v) for v in base._per_antenna("pt_w", float)]
+        n = [int(v) for v in base._per_antenna("n_uav", int)]
         for i, a in enumerate(self.antennas.tolist()):
             pt[a] = float(self.pt_w[i])
             n[a] = int(self.n_uav[i])
@@ -224,7 +227,7 @@ def _options(
     size: Any,
     sizes: Any,
     total_power_w: Any,
-    geometry: str,
+    geometry: Geometry,
     rtol: Any,
     tol: Any,
     max_evaluations: Any,
@@ -250,7 +253,7 @@ def _options(
     }
 
 
-def _allocation(d: dict[str, Any], scenario: Scenario, options: dict[str, Any], wall_time_s: float) -> Allocation:
+def _allocation(d: _Allocation, scenario: Scenario, options: dict[str, Any], wall_time_s: float) -> Allocation:
     geometry = options["geometry"]
     before = _result(d["before"], scenario, 0, geometry, "quadrature")
     after = _result(d["after"], scenario, 0, geometry, "quadrature")
@@ -290,6 +293,8 @@ def _allocation(d: dict[str, Any], scenario: Scenario, options: dict[str, Any], 
         geometry=geometry,
         p_out_th=scenario.p_out_th,
         wall_time_s=wall_time_s,
+        per_link=after.per_link,
+        stderr=after.stderr,
     )
 
 
@@ -303,7 +308,7 @@ def allocate(
     sizes: Sequence[int] | None = None,
     total_power_w: float | None = None,
     antennas: Sequence[int] | None = None,
-    geometry: str = "exact3d",
+    geometry: Geometry = DEFAULT_GEOMETRY,
     rtol: float | None = None,
     tol: float | None = None,
     max_evaluations: int | None = None,
@@ -347,13 +352,13 @@ def allocate(
 
 def allocate_jobs(
     scenario: Scenario,
-    jobs: Sequence[tuple[Any, ...]],
+    jobs: Sequence[Job],
     power: bool = True,
     size: bool = True,
     *,
     sizes: Sequence[int] | None = None,
     total_power_w: float | None = None,
-    geometry: str = "exact3d",
+    geometry: Geometry = DEFAULT_GEOMETRY,
     rtol: float | None = None,
     tol: float | None = None,
     max_evaluations: int | None = None,

@@ -418,7 +418,15 @@ fn outage_jobs<'py>(
     ests.into_iter().map(|e| estimate_dict(py, e)).collect()
 }
 
-fn quadrature_options(geometry: &str, rtol: f64, atol: f64, max_levels: i64) -> PyResult<QuadratureOptions> {
+/// `None` for a tolerance or the level cap means the core's default (exported as `QUAD_DEFAULT_*`).
+fn quadrature_options(
+    geometry: &str,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+) -> PyResult<QuadratureOptions> {
+    let (rtol, atol) = (rtol.unwrap_or(quad::DEFAULT_RTOL), atol.unwrap_or(quad::DEFAULT_ATOL));
+    let max_levels = max_levels.unwrap_or(i64::from(quad::DEFAULT_MAX_LEVELS));
     let max_levels = u32::try_from(max_levels).map_err(|_| {
         to_py(CoreError::out_of_range("max_levels", max_levels, &format!("an integer in [2, {}]", quad::MAX_LEVELS)))
     })?;
@@ -443,7 +451,7 @@ fn quadrature_dict<'py>(py: Python<'py>, q: QuadratureEstimate) -> PyResult<Boun
 /// Deterministic outage of one topology by polar quadrature over the fluctuation.
 #[pyfunction]
 #[pyo3(signature = (scenario, uav, sbs, geometry = "exact3d", antennas = None,
-    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = quad::DEFAULT_MAX_LEVELS as i64))]
+    rtol = None, atol = None, max_levels = None))]
 #[allow(clippy::too_many_arguments)]
 fn outage_quadrature<'py>(
     py: Python<'py>,
@@ -452,9 +460,9 @@ fn outage_quadrature<'py>(
     sbs: PyReadonlyArrayDyn<'py, f64>,
     geometry: &str,
     antennas: Option<Vec<i64>>,
-    rtol: f64,
-    atol: f64,
-    max_levels: i64,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
@@ -467,15 +475,15 @@ fn outage_quadrature<'py>(
 /// `jobs` entries are `(uav, sbs, antennas or None)`.
 #[pyfunction]
 #[pyo3(signature = (scenario, jobs, geometry = "exact3d",
-    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = quad::DEFAULT_MAX_LEVELS as i64))]
+    rtol = None, atol = None, max_levels = None))]
 fn outage_quadrature_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
     jobs: Vec<PyJob<'py>>,
     geometry: &str,
-    rtol: f64,
-    atol: f64,
-    max_levels: i64,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let jobs = jobs_arg(&jobs)?;
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
@@ -504,18 +512,21 @@ fn allocation_options(
     sizes: Option<Vec<i64>>,
     total_power_w: Option<f64>,
     geometry: &str,
-    rtol: f64,
-    atol: f64,
-    max_levels: i64,
-    tol: f64,
-    max_evaluations: i64,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+    tol: Option<f64>,
+    max_evaluations: Option<i64>,
     least_power: bool,
     start_pt_w: Option<Vec<f64>>,
     start_n_uav: Option<Vec<i64>>,
     start_jacobian: Option<Vec<f64>>,
     size_window: Option<i64>,
 ) -> PyResult<AllocationOptions> {
-    let quadrature = quadrature_options(geometry, rtol, atol, max_levels)?;
+    // the allocation's own default tolerance (the quadrature's default is tighter)
+    let quadrature = quadrature_options(geometry, Some(rtol.unwrap_or(alloc::DEFAULT_RTOL)), atol, max_levels)?;
+    let tol = tol.unwrap_or(alloc::DEFAULT_TOL);
+    let max_evaluations = max_evaluations.unwrap_or(i64::from(alloc::DEFAULT_MAX_EVALUATIONS));
     let mut opts = AllocationOptions::new(quadrature.geometry);
     opts.quadrature = quadrature;
     opts.power = power;
@@ -578,9 +589,8 @@ fn allocation_dict<'py>(py: Python<'py>, a: Allocation) -> PyResult<Bound<'py, P
 /// Per-antenna power and array-size allocation of one topology (`rust/allocate.rs`).
 #[pyfunction]
 #[pyo3(signature = (scenario, uav, sbs, antennas = None, power = true, size = true, sizes = None,
-    total_power_w = None, geometry = "exact3d", rtol = alloc::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL,
-    max_levels = quad::DEFAULT_MAX_LEVELS as i64, tol = alloc::DEFAULT_TOL,
-    max_evaluations = alloc::DEFAULT_MAX_EVALUATIONS as i64, least_power = true, start_pt_w = None,
+    total_power_w = None, geometry = "exact3d", rtol = None, atol = None, max_levels = None, tol = None,
+    max_evaluations = None, least_power = true, start_pt_w = None,
     start_n_uav = None, start_jacobian = None, size_window = None))]
 #[allow(clippy::too_many_arguments)]
 fn allocate<'py>(
@@ -594,11 +604,11 @@ fn allocate<'py>(
     sizes: Option<Vec<i64>>,
     total_power_w: Option<f64>,
     geometry: &str,
-    rtol: f64,
-    atol: f64,
-    max_levels: i64,
-    tol: f64,
-    max_evaluations: i64,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+    tol: Option<f64>,
+    max_evaluations: Option<i64>,
     least_power: bool,
     start_pt_w: Option<Vec<f64>>,
     start_n_uav: Option<Vec<i64>>,
@@ -632,9 +642,8 @@ fn allocate<'py>(
 /// `jobs` entries are `(uav, sbs, antennas or None)`.
 #[pyfunction]
 #[pyo3(signature = (scenario, jobs, power = true, size = true, sizes = None, total_power_w = None,
-    geometry = "exact3d", rtol = alloc::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL,
-    max_levels = quad::DEFAULT_MAX_LEVELS as i64, tol = alloc::DEFAULT_TOL,
-    max_evaluations = alloc::DEFAULT_MAX_EVALUATIONS as i64, least_power = true))]
+    geometry = "exact3d", rtol = None, atol = None, max_levels = None, tol = None, max_evaluations = None,
+    least_power = true))]
 #[allow(clippy::too_many_arguments)]
 fn allocate_jobs<'py>(
     py: Python<'py>,
@@ -645,11 +654,11 @@ fn allocate_jobs<'py>(
     sizes: Option<Vec<i64>>,
     total_power_w: Option<f64>,
     geometry: &str,
-    rtol: f64,
-    atol: f64,
-    max_levels: i64,
-    tol: f64,
-    max_evaluations: i64,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+    tol: Option<f64>,
+    max_evaluations: Option<i64>,
     least_power: bool,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let jobs = jobs_arg(&jobs)?;
@@ -675,14 +684,12 @@ fn allocate_jobs<'py>(
     out.into_iter().map(|a| allocation_dict(py, a)).collect()
 }
 
+/// `(theta_x, theta_y)` arrays, radians.
+type AnglePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
+
 /// The fluctuation draws `outage` uses for a seed: `(theta_x, theta_y)` in radians.
 #[pyfunction]
-fn fluctuation_samples<'py>(
-    py: Python<'py>,
-    sigma_rad: f64,
-    samples: i64,
-    seed: i64,
-) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+fn fluctuation_samples<'py>(py: Python<'py>, sigma_rad: f64, samples: i64, seed: i64) -> PyResult<AnglePair<'py>> {
     if !(sigma_rad.is_finite() && sigma_rad >= 0.0) {
         return Err(to_py(CoreError::out_of_range("sigma_rad", sigma_rad, "[0, inf)")));
     }
