@@ -51,6 +51,7 @@ run: build
 
 bench-rust:
 	cargo bench --bench core
+	cargo bench --bench allocate
 
 bench-python: build
 	$(PY) benches/bench_outage.py

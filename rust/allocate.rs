@@ -405,7 +405,7 @@ impl<'a> Ctx<'a> {
                 if w.len() <= 7 {
                     return w.par_iter().map(|&k| this.alone(i, sizes[k]).map(|r| (k, r))).collect();
                 }
-                golden_section(w, |k| this.alone(i, sizes[k]))
+                golden_section(w, |k| this.alone(i, sizes[k]), |e| e.estimate.per_link[0])
             })
             .collect();
         for (i, r) in searched.into_iter().enumerate() {
@@ -443,20 +443,22 @@ impl<'a> Ctx<'a> {
 }
 
 /// Golden-section search for the minimum of `f` over the index list `w` (unimodal in
-/// practice); returns every evaluation. On a tie at outage 1 (arrays too small to close
-/// the link) it moves toward larger arrays.
-fn golden_section<F>(w: &[usize], f: F) -> Result<Vec<(usize, QuadratureEstimate)>>
+/// practice); returns every evaluation `(index, result)`, `value` reading a result's
+/// objective. On a tie at outage 1 (arrays too small to close the link) it moves toward
+/// larger arrays.
+fn golden_section<T, F, V>(w: &[usize], f: F, value: V) -> Result<Vec<(usize, T)>>
 where
-    F: Fn(usize) -> Result<QuadratureEstimate>,
+    F: Fn(usize) -> Result<T>,
+    V: Fn(&T) -> f64,
 {
-    let mut seen: Vec<(usize, QuadratureEstimate)> = Vec::new();
-    let value = |pos: usize, seen: &mut Vec<(usize, QuadratureEstimate)>| -> Result<f64> {
+    let mut seen: Vec<(usize, T)> = Vec::new();
+    let at = |pos: usize, seen: &mut Vec<(usize, T)>| -> Result<f64> {
         let k = w[pos];
         if let Some((_, e)) = seen.iter().find(|(kk, _)| *kk == k) {
-            return Ok(e.estimate.per_link[0]);
+            return Ok(value(e));
         }
         let e = f(k)?;
-        let v = e.estimate.per_link[0];
+        let v = value(&e);
         seen.push((k, e));
         Ok(v)
     };
@@ -465,7 +467,7 @@ where
     while hi - lo > 2 {
         let c = lo + ((hi - lo) as f64 * INV_PHI2).round().max(1.0) as usize;
         let d = (hi - (c - lo)).max(c + 1);
-        let (fc, fd) = (value(c, &mut seen)?, value(d, &mut seen)?);
+        let (fc, fd) = (at(c, &mut seen)?, at(d, &mut seen)?);
         if fc < fd || (fc == fd && fc < 1.0) {
             hi = d;
         } else {
@@ -473,7 +475,7 @@ where
         }
     }
     for pos in lo..=hi {
-        value(pos, &mut seen)?;
+        at(pos, &mut seen)?;
     }
     Ok(seen)
 }
@@ -1277,4 +1279,154 @@ pub fn allocate_batch(sc: &Scenario, jobs: &[Job], opts: &AllocationOptions) -> 
                 .map_err(|e| if jobs.len() > 1 { CoreError::Invalid(format!("job {k}: {e}")) } else { e })
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two_antennas() -> Scenario {
+        Scenario {
+            m_u: 2,
+            m_s_min: 1,
+            m_d_max: 0,
+            n_uav: vec![20; 2],
+            n_sbs: vec![20; 2],
+            pt_w: vec![0.01; 2],
+            ..Scenario::default()
+        }
+    }
+
+    fn job(uav: [f64; 3], sbs: Vec<[f64; 2]>) -> Job {
+        Job { topology: Topology::new(uav, sbs).unwrap(), antennas: None }
+    }
+
+    fn power_only() -> AllocationOptions {
+        AllocationOptions { size: false, ..AllocationOptions::new(Geometry::Exact3d) }
+    }
+
+    fn max_outage(sc: &Scenario, j: &Job, p: &[f64], n: &[u32], opts: &AllocationOptions) -> f64 {
+        let s = Scenario { pt_w: p.to_vec(), n_uav: n.to_vec(), ..sc.clone() };
+        outage_quadrature(&s, j, &opts.quadrature).unwrap().estimate.max().0
+    }
+
+    #[test]
+    fn boundary_projection_meets_the_tightest_limit() {
+        let log_p_max = [0.01f64.ln(), 0.02f64.ln()];
+        let mut u = vec![0.001f64.ln(), 0.004f64.ln()];
+        to_boundary(&mut u, &log_p_max, None);
+        // ratios 0.1 and 0.2: scaled by 5, the second hits its limit
+        assert!((u[1].exp() - 0.02).abs() < 1e-15 && (u[0].exp() - 0.005).abs() < 1e-15);
+        let mut u = vec![0.001f64.ln(), 0.004f64.ln()];
+        to_boundary(&mut u, &log_p_max, Some(0.01f64.ln()));
+        assert!((u.iter().map(|v| v.exp()).sum::<f64>() - 0.01).abs() < 1e-15);
+    }
+
+    #[test]
+    fn newton_step_solves_a_linear_balanced_system_exactly() {
+        // with y = y0 + J du exactly, the step lands on the least common level whose powers
+        // are feasible, one link at its limit
+        let jac = vec![-1.3, 0.2, 0.1, -0.9];
+        let (u, y) = (vec![0.0, 0.0], vec![-3.0, -2.0]);
+        let (t, du) = newton_step(&u, &y, &jac, &[0.0, 0.0], &[0.0, 0.0], None);
+        for i in 0..2 {
+            let reached = y[i] + jac[i * 2] * du[0] + jac[i * 2 + 1] * du[1];
+            assert!((reached - coordinate(t, 0.0)).abs() < 1e-9, "link {i}: {reached} vs {}", coordinate(t, 0.0));
+        }
+        assert!(du.iter().all(|d| *d <= 1e-9) && du.iter().any(|d| d.abs() < 1e-6), "{du:?}");
+    }
+
+    #[test]
+    fn broyden_keeps_the_physical_signs() {
+        let mut jac = minus_identity(2);
+        broyden(&mut jac, &[0.1, 0.0], &[0.5, -0.3]);
+        assert!(jac[0] <= -BETA_MIN && jac[3] <= -BETA_MIN && jac[1] >= 0.0 && jac[2] >= 0.0, "{jac:?}");
+    }
+
+    #[test]
+    fn golden_section_finds_the_minimum_of_a_unimodal_curve() {
+        let w: Vec<usize> = (0..25).collect();
+        let argmin = |seen: &[(usize, f64)]| seen.iter().min_by(|a, b| a.1.total_cmp(&b.1)).unwrap().0;
+        for best in [0usize, 3, 12, 24] {
+            let seen = golden_section(&w, |k| Ok((k as f64 - best as f64).powi(2)), |v| *v).unwrap();
+            assert_eq!(argmin(&seen), best);
+            assert!(seen.len() <= 11, "{} evaluations", seen.len());
+        }
+        // a plateau of certain outage at small sizes: the search walks out of it
+        let plateau = |k: usize| if k < 15 { 1.0 } else { 0.1 + 0.01 * (k as f64 - 18.0).abs() };
+        let seen = golden_section(&w, |k| Ok(plateau(k)), |v| *v).unwrap();
+        assert_eq!(argmin(&seen), 18);
+    }
+
+    #[test]
+    fn one_link_alone_gets_full_power() {
+        let sc = Scenario {
+            m_u: 1,
+            m_s_min: 1,
+            m_d_max: 0,
+            n_uav: vec![20],
+            n_sbs: vec![20],
+            pt_w: vec![0.01],
+            ..Scenario::default()
+        };
+        let a = allocate(&sc, &job([75.0, 75.0, 60.0], vec![[95.0, 80.0]]), &power_only()).unwrap();
+        assert_eq!(a.pt_w, vec![0.01]);
+        assert!(a.certified && a.stop == StopReason::Certified);
+    }
+
+    #[test]
+    fn power_beats_a_grid_and_its_bound_holds() {
+        // the near SBS's side lobes hurt the far one: full power is 4 % off the optimum
+        let sc = two_antennas();
+        let j = job([75.0, 75.0, 80.0], vec![[75.0, 75.0], [85.0, 90.0]]);
+        let opts = power_only();
+        let a = allocate(&sc, &j, &opts).unwrap();
+        let levels: Vec<f64> = (1..=16).map(|k| 0.01 * k as f64 / 16.0).collect();
+        let mut grid = f64::INFINITY;
+        for &p0 in &levels {
+            for &p1 in &levels {
+                grid = grid.min(max_outage(&sc, &j, &[p0, p1], &[20, 20], &opts));
+            }
+        }
+        let got = a.after.estimate.max().0;
+        assert!(a.before.estimate.max().0 > grid * 1.02, "the case must need power control");
+        assert!(got <= grid * 1.01, "allocation {got} grid {grid}");
+        assert!(a.lower_bound.unwrap() <= grid * (1.0 + 1e-3), "bound {:?} grid {grid}", a.lower_bound);
+        assert_eq!(a.history.len() as u32, a.evaluations);
+    }
+
+    #[test]
+    fn without_fluctuation_the_powers_meet_the_threshold_exactly() {
+        let sc = Scenario { sigma_theta_deg: 0.0, ..two_antennas() };
+        let j = job([75.0, 75.0, 60.0], vec![[70.0, 75.0], [82.0, 75.0]]);
+        let a = allocate(&sc, &j, &power_only()).unwrap();
+        let s = Scenario { pt_w: a.pt_w.clone(), ..sc.clone() };
+        let links = LinkSet::new(&s, &j.topology, None, Geometry::Exact3d).unwrap();
+        for v in links.sinr(&[0.0], &[0.0], true).unwrap() {
+            assert!((v / sc.gamma_th() - 1.0).abs() < 1e-6, "SINR {v} threshold {}", sc.gamma_th());
+        }
+        let floor: f64 = links.budget.p_los.iter().map(|p| 1.0 - p).fold(0.0, f64::max);
+        assert!((a.after.estimate.max().0 - floor).abs() < 1e-12);
+    }
+
+    #[test]
+    fn options_are_validated_with_the_field_named() {
+        let sc = two_antennas();
+        let j = job([75.0, 75.0, 60.0], vec![[70.0, 75.0], [82.0, 75.0]]);
+        let base = AllocationOptions::new(Geometry::Exact3d);
+        let warm = |p: Vec<f64>| Some(WarmStart { pt_w: Some(p), ..WarmStart::default() });
+        let cases: Vec<(AllocationOptions, &str)> = vec![
+            (AllocationOptions { sizes: vec![], ..base.clone() }, "sizes"),
+            (AllocationOptions { sizes: vec![8, 600], ..base.clone() }, "sizes"),
+            (AllocationOptions { sizes: vec![0], ..base.clone() }, "sizes"),
+            (AllocationOptions { total_power_w: Some(-1.0), ..base.clone() }, "total_power_w"),
+            (AllocationOptions { tol: 0.0, ..base.clone() }, "tol"),
+            (AllocationOptions { max_evaluations: 0, ..base.clone() }, "max_evaluations"),
+            (AllocationOptions { start: warm(vec![0.02, 0.01]), ..base.clone() }, "start.pt_w[0]"),
+        ];
+        for (o, field) in cases {
+            let msg = allocate(&sc, &j, &o).unwrap_err().to_string();
+            assert!(msg.contains(field), "{msg}");
+        }
+    }
 }
