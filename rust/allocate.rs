@@ -102,6 +102,8 @@ const INTERFERER_SIZES: usize = 1;
 const INTERFERER_MOVES: usize = 4;
 /// Evaluations allowed for trimming the joint search's winner, beyond the budget.
 const TRIM_EVALUATIONS: u32 = 20;
+/// Passes of the local search with re-balancing (each screens every move once).
+const BALANCED_PASSES: usize = 1;
 /// Screened moves that are balanced per pass (joint search).
 const SCREENED_BALANCES: usize = 1;
 
@@ -116,6 +118,9 @@ pub enum StopReason {
     Budget,
     /// Balancing made no progress for [`STALL_EVALUATIONS`] evaluations.
     Stalled,
+    /// The size search made its allowed passes (one with re-balancing, one from a warm start)
+    /// and the last still improved.
+    PassLimit,
     /// Nothing to optimise (`power` and `size` both off).
     Fixed,
 }
@@ -127,6 +132,7 @@ impl StopReason {
             StopReason::LocalOptimum => "local_optimum",
             StopReason::Budget => "budget",
             StopReason::Stalled => "stalled",
+            StopReason::PassLimit => "pass_limit",
             StopReason::Fixed => "fixed",
         }
     }
@@ -993,7 +999,7 @@ impl SizeSpace<'_> {
 /// The candidate moves of one pass around `best`: the next-best own sizes of the
 /// bottleneck `b`, then sizes of the other antennas that send less side-lobe power
 /// toward SBS `b`, all among sizes whose capability is below the current max.
-fn moves(ctx: &Ctx<'_>, space: &SizeSpace<'_>, best: &Point, b: usize) -> Result<Vec<Vec<u32>>> {
+fn moves(ctx: &Ctx<'_>, space: &SizeSpace<'_>, best: &Point, b: usize, every_neighbour: bool) -> Result<Vec<Vec<u32>>> {
     let (m, tol, upper, sizes) = (ctx.m, ctx.tol, best.max, space.sizes);
     let current = |i: usize| sizes.iter().position(|&s| s == best.n[i]).unwrap_or(0);
     let useful = |i: usize, k: usize| k != current(i) && space.c(i, k) < upper * (1.0 - tol);
@@ -1036,8 +1042,10 @@ fn moves(ctx: &Ctx<'_>, space: &SizeSpace<'_>, best: &Point, b: usize) -> Result
     others.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
     out.extend(others.into_iter().take(INTERFERER_MOVES).map(|(_, j, k)| with(j, k)));
     // last, the neighbours of every other link (checked only when nothing above helps)
-    for j in (0..m).filter(|&j| j != b) {
-        out.extend([true, false].iter().map(|&up| with(j, step(j, up))));
+    if every_neighbour {
+        for j in (0..m).filter(|&j| j != b) {
+            out.extend([true, false].iter().map(|&up| with(j, step(j, up))));
+        }
     }
     out.retain(|n| n != &best.n);
     Ok(out)
@@ -1048,9 +1056,15 @@ fn moves(ctx: &Ctx<'_>, space: &SizeSpace<'_>, best: &Point, b: usize) -> Result
 /// than `tol`. With balancing, every move is first screened at the current powers (one
 /// evaluation) by the level the Newton model predicts after re-balancing, and only the most
 /// promising ones are balanced.
-fn local_search(ctx: &mut Ctx<'_>, space: &SizeSpace<'_>, state: &mut SizeState, balanced: bool) -> Result<StopReason> {
+fn local_search(
+    ctx: &mut Ctx<'_>,
+    space: &SizeSpace<'_>,
+    state: &mut SizeState,
+    balanced: bool,
+    max_passes: usize,
+) -> Result<StopReason> {
     let tol = ctx.tol;
-    loop {
+    for _ in 0..max_passes {
         let best = &state.best;
         if space.lower.is_some_and(|l| best.max - l <= tol * best.max) {
             return Ok(StopReason::Certified);
@@ -1060,7 +1074,7 @@ fn local_search(ctx: &mut Ctx<'_>, space: &SizeSpace<'_>, state: &mut SizeState,
         }
         let upper = best.max;
         let b = bottleneck(best, &ctx.p_max, balanced);
-        let candidates = moves(ctx, space, best, b)?;
+        let candidates = moves(ctx, space, best, b, !balanced)?;
         let mut improved = false;
         if balanced {
             let log_p_max: Vec<f64> = ctx.p_max.iter().map(|p| p.ln()).collect();
@@ -1120,6 +1134,7 @@ fn local_search(ctx: &mut Ctx<'_>, space: &SizeSpace<'_>, state: &mut SizeState,
             return Ok(if ctx.exhausted() { StopReason::Budget } else { StopReason::LocalOptimum });
         }
     }
+    Ok(StopReason::PassLimit)
 }
 
 /// Size selection, alone (`power` off: powers fixed at `P_max`) or jointly with power:
@@ -1130,20 +1145,32 @@ fn local_search(ctx: &mut Ctx<'_>, space: &SizeSpace<'_>, state: &mut SizeState,
 fn search_sizes(ctx: &mut Ctx<'_>, opts: &AllocationOptions, sizes: &[u32], p_start: &[f64]) -> Result<Searched> {
     let m = ctx.m;
     let (windows, full) = size_windows(opts, sizes, m);
-    let (curves, lower) = ctx.capability(sizes, &windows, full)?;
-    let space = SizeSpace { sizes, windows: &windows, curves: &curves, lower };
     let start = opts.start.clone().unwrap_or_default();
-    let n0: Vec<u32> = (0..m).map(|i| sizes[space.best_k(i)]).collect();
+    // A warm start with a size window (a trajectory step): no capability curves, the start's
+    // sizes, one pass of neighbour moves.
+    let warm = start.n_uav.clone().filter(|_| !full);
+    let (curves, lower) = match warm {
+        Some(_) => (vec![f64::NAN; m * sizes.len()], None),
+        None => ctx.capability(sizes, &windows, full)?,
+    };
+    let space = SizeSpace { sizes, windows: &windows, curves: &curves, lower };
+    let n0: Vec<u32> = warm.clone().unwrap_or_else(|| (0..m).map(|i| sizes[space.best_k(i)]).collect());
+    let passes = if warm.is_some() { 1 } else { usize::MAX };
     let p_max = ctx.p_max.clone();
-    let first = ctx.evaluate(&p_max, &n0)?;
-    let mut state =
-        SizeState { best: first, power_lower: None, jacobian: minus_identity(m), tried: [n0].into_iter().collect() };
-    let mut stop = local_search(ctx, &space, &mut state, false)?;
+    let mut state = SizeState {
+        best: ctx.evaluate(&p_max, &n0)?,
+        power_lower: None,
+        jacobian: minus_identity(m),
+        tried: [n0.clone()].into_iter().collect(),
+    };
+    let mut stop = StopReason::LocalOptimum;
+    if !(opts.power && warm.is_some()) {
+        stop = local_search(ctx, &space, &mut state, false, passes)?;
+    }
     if opts.power {
         let n = state.best.n.clone();
-        let warm = start.jacobian.as_deref();
         // from the warm start's powers if given, else from P_max (the size search's point)
-        let r = balance(ctx, &n, p_start, warm, u32::MAX, false)?;
+        let r = balance(ctx, &n, p_start, start.jacobian.as_deref(), u32::MAX, false)?;
         if r.point.max <= state.best.max {
             (state.best, state.power_lower, state.jacobian) = (r.point, Some(r.lower), r.jacobian);
         }
@@ -1151,7 +1178,7 @@ fn search_sizes(ctx: &mut Ctx<'_>, opts: &AllocationOptions, sizes: &[u32], p_st
         {
             state.tried.clear();
             state.tried.insert(state.best.n.clone());
-            stop = local_search(ctx, &space, &mut state, true)?;
+            stop = local_search(ctx, &space, &mut state, true, BALANCED_PASSES)?;
         } else {
             stop = StopReason::Certified;
         }

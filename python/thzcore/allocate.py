@@ -82,7 +82,7 @@ class Allocation(PerLinkSummary):
     certified: bool
     """Whether ``gap <= tol``."""
     stop: str
-    """Why the search stopped: certified, local_optimum, budget, stalled or fixed."""
+    """Why the search stopped: certified, local_optimum, budget, stalled, pass_limit or fixed."""
     evaluations: int
     """All-link quadrature evaluations (objective evaluations), ``before`` included."""
     link_evaluations: int

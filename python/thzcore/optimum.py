@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -301,7 +302,7 @@ _POLL_DIRECTIONS = np.array(
 
 
 def _compass_search(
-    objective: _Objective,
+    objective: Callable[[np.ndarray], np.ndarray],
     starts: np.ndarray,
     start_values: np.ndarray,
     step: np.ndarray,
