@@ -1273,6 +1273,14 @@ pub fn allocate(sc: &Scenario, job: &Job, opts: &AllocationOptions) -> Result<Al
         }
         (_, true) => search_sizes(&mut ctx, opts, &sizes, &p_start)?,
     };
+    // Without `least_power` only the max counts: should the tie-break (least power within tol / 2
+    // of the best) pick a point a hair above the scenario's own, feasible point, the scenario's
+    // own is the answer, so that such an allocation never reports a worse max than none.
+    let mut s = s;
+    let own_feasible = opts.total_power_w.is_none_or(|t| p_max.iter().sum::<f64>() <= t);
+    if !opts.least_power && own_feasible && s.point.max > before.max {
+        s.point = before.clone();
+    }
     let certified = s.lower.is_some_and(|l| s.point.max - l <= opts.tol * s.point.max);
     Ok(Allocation {
         antennas,
@@ -1299,13 +1307,22 @@ pub fn allocate(sc: &Scenario, job: &Job, opts: &AllocationOptions) -> Result<Al
 /// Allocations of independent topologies, in parallel (each one deterministic, so the
 /// results do not depend on the thread count).
 pub fn allocate_batch(sc: &Scenario, jobs: &[Job], opts: &AllocationOptions) -> Result<Vec<Allocation>> {
-    jobs.par_iter()
-        .enumerate()
-        .map(|(k, j)| {
-            allocate(sc, j, opts)
-                .map_err(|e| if jobs.len() > 1 { CoreError::Invalid(format!("job {k}: {e}")) } else { e })
-        })
-        .collect()
+    let many = jobs.len() > 1;
+    jobs.par_iter().enumerate().map(|(k, j)| allocate(sc, j, opts).map_err(|e| in_job(many, k, e))).collect()
+}
+
+/// Like [`allocate_batch`], with options per job (e.g. each its own warm start).
+pub fn allocate_each(sc: &Scenario, jobs: &[(Job, AllocationOptions)]) -> Result<Vec<Allocation>> {
+    let many = jobs.len() > 1;
+    jobs.par_iter().enumerate().map(|(k, (j, o))| allocate(sc, j, o).map_err(|e| in_job(many, k, e))).collect()
+}
+
+fn in_job(many: bool, k: usize, e: CoreError) -> CoreError {
+    if many {
+        CoreError::Invalid(format!("job {k}: {e}"))
+    } else {
+        e
+    }
 }
 
 #[cfg(test)]

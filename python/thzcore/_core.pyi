@@ -252,4 +252,6 @@ def allocate_jobs(
     tol: float | None = None,
     max_evaluations: int | None = None,
     least_power: bool = True,
+    starts: Sequence[tuple[Sequence[float] | None, Sequence[int] | None, Sequence[float] | None] | None] | None = None,
+    size_window: int | None = None,
 ) -> list[_Allocation]: ...

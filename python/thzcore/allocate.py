@@ -363,10 +363,20 @@ def allocate_jobs(
     tol: float | None = None,
     max_evaluations: int | None = None,
     least_power: bool = True,
+    starts: Sequence[StartLike] | None = None,
+    size_window: int | None = None,
 ) -> list[Allocation]:
     """:func:`allocate` for independent ``(uav, sbs)`` or ``(uav, sbs, antennas)`` jobs in one
-    parallel core call (each result is what ``allocate`` returns for that job alone)."""
+    parallel core call (each result is what ``allocate`` returns for that job alone, with
+    ``start=starts[k]``; ``size_window`` applies to the jobs with a start)."""
     options = _options(power, size, sizes, total_power_w, geometry, rtol, tol, max_evaluations, least_power)
+    if size_window is not None:
+        size_window = as_count("size_window", size_window, 0, _core.MAX_ELEMENTS)
+    core_starts = None
+    if starts is not None:
+        if len(starts) != len(jobs):
+            raise ValueError(f"starts has {len(starts)} entries, expected one per job ({len(jobs)})")
+        core_starts = [None if s is None else _start(s) for s in starts]
     prepared = []
     for k, job in enumerate(jobs):
         if len(job) not in (2, 3):
@@ -374,7 +384,7 @@ def allocate_jobs(
         antennas = as_antennas(job[2]) if len(job) == 3 else None
         prepared.append((as_float_array(f"jobs[{k}].uav", job[0]), as_float_array(f"jobs[{k}].sbs", job[1]), antennas))
     t0 = time.perf_counter()
-    out = _core.allocate_jobs(scenario.core, prepared, **options)
+    out = _core.allocate_jobs(scenario.core, prepared, **options, starts=core_starts, size_window=size_window)
     wall = (time.perf_counter() - t0) / max(1, len(out))
     return [_allocation(d, scenario, options, wall) for d in out]
 

@@ -28,22 +28,38 @@ from .optimum import DEFAULT_TOL_M, OptimumResult, _compass_search, _positive, _
 from .outage import outage
 from .scenario import Scenario
 
-DEFAULT_JOINT_GRID_XY = 10
-"""Coarse grid points per side of the joint search (each candidate is an allocation)."""
-DEFAULT_JOINT_GRID_Z = 6
+DEFAULT_JOINT_GRID_XY = 8
+"""Coarse grid points per side of the joint search (each candidate is a full allocation)."""
+DEFAULT_JOINT_GRID_Z = 5
 DEFAULT_JOINT_REFINE_STARTS = 3
 DEFAULT_JOINT_MAX_ITER = 60
 JOINT_CHUNK = 64
 """Candidate positions per parallel allocation call."""
+WARM_SIZE_WINDOW = 2
+"""Sizes searched around the nearest evaluated point's, per link, in the refinement."""
 
 
 class _AllocatedObjective:
-    """Max outage after the allocation at each position, cached per exact point."""
+    """Max outage after the allocation at each position, cached per exact point.
+
+    With ``warm_within`` set (m), a new point starts from the allocation of the nearest
+    evaluated point within that distance, its sizes searched within ``WARM_SIZE_WINDOW``
+    places (the compass polls around an iterate; the coarse grid is searched cold).
+    """
 
     def __init__(self, scenario: Scenario, sbs: np.ndarray, options: dict[str, Any], progress: bool) -> None:
         self.scenario, self.sbs, self.options, self.progress = scenario, sbs, options, progress
         self.cache: dict[tuple[float, ...], Allocation] = {}
         self.evaluations = 0
+        self.warm_within: float | None = None
+
+    def _start(self, key: tuple[float, ...]) -> Allocation | None:
+        if self.warm_within is None or not self.cache:
+            return None
+        pts = np.array(list(self.cache))
+        d = np.linalg.norm(pts - np.array(key), axis=1)
+        k = int(np.argmin(d))
+        return self.cache[tuple(float(v) for v in pts[k])] if d[k] <= self.warm_within else None
 
     @staticmethod
     def _key(p: np.ndarray) -> tuple[float, ...]:
@@ -61,7 +77,14 @@ class _AllocatedObjective:
         try:
             for s in range(0, len(todo), JOINT_CHUNK):
                 part = todo[s : s + JOINT_CHUNK]
-                done = allocate_jobs(self.scenario, [(np.array(k), self.sbs) for k in part], **self.options)
+                starts = [self._start(k) for k in part]
+                done = allocate_jobs(
+                    self.scenario,
+                    [(np.array(k), self.sbs) for k in part],
+                    **self.options,
+                    starts=starts if any(st is not None for st in starts) else None,
+                    size_window=WARM_SIZE_WINDOW,
+                )
                 self.cache.update(zip(part, done, strict=True))
                 self.evaluations += len(part)
                 if bar is not None:
@@ -83,7 +106,10 @@ class JointOptimumResult:
     max: float
     """Max outage at ``point`` under ``allocation``, re-evaluated at the quadrature's default tolerance."""
     position_only: OptimumResult
-    """``thzcore.optimum`` with the quadrature: the scenario's own powers and sizes."""
+    """``thzcore.optimum`` (the scenario's own powers and sizes)."""
+    max_position_only: float
+    """Max outage at the position-only optimum, by the quadrature at its default tolerance (the
+    same estimator as ``max``, whatever ``position_only`` used)."""
     allocation_at_position_only: Allocation
     """The allocation at the position-only optimum."""
     max_allocated_at_position_only: float
@@ -94,12 +120,12 @@ class JointOptimumResult:
     @property
     def improvement(self) -> float:
         """``1 - max / position_only.max``: what position and allocation together gain over position alone."""
-        return 1.0 - self.max / self.position_only.max if self.position_only.max > 0 else 0.0
+        return 1.0 - self.max / self.max_position_only if self.max_position_only > 0 else 0.0
 
     @property
     def improvement_at_position_only(self) -> float:
         """``1 - max_allocated_at_position_only / position_only.max``: the allocation alone, at the oracle point."""
-        ref = self.position_only.max
+        ref = self.max_position_only
         return 1.0 - self.max_allocated_at_position_only / ref if ref > 0 else 0.0
 
     def to_dict(self) -> dict[str, Any]:
@@ -109,8 +135,9 @@ class JointOptimumResult:
             "allocation": self.allocation.to_dict(),
             "position_only": {
                 "point": self.position_only.point.tolist(),
-                "max": self.position_only.max,
-                "per_link": self.position_only.per_link.tolist(),
+                "max": self.max_position_only,
+                "max_as_reported": self.position_only.max,
+                "method": self.position_only.method,
             },
             "allocation_at_position_only": self.allocation_at_position_only.to_dict(),
             "max_allocated_at_position_only": self.max_allocated_at_position_only,
@@ -146,9 +173,11 @@ def joint_optimum(
     """Hover point minimising the max outage after :func:`thzcore.allocate` (``power``, ``size``,
     ``sizes``, ``total_power_w`` as there) over ``[0, W]^2 x [h_min, h_max]`` for SBSs ``sbs`` (M_s, 2).
 
-    Grid ``grid_xy`` x ``grid_xy`` x ``grid_z`` (default 10 x 10 x 6), then compass search
-    (steps halved to ``tol_m``) from the ``refine_starts`` best separated grid points and
-    from the position-only oracle. ``position_only``: a ``thzcore.optimum`` result to compare
+    Grid ``grid_xy`` x ``grid_xy`` x ``grid_z`` (default 8 x 8 x 5, full allocations), then
+    compass search (steps halved to ``tol_m``) from the ``refine_starts`` best separated grid
+    points and from the position-only oracle, each poll warm-started from the nearest
+    evaluated point (sizes within 2 places of its); every refinement end is then allocated
+    afresh (full size search) and the best wins. ``position_only``: a ``thzcore.optimum`` result to compare
     with (default: computed here with the quadrature).
     """
     t0 = time.perf_counter()
@@ -185,23 +214,29 @@ def joint_optimum(
     starts = np.vstack([grid_pts[best], position_only.point[None, :]])
     start_names = [f"grid#{r}" for r in range(len(best))] + ["position_only"]
     start_vals = objective(starts)
+    # the polls of the refinement lie within one grid spacing of an evaluated iterate
+    objective.warm_within = float(np.linalg.norm(spacing))
     lo, hi = np.array([0.0, 0.0, h_min]), np.array([scenario.area_m, scenario.area_m, h_max])
     ends, end_vals, iterations = _compass_search(objective, starts, start_vals, spacing / 2, lo, hi, tol_m, max_iter)
-    win = int(np.argmin(end_vals))
     t_refine = time.perf_counter()
 
-    point = ends[win]
-    # The winner's powers trimmed to the least that hold its level (the search skipped that).
-    alloc = allocate(scenario, point, sbs_arr, **{**options, "least_power": True})
-    at_oracle = allocate(scenario, position_only.point, sbs_arr, **{**options, "least_power": True})
-    final = _final_max(scenario, alloc, point, sbs_arr, geometry)
+    # Every refinement end allocated afresh (full size search, powers trimmed to the least
+    # that hold the level); the best of them wins.
+    full = {**options, "least_power": True}
+    fresh = allocate_jobs(scenario, [(e, sbs_arr) for e in ends], **full)
+    finals = [_final_max(scenario, a, e, sbs_arr, geometry) for a, e in zip(fresh, ends, strict=True)]
+    win = int(np.argmin(finals))
+    point, alloc, final = ends[win], fresh[win], finals[win]
+    at_oracle = allocate(scenario, position_only.point, sbs_arr, **full)
     final_oracle = _final_max(scenario, at_oracle, position_only.point, sbs_arr, geometry)
+    plain_oracle = outage(scenario, position_only.point, sbs_arr, geometry=geometry, method="quadrature").max
     t_final = time.perf_counter()
     return JointOptimumResult(
         point=point,
         allocation=alloc,
         max=final,
         position_only=position_only,
+        max_position_only=plain_oracle,
         allocation_at_position_only=at_oracle,
         max_allocated_at_position_only=final_oracle,
         search={

@@ -638,12 +638,16 @@ fn allocate<'py>(
     allocation_dict(py, a)
 }
 
+/// A warm start from Python: `(pt_w, n_uav, jacobian)`, each entry optional.
+type PyStart = (Option<Vec<f64>>, Option<Vec<i64>>, Option<Vec<f64>>);
+
 /// Allocations of independent topologies in one parallel call (same options for all): a list of dicts.
-/// `jobs` entries are `(uav, sbs, antennas or None)`.
+/// `jobs` entries are `(uav, sbs, antennas or None)`; `starts`, if given, one warm start (or None) per
+/// job, with `size_window` applied to the jobs that have one.
 #[pyfunction]
 #[pyo3(signature = (scenario, jobs, power = true, size = true, sizes = None, total_power_w = None,
     geometry = "exact3d", rtol = None, atol = None, max_levels = None, tol = None, max_evaluations = None,
-    least_power = true))]
+    least_power = true, starts = None, size_window = None))]
 #[allow(clippy::too_many_arguments)]
 fn allocate_jobs<'py>(
     py: Python<'py>,
@@ -660,27 +664,51 @@ fn allocate_jobs<'py>(
     tol: Option<f64>,
     max_evaluations: Option<i64>,
     least_power: bool,
+    starts: Option<Vec<Option<PyStart>>>,
+    size_window: Option<i64>,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let jobs = jobs_arg(&jobs)?;
-    let opts = allocation_options(
-        power,
-        size,
-        sizes,
-        total_power_w,
-        geometry,
-        rtol,
-        atol,
-        max_levels,
-        tol,
-        max_evaluations,
-        least_power,
-        None,
-        None,
-        None,
-        None,
-    )?;
+    let options = |start: Option<PyStart>| {
+        let (pt, n, jac) = start.unwrap_or((None, None, None));
+        let window = if pt.is_some() || n.is_some() || jac.is_some() { size_window } else { None };
+        allocation_options(
+            power,
+            size,
+            sizes.clone(),
+            total_power_w,
+            geometry,
+            rtol,
+            atol,
+            max_levels,
+            tol,
+            max_evaluations,
+            least_power,
+            pt,
+            n,
+            jac,
+            window,
+        )
+    };
     let sc = &scenario.inner;
-    let out = py.detach(|| alloc::allocate_batch(sc, &jobs, &opts)).map_err(to_py)?;
+    let out = match starts {
+        None => {
+            let opts = options(None)?;
+            py.detach(|| alloc::allocate_batch(sc, &jobs, &opts))
+        }
+        Some(starts) => {
+            if starts.len() != jobs.len() {
+                return Err(to_py(CoreError::shape(
+                    "starts",
+                    format!("({},)", starts.len()),
+                    &format!("({},): one per job", jobs.len()),
+                )));
+            }
+            let each: Vec<(Job, AllocationOptions)> =
+                jobs.into_iter().zip(starts).map(|(j, s)| options(s).map(|o| (j, o))).collect::<PyResult<_>>()?;
+            py.detach(|| alloc::allocate_each(sc, &each))
+        }
+    }
+    .map_err(to_py)?;
     out.into_iter().map(|a| allocation_dict(py, a)).collect()
 }
 

@@ -9,7 +9,9 @@ from typing import Any
 
 import numpy as np
 
+from ..allocate import DEFAULT_SIZES, Allocation, allocate
 from ..channel import link_budget, sinr
+from ..joint import DEFAULT_JOINT_GRID_XY, DEFAULT_JOINT_GRID_Z, JointOptimumResult, joint_optimum
 from ..maps import DEFAULT_CHUNK, altitude_profile, outage_map
 from ..optimum import (
     DEFAULT_FINAL_SAMPLES,
@@ -21,6 +23,7 @@ from ..optimum import (
     optimum,
 )
 from ..outage import DEFAULT_METHOD, DEFAULT_SAMPLES, METHODS, fluctuation_samples, outage
+from ..topology_io import parse_int
 from .common import (
     FLOAT,
     GROUND,
@@ -28,6 +31,7 @@ from .common import (
     POINT,
     CliError,
     add_progress_option,
+    argtype,
     emit_json,
     fmt_point,
     geometry_from_args,
@@ -46,6 +50,82 @@ def _add_method(p: argparse.ArgumentParser, what: str = "outage estimator") -> N
     p.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help=f"{what} (default %(default)s)")
 
 
+# -- --allocate ---------------------------------------------------------------------------------
+
+ALLOCATE_LEVERS = ("power", "size")
+
+
+def _levers(text: str) -> tuple[bool, bool]:
+    """``power``, ``size`` or ``power,size`` as (power, size)."""
+    parts = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in parts if t not in ALLOCATE_LEVERS]
+    if bad or not parts:
+        raise ValueError(f"{text!r} is not a list of {' / '.join(ALLOCATE_LEVERS)} (e.g. power,size)")
+    return "power" in parts, "size" in parts
+
+
+def _sizes(text: str) -> tuple[int, ...]:
+    """Array sizes: ``8-32``, ``8,12,16`` or a mix such as ``8-12,16,20``."""
+    out: list[int] = []
+    for part in text.split(","):
+        lo, sep, hi = part.partition("-")
+        a = parse_int(lo)
+        b = parse_int(hi) if sep else a
+        if b < a:
+            raise ValueError(f"{part!r} is an empty range")
+        out.extend(range(a, b + 1))
+    return tuple(out)
+
+
+def _add_allocation(p: argparse.ArgumentParser, what: str) -> None:
+    g = p.add_argument_group("allocation (thzcore.allocate)")
+    g.add_argument(
+        "--allocate",
+        type=argtype(_levers, "power,size"),
+        metavar="power,size",
+        help=f"{what}: per-antenna powers in (0, pt_w] and/or array sizes from --sizes",
+    )
+    g.add_argument(
+        "--sizes",
+        type=argtype(_sizes, "sizes"),
+        default=DEFAULT_SIZES,
+        metavar="N-M|N,M,..",
+        help=f"allowed UAV array sizes (default {DEFAULT_SIZES[0]}-{DEFAULT_SIZES[-1]})",
+    )
+    g.add_argument("--total-power-w", type=FLOAT, metavar="W", help="total power budget sum P_t,i <= W (default none)")
+
+
+def _allocation_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    power, size = args.allocate
+    return {"power": power, "size": size, "sizes": list(args.sizes), "total_power_w": args.total_power_w}
+
+
+def _levers_text(a: Allocation) -> str:
+    return ", ".join(name for name, on in (("power", a.power), ("size", a.size)) if on)
+
+
+def _print_allocation(a: Allocation, sbs: np.ndarray, p_out_th: float) -> None:
+    bound = "no lower bound" if a.lower_bound is None else f"certified lower bound {a.lower_bound:.4e}"
+    gap = "" if a.gap is None else f", gap {a.gap:.1e}"
+    print(
+        f"allocation ({_levers_text(a)}): deterministic quadrature objective (rtol {a.rtol:g}); "
+        f"stopped: {a.stop} ({bound}{gap}); {a.evaluations} all-link + {a.link_evaluations} single-link "
+        f"evaluations, {a.wall_time_s * 1e3:.0f} ms"
+    )
+    print(f"{'link':>4} {'antenna':>7} {'P_t [mW]':>9} {'N_u':>4} {'P_out before':>12} {'P_out after':>12}")
+    for i in range(len(sbs)):
+        print(
+            f"{i:>4} {int(a.antennas[i]):>7} {a.pt_w[i] * 1e3:>9.4f} {int(a.n_uav[i]):>4} "
+            f"{a.before.per_link[i]:>12.4e} {a.after.per_link[i]:>12.4e}"
+        )
+    print(
+        f"max outage {a.max_before:.4e} -> {a.max:.4e} ({-100 * a.improvement:+.1f} %); QoS (every P_out,i < "
+        f"{p_out_th:g}) {'met' if a.before.qos else 'NOT met'} -> {'met' if a.qos else 'NOT met'}"
+    )
+    if a.power:
+        print("links below P_max hold the least power that keeps them at the max (outage balancing)")
+
+
 def register(sub: Any, common: argparse.ArgumentParser) -> None:
     """Adds ``outage``, ``map`` and ``optimum`` to the ``thz`` subparsers."""
     p = sub.add_parser(
@@ -59,6 +139,7 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
         "--samples", type=INT, default=DEFAULT_SAMPLES, help=f"Monte Carlo draws (default {DEFAULT_SAMPLES})"
     )
     _add_method(p)
+    _add_allocation(p, "also choose")
     p.set_defaults(func=cmd_outage)
 
     p = sub.add_parser(
@@ -137,6 +218,23 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
         default=DEFAULT_FIXED_Z,
         help=f"altitude of the fixed-altitude centroid baseline, m (default {DEFAULT_FIXED_Z:g})",
     )
+    _add_allocation(
+        p,
+        "also search the hover point with the allocation solved at every candidate (quadrature objective) "
+        "and compare with the position-only optimum",
+    )
+    p.add_argument(
+        "--joint-grid-xy",
+        type=INT,
+        default=DEFAULT_JOINT_GRID_XY,
+        help=f"coarse grid points per side of the --allocate search (default {DEFAULT_JOINT_GRID_XY})",
+    )
+    p.add_argument(
+        "--joint-grid-z",
+        type=INT,
+        default=DEFAULT_JOINT_GRID_Z,
+        help=f"coarse grid altitudes of the --allocate search (default {DEFAULT_JOINT_GRID_Z})",
+    )
     add_progress_option(p)
     p.set_defaults(func=cmd_optimum)
 
@@ -150,6 +248,7 @@ def cmd_outage(args: argparse.Namespace) -> int:
     sbs = sbs_from_args(args, scenario)
     uav = np.array(args.uav)
     res = outage(scenario, uav, sbs, args.samples, args.seed, geometry, method=args.method)
+    alloc = allocate(scenario, uav, sbs, geometry=geometry, **_allocation_kwargs(args)) if args.allocate else None
     lb = link_budget(scenario, uav, sbs)
     # The median is taken over the fluctuation draws of the same seed, given LoS (NLoS is a
     # separate, analytically mixed state, so the conditional median is the informative one).
@@ -170,6 +269,8 @@ def cmd_outage(args: argparse.Namespace) -> int:
             "sbs": sbs.tolist(),
             "scenario": scenario.to_dict(),
         }
+        if alloc is not None:
+            out["allocation"] = alloc.to_dict()
         emit_json(out)
         return 0
     if res.method == "mc":
@@ -193,6 +294,8 @@ def cmd_outage(args: argparse.Namespace) -> int:
     failing = [i for i in range(len(sbs)) if not res.per_link[i] < scenario.p_out_th]
     verdict = "met" if res.qos else "NOT met (links " + ", ".join(map(str, failing)) + ")"
     print(f"QoS P_out,i < P_out,th = {scenario.p_out_th:g} for every link: {verdict}")
+    if alloc is not None:
+        _print_allocation(alloc, sbs, scenario.p_out_th)
     return 0
 
 
@@ -330,16 +433,29 @@ def cmd_optimum(args: argparse.Namespace) -> int:
         progress=progress_enabled(args),
         method=args.method,
     )
-    if args.json:
-        emit_json(
-            {
-                "command": "optimum",
-                **r.to_dict(),
-                "p_out_th": scenario.p_out_th,
-                "sbs": sbs.tolist(),
-                "scenario": scenario.to_dict(),
-            }
+    joint = None
+    if args.allocate:
+        joint = joint_optimum(
+            scenario,
+            sbs,
+            geometry=geometry,
+            grid_xy=args.joint_grid_xy,
+            grid_z=args.joint_grid_z,
+            progress=progress_enabled(args),
+            position_only=r,
+            **_allocation_kwargs(args),
         )
+    if args.json:
+        out = {
+            "command": "optimum",
+            **r.to_dict(),
+            "p_out_th": scenario.p_out_th,
+            "sbs": sbs.tolist(),
+            "scenario": scenario.to_dict(),
+        }
+        if joint is not None:
+            out["joint"] = joint.to_dict()
+        emit_json(out)
         return 0
     g, ref, f = r.grid, r.refinement, r.flight
     print(f"{len(sbs)} SBS(s), geometry {r.geometry}")
@@ -393,4 +509,24 @@ def cmd_optimum(args: argparse.Namespace) -> int:
         f"wall time {r.timing_s['total']:.2f} s (grid {r.timing_s['grid']:.2f}, refine {r.timing_s['refine']:.2f}, "
         f"final {r.timing_s['final']:.2f})"
     )
+    if joint is not None:
+        _print_joint(joint, sbs, scenario.p_out_th)
     return 0
+
+
+def _print_joint(j: JointOptimumResult, sbs: np.ndarray, p_out_th: float) -> None:
+    s = j.search
+    print(
+        f"joint optimum (hover point + {_levers_text(j.allocation)}): grid {s['grid'][0]} x {s['grid'][1]} x "
+        f"{s['grid'][2]}, compass search from {len(s['starts'])} starts (one at the position-only optimum), "
+        f"{s['allocations']} allocations, {j.timing_s['total']:.1f} s"
+    )
+    print(f"  joint hover point {fmt_point(j.point)} m (refined from {s['chosen_from']})")
+    _print_allocation(j.allocation, sbs, p_out_th)
+    print("max outage, quadrature at its default tolerance:")
+    print(f"  position only      {fmt_point(j.position_only.point)} m: {j.max_position_only:.4e}")
+    print(
+        f"  + allocation there {fmt_point(j.position_only.point)} m: {j.max_allocated_at_position_only:.4e} "
+        f"({-100 * j.improvement_at_position_only:+.1f} %)"
+    )
+    print(f"  joint              {fmt_point(j.point)} m: {j.max:.4e} ({-100 * j.improvement:+.1f} %)")

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
+from ..allocate import Allocation, allocate
 from ..channel import DEFAULT_GEOMETRY, Geometry
 from ..outage import Method, OutageResult
 from ..scenario import Scenario
@@ -14,6 +16,7 @@ from . import kinematics
 from ._common import (
     DEFAULT_OUTAGE_METHOD,
     DEFAULT_OUTAGE_SAMPLES,
+    REWARD_QUADRATURE_RTOL,
     UavThzBase,
     check_action,
     check_int,
@@ -26,6 +29,33 @@ from .topology import TopologyProcess
 
 Job = tuple[np.ndarray, np.ndarray, np.ndarray]
 """One outage evaluation for the core: uav (3,), sbs (M, 2), antennas (M,)."""
+
+ALLOCATE_CHOICES = {"power": (True, False), "size": (False, True), "power,size": (True, True)}
+"""The ``allocate=`` values: which levers :func:`thzcore.allocate` moves at every step."""
+DEFAULT_ALLOCATE_WINDOW = 2
+"""Sizes searched around the last step's, per link, when ``allocate`` includes the size."""
+
+
+@dataclasses.dataclass(frozen=True)
+class AllocatedOutage(OutageResult):
+    """The outage after the allocation, with the allocation (so it travels with the result)."""
+
+    allocation: Allocation | None = None
+
+
+def check_allocate(value: Any) -> tuple[bool, bool] | None:
+    """``None``, ``"power"``, ``"size"`` or ``"power,size"`` (also as a sequence of names)."""
+    if value is None:
+        return None
+    if isinstance(value, (list, tuple)):
+        value = ",".join(sorted(str(v) for v in value))
+    if not isinstance(value, str):
+        raise TypeError(f"allocate must be None or a string such as 'power,size', got {value!r}")
+    key = ",".join(sorted(t.strip() for t in value.split(",") if t.strip()))
+    if key not in ALLOCATE_CHOICES:
+        allowed = ", ".join(repr(k) for k in (None, *ALLOCATE_CHOICES))
+        raise ValueError(f"allocate = {value!r} is out of range: allowed one of {allowed}")
+    return ALLOCATE_CHOICES[key]
 
 
 class UavThzEnv(UavThzBase):
@@ -59,6 +89,12 @@ class UavThzEnv(UavThzBase):
         step counts), in [0, 13.82]. The outage is the deterministic quadrature by
         default; with ``outage_method="mc"``, common random numbers: one outage seed
         per episode (``outage_seed`` if given, else drawn from ``np_random`` at reset).
+        With ``allocate``, ``P_out`` is the max outage after :func:`thzcore.allocate` at the
+        new position (the joint problem: the agent flies, the allocation follows), warm
+        started from the last step's allocation while the antenna slots stay the same:
+        powers balanced to the certified optimum, sizes searched within
+        ``allocate_window`` places of the last step's (the first step of an episode and
+        every change of slots search all sizes).
     Starting state
         Time 0, velocity 0, position ``start`` if given, else uniform in
         ``[0, W]^2 x [h_min, h_max]``; initial topology as in SPEC section 6 (M_s uniform in
@@ -77,6 +113,9 @@ class UavThzEnv(UavThzBase):
         outage_seed: None (fresh per episode) or a fixed int in [0, 2^63 - 1] for every episode.
         geometry: ``"exact3d"`` (default) or ``"paper"``.
         outage_method: passed to ``thzcore.outage(method=...)`` (default ``"quadrature"``).
+        allocate: None (default: the scenario's powers and sizes), ``"power"``, ``"size"`` or
+            ``"power,size"``; needs ``outage_method="quadrature"``.
+        allocate_window: sizes searched around the last step's, [0, 512] (default 2).
         render_mode: None or ``"rgb_array"``; render_size: (width, height) px in [64, 4096].
 
     Change times are checked at the control instants ``k dt``: a change due at ``t`` takes
@@ -87,7 +126,9 @@ class UavThzEnv(UavThzBase):
     (m), ``active_mask``; ``n_sbs``, ``outage_seed``, ``position`` (m), ``velocity`` (m/s),
     ``time_s``, ``next_change_s``, ``time_to_change_s``, ``topology_changes`` (this episode),
     and on steps ``changed`` (a change took effect in this step), ``stopped`` (axes a boundary
-    stopped) and ``acceleration`` (m/s^2 applied before any boundary stop).
+    stopped) and ``acceleration`` (m/s^2 applied before any boundary stop). With ``allocate``
+    also per-slot ``allocation_pt_w`` (W) and ``allocation_n_uav`` (0 where no SBS) and
+    ``allocation_evaluations`` (all-link quadrature evaluations of this step's allocation).
     """
 
     def __init__(
@@ -101,9 +142,19 @@ class UavThzEnv(UavThzBase):
         outage_method: Method = DEFAULT_OUTAGE_METHOD,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
+        allocate: str | None = None,
+        allocate_window: int = DEFAULT_ALLOCATE_WINDOW,
     ) -> None:
         self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
         sc = self.scenario
+        self.allocate = check_allocate(allocate)
+        if self.allocate is not None and self.outage_method != "quadrature":
+            raise ValueError(
+                f"allocate = {allocate!r} needs outage_method='quadrature' (the allocation's objective), "
+                f"got {self.outage_method!r}"
+            )
+        self.allocate_window = check_int("allocate_window", allocate_window, 0, 512)
+        self._cold = True
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
         self.start = None if start is None else check_point(sc, "start", start)
         self.obs_size = 6 + 4 * sc.m_u
@@ -149,10 +200,12 @@ class UavThzEnv(UavThzBase):
         self._topology = TopologyProcess(sc, rng, start_time_s=0.0)
         self._path = [self._pos.copy()]
         self._pending = {}
+        self._cold = True  # the first allocation of an episode searches every size
         return self._job()
 
     def finish_reset(self, result: OutageResult) -> tuple[np.ndarray, dict[str, Any]]:
         self._last = result
+        self._cold = False
         return self._observation(), self._info()
 
     def prepare_step(self, action: Any) -> Job:
@@ -177,7 +230,43 @@ class UavThzEnv(UavThzBase):
         info.update(changed=self._pending["changed"], stopped=move.stopped, acceleration=move.acceleration)
         return self._observation(), reward_of(result.max), False, self.truncation_due, info
 
-    _STATE = ("_pos", "_vel", "_t", "_steps", "_n_changes", "_topology", "_path", "_pending", "_outage_seed", "_last")
+    _STATE = (
+        "_pos",
+        "_vel",
+        "_t",
+        "_steps",
+        "_n_changes",
+        "_topology",
+        "_path",
+        "_pending",
+        "_outage_seed",
+        "_last",
+        "_cold",
+    )
+
+    def evaluate(self, position: np.ndarray, sbs: np.ndarray, slots: np.ndarray) -> OutageResult:
+        """The outage at ``position``: the core's (see the base class), or with ``allocate`` the
+        outage after the allocation there, warm started from the last step's."""
+        if self.allocate is None:
+            return super().evaluate(position, sbs, slots)
+        power, size = self.allocate
+        last = getattr(self._last, "allocation", None) if not self._cold else None
+        warm = last if last is not None and np.array_equal(last.antennas, slots) else None
+        a = allocate(
+            self.scenario,
+            position,
+            sbs,
+            power,
+            size,
+            antennas=[int(v) for v in slots],
+            geometry=self.geometry,
+            rtol=REWARD_QUADRATURE_RTOL,
+            least_power=False,  # the reward needs the max only
+            start=warm,
+            size_window=self.allocate_window if warm is not None and size else None,
+        )
+        fields = {f.name: getattr(a.after, f.name) for f in dataclasses.fields(OutageResult)}
+        return AllocatedOutage(**fields, allocation=a)
 
     def snapshot(self) -> dict[str, Any]:
         """The episode state (not the generator), for the vector env's same-step autoreset.
@@ -247,6 +336,13 @@ class UavThzEnv(UavThzBase):
             time_to_change_s=topo.next_change_s - self._t,
             topology_changes=self._n_changes,
         )
+        alloc = getattr(self.last_result, "allocation", None)
+        if alloc is not None:
+            m_u = self.scenario.m_u
+            pt, n = np.zeros(m_u), np.zeros(m_u, dtype=np.int64)
+            pt[topo.slots] = alloc.pt_w
+            n[topo.slots] = alloc.n_uav
+            info.update(allocation_pt_w=pt, allocation_n_uav=n, allocation_evaluations=alloc.evaluations)
         return info
 
     def _current_sbs(self) -> np.ndarray:

@@ -79,10 +79,16 @@ class UavThzVectorEnv(VectorEnv):
         for env in self.envs:
             env.fixed_outage_seed = self._outage_seed
 
-    def _evaluate(self, jobs: list[Job]) -> list[OutageResult]:
+    def _evaluate(self, jobs: list[Job], owners: Sequence[int] | None = None) -> list[OutageResult]:
+        """The outage of every job; ``owners[k]`` is the copy job k belongs to (default k)."""
         first = self.envs[0]
         if self._outage_seed is None:
             raise RuntimeError("call reset() before step()")
+        if first.allocate is not None:
+            # each copy warm-starts its allocation from its own last one, so the copies go one by
+            # one (each allocation is parallel in the core)
+            who = list(range(len(jobs))) if owners is None else list(owners)
+            return [self.envs[o].evaluate(*job) for o, job in zip(who, jobs, strict=True)]
         return outage_jobs(
             self.scenario,
             jobs,
@@ -132,13 +138,19 @@ class UavThzVectorEnv(VectorEnv):
         ending: list[tuple[int, dict[str, Any], dict[str, Any]]] = []
         for env, a in zip(self.envs, actions, strict=True):
             jobs.append(env.prepare_step(a))
+        # With allocate, each copy's step is evaluated before any autoreset touches the copy
+        # (its warm start belongs to the episode that ends), as a lone env would do it.
+        early = self._evaluate(jobs) if self.envs[0].allocate is not None else []
         for i, env in enumerate(self.envs):
             # truncation depends only on the topology change count, known before the outage
             if env.truncation_due:
                 final_state = env.snapshot()
                 jobs.append(env.begin_episode(None))
                 ending.append((i, final_state, env.snapshot()))
-        results = self._evaluate(jobs)
+        if early:
+            results = early + self._evaluate(jobs[self.num_envs :], owners=[i for i, _, _ in ending])
+        else:
+            results = self._evaluate(jobs)
         obs = np.empty((self.num_envs, self.envs[0].obs_size), dtype=np.float32)
         rewards = np.empty(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
