@@ -21,7 +21,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._arrays import as_count, as_float_array
-from .allocate import Allocation, allocate, allocate_jobs
+from .allocate import Allocation, allocate_jobs
 from .channel import DEFAULT_GEOMETRY, Geometry
 from .maps import _progress_bar, altitude_grid, area_grid
 from .optimum import DEFAULT_TOL_M, OptimumResult, _compass_search, _positive, _separated_best, optimum
@@ -222,13 +222,15 @@ def joint_optimum(
 
     # Every refinement end allocated afresh (full size search, powers trimmed to the least
     # that hold the level); the best of them wins.
+    # The oracle point itself is a candidate too, so the joint optimum is never worse than the
+    # allocation at the position-only optimum.
     full = {**options, "least_power": True}
-    fresh = allocate_jobs(scenario, [(e, sbs_arr) for e in ends], **full)
-    finals = [_final_max(scenario, a, e, sbs_arr, geometry) for a, e in zip(fresh, ends, strict=True)]
+    candidates = np.vstack([ends, position_only.point[None, :]])
+    fresh = allocate_jobs(scenario, [(e, sbs_arr) for e in candidates], **full)
+    finals = [_final_max(scenario, a, e, sbs_arr, geometry) for a, e in zip(fresh, candidates, strict=True)]
     win = int(np.argmin(finals))
-    point, alloc, final = ends[win], fresh[win], finals[win]
-    at_oracle = allocate(scenario, position_only.point, sbs_arr, **full)
-    final_oracle = _final_max(scenario, at_oracle, position_only.point, sbs_arr, geometry)
+    point, alloc, final = candidates[win], fresh[win], finals[win]
+    at_oracle, final_oracle = fresh[-1], finals[-1]
     plain_oracle = outage(scenario, position_only.point, sbs_arr, geometry=geometry, method="quadrature").max
     t_final = time.perf_counter()
     return JointOptimumResult(
@@ -246,10 +248,10 @@ def joint_optimum(
                 {"name": n, "point": s.tolist(), "value": float(v), "end": e.tolist(), "end_value": float(ev)}
                 for n, s, v, e, ev in zip(start_names, starts, start_vals, ends, end_vals, strict=True)
             ],
-            "chosen_from": start_names[win],
+            "chosen_from": (start_names + ["position_only_point"])[win],
             "iterations": iterations,
             "allocations": objective.evaluations,
-            "search_value": float(end_vals[win]),
+            "search_value": float(end_vals[win]) if win < len(ends) else float(start_vals[-1]),
         },
         timing_s={
             "position_only": t_position - t0,
