@@ -1277,7 +1277,8 @@ pub fn allocate(sc: &Scenario, job: &Job, opts: &AllocationOptions) -> Result<Al
     // of the best) pick a point a hair above the scenario's own, feasible point, the scenario's
     // own is the answer, so that such an allocation never reports a worse max than none.
     let mut s = s;
-    let own_feasible = opts.total_power_w.is_none_or(|t| p_max.iter().sum::<f64>() <= t);
+    let own_feasible = opts.total_power_w.is_none_or(|t| p_max.iter().sum::<f64>() <= t)
+        && (!opts.size || before.n.iter().all(|n| sizes.contains(n)));
     if !opts.least_power && own_feasible && s.point.max > before.max {
         s.point = before.clone();
     }

@@ -313,3 +313,12 @@ def test_result_is_independent_of_the_thread_count():
         r = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
         out.append(json.loads(r.stdout))
     assert out[0] == out[1]
+
+
+@pytest.mark.parametrize("least_power", [True, False])
+def test_sizes_always_come_from_the_allowed_set(least_power):
+    # the scenario's own N = 20 is not allowed here, even where it would be as good
+    sc = two_antennas()
+    for sizes in ([8, 9, 10], [24, 28, 32]):
+        a = thzcore.allocate(sc, UAV, APART, power=True, size=True, sizes=sizes, least_power=least_power)
+        assert set(a.n_uav.tolist()) <= set(sizes)
