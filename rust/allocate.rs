@@ -1,5 +1,5 @@
 //! Per-antenna transmit power and UAV array size that minimise the worst link's
-//! outage at one UAV position: the paper's `N'_u` and `P'_t` of [opt2] (issue 10).
+//! outage at one UAV position: the paper's `N'_u` and `P'_t` of `[opt2]` (issue 10).
 //!
 //! The objective is the deterministic quadrature ([`outage_quadrature`]), so the
 //! search never sees Monte Carlo noise; a candidate is the scenario with other
@@ -25,36 +25,48 @@
 //! not given more. This is the max-min analogue of SINR balancing, with outage in
 //! place of SINR.
 //!
-//! The search solves the balanced system `ln(P_out,i(p) - floor_i) = ln(t - floor_i)`
-//! on the boundary by Newton steps in `u = ln p` with a Broyden-updated Jacobian
-//! (start `-I`: outage falls about as `p^-1` on the main lobe). Each step picks
-//! the least `t` whose linearised powers are feasible (a 1-D bisection on the
-//! model, no evaluation), limits `|du|` to `ln 8`, and scales the point back onto
-//! the boundary ((c): that never hurts a link), so every evaluated point adds
-//! to the certificate. Why this method: interference couples the links (a Jacobi
-//! or per-link secant iteration mixes the coupling into the slopes and diverges
-//! where interference dominates), the balanced optimum is a root of a smooth
-//! system, and the certificate turns "converged" into a checked optimality gap
-//! instead of a step-size heuristic. It stops when `(U - L) / U <= tol` (`U` the
-//! best max outage seen, `L` the best certificate), at the evaluation budget, or
-//! after [`STALL_EVALUATIONS`] evaluations without progress. Among the evaluated
-//! points within `tol / 2` of `U`, the one with the least total power (relative to
-//! `P_max`) is returned. With `sigma_theta = 0` the outage is an indicator and the
-//! balanced powers are the exact solution of a linear system ([`exact_power`]).
+//! The search (`certify`) solves the balanced system `c(P_out,i(p)) = c(t)` on the
+//! boundary, `c` the logit of the power-dependent part `(P_out,i - floor_i) / (1 - floor_i)`
+//! (`coordinate`), by Newton steps in `u = ln p` with a Broyden-updated Jacobian
+//! (start `-I`: outage falls about as `p^-1` on the main lobe). Each step picks the
+//! least `t` whose linearised powers are feasible (a 1-D bisection on the model, no
+//! evaluation), limits each `|du_i|` to a per-link trust radius (at most `ln 8`;
+//! quartered for a link whose outage overshot, doubled after an accepted step), and
+//! scales the point back onto the boundary ((c): that never hurts a link), so every
+//! evaluated point adds to the certificate. Why this method: interference couples
+//! the links (a Jacobi or per-link secant iteration mixes the coupling into the
+//! slopes and oscillates where interference dominates), the balanced optimum is a
+//! root of a smooth system, and the certificate turns "converged" into a checked
+//! optimality gap instead of a step-size heuristic. It stops when `(U - L) / U <= tol`
+//! (`U` the best max outage seen, `L` the best certificate), at the evaluation
+//! budget, or after [`STALL_EVALUATIONS`] evaluations without progress. With
+//! `least_power`, `trim` then lowers the spare power of every link still below the
+//! level (bracketed regula falsi per link, one evaluation per sweep). Among the
+//! evaluated points within `tol / 2` of `U`, the one with the least total power
+//! (relative to `P_max`) is returned. With `sigma_theta = 0` the outage is an
+//! indicator and the balanced powers are the exact solution of a linear system
+//! (`exact_power`).
 //!
 //! # Size
 //! Each link alone (no interference) at `P_max` has an outage `C_i(N)` for every
-//! allowed `N` ("capability curve": one single-link quadrature each, in
-//! parallel). By (b) and (a), `max_i min_N C_i(N)` is a lower bound on the
-//! joint (size and power) and the size-only optimum. The search starts from
-//! every link's best `N`, evaluates the coupled network (balancing the powers when
-//! `power` is on), and while the gap to the bound exceeds `tol` it tries moves on
-//! the worst link `b`: its next-best sizes by `C_b`, then sizes of the other
-//! antennas that put less side-lobe power toward SBS `b` (mean over a fixed
-//! ring of fluctuation points, [`interference_toward`]) while their own `C_j`
-//! stays below the current max. The first move that lowers the max by more than
-//! `tol` is taken; it stops when no move helps (a local optimum), at the bound,
-//! or at the budget.
+//! allowed `N` ("capability curve": single-link quadratures, a golden-section search
+//! per link and the full curve of the links that decide the bound, in parallel).
+//! By (b) and (a), `max_i min_N C_i(N)` is a lower bound on the joint (size and
+//! power) and the size-only optimum. The search (`search_sizes`) starts from every
+//! link's best `N`, evaluates the coupled network at `P_max`, and while the gap to
+//! the bound exceeds `tol` makes first-improvement moves (`moves`) around the
+//! worst link `b`: its neighbour sizes; collective steps (every array one size larger
+//! or smaller: where side lobes dominate, narrower beams for all is the way out,
+//! which no single-link curve shows); its next-best sizes by `C_b`; sizes of the
+//! other antennas that put less side-lobe power toward SBS `b` (mean over a fixed
+//! ring of fluctuation points, `interference_toward`) while their own `C_j` stays
+//! below the current max; and every other link's neighbours. A move must lower the
+//! max by more than `tol`; the search stops at a local optimum, at the bound or at
+//! the budget. With power on, the powers are then balanced at the sizes found, one
+//! pass of moves is screened at the current powers by the level the Newton model
+//! predicts after re-balancing (the best is balanced), and the winner's spare power
+//! is trimmed. A warm start with a size window (a trajectory step) skips the curves
+//! and makes one pass of neighbour and collective moves around the start's sizes.
 
 use std::f64::consts::PI;
 
