@@ -31,7 +31,8 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
-from ._arrays import FloatArray, as_antennas, as_count, as_float_array
+from ._arrays import FloatArray, as_antennas, as_float_array
+from ._checks import check_int
 from .channel import DEFAULT_GEOMETRY, Geometry
 from .outage import Job, OutageResult, PerLinkSummary, _result
 from .scenario import Scenario
@@ -243,7 +244,7 @@ def _options(
         "geometry": geometry,
         "rtol": _real("rtol", rtol, DEFAULT_RTOL),
         "tol": _real("tol", tol, DEFAULT_TOL),
-        "max_evaluations": as_count(
+        "max_evaluations": check_int(
             "max_evaluations",
             DEFAULT_MAX_EVALUATIONS if max_evaluations is None else max_evaluations,
             1,
@@ -333,7 +334,7 @@ def allocate(
     """
     options = _options(power, size, sizes, total_power_w, geometry, rtol, tol, max_evaluations, least_power)
     if size_window is not None:
-        size_window = as_count("size_window", size_window, 0, _core.MAX_ELEMENTS)
+        size_window = check_int("size_window", size_window, 0, _core.MAX_ELEMENTS)
     start_pt, start_n, start_jac = _start(start)
     t0 = time.perf_counter()
     d = _core.allocate(
@@ -371,7 +372,7 @@ def allocate_jobs(
     ``start=starts[k]``; ``size_window`` applies to the jobs with a start)."""
     options = _options(power, size, sizes, total_power_w, geometry, rtol, tol, max_evaluations, least_power)
     if size_window is not None:
-        size_window = as_count("size_window", size_window, 0, _core.MAX_ELEMENTS)
+        size_window = check_int("size_window", size_window, 0, _core.MAX_ELEMENTS)
     core_starts = None
     if starts is not None:
         if len(starts) != len(jobs):

@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from ._arrays import as_count, as_float_array
+from ._arrays import as_float_array
+from ._checks import check_int
 from .allocate import Allocation, allocate_jobs
 from .channel import DEFAULT_GEOMETRY, Geometry
 from .maps import _progress_bar, altitude_grid, area_grid
@@ -184,10 +185,10 @@ def joint_optimum(
     sbs_arr = as_float_array("sbs", sbs)
     if sbs_arr.ndim != 2 or sbs_arr.shape[1] != 2 or len(sbs_arr) == 0:
         raise ValueError(f"sbs must have shape (M_s, 2) with M_s >= 1, got {sbs_arr.shape}")
-    grid_xy = as_count("grid_xy", grid_xy, 2, 1000)
-    grid_z = as_count("grid_z", grid_z, 1, 1000)
-    refine_starts = as_count("refine_starts", refine_starts, 1, 1000)
-    max_iter = as_count("max_iter", max_iter, 0, 100_000)
+    grid_xy = check_int("grid_xy", grid_xy, 2, 1000)
+    grid_z = check_int("grid_z", grid_z, 1, 1000)
+    refine_starts = check_int("refine_starts", refine_starts, 1, 1000)
+    max_iter = check_int("max_iter", max_iter, 0, 100_000)
     tol_m = _positive("tol_m", tol_m)
     options: dict[str, Any] = {
         "power": power,
