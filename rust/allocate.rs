@@ -1175,6 +1175,17 @@ fn search_sizes(ctx: &mut Ctx<'_>, opts: &AllocationOptions, sizes: &[u32], p_st
         jacobian: minus_identity(m),
         tried: [n0.clone()].into_iter().collect(),
     };
+    // The scenario's own sizes, where allowed, are a start too (already evaluated as
+    // `before`): where interference dominates, every link at its own best size can be worse
+    // than the sizes the scenario came with, and the descent starts from the better.
+    let own: Vec<u32> = ctx.antennas.iter().map(|&a| ctx.sc.n_uav[a]).collect();
+    if warm.is_none() && own.iter().all(|n| sizes.contains(n)) {
+        let point = ctx.evaluate(&p_max, &own)?;
+        state.tried.insert(own);
+        if point.max < state.best.max {
+            state.best = point;
+        }
+    }
     let mut stop = StopReason::LocalOptimum;
     if !(opts.power && warm.is_some()) {
         stop = local_search(ctx, &space, &mut state, false, passes)?;

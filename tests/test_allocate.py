@@ -322,3 +322,16 @@ def test_sizes_always_come_from_the_allowed_set(least_power):
     for sizes in ([8, 9, 10], [24, 28, 32]):
         a = thzcore.allocate(sc, UAV, APART, power=True, size=True, sizes=sizes, least_power=least_power)
         assert set(a.n_uav.tolist()) <= set(sizes)
+
+
+def test_size_search_is_never_worse_than_the_scenarios_own_sizes():
+    # SBSs 0 and 3 are 5 m apart, so are 1 and 5: each link at its own best size (its curve
+    # alone) interferes badly, and the scenario's N = 20 everywhere is better than that start
+    sc = thzcore.Scenario()
+    uav = np.array([90.31, 64.06, 62.81])
+    sbs = np.array([[134.58, 116.35], [33.78, 45.02], [131.03, 0.79], [123.18, 119.56], [70.19, 45.45], [41.76, 38.23]])
+    own_best = [int(np.nanargmin(row)) for row in thzcore.allocate(sc, uav, sbs, power=False).isolated]
+    start = worst(sc, uav, sbs, [0.01] * 6, [DEFAULT_SIZES[k] for k in own_best])
+    a = thzcore.allocate(sc, uav, sbs, power=False, size=True)
+    assert start > a.max_before  # the case needs the second start
+    assert a.max <= a.max_before
