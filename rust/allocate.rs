@@ -1175,20 +1175,28 @@ fn search_sizes(ctx: &mut Ctx<'_>, opts: &AllocationOptions, sizes: &[u32], p_st
         jacobian: minus_identity(m),
         tried: [n0.clone()].into_iter().collect(),
     };
-    // The scenario's own sizes, where allowed, are a start too (already evaluated as
-    // `before`): where interference dominates, every link at its own best size can be worse
-    // than the sizes the scenario came with, and the descent starts from the better.
-    let own: Vec<u32> = ctx.antennas.iter().map(|&a| ctx.sc.n_uav[a]).collect();
-    if warm.is_none() && own.iter().all(|n| sizes.contains(n)) {
-        let point = ctx.evaluate(&p_max, &own)?;
-        state.tried.insert(own);
-        if point.max < state.best.max {
-            state.best = point;
-        }
-    }
     let mut stop = StopReason::LocalOptimum;
     if !(opts.power && warm.is_some()) {
         stop = local_search(ctx, &space, &mut state, false, passes)?;
+    }
+    // The scenario's own sizes, where allowed, are a second start (already evaluated as
+    // `before`): where interference dominates, every link at its own best size can lead to a
+    // worse local optimum than the sizes the scenario came with. The better end wins, so the
+    // result is never worse than the scenario's own sizes.
+    let own: Vec<u32> = ctx.antennas.iter().map(|&a| ctx.sc.n_uav[a]).collect();
+    if warm.is_none() && own != n0 && own.iter().all(|n| sizes.contains(n)) && stop != StopReason::Certified {
+        let mut alt = SizeState {
+            best: ctx.evaluate(&p_max, &own)?,
+            power_lower: None,
+            jacobian: minus_identity(m),
+            tried: state.tried.clone(),
+        };
+        alt.tried.insert(own);
+        let alt_stop =
+            if ctx.exhausted() { StopReason::Budget } else { local_search(ctx, &space, &mut alt, false, passes)? };
+        if alt.best.max < state.best.max {
+            (state, stop) = (alt, alt_stop);
+        }
     }
     if opts.power {
         let n = state.best.n.clone();
