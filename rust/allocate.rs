@@ -112,6 +112,8 @@ const OWN_MOVES: usize = 2;
 /// Sizes per other antenna tried per pass, and interferer moves per pass.
 const INTERFERER_SIZES: usize = 1;
 const INTERFERER_MOVES: usize = 4;
+/// Evaluations allowed for the power phase of the joint search, beyond the size search's budget.
+const POWER_EVALUATIONS: u32 = 16;
 /// Evaluations allowed for trimming the joint search's winner, beyond the budget.
 const TRIM_EVALUATIONS: u32 = 20;
 /// Passes of the local search with re-balancing (each screens every move once).
@@ -1199,6 +1201,9 @@ fn search_sizes(ctx: &mut Ctx<'_>, opts: &AllocationOptions, sizes: &[u32], p_st
         }
     }
     if opts.power {
+        // the powers get an allowance of their own beyond the size search's budget, so that
+        // joint is never starved into "size only"
+        ctx.budget = ctx.budget.max(ctx.evaluations).saturating_add(POWER_EVALUATIONS);
         let n = state.best.n.clone();
         // from the warm start's powers if given, else from P_max (the size search's point)
         let r = balance(ctx, &n, p_start, start.jacobian.as_deref(), u32::MAX, false)?;

@@ -325,7 +325,8 @@ def allocate(
     ``sizes`` (default 8..32, each in [1, 512]); with ``size`` alone the powers stay at
     ``P_max``. ``rtol``: the quadrature's tolerance (default 1e-2); ``tol``: the
     optimality gap at which the search stops (default 1e-3); ``max_evaluations``: the
-    budget of all-link evaluations (default 40). ``least_power`` (default True): balance
+    budget of all-link evaluations (default 40; with ``power`` and ``size`` the powers get
+    16 more, and trimming the spare power 20 more). ``least_power`` (default True): balance
     until every link below ``P_max`` sits at the optimum level, i.e. return the least
     powers that reach it; False stops as soon as the max outage is certified.
     ``start``: a previous :class:`Allocation` (or ``{"pt_w", "n_uav", "jacobian"}``)
