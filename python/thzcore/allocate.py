@@ -11,8 +11,10 @@ position, with the deterministic quadrature as the objective (``rust/allocate.rs
   reach that level. Newton steps with a Broyden Jacobian solve that balanced system;
   the search stops when the best max outage is within ``tol`` of the certificate.
 * **size**: each link alone at ``P_max`` gives a capability curve over the allowed
-  sizes and the bound ``max_i min_N C_i(N)``; every link starts at its best size and a
-  local search moves the worst link's size and the side-lobe-heavy sizes of the others.
+  sizes and the bound ``max_i min_N C_i(N)``; a first-improvement local search starts
+  from every link at its best size (and again from the scenario's own sizes, the better
+  end wins) and moves the worst link's size, all sizes together (where side lobes
+  dominate), and the sizes of the antennas that interfere most.
 
 ``allocate`` is a pure function of its arguments and returns JSON-ready results
 (:meth:`Allocation.to_dict`), so sweeps can run it as a task.
