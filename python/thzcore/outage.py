@@ -1,4 +1,4 @@
-"""Outage probability of every link (SPEC section 5): the user-facing estimator API."""
+"""Outage probability of every link (docs/model.md#outage-and-reward): the user-facing estimator API."""
 
 from __future__ import annotations
 
@@ -94,15 +94,17 @@ class OutageResult(PerLinkSummary):
     stderr: FloatArray
     """Monte Carlo: standard error of ``per_link`` (0 when no draw was in outage:
     then the true value is below about 3 / samples). Quadrature: the error
-    estimate of ``per_link`` (difference of the last two refinement levels plus
-    the truncated Rayleigh tail)."""
+    estimate of ``per_link`` (of the angular rule, from level differences or
+    adaptive leaf estimates, plus the Rayleigh tail beyond the radial cut-offs),
+    a bound on the actual error rather than a one-sigma figure."""
     p_los: FloatArray
     """LoS probability of every link."""
     outage_given_los: FloatArray
     """Pr[gamma_i < gamma_th | LoS]."""
     samples: int
-    """Monte Carlo: fluctuation draws. Quadrature: SINR evaluations (fluctuation
-    points, all links at once) over all refinement levels."""
+    """Monte Carlo: fluctuation draws. Quadrature: SINR evaluations over all
+    refinement levels, in units of one fluctuation point for all links (each link
+    is integrated on its own, so this is single-link evaluations / M_s)."""
     seed: int
     """The seed passed (quadrature draws nothing and ignores it)."""
     geometry: Geometry
@@ -190,11 +192,12 @@ def outage(
     (common random numbers).
 
     ``method="quadrature"``: deterministic polar quadrature over the fluctuation
-    (``samples`` and ``seed`` are not used). It refines until two levels agree
-    within ``max(atol, rtol * q)`` for every conditional outage ``q`` (LoS and,
-    with ``nlos_loss_db``, NLoS); ``rtol`` in [0, 0.5] (default 1e-3), ``atol``
-    in [1e-15, 0.5] (default 1e-12). ``stderr`` then holds the error estimate;
-    a ``RuntimeWarning`` says when the level cap stopped it first.
+    (``samples`` and ``seed`` are not used). Each link refines until its error
+    estimate is within ``max(atol, rtol * q)`` for every conditional outage ``q``
+    (LoS and, with ``nlos_loss_db``, NLoS); ``rtol`` in [0, 0.5] (default 1e-3),
+    ``atol`` in [1e-15, 0.5] (default 1e-12). ``stderr`` then holds the error
+    estimate; a ``RuntimeWarning`` says when the level cap or the work budget
+    stopped it first.
     """
     _check_method(method)
     rtol, atol = _tolerance("rtol", rtol, method), _tolerance("atol", atol, method)
@@ -349,3 +352,11 @@ def random_topology(scenario: Scenario, m: int, seed: int) -> FloatArray:
     count = check_int("m", m, 1, scenario.m_u)
     rng = np.random.default_rng(seed)
     return rng.uniform(0.0, scenario.area_m, size=(count, 2))
+
+
+def initial_topology(scenario: Scenario, rng: np.random.Generator) -> FloatArray:
+    """The initial SBS set of the topology process (docs/model.md#network-dynamics): ``M_s``
+    uniform in ``{m_s_min .. m_u}``, positions uniform in the area, drawn from ``rng``
+    in that order (``thzcore.envs.TopologyProcess`` goes on drawing from the same ``rng``)."""
+    n = int(rng.integers(scenario.m_s_min, scenario.m_u + 1))
+    return rng.uniform(0.0, scenario.area_m, size=(n, 2))

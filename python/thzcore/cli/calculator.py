@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from .._extras import require
 from ..allocate import DEFAULT_SIZES, Allocation, allocate
 from ..channel import link_budget, sinr
 from ..joint import DEFAULT_JOINT_GRID_XY, DEFAULT_JOINT_GRID_Z, JointOptimumResult, joint_optimum
@@ -303,6 +304,7 @@ def cmd_outage(args: argparse.Namespace) -> int:
 
 
 def cmd_map(args: argparse.Namespace) -> int:
+    require("matplotlib", "plot")  # before the grid is computed, not after
     geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)

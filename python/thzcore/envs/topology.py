@@ -1,4 +1,4 @@
-"""The SBS change process of SPEC section 6, held in ``m_u`` antenna slots.
+"""The SBS change process of docs/model.md#network-dynamics, held in ``m_u`` antenna slots.
 
 Slot ``j`` is UAV antenna ``j``. An active SBS occupies one slot for its whole life:
 a disconnecting SBS frees its slot, a connecting SBS takes the lowest free slot.
@@ -16,6 +16,7 @@ import dataclasses
 
 import numpy as np
 
+from ..outage import initial_topology
 from ..scenario import Scenario
 
 
@@ -30,7 +31,7 @@ class TopologyChange:
 
 
 class TopologyProcess:
-    """Active SBS set and its seeded change times (SPEC section 6).
+    """Active SBS set and its seeded change times (docs/model.md#network-dynamics).
 
     * Initial ``M_s`` uniform in ``{m_s_min .. m_u}``, positions uniform in the area.
     * Inter-change times ``T ~ U[t_min, t_max]`` s. The k-th change is due at
@@ -54,13 +55,9 @@ class TopologyProcess:
         m_u = scenario.m_u
         self.positions = np.zeros((m_u, 2))
         self.active = np.zeros(m_u, dtype=bool)
-        if sbs is None:
-            n = int(rng.integers(scenario.m_s_min, m_u + 1))
-            self.positions[:n] = rng.uniform(0.0, scenario.area_m, size=(n, 2))
-        else:
-            sbs = np.asarray(sbs, dtype=np.float64)
-            n = sbs.shape[0]
-            self.positions[:n] = sbs
+        sbs = initial_topology(scenario, rng) if sbs is None else np.asarray(sbs, dtype=np.float64)
+        n = sbs.shape[0]
+        self.positions[:n] = sbs
         self.active[:n] = True
         self.changes: list[TopologyChange] = []
         self.next_change_s = float(start_time_s) + self._draw_interval()
