@@ -1,6 +1,7 @@
 """Power and array-size allocation on random topologies, and where the array size pays (issue 10).
 
-For each of N seeded random topologies (SPEC section 6's initial draw from seed k):
+For each of N seeded random topologies (the topology process's first draw from seed k,
+docs/model.md#network-dynamics):
 
 * the position-only oracle (``thzcore.optimum``, quadrature objective);
 * at that point: the scenario as given (N = 20, 10 mW), power only, size only, both;

@@ -233,6 +233,18 @@ def test_json_round_trip():
     assert len(d["isolated"]) == 2 and len(d["isolated"][0]) == len(DEFAULT_SIZES)
 
 
+def test_summary_is_plain_numbers_a_sweep_can_store():
+    sc = two_antennas()
+    a = thzcore.allocate(sc, UAV, APART, power=True, size=True)
+    s = a.summary()
+    assert json.loads(json.dumps(s, allow_nan=False)) == s  # only JSON types, nothing lost
+    # the outages it reports are what the public quadrature gives for the scenario before and after
+    assert s["max_before"] == thzcore.outage(sc, UAV, APART, method="quadrature", rtol=RTOL).max
+    assert s["max_after"] == thzcore.outage(a.scenario(sc), UAV, APART, method="quadrature", rtol=RTOL).max
+    assert s["n_uav"] == a.n_uav.tolist() and s["pt_w"] == a.pt_w.tolist() and len(s["per_link_after"]) == 2
+    assert s["max_after"] < s["max_before"]  # the pair: smaller arrays are better
+
+
 # -- bad input ------------------------------------------------------------------------------------
 
 

@@ -54,6 +54,7 @@ def test_bad_allocation_options_exit_2_with_one_line(capsys, extra, message):
     assert err.startswith("thz: error: ") and message in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_optimum_allocate_reports_the_joint_improvement(capsys):
     argv = [
         "optimum",

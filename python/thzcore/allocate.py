@@ -139,6 +139,28 @@ class Allocation(PerLinkSummary):
         """The ``start=`` of a nearby allocation: powers, sizes and Jacobian."""
         return {"pt_w": self.pt_w.tolist(), "n_uav": self.n_uav.tolist(), "jacobian": self.jacobian.tolist()}
 
+    def summary(self) -> dict[str, Any]:
+        """The result as plain Python numbers and lists (a sweep task's row): max outage and
+        per-link outage before and after, powers, sizes, the certificate and the cost.
+        :meth:`to_dict` adds the evidence (history, Jacobian, capability curves)."""
+        return {
+            "max_before": float(self.max_before),
+            "max_after": float(self.max),
+            "improvement": float(self.improvement),
+            "per_link_before": self.before.per_link.tolist(),
+            "per_link_after": self.per_link.tolist(),
+            "pt_w": self.pt_w.tolist(),
+            "n_uav": self.n_uav.tolist(),
+            "p_max_w": self.p_max_w.tolist(),
+            "qos_after": bool(self.qos),
+            "lower_bound": None if self.lower_bound is None else float(self.lower_bound),
+            "certified": self.certified,
+            "stop": self.stop,
+            "evaluations": self.evaluations,
+            "link_evaluations": self.link_evaluations,
+            "wall_time_s": self.wall_time_s,
+        }
+
     def to_dict(self) -> dict[str, Any]:
         def opt(v: float | None) -> float | None:
             return None if v is None else float(v)
