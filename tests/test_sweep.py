@@ -118,6 +118,8 @@ BAD = [
     (spec(axes={"params.seed": [1, 1]}), "have the same inputs"),
     ({"task": "map", "params": {"z": 200.0}}, "params.z = 200.0 is out of range"),
     ({"task": "optimum", "params": {"start": [75, 75, 10]}}, "params.start"),
+    ({"task": "allocate", "params": {"uav": [75, 75, 60], "sizes": []}}, "params.sizes = [] is out of range"),
+    ({"task": "allocate", "params": {"uav": [75, 75, 60], "sizes": [8, 0]}}, "params.sizes[1] = 0 is out of range"),
     (spec(scenario={"sigma_theta_deg": 2}, axes={"scenario.sigma_theta_deg": [1, 2]}), "both in [scenario]"),
 ]
 
@@ -178,6 +180,29 @@ def test_optimum_and_map_tasks_equal_direct_calls(tmp_path):
     row = r.table.to_pylist()[0]
     m = thzcore.outage_map(sc, sbs, z=60.0, nx=5, samples=500)
     assert row["map_max"] == m.max.tolist() and row["best_max"] == m.optimum_cell()["max"]
+
+
+def test_allocate_task_equals_the_direct_call(tmp_path):
+    params = {"uav": [75, 75, 60], "sizes": [20, 12, 12, 16], "max_evaluations": 12}
+    s = {
+        "task": "allocate",
+        "params": params,
+        "topology": {"kind": "uniform", "m": 2},
+        "axes": {"params.power": [True, False]},
+    }
+    rows = serial(s, tmp_path / "a.parquet").table.to_pylist()
+    assert [r["error"] for r in rows] == [None, None]
+    sc = thzcore.Scenario()
+    sbs = thzcore.random_topology(sc, 2, 0)
+    for row in rows:
+        ref = thzcore.allocate(sc, [75, 75, 60], sbs, row["params.power"], True, sizes=[12, 16, 20], max_evaluations=12)
+        assert row["max_after"] == ref.max and row["pt_w"] == ref.pt_w.tolist() and row["n_uav"] == ref.n_uav.tolist()
+        # the scenario's own powers and sizes, by an independent outage call
+        assert row["max_before"] == pytest.approx(
+            thzcore.outage(sc, [75, 75, 60], sbs, method="quadrature").max, rel=1e-9
+        )
+        assert set(row["n_uav"]) <= {12, 16, 20}
+    assert json.loads(rows[0]["inputs"])["params"]["sizes"] == [12, 16, 20]
 
 
 def test_rerun_skips_done_rows_and_computes_each_missing_one_once(tmp_path):

@@ -117,3 +117,21 @@ class Maybe:
 
     def describe(self) -> str:
         return str(self.inner.describe())
+
+
+@dataclasses.dataclass(frozen=True)
+class Counts:
+    """A non-empty list of distinct integers, each in ``[low, high]`` (returned sorted)."""
+
+    low: int
+    high: int
+
+    def __call__(self, name: str, value: Any) -> list[int]:
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or not value:
+            raise ValueError(f"{name} = {value!r} is out of range: allowed {self.describe()}")
+        item = Count(self.low, self.high)
+        out = sorted({item(f"{name}[{k}]", v) for k, v in enumerate(value)})
+        return out
+
+    def describe(self) -> str:
+        return f"non-empty list of integers in [{self.low}, {self.high}]"

@@ -12,6 +12,7 @@ from typing import Annotated, Any
 
 from .. import _core
 from .._checks import check_flight_point
+from ..allocate import allocate
 from ..channel import DEFAULT_GEOMETRY, GEOMETRIES, Geometry
 from ..maps import check_altitude, outage_map
 from ..optimum import (
@@ -25,7 +26,7 @@ from ..optimum import (
 )
 from ..outage import DEFAULT_METHOD, DEFAULT_SAMPLES, METHODS, Method, outage
 from ..scenario import Scenario
-from .params import Choice, Count, Flag, Maybe, Point, Real
+from .params import Choice, Count, Counts, Flag, Maybe, Point, Real
 from .registry import TaskContext, task
 
 Seed = Annotated[int, Count(0, 2**63 - 2)]
@@ -157,6 +158,38 @@ def map_grid(
         "map_max": m.max,
         "map_best_z": m.best_z,
     }
+
+
+@task("allocate", "powers and array sizes of the serving antennas at one UAV position (thzcore.allocate)")
+def allocate_at_point(
+    ctx: TaskContext,
+    *,
+    uav: Position,
+    power: Annotated[bool, Flag()] = True,
+    size: Annotated[bool, Flag()] = True,
+    # None: the library's default set (thzcore.allocate.DEFAULT_SIZES)
+    sizes: Annotated[list[int] | None, Maybe(Counts(1, _core.MAX_ELEMENTS))] = None,
+    # (0, 1e5] W is the core's own bound on the budget
+    total_power_w: Annotated[float | None, Maybe(Real(0.0, 1e5, low_open=True))] = None,
+    geometry: GeometryParam = DEFAULT_GEOMETRY,
+    rtol: Annotated[float | None, Maybe(Real(0.0, _core.QUAD_MAX_TOL, low_open=True))] = None,
+    max_evaluations: Annotated[int | None, Maybe(Count(1, _core.ALLOC_MAX_EVALUATIONS))] = None,
+) -> dict[str, Any]:
+    a = allocate(
+        ctx.scenario,
+        uav,
+        ctx.sbs,
+        power,
+        size,
+        sizes=sizes,
+        total_power_w=total_power_w,
+        geometry=geometry,
+        rtol=rtol,
+        max_evaluations=max_evaluations,
+    )
+    out = a.summary()
+    out["alloc_wall_time_s"] = out.pop("wall_time_s")  # the row's own wall_time_s is the task's
+    return out
 
 
 @task(
