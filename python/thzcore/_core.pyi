@@ -44,6 +44,14 @@ __all__ = [
     "MAX_SEED",
     "GEOMETRIES",
     "SCENARIO_DEFAULTS",
+    "allocate",
+    "allocate_jobs",
+    "ALLOC_DEFAULT_SIZE_MIN",
+    "ALLOC_DEFAULT_SIZE_MAX",
+    "ALLOC_DEFAULT_TOL",
+    "ALLOC_DEFAULT_RTOL",
+    "ALLOC_DEFAULT_MAX_EVALUATIONS",
+    "ALLOC_MAX_EVALUATIONS",
 ]
 
 CHUNK: int
@@ -66,6 +74,15 @@ GEOMETRIES: tuple[_Geometry, ...]
 """The geometry models, the default first."""
 SCENARIO_DEFAULTS: dict[str, int | float | None]
 """The core's default scenario (per-antenna fields as one value for every antenna)."""
+ALLOC_DEFAULT_SIZE_MIN: int
+"""Smallest default UAV array size of the allocation (elements per side)."""
+ALLOC_DEFAULT_SIZE_MAX: int
+ALLOC_DEFAULT_TOL: float
+"""Default optimality gap of the allocation search."""
+ALLOC_DEFAULT_RTOL: float
+"""Default quadrature tolerance of the allocation's objective."""
+ALLOC_DEFAULT_MAX_EVALUATIONS: int
+ALLOC_MAX_EVALUATIONS: int
 
 @final
 class CoreScenario:
@@ -217,3 +234,63 @@ def outage_quadrature_positions(
     atol: float | None = None,
     max_levels: int | None = None,
 ) -> _QuadraturePositions: ...
+
+class _Allocation(TypedDict):
+    antennas: list[int]
+    pt_w: _F64
+    n_uav: list[int]
+    p_max_w: _F64
+    before: _QuadratureEstimate
+    after: _QuadratureEstimate
+    lower_bound: float | None
+    power_lower_bound: float | None
+    gap: float | None
+    certified: bool
+    stop: str
+    evaluations: int
+    link_evaluations: int
+    unconverged_evaluations: int
+    history: _F64
+    jacobian: _F64
+    isolated: _F64
+    sizes: list[int]
+    floor: _F64
+
+def allocate(
+    scenario: CoreScenario,
+    uav: _F64,
+    sbs: _F64,
+    antennas: Sequence[int] | None = None,
+    power: bool = True,
+    size: bool = True,
+    sizes: Sequence[int] | None = None,
+    total_power_w: float | None = None,
+    geometry: _Geometry = "exact3d",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+    tol: float | None = None,
+    max_evaluations: int | None = None,
+    least_power: bool = True,
+    start_pt_w: Sequence[float] | None = None,
+    start_n_uav: Sequence[int] | None = None,
+    start_jacobian: Sequence[float] | None = None,
+    size_window: int | None = None,
+) -> _Allocation: ...
+def allocate_jobs(
+    scenario: CoreScenario,
+    jobs: Sequence[_Job],
+    power: bool = True,
+    size: bool = True,
+    sizes: Sequence[int] | None = None,
+    total_power_w: float | None = None,
+    geometry: _Geometry = "exact3d",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+    tol: float | None = None,
+    max_evaluations: int | None = None,
+    least_power: bool = True,
+    starts: Sequence[tuple[Sequence[float] | None, Sequence[int] | None, Sequence[float] | None] | None] | None = None,
+    size_window: int | None = None,
+) -> list[_Allocation]: ...

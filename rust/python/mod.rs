@@ -6,6 +6,7 @@ use pyo3::exceptions::{PyOverflowError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
+use crate::allocate::{self as alloc, Allocation, AllocationOptions, WarmStart};
 use crate::antenna;
 use crate::channel::LinkSet;
 use crate::error::CoreError;
@@ -564,6 +565,226 @@ fn outage_quadrature_positions<'py>(
     Ok(d)
 }
 
+/// An integer list as array sizes, each in [1, 512] (else a ValueError naming `field`).
+fn sizes_arg(field: &str, values: &[i64]) -> PyResult<Vec<u32>> {
+    values
+        .iter()
+        .map(|&v| {
+            u32::try_from(v).ok().filter(|s| (1..=antenna::MAX_ELEMENTS).contains(s)).ok_or_else(|| {
+                to_py(CoreError::out_of_range(field, v, &format!("integers in [1, {}]", antenna::MAX_ELEMENTS)))
+            })
+        })
+        .collect()
+}
+
+/// The allocation options, validated (see `AllocationOptions`).
+#[allow(clippy::too_many_arguments)]
+fn allocation_options(
+    power: bool,
+    size: bool,
+    sizes: Option<Vec<i64>>,
+    total_power_w: Option<f64>,
+    geometry: &str,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+    tol: Option<f64>,
+    max_evaluations: Option<i64>,
+    least_power: bool,
+    start_pt_w: Option<Vec<f64>>,
+    start_n_uav: Option<Vec<i64>>,
+    start_jacobian: Option<Vec<f64>>,
+    size_window: Option<i64>,
+) -> PyResult<AllocationOptions> {
+    // the allocation's own default tolerance (the quadrature's default is tighter)
+    let quadrature = quadrature_options(geometry, Some(rtol.unwrap_or(alloc::DEFAULT_RTOL)), atol, max_levels)?;
+    let tol = tol.unwrap_or(alloc::DEFAULT_TOL);
+    let max_evaluations = max_evaluations.unwrap_or(i64::from(alloc::DEFAULT_MAX_EVALUATIONS));
+    let mut opts = AllocationOptions::new(quadrature.geometry);
+    opts.quadrature = quadrature;
+    opts.power = power;
+    opts.size = size;
+    if let Some(s) = sizes {
+        opts.sizes = sizes_arg("sizes", &s)?;
+    }
+    opts.total_power_w = total_power_w;
+    opts.tol = tol;
+    opts.max_evaluations = u32::try_from(max_evaluations).map_err(|_| {
+        to_py(CoreError::out_of_range(
+            "max_evaluations",
+            max_evaluations,
+            &format!("an integer in [1, {}]", alloc::MAX_EVALUATIONS),
+        ))
+    })?;
+    opts.least_power = least_power;
+    opts.size_window = size_window
+        .map(|w| usize::try_from(w).map_err(|_| to_py(CoreError::out_of_range("size_window", w, "None or [0, 512]"))))
+        .transpose()?;
+    if start_pt_w.is_some() || start_n_uav.is_some() || start_jacobian.is_some() {
+        opts.start = Some(WarmStart {
+            pt_w: start_pt_w,
+            n_uav: start_n_uav.map(|n| sizes_arg("start.n_uav", &n)).transpose()?,
+            jacobian: start_jacobian,
+        });
+    }
+    opts.validate().map_err(to_py)?;
+    Ok(opts)
+}
+
+fn allocation_dict<'py>(py: Python<'py>, a: Allocation) -> PyResult<Bound<'py, PyDict>> {
+    let m = a.antennas.len();
+    let d = PyDict::new(py);
+    let gap = a.gap();
+    d.set_item("antennas", a.antennas)?;
+    d.set_item("pt_w", PyArray1::from_vec(py, a.pt_w))?;
+    d.set_item("n_uav", a.n_uav)?;
+    d.set_item("p_max_w", PyArray1::from_vec(py, a.p_max_w))?;
+    d.set_item("before", quadrature_dict(py, a.before)?)?;
+    d.set_item("after", quadrature_dict(py, a.after)?)?;
+    d.set_item("lower_bound", a.lower_bound)?;
+    d.set_item("power_lower_bound", a.power_lower_bound)?;
+    d.set_item("gap", gap)?;
+    d.set_item("certified", a.certified)?;
+    d.set_item("stop", a.stop.name())?;
+    d.set_item("evaluations", a.evaluations)?;
+    d.set_item("link_evaluations", a.link_evaluations)?;
+    d.set_item("unconverged_evaluations", a.unconverged_evaluations)?;
+    d.set_item("history", PyArray1::from_vec(py, a.history))?;
+    d.set_item("jacobian", PyArray1::from_vec(py, a.jacobian).reshape(vec![m, m])?)?;
+    let ns = a.sizes.len();
+    let rows = if a.isolated.is_empty() { 0 } else { m };
+    d.set_item("isolated", PyArray1::from_vec(py, a.isolated).reshape(vec![rows, if rows == 0 { 0 } else { ns }])?)?;
+    d.set_item("sizes", a.sizes)?;
+    d.set_item("floor", PyArray1::from_vec(py, a.floor))?;
+    Ok(d)
+}
+
+/// Per-antenna power and array-size allocation of one topology (`rust/allocate.rs`).
+#[pyfunction]
+#[pyo3(signature = (scenario, uav, sbs, antennas = None, power = true, size = true, sizes = None,
+    total_power_w = None, geometry = "exact3d", rtol = None, atol = None, max_levels = None, tol = None,
+    max_evaluations = None, least_power = true, start_pt_w = None,
+    start_n_uav = None, start_jacobian = None, size_window = None))]
+#[allow(clippy::too_many_arguments)]
+fn allocate<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    uav: PyReadonlyArrayDyn<'py, f64>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    antennas: Option<Vec<i64>>,
+    power: bool,
+    size: bool,
+    sizes: Option<Vec<i64>>,
+    total_power_w: Option<f64>,
+    geometry: &str,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+    tol: Option<f64>,
+    max_evaluations: Option<i64>,
+    least_power: bool,
+    start_pt_w: Option<Vec<f64>>,
+    start_n_uav: Option<Vec<i64>>,
+    start_jacobian: Option<Vec<f64>>,
+    size_window: Option<i64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
+    let opts = allocation_options(
+        power,
+        size,
+        sizes,
+        total_power_w,
+        geometry,
+        rtol,
+        atol,
+        max_levels,
+        tol,
+        max_evaluations,
+        least_power,
+        start_pt_w,
+        start_n_uav,
+        start_jacobian,
+        size_window,
+    )?;
+    let sc = &scenario.inner;
+    let a = py.detach(|| alloc::allocate(sc, &job, &opts)).map_err(to_py)?;
+    allocation_dict(py, a)
+}
+
+/// A warm start from Python: `(pt_w, n_uav, jacobian)`, each entry optional.
+type PyStart = (Option<Vec<f64>>, Option<Vec<i64>>, Option<Vec<f64>>);
+
+/// Allocations of independent topologies in one parallel call (same options for all): a list of dicts.
+/// `jobs` entries are `(uav, sbs, antennas or None)`; `starts`, if given, one warm start (or None) per
+/// job, with `size_window` applied to the jobs that have one.
+#[pyfunction]
+#[pyo3(signature = (scenario, jobs, power = true, size = true, sizes = None, total_power_w = None,
+    geometry = "exact3d", rtol = None, atol = None, max_levels = None, tol = None, max_evaluations = None,
+    least_power = true, starts = None, size_window = None))]
+#[allow(clippy::too_many_arguments)]
+fn allocate_jobs<'py>(
+    py: Python<'py>,
+    scenario: &PyScenario,
+    jobs: Vec<PyJob<'py>>,
+    power: bool,
+    size: bool,
+    sizes: Option<Vec<i64>>,
+    total_power_w: Option<f64>,
+    geometry: &str,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<i64>,
+    tol: Option<f64>,
+    max_evaluations: Option<i64>,
+    least_power: bool,
+    starts: Option<Vec<Option<PyStart>>>,
+    size_window: Option<i64>,
+) -> PyResult<Vec<Bound<'py, PyDict>>> {
+    let jobs = jobs_arg(&jobs)?;
+    let options = |start: Option<PyStart>| {
+        let (pt, n, jac) = start.unwrap_or((None, None, None));
+        let window = if pt.is_some() || n.is_some() || jac.is_some() { size_window } else { None };
+        allocation_options(
+            power,
+            size,
+            sizes.clone(),
+            total_power_w,
+            geometry,
+            rtol,
+            atol,
+            max_levels,
+            tol,
+            max_evaluations,
+            least_power,
+            pt,
+            n,
+            jac,
+            window,
+        )
+    };
+    let sc = &scenario.inner;
+    let out = match starts {
+        None => {
+            let opts = options(None)?;
+            py.detach(|| alloc::allocate_batch(sc, &jobs, &opts))
+        }
+        Some(starts) => {
+            if starts.len() != jobs.len() {
+                return Err(to_py(CoreError::shape(
+                    "starts",
+                    format!("({},)", starts.len()),
+                    &format!("({},): one per job", jobs.len()),
+                )));
+            }
+            let each: Vec<(Job, AllocationOptions)> =
+                jobs.into_iter().zip(starts).map(|(j, s)| options(s).map(|o| (j, o))).collect::<PyResult<_>>()?;
+            py.detach(|| alloc::allocate_each(sc, &each))
+        }
+    }
+    .map_err(to_py)?;
+    out.into_iter().map(|a| allocation_dict(py, a)).collect()
+}
+
 /// `(theta_x, theta_y)` arrays, radians.
 type AnglePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
@@ -657,6 +878,14 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("QUAD_DEFAULT_RTOL", quad::DEFAULT_RTOL)?;
     m.add("QUAD_DEFAULT_ATOL", quad::DEFAULT_ATOL)?;
     m.add("QUAD_DEFAULT_MAX_LEVELS", quad::DEFAULT_MAX_LEVELS)?;
+    m.add_function(wrap_pyfunction!(allocate, m)?)?;
+    m.add_function(wrap_pyfunction!(allocate_jobs, m)?)?;
+    m.add("ALLOC_DEFAULT_SIZE_MIN", alloc::DEFAULT_SIZE_MIN)?;
+    m.add("ALLOC_DEFAULT_SIZE_MAX", alloc::DEFAULT_SIZE_MAX)?;
+    m.add("ALLOC_DEFAULT_TOL", alloc::DEFAULT_TOL)?;
+    m.add("ALLOC_DEFAULT_RTOL", alloc::DEFAULT_RTOL)?;
+    m.add("ALLOC_DEFAULT_MAX_EVALUATIONS", alloc::DEFAULT_MAX_EVALUATIONS)?;
+    m.add("ALLOC_MAX_EVALUATIONS", alloc::MAX_EVALUATIONS)?;
     m.add("QUAD_MAX_LEVELS", quad::MAX_LEVELS)?;
     m.add("QUAD_MIN_ATOL", quad::MIN_ATOL)?;
     m.add("QUAD_MAX_TOL", quad::MAX_TOL)?;
