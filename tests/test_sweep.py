@@ -13,6 +13,7 @@ pytest.importorskip("pyarrow")
 import pyarrow.parquet as pq
 
 import thzcore
+from thzcore.allocate import DEFAULT_RTOL as ALLOC_DEFAULT_RTOL
 from thzcore.cli import main
 from thzcore.outage import initial_topology
 from thzcore.sweep import SpecError, SweepInterrupted, TaskContext, load_spec, plan, run, task
@@ -197,9 +198,9 @@ def test_allocate_task_equals_the_direct_call(tmp_path):
     for row in rows:
         ref = thzcore.allocate(sc, [75, 75, 60], sbs, row["params.power"], True, sizes=[12, 16, 20], max_evaluations=12)
         assert row["max_after"] == ref.max and row["pt_w"] == ref.pt_w.tolist() and row["n_uav"] == ref.n_uav.tolist()
-        # the scenario's own powers and sizes, by an independent outage call
+        # the scenario's own powers and sizes, by an independent outage call at the allocation's tolerance
         assert row["max_before"] == pytest.approx(
-            thzcore.outage(sc, [75, 75, 60], sbs, method="quadrature").max, rel=1e-9
+            thzcore.outage(sc, [75, 75, 60], sbs, method="quadrature", rtol=ALLOC_DEFAULT_RTOL).max, rel=1e-9
         )
         assert set(row["n_uav"]) <= {12, 16, 20}
     assert json.loads(rows[0]["inputs"])["params"]["sizes"] == [12, 16, 20]

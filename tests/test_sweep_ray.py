@@ -170,7 +170,8 @@ def test_two_node_loopback_cluster_runs_tasks_on_both_nodes(tmp_path, loopback_c
     spec.write_text(
         'task = "outage"\n'
         '[topology]\nkind = "uniform"\nm = 3\n'
-        "[params]\nuav = [75.0, 75.0, 80.0]\nsamples = 1000000\n"
+        # tasks long enough (4e6 draws, tenths of a second) that one node cannot take all 12 before the other starts
+        "[params]\nuav = [75.0, 75.0, 80.0]\nsamples = 4000000\n"
         '[axes]\n"topology.seed" = { range = [0, 12] }\n'
     )
     out = tmp_path / "cluster.parquet"
