@@ -237,7 +237,8 @@ impl LinkSet {
         crate::error::ensure_finite("theta_y", theta_y)?;
         let m = self.m;
         let n = theta_x.len();
-        let mut out = vec![0.0; n * m];
+        crate::memory::check("theta_x", format!("({n},)"), 8.0 * n as f64 * m as f64)?;
+        let mut out = crate::memory::try_filled("theta_x", n * m, 0.0)?;
         if !los && self.nlos_noise_factor.is_none() {
             return Ok(out);
         }

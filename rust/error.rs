@@ -18,6 +18,16 @@ pub enum CoreError {
     /// The inputs are individually valid but describe an impossible situation.
     #[error("{0}")]
     Invalid(String),
+    /// The work a parameter asks for needs more memory than the limit allows
+    /// (`crate::memory`); refused before anything is allocated.
+    #[error("{field} = {value} is out of range: it needs about {requested} of memory, more than the limit of {limit}")]
+    TooLarge { field: String, value: String, requested: String, limit: String },
+    /// An allocation within the limit failed: the machine has less free memory than asked.
+    #[error("{field}: could not allocate {requested}")]
+    OutOfMemory { field: String, requested: String },
+    /// The computation was stopped through its `Cancel` token.
+    #[error("cancelled")]
+    Cancelled,
 }
 
 pub type Result<T> = std::result::Result<T, CoreError>;

@@ -92,6 +92,11 @@ impl Topology {
 
     /// The paper's spatial angles [s2], radians, row-major `M_s x M_s`: `(theta_x, theta_y)`.
     pub fn paper_angles(&self) -> (Vec<f64>, Vec<f64>) {
+        self.try_paper_angles().expect("paper angles")
+    }
+
+    /// [`Self::paper_angles`] with fallible allocation (the output is `M_s^2`).
+    pub fn try_paper_angles(&self) -> Result<(Vec<f64>, Vec<f64>)> {
         let m = self.len();
         let z2 = self.uav.z * self.uav.z;
         let plane_angle = |ui: f64, uj: f64, gap: f64| -> f64 {
@@ -101,8 +106,8 @@ impl Topology {
             let arg = (a2 + b2 - gap * gap) / (2.0 * (a2 * b2).sqrt());
             arg.clamp(-1.0, 1.0).acos()
         };
-        let mut tx = vec![0.0; m * m];
-        let mut ty = vec![0.0; m * m];
+        let mut tx = square("sbs", m)?;
+        let mut ty = square("sbs", m)?;
         for i in 0..m {
             for j in 0..m {
                 if i == j {
@@ -113,14 +118,19 @@ impl Topology {
                 ty[i * m + j] = plane_angle(self.uav.y - si[1], self.uav.y - sj[1], si[1] - sj[1]);
             }
         }
-        (tx, ty)
+        Ok((tx, ty))
     }
 
     /// The 3-D angle between link directions `acos(u_i . u_j)`, radians, row-major.
     pub fn separation_angles(&self) -> Vec<f64> {
+        self.try_separation_angles().expect("separation angles")
+    }
+
+    /// [`Self::separation_angles`] with fallible allocation.
+    pub fn try_separation_angles(&self) -> Result<Vec<f64>> {
         let u = self.directions();
         let m = self.len();
-        let mut out = vec![0.0; m * m];
+        let mut out = square("sbs", m)?;
         for i in 0..m {
             for j in 0..m {
                 if i != j {
@@ -128,8 +138,14 @@ impl Topology {
                 }
             }
         }
-        out
+        Ok(out)
     }
+}
+
+/// A zeroed `m x m` matrix, allocated fallibly.
+fn square(field: &str, m: usize) -> Result<Vec<f64>> {
+    let n = m.checked_mul(m).ok_or_else(|| CoreError::out_of_range(field, m, "a size this machine can address"))?;
+    crate::memory::try_filled(field, n, 0.0)
 }
 
 #[cfg(test)]

@@ -4,10 +4,13 @@
 //! `python` cargo feature) knows about Python.
 
 pub mod antenna;
+pub mod cancel;
 pub mod channel;
 pub mod error;
 pub mod geometry;
+pub mod memory;
 pub mod outage;
+pub mod pool;
 pub mod quadrature;
 pub mod scenario;
 pub mod trig;
@@ -16,6 +19,7 @@ pub mod trig;
 mod python;
 
 pub use antenna::{g0, g0_quadrature, power_pattern};
+pub use cancel::Cancel;
 pub use channel::{LinkBudget, LinkSet};
 pub use error::{CoreError, Result};
 pub use geometry::Topology;

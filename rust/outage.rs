@@ -12,9 +12,11 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::antenna::LANES;
+use crate::cancel::Cancel;
 use crate::channel::{FluctuationBlock, LinkSet};
 use crate::error::{CoreError, Result};
 use crate::geometry::Topology;
+use crate::memory;
 use crate::scenario::{Geometry, Scenario};
 use crate::trig::sin_cos_turn;
 
@@ -87,17 +89,35 @@ pub fn chunk_angles(sigma: f64, seed: u64, chunk: u64, count: usize) -> (Vec<f64
 }
 
 /// All `samples` fluctuation draws of a seed, in order (the stream `outage` uses).
+///
+/// Panics if the `2 * 8 * samples` bytes cannot be allocated; callers that must not
+/// abort use [`fluctuation_samples_with_cancel`].
 pub fn fluctuation_samples(sigma: f64, seed: u64, samples: u64) -> (Vec<f64>, Vec<f64>) {
-    let chunks = samples.div_ceil(CHUNK as u64);
-    let parts: Vec<(Vec<f64>, Vec<f64>)> =
-        (0..chunks).into_par_iter().map(|c| chunk_angles(sigma, seed, c, chunk_len(samples, c))).collect();
-    let mut tx = Vec::with_capacity(samples as usize);
-    let mut ty = Vec::with_capacity(samples as usize);
-    for (a, b) in parts {
-        tx.extend(a);
-        ty.extend(b);
-    }
-    (tx, ty)
+    fluctuation_samples_with_cancel(sigma, seed, samples, &Cancel::never()).expect("fluctuation draws")
+}
+
+/// [`fluctuation_samples`] with the memory bound of `crate::memory` checked first, fallible
+/// allocation and a [`Cancel`] token polled between chunks.
+pub fn fluctuation_samples_with_cancel(
+    sigma: f64,
+    seed: u64,
+    samples: u64,
+    cancel: &Cancel,
+) -> Result<(Vec<f64>, Vec<f64>)> {
+    memory::check("samples", samples, 16.0 * samples as f64)?;
+    let n = usize::try_from(samples)
+        .map_err(|_| CoreError::out_of_range("samples", samples, "a size this machine can address"))?;
+    let mut tx = memory::try_filled("samples", n, 0.0)?;
+    let mut ty = memory::try_filled("samples", n, 0.0)?;
+    tx.par_chunks_mut(CHUNK).zip(ty.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
+        if !cancel.is_cancelled() {
+            let (x, y) = chunk_angles(sigma, seed, c as u64, a.len());
+            a.copy_from_slice(&x);
+            b.copy_from_slice(&y);
+        }
+    });
+    cancel.check()?;
+    Ok((tx, ty))
 }
 
 fn chunk_len(samples: u64, chunk: u64) -> usize {
@@ -248,11 +268,24 @@ pub fn outage(sc: &Scenario, job: &Job, opts: &McOptions) -> Result<OutageEstima
 /// Monte Carlo outage of many topologies with the same draws (common random
 /// numbers), parallel over (topology, chunk).
 pub fn outage_batch(sc: &Scenario, jobs: &[Job], opts: &McOptions) -> Result<Vec<OutageEstimate>> {
+    outage_batch_with_cancel(sc, jobs, opts, &Cancel::never())
+}
+
+/// [`outage_batch`] with a [`Cancel`] token polled before every chunk of draws.
+pub fn outage_batch_with_cancel(
+    sc: &Scenario,
+    jobs: &[Job],
+    opts: &McOptions,
+    cancel: &Cancel,
+) -> Result<Vec<OutageEstimate>> {
     check_options(sc, opts)?;
+    let m_max = jobs.iter().map(|j| j.topology.len()).max().unwrap_or(0);
+    memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(m_max))?;
     let links: Vec<LinkSet> = jobs
         .iter()
         .enumerate()
         .map(|(k, j)| {
+            cancel.check()?;
             LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry).map_err(|e| {
                 if jobs.len() > 1 {
                     CoreError::Invalid(format!("job {k}: {e}"))
@@ -273,28 +306,33 @@ pub fn outage_batch(sc: &Scenario, jobs: &[Job], opts: &McOptions) -> Result<Vec
             .map(|c| ChunkBlocks::draw(sigma, opts.seed, c, chunk_len(opts.samples, c)))
             .collect()
     });
-    let tasks = jobs.len() as u64 * n_chunks;
-    let counts: Vec<Counts> = (0..tasks)
-        .into_par_iter()
-        .map(|t| {
-            let (job, c) = ((t / n_chunks) as usize, t % n_chunks);
-            match &shared {
-                Some(chunks) => count_chunk(&links[job], &chunks[c as usize]),
-                None => count_chunk(&links[job], &ChunkBlocks::draw(sigma, opts.seed, c, chunk_len(opts.samples, c))),
-            }
+    // Integer counts add up the same in any order: each job's chunks are reduced as
+    // they finish, so the memory does not grow with the number of chunks.
+    let totals: Vec<Counts> = links
+        .par_iter()
+        .map(|l| {
+            (0..n_chunks)
+                .into_par_iter()
+                .map(|c| {
+                    if cancel.is_cancelled() {
+                        return Counts::zero(l.m);
+                    }
+                    match &shared {
+                        Some(chunks) => count_chunk(l, &chunks[c as usize]),
+                        None => count_chunk(l, &ChunkBlocks::draw(sigma, opts.seed, c, chunk_len(opts.samples, c))),
+                    }
+                })
+                .reduce(
+                    || Counts::zero(l.m),
+                    |mut a, b| {
+                        a.add(&b);
+                        a
+                    },
+                )
         })
         .collect();
-    Ok(links
-        .iter()
-        .enumerate()
-        .map(|(k, l)| {
-            let mut total = Counts::zero(l.m);
-            for c in &counts[k * n_chunks as usize..(k + 1) * n_chunks as usize] {
-                total.add(c);
-            }
-            finish(l, &total, opts.samples)
-        })
-        .collect())
+    cancel.check()?;
+    Ok(links.iter().zip(&totals).map(|(l, total)| finish(l, total, opts.samples)).collect())
 }
 
 #[cfg(test)]

@@ -60,8 +60,10 @@ use std::f64::consts::PI;
 use rayon::prelude::*;
 
 use crate::antenna::LANES;
+use crate::cancel::Cancel;
 use crate::channel::{FluctuationBlock, LinkSet};
 use crate::error::{CoreError, Result};
+use crate::memory;
 use crate::outage::{Job, OutageEstimate};
 use crate::scenario::{Geometry, Scenario};
 
@@ -598,10 +600,7 @@ fn state_noise(links: &LinkSet) -> Vec<f64> {
 
 /// Outage of one topology by polar quadrature (parallel over directions).
 pub fn outage_quadrature(sc: &Scenario, job: &Job, opts: &QuadratureOptions) -> Result<QuadratureEstimate> {
-    sc.validate()?;
-    opts.validate()?;
-    let links = LinkSet::new(sc, &job.topology, job.antennas.as_deref(), opts.geometry)?;
-    Ok(estimate(sc, &links, opts))
+    Ok(outage_quadrature_batch(sc, std::slice::from_ref(job), opts)?.remove(0))
 }
 
 /// Quadrature outage of many topologies (each refined on its own; parallel over
@@ -611,12 +610,29 @@ pub fn outage_quadrature_batch(
     jobs: &[Job],
     opts: &QuadratureOptions,
 ) -> Result<Vec<QuadratureEstimate>> {
+    outage_quadrature_batch_with_cancel(sc, jobs, opts, &Cancel::never())
+}
+
+/// [`outage_quadrature_batch`] with a [`Cancel`] token polled before every level and
+/// every chunk of directions.
+pub fn outage_quadrature_batch_with_cancel(
+    sc: &Scenario,
+    jobs: &[Job],
+    opts: &QuadratureOptions,
+    cancel: &Cancel,
+) -> Result<Vec<QuadratureEstimate>> {
     sc.validate()?;
     opts.validate()?;
+    let m_max = jobs.iter().map(|j| j.topology.len()).max().unwrap_or(0);
+    // per job its link set; per running job the masses of two levels, (directions, state, link)
+    let level_bytes = 3.0 * 8.0 * (FIRST_DIRECTIONS << opts.max_levels) as f64 * 2.0 * m_max as f64;
+    let running = rayon::current_num_threads().min(jobs.len()) as f64;
+    memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(m_max) + running * level_bytes)?;
     let links: Vec<LinkSet> = jobs
         .iter()
         .enumerate()
         .map(|(k, j)| {
+            cancel.check()?;
             LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry).map_err(|e| {
                 if jobs.len() > 1 {
                     CoreError::Invalid(format!("job {k}: {e}"))
@@ -626,10 +642,10 @@ pub fn outage_quadrature_batch(
             })
         })
         .collect::<Result<_>>()?;
-    Ok(links.par_iter().map(|l| estimate(sc, l, opts)).collect())
+    links.par_iter().map(|l| estimate(sc, l, opts, cancel)).collect()
 }
 
-fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> QuadratureEstimate {
+fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions, cancel: &Cancel) -> Result<QuadratureEstimate> {
     let m = links.m;
     let noise = state_noise(links);
     let nc = noise.len() / m;
@@ -640,7 +656,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
         let mut f = vec![0.0; nc * m];
         eval_points(links, &noise, &[[0.0, 0.0]], &mut f);
         let q: Vec<f64> = f.iter().map(|&v| if v < 0.0 { 1.0 } else { 0.0 }).collect();
-        return finish(links, &q, &vec![0.0; nc * m], 1, 0, 1, 0.0, 0.0, true);
+        return Ok(finish(links, &q, &vec![0.0; nc * m], 1, 0, 1, 0.0, 0.0, true));
     }
 
     let tail_mass = 0.01 * opts.atol;
@@ -674,6 +690,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
     let (mut level, mut done) = (0, 0);
     let (mut n_dirs, mut h) = (FIRST_DIRECTIONS, 0.0);
     loop {
+        cancel.check()?;
         let n = FIRST_DIRECTIONS << level;
         let density = (FIRST_SCAN_DENSITY << level).min(MAX_SCAN_DENSITY);
         let k = ((r_max * density as f64 / lobe).ceil() as usize).max(MIN_SCAN_INTERVALS);
@@ -696,7 +713,11 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
                 (w.cos(), w.sin())
             })
             .collect();
-        let parts: Vec<(Vec<f64>, u64)> = dirs.par_chunks(CHUNK_DIRS).map(|chunk| chunk_masses(&plan, chunk)).collect();
+        let parts: Vec<(Vec<f64>, u64)> = dirs
+            .par_chunks(CHUNK_DIRS)
+            .map(|chunk| if cancel.is_cancelled() { (Vec::new(), 0) } else { chunk_masses(&plan, chunk) })
+            .collect();
+        cancel.check()?;
         let mut computed = Vec::with_capacity(fresh.len() * nc * m);
         for (masses, e) in parts {
             evals += e;
@@ -746,7 +767,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
         last = Some((k, per_dir));
         level += 1;
     }
-    finish(links, &q, &err, evals, done, n_dirs, h, r_max, converged)
+    Ok(finish(links, &q, &err, evals, done, n_dirs, h, r_max, converged))
 }
 
 #[allow(clippy::too_many_arguments)]

@@ -8,14 +8,25 @@ import numpy as np
 
 
 def as_float_array(name: str, value) -> np.ndarray:
-    """A C-contiguous float64 array; TypeError for non-numeric input."""
+    """A C-contiguous float64 array; TypeError for non-numeric input. A conversion that
+    needs a copy is refused (ValueError) beyond the core's memory limit."""
     try:
         arr = np.asarray(value)
     except (TypeError, ValueError) as exc:  # ragged nesting and the like
         raise ValueError(f"{name} must be a rectangular numeric array: {exc}") from None
     if arr.dtype.kind not in "iuf":
         raise TypeError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if arr.dtype != np.float64 or not arr.flags.c_contiguous:
+        check_memory(name, arr.shape, 8.0 * arr.size)
     return np.ascontiguousarray(arr, dtype=np.float64)
+
+
+def check_memory(name: str, shape: object, nbytes: float) -> None:
+    """ValueError naming ``name`` (with its shape or value) and the limit when ``nbytes``
+    is above the core's memory limit (``_core.memory_limit()``)."""
+    from . import _core
+
+    _core.check_memory(name, str(shape), float(nbytes))
 
 
 def as_antennas(value: Optional[Sequence[int]]) -> Optional[list[int]]:

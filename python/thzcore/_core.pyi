@@ -2,7 +2,9 @@
 
 Arrays are float64 numpy arrays; positions in metres, angles in radians unless a
 name says ``_deg``. Every function raises ``ValueError`` for bad values (naming
-the argument and the allowed range) and ``TypeError`` for wrong types.
+the argument and the allowed range; also for work that needs more memory than
+``memory_limit()``), ``TypeError`` for wrong types and ``MemoryError`` when an
+allocation within the limit fails. Long calls raise ``KeyboardInterrupt`` on Ctrl-C.
 """
 
 from typing import Optional, Sequence
@@ -16,6 +18,10 @@ CHUNK: int
 MAX_SAMPLES: int
 MAX_ELEMENTS: int
 MAX_ANTENNAS: int
+MEMORY_LIMIT_VARIABLE: str
+
+def memory_limit() -> int: ...
+def check_memory(field: str, value: str, nbytes: float) -> None: ...
 
 class CoreScenario:
     def __init__(
@@ -108,7 +114,7 @@ def outage_quadrature(
     antennas: Optional[Sequence[int]] = None,
     rtol: float = 1e-3,
     atol: float = 1e-12,
-    max_levels: int = 10,
+    max_levels: Optional[int] = None,
 ) -> dict[str, object]: ...
 def outage_quadrature_jobs(
     scenario: CoreScenario,
@@ -116,5 +122,5 @@ def outage_quadrature_jobs(
     geometry: str = "exact3d",
     rtol: float = 1e-3,
     atol: float = 1e-12,
-    max_levels: int = 10,
+    max_levels: Optional[int] = None,
 ) -> list[dict[str, object]]: ...

@@ -8,7 +8,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from . import _core
-from ._arrays import as_antennas, as_float_array
+from ._arrays import as_antennas, as_float_array, check_memory
 from .scenario import Scenario
 
 GEOMETRIES = ("exact3d", "paper")
@@ -31,6 +31,8 @@ def array_gain(n: int, psi_x, psi_y) -> np.ndarray:
     the inputs broadcast against each other.
     """
     x, y = np.broadcast_arrays(as_float_array("psi_x", psi_x), as_float_array("psi_y", psi_y))
+    # both broadcast inputs made contiguous, and the output
+    check_memory("psi_x", x.shape, 24.0 * x.size)
     return _core.array_gain(n, np.ascontiguousarray(x), np.ascontiguousarray(y))
 
 
@@ -95,12 +97,17 @@ def sinr(
     sample each); returns ``(samples, M_s)``. ``los=True`` gives the LoS SINR,
     ``los=False`` the NLoS one (zero when NLoS is blocked).
     """
+    sbs = as_float_array("sbs", sbs)
+    # the (samples, M_s) output and float64 copies of the angles
+    shape = np.shape(theta_x)
+    m = min(sbs.shape[0], scenario.m_u) if sbs.ndim == 2 else 1
+    check_memory("theta_x", shape, 8.0 * float(np.prod(shape)) * (m + 2))
     tx = np.atleast_1d(as_float_array("theta_x", theta_x))
     ty = np.atleast_1d(as_float_array("theta_y", theta_y))
     return _core.sinr(
         scenario.core,
         as_float_array("uav", uav),
-        as_float_array("sbs", sbs),
+        sbs,
         tx,
         ty,
         geometry,

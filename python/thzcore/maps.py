@@ -17,6 +17,7 @@ from typing import Optional, Sequence, Union
 
 import numpy as np
 
+from . import _core
 from ._arrays import as_count, as_float_array
 from .outage import outage_many
 from .scenario import Scenario
@@ -85,6 +86,9 @@ def evaluate_points(
     if pos.ndim != 2 or pos.shape[1] != 3 or pos.shape[0] == 0:
         raise ValueError(f"positions must have shape (K, 3) with K >= 1, got {pos.shape}")
     chunk = as_count("chunk", chunk, 1, 10**9)
+    m = np.shape(sbs)[0] if np.ndim(sbs) == 2 else 1
+    # per position: per-link outage and stderr, gathered and concatenated (twice)
+    _core.check_memory("positions", str(pos.shape), 32.0 * len(pos) * min(m, scenario.m_u))
     bar = _progress_bar(len(pos), progress and len(pos) > chunk, desc)
     per_link, stderr = [], []
     used_samples = None
@@ -301,33 +305,65 @@ def outage_map(
 
     ``z`` given: every cell at that altitude (must lie in ``[h_min, h_max]``).
     ``z=None``: each cell takes the best of ``nz`` altitudes spread over
-    ``[h_min, h_max]`` (the value and its altitude are kept).
+    ``[h_min, h_max]`` (the value and its altitude are kept; the lowest altitude on ties).
+
+    The ``nx^2 x nz`` positions are generated and evaluated ``chunk`` at a time and
+    reduced to each cell's best altitude as they come, so the memory is that of the
+    ``(nx, nx, M_s)`` result plus one chunk (refused beyond the core's memory limit,
+    ``thzcore._core.memory_limit()``). Every position sees the same draws, so the
+    chunking changes no number.
     """
     sbs_arr = as_float_array("sbs", sbs)
     xs = area_grid(scenario, nx)
     zs = np.array([check_altitude(scenario, z)]) if z is not None else altitude_grid(scenario, nz)
-    gy, gx, gz = np.meshgrid(xs, xs, zs, indexing="ij")  # [iy, ix, iz]
-    positions = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
-    ev = evaluate_points(
-        scenario, positions, sbs_arr, samples, seed, geometry, chunk, progress, "outage map", method=method
-    )
-    m = ev.per_link.shape[1]
-    shape = (len(xs), len(xs), len(zs))
-    net = ev.max.reshape(shape)
-    best = np.argmin(net, axis=2)  # lowest altitude index on ties
-    take = lambda a: np.take_along_axis(a.reshape(shape), best[..., None], axis=2)[..., 0]  # noqa: E731
-    per_link = np.stack([take(ev.per_link[:, i]) for i in range(m)], axis=-1)
+    chunk = as_count("chunk", chunk, 1, 10**9)
+    n, nzs = len(xs), len(zs)
+    cells = n * n
+    m = sbs_arr.shape[0] if sbs_arr.ndim == 2 else 1
+    # result arrays (per-link outage and stderr of the best altitude, max, its stderr and altitude),
+    # their copies in the returned map and one chunk of positions with its per-link results
+    _core.check_memory("nx", str(n), 8.0 * cells * (2 * m + 3) * 2 + 8.0 * min(chunk, cells * nzs) * (3 + 3 * m))
+    best = np.full(cells, np.inf)
+    best_se = np.zeros(cells)
+    best_iz = np.zeros(cells, dtype=np.int64)
+    best_links = np.zeros((cells, m))
+    total = cells * nzs
+    bar = _progress_bar(total, progress and total > chunk, "outage map")
+    used_samples = None
+    try:
+        for start in range(0, total, chunk):
+            # flat index = (iy * n + ix) * nz + iz: cells in row-major order, altitudes innermost
+            idx = np.arange(start, min(start + chunk, total))
+            cell, iz = np.divmod(idx, nzs)
+            iy, ix = np.divmod(cell, n)
+            pos = np.column_stack([xs[ix], xs[iy], zs[iz]])
+            batch = outage_many(scenario, pos, sbs_arr, samples, seed, geometry, method=method)
+            used_samples = batch.samples
+            vals, ses = batch.max, batch.max_stderr
+            # the best altitude of every cell in this chunk (lowest iz on ties: idx is sorted by iz within a cell) ...
+            order = np.lexsort((iz, vals, cell))
+            first = order[np.r_[True, cell[order][1:] != cell[order][:-1]]]
+            c = cell[first]
+            # ... replaces the cell's best only when strictly lower (earlier chunks hold lower altitudes)
+            better = vals[first] < best[c]
+            c, k = c[better], first[better]
+            best[c], best_se[c], best_iz[c], best_links[c] = vals[k], ses[k], iz[k], batch.per_link[k]
+            if bar is not None:
+                bar.update(len(idx))
+    finally:
+        if bar is not None:
+            bar.close()
     return OutageMap(
         xs=xs,
         ys=xs.copy(),
         zs=zs,
-        max=take(ev.max),
-        max_stderr=take(ev.max_stderr),
-        best_z=zs[best],
-        per_link=per_link,
+        max=best.reshape(n, n),
+        max_stderr=best_se.reshape(n, n),
+        best_z=zs[best_iz].reshape(n, n),
+        per_link=best_links.reshape(n, n, m),
         sbs=sbs_arr,
-        samples=ev.samples,
-        seed=ev.seed,
+        samples=int(used_samples),
+        seed=int(seed),
         geometry=geometry,
         scenario=scenario.to_dict(),
     )

@@ -29,7 +29,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from ._arrays import as_count, as_float_array
+from ._arrays import as_count, as_float_array, check_memory
 from .channel import link_budget
 from .maps import altitude_grid, area_grid, evaluate_points
 from .outage import PerLinkSummary
@@ -412,6 +412,10 @@ def optimum(
         )
     start_arr = np.array([w / 2, w / 2, h_min]) if start is None else _check_point(scenario, "start", start)
     lo, hi = np.array([0.0, 0.0, h_min]), np.array([w, w, h_max])
+    # Every grid point stays in the objective's cache (a tuple key and a float, about 250 B)
+    # and passes through the grid arrays and one evaluation (about 100 B).
+    points = grid_xy * grid_xy * grid_z
+    check_memory("grid_xy", f"{grid_xy} (with grid_z = {grid_z}: {points} points)", 350.0 * points)
     objective = _Objective(scenario, sbs_arr, search_samples, seed, geometry, progress, method)
 
     # 1. Coarse grid (both box faces included), in one or a few parallel calls.

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Optional, Union
+
+import numpy as np
 
 from . import _core
 
@@ -84,34 +87,50 @@ class Scenario:
 
     # -- conversion -----------------------------------------------------------------
 
+    def _checked_counts(self) -> None:
+        """The integer fields first, so nothing is sized by an unchecked ``m_u``."""
+        for name in ("m_u", "m_s_min", "m_d_max"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise TypeError(f"{name} must be an int, got {type(v).__name__} {v!r}")
+        if not 1 <= self.m_u <= _core.MAX_ANTENNAS:
+            raise ValueError(f"m_u = {self.m_u} is out of range: allowed an integer in [1, {_core.MAX_ANTENNAS}]")
+
     def _per_antenna(self, name: str, cast: type) -> list:
         value = getattr(self, name)
         if isinstance(value, (str, bytes)):
             raise TypeError(f"{name} must be a number or a sequence of numbers, got {value!r}")
         if isinstance(value, Sequence) or hasattr(value, "__array__"):
-            values = [v for v in value]
+            # the length is checked before any entry is converted (a long sequence is refused cheaply)
+            shape = (len(value),) if isinstance(value, Sequence) else np.shape(value)
+            if len(shape) != 1 or shape[0] != self.m_u:
+                raise ValueError(f"{name} has shape {shape}, expected a scalar or one entry per antenna, ({self.m_u},)")
+            values = list(value)
         else:
-            values = [value] * self.m_u if isinstance(self.m_u, int) else [value]
-        out = []
-        for v in values:
-            if cast is int:
-                if isinstance(v, bool) or not float(v).is_integer():
-                    raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, 512]")
-                out.append(int(v))
-            else:
-                out.append(float(v))
-        return out
+            values = [value] * self.m_u
+        return [_as_int(name, v) if cast is int else _as_float(name, v) for v in values]
 
     def _core_kwargs(self) -> dict:
-        for name in ("m_u", "m_s_min", "m_d_max"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise TypeError(f"{name} must be an int, got {type(v).__name__} {v!r}")
+        self._checked_counts()
         kwargs = {f.name: getattr(self, f.name) for f in self.fields()}
         kwargs["n_uav"] = self._per_antenna("n_uav", int)
         kwargs["n_sbs"] = self._per_antenna("n_sbs", int)
         kwargs["pt_w"] = self._per_antenna("pt_w", float)
+        for name in _FLOAT_FIELDS:
+            if kwargs[name] is not None or name != "nlos_loss_db":
+                kwargs[name] = _as_float(name, kwargs[name])
         return kwargs
+
+    # -- pickling and copying: through the fields; the core handle is rebuilt ----------
+
+    def __reduce__(self):
+        return (_from_fields, (self.to_dict(),))
+
+    def __deepcopy__(self, memo: dict) -> "Scenario":
+        return _from_fields(copy.deepcopy(self.to_dict(), memo))
+
+    def __copy__(self) -> "Scenario":
+        return self
 
     @property
     def core(self) -> "_core.CoreScenario":
@@ -197,3 +216,30 @@ class Scenario:
     def max_step_m(self) -> float:
         """Longest displacement in one control step, ``v_max dt + a_max dt^2 / 2``."""
         return self.v_max * self.dt + 0.5 * self.a_max * self.dt**2
+
+
+_FLOAT_FIELDS = tuple(f.name for f in dataclasses.fields(Scenario) if f.init and f.type in ("float", "Optional[float]"))
+
+
+def _from_fields(fields: dict) -> Scenario:
+    return Scenario(**fields)
+
+
+def _as_int(name: str, v: Any) -> int:
+    """An integer entry: an int, or a float with an integral value; ValueError otherwise."""
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer, float, np.floating)):
+        raise TypeError(f"{name} must hold integers, got {type(v).__name__} {v!r}")
+    if isinstance(v, (float, np.floating)) and not (float(v).is_integer() and abs(v) < 2**63):
+        raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, {_core.MAX_ELEMENTS}]")
+    return int(v)
+
+
+def _as_float(name: str, v: Any) -> float:
+    """A real number for the core; an int too large for a float becomes inf (which the
+    core refuses as out of range, naming the field)."""
+    if isinstance(v, (bool, str, bytes)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {type(v).__name__} {v!r}")
+    try:
+        return float(v)
+    except OverflowError:
+        return math.inf if v > 0 else -math.inf

@@ -1,21 +1,81 @@
 //! The only FFI layer: numpy <-> Rust conversion, shape checks, GIL release and
 //! the mapping of `CoreError` to Python exceptions. No physics lives here.
+//!
+//! Every long call runs through [`run`]: the work goes to the core's own fork-safe
+//! thread pool (`crate::pool`) while the calling thread, holding the GIL only between
+//! polls, checks for signals; Ctrl-C cancels the work (`crate::cancel`) and raises
+//! KeyboardInterrupt within a poll interval and a chunk of work.
+
+use std::borrow::Cow;
+use std::sync::mpsc::{self, RecvTimeoutError};
+use std::time::Duration;
 
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
-use pyo3::exceptions::PyValueError;
+use pyo3::exceptions::{PyMemoryError, PyOverflowError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyInt};
+use rayon::prelude::*;
 
 use crate::antenna;
+use crate::cancel::Cancel;
 use crate::channel::LinkSet;
 use crate::error::CoreError;
 use crate::geometry::Topology;
+use crate::memory;
 use crate::outage::{self as mc, Job, McOptions, OutageEstimate};
 use crate::quadrature::{self as quad, QuadratureEstimate, QuadratureOptions};
-use crate::scenario::{Geometry, Scenario};
+use crate::scenario::{Geometry, Scenario, MAX_ANTENNAS};
+
+/// How often the calling thread checks for signals while the core works.
+const SIGNAL_POLL: Duration = Duration::from_millis(10);
+/// Elementwise work (`sinr`, `array_gain`) is cut into chunks of this many items
+/// (parallel, and a cancellation point between chunks).
+const ELEMENT_CHUNK: usize = 1 << 14;
 
 fn to_py(e: CoreError) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    match e {
+        CoreError::OutOfMemory { .. } => PyMemoryError::new_err(e.to_string()),
+        e => PyValueError::new_err(e.to_string()),
+    }
+}
+
+/// Runs `work` on the core's pool; this thread polls for signals every [`SIGNAL_POLL`]
+/// with the GIL released in between. A signal handler's exception (KeyboardInterrupt
+/// for Ctrl-C) cancels the work, waits for the workers to stop and is raised.
+fn run<T: Send>(py: Python<'_>, work: impl FnOnce(&Cancel) -> crate::error::Result<T> + Send) -> PyResult<T> {
+    let pool = crate::pool::current().map_err(to_py)?;
+    let cancel = Cancel::new();
+    let (tx, rx) = mpsc::channel();
+    let outcome = pool.in_place_scope(|scope| {
+        let token = &cancel;
+        scope.spawn(move |_| {
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(token)));
+            let _ = tx.send(result);
+        });
+        let mut rx = rx;
+        loop {
+            let (got, back) = py.detach(move || (rx.recv_timeout(SIGNAL_POLL), rx));
+            rx = back;
+            match got {
+                Ok(result) => break Ok(result),
+                Err(RecvTimeoutError::Timeout) => {
+                    if let Err(signal) = py.check_signals() {
+                        cancel.cancel();
+                        py.detach(move || drop(rx.recv()));
+                        break Err(signal);
+                    }
+                }
+                Err(RecvTimeoutError::Disconnected) => {
+                    break Ok(Ok(Err(CoreError::Invalid("the core's worker ended without a result".into()))))
+                }
+            }
+        }
+    });
+    match outcome {
+        Ok(Ok(result)) => result.map_err(to_py),
+        Ok(Err(panic)) => std::panic::resume_unwind(panic),
+        Err(signal) => Err(signal),
+    }
 }
 
 fn shape_str(shape: &[usize]) -> String {
@@ -27,11 +87,44 @@ fn shape_str(shape: &[usize]) -> String {
     }
 }
 
-fn vector(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<f64>> {
+/// An integer argument: a Python int too large for 64 bits is `ValueError` (out of
+/// range, naming `field` and `allowed`), not `OverflowError`.
+fn int_arg(field: &str, obj: &Bound<'_, PyAny>, allowed: &str) -> PyResult<i64> {
+    match obj.extract::<i64>() {
+        Ok(v) => Ok(v),
+        Err(e) if e.is_instance_of::<PyOverflowError>(obj.py()) || obj.is_instance_of::<PyInt>() => {
+            Err(to_py(CoreError::out_of_range(field, obj.str()?.to_string_lossy(), allowed)))
+        }
+        Err(e) => Err(e),
+    }
+}
+
+/// A short list of integers (at most `max_len` entries, checked before anything is
+/// converted), e.g. per-antenna values and antenna indices.
+fn int_list(field: &str, obj: &Bound<'_, PyAny>, max_len: usize, allowed: &str) -> PyResult<Vec<i64>> {
+    let len = obj.len()?;
+    if len > max_len {
+        return Err(to_py(CoreError::shape(field, format!("({len},)"), &format!("at most {max_len} entries"))));
+    }
+    (0..len).map(|k| int_arg(field, &obj.get_item(k)?, allowed)).collect()
+}
+
+/// A 1-D array as a slice: borrowed when contiguous, else a fallible copy.
+fn vector<'a>(field: &str, a: &'a PyReadonlyArrayDyn<'_, f64>) -> PyResult<Cow<'a, [f64]>> {
     if a.ndim() != 1 {
         return Err(to_py(CoreError::shape(field, shape_str(a.shape()), "a 1-D array")));
     }
-    Ok(a.as_array().iter().copied().collect())
+    flat(field, a)
+}
+
+/// Every element of an array in C order: borrowed when contiguous, else a fallible copy.
+fn flat<'a>(field: &str, a: &'a PyReadonlyArrayDyn<'_, f64>) -> PyResult<Cow<'a, [f64]>> {
+    if let Ok(s) = a.as_slice() {
+        return Ok(Cow::Borrowed(s));
+    }
+    let mut v = memory::try_with_capacity(field, a.len()).map_err(to_py)?;
+    v.extend(a.as_array().iter().copied());
+    Ok(Cow::Owned(v))
 }
 
 fn point3(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<[f64; 3]> {
@@ -42,13 +135,23 @@ fn point3(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<[f64; 3]> {
     Ok([v[0], v[1], v[2]])
 }
 
-fn ground_points(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<[f64; 2]>> {
+/// `(M_s, 2)` ground points; more than `max_rows` rows is refused before any copy.
+fn ground_points(field: &str, a: &PyReadonlyArrayDyn<'_, f64>, max_rows: Option<usize>) -> PyResult<Vec<[f64; 2]>> {
     let s = a.shape();
     if s.len() != 2 || s[1] != 2 {
         return Err(to_py(CoreError::shape(field, shape_str(s), "(M_s, 2): x, y in m")));
     }
+    if let Some(max) = max_rows.filter(|&max| s[0] > max) {
+        return Err(to_py(CoreError::out_of_range(
+            "sbs (number of SBSs)",
+            s[0],
+            &format!("at most m_u = {max}: one UAV antenna per SBS"),
+        )));
+    }
     let v = a.as_array();
-    Ok((0..s[0]).map(|i| [v[[i, 0]], v[[i, 1]]]).collect())
+    let mut out = memory::try_with_capacity(field, s[0]).map_err(to_py)?;
+    out.extend((0..s[0]).map(|i| [v[[i, 0]], v[[i, 1]]]));
+    Ok(out)
 }
 
 fn points3(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<[f64; 3]>> {
@@ -57,7 +160,9 @@ fn points3(field: &str, a: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Vec<[f64; 3
         return Err(to_py(CoreError::shape(field, shape_str(s), "(K, 3): x, y, z in m")));
     }
     let v = a.as_array();
-    Ok((0..s[0]).map(|i| [v[[i, 0]], v[[i, 1]], v[[i, 2]]]).collect())
+    let mut out = memory::try_with_capacity(field, s[0]).map_err(to_py)?;
+    out.extend((0..s[0]).map(|i| [v[[i, 0]], v[[i, 1]], v[[i, 2]]]));
+    Ok(out)
 }
 
 /// A validated scenario, built once on the Python side and passed to every call.
@@ -74,9 +179,9 @@ impl PyScenario {
         area_m, h_min, h_max, v_max, a_max, dt, m_u, m_s_min, m_d_max, t_min, t_max))]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        n_uav: Vec<i64>,
-        n_sbs: Vec<i64>,
-        pt_w: Vec<f64>,
+        n_uav: &Bound<'_, PyAny>,
+        n_sbs: &Bound<'_, PyAny>,
+        pt_w: &Bound<'_, PyAny>,
         fc_hz: f64,
         sigma_theta_deg: f64,
         k_abs: f64,
@@ -94,31 +199,36 @@ impl PyScenario {
         v_max: f64,
         a_max: f64,
         dt: f64,
-        m_u: i64,
-        m_s_min: i64,
-        m_d_max: i64,
+        m_u: &Bound<'_, PyAny>,
+        m_s_min: &Bound<'_, PyAny>,
+        m_d_max: &Bound<'_, PyAny>,
         t_min: f64,
         t_max: f64,
     ) -> PyResult<Self> {
-        let count = |field: &str, v: i64| -> PyResult<usize> {
-            usize::try_from(v).map_err(|_| to_py(CoreError::out_of_range(field, v, "a non-negative integer")))
+        let count = |field: &str, obj: &Bound<'_, PyAny>| -> PyResult<usize> {
+            let allowed = format!("an integer in [0, {MAX_ANTENNAS}]");
+            let v = int_arg(field, obj, &allowed)?;
+            usize::try_from(v).map_err(|_| to_py(CoreError::out_of_range(field, v, &allowed)))
         };
-        let elements = |field: &str, v: &[i64]| -> PyResult<Vec<u32>> {
-            v.iter()
-                .map(|&x| {
-                    u32::try_from(x).map_err(|_| {
-                        to_py(CoreError::out_of_range(
-                            field,
-                            x,
-                            &format!("an integer in [1, {}]", antenna::MAX_ELEMENTS),
-                        ))
-                    })
-                })
+        let elements = |field: &str, obj: &Bound<'_, PyAny>| -> PyResult<Vec<u32>> {
+            let allowed = format!("an integer in [1, {}]", antenna::MAX_ELEMENTS);
+            int_list(field, obj, MAX_ANTENNAS, &allowed)?
+                .into_iter()
+                .map(|x| u32::try_from(x).map_err(|_| to_py(CoreError::out_of_range(field, x, &allowed))))
                 .collect()
         };
+        let len = pt_w.len()?;
+        if len > MAX_ANTENNAS {
+            return Err(to_py(CoreError::shape(
+                "pt_w",
+                format!("({len},)"),
+                &format!("at most {MAX_ANTENNAS} entries"),
+            )));
+        }
+        let pt_w: Vec<f64> = pt_w.extract()?;
         let inner = Scenario {
-            n_uav: elements("n_uav", &n_uav)?,
-            n_sbs: elements("n_sbs", &n_sbs)?,
+            n_uav: elements("n_uav", n_uav)?,
+            n_sbs: elements("n_sbs", n_sbs)?,
             pt_w,
             fc_hz,
             sigma_theta_deg,
@@ -160,56 +270,62 @@ impl PyScenario {
     }
 }
 
-fn antennas_arg(antennas: Option<Vec<i64>>) -> PyResult<Option<Vec<usize>>> {
-    antennas
-        .map(|v| {
-            v.into_iter()
-                .map(|a| usize::try_from(a).map_err(|_| to_py(CoreError::out_of_range("antennas", a, "[0, m_u)"))))
-                .collect()
-        })
-        .transpose()
+fn antennas_arg(antennas: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<usize>>> {
+    let Some(obj) = antennas.filter(|o| !o.is_none()) else {
+        return Ok(None);
+    };
+    int_list("antennas", obj, MAX_ANTENNAS, "[0, m_u)")?
+        .into_iter()
+        .map(|a| usize::try_from(a).map_err(|_| to_py(CoreError::out_of_range("antennas", a, "[0, m_u)"))))
+        .collect::<PyResult<_>>()
+        .map(Some)
 }
 
-fn samples_arg(samples: i64) -> PyResult<u64> {
-    u64::try_from(samples)
+fn samples_arg(samples: &Bound<'_, PyAny>) -> PyResult<u64> {
+    let allowed = format!("[1, {}]", mc::MAX_SAMPLES);
+    let v = int_arg("samples", samples, &allowed)?;
+    u64::try_from(v)
         .ok()
         .filter(|&s| (1..=mc::MAX_SAMPLES).contains(&s))
-        .ok_or_else(|| to_py(CoreError::out_of_range("samples", samples, &format!("[1, {}]", mc::MAX_SAMPLES))))
+        .ok_or_else(|| to_py(CoreError::out_of_range("samples", v, &allowed)))
 }
 
-fn seed_arg(seed: i64) -> PyResult<u64> {
-    u64::try_from(seed).map_err(|_| to_py(CoreError::out_of_range("seed", seed, "[0, 2^63)")))
+fn seed_arg(seed: &Bound<'_, PyAny>) -> PyResult<u64> {
+    let v = int_arg("seed", seed, "[0, 2^63)")?;
+    u64::try_from(v).map_err(|_| to_py(CoreError::out_of_range("seed", v, "[0, 2^63)")))
 }
 
 /// G0(N) by the exact lattice sum (cached).
 #[pyfunction]
-fn g0(n: i64) -> PyResult<f64> {
+fn g0(n: &Bound<'_, PyAny>) -> PyResult<f64> {
     Ok(antenna::g0(elements_arg(n)?))
 }
 
-fn elements_arg(n: i64) -> PyResult<u32> {
-    u32::try_from(n)
+fn elements_arg(n: &Bound<'_, PyAny>) -> PyResult<u32> {
+    let allowed = format!("an integer in [1, {}]", antenna::MAX_ELEMENTS);
+    let v = int_arg("n", n, &allowed)?;
+    u32::try_from(v)
         .ok()
         .filter(|&v| (1..=antenna::MAX_ELEMENTS).contains(&v))
-        .ok_or_else(|| to_py(CoreError::out_of_range("n", n, &format!("an integer in [1, {}]", antenna::MAX_ELEMENTS))))
+        .ok_or_else(|| to_py(CoreError::out_of_range("n", v, &allowed)))
 }
 
 /// G0(N) by adaptive quadrature over the sphere: `(value, relative change of the last refinement)`.
 #[pyfunction]
 #[pyo3(signature = (n, rtol = 1e-12))]
-fn g0_quadrature(py: Python<'_>, n: i64, rtol: f64) -> PyResult<(f64, f64)> {
+fn g0_quadrature(py: Python<'_>, n: &Bound<'_, PyAny>, rtol: f64) -> PyResult<(f64, f64)> {
     let n = elements_arg(n)?;
     if !(rtol.is_finite() && rtol > 0.0) {
         return Err(to_py(CoreError::out_of_range("rtol", rtol, "(0, inf)")));
     }
-    Ok(py.detach(|| antenna::g0_quadrature(n, rtol)))
+    run(py, |_| Ok(antenna::g0_quadrature(n, rtol)))
 }
 
 /// Normalised power pattern `G_a(N; psi_x, psi_y)` elementwise (equal shapes).
 #[pyfunction]
 fn array_gain<'py>(
     py: Python<'py>,
-    n: i64,
+    n: &Bound<'py, PyAny>,
     psi_x: PyReadonlyArrayDyn<'py, f64>,
     psi_y: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
@@ -218,16 +334,36 @@ fn array_gain<'py>(
         return Err(to_py(CoreError::shape("psi_y", shape_str(psi_y.shape()), &shape_str(psi_x.shape()))));
     }
     let shape = psi_x.shape().to_vec();
-    let x: Vec<f64> = psi_x.as_array().iter().copied().collect();
-    let y: Vec<f64> = psi_y.as_array().iter().copied().collect();
+    // the output, and a copy of each input only where it is not contiguous
+    memory::check("psi_x", shape_str(&shape), 24.0 * psi_x.len() as f64).map_err(to_py)?;
+    let x = flat("psi_x", &psi_x)?;
+    let y = flat("psi_y", &psi_y)?;
     crate::error::ensure_finite("psi_x", &x).map_err(to_py)?;
     crate::error::ensure_finite("psi_y", &y).map_err(to_py)?;
-    let out: Vec<f64> = py.detach(|| x.iter().zip(&y).map(|(&a, &b)| antenna::power_pattern(n, a, b)).collect());
+    let (x, y) = (&*x, &*y);
+    let out = run(py, |cancel| {
+        let mut out = memory::try_filled("psi_x", x.len(), 0.0)?;
+        out.par_chunks_mut(ELEMENT_CHUNK).enumerate().for_each(|(c, o)| {
+            if cancel.is_cancelled() {
+                return;
+            }
+            let start = c * ELEMENT_CHUNK;
+            for (k, v) in o.iter_mut().enumerate() {
+                *v = antenna::power_pattern(n, x[start + k], y[start + k]);
+            }
+        });
+        cancel.check()?;
+        Ok(out)
+    })?;
     PyArray1::from_vec(py, out).reshape(shape)
 }
 
-fn topology(uav: &PyReadonlyArrayDyn<'_, f64>, sbs: &PyReadonlyArrayDyn<'_, f64>) -> PyResult<Topology> {
-    Topology::new(point3("uav", uav)?, ground_points("sbs", sbs)?).map_err(to_py)
+fn topology(
+    uav: &PyReadonlyArrayDyn<'_, f64>,
+    sbs: &PyReadonlyArrayDyn<'_, f64>,
+    max_sbs: Option<usize>,
+) -> PyResult<Topology> {
+    Topology::new(point3("uav", uav)?, ground_points("sbs", sbs, max_sbs)?).map_err(to_py)
 }
 
 fn square<'py>(py: Python<'py>, v: Vec<f64>, m: usize) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
@@ -241,13 +377,17 @@ fn spatial_angles<'py>(
     uav: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let topo = topology(&uav, &sbs)?;
+    let rows = sbs.shape().first().copied().unwrap_or(0) as f64;
+    // three M_s x M_s matrices
+    memory::check("sbs", shape_str(sbs.shape()), 24.0 * rows * rows).map_err(to_py)?;
+    let topo = topology(&uav, &sbs, None)?;
     let m = topo.len();
-    let (tx, ty) = topo.paper_angles();
+    let (tx, ty) = topo.try_paper_angles().map_err(to_py)?;
+    let sep = topo.try_separation_angles().map_err(to_py)?;
     let d = PyDict::new(py);
     d.set_item("theta_x", square(py, tx, m)?)?;
     d.set_item("theta_y", square(py, ty, m)?)?;
-    d.set_item("separation", square(py, topo.separation_angles(), m)?)?;
+    d.set_item("separation", square(py, sep, m)?)?;
     d.set_item("elevation_deg", PyArray1::from_vec(py, topo.elevations_deg()))?;
     Ok(d)
 }
@@ -260,9 +400,9 @@ fn link_budget<'py>(
     scenario: &PyScenario,
     uav: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
-    antennas: Option<Vec<i64>>,
+    antennas: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let topo = topology(&uav, &sbs)?;
+    let topo = topology(&uav, &sbs, Some(scenario.inner.m_u))?;
     let antennas = antennas_arg(antennas)?;
     let links = LinkSet::new(&scenario.inner, &topo, antennas.as_deref(), Geometry::Exact3d).map_err(to_py)?;
     let b = links.budget;
@@ -289,34 +429,57 @@ fn sinr<'py>(
     theta_y: PyReadonlyArrayDyn<'py, f64>,
     geometry: &str,
     los: bool,
-    antennas: Option<Vec<i64>>,
+    antennas: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
-    let topo = topology(&uav, &sbs)?;
+    let topo = topology(&uav, &sbs, Some(scenario.inner.m_u))?;
     let geometry = Geometry::parse(geometry).map_err(to_py)?;
     let antennas = antennas_arg(antennas)?;
-    let tx = vector("theta_x", &theta_x)?;
-    let ty = vector("theta_y", &theta_y)?;
     let links = LinkSet::new(&scenario.inner, &topo, antennas.as_deref(), geometry).map_err(to_py)?;
     let m = links.m;
-    let n = tx.len();
-    let out = py.detach(|| links.sinr(&tx, &ty, los)).map_err(to_py)?;
+    let n = theta_x.len();
+    // the output, and copies of the angles where they are not contiguous
+    memory::check("theta_x", shape_str(theta_x.shape()), 8.0 * n as f64 * (m as f64 + 2.0)).map_err(to_py)?;
+    let tx = vector("theta_x", &theta_x)?;
+    let ty = vector("theta_y", &theta_y)?;
+    if tx.len() != ty.len() {
+        return Err(to_py(CoreError::shape(
+            "theta_y",
+            format!("({},)", ty.len()),
+            &format!("({},) like theta_x", tx.len()),
+        )));
+    }
+    crate::error::ensure_finite("theta_x", &tx).map_err(to_py)?;
+    crate::error::ensure_finite("theta_y", &ty).map_err(to_py)?;
+    let (tx, ty, links) = (&*tx, &*ty, &links);
+    // Each sample's SINR depends on that sample alone: chunks in parallel give the same values.
+    let out = run(py, |cancel| {
+        let mut out = memory::try_filled("theta_x", n * m, 0.0)?;
+        out.par_chunks_mut(ELEMENT_CHUNK * m.max(1)).enumerate().try_for_each(|(c, o)| {
+            cancel.check()?;
+            let range = c * ELEMENT_CHUNK..(c * ELEMENT_CHUNK + o.len() / m.max(1));
+            o.copy_from_slice(&links.sinr(&tx[range.clone()], &ty[range], los)?);
+            Ok(())
+        })?;
+        Ok(out)
+    })?;
     PyArray1::from_vec(py, out).reshape(vec![n, m])
 }
 
 /// One independent topology from Python: `(uav, sbs, antennas)`.
-type PyJob<'py> = (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>, Option<Vec<i64>>);
+type PyJob<'py> = (PyReadonlyArrayDyn<'py, f64>, PyReadonlyArrayDyn<'py, f64>, Option<Bound<'py, PyAny>>);
 
-fn jobs_arg(jobs: &[PyJob<'_>]) -> PyResult<Vec<Job>> {
-    jobs.iter()
-        .enumerate()
-        .map(|(k, (u, s, a))| {
-            let t = topology(u, s).map_err(|e| PyValueError::new_err(format!("jobs[{k}]: {e}")))?;
-            Ok(Job { topology: t, antennas: antennas_arg(a.clone())? })
-        })
-        .collect()
+fn jobs_arg(sc: &Scenario, jobs: &[PyJob<'_>]) -> PyResult<Vec<Job>> {
+    // each job copies its SBSs (at most m_u) and holds a link set while it runs
+    memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(sc.m_u)).map_err(to_py)?;
+    let mut out = memory::try_with_capacity("jobs", jobs.len()).map_err(to_py)?;
+    for (k, (u, s, a)) in jobs.iter().enumerate() {
+        let t = topology(u, s, Some(sc.m_u)).map_err(|e| PyValueError::new_err(format!("jobs[{k}]: {e}")))?;
+        out.push(Job { topology: t, antennas: antennas_arg(a.as_ref())? });
+    }
+    Ok(out)
 }
 
-fn mc_options(samples: i64, seed: i64, geometry: &str) -> PyResult<McOptions> {
+fn mc_options(samples: &Bound<'_, PyAny>, seed: &Bound<'_, PyAny>, geometry: &str) -> PyResult<McOptions> {
     Ok(McOptions {
         samples: samples_arg(samples)?,
         seed: seed_arg(seed)?,
@@ -343,16 +506,16 @@ fn outage<'py>(
     scenario: &PyScenario,
     uav: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
-    samples: i64,
-    seed: i64,
+    samples: &Bound<'py, PyAny>,
+    seed: &Bound<'py, PyAny>,
     geometry: &str,
-    antennas: Option<Vec<i64>>,
+    antennas: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
-    let opts = mc_options(samples, seed, geometry)?;
     let sc = &scenario.inner;
-    let est = py.detach(|| mc::outage(sc, &job, &opts)).map_err(to_py)?;
-    estimate_dict(py, est)
+    let job = Job { topology: topology(&uav, &sbs, Some(sc.m_u))?, antennas: antennas_arg(antennas)? };
+    let opts = mc_options(samples, seed, geometry)?;
+    let mut est = run(py, |c| mc::outage_batch_with_cancel(sc, std::slice::from_ref(&job), &opts, c))?;
+    estimate_dict(py, est.remove(0))
 }
 
 /// Monte Carlo outage of K UAV positions over one SBS set, same draws at every
@@ -365,35 +528,37 @@ fn outage_positions<'py>(
     scenario: &PyScenario,
     uavs: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
-    samples: i64,
-    seed: i64,
+    samples: &Bound<'py, PyAny>,
+    seed: &Bound<'py, PyAny>,
     geometry: &str,
-    antennas: Option<Vec<i64>>,
+    antennas: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let positions = points3("uavs", &uavs)?;
-    let ground = ground_points("sbs", &sbs)?;
-    let antennas = antennas_arg(antennas)?;
-    let jobs: Vec<Job> = positions
-        .iter()
-        .enumerate()
-        .map(|(k, &p)| {
-            Topology::new(p, ground.clone())
-                .map(|t| Job { topology: t, antennas: antennas.clone() })
-                .map_err(|e| to_py(CoreError::Invalid(format!("uavs[{k}]: {e}"))))
-        })
-        .collect::<PyResult<_>>()?;
-    let opts = mc_options(samples, seed, geometry)?;
     let sc = &scenario.inner;
-    let ests = py.detach(|| mc::outage_batch(sc, &jobs, &opts)).map_err(to_py)?;
+    let ground = ground_points("sbs", &sbs, Some(sc.m_u))?;
+    let k = uavs.shape().first().copied().unwrap_or(0);
+    // per position: a job with its own copy of the SBSs and link set, and four (M_s,) results
+    let per_position = memory::job_bytes(ground.len()) + 64.0 * ground.len() as f64;
+    memory::check("uavs", shape_str(uavs.shape()), k as f64 * per_position).map_err(to_py)?;
+    let positions = points3("uavs", &uavs)?;
+    let antennas = antennas_arg(antennas)?;
+    let mut jobs = memory::try_with_capacity("uavs", positions.len()).map_err(to_py)?;
+    for (k, &p) in positions.iter().enumerate() {
+        let t = Topology::new(p, ground.clone()).map_err(|e| to_py(CoreError::Invalid(format!("uavs[{k}]: {e}"))))?;
+        jobs.push(Job { topology: t, antennas: antennas.clone() });
+    }
+    let opts = mc_options(samples, seed, geometry)?;
+    let ests = run(py, |c| mc::outage_batch_with_cancel(sc, &jobs, &opts, c))?;
     let (k, m) = (ests.len(), ground.len());
-    let stack = |f: &dyn Fn(&OutageEstimate) -> &Vec<f64>| -> Vec<f64> {
-        ests.iter().flat_map(|e| f(e).iter().copied()).collect()
+    let stack = |f: &dyn Fn(&OutageEstimate) -> &Vec<f64>| -> PyResult<Vec<f64>> {
+        let mut v = memory::try_with_capacity("uavs", k * m).map_err(to_py)?;
+        v.extend(ests.iter().flat_map(|e| f(e).iter().copied()));
+        Ok(v)
     };
     let d = PyDict::new(py);
-    d.set_item("per_link", PyArray1::from_vec(py, stack(&|e| &e.per_link)).reshape(vec![k, m])?)?;
-    d.set_item("stderr", PyArray1::from_vec(py, stack(&|e| &e.stderr)).reshape(vec![k, m])?)?;
-    d.set_item("outage_given_los", PyArray1::from_vec(py, stack(&|e| &e.outage_given_los)).reshape(vec![k, m])?)?;
-    d.set_item("p_los", PyArray1::from_vec(py, stack(&|e| &e.p_los)).reshape(vec![k, m])?)?;
+    d.set_item("per_link", PyArray1::from_vec(py, stack(&|e| &e.per_link)?).reshape(vec![k, m])?)?;
+    d.set_item("stderr", PyArray1::from_vec(py, stack(&|e| &e.stderr)?).reshape(vec![k, m])?)?;
+    d.set_item("outage_given_los", PyArray1::from_vec(py, stack(&|e| &e.outage_given_los)?).reshape(vec![k, m])?)?;
+    d.set_item("p_los", PyArray1::from_vec(py, stack(&|e| &e.p_los)?).reshape(vec![k, m])?)?;
     d.set_item("samples", opts.samples)?;
     Ok(d)
 }
@@ -406,21 +571,31 @@ fn outage_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
     jobs: Vec<PyJob<'py>>,
-    samples: i64,
-    seed: i64,
+    samples: &Bound<'py, PyAny>,
+    seed: &Bound<'py, PyAny>,
     geometry: &str,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
-    let jobs = jobs_arg(&jobs)?;
-    let opts = mc_options(samples, seed, geometry)?;
     let sc = &scenario.inner;
-    let ests = py.detach(|| mc::outage_batch(sc, &jobs, &opts)).map_err(to_py)?;
+    let jobs = jobs_arg(sc, &jobs)?;
+    let opts = mc_options(samples, seed, geometry)?;
+    let ests = run(py, |c| mc::outage_batch_with_cancel(sc, &jobs, &opts, c))?;
     ests.into_iter().map(|e| estimate_dict(py, e)).collect()
 }
 
-fn quadrature_options(geometry: &str, rtol: f64, atol: f64, max_levels: i64) -> PyResult<QuadratureOptions> {
-    let max_levels = u32::try_from(max_levels).map_err(|_| {
-        to_py(CoreError::out_of_range("max_levels", max_levels, &format!("an integer in [2, {}]", quad::MAX_LEVELS)))
-    })?;
+fn quadrature_options(
+    geometry: &str,
+    rtol: f64,
+    atol: f64,
+    max_levels: Option<&Bound<'_, PyAny>>,
+) -> PyResult<QuadratureOptions> {
+    let max_levels = match max_levels.filter(|v| !v.is_none()) {
+        None => quad::DEFAULT_MAX_LEVELS,
+        Some(obj) => {
+            let allowed = format!("an integer in [2, {}]", quad::MAX_LEVELS);
+            let v = int_arg("max_levels", obj, &allowed)?;
+            u32::try_from(v).map_err(|_| to_py(CoreError::out_of_range("max_levels", v, &allowed)))?
+        }
+    };
     let opts = QuadratureOptions { geometry: Geometry::parse(geometry).map_err(to_py)?, rtol, atol, max_levels };
     opts.validate().map_err(to_py)?;
     Ok(opts)
@@ -442,7 +617,7 @@ fn quadrature_dict<'py>(py: Python<'py>, q: QuadratureEstimate) -> PyResult<Boun
 /// Deterministic outage of one topology by polar quadrature over the fluctuation.
 #[pyfunction]
 #[pyo3(signature = (scenario, uav, sbs, geometry = "exact3d", antennas = None,
-    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = quad::DEFAULT_MAX_LEVELS as i64))]
+    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = None))]
 #[allow(clippy::too_many_arguments)]
 fn outage_quadrature<'py>(
     py: Python<'py>,
@@ -450,23 +625,23 @@ fn outage_quadrature<'py>(
     uav: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
     geometry: &str,
-    antennas: Option<Vec<i64>>,
+    antennas: Option<&Bound<'py, PyAny>>,
     rtol: f64,
     atol: f64,
-    max_levels: i64,
+    max_levels: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let job = Job { topology: topology(&uav, &sbs)?, antennas: antennas_arg(antennas)? };
-    let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
     let sc = &scenario.inner;
-    let est = py.detach(|| quad::outage_quadrature(sc, &job, &opts)).map_err(to_py)?;
-    quadrature_dict(py, est)
+    let job = Job { topology: topology(&uav, &sbs, Some(sc.m_u))?, antennas: antennas_arg(antennas)? };
+    let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
+    let mut est = run(py, |c| quad::outage_quadrature_batch_with_cancel(sc, std::slice::from_ref(&job), &opts, c))?;
+    quadrature_dict(py, est.remove(0))
 }
 
 /// Quadrature outage of independent topologies in one parallel call: a list of dicts.
 /// `jobs` entries are `(uav, sbs, antennas or None)`.
 #[pyfunction]
 #[pyo3(signature = (scenario, jobs, geometry = "exact3d",
-    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = quad::DEFAULT_MAX_LEVELS as i64))]
+    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = None))]
 fn outage_quadrature_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
@@ -474,29 +649,44 @@ fn outage_quadrature_jobs<'py>(
     geometry: &str,
     rtol: f64,
     atol: f64,
-    max_levels: i64,
+    max_levels: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
-    let jobs = jobs_arg(&jobs)?;
-    let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
     let sc = &scenario.inner;
-    let ests = py.detach(|| quad::outage_quadrature_batch(sc, &jobs, &opts)).map_err(to_py)?;
+    let jobs = jobs_arg(sc, &jobs)?;
+    let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
+    let ests = run(py, |c| quad::outage_quadrature_batch_with_cancel(sc, &jobs, &opts, c))?;
     ests.into_iter().map(|e| quadrature_dict(py, e)).collect()
 }
+
+type AnglePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 /// The fluctuation draws `outage` uses for a seed: `(theta_x, theta_y)` in radians.
 #[pyfunction]
 fn fluctuation_samples<'py>(
     py: Python<'py>,
     sigma_rad: f64,
-    samples: i64,
-    seed: i64,
-) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+    samples: &Bound<'py, PyAny>,
+    seed: &Bound<'py, PyAny>,
+) -> PyResult<AnglePair<'py>> {
     if !(sigma_rad.is_finite() && sigma_rad >= 0.0) {
         return Err(to_py(CoreError::out_of_range("sigma_rad", sigma_rad, "[0, inf)")));
     }
     let (samples, seed) = (samples_arg(samples)?, seed_arg(seed)?);
-    let (tx, ty) = py.detach(|| mc::fluctuation_samples(sigma_rad, seed, samples));
+    let (tx, ty) = run(py, |c| mc::fluctuation_samples_with_cancel(sigma_rad, seed, samples, c))?;
     Ok((PyArray1::from_vec(py, tx), PyArray1::from_vec(py, ty)))
+}
+
+/// The memory limit of one call, bytes (see `crate::memory`).
+#[pyfunction]
+fn memory_limit() -> u64 {
+    memory::limit_bytes()
+}
+
+/// Raises ValueError, naming `field = value` and the limit, when `nbytes` is above the
+/// memory limit (the check the core makes before it allocates, for Python-side work).
+#[pyfunction]
+fn check_memory(field: &str, value: &str, nbytes: f64) -> PyResult<()> {
+    memory::check(field, value, nbytes).map_err(to_py)
 }
 
 #[pymodule]
@@ -514,12 +704,15 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(fluctuation_samples, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature_jobs, m)?)?;
+    m.add_function(wrap_pyfunction!(memory_limit, m)?)?;
+    m.add_function(wrap_pyfunction!(check_memory, m)?)?;
     m.add("QUAD_MAX_LEVELS", quad::MAX_LEVELS)?;
     m.add("QUAD_MIN_ATOL", quad::MIN_ATOL)?;
     m.add("QUAD_MAX_TOL", quad::MAX_TOL)?;
     m.add("CHUNK", mc::CHUNK)?;
     m.add("MAX_SAMPLES", mc::MAX_SAMPLES)?;
     m.add("MAX_ELEMENTS", antenna::MAX_ELEMENTS)?;
-    m.add("MAX_ANTENNAS", crate::scenario::MAX_ANTENNAS)?;
+    m.add("MAX_ANTENNAS", MAX_ANTENNAS)?;
+    m.add("MEMORY_LIMIT_VARIABLE", memory::LIMIT_VARIABLE)?;
     Ok(())
 }

@@ -9,6 +9,7 @@ from typing import Optional
 
 import numpy as np
 
+from .._arrays import check_memory
 from ..envs import UavThzPaperEnv
 from ..scenario import Scenario
 from . import checkpoint
@@ -26,8 +27,36 @@ class TrainingInterrupted(Exception):
         self.run_dir = run_dir
 
 
+def training_memory(cfg: TD3Config, obs_dim: int, act_dim: int) -> tuple[float, float]:
+    """Estimated bytes of TD3's networks and of its replay buffer (float32 throughout).
+
+    Networks: the actor and two critics (``net_arch`` each, with biases), each with a
+    target copy, a gradient and Adam's two moments (5 copies), plus the activations of
+    a mini-batch. Buffer: per transition the observation, the next observation, the
+    action, reward, done and timeout (SB3's ``ReplayBuffer``)."""
+
+    def params(n_in: int, n_out: int) -> int:
+        widths = [n_in, *cfg.net_arch, n_out]
+        return sum((a + 1) * b for a, b in zip(widths, widths[1:]))
+
+    weights = params(obs_dim, act_dim) + 2 * params(obs_dim + act_dim, 1)
+    activations = 6 * cfg.batch_size * sum(cfg.net_arch)
+    networks = 4.0 * (5 * weights + activations)
+    buffer = 4.0 * cfg.buffer_size * (2 * obs_dim + act_dim + 3)
+    return networks, buffer
+
+
+def check_training_memory(cfg: TD3Config, obs_dim: int, act_dim: int) -> None:
+    """ValueError naming ``net_arch`` or ``buffer_size`` (and the limit) when the model
+    would not fit in the core's memory limit, before torch allocates anything."""
+    networks, buffer = training_memory(cfg, obs_dim, act_dim)
+    check_memory("net_arch", ",".join(map(str, cfg.net_arch)), networks)
+    check_memory("buffer_size", cfg.buffer_size, networks + buffer)
+
+
 def make_td3(env, cfg: TD3Config, seed: int, tensorboard_log: Optional[str] = None):
     """SB3 TD3 with the hyperparameters of ``cfg`` (actor and critics share ``net_arch``)."""
+    check_training_memory(cfg, int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)))
     import torch
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
