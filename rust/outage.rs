@@ -107,16 +107,25 @@ pub fn fluctuation_samples_with_cancel(
     memory::check("samples", samples, 16.0 * samples as f64)?;
     let n = usize::try_from(samples)
         .map_err(|_| CoreError::out_of_range("samples", samples, "a size this machine can address"))?;
-    let mut tx = memory::try_filled("samples", n, 0.0)?;
-    let mut ty = memory::try_filled("samples", n, 0.0)?;
-    tx.par_chunks_mut(CHUNK).zip(ty.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
+    let mut tx: Vec<f64> = memory::try_with_capacity("samples", n)?;
+    let mut ty: Vec<f64> = memory::try_with_capacity("samples", n)?;
+    // Filled in place, chunk by chunk in parallel: no pass that zeroes the buffers first.
+    let (xs, ys) = (&mut tx.spare_capacity_mut()[..n], &mut ty.spare_capacity_mut()[..n]);
+    xs.par_chunks_mut(CHUNK).zip(ys.par_chunks_mut(CHUNK)).enumerate().for_each(|(c, (a, b))| {
         if !cancel.is_cancelled() {
             let (x, y) = chunk_angles(sigma, seed, c as u64, a.len());
-            a.copy_from_slice(&x);
-            b.copy_from_slice(&y);
+            for (slot, v) in a.iter_mut().zip(x).chain(b.iter_mut().zip(y)) {
+                slot.write(v);
+            }
         }
     });
     cancel.check()?;
+    // SAFETY: not cancelled, so every chunk wrote every one of its slots; together the
+    // chunks cover the first n slots of both buffers.
+    unsafe {
+        tx.set_len(n);
+        ty.set_len(n);
+    }
     Ok((tx, ty))
 }
 
@@ -314,24 +323,21 @@ pub fn outage_batch_with_cancel(
             (0..n_chunks)
                 .into_par_iter()
                 .map(|c| {
-                    if cancel.is_cancelled() {
-                        return Counts::zero(l.m);
-                    }
-                    match &shared {
+                    cancel.check()?;
+                    Ok(match &shared {
                         Some(chunks) => count_chunk(l, &chunks[c as usize]),
                         None => count_chunk(l, &ChunkBlocks::draw(sigma, opts.seed, c, chunk_len(opts.samples, c))),
-                    }
+                    })
                 })
-                .reduce(
+                .try_reduce(
                     || Counts::zero(l.m),
                     |mut a, b| {
                         a.add(&b);
-                        a
+                        Ok(a)
                     },
                 )
         })
-        .collect();
-    cancel.check()?;
+        .collect::<Result<_>>()?;
     Ok(links.iter().zip(&totals).map(|(l, total)| finish(l, total, opts.samples)).collect())
 }
 
