@@ -71,14 +71,15 @@ def test_moving_average_and_convergence_episode_closed_forms():
 
 
 def test_training_writes_a_loadable_checkpoint_and_resume_continues(tmp_path):
-    from stable_baselines3 import TD3
-
     sc = thzcore.Scenario()
     sbs = thzcore.random_topology(sc, 3, seed=1)
     r = run_paper(sc, sbs, TD3Config(**TINY), seed=0, run_dir=tmp_path, oracle=False, progress=False, eval_samples=2000)
+    state = json.loads((tmp_path / "state.json").read_text())
+    ckpt = tmp_path / state["checkpoint"]
     for name in (
-        "checkpoint.zip",
-        "replay_buffer.pkl",
+        ckpt / "weights.npz",
+        ckpt / "weights.json",
+        ckpt / "replay_buffer.npz",
         "state.json",
         "episodes.csv",
         "result.json",
@@ -88,8 +89,16 @@ def test_training_writes_a_loadable_checkpoint_and_resume_continues(tmp_path):
     ):
         assert (tmp_path / name).stat().st_size > 0, name
     assert r["episodes"] == 3 and len(r["episode_rewards"]) == 3
-    model = TD3.load(tmp_path / "checkpoint.zip")
-    assert model.num_timesteps == 3 * 4
+    assert not (tmp_path / "checkpoint.zip").exists() and not (tmp_path / "replay_buffer.pkl").exists()
+    tr = PaperTrainer.resume(tmp_path, progress=False)
+    assert tr.model.num_timesteps == 3 * 4
+    # the restored networks are the saved ones, tensor for tensor
+    saved = np.load(ckpt / "weights.npz")
+    layout = json.loads((ckpt / "weights.json").read_text())
+    names = dict(p for p in layout["parameters"]["dict"])["policy"]["dict"]
+    for name, node in names:
+        np.testing.assert_array_equal(tr.model.policy.state_dict()[name].numpy(), saved[node["array"]])
+    assert tr.model.replay_buffer.pos == 12 and not tr.model.replay_buffer.full
     # Resume with a larger budget: the step count continues from the checkpoint.
     state = json.loads((tmp_path / "state.json").read_text())
     state["cfg"]["episodes"] = 5

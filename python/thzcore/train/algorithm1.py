@@ -175,28 +175,44 @@ class PaperTrainer:
             checkpoint.save(self.run_dir, self.model, self._state())
 
     @classmethod
-    def resume(cls, run_dir: Path, progress: bool = True, **cfg_changes) -> "PaperTrainer":
+    def resume(cls, run_dir: Path, progress: bool = True, trust_run_dir: bool = False, **cfg_changes) -> "PaperTrainer":
         """A trainer in the state of the last checkpoint in ``run_dir``; ``cfg_changes``
-        override saved TD3Config fields (e.g. a larger ``episodes`` budget)."""
+        override saved TD3Config fields (e.g. a larger ``episodes`` budget). The episode
+        log is rewritten to the checkpoint's episodes (a crash may have left later ones).
+        ``trust_run_dir`` allows the old pickle format (see :mod:`.checkpoint`)."""
+        run_dir = Path(run_dir)
         state = checkpoint.load_state(run_dir)
         if state is None:
             raise ValueError(f"resume: {run_dir} holds no {checkpoint.STATE}")
-        if state.get("variant") != "paper":
-            raise ValueError(f"resume: {run_dir} holds a {state.get('variant')!r} run, not 'paper'")
+        if state["variant"] != "paper":
+            raise ValueError(f"resume: {run_dir} holds a {state['variant']!r} run, not 'paper'")
         tr = cls(
-            scenario=Scenario.from_dict(state["scenario"]),
-            cfg=TD3Config.from_dict(state["cfg"]).replace(**cfg_changes),
+            scenario=checkpoint.scenario_of(run_dir, state),
+            cfg=checkpoint.config_of(run_dir, state, cfg_changes),
             seed=state["seed"],
-            run_dir=Path(run_dir),
+            run_dir=run_dir,
             progress=progress,
             history=state["episodes"],
             topology_index=state["topology_index"],
         )
         tr.outage_seed = state["outage_seed"]
-        tr.env = make_paper_env(tr.scenario, np.array(state["sbs"]), np.array(state["start"]), tr.cfg, tr.outage_seed)
+        try:
+            tr.env = make_paper_env(
+                tr.scenario, np.array(state["sbs"]), np.array(state["start"]), tr.cfg, tr.outage_seed
+            )
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{run_dir / checkpoint.STATE}: sbs or start: {exc}") from None
         tr.model = checkpoint.load_model(
-            run_dir, StartCentredReward(tr.env), device=tr.cfg.device, torch_threads=tr.cfg.torch_threads
+            run_dir,
+            StartCentredReward(tr.env),
+            cfg=tr.cfg,
+            seed=tr.seed,
+            device=tr.cfg.device,
+            torch_threads=tr.cfg.torch_threads,
+            trust=trust_run_dir,
+            state=state,
         )
+        checkpoint.rewrite_episode_log(run_dir, tr.history)
         return tr
 
     # -- Algorithm 1 ----------------------------------------------------------------------

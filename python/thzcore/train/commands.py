@@ -96,6 +96,12 @@ def add_parsers(sub, common, argtype, point) -> None:
         action="store_true",
         help="start afresh in an --out that already holds a run (its files are replaced)",
     )
+    p.add_argument(
+        "--trust-run-dir",
+        action="store_true",
+        help="with --resume: also load a run directory in the old pickle format (checkpoint.zip, "
+        "replay_buffer.pkl), which runs code stored in those files; only for run directories you made",
+    )
     _run_options(p, argtype, point, METHODS, oracle_help="compare with `thz optimum` (default on)")
     p.set_defaults(func=cmd_train)
 
@@ -113,6 +119,12 @@ def add_parsers(sub, common, argtype, point) -> None:
         help="a `thz train --variant full` run to act with (default: Algorithm 1, trained on the fly)",
     )
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/fly-seed<S>)")
+    p.add_argument(
+        "--trust-run-dir",
+        action="store_true",
+        help="also load a --policy run in the old pickle format (checkpoint.zip), which runs code stored "
+        "in that file; only for run directories you made",
+    )
     _run_options(p, argtype, point, METHODS, oracle_help="oracle optimum of every topology for the figure (default on)")
     p.set_defaults(func=cmd_fly)
 
@@ -189,6 +201,7 @@ def cmd_train(args) -> int:
                 resume=args.resume,
                 progress=_progress(args),
                 cfg_changes=config_changes(args) if args.resume else None,
+                trust_run_dir=args.trust_run_dir,
             )
         else:
             from .paper_run import run_paper
@@ -209,6 +222,7 @@ def cmd_train(args) -> int:
                 oracle=args.oracle,
                 progress=_progress(args),
                 cfg_changes=config_changes(args) if args.resume else None,
+                trust_run_dir=args.trust_run_dir,
             )
             summary = _paper_summary(result)
     except TrainingInterrupted as exc:
@@ -260,6 +274,7 @@ def cmd_fly(args) -> int:
             policy_dir=None if args.policy is None else Path(args.policy),
             oracle=args.oracle,
             progress=_progress(args),
+            trust_run_dir=args.trust_run_dir,
         )
     except TrainingInterrupted as exc:
         print(f"thz: {exc}", file=sys.stderr)

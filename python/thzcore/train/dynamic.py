@@ -45,12 +45,13 @@ def fly_dynamic(
     policy_dir: Optional[Path] = None,
     oracle: bool = True,
     progress: bool = True,
+    trust_run_dir: bool = False,
 ) -> dict:
     if not 1 <= changes <= 1000:
         raise ValueError(f"changes = {changes} is out of range: allowed [1, 1000]")
     pos = default_start(scenario) if start is None else np.asarray(start, dtype=float)
     if policy_dir is not None:
-        rows, segments = _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle)
+        rows, segments = _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle, trust_run_dir)
     else:
         rows, segments = _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress)
     summary = {"seed": seed, "changes": changes, "policy": "full" if policy_dir else "algorithm1", "segments": segments}
@@ -138,10 +139,7 @@ def _fly_algorithm1(scenario, cfg, seed, changes, pos, run_dir, oracle, progress
     return rows, segments
 
 
-def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
-    import torch
-    from stable_baselines3 import TD3
-
+def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle, trust_run_dir=False):
     from ..envs import UavThzEnv
 
     env = UavThzEnv(
@@ -152,10 +150,9 @@ def _fly_full_policy(scenario, cfg, seed, changes, pos, policy_dir, oracle):
         geometry=cfg.geometry,
         outage_method=cfg.outage_method,
     )
-    if not (Path(policy_dir) / checkpoint.MODEL).exists():
-        raise ValueError(f"--policy: no {checkpoint.MODEL} in {policy_dir}")
-    torch.set_num_threads(cfg.torch_threads)
-    model = TD3.load(Path(policy_dir) / checkpoint.MODEL, device=cfg.device)
+    model = checkpoint.load_policy(
+        Path(policy_dir), env, device=cfg.device, torch_threads=cfg.torch_threads, trust=trust_run_dir
+    )
     obs, info = env.reset(seed=seed)
 
     def row(info, topo):

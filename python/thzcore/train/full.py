@@ -60,6 +60,7 @@ def train_full(
     resume: bool = False,
     progress: bool = True,
     cfg_changes: Optional[dict] = None,
+    trust_run_dir: bool = False,
 ) -> dict:
     """TD3 on the full variant for ``cfg.total_timesteps`` steps, checkpointed every
     ``cfg.checkpoint_every * cfg.episode_steps`` steps; resumable (the saved config
@@ -67,14 +68,24 @@ def train_full(
     history: list = []
     if resume:
         state = checkpoint.load_state(run_dir)
-        if state is None or state.get("variant") != "full":
+        if state is None or state["variant"] != "full":
             raise ValueError(f"resume: {run_dir} holds no 'full' run")
-        scenario = Scenario.from_dict(state["scenario"])
-        cfg = TD3Config.from_dict(state["cfg"]).replace(**(cfg_changes or {}))
+        scenario = checkpoint.scenario_of(run_dir, state)
+        cfg = checkpoint.config_of(run_dir, state, cfg_changes)
         seed = state["seed"]
         history = state["episodes"]
         env = QosShiftedReward(make_full_env(scenario, cfg), scenario.p_out_th)
-        model = checkpoint.load_model(run_dir, env, device=cfg.device, torch_threads=cfg.torch_threads)
+        model = checkpoint.load_model(
+            run_dir,
+            env,
+            cfg=cfg,
+            seed=seed,
+            device=cfg.device,
+            torch_threads=cfg.torch_threads,
+            trust=trust_run_dir,
+            state=state,
+        )
+        checkpoint.rewrite_episode_log(run_dir, history)
     else:
         env = QosShiftedReward(make_full_env(scenario, cfg), scenario.p_out_th)
         env.reset(seed=seed)

@@ -51,6 +51,7 @@ def run_paper(
     progress: bool = True,
     eval_samples: Optional[int] = None,
     cfg_changes: Optional[dict] = None,
+    trust_run_dir: bool = False,
 ) -> dict:
     """Trains (or resumes), flies the greedy trajectory, evaluates and writes the figures.
 
@@ -60,7 +61,7 @@ def run_paper(
     scenario, topology and config are used, with ``cfg_changes`` applied.
     """
     if resume:
-        trainer = PaperTrainer.resume(run_dir, progress=progress, **(cfg_changes or {}))
+        trainer = PaperTrainer.resume(run_dir, progress=progress, trust_run_dir=trust_run_dir, **(cfg_changes or {}))
         sbs, start = trainer.env.sbs, trainer.env.start
     else:
         start = default_start(scenario) if start is None else np.asarray(start, dtype=float)
