@@ -14,7 +14,7 @@ import textwrap
 
 import pytest
 
-TIMEOUT_S = 120
+TIMEOUT_S = 90
 
 
 def run(code: str) -> dict:

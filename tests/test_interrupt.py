@@ -44,15 +44,17 @@ def interrupt(call: str, timeout: float = 120.0) -> dict:
             print(json.dumps(report), flush=True)
             """
     )
-    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "started", child.stderr.read()
-        time.sleep(DELAY_S)
-        sent = time.monotonic()
-        child.send_signal(signal.SIGINT)
-        out, err = child.communicate(timeout=timeout)
-    finally:
-        child.kill()
+    with subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    ) as child:
+        try:
+            assert child.stdout is not None and child.stdout.readline().strip() == "started"
+            time.sleep(DELAY_S)
+            sent = time.monotonic()
+            child.send_signal(signal.SIGINT)
+            out, err = child.communicate(timeout=timeout)
+        finally:
+            child.kill()
     assert child.returncode == 0, err[-3000:]
     report = json.loads(out.strip().splitlines()[-1])
     report["sent_at"] = sent
@@ -134,17 +136,19 @@ def test_fluctuation_draws_raise_keyboard_interrupt_within_half_a_second(referen
     ids=["outage", "optimum"],
 )
 def test_cli_exits_130_within_half_a_second_of_ctrl_c(argv):
-    code = "import sys; from thzcore.cli import main; print('started', flush=True); sys.exit(main(%r))" % argv
-    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        assert child.stdout.readline().strip() == "started"
-        time.sleep(DELAY_S + 1.0)  # past the parsing, into the core
-        sent = time.monotonic()
-        child.send_signal(signal.SIGINT)
-        _, err = child.communicate(timeout=60)
-        elapsed = time.monotonic() - sent
-    finally:
-        child.kill()
+    code = f"import sys; from thzcore.cli import main; print('started', flush=True); sys.exit(main({argv!r}))"
+    with subprocess.Popen(
+        [sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    ) as child:
+        try:
+            assert child.stdout is not None and child.stdout.readline().strip() == "started"
+            time.sleep(DELAY_S + 1.0)  # past the parsing, into the core
+            sent = time.monotonic()
+            child.send_signal(signal.SIGINT)
+            _, err = child.communicate(timeout=60)
+            elapsed = time.monotonic() - sent
+        finally:
+            child.kill()
     assert child.returncode == 130 and err.strip() == "thz: interrupted", err[-2000:]
     # includes the interpreter's exit, so a little more than the interrupt itself
     assert elapsed < LATENCY_S + 0.5, elapsed

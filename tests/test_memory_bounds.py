@@ -205,13 +205,15 @@ def test_best_altitude_map_streams_its_positions():
     # streamed, the evaluation starts within a small address space (and Ctrl-C ends it).
     res = run_limited(
         """
-        import signal, threading, os, resource, thzcore
+        import signal, threading, os, thzcore
         threading.Timer(4.0, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
         sc = thzcore.Scenario()
         try:
             thzcore.outage_map(sc, [[10, 20], [100, 40]], nx=100, nz=100_000, samples=1)
         except KeyboardInterrupt:
-            print("interrupted", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+            # this process's peak resident memory (getrusage would include the parent's before exec)
+            with open("/proc/self/status") as fh:
+                print("interrupted", next(l.split()[1] for l in fh if l.startswith("VmHWM:")))
         """,
         2 * GIB,
     )

@@ -18,10 +18,13 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-import thzcore  # noqa: E402
-from thzcore.cli import main  # noqa: E402
-from thzcore.train import PaperTrainer, TD3Config  # noqa: E402
-from thzcore.train import checkpoint  # noqa: E402
+import thzcore
+from thzcore.cli import main
+from thzcore.train import (
+    PaperTrainer,
+    TD3Config,
+    checkpoint,
+)
 
 TINY = dict(
     episodes=3, episode_steps=4, learning_starts=6, batch_size=8, buffer_size=64, outage_samples=256, checkpoint_every=1
@@ -332,29 +335,30 @@ def test_resume_truncates_the_episode_log_to_the_checkpoint(tmp_path, saved_run)
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_episode_log_matches_the_checkpoint_after_kill_9_and_resume(tmp_path):
     run = tmp_path / "run"
     argv = ["train", "--random", "3", "--out", str(run), "--episodes", "400", "--checkpoint-every", "4", *TINY_ARGS]
     code = f"import sys; from thzcore.cli import main; sys.exit(main({argv!r}))"
-    child = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
-    try:
-        # wait until the log is ahead of the checkpoint (between two checkpoints)
-        deadline = time.monotonic() + 240
-        while time.monotonic() < deadline:
-            time.sleep(0.05)
-            try:
-                saved = len(json.loads((run / "state.json").read_text())["episodes"])
-                logged = len(_episode_numbers(run))
-            except (OSError, ValueError, KeyError):
-                continue
-            if saved >= 4 and logged > saved:
-                break
-        else:
-            pytest.fail("the run never got ahead of its checkpoint")
-        child.send_signal(signal.SIGKILL)
-        child.wait(timeout=30)
-    finally:
-        child.kill()
+    with subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.DEVNULL) as child:
+        try:
+            # wait until the log is ahead of the checkpoint (between two checkpoints)
+            deadline = time.monotonic() + 240
+            while time.monotonic() < deadline:
+                time.sleep(0.05)
+                try:
+                    saved = len(json.loads((run / "state.json").read_text())["episodes"])
+                    logged = len(_episode_numbers(run))
+                except (OSError, ValueError, KeyError):
+                    continue
+                if saved >= 4 and logged > saved:
+                    break
+            else:
+                pytest.fail("the run never got ahead of its checkpoint")
+            child.send_signal(signal.SIGKILL)
+            child.wait(timeout=30)
+        finally:
+            child.kill()
     state = json.loads((run / "state.json").read_text())
     n = len(state["episodes"])
     target = n + 3

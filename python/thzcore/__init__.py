@@ -3,6 +3,8 @@
 The physics is computed in Rust (``thzcore._core``); this package is the Python face.
 """
 
+from importlib import metadata as _metadata
+
 from .channel import (
     GEOMETRIES,
     LinkBudget,
@@ -14,6 +16,8 @@ from .channel import (
     sinr,
     spatial_angles,
 )
+from .maps import AltitudeProfile, OutageMap, altitude_profile, outage_map
+from .optimum import FlightProfile, OptimumResult, PointOutage, min_time_profile, optimum
 from .outage import (
     OutageBatch,
     OutageResult,
@@ -24,10 +28,9 @@ from .outage import (
     random_topology,
 )
 from .scenario import Scenario
-from .maps import AltitudeProfile, OutageMap, altitude_profile, outage_map
-from .optimum import FlightProfile, OptimumResult, PointOutage, min_time_profile, optimum
 
-__version__ = "0.1.0"
+__version__ = _metadata.version("thzcore")
+"""The installed distribution's version (one source: Cargo.toml, via maturin)."""
 
 __all__ = [
     "GEOMETRIES",

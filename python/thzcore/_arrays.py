@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
-
 import numpy as np
+import numpy.typing as npt
+
+FloatArray = npt.NDArray[np.float64]
+"""A float64 numpy array (positions in m, angles in rad, probabilities)."""
 
 
-def as_float_array(name: str, value) -> np.ndarray:
+def as_float_array(name: str, value: npt.ArrayLike) -> FloatArray:
     """A C-contiguous float64 array; TypeError for non-numeric input. A conversion that
     needs a copy is refused (ValueError) beyond the core's memory limit."""
     try:
@@ -29,22 +31,10 @@ def check_memory(name: str, shape: object, nbytes: float) -> None:
     _core.check_memory(name, str(shape), float(nbytes))
 
 
-def as_antennas(value: Optional[Sequence[int]]) -> Optional[list[int]]:
+def as_antennas(value: npt.ArrayLike | None) -> list[int] | None:
     if value is None:
         return None
     arr = np.asarray(value)
     if arr.ndim != 1 or (arr.size and arr.dtype.kind not in "iu"):
         raise TypeError(f"antennas must be a 1-D sequence of integer indices, got {value!r}")
     return [int(a) for a in arr]
-
-
-def as_count(name: str, value, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)
-        else:
-            raise TypeError(f"{name} must be an integer, got {value!r}")
-    value = int(value)
-    if not low <= value <= high:
-        raise ValueError(f"{name} = {value} is out of range: allowed [{low}, {high}]")
-    return value

@@ -13,7 +13,7 @@ use std::time::Duration;
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyMemoryError, PyOverflowError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyInt};
+use pyo3::types::{PyDict, PyTuple};
 use rayon::prelude::*;
 
 use crate::antenna;
@@ -87,17 +87,32 @@ fn shape_str(shape: &[usize]) -> String {
     }
 }
 
-/// An integer argument: a Python int too large for 64 bits is `ValueError` (out of
-/// range, naming `field` and `allowed`), not `OverflowError`.
-fn int_arg(field: &str, obj: &Bound<'_, PyAny>, allowed: &str) -> PyResult<i64> {
-    match obj.extract::<i64>() {
-        Ok(v) => Ok(v),
-        Err(e) if e.is_instance_of::<PyOverflowError>(obj.py()) || obj.is_instance_of::<PyInt>() => {
-            Err(to_py(CoreError::out_of_range(field, obj.str()?.to_string_lossy(), allowed)))
+/// A Python int argument: `Err(text)` holds one too large for i64, so that it is reported
+/// as out of range (ValueError) like any other, not as pyo3's OverflowError.
+struct Int(Result<i64, String>);
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Int {
+    type Error = PyErr;
+
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        match obj.extract::<i64>() {
+            Ok(v) => Ok(Int(Ok(v))),
+            Err(e) if e.is_instance_of::<PyOverflowError>(obj.py()) => Ok(Int(Err(obj.to_string()))),
+            Err(e) => Err(e),
         }
-        Err(e) => Err(e),
     }
 }
+
+impl Int {
+    /// The value, or ValueError (out of range, naming `field` and `allowed`) when it does
+    /// not fit in 64 bits.
+    fn value(self, field: &str, allowed: &str) -> PyResult<i64> {
+        self.0.map_err(|text| to_py(CoreError::out_of_range(field, text, allowed)))
+    }
+}
+
+/// Largest seed the core takes (seeds cross the FFI as non-negative i64).
+const MAX_SEED: u64 = i64::MAX as u64;
 
 /// A short list of integers (at most `max_len` entries, checked before anything is
 /// converted), e.g. per-antenna values and antenna indices.
@@ -106,7 +121,7 @@ fn int_list(field: &str, obj: &Bound<'_, PyAny>, max_len: usize, allowed: &str) 
     if len > max_len {
         return Err(to_py(CoreError::shape(field, format!("({len},)"), &format!("at most {max_len} entries"))));
     }
-    (0..len).map(|k| int_arg(field, &obj.get_item(k)?, allowed)).collect()
+    (0..len).map(|k| obj.get_item(k)?.extract::<Int>()?.value(field, allowed)).collect()
 }
 
 /// A 1-D array as a slice: borrowed when contiguous, else a fallible copy.
@@ -199,15 +214,15 @@ impl PyScenario {
         v_max: f64,
         a_max: f64,
         dt: f64,
-        m_u: &Bound<'_, PyAny>,
-        m_s_min: &Bound<'_, PyAny>,
-        m_d_max: &Bound<'_, PyAny>,
+        m_u: Int,
+        m_s_min: Int,
+        m_d_max: Int,
         t_min: f64,
         t_max: f64,
     ) -> PyResult<Self> {
-        let count = |field: &str, obj: &Bound<'_, PyAny>| -> PyResult<usize> {
+        let count = |field: &str, n: Int| -> PyResult<usize> {
             let allowed = format!("an integer in [0, {MAX_ANTENNAS}]");
-            let v = int_arg(field, obj, &allowed)?;
+            let v = n.value(field, &allowed)?;
             usize::try_from(v).map_err(|_| to_py(CoreError::out_of_range(field, v, &allowed)))
         };
         let elements = |field: &str, obj: &Bound<'_, PyAny>| -> PyResult<Vec<u32>> {
@@ -281,29 +296,30 @@ fn antennas_arg(antennas: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<usiz
         .map(Some)
 }
 
-fn samples_arg(samples: &Bound<'_, PyAny>) -> PyResult<u64> {
+fn samples_arg(samples: Int) -> PyResult<u64> {
     let allowed = format!("[1, {}]", mc::MAX_SAMPLES);
-    let v = int_arg("samples", samples, &allowed)?;
+    let v = samples.value("samples", &allowed)?;
     u64::try_from(v)
         .ok()
         .filter(|&s| (1..=mc::MAX_SAMPLES).contains(&s))
         .ok_or_else(|| to_py(CoreError::out_of_range("samples", v, &allowed)))
 }
 
-fn seed_arg(seed: &Bound<'_, PyAny>) -> PyResult<u64> {
-    let v = int_arg("seed", seed, "[0, 2^63)")?;
-    u64::try_from(v).map_err(|_| to_py(CoreError::out_of_range("seed", v, "[0, 2^63)")))
+fn seed_arg(seed: Int) -> PyResult<u64> {
+    let allowed = format!("[0, {MAX_SEED}]");
+    let v = seed.value("seed", &allowed)?;
+    u64::try_from(v).map_err(|_| to_py(CoreError::out_of_range("seed", v, &allowed)))
 }
 
 /// G0(N) by the exact lattice sum (cached).
 #[pyfunction]
-fn g0(n: &Bound<'_, PyAny>) -> PyResult<f64> {
+fn g0(n: Int) -> PyResult<f64> {
     Ok(antenna::g0(elements_arg(n)?))
 }
 
-fn elements_arg(n: &Bound<'_, PyAny>) -> PyResult<u32> {
+fn elements_arg(n: Int) -> PyResult<u32> {
     let allowed = format!("an integer in [1, {}]", antenna::MAX_ELEMENTS);
-    let v = int_arg("n", n, &allowed)?;
+    let v = n.value("n", &allowed)?;
     u32::try_from(v)
         .ok()
         .filter(|&v| (1..=antenna::MAX_ELEMENTS).contains(&v))
@@ -313,7 +329,7 @@ fn elements_arg(n: &Bound<'_, PyAny>) -> PyResult<u32> {
 /// G0(N) by adaptive quadrature over the sphere: `(value, relative change of the last refinement)`.
 #[pyfunction]
 #[pyo3(signature = (n, rtol = 1e-12))]
-fn g0_quadrature(py: Python<'_>, n: &Bound<'_, PyAny>, rtol: f64) -> PyResult<(f64, f64)> {
+fn g0_quadrature(py: Python<'_>, n: Int, rtol: f64) -> PyResult<(f64, f64)> {
     let n = elements_arg(n)?;
     if !(rtol.is_finite() && rtol > 0.0) {
         return Err(to_py(CoreError::out_of_range("rtol", rtol, "(0, inf)")));
@@ -325,7 +341,7 @@ fn g0_quadrature(py: Python<'_>, n: &Bound<'_, PyAny>, rtol: f64) -> PyResult<(f
 #[pyfunction]
 fn array_gain<'py>(
     py: Python<'py>,
-    n: &Bound<'py, PyAny>,
+    n: Int,
     psi_x: PyReadonlyArrayDyn<'py, f64>,
     psi_y: PyReadonlyArrayDyn<'py, f64>,
 ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
@@ -479,7 +495,7 @@ fn jobs_arg(sc: &Scenario, jobs: &[PyJob<'_>]) -> PyResult<Vec<Job>> {
     Ok(out)
 }
 
-fn mc_options(samples: &Bound<'_, PyAny>, seed: &Bound<'_, PyAny>, geometry: &str) -> PyResult<McOptions> {
+fn mc_options(samples: Int, seed: Int, geometry: &str) -> PyResult<McOptions> {
     Ok(McOptions {
         samples: samples_arg(samples)?,
         seed: seed_arg(seed)?,
@@ -506,8 +522,8 @@ fn outage<'py>(
     scenario: &PyScenario,
     uav: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
-    samples: &Bound<'py, PyAny>,
-    seed: &Bound<'py, PyAny>,
+    samples: Int,
+    seed: Int,
     geometry: &str,
     antennas: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -528,8 +544,8 @@ fn outage_positions<'py>(
     scenario: &PyScenario,
     uavs: PyReadonlyArrayDyn<'py, f64>,
     sbs: PyReadonlyArrayDyn<'py, f64>,
-    samples: &Bound<'py, PyAny>,
-    seed: &Bound<'py, PyAny>,
+    samples: Int,
+    seed: Int,
     geometry: &str,
     antennas: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
@@ -571,8 +587,8 @@ fn outage_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
     jobs: Vec<PyJob<'py>>,
-    samples: &Bound<'py, PyAny>,
-    seed: &Bound<'py, PyAny>,
+    samples: Int,
+    seed: Int,
     geometry: &str,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let sc = &scenario.inner;
@@ -582,17 +598,19 @@ fn outage_jobs<'py>(
     ests.into_iter().map(|e| estimate_dict(py, e)).collect()
 }
 
+/// `None` for a tolerance or the level cap means the core's default (exported as `QUAD_DEFAULT_*`).
 fn quadrature_options(
     geometry: &str,
-    rtol: f64,
-    atol: f64,
-    max_levels: Option<&Bound<'_, PyAny>>,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<Int>,
 ) -> PyResult<QuadratureOptions> {
-    let max_levels = match max_levels.filter(|v| !v.is_none()) {
+    let (rtol, atol) = (rtol.unwrap_or(quad::DEFAULT_RTOL), atol.unwrap_or(quad::DEFAULT_ATOL));
+    let allowed = format!("an integer in [2, {}]", quad::MAX_LEVELS);
+    let max_levels = match max_levels {
         None => quad::DEFAULT_MAX_LEVELS,
-        Some(obj) => {
-            let allowed = format!("an integer in [2, {}]", quad::MAX_LEVELS);
-            let v = int_arg("max_levels", obj, &allowed)?;
+        Some(n) => {
+            let v = n.value("max_levels", &allowed)?;
             u32::try_from(v).map_err(|_| to_py(CoreError::out_of_range("max_levels", v, &allowed)))?
         }
     };
@@ -617,7 +635,7 @@ fn quadrature_dict<'py>(py: Python<'py>, q: QuadratureEstimate) -> PyResult<Boun
 /// Deterministic outage of one topology by polar quadrature over the fluctuation.
 #[pyfunction]
 #[pyo3(signature = (scenario, uav, sbs, geometry = "exact3d", antennas = None,
-    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = None))]
+    rtol = None, atol = None, max_levels = None))]
 #[allow(clippy::too_many_arguments)]
 fn outage_quadrature<'py>(
     py: Python<'py>,
@@ -626,9 +644,9 @@ fn outage_quadrature<'py>(
     sbs: PyReadonlyArrayDyn<'py, f64>,
     geometry: &str,
     antennas: Option<&Bound<'py, PyAny>>,
-    rtol: f64,
-    atol: f64,
-    max_levels: Option<&Bound<'py, PyAny>>,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<Int>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let sc = &scenario.inner;
     let job = Job { topology: topology(&uav, &sbs, Some(sc.m_u))?, antennas: antennas_arg(antennas)? };
@@ -641,15 +659,15 @@ fn outage_quadrature<'py>(
 /// `jobs` entries are `(uav, sbs, antennas or None)`.
 #[pyfunction]
 #[pyo3(signature = (scenario, jobs, geometry = "exact3d",
-    rtol = quad::DEFAULT_RTOL, atol = quad::DEFAULT_ATOL, max_levels = None))]
+    rtol = None, atol = None, max_levels = None))]
 fn outage_quadrature_jobs<'py>(
     py: Python<'py>,
     scenario: &PyScenario,
     jobs: Vec<PyJob<'py>>,
     geometry: &str,
-    rtol: f64,
-    atol: f64,
-    max_levels: Option<&Bound<'py, PyAny>>,
+    rtol: Option<f64>,
+    atol: Option<f64>,
+    max_levels: Option<Int>,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let sc = &scenario.inner;
     let jobs = jobs_arg(sc, &jobs)?;
@@ -658,16 +676,12 @@ fn outage_quadrature_jobs<'py>(
     ests.into_iter().map(|e| quadrature_dict(py, e)).collect()
 }
 
+/// `(theta_x, theta_y)` arrays, radians.
 type AnglePair<'py> = (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>);
 
 /// The fluctuation draws `outage` uses for a seed: `(theta_x, theta_y)` in radians.
 #[pyfunction]
-fn fluctuation_samples<'py>(
-    py: Python<'py>,
-    sigma_rad: f64,
-    samples: &Bound<'py, PyAny>,
-    seed: &Bound<'py, PyAny>,
-) -> PyResult<AnglePair<'py>> {
+fn fluctuation_samples<'py>(py: Python<'py>, sigma_rad: f64, samples: Int, seed: Int) -> PyResult<AnglePair<'py>> {
     if !(sigma_rad.is_finite() && sigma_rad >= 0.0) {
         return Err(to_py(CoreError::out_of_range("sigma_rad", sigma_rad, "[0, inf)")));
     }
@@ -689,6 +703,66 @@ fn check_memory(field: &str, value: &str, nbytes: f64) -> PyResult<()> {
     memory::check(field, value, nbytes).map_err(to_py)
 }
 
+/// `Scenario::default()` as a dict of Python values (per-antenna fields as one value:
+/// the default gives every antenna the same), the defaults of `thzcore.Scenario`.
+fn scenario_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    // Destructured, so a new Scenario field fails to compile here until it is exported.
+    let Scenario {
+        n_uav,
+        n_sbs,
+        pt_w,
+        fc_hz,
+        sigma_theta_deg,
+        k_abs,
+        bandwidth_hz,
+        noise_figure_db,
+        temperature_k,
+        gamma_th_db,
+        los_a,
+        los_b,
+        nlos_loss_db,
+        p_out_th,
+        area_m,
+        h_min,
+        h_max,
+        v_max,
+        a_max,
+        dt,
+        m_u,
+        m_s_min,
+        m_d_max,
+        t_min,
+        t_max,
+    } = Scenario::default();
+    let d = PyDict::new(py);
+    d.set_item("n_uav", n_uav[0])?;
+    d.set_item("n_sbs", n_sbs[0])?;
+    d.set_item("pt_w", pt_w[0])?;
+    d.set_item("fc_hz", fc_hz)?;
+    d.set_item("sigma_theta_deg", sigma_theta_deg)?;
+    d.set_item("k_abs", k_abs)?;
+    d.set_item("bandwidth_hz", bandwidth_hz)?;
+    d.set_item("noise_figure_db", noise_figure_db)?;
+    d.set_item("temperature_k", temperature_k)?;
+    d.set_item("gamma_th_db", gamma_th_db)?;
+    d.set_item("los_a", los_a)?;
+    d.set_item("los_b", los_b)?;
+    d.set_item("nlos_loss_db", nlos_loss_db)?;
+    d.set_item("p_out_th", p_out_th)?;
+    d.set_item("area_m", area_m)?;
+    d.set_item("h_min", h_min)?;
+    d.set_item("h_max", h_max)?;
+    d.set_item("v_max", v_max)?;
+    d.set_item("a_max", a_max)?;
+    d.set_item("dt", dt)?;
+    d.set_item("m_u", m_u)?;
+    d.set_item("m_s_min", m_s_min)?;
+    d.set_item("m_d_max", m_d_max)?;
+    d.set_item("t_min", t_min)?;
+    d.set_item("t_max", t_max)?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
@@ -706,6 +780,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(outage_quadrature_jobs, m)?)?;
     m.add_function(wrap_pyfunction!(memory_limit, m)?)?;
     m.add_function(wrap_pyfunction!(check_memory, m)?)?;
+    m.add("QUAD_DEFAULT_RTOL", quad::DEFAULT_RTOL)?;
+    m.add("QUAD_DEFAULT_ATOL", quad::DEFAULT_ATOL)?;
+    m.add("QUAD_DEFAULT_MAX_LEVELS", quad::DEFAULT_MAX_LEVELS)?;
     m.add("QUAD_MAX_LEVELS", quad::MAX_LEVELS)?;
     m.add("QUAD_MIN_ATOL", quad::MIN_ATOL)?;
     m.add("QUAD_MAX_TOL", quad::MAX_TOL)?;
@@ -713,6 +790,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("MAX_SAMPLES", mc::MAX_SAMPLES)?;
     m.add("MAX_ELEMENTS", antenna::MAX_ELEMENTS)?;
     m.add("MAX_ANTENNAS", MAX_ANTENNAS)?;
+    m.add("MAX_SEED", MAX_SEED)?;
+    m.add("GEOMETRIES", PyTuple::new(m.py(), [Geometry::Exact3d.name(), Geometry::Paper.name()])?)?;
+    m.add("SCENARIO_DEFAULTS", scenario_defaults(m.py())?)?;
     m.add("MEMORY_LIMIT_VARIABLE", memory::LIMIT_VARIABLE)?;
     Ok(())
 }

@@ -4,49 +4,30 @@ observation scaling, the ``info`` dict and rendering."""
 from __future__ import annotations
 
 import math
-from typing import Any, Optional
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from .. import _core
-from ..channel import GEOMETRIES
-from ..outage import METHODS, OutageResult, outage
+from .._checks import check_choice, check_int, finite_array
+from ..channel import GEOMETRIES, Geometry
+from ..outage import (
+    METHODS,
+    P_FLOOR,
+    REWARD_QUADRATURE_RTOL,
+    Method,
+    OutageResult,
+    outage,
+)
 from ..scenario import Scenario
 from .render import render_scene
 
-P_FLOOR = 1e-6
-"""Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (SPEC section 5)."""
 LOG10_FLOOR = math.log10(P_FLOOR)
-MAX_SEED = 2**63 - 1
-DEFAULT_OUTAGE_METHOD = "quadrature"
-"""The reward's outage estimator: the deterministic quadrature (issue 6); ``"mc"``
-with ``outage_samples`` draws is the alternative."""
-REWARD_QUADRATURE_RTOL = 1e-2
-"""Relative tolerance of the reward's quadrature on each conditional outage. Measured
-on 200 random 6-SBS positions: 0.80 ms a call against 1.4 ms at the core's default
-1e-3, with actual errors of the network outage below 6e-5 relative (4096-draw Monte
-Carlo: 0.63 ms, median error 0.7 %, up to 4 %)."""
-DEFAULT_OUTAGE_SAMPLES = 4096
-"""Monte Carlo draws per step: one chunk of the core (stderr about 0.005 at P_out = 0.1)."""
+MAX_SEED = _core.MAX_SEED
 
 
 # -- argument checks (ValueError naming the argument and its range; TypeError for wrong types) --
-
-
-def check_int(name: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    value = int(value)
-    if not low <= value <= high:
-        raise ValueError(f"{name} = {value} is out of range: allowed an integer in [{low}, {high}]")
-    return value
-
-
-def check_choice(name: str, value: Any, allowed: tuple) -> Any:
-    if value not in allowed:
-        raise ValueError(f"{name} = {value!r} is out of range: allowed one of {', '.join(map(repr, allowed))}")
-    return value
 
 
 def check_scenario(scenario: Any) -> Scenario:
@@ -57,7 +38,7 @@ def check_scenario(scenario: Any) -> Scenario:
     return scenario
 
 
-def check_seed(name: str, value: Any) -> Optional[int]:
+def check_seed(name: str, value: Any) -> int | None:
     return None if value is None else check_int(name, value, 0, MAX_SEED)
 
 
@@ -69,42 +50,18 @@ def check_render_size(value: Any) -> tuple[int, int]:
     return check_int("render_size[0]", w, 64, 4096), check_int("render_size[1]", h, 64, 4096)
 
 
-def _finite_array(name: str, value: Any, shape_text: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric array of shape {shape_text}, got {value!r}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} = {value!r} is out of range: allowed finite numbers")
-    return arr
-
-
-def check_point(scenario: Scenario, name: str, value: Any) -> np.ndarray:
-    """A UAV position (3,) inside ``[0, W]^2 x [h_min, h_max]``."""
-    p = _finite_array(name, value, "(3,)")
-    if p.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got {p.shape}")
-    w = scenario.area_m
-    if not (0.0 <= p[0] <= w and 0.0 <= p[1] <= w and scenario.h_min <= p[2] <= scenario.h_max):
-        raise ValueError(
-            f"{name} = {p.tolist()} is out of range: allowed x, y in [0, {w}] m and "
-            f"z in [{scenario.h_min}, {scenario.h_max}] m"
-        )
-    return p.copy()
-
-
 def check_sbs(scenario: Scenario, name: str, value: Any) -> np.ndarray:
     """SBS ground positions (M, 2), 1 <= M <= m_u, inside ``[0, W]^2``."""
-    s = _finite_array(name, value, "(M, 2)")
+    s = finite_array(name, value, "(M, 2)")
     if s.ndim != 2 or s.shape[1] != 2 or not 1 <= s.shape[0] <= scenario.m_u:
         raise ValueError(f"{name} must have shape (M, 2) with M in [1, {scenario.m_u}] (m_u), got {s.shape}")
     w = scenario.area_m
     if np.any(s < 0.0) or np.any(s > w):
         raise ValueError(f"{name} is out of range: allowed coordinates in [0, {w}] m")
-    return s.copy()
+    return s
 
 
-def check_action(action: Any, shape: tuple) -> np.ndarray:
+def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     """The agent's action: finite, the right shape, every component in [-1, 1]
     (the action space; out-of-space actions are refused, not clipped)."""
     a = np.asarray(action, dtype=np.float64)
@@ -145,31 +102,34 @@ def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
 
 def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
     """``1 + log10(max(P, 1e-6)) / 3``, in [-1, 1]: P = 1 -> 1, P <= 1e-6 -> -1."""
-    return 1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR
-
-
-def reward_of(p_out_max: float) -> float:
-    """SPEC section 5: ``-ln(max(P_out, 1e-6))``, in [0, 13.8]."""
-    return -math.log(max(p_out_max, P_FLOOR))
+    return np.asarray(1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR, dtype=np.float64)
 
 
 # -- the base env ------------------------------------------------------------------------------
 
 
-class UavThzBase(gym.Env):
+class UavThzBase(gym.Env[np.ndarray, np.ndarray]):
     """Shared machinery of :class:`UavThzPaperEnv` and :class:`UavThzEnv` (not registered)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    _pos: np.ndarray
 
     def _init_common(
-        self, scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size
+        self,
+        scenario: Scenario | None,
+        outage_samples: int,
+        geometry: Geometry,
+        outage_method: Method,
+        outage_seed: int | None,
+        render_mode: str | None,
+        render_size: tuple[int, int],
     ) -> None:
         self.scenario = check_scenario(scenario)
         self.outage_samples = check_int("outage_samples", outage_samples, 1, _core.MAX_SAMPLES)
         self.geometry = check_choice("geometry", geometry, tuple(GEOMETRIES))
         self.outage_method = check_choice("outage_method", outage_method, tuple(METHODS))
         # The settings every outage call of this env passes on (its samples and seed aside).
-        self.outage_options = {"method": self.outage_method}
+        self.outage_options: dict[str, Any] = {"method": self.outage_method}
         if self.outage_method == "quadrature":
             self.outage_options["rtol"] = REWARD_QUADRATURE_RTOL
         self.fixed_outage_seed = check_seed("outage_seed", outage_seed)
@@ -177,7 +137,7 @@ class UavThzBase(gym.Env):
         self.render_size = check_render_size(render_size)
         self._outage_seed = 0
         self._path: list[np.ndarray] = []
-        self._last: Optional[OutageResult] = None
+        self._last: OutageResult | None = None
 
     def _draw_outage_seed(self) -> None:
         """Common random numbers: one seed for every outage estimate of the episode,
@@ -205,7 +165,7 @@ class UavThzBase(gym.Env):
             **self.outage_options,
         )
 
-    def _slot_info(self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray) -> dict:
+    def _slot_info(self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray) -> dict[str, Any]:
         """Per-slot (= per UAV antenna) arrays of length m_u; entries of inactive slots are 0."""
         m_u = self.scenario.m_u
         mask = np.zeros(m_u, dtype=bool)
@@ -229,7 +189,20 @@ class UavThzBase(gym.Env):
             "outage_seed": self._outage_seed,
         }
 
-    def render(self):
+    @property
+    def last_result(self) -> OutageResult:
+        """The outage at the current position (after ``reset``)."""
+        if self._last is None:
+            raise RuntimeError("call reset() first")
+        return self._last
+
+    def _current_sbs(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _time_s(self) -> float:
+        raise NotImplementedError
+
+    def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
         w, h = self.render_size

@@ -36,9 +36,13 @@ import re
 import shutil
 import zipfile
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..scenario import Scenario
+    from .config import TD3Config
 
 STATE = "state.json"
 EPISODES = "episodes.csv"
@@ -102,7 +106,7 @@ def _checkpoints(run_dir: Path) -> list[Path]:
     return sorted(p for p in run_dir.iterdir() if p.is_dir() and _CHECKPOINT_NAME.fullmatch(p.name))
 
 
-def _encode(obj: Any, key: str, arrays: dict) -> Any:
+def _encode(obj: Any, key: str, arrays: dict[str, Any]) -> Any:
     """A JSON skeleton of a (nested) state dict; every tensor goes to ``arrays[key]``."""
     import torch
 
@@ -120,13 +124,13 @@ def _encode(obj: Any, key: str, arrays: dict) -> Any:
     raise TypeError(f"cannot store {type(obj).__name__} at {key} in a checkpoint")
 
 
-def _buffer_arrays(buffer) -> dict:
+def _buffer_arrays(buffer: Any) -> dict[str, Any]:
     arrays = {name: getattr(buffer, name) for name in _BUFFER_ARRAYS if getattr(buffer, name, None) is not None}
     arrays["position"] = np.array([int(buffer.pos), int(bool(buffer.full))], dtype=np.int64)
     return arrays
 
 
-def save(run_dir: Path, model, state: dict) -> None:
+def save(run_dir: Path, model: Any, state: dict[str, Any]) -> None:
     """Writes the model's weights, its replay buffer and ``state`` (JSON-ready) as one
     checkpoint of ``run_dir``, committed by the replacement of ``state.json``."""
     run_dir = Path(run_dir)
@@ -137,7 +141,7 @@ def save(run_dir: Path, model, state: dict) -> None:
     tmp = run_dir / f".tmp-{name}-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    arrays: dict = {}
+    arrays: dict[str, Any] = {}
     layout = {"format": FORMAT, "parameters": _encode(model.get_parameters(), "p", arrays)}
     with open(tmp / WEIGHTS, "wb") as fh:
         np.savez(fh, **arrays)
@@ -183,7 +187,7 @@ def clear(run_dir: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def rewrite_episode_log(run_dir: Path, episodes: list) -> None:
+def rewrite_episode_log(run_dir: Path, episodes: list[dict[str, Any]]) -> None:
     """Replaces ``episodes.csv`` with the rows of ``episodes`` (the checkpoint's), so the
     log never holds an episode the checkpoint does not (after a crash, those are re-run)."""
     lines = [_EPISODE_COLUMNS] + [
@@ -216,7 +220,7 @@ _EPISODE_KEYS = {
 }
 
 
-def _check_keys(path: Path, data: dict, required: dict, where: str = "") -> None:
+def _check_keys(path: Path, data: dict[str, Any], required: dict[str, Any], where: str = "") -> None:
     for key, kind in required.items():
         if key not in data:
             raise _fail(path, f"missing key {where}{key!r}; not a state file thzcore wrote")
@@ -225,13 +229,13 @@ def _check_keys(path: Path, data: dict, required: dict, where: str = "") -> None
             raise _fail(path, f"key {where}{key!r} holds {type(value).__name__} {value!r:.60}; expected {_kind(kind)}")
 
 
-def _kind(kind) -> str:
+def _kind(kind: Any) -> str:
     names = {int: "an integer", float: "a number", str: "a string", dict: "a JSON object", list: "a JSON array"}
     kinds = kind if isinstance(kind, tuple) else (kind,)
     return " or ".join(names.get(k, k.__name__) for k in kinds)
 
 
-def load_state(run_dir: Path) -> Optional[dict]:
+def load_state(run_dir: Path) -> dict[str, Any] | None:
     """The run state of ``run_dir`` (None when there is none), checked key by key."""
     path = Path(run_dir) / STATE
     if not path.exists():
@@ -258,17 +262,18 @@ def load_state(run_dir: Path) -> Optional[dict]:
     return data
 
 
-def scenario_of(run_dir: Path, state: dict):
+def scenario_of(run_dir: Path, state: dict[str, Any]) -> Scenario:
     """The saved Scenario; a bad field is reported with the file."""
     from ..scenario import Scenario
 
     try:
-        return Scenario.from_dict(state["scenario"])
+        scenario: Scenario = Scenario.from_dict(state["scenario"])
+        return scenario
     except (TypeError, ValueError) as exc:
         raise _fail(Path(run_dir) / STATE, f"scenario: {exc}") from None
 
 
-def config_of(run_dir: Path, state: dict, changes: Optional[dict] = None):
+def config_of(run_dir: Path, state: dict[str, Any], changes: dict[str, Any] | None = None) -> TD3Config:
     """The saved TD3Config with ``changes`` applied; a bad saved field is reported with the file."""
     from .config import TD3Config
 
@@ -279,7 +284,7 @@ def config_of(run_dir: Path, state: dict, changes: Optional[dict] = None):
     return cfg.replace(**(changes or {}))
 
 
-def _checkpoint_dir(run_dir: Path, state: dict) -> Path:
+def _checkpoint_dir(run_dir: Path, state: dict[str, Any]) -> Path:
     path = Path(run_dir) / STATE
     name = state.get("checkpoint")
     if not isinstance(name, str) or not _CHECKPOINT_NAME.fullmatch(name):
@@ -290,9 +295,10 @@ def _checkpoint_dir(run_dir: Path, state: dict) -> Path:
     return ckpt
 
 
-def _read_npz(path: Path) -> dict:
+def _read_npz(path: Path) -> dict[str, Any]:
     try:
-        with np.load(path, allow_pickle=False) as z:
+        # our own handle: np.load leaves its file open when the archive is unreadable
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise _fail(path, "missing") from None
@@ -301,7 +307,7 @@ def _read_npz(path: Path) -> dict:
         raise _fail(path, f"not a readable array file ({' '.join(str(exc).split()) or type(exc).__name__})") from None
 
 
-def _decode(node: Any, arrays: dict, path: Path) -> Any:
+def _decode(node: Any, arrays: dict[str, Any], path: Path) -> Any:
     import torch
 
     if not isinstance(node, dict) or len(node) != 1:
@@ -321,7 +327,7 @@ def _decode(node: Any, arrays: dict, path: Path) -> Any:
     raise _fail(path, f"unexpected entry {node!r:.80}")
 
 
-def _load_weights(model, ckpt: Path, device) -> None:
+def _load_weights(model: Any, ckpt: Path, device: str) -> None:
     layout_path = ckpt / LAYOUT
     try:
         layout = json.loads(layout_path.read_text(encoding="utf-8"))
@@ -349,7 +355,7 @@ def _load_weights(model, ckpt: Path, device) -> None:
         raise _fail(ckpt / WEIGHTS, f"does not fit the model: {' '.join(str(exc).split())[:300]}") from None
 
 
-def _restore_buffer(buffer, ckpt: Path) -> None:
+def _restore_buffer(buffer: Any, ckpt: Path) -> None:
     """Copies the saved transitions into the model's (fresh) buffer, most recent last; a
     buffer of another size keeps the most recent transitions that fit."""
     path = ckpt / BUFFER
@@ -384,13 +390,13 @@ def _restore_buffer(buffer, ckpt: Path) -> None:
 
 def load_model(
     run_dir: Path,
-    env,
-    cfg=None,
+    env: Any,
+    cfg: TD3Config | None = None,
     seed: int = 0,
     device: str = "cpu",
     torch_threads: int = 1,
     trust: bool = False,
-    state: Optional[dict] = None,
+    state: dict[str, Any] | None = None,
 ) -> Any:
     """The TD3 model of the checkpoint in ``run_dir``, attached to ``env``, with its replay
     buffer. ``cfg`` (the run's TD3Config) rebuilds the networks; ``trust`` allows the old
@@ -418,7 +424,7 @@ def load_model(
     return model
 
 
-def load_policy(policy_dir: Path, env, device: str = "cpu", torch_threads: int = 1, trust: bool = False) -> Any:
+def load_policy(policy_dir: Path, env: Any, device: str = "cpu", torch_threads: int = 1, trust: bool = False) -> Any:
     """The trained model of a ``thz train --variant full`` run, to act in ``env``."""
     policy_dir = Path(policy_dir)
     state = load_state(policy_dir)
@@ -443,7 +449,7 @@ def load_policy(policy_dir: Path, env, device: str = "cpu", torch_threads: int =
     return load_model(policy_dir, env, device=device, torch_threads=torch_threads, trust=trust, state=state)
 
 
-def _load_legacy(run_dir: Path, env, device: str, trust: bool) -> Any:
+def _load_legacy(run_dir: Path, env: Any, device: str, trust: bool) -> Any:
     """stable-baselines3's own files: unpickles them, so only with ``trust``."""
     if not (run_dir / LEGACY_MODEL).exists():
         raise RunDirError(f"resume: no checkpoint in {run_dir} (expected {STATE} naming a ckpt-NNNNNN directory)")
