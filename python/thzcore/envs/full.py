@@ -45,10 +45,14 @@ class UavThzEnv(UavThzBase):
         ``Box(-1, 1, (3,), float32)``: commanded acceleration ``a_max * a / max(1, |a|)``
         m/s^2 (the cube mapped into the ball of radius a_max: linear inside the unit ball,
         radially scaled outside). Components outside [-1, 1] raise ValueError.
-        Motion (:func:`thzcore.envs.kinematics.accel_step`): ``|v| <= v_max`` by projecting
-        the new velocity onto the speed ball with a consistent displacement; a move leaving
-        ``[h_min, h_max]`` keeps the old altitude with zero vertical speed [stat_2]; a move
-        leaving ``[0, W]`` in x or y is clamped to the edge with that velocity component 0.
+        Motion (:func:`thzcore.envs.kinematics.accel_step`): the command is projected onto
+        the accelerations after which the UAV can still brake to rest before every face of
+        ``[0, W]^2 x [h_min, h_max]`` (at ``a_max / sqrt(3)`` per axis, so braking in a corner
+        stays within ``a_max``; the command itself wherever that holds, i.e. away from the
+        faces), then ``|v| <= v_max`` by projecting the new velocity onto the speed ball with a
+        consistent displacement. So ``|a| <= a_max`` and ``|v| <= v_max`` on every step, no
+        move leaves the box, and full thrust toward a face brings the UAV to rest at it (the
+        altitude rule [stat_2] and the edge stop never act).
     Reward
         ``-ln(max(P_out, 1e-6))``, ``P_out = max_i P_out,i`` from the core at the new
         position under the topology in force at the new time (a change that falls in the
@@ -82,8 +86,9 @@ class UavThzEnv(UavThzBase):
     per-slot arrays (length m_u) ``per_link_outage``, ``per_link_stderr``, ``sbs_positions``
     (m), ``active_mask``; ``n_sbs``, ``outage_seed``, ``position`` (m), ``velocity`` (m/s),
     ``time_s``, ``next_change_s``, ``time_to_change_s``, ``topology_changes`` (this episode),
-    and on steps ``changed`` (a change took effect in this step), ``stopped`` (axes a boundary
-    stopped) and ``acceleration`` (m/s^2 applied before any boundary stop).
+    and on steps ``changed`` (a change took effect in this step), ``acceleration`` (m/s^2
+    applied), ``braked`` (axes on which the braking constraint changed the command) and
+    ``stopped`` (axes a boundary stopped: always False here, kept for the paper variant's key).
     """
 
     def __init__(
@@ -170,7 +175,9 @@ class UavThzEnv(UavThzBase):
         self._last = result
         info = self._info()
         move = self._pending["move"]
-        info.update(changed=self._pending["changed"], stopped=move.stopped, acceleration=move.acceleration)
+        info.update(
+            changed=self._pending["changed"], stopped=move.stopped, acceleration=move.acceleration, braked=move.braked
+        )
         return self._observation(), reward_of(result.max), False, self.truncation_due, info
 
     _STATE = ("_pos", "_vel", "_t", "_steps", "_n_changes", "_topology", "_path", "_pending", "_outage_seed", "_last")

@@ -6,7 +6,7 @@ second). So the greedy trajectory is flown as a path: a tracker steers along the
 polyline of waypoints with the largest speed from which it can still brake to rest
 in the path length left (a discrete-time braking law), so it stops at the end point. Every
 control step goes through the env's point-mass model, so ``|a| <= a_max``,
-``|v| <= v_max`` and the altitude rule hold by construction.
+``|v| <= v_max`` hold and the box is never left, by construction.
 """
 
 from __future__ import annotations
