@@ -131,9 +131,13 @@ impl LinkSet {
         let noise_los: Vec<f64> = (0..m).map(|i| noise / (g0_rx[i] * gains[i])).collect();
         let rx_power_w: Vec<f64> = (0..m).map(|i| tx_weight[i] * g0_rx[i] * gains[i]).collect();
         let snr: Vec<f64> = rx_power_w.iter().map(|p| p / noise).collect();
-        if let Some(i) = (0..m).find(|&i| !(noise_los[i].is_finite() && noise_los[i] > 0.0)) {
+        // A path gain that underflows to 0 (absorption over a long link) leaves an infinite
+        // transmit-referred noise: the link cannot close, its SINR is 0 and every draw is an
+        // outage (P_out = 1), which the kernels compute without a special case. Only an
+        // overflowing gain (a link shorter than any physical distance) is refused.
+        if let Some(i) = (0..m).find(|&i| noise_los[i].is_nan() || noise_los[i] <= 0.0) {
             return Err(CoreError::Invalid(format!(
-                "link {i}: path gain {} at {} m under-/overflows; the SBS is too far or too close",
+                "link {i}: path gain {} at {} m overflows; the SBS is too close",
                 gains[i], distance_m[i]
             )));
         }

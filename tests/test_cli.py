@@ -316,8 +316,9 @@ def test_help_exits_0_and_top_level_import_stays_free_of_plotting(capsys):
 
 @pytest.mark.parametrize("method", __import__("thzcore.outage", fromlist=["METHODS"]).METHODS)
 def test_every_core_method_passes_through_to_thzcore_outage(capsys, method):
-    d = run_json(capsys, ["outage", "--uav", "70,80,60", *SBS_ARGS, "--samples", "4000", "--method", method])
-    ref = thzcore.outage(thzcore.Scenario(), [70, 80, 60], SBS, 4000, 0, method=method)
+    samples = ["--samples", "4000"] if method == "mc" else []  # the quadrature draws nothing (refused)
+    d = run_json(capsys, ["outage", "--uav", "70,80,60", *SBS_ARGS, *samples, "--method", method])
+    ref = thzcore.outage(thzcore.Scenario(), [70, 80, 60], SBS, 4000 if method == "mc" else 100_000, 0, method=method)
     assert d["method"] == method
     assert d["per_link"] == ref.per_link.tolist() and d["stderr"] == ref.stderr.tolist()
 

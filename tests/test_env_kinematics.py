@@ -2,7 +2,6 @@
 consistent with the motion, the box never left. The full variant brakes before every
 face (|a| <= a_max at the walls too, issue 13); the paper variant keeps [stat_2]."""
 
-
 import numpy as np
 import pytest
 

@@ -347,5 +347,5 @@ def fluctuation_samples(scenario: Scenario, samples: int, seed: int = 0) -> tupl
 def random_topology(scenario: Scenario, m: int, seed: int) -> FloatArray:
     """``m`` SBS positions uniform in the area, from ``seed`` (numpy PCG64)."""
     count = check_int("m", m, 1, scenario.m_u)
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_int("seed", seed, 0, _core.MAX_SEED))
     return rng.uniform(0.0, scenario.area_m, size=(count, 2))

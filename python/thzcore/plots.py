@@ -10,17 +10,16 @@ import numpy as np
 import numpy.typing as npt
 
 from ._arrays import FloatArray
+from ._files import require
 from .scenario import Scenario
 
 
 def pyplot() -> Any:
-    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
-    import matplotlib
-
+    """matplotlib.pyplot on the file-only Agg backend (no display needed); MissingDependency
+    naming the extra when matplotlib is not installed."""
+    matplotlib = require("matplotlib", "drawing figures")
     matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
+    return require("matplotlib.pyplot", "drawing figures")
 
 
 def moving_average(values: npt.ArrayLike, window: int) -> FloatArray:

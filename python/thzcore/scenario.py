@@ -5,7 +5,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -14,6 +13,7 @@ import numpy as np
 
 from . import _core
 from ._fields import param
+from ._files import read_toml
 
 _DEFAULTS = _core.SCENARIO_DEFAULTS
 """The core's default scenario: the one source of every default below."""
@@ -168,15 +168,20 @@ class Scenario:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Scenario:
-        """Reads fields from a TOML file (top level or a ``[scenario]`` table)."""
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+        """Reads fields from a TOML file (top level or a ``[scenario]`` table; UTF-8, a BOM
+        allowed). Every error (syntax, unknown field, bad value) names the file."""
+        data = read_toml(path)
         if "scenario" in data and isinstance(data["scenario"], dict):
             data = data["scenario"]
         # A field whose None has a word (nlos_loss_db = "blocked") takes that word in TOML, which has no null.
         words = {f.name: f.metadata["none_text"] for f in cls.fields() if "none_text" in f.metadata}
         data = {k: None if k in words and v == words[k] else v for k, v in data.items()}
-        return cls.from_dict(data)
+        try:
+            return cls.from_dict(data)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        except TypeError as exc:
+            raise TypeError(f"{path}: {exc}") from None
 
     # -- derived quantities ------------------------------------------------------------
 

@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import csv
 import decimal
+import io
 import math
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from ._files import read_text
 from .outage import random_topology
 from .scenario import Scenario
 
@@ -70,8 +72,9 @@ def read_sbs_csv(path: str | Path) -> np.ndarray:
     unreadable, ValueError naming the file and line for malformed content.
     """
     path = Path(path)
-    with open(path, newline="") as fh:
-        numbered = [(n, r) for n, r in enumerate(csv.reader(fh), start=1)]
+    # UTF-8 with or without the byte-order mark spreadsheets write; bad bytes name the file and line
+    text = read_text(path)
+    numbered = [(n, r) for n, r in enumerate(csv.reader(io.StringIO(text, newline="")), start=1)]
     rows = [(n, r) for n, r in numbered if any(c.strip() for c in r)]
     if not rows:
         raise ValueError(f"{path}: empty SBS file; expected a header x,y and one row per SBS")

@@ -220,10 +220,10 @@ impl PyScenario {
         t_min: f64,
         t_max: f64,
     ) -> PyResult<Self> {
-        let count = |field: &str, n: Int| -> PyResult<usize> {
-            let allowed = format!("an integer in [0, {MAX_ANTENNAS}]");
-            let v = n.value(field, &allowed)?;
-            usize::try_from(v).map_err(|_| to_py(CoreError::out_of_range(field, v, &allowed)))
+        // (the core's own checks give the ranges; these only catch what does not fit in 64 bits)
+        let count = |field: &str, n: Int, allowed: &str| -> PyResult<usize> {
+            let v = n.value(field, allowed)?;
+            usize::try_from(v).map_err(|_| to_py(CoreError::out_of_range(field, v, allowed)))
         };
         let elements = |field: &str, obj: &Bound<'_, PyAny>| -> PyResult<Vec<u32>> {
             let allowed = format!("an integer in [1, {}]", antenna::MAX_ELEMENTS);
@@ -262,9 +262,9 @@ impl PyScenario {
             v_max,
             a_max,
             dt,
-            m_u: count("m_u", m_u)?,
-            m_s_min: count("m_s_min", m_s_min)?,
-            m_d_max: count("m_d_max", m_d_max)?,
+            m_u: count("m_u", m_u, &format!("an integer in [1, {MAX_ANTENNAS}]"))?,
+            m_s_min: count("m_s_min", m_s_min, "an integer in [1, m_u]")?,
+            m_d_max: count("m_d_max", m_d_max, "an integer in [0, m_u]")?,
             t_min,
             t_max,
         };

@@ -15,8 +15,12 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from .._files import MISSING_EXTRA, MissingDependency
 from . import calculator, training
 from .common import PROG, CliError, Parser, common_parent, one_line
+
+OPTIONAL_PACKAGES = frozenset({"gymnasium", "stable_baselines3", "torch", "matplotlib", "tqdm", "tensorboard"})
+"""The packages of the ``train`` extra, which only some commands need."""
 
 COMMAND_GROUPS = (calculator, training)
 """The modules whose ``register(sub, common)`` adds subcommands, in ``--help`` order."""
@@ -56,6 +60,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+    except ImportError as exc:
+        # an optional package of the `train` extra: say which one and how to install it
+        top = (exc.name or "").split(".")[0]
+        if not isinstance(exc, MissingDependency) and top not in OPTIONAL_PACKAGES:
+            raise
+        if isinstance(exc, MissingDependency):
+            detail = f": {exc}"
+        else:
+            detail = f" needs {top}, which is not installed: {MISSING_EXTRA}"
+        print(f"{PROG}: error: {PROG} {args.command}{detail}", file=sys.stderr)
+        return 2
 
 
 __all__ = ["COMMAND_GROUPS", "CliError", "build_parser", "main"]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -21,17 +22,21 @@ from ..optimum import (
     optimum,
 )
 from ..outage import DEFAULT_METHOD, DEFAULT_SAMPLES, METHODS, fluctuation_samples, outage
+from ..scenario import Scenario
 from .common import (
     FLOAT,
     GROUND,
     INT,
     POINT,
+    PROG,
     CliError,
+    Default,
     add_progress_option,
     emit_json,
     fmt_point,
     geometry_from_args,
     progress_enabled,
+    refuse_samples_with_quadrature,
     sbs_from_args,
     scenario_from_args,
 )
@@ -56,7 +61,10 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--uav", type=POINT, required=True, metavar="X,Y,Z", help="UAV position, m")
     p.add_argument(
-        "--samples", type=INT, default=DEFAULT_SAMPLES, help=f"Monte Carlo draws (default {DEFAULT_SAMPLES})"
+        "--samples",
+        type=INT,
+        default=Default(DEFAULT_SAMPLES),
+        help=f"Monte Carlo draws with --method mc (default {DEFAULT_SAMPLES})",
     )
     _add_method(p)
     p.set_defaults(func=cmd_outage)
@@ -72,7 +80,9 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     zg.add_argument("--best-z", action="store_true", help="each cell takes the best of --nz altitudes")
     p.add_argument("--nx", type=INT, default=31, help="grid points per side over [0, W] (default 31)")
     p.add_argument("--nz", type=INT, default=11, help="altitudes over [h_min, h_max] for --best-z (default 11)")
-    p.add_argument("--samples", type=INT, default=4096, help="draws per grid point (default 4096)")
+    p.add_argument(
+        "--samples", type=INT, default=Default(4096), help="draws per grid point with --method mc (default 4096)"
+    )
     p.add_argument(
         "--chunk", type=INT, default=DEFAULT_CHUNK, help=f"positions per core call (default {DEFAULT_CHUNK})"
     )
@@ -114,14 +124,14 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--samples",
         type=INT,
-        default=DEFAULT_SEARCH_SAMPLES,
-        help=f"draws per candidate in the search (default {DEFAULT_SEARCH_SAMPLES})",
+        default=Default(DEFAULT_SEARCH_SAMPLES),
+        help=f"draws per candidate in the search with --method mc (default {DEFAULT_SEARCH_SAMPLES})",
     )
     p.add_argument(
         "--final-samples",
         type=INT,
-        default=DEFAULT_FINAL_SAMPLES,
-        help=f"draws of the final evaluation (default {DEFAULT_FINAL_SAMPLES})",
+        default=Default(DEFAULT_FINAL_SAMPLES),
+        help=f"draws of the final evaluation with --method mc (default {DEFAULT_FINAL_SAMPLES})",
     )
     p.add_argument("--final-seed", type=INT, help="seed of the final evaluation (default SEED + 1)")
     p.add_argument(
@@ -144,12 +154,29 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
 # -- thz outage -----------------------------------------------------------------------------
 
 
+def _warn_outside_flight_box(scenario: Scenario, uav: np.ndarray) -> bool:
+    """The calculator computes any UAV position above the ground; one outside the flight
+    box (which the environments and ``thz optimum`` refuse) gets a warning once it has
+    been computed. True if inside."""
+    w = scenario.area_m
+    inside = bool(0.0 <= uav[0] <= w and 0.0 <= uav[1] <= w and scenario.h_min <= uav[2] <= scenario.h_max)
+    if not inside:
+        print(
+            f"{PROG}: warning: the UAV at {fmt_point(uav)} m is outside the flight box [0, {w:g}]^2 x "
+            f"[h_min, h_max] = [{scenario.h_min:g}, {scenario.h_max:g}] m; computed anyway",
+            file=sys.stderr,
+        )
+    return inside
+
+
 def cmd_outage(args: argparse.Namespace) -> int:
+    refuse_samples_with_quadrature(args, args.method, "samples")
     geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)
     uav = np.array(args.uav)
     res = outage(scenario, uav, sbs, args.samples, args.seed, geometry, method=args.method)
+    in_box = _warn_outside_flight_box(scenario, uav)
     lb = link_budget(scenario, uav, sbs)
     # The median is taken over the fluctuation draws of the same seed, given LoS (NLoS is a
     # separate, analytically mixed state, so the conditional median is the informative one).
@@ -167,6 +194,7 @@ def cmd_outage(args: argparse.Namespace) -> int:
             "median_sinr_db_given_los": [v if np.isfinite(v) else None for v in med_db.tolist()],
             "median_sinr_draws": n_med,
             "uav": uav.tolist(),
+            "uav_in_flight_box": in_box,
             "sbs": sbs.tolist(),
             "scenario": scenario.to_dict(),
         }
@@ -200,6 +228,7 @@ def cmd_outage(args: argparse.Namespace) -> int:
 
 
 def cmd_map(args: argparse.Namespace) -> int:
+    refuse_samples_with_quadrature(args, args.method, "samples")
     geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)
@@ -311,6 +340,7 @@ def cmd_map(args: argparse.Namespace) -> int:
 
 
 def cmd_optimum(args: argparse.Namespace) -> int:
+    refuse_samples_with_quadrature(args, args.method, "samples", "final_samples")
     geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)

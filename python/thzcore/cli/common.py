@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import re
 import sys
 from collections.abc import Callable, Iterable
 from typing import Any, NoReturn, TypeVar
@@ -33,11 +34,50 @@ class CliError(Exception):
     """A usage error; reported as one line and exit status 2."""
 
 
+_NUMBER = r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?"
+_NEGATIVE_VALUES = re.compile(rf"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?(,{_NUMBER})*$")
+"""A negative number or a comma list starting with one (``-1,75,80``): a value, not an option."""
+
+
+class Default:
+    """An option's default that :func:`given` can tell apart from a value typed on the
+    command line (argparse fills it in; :class:`Parser` replaces it with ``value``)."""
+
+    def __init__(self, value: Any):
+        self.value = value
+
+    def __str__(self) -> str:
+        return str(self.value)
+
+
 class Parser(argparse.ArgumentParser):
-    """argparse that raises instead of printing usage and exiting, so ``main`` owns the message."""
+    """argparse that raises instead of printing usage and exiting, so ``main`` owns the
+    message; takes negative numbers and comma lists of them (``--uav -1,75,80``) as values;
+    and records which :class:`Default` options were given (:func:`given`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        # argparse takes "-1" and "-2.5" as values, but "-1,75,80" as an unknown option
+        self._negative_number_matcher = _NEGATIVE_VALUES
 
     def error(self, message: str) -> NoReturn:
         raise CliError(message)
+
+    def parse_known_args(self, args: Any = None, namespace: Any = None) -> Any:
+        ns, rest = super().parse_known_args(args, namespace)
+        # a subcommand's parser runs first and hands its attributes (this set too) up
+        defaulted: set[str] = set(getattr(ns, "_defaulted", set()))
+        for key, value in vars(ns).items():
+            if isinstance(value, Default):
+                setattr(ns, key, value.value)
+                defaulted.add(key)
+        ns._defaulted = defaulted
+        return ns, rest
+
+
+def given(args: argparse.Namespace, dest: str) -> bool:
+    """Whether the option stored in ``dest`` (one with a :class:`Default` default) was given."""
+    return dest not in getattr(args, "_defaulted", set())
 
 
 # -- option types: text -> value, ValueError reported by argparse as "argument --x: ..." -----
@@ -161,7 +201,7 @@ def common_parent() -> argparse.ArgumentParser:
     est.add_argument(
         "--seed",
         type=INT,
-        default=0,
+        default=Default(0),
         metavar="S",
         help="Monte Carlo seed (default 0); also the --random topology seed unless --topology-seed",
     )
@@ -197,11 +237,10 @@ def geometry_from_args(args: argparse.Namespace) -> Geometry:
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The TOML file's scenario (or the defaults) with every given field option applied."""
     base = Scenario()
-    if args.scenario:
-        try:
-            base = Scenario.from_toml(args.scenario)
-        except ValueError as exc:  # TOML syntax, unknown or out-of-range field: say which file
-            raise ValueError(f"{args.scenario}: {exc}") from None
+    if args.scenario is not None:
+        if not args.scenario.strip():
+            raise CliError("--scenario: empty file name")
+        base = Scenario.from_toml(args.scenario)  # its errors name the file
     changes = field_changes(args, "scn_")
     return base.replace(**changes) if changes else base
 
@@ -215,7 +254,21 @@ def sbs_given(args: argparse.Namespace) -> bool:
 
 
 def sbs_from_args(args: argparse.Namespace, scenario: Scenario) -> np.ndarray:
+    if args.topology_seed is not None and args.random is None:
+        raise CliError("--topology-seed sets the seed of --random; it has no effect with --sbs or --sbs-file")
     return resolve_sbs(scenario, args.sbs, args.sbs_file, args.random, topology_seed(args))
+
+
+def refuse_samples_with_quadrature(args: argparse.Namespace, method: str, *dests: str) -> None:
+    """CliError when a Monte Carlo draw count was given for the deterministic quadrature."""
+    if method != "quadrature":
+        return
+    for dest in dests:
+        if given(args, dest) and getattr(args, dest) is not None:
+            option = "--" + dest.replace("_", "-")
+            raise CliError(
+                f"{option} sets Monte Carlo draws; --method quadrature draws none (its accuracy is its tolerance)"
+            )
 
 
 # -- output ------------------------------------------------------------------------------------

@@ -21,9 +21,11 @@ from ..train.config import TD3Config
 from .common import (
     INT,
     POINT,
+    CliError,
     add_field_options,
     add_progress_option,
     field_changes,
+    given,
     progress_enabled,
     sbs_from_args,
     sbs_given,
@@ -32,6 +34,9 @@ from .common import (
 )
 
 SUMMARY = "TD3 training (Algorithm 1), the dynamic network"
+
+_FLY_FILES = ("flight.csv", "summary.json", "outage_time.png", "state.json", "episodes.csv", "algorithm1")
+"""What ``thz fly --out`` would overwrite: its own outputs, or a training run's."""
 
 _SHARED_OPTIONS = {"samples": "outage_samples", "method": "outage_method", "geometry": "geometry"}
 """Options of every command that set a TD3Config field: option dest -> field."""
@@ -76,6 +81,11 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
         help="a `thz train --variant full` run to act with (default: Algorithm 1, trained on the fly)",
     )
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/fly-seed<S>)")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="write into an --out that already holds a flight or a run (its flight files are replaced)",
+    )
     p.add_argument(
         "--trust-run-dir",
         action="store_true",
@@ -138,6 +148,44 @@ def _start(args: argparse.Namespace) -> np.ndarray | None:
     return None if args.start is None else np.array(args.start)
 
 
+_RUN_DEFINING = {
+    "scenario": "--scenario",
+    "sbs": "--sbs",
+    "sbs_file": "--sbs-file",
+    "random": "--random",
+    "topology_seed": "--topology-seed",
+    "start": "--start",
+}
+"""Options that define a new run (besides the Scenario fields and --seed): a resumed run keeps its own."""
+
+
+def _refuse_run_options_on_resume(args: argparse.Namespace, out: Path) -> None:
+    """--resume continues a saved run: options that would define another scenario, topology,
+    start or seed are refused rather than silently ignored."""
+    named = [flag for dest, flag in _RUN_DEFINING.items() if getattr(args, dest, None) is not None]
+    named += ["--" + k[len("scn_") :].replace("_", "-") for k in vars(args) if k.startswith("scn_")]
+    if given(args, "seed"):
+        named.append("--seed")
+    if named:
+        raise CliError(
+            f"--resume continues the run in {out} with its saved scenario, topology, start and seed; "
+            f"drop {', '.join(named)} (or start a new run with another --out)"
+        )
+
+
+def _effective_method(args: argparse.Namespace, cfg: TD3Config, out: Path) -> str:
+    """The reward's outage estimator of this run: --method, else the resumed run's, else the config's."""
+    if args.method is not None:
+        return str(args.method)
+    if getattr(args, "resume", False):
+        from ..train import checkpoint
+
+        state = checkpoint.load_state(out)
+        if state is not None:
+            return str(checkpoint.config_of(out, state).outage_method)
+    return str(cfg.outage_method)
+
+
 def cmd_train(args: argparse.Namespace) -> int:
     from ..train import checkpoint
     from ..train.algorithm1 import TrainingInterrupted
@@ -146,6 +194,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/{args.variant}-seed{args.seed}")
     if args.resume and args.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
+    if args.resume:
+        _refuse_run_options_on_resume(args, out)
+    if args.samples is not None and _effective_method(args, cfg, out) == "quadrature":
+        raise CliError("--samples sets Monte Carlo draws of the reward; its quadrature draws none (add --method mc)")
+    if args.variant == "full" and not args.resume:
+        ignored = [
+            flag for dest, flag in _RUN_DEFINING.items() if dest != "scenario" and getattr(args, dest) is not None
+        ]
+        if ignored:
+            raise CliError(
+                f"--variant full trains on topologies and starts drawn every episode; {', '.join(ignored)} do not apply"
+            )
     if not args.resume and checkpoint.holds_run(out):
         if not args.overwrite:
             raise ValueError(
@@ -227,6 +287,18 @@ def cmd_fly(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     scenario = scenario_from_args(args)
     out = Path(args.out or f"runs/fly-seed{args.seed}")
+    if args.samples is not None and _effective_method(args, cfg, out) == "quadrature":
+        raise CliError("--samples sets Monte Carlo draws of the reward; its quadrature draws none (add --method mc)")
+    if sbs_given(args) or args.topology_seed is not None:
+        raise CliError(
+            "thz fly draws its topologies from --seed (the network dynamics); --sbs, --sbs-file, --random and "
+            "--topology-seed do not apply"
+        )
+    existing = [f for f in _FLY_FILES if (out / f).exists()]
+    if existing and not args.overwrite:
+        raise CliError(
+            f"{out} already holds {', '.join(existing)}: replace them with --overwrite, or choose another --out"
+        )
     try:
         summary = fly_dynamic(
             scenario,

@@ -54,12 +54,31 @@ def check_training_memory(cfg: TD3Config, obs_dim: int, act_dim: int) -> None:
     check_memory("buffer_size", cfg.buffer_size, networks + buffer)
 
 
+def check_device(device: str, torch: Any) -> None:
+    """ValueError when the requested torch device is not on this machine (stable-baselines3
+    would fall back to the CPU without a word)."""
+    if device.startswith("cuda"):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        index = int(device.split(":")[1]) if ":" in device else 0
+        if index >= count:
+            raise ValueError(
+                f"device = {device!r} is out of range: torch sees {count} CUDA device(s) on this machine; "
+                "use 'cpu' or 'auto'"
+            )
+    if device == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(
+            "device = 'mps' is out of range: torch sees no MPS device on this machine; use 'cpu' or 'auto'"
+        )
+
+
 def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = None) -> Any:
     """SB3 TD3 with the hyperparameters of ``cfg`` (actor and critics share ``net_arch``)."""
     check_training_memory(cfg, int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)))
     import torch
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
+
+    check_device(cfg.device, torch)
 
     torch.set_num_threads(cfg.torch_threads)
     n = env.action_space.shape[0]

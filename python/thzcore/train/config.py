@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
-import tomllib
+import re
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -11,8 +11,12 @@ from typing import Any
 from .. import _core
 from .._checks import check_choice
 from .._fields import Range, check_fields, param
+from .._files import read_toml
 from ..channel import DEFAULT_GEOMETRY, GEOMETRIES, Geometry
 from ..outage import METHODS, REWARD_METHOD, REWARD_SAMPLES, Method
+
+_DEVICE = re.compile(r"cpu|auto|mps|cuda(:\d+)?")
+"""The torch devices a run can ask for (availability is checked when the model is built)."""
 
 HOVER_RULES = ("best", "last")
 """Where the UAV stops on the greedy trajectory (``TD3Config.hover``)."""
@@ -99,6 +103,10 @@ class TD3Config:
             choices = f.metadata.get("choices")
             if choices is not None:
                 check_choice(f.name, getattr(self, f.name), choices)
+        if not isinstance(self.device, str) or not _DEVICE.fullmatch(self.device):
+            raise ValueError(
+                f"device = {self.device!r} is out of range: allowed 'cpu', 'auto', 'cuda', 'cuda:N' or 'mps'"
+            )
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -121,8 +129,19 @@ class TD3Config:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> TD3Config:
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+        """Reads fields from a TOML file (top level or a ``[td3]`` table; UTF-8, a BOM allowed).
+        Every error names the file; a ``[scenario]`` table is refused (it belongs in ``--scenario``)."""
+        data = read_toml(path)
+        if isinstance(data.get("scenario"), dict):
+            raise ValueError(
+                f"{path}: a [scenario] table belongs in a --scenario file; --config takes TD3Config fields "
+                "(top level or [td3])"
+            )
         if isinstance(data.get("td3"), dict):
             data = data["td3"]
-        return cls.from_dict(data)
+        try:
+            return cls.from_dict(data)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        except TypeError as exc:
+            raise TypeError(f"{path}: {exc}") from None

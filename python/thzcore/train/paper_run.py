@@ -72,7 +72,8 @@ def run_paper(
         trainer = PaperTrainer(scenario, cfg, seed=seed, run_dir=run_dir, progress=progress)
         trainer.set_topology(np.asarray(sbs, dtype=float), first)
     env = trainer.paper_env
-    scenario, cfg, sbs, start = trainer.scenario, trainer.cfg, env.sbs, env.start
+    # a resumed run evaluates with its own seed, not the caller's
+    scenario, cfg, sbs, start, seed = trainer.scenario, trainer.cfg, env.sbs, env.start, trainer.seed
     episodes = trainer.train()
     rewards = [e["reward"] for e in episodes]
     greedy = trainer.greedy()
