@@ -6,6 +6,8 @@ use crate::error::{CoreError, Result};
 
 pub const SPEED_OF_LIGHT: f64 = 299_792_458.0;
 pub const BOLTZMANN: f64 = 1.380_649e-23;
+/// Smallest non-zero fluctuation, degrees (a smaller one is no fluctuation to any precision).
+pub const MIN_SIGMA_DEG: f64 = 1e-9;
 /// Largest number of UAV antennas (and so of simultaneous SBSs) the core accepts.
 pub const MAX_ANTENNAS: usize = 64;
 
@@ -136,7 +138,14 @@ impl Scenario {
             check("pt_w", p, p > 0.0 && p <= 1e3, "(0, 1000] W")?;
         }
         check("fc_hz", self.fc_hz, (1e8..=1e13).contains(&self.fc_hz), "[1e8, 1e13] Hz")?;
-        check("sigma_theta_deg", self.sigma_theta_deg, (0.0..=45.0).contains(&self.sigma_theta_deg), "[0, 45] deg")?;
+        // Below MIN_SIGMA_DEG (but not 0) sigma^2 would underflow in the estimators.
+        let sigma = self.sigma_theta_deg;
+        check(
+            "sigma_theta_deg",
+            sigma,
+            sigma == 0.0 || (MIN_SIGMA_DEG..=45.0).contains(&sigma),
+            &format!("0 or [{MIN_SIGMA_DEG:e}, 45] deg"),
+        )?;
         check("k_abs", self.k_abs, (0.0..=10.0).contains(&self.k_abs), "[0, 10] 1/m")?;
         check("bandwidth_hz", self.bandwidth_hz, self.bandwidth_hz > 0.0 && self.bandwidth_hz <= 1e13, "(0, 1e13] Hz")?;
         check("noise_figure_db", self.noise_figure_db, (0.0..=50.0).contains(&self.noise_figure_db), "[0, 50] dB")?;

@@ -249,12 +249,16 @@ def outage_many(
     quadrature, each position refined to ``rtol``/``atol`` (see ``outage``)."""
     _check_method(method)
     rtol, atol = _tolerance("rtol", rtol, method), _tolerance("atol", atol, method)
+    ground = as_float_array("sbs", sbs)
+    if ground.ndim != 2 or ground.shape[1] != 2 or ground.shape[0] == 0:
+        # checked here too: with no positions (K = 0) no topology would check it
+        raise ValueError(f"sbs has shape {ground.shape}, expected (M_s, 2) with M_s >= 1")
     if method == "quadrature":
-        return _quadrature_many(scenario, uavs, sbs, seed, geometry, antennas, rtol, atol)
+        return _quadrature_many(scenario, uavs, ground, seed, geometry, antennas, rtol, atol)
     d = _core.outage_positions(
         scenario.core,
         as_float_array("uavs", uavs),
-        as_float_array("sbs", sbs),
+        ground,
         samples,
         seed,
         geometry,

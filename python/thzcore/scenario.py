@@ -42,7 +42,7 @@ class Scenario:
     pt_w: PerAntennaFloat = param(_DEFAULTS["pt_w"], "Transmit power per UAV antenna, W, (0, 1000].", per_antenna=True)
     fc_hz: float = param(_DEFAULTS["fc_hz"], "Carrier frequency, Hz, [1e8, 1e13].")
     sigma_theta_deg: float = param(
-        _DEFAULTS["sigma_theta_deg"], "Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45]."
+        _DEFAULTS["sigma_theta_deg"], "Std. dev. of each UAV orientation fluctuation angle, degrees, 0 or [1e-9, 45]."
     )
     k_abs: float = param(_DEFAULTS["k_abs"], "Molecular absorption (power) coefficient K, 1/m, [0, 10].")
     bandwidth_hz: float = param(_DEFAULTS["bandwidth_hz"], "Receiver bandwidth, Hz, (0, 1e13].")

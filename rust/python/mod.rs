@@ -551,6 +551,10 @@ fn outage_positions<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let sc = &scenario.inner;
     let ground = ground_points("sbs", &sbs, Some(sc.m_u))?;
+    if ground.is_empty() {
+        // with no positions no topology would check it
+        return Err(to_py(CoreError::shape("sbs", "(0, 2)", "(M_s, 2) with M_s >= 1")));
+    }
     let k = uavs.shape().first().copied().unwrap_or(0);
     // per position: a job with its own copy of the SBSs and link set, and four (M_s,) results
     let per_position = memory::job_bytes(ground.len()) + 64.0 * ground.len() as f64;
