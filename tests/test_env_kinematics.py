@@ -1,6 +1,6 @@
-"""SPEC section 7 holds at every step: acceleration and speed limits, a displacement
+"""docs/model.md#motion holds at every step: acceleration and speed limits, a displacement
 consistent with the motion, the box never left. The full variant brakes before every
-face (|a| <= a_max at the walls too, issue 13); the paper variant keeps [stat_2]."""
+face (|a| <= a_max at the walls too, issue 13); the paper variant keeps the altitude rule."""
 
 import numpy as np
 import pytest
@@ -38,7 +38,7 @@ def test_speed_limit_projects_velocity_and_keeps_displacement_consistent():
 
 def test_an_unsafe_state_given_directly_falls_back_to_the_altitude_rule():
     # 1 m below h_max climbing at 3 m/s: no acceleration within the reserve stops in time,
-    # a state the env never reaches (it starts at rest), so [stat_2] catches the move
+    # a state the env never reaches (it starts at rest), so the altitude rule catches the move
     p, v = np.array([75.0, 75.0, SC.h_max - 1.0]), np.array([1.0, 0.0, 3.0])
     step = accel_step(SC, p, v, np.array([0.0, 0.0, 1.0]))
     assert step.position[2] == p[2] and step.velocity[2] == 0.0 and step.stopped[2]

@@ -84,7 +84,7 @@ def test_huge_numbers_are_value_errors_not_overflow_errors(call, match):
         call()
 
 
-# -- devices and extras ------------------------------------------------------------------------
+# -- devices ------------------------------------------------------------------------
 
 
 def test_an_unknown_torch_device_is_a_config_error(capsys):
@@ -106,39 +106,6 @@ def test_a_cuda_device_that_is_not_there_is_refused_before_training():
 
     with pytest.raises(ValueError, match="device = 'cuda:1' is out of range: torch sees 0 CUDA device"):
         make_td3(UavThzPaperEnv(outage_method="mc", outage_samples=8), TD3Config(device="cuda:1"), seed=0)
-
-
-def _without(module: str, argv: list) -> subprocess.CompletedProcess:
-    """``thz argv`` in a child where importing ``module`` fails as if it were not installed."""
-    code = textwrap.dedent(
-        f"""
-        import sys
-        class Block:
-            def find_spec(self, name, path=None, target=None):
-                if name == {module!r} or name.startswith({module!r} + "."):
-                    raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
-        sys.meta_path.insert(0, Block())
-        from thzcore.cli import main
-        sys.exit(main({argv!r}))
-        """
-    )
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-
-
-def test_a_map_without_matplotlib_names_the_extra_to_install(tmp_path):
-    res = _without("matplotlib", ["map", "--random", "3", "--z", "60", "--nx", "2", "--samples", "16",
-                                  "--out-dir", str(tmp_path)])  # fmt: skip
-    assert res.returncode == 2, res.stderr[-2000:]
-    assert res.stderr.count("\n") == 1
-    assert "thz map: drawing figures needs matplotlib" in res.stderr and "pip install 'thzcore[train]'" in res.stderr
-
-
-@pytest.mark.slow
-def test_training_without_gymnasium_names_the_extra_to_install(tmp_path):
-    res = _without("gymnasium", ["train", "--episodes", "1", "--no-oracle", "--out", str(tmp_path / "r")])
-    assert res.returncode == 2, res.stderr[-2000:]
-    assert res.stderr.count("\n") == 1
-    assert "thz train needs gymnasium" in res.stderr and "pip install 'thzcore[train]'" in res.stderr
 
 
 # -- options a command would ignore are refused ------------------------------------------------

@@ -28,22 +28,3 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         return tomllib.loads(read_text(path))
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: {exc}") from None
-
-
-MISSING_EXTRA = "pip install 'thzcore[train]'"
-"""How to install the optional packages (matplotlib, gymnasium, stable-baselines3, torch, tqdm)."""
-
-
-class MissingDependency(ImportError):
-    """An optional package a command needs is not installed; the message names the extra."""
-
-
-def require(module: str, what: str) -> Any:
-    """``import module``, or MissingDependency saying that ``what`` needs it and how to get it."""
-    import importlib
-
-    try:
-        return importlib.import_module(module)
-    except ImportError as exc:
-        top = (exc.name or module).split(".")[0]
-        raise MissingDependency(f"{what} needs {top}, which is not installed: {MISSING_EXTRA}") from None

@@ -1,4 +1,4 @@
-"""Outage probability of every link (SPEC section 5): the user-facing estimator API."""
+"""Outage probability of every link (docs/model.md#outage-and-reward): the user-facing estimator API."""
 
 from __future__ import annotations
 
@@ -353,3 +353,11 @@ def random_topology(scenario: Scenario, m: int, seed: int) -> FloatArray:
     count = check_int("m", m, 1, scenario.m_u)
     rng = np.random.default_rng(check_int("seed", seed, 0, _core.MAX_SEED))
     return rng.uniform(0.0, scenario.area_m, size=(count, 2))
+
+
+def initial_topology(scenario: Scenario, rng: np.random.Generator) -> FloatArray:
+    """The initial SBS set of the topology process (docs/model.md#network-dynamics): ``M_s``
+    uniform in ``{m_s_min .. m_u}``, positions uniform in the area, drawn from ``rng``
+    in that order (``thzcore.envs.TopologyProcess`` goes on drawing from the same ``rng``)."""
+    n = int(rng.integers(scenario.m_s_min, scenario.m_u + 1))
+    return rng.uniform(0.0, scenario.area_m, size=(n, 2))

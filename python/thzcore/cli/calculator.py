@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from .._extras import require
 from ..channel import link_budget, sinr
 from ..maps import DEFAULT_CHUNK, altitude_profile, outage_map
 from ..optimum import (
@@ -229,6 +230,7 @@ def cmd_outage(args: argparse.Namespace) -> int:
 
 def cmd_map(args: argparse.Namespace) -> int:
     refuse_samples_with_quadrature(args, args.method, "samples")
+    require("matplotlib", "plot")  # before the grid is computed, not after
     geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .._extras import require
 from ..outage import METHODS
 from ..scenario import Scenario
 from ..train.config import TD3Config
@@ -186,7 +187,13 @@ def _effective_method(args: argparse.Namespace, cfg: TD3Config, out: Path) -> st
     return str(cfg.outage_method)
 
 
+def _require_train_extra() -> None:
+    for module in ("gymnasium", "stable_baselines3", "torch", "matplotlib"):
+        require(module, "train")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    _require_train_extra()
     from ..train import checkpoint
     from ..train.algorithm1 import TrainingInterrupted
 
@@ -281,6 +288,7 @@ def _paper_summary(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
+    _require_train_extra()
     from ..train.algorithm1 import TrainingInterrupted
     from ..train.dynamic import fly_dynamic
 

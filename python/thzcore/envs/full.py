@@ -27,8 +27,8 @@ Job = tuple[np.ndarray, np.ndarray, np.ndarray]
 class UavThzEnv(UavThzBase):
     """UAV serving a changing set of THz small cells (registered as ``thzcore/UavThz-v0``).
 
-    State: UAV position and velocity (SPEC section 7) and the active SBSs, which
-    change every ``T ~ U[t_min, t_max]`` s as in SPEC section 6 (SBSs sit in ``m_u``
+    State: UAV position and velocity (docs/model.md#motion) and the active SBSs, which
+    change every ``T ~ U[t_min, t_max]`` s as in docs/model.md#network-dynamics (SBSs sit in ``m_u``
     antenna slots; see :mod:`thzcore.envs.topology`).
 
     Observation
@@ -52,7 +52,7 @@ class UavThzEnv(UavThzBase):
         faces), then ``|v| <= v_max`` by projecting the new velocity onto the speed ball with a
         consistent displacement. So ``|a| <= a_max`` and ``|v| <= v_max`` on every step, no
         move leaves the box, and full thrust toward a face brings the UAV to rest at it (the
-        altitude rule [stat_2] and the edge stop never act).
+        altitude rule and the edge stop of docs/model.md#motion never act).
     Reward
         ``-ln(max(P_out, 1e-6))``, ``P_out = max_i P_out,i`` from the core at the new
         position under the topology in force at the new time (a change that falls in the
@@ -61,7 +61,7 @@ class UavThzEnv(UavThzBase):
         per episode (``outage_seed`` if given, else drawn from ``np_random`` at reset).
     Starting state
         Time 0, velocity 0, position ``start`` if given, else uniform in
-        ``[0, W]^2 x [h_min, h_max]``; initial topology as in SPEC section 6 (M_s uniform in
+        ``[0, W]^2 x [h_min, h_max]``; initial topology as in docs/model.md#network-dynamics (M_s uniform in
         ``{m_s_min..m_u}``, SBSs uniform in the area, in slots ``0..M_s-1``).
     Episode end
         ``truncated`` at the step where the ``horizon_changes``-th topology change takes

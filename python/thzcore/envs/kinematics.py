@@ -1,4 +1,4 @@
-"""UAV motion (SPEC section 7): the point-mass model of the full variant and the
+"""UAV motion (docs/model.md#motion): the point-mass model of the full variant and the
 bounded-displacement model of the paper variant.
 
 Pure numpy on (3,) float64 arrays; no randomness. Units: m, m/s, m/s^2, s.
@@ -23,7 +23,7 @@ projection below never fails and the next state is safe again. The UAV starts at
 (safe), so every state of an episode is safe and
 
 * ``|a| <= a_max`` and ``|v| <= v_max`` on every step, walls and altitude bounds
-  included: no step is stopped by a boundary, so [stat_2] never acts in this model;
+  included: no step is stopped by a boundary, so the altitude rule never acts in this model;
 * at full thrust toward a face the UAV brakes in time and comes to rest at it (it
   closes the last centimetres geometrically: each step may only cover the distance it
   can also stop in).
@@ -42,11 +42,11 @@ boundary rules below catch the rest (``MotionStep.stopped``).
 
 **Boundary rules (the paper model, and the fallback above).**
 
-* **Altitude [stat_2].** A move whose new altitude would leave ``[h_min, h_max]``
+* **Altitude.** A move whose new altitude would leave ``[h_min, h_max]``
   keeps the old altitude, and the vertical speed becomes 0.
 * **x, y.** A move whose new x (or y) would leave ``[0, area_m]`` is stopped at the
   edge: that coordinate is clamped to the edge and that velocity component becomes 0.
-  Clamping, rather than keeping the old coordinate as [stat_2] does for altitude,
+  Clamping, rather than keeping the old coordinate as the altitude rule does,
   lets the UAV reach hover points on the edge of the area.
 """
 
@@ -203,7 +203,7 @@ def _apply_bounds(
     if new[2] < scenario.h_min or new[2] > scenario.h_max:
         outside = max(scenario.h_min - new[2], new[2] - scenario.h_max)
         if outside > rounding:
-            new[2] = old[2]  # [stat_2]: keep the old altitude
+            new[2] = old[2]  # keep the old altitude (docs/model.md#motion)
             vel[2] = 0.0
             stopped[2] = True
         else:
@@ -212,7 +212,7 @@ def _apply_bounds(
 
 
 def accel_step(scenario: Scenario, position: np.ndarray, velocity: np.ndarray, accel: np.ndarray) -> MotionStep:
-    """One step of the point-mass model [aa1] [ab1] under a constant commanded acceleration.
+    """One step of the point-mass model (docs/model.md#motion) under a constant commanded acceleration.
 
     ``accel`` must already satisfy ``|accel| <= a_max`` (the env scales its action so).
     The command is projected onto the accelerations that keep a braking reserve before
