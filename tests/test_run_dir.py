@@ -122,6 +122,15 @@ def _legacy_run(run: Path) -> None:
         shutil.rmtree(ckpt)
 
 
+def test_a_truncated_legacy_pickle_is_one_line_naming_the_file_even_when_trusted(tmp_path, capsys):
+    run = tmp_path / "legacy"
+    _legacy_run(run)
+    pkl = run / "replay_buffer.pkl"
+    pkl.write_bytes(pkl.read_bytes()[:50])
+    err = one_error_line(*resume_cli(capsys, run, "--trust-run-dir")[::2])
+    assert f"{pkl}: cannot be loaded" in err
+
+
 def test_a_legacy_pickle_run_needs_trust_run_dir(tmp_path, capsys):
     run = tmp_path / "legacy"
     _legacy_run(run)

@@ -460,7 +460,16 @@ def _load_legacy(run_dir: Path, env: Any, device: str, trust: bool) -> Any:
         )
     from stable_baselines3 import TD3
 
-    model = TD3.load(run_dir / LEGACY_MODEL, env=env, device=device)
-    if (run_dir / LEGACY_BUFFER).exists():
-        model.load_replay_buffer(run_dir / LEGACY_BUFFER)
+    # Trusted, but it may still be truncated or damaged: one error naming the file.
+    path = run_dir / LEGACY_MODEL
+    try:
+        # our own handles: stable-baselines3 leaves its file open when loading fails
+        with open(path, "rb") as fh:
+            model = TD3.load(fh, env=env, device=device)
+        path = run_dir / LEGACY_BUFFER
+        if path.exists():
+            with open(path, "rb") as fh:
+                model.load_replay_buffer(fh)
+    except Exception as exc:  # zipfile, pickle, torch and SB3 errors alike
+        raise _fail(path, f"cannot be loaded ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})") from None
     return model
