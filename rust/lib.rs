@@ -13,6 +13,7 @@ pub mod outage;
 pub mod pool;
 pub mod quadrature;
 pub mod scenario;
+mod simd;
 pub mod trig;
 
 #[cfg(feature = "python")]
