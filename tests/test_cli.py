@@ -427,7 +427,9 @@ def test_library_modules_never_import_the_command_line():
     [
         ("matplotlib", ["map", "--sbs", "30,40", "--z", "60", "--nx", "3", "--samples", "64"], "plot"),
         ("stable_baselines3", ["train", "--random", "3", "--episodes", "1"], "train"),
+        ("matplotlib", ["fly", "--changes", "1"], "train"),
     ],
+    ids=["map-without-matplotlib", "train-without-sb3", "fly-without-matplotlib"],
 )
 def test_a_missing_extra_is_one_line_naming_it(tmp_path, hidden, argv, extra):
     """With the module made unimportable, the command stops before any work with the extra's name."""
