@@ -1,7 +1,7 @@
 //! Cooperative cancellation of long computations.
 //!
 //! A [`Cancel`] token is polled by the parallel loops between chunks of work (Monte
-//! Carlo chunks, quadrature direction chunks, levels); once cancelled, the remaining
+//! Carlo chunks, quadrature direction chunks and rounds); once cancelled, the remaining
 //! chunks return at once and the computation ends with [`CoreError::Cancelled`]. The
 //! token is plain Rust: the Python bindings cancel it when a signal (Ctrl-C) arrives.
 

@@ -1187,7 +1187,7 @@ pub fn outage_quadrature_batch(
     outage_quadrature_batch_with_cancel(sc, jobs, opts, &Cancel::never())
 }
 
-/// [`outage_quadrature_batch`] with a [`Cancel`] token polled before every level and
+/// [`outage_quadrature_batch`] with a [`Cancel`] token polled before every round and
 /// every chunk of directions.
 pub fn outage_quadrature_batch_with_cancel(
     sc: &Scenario,
@@ -1199,7 +1199,8 @@ pub fn outage_quadrature_batch_with_cancel(
     opts.validate()?;
     let m_max = jobs.iter().map(|j| j.topology.len()).max().unwrap_or(0);
     // per job its link set; per running job, per link, its rays (a result and its tree
-    // node, about 128 bytes) for up to the directions of the finest uniform level
+    // node, about 128 bytes) for the directions of the finest uniform level (the adaptive
+    // rounds add rays only where leaves split, within WORK_BUDGET)
     let level_bytes = 128.0 * (FIRST_DIRECTIONS << opts.max_levels) as f64 * m_max as f64;
     let running = rayon::current_num_threads().min(jobs.len()) as f64;
     memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(m_max) + running * level_bytes)?;
