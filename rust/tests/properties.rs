@@ -14,12 +14,26 @@ use _core::outage::{fluctuation_samples_with_cancel, outage_batch, Job, McOption
 use _core::quadrature::{outage_quadrature_batch, QuadratureOptions};
 use _core::{Cancel, CoreError, Geometry, LinkSet, Scenario, Topology};
 use proptest::prelude::*;
+use proptest::test_runner::RngSeed;
 
 const CASES: u32 = 48;
+
+/// The case sequence CI runs: fixed, so that a run is reproducible (hypothesis's `ci`
+/// profile is derandomized the same way); `PROPTEST_RNG_SEED` picks another.
+const RNG_SEED: u64 = 13;
 
 /// `CASES`, or `PROPTEST_CASES` from the environment for a longer run.
 fn cases() -> u32 {
     std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(CASES)
+}
+
+/// `cases()` cases from `RNG_SEED` (or `PROPTEST_RNG_SEED`), nothing persisted.
+fn config() -> ProptestConfig {
+    let mut c = ProptestConfig { cases: cases(), failure_persistence: None, ..ProptestConfig::default() };
+    if c.rng_seed == RngSeed::Random {
+        c.rng_seed = RngSeed::Fixed(RNG_SEED);
+    }
+    c
 }
 /// No single call may take longer (the quadrature's own work cap is about 3 s idle).
 const TIME_BUDGET: Duration = Duration::from_secs(10);
@@ -130,13 +144,14 @@ prop_compose! {
 }
 
 /// Runs `property` on `cases` inputs of `strategy`; `property` returns whether the input got
-/// past validation into the computation, and at least a quarter of them must (so the
-/// property cannot hold vacuously).
+/// past validation into the computation, and at least an eighth of them must (so the
+/// property cannot hold vacuously; about 27 % do, so 48 random cases fell below a quarter
+/// one run in five).
 fn run_counted<S: Strategy>(cases: u32, strategy: S, property: impl Fn(S::Value) -> bool) {
-    use proptest::test_runner::{Config, TestRunner};
+    use proptest::test_runner::TestRunner;
     use std::sync::atomic::{AtomicU32, Ordering};
     let computed = AtomicU32::new(0);
-    let mut runner = TestRunner::new(Config { cases, failure_persistence: None, ..Config::default() });
+    let mut runner = TestRunner::new(ProptestConfig { cases, ..config() });
     runner
         .run(&strategy, |v| {
             if property(v) {
@@ -146,7 +161,7 @@ fn run_counted<S: Strategy>(cases: u32, strategy: S, property: impl Fn(S::Value)
         })
         .unwrap();
     let n = computed.load(Ordering::Relaxed);
-    assert!(n * 4 >= cases, "only {n} of {cases} cases reached the computation");
+    assert!(n * 8 >= cases, "only {n} of {cases} cases reached the computation");
 }
 
 #[test]
@@ -191,7 +206,7 @@ fn check_estimate(per_link: &[f64], stderr: &[f64], p_los: &[f64]) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: cases(), failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(config())]
 
     #[test]
     fn sinr_of_any_angles_is_finite_and_non_negative_or_an_error(
