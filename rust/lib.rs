@@ -3,6 +3,7 @@
 //! The math modules take and return plain Rust values; only `python` (behind the
 //! `python` cargo feature) knows about Python.
 
+pub mod allocate;
 pub mod antenna;
 pub mod cancel;
 pub mod channel;
@@ -19,6 +20,7 @@ pub mod trig;
 #[cfg(feature = "python")]
 mod python;
 
+pub use allocate::{allocate, allocate_batch, Allocation, AllocationOptions, StopReason, WarmStart};
 pub use antenna::{g0, g0_quadrature, power_pattern};
 pub use cancel::Cancel;
 pub use channel::{LinkBudget, LinkSet};

@@ -5,6 +5,7 @@ The physics is computed in Rust (``thzcore._core``); this package is the Python 
 
 from importlib import metadata as _metadata
 
+from .allocate import Allocation, allocate, allocate_jobs
 from .channel import (
     GEOMETRIES,
     LinkBudget,
@@ -33,6 +34,9 @@ __version__ = _metadata.version("thzcore")
 """The installed distribution's version (one source: Cargo.toml, via maturin)."""
 
 __all__ = [
+    "Allocation",
+    "allocate",
+    "allocate_jobs",
     "GEOMETRIES",
     "LinkBudget",
     "OutageBatch",
