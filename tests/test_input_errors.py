@@ -73,10 +73,18 @@ def test_huge_integers_for_scenario_options_exit_2_naming_the_field(capsys, opti
             ),
             "max_levels = 1180591620717411303424 is out of range",
         ),
+        (
+            lambda: thzcore.allocate(thzcore.Scenario(), [75.0, 75, 80], SBS, sizes=[16, 2**70]),
+            "sizes = 1180591620717411303424 is out of range",
+        ),
+        (
+            lambda: thzcore.allocate(thzcore.Scenario(), [75.0, 75, 80], SBS, max_evaluations=2**70),
+            "max_evaluations = 1180591620717411303424 is out of range",
+        ),
     ],
     ids=[
         "g0", "g0-neg", "n_uav-float", "n_uav-list", "m_u", "m_s_min", "fc_hz", "pt_w", "samples", "seed",
-        "core-samples", "core-antennas", "core-max_levels",
+        "core-samples", "core-antennas", "core-max_levels", "allocate-sizes", "allocate-max_evaluations",
     ],
 )  # fmt: skip
 def test_huge_numbers_are_value_errors_not_overflow_errors(call, match):

@@ -222,7 +222,8 @@ def _sizes(sizes: Any) -> list[int]:
     for v in sizes:
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
             raise TypeError(f"sizes must hold integers, got {v!r}")
-        out.append(int(v))
+        # checked here, so a huge integer is out of range (ValueError), not the binding's OverflowError
+        out.append(check_int("sizes", v, 1, _core.MAX_ELEMENTS))
     if not out:
         raise ValueError("sizes is empty: allowed a non-empty set of integers in [1, 512]")
     return out
