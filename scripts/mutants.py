@@ -189,6 +189,14 @@ MUTANTS = [
         rebuild=True,
     ),
     Mutant(
+        "allocation-on-the-global-pool",
+        "rust/python/mod.rs",
+        "    let a = run(py, |_| alloc::allocate(sc, &job, &opts))?;",
+        "    let a = py.detach(|| alloc::allocate(sc, &job, &opts)).map_err(to_py)?;",
+        (*PYTEST, "tests/test_fork.py", "-k", "allocation"),
+        rebuild=True,
+    ),
+    Mutant(
         "run-dir-arrays-unpickled",
         "python/thzcore/train/checkpoint.py",
         "np.load(fh, allow_pickle=False)",

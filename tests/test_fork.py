@@ -60,6 +60,27 @@ def test_fork_pool_after_a_core_call_gives_the_parents_numbers():
     assert out["children"] == out["parent"]
 
 
+def test_fork_pool_after_an_allocation_gives_the_parents_allocations():
+    out = run(
+        """
+        import json, multiprocessing as mp
+        import thzcore
+        sc = thzcore.Scenario()
+        sbs = [[30.0, 40.0], [100.0, 110.0]]
+
+        def work(z):
+            a = thzcore.allocate(sc, [75.0, 75.0, z], sbs)
+            return [a.max, a.pt_w.tolist(), a.n_uav.tolist()]
+
+        parent = [work(z) for z in (60.0, 80.0)]  # the parent's pool exists before the fork
+        with mp.get_context("fork").Pool(2) as pool:
+            children = pool.map_async(work, [60.0, 80.0]).get(timeout=60)
+        print(json.dumps({"parent": parent, "children": children}))
+        """
+    )
+    assert out["children"] == out["parent"]
+
+
 def test_os_fork_child_runs_quadrature_and_monte_carlo():
     out = run(
         """
