@@ -5,10 +5,13 @@
 
 pub mod allocate;
 pub mod antenna;
+pub mod cancel;
 pub mod channel;
 pub mod error;
 pub mod geometry;
+pub mod memory;
 pub mod outage;
+pub mod pool;
 pub mod quadrature;
 pub mod scenario;
 mod simd;
@@ -19,6 +22,7 @@ mod python;
 
 pub use allocate::{allocate, allocate_batch, Allocation, AllocationOptions, StopReason, WarmStart};
 pub use antenna::{g0, g0_quadrature, power_pattern};
+pub use cancel::Cancel;
 pub use channel::{LinkBudget, LinkSet};
 pub use error::{CoreError, Result};
 pub use geometry::Topology;

@@ -82,9 +82,11 @@ use std::f64::consts::PI;
 use rayon::prelude::*;
 
 use crate::antenna::LANES;
+use crate::cancel::Cancel;
 use crate::channel::{FluctuationBlock, LinkSet};
 use crate::error::{CoreError, Result};
 use crate::geometry::Topology;
+use crate::memory;
 use crate::outage::{Job, OutageEstimate};
 use crate::scenario::{Geometry, Scenario};
 use crate::simd::dispatched;
@@ -1290,12 +1292,16 @@ impl LinkQuad {
 }
 
 /// Computes the rays `(link, keys)` of every task, in parallel, in a fixed order.
-fn run_tasks(plan: &Plan<'_>, tasks: &[(usize, Vec<u64>)]) -> Vec<Vec<(u64, RayResult)>> {
+fn run_tasks(plan: &Plan<'_>, tasks: &[(usize, Vec<u64>)], cancel: &Cancel) -> Vec<Vec<(u64, RayResult)>> {
     let chunks: Vec<(usize, usize, &[u64])> =
         tasks.iter().enumerate().flat_map(|(t, (i, keys))| keys.chunks(CHUNK_DIRS).map(move |c| (t, *i, c))).collect();
     let parts: Vec<(usize, Vec<(u64, RayResult)>)> = chunks
         .par_iter()
         .map(|&(t, i, keys)| {
+            // once cancelled, the remaining chunks are skipped (the caller discards the round)
+            if cancel.is_cancelled() {
+                return (t, Vec::new());
+            }
             let angles: Vec<f64> = keys.iter().map(|&k| angle(k)).collect();
             (t, keys.iter().copied().zip(link_rays(plan, i, &angles)).collect())
         })
@@ -1309,10 +1315,7 @@ fn run_tasks(plan: &Plan<'_>, tasks: &[(usize, Vec<u64>)]) -> Vec<Vec<(u64, RayR
 
 /// Outage of one topology by polar quadrature (parallel over links and directions).
 pub fn outage_quadrature(sc: &Scenario, job: &Job, opts: &QuadratureOptions) -> Result<QuadratureEstimate> {
-    sc.validate()?;
-    opts.validate()?;
-    let links = LinkSet::new(sc, &job.topology, job.antennas.as_deref(), opts.geometry)?;
-    Ok(estimate(sc, &links, opts))
+    Ok(outage_quadrature_batch(sc, std::slice::from_ref(job), opts)?.remove(0))
 }
 
 /// Quadrature outage of many topologies (each refined on its own; parallel over
@@ -1322,22 +1325,50 @@ pub fn outage_quadrature_batch(
     jobs: &[Job],
     opts: &QuadratureOptions,
 ) -> Result<Vec<QuadratureEstimate>> {
+    outage_quadrature_batch_with_cancel(sc, jobs, opts, &Cancel::never())
+}
+
+/// [`outage_quadrature_batch`] with a [`Cancel`] token polled before every round and
+/// every chunk of directions.
+pub fn outage_quadrature_batch_with_cancel(
+    sc: &Scenario,
+    jobs: &[Job],
+    opts: &QuadratureOptions,
+    cancel: &Cancel,
+) -> Result<Vec<QuadratureEstimate>> {
+    let label = |k: usize| (jobs.len() > 1).then(|| format!("job {k}"));
+    labelled_batch(sc, jobs, opts, cancel, &label)
+}
+
+/// The batch, with `label(k)` naming job `k` in its errors (`None`: no prefix).
+fn labelled_batch(
+    sc: &Scenario,
+    jobs: &[Job],
+    opts: &QuadratureOptions,
+    cancel: &Cancel,
+    label: &dyn Fn(usize) -> Option<String>,
+) -> Result<Vec<QuadratureEstimate>> {
     sc.validate()?;
     opts.validate()?;
+    let m_max = jobs.iter().map(|j| j.topology.len()).max().unwrap_or(0);
+    // per job its link set; per running job, per link, its rays (a result and its tree
+    // node, about 128 bytes) for the directions of the finest uniform level (the adaptive
+    // rounds add rays only where leaves split, within WORK_BUDGET)
+    let level_bytes = 128.0 * (FIRST_DIRECTIONS << opts.max_levels) as f64 * m_max as f64;
+    let running = rayon::current_num_threads().min(jobs.len()) as f64;
+    memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(m_max) + running * level_bytes)?;
     let links: Vec<LinkSet> = jobs
         .iter()
         .enumerate()
         .map(|(k, j)| {
-            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry).map_err(|e| {
-                if jobs.len() > 1 {
-                    CoreError::Invalid(format!("job {k}: {e}"))
-                } else {
-                    e
-                }
+            cancel.check()?;
+            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry).map_err(|e| match label(k) {
+                Some(name) => CoreError::Invalid(format!("{name}: {e}")),
+                None => e,
             })
         })
         .collect::<Result<_>>()?;
-    Ok(links.par_iter().map(|l| estimate(sc, l, opts)).collect())
+    links.par_iter().map(|l| estimate(sc, l, opts, cancel)).collect()
 }
 
 /// Quadrature outage of K UAV positions over one SBS set with one antenna
@@ -1350,21 +1381,29 @@ pub fn outage_quadrature_positions(
     antennas: Option<&[usize]>,
     opts: &QuadratureOptions,
 ) -> Result<Vec<QuadratureEstimate>> {
-    sc.validate()?;
-    opts.validate()?;
-    let links: Vec<LinkSet> = uavs
-        .iter()
-        .enumerate()
-        .map(|(k, &uav)| {
-            Topology::new(uav, sbs.to_vec())
-                .and_then(|t| LinkSet::new(sc, &t, antennas, opts.geometry))
-                .map_err(|e| CoreError::Invalid(format!("uavs[{k}]: {e}")))
-        })
-        .collect::<Result<_>>()?;
-    Ok(links.par_iter().map(|l| estimate(sc, l, opts)).collect())
+    outage_quadrature_positions_with_cancel(sc, uavs, sbs, antennas, opts, &Cancel::never())
 }
 
-fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> QuadratureEstimate {
+/// [`outage_quadrature_positions`] with a [`Cancel`] token (see
+/// [`outage_quadrature_batch_with_cancel`], which it runs with one job per position).
+pub fn outage_quadrature_positions_with_cancel(
+    sc: &Scenario,
+    uavs: &[[f64; 3]],
+    sbs: &[[f64; 2]],
+    antennas: Option<&[usize]>,
+    opts: &QuadratureOptions,
+    cancel: &Cancel,
+) -> Result<Vec<QuadratureEstimate>> {
+    memory::check("uavs", uavs.len(), uavs.len() as f64 * memory::job_bytes(sbs.len()))?;
+    let mut jobs = memory::try_with_capacity("uavs", uavs.len())?;
+    for (k, &uav) in uavs.iter().enumerate() {
+        let topology = Topology::new(uav, sbs.to_vec()).map_err(|e| CoreError::Invalid(format!("uavs[{k}]: {e}")))?;
+        jobs.push(Job { topology, antennas: antennas.map(<[usize]>::to_vec) });
+    }
+    labelled_batch(sc, &jobs, opts, cancel, &|k| Some(format!("uavs[{k}]")))
+}
+
+fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions, cancel: &Cancel) -> Result<QuadratureEstimate> {
     let m = links.m;
     let noise = state_noise(links);
     let nc = noise.len() / m;
@@ -1373,7 +1412,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
     if sigma == 0.0 {
         // No fluctuation: the outage indicator at boresight, exactly.
         let q = boresight(links, &noise);
-        return finish(links, &q, &vec![0.0; nc * m], 1, 0, 1, 0.0, 0.0, true);
+        return Ok(finish(links, &q, &vec![0.0; nc * m], 1, 0, 1, 0.0, 0.0, true));
     }
 
     let r_limit = sigma * (-2.0 * (0.01 * opts.atol).ln()).sqrt();
@@ -1393,6 +1432,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
     }
     let mut quads: Vec<LinkQuad> = (0..m).map(|_| LinkQuad::new(nc, lobe)).collect();
     loop {
+        cancel.check()?;
         let active: Vec<usize> = (0..m).filter(|&i| !quads[i].done).collect();
         if active.is_empty() {
             break;
@@ -1418,7 +1458,8 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
             }
             break;
         }
-        let results = run_tasks(&plan, &tasks);
+        let results = run_tasks(&plan, &tasks, cancel);
+        cancel.check()?;
         for ((i, _), rays) in tasks.iter().zip(results) {
             quads[*i].finish_round(rays, &plan, resolve_level, opts.max_levels);
         }
@@ -1437,7 +1478,7 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions) -> Quadrat
     let directions = quads.iter().map(|l| l.rays.len()).max().unwrap_or(0);
     let r_max = quads.iter().flat_map(|l| l.rays.values().map(|r| r.r_end)).fold(0.0, f64::max);
     let converged = quads.iter().all(|l| l.converged);
-    finish(links, &q, &err, evals, levels, directions, h, r_max, converged)
+    Ok(finish(links, &q, &err, evals, levels, directions, h, r_max, converged))
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -1762,7 +1803,7 @@ mod scratch {
             let mut lq = LinkQuad::new(1, 0.1);
             while !lq.done {
                 let keys = lq.next_keys();
-                let r = run_tasks(&plan, &[(i, keys)]).remove(0);
+                let r = run_tasks(&plan, &[(i, keys)], &Cancel::never()).remove(0);
                 lq.finish_round(r, &plan, 2, 10);
             }
             let nroots: Vec<u32> = lq.rays.values().map(|r| r.roots[0]).collect();

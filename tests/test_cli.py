@@ -316,8 +316,9 @@ def test_help_exits_0_and_top_level_import_stays_free_of_plotting(capsys):
 
 @pytest.mark.parametrize("method", __import__("thzcore.outage", fromlist=["METHODS"]).METHODS)
 def test_every_core_method_passes_through_to_thzcore_outage(capsys, method):
-    d = run_json(capsys, ["outage", "--uav", "70,80,60", *SBS_ARGS, "--samples", "4000", "--method", method])
-    ref = thzcore.outage(thzcore.Scenario(), [70, 80, 60], SBS, 4000, 0, method=method)
+    samples = ["--samples", "4000"] if method == "mc" else []  # the quadrature draws nothing (refused)
+    d = run_json(capsys, ["outage", "--uav", "70,80,60", *SBS_ARGS, *samples, "--method", method])
+    ref = thzcore.outage(thzcore.Scenario(), [70, 80, 60], SBS, 4000 if method == "mc" else 100_000, 0, method=method)
     assert d["method"] == method
     assert d["per_link"] == ref.per_link.tolist() and d["stderr"] == ref.stderr.tolist()
 
@@ -426,7 +427,9 @@ def test_library_modules_never_import_the_command_line():
     [
         ("matplotlib", ["map", "--sbs", "30,40", "--z", "60", "--nx", "3", "--samples", "64"], "plot"),
         ("stable_baselines3", ["train", "--random", "3", "--episodes", "1"], "train"),
+        ("matplotlib", ["fly", "--changes", "1"], "train"),
     ],
+    ids=["map-without-matplotlib", "train-without-sb3", "fly-without-matplotlib"],
 )
 def test_a_missing_extra_is_one_line_naming_it(tmp_path, hidden, argv, extra):
     """With the module made unimportable, the command stops before any work with the extra's name."""

@@ -3,7 +3,9 @@ thzcore._core`` checks them against the built module, keep them in step with rus
 
 Arrays are float64 numpy arrays; positions in metres, angles in radians unless a
 name says ``_deg``. Every function raises ``ValueError`` for bad values (naming
-the argument and the allowed range) and ``TypeError`` for wrong types.
+the argument and the allowed range; also for work that needs more memory than
+``memory_limit()``), ``TypeError`` for wrong types and ``MemoryError`` when an
+allocation within the limit fails. Long calls raise ``KeyboardInterrupt`` on Ctrl-C.
 """
 
 from collections.abc import Sequence
@@ -44,6 +46,9 @@ __all__ = [
     "MAX_SEED",
     "GEOMETRIES",
     "SCENARIO_DEFAULTS",
+    "MEMORY_LIMIT_VARIABLE",
+    "memory_limit",
+    "check_memory",
     "allocate",
     "allocate_jobs",
     "ALLOC_DEFAULT_SIZE_MIN",
@@ -74,6 +79,15 @@ GEOMETRIES: tuple[_Geometry, ...]
 """The geometry models, the default first."""
 SCENARIO_DEFAULTS: dict[str, int | float | None]
 """The core's default scenario (per-antenna fields as one value for every antenna)."""
+MEMORY_LIMIT_VARIABLE: str
+"""The environment variable that sets the memory limit (``THZCORE_MAX_MEMORY``)."""
+
+def memory_limit() -> int:
+    """The memory one call may ask for, bytes (half the machine's, or THZCORE_MAX_MEMORY)."""
+
+def check_memory(field: str, value: str, nbytes: float) -> None:
+    """ValueError naming ``field = value`` and the limit when ``nbytes`` is above ``memory_limit()``."""
+
 ALLOC_DEFAULT_SIZE_MIN: int
 """Smallest default UAV array size of the allocation (elements per side)."""
 ALLOC_DEFAULT_SIZE_MAX: int

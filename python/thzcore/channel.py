@@ -9,7 +9,7 @@ import numpy as np
 import numpy.typing as npt
 
 from . import _core
-from ._arrays import FloatArray, as_antennas, as_float_array
+from ._arrays import FloatArray, as_antennas, as_float_array, check_memory
 from .scenario import Scenario
 
 Geometry = Literal["exact3d", "paper"]
@@ -36,6 +36,8 @@ def array_gain(n: int, psi_x: npt.ArrayLike, psi_y: npt.ArrayLike) -> FloatArray
     the inputs broadcast against each other.
     """
     x, y = np.broadcast_arrays(as_float_array("psi_x", psi_x), as_float_array("psi_y", psi_y))
+    # both broadcast inputs made contiguous, and the output
+    check_memory("psi_x", x.shape, 24.0 * x.size)
     return _core.array_gain(n, np.ascontiguousarray(x), np.ascontiguousarray(y))
 
 
@@ -102,12 +104,17 @@ def sinr(
     sample each); returns ``(samples, M_s)``. ``los=True`` gives the LoS SINR,
     ``los=False`` the NLoS one (zero when NLoS is blocked).
     """
+    sbs_arr = as_float_array("sbs", sbs)
+    # the (samples, M_s) output and float64 copies of the angles
+    shape = np.shape(theta_x)
+    m = min(sbs_arr.shape[0], scenario.m_u) if sbs_arr.ndim == 2 else 1
+    check_memory("theta_x", shape, 8.0 * float(np.prod(shape)) * (m + 2))
     tx = np.atleast_1d(as_float_array("theta_x", theta_x))
     ty = np.atleast_1d(as_float_array("theta_y", theta_y))
     return _core.sinr(
         scenario.core,
         as_float_array("uav", uav),
-        as_float_array("sbs", sbs),
+        sbs_arr,
         tx,
         ty,
         geometry,

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from . import _core
 from ._fields import param
+from ._files import read_toml
 
 _DEFAULTS = _core.SCENARIO_DEFAULTS
 """The core's default scenario: the one source of every default below."""
@@ -39,7 +42,7 @@ class Scenario:
     pt_w: PerAntennaFloat = param(_DEFAULTS["pt_w"], "Transmit power per UAV antenna, W, (0, 1000].", per_antenna=True)
     fc_hz: float = param(_DEFAULTS["fc_hz"], "Carrier frequency, Hz, [1e8, 1e13].")
     sigma_theta_deg: float = param(
-        _DEFAULTS["sigma_theta_deg"], "Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45]."
+        _DEFAULTS["sigma_theta_deg"], "Std. dev. of each UAV orientation fluctuation angle, degrees, 0 or [1e-9, 45]."
     )
     k_abs: float = param(_DEFAULTS["k_abs"], "Molecular absorption (power) coefficient K, 1/m, [0, 10].")
     bandwidth_hz: float = param(_DEFAULTS["bandwidth_hz"], "Receiver bandwidth, Hz, (0, 1e13].")
@@ -74,31 +77,52 @@ class Scenario:
 
     # -- conversion -----------------------------------------------------------------
 
+    def _checked_counts(self) -> None:
+        """The integer fields first, so nothing is sized by an unchecked ``m_u``."""
+        for name in ("m_u", "m_s_min", "m_d_max"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise TypeError(f"{name} must be an int, got {type(v).__name__} {v!r}")
+        if not 1 <= self.m_u <= _core.MAX_ANTENNAS:
+            raise ValueError(f"m_u = {self.m_u} is out of range: allowed an integer in [1, {_core.MAX_ANTENNAS}]")
+
     def _per_antenna(self, name: str, cast: type[int] | type[float]) -> list[int] | list[float]:
         value = getattr(self, name)
         if isinstance(value, (str, bytes)):
             raise TypeError(f"{name} must be a number or a sequence of numbers, got {value!r}")
         if isinstance(value, Sequence) or hasattr(value, "__array__"):
-            values = [v for v in value]
+            # the length is checked before any entry is converted (a long sequence is refused cheaply)
+            shape = (len(value),) if isinstance(value, Sequence) else np.shape(value)
+            if len(shape) != 1 or shape[0] != self.m_u:
+                raise ValueError(f"{name} has shape {shape}, expected a scalar or one entry per antenna, ({self.m_u},)")
+            values = list(value)
         else:
-            values = [value] * self.m_u if isinstance(self.m_u, int) else [value]
+            values = [value] * self.m_u
         if cast is float:
-            return [float(v) for v in values]
-        for v in values:
-            if isinstance(v, bool) or not float(v).is_integer():
-                raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, {_core.MAX_ELEMENTS}]")
-        return [int(v) for v in values]
+            return [_as_float(name, v) for v in values]
+        return [_as_int(name, v) for v in values]
 
     def _core_kwargs(self) -> dict[str, Any]:
-        for name in ("m_u", "m_s_min", "m_d_max"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int):
-                raise TypeError(f"{name} must be an int, got {type(v).__name__} {v!r}")
+        self._checked_counts()
         kwargs = {f.name: getattr(self, f.name) for f in self.fields()}
         kwargs["n_uav"] = self._per_antenna("n_uav", int)
         kwargs["n_sbs"] = self._per_antenna("n_sbs", int)
         kwargs["pt_w"] = self._per_antenna("pt_w", float)
+        for name in _FLOAT_FIELDS:
+            if kwargs[name] is not None or name != "nlos_loss_db":
+                kwargs[name] = _as_float(name, kwargs[name])
         return kwargs
+
+    # -- pickling and copying: through the fields; the core handle is rebuilt ----------
+
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        return (_from_fields, (self.to_dict(),))
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> Scenario:
+        return _from_fields(copy.deepcopy(self.to_dict(), memo))
+
+    def __copy__(self) -> Scenario:
+        return self
 
     @property
     def core(self) -> _core.CoreScenario:
@@ -144,15 +168,20 @@ class Scenario:
 
     @classmethod
     def from_toml(cls, path: str | Path) -> Scenario:
-        """Reads fields from a TOML file (top level or a ``[scenario]`` table)."""
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
+        """Reads fields from a TOML file (top level or a ``[scenario]`` table; UTF-8, a BOM
+        allowed). Every error (syntax, unknown field, bad value) names the file."""
+        data = read_toml(path)
         if "scenario" in data and isinstance(data["scenario"], dict):
             data = data["scenario"]
         # A field whose None has a word (nlos_loss_db = "blocked") takes that word in TOML, which has no null.
         words = {f.name: f.metadata["none_text"] for f in cls.fields() if "none_text" in f.metadata}
         data = {k: None if k in words and v == words[k] else v for k, v in data.items()}
-        return cls.from_dict(data)
+        try:
+            return cls.from_dict(data)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        except TypeError as exc:
+            raise TypeError(f"{path}: {exc}") from None
 
     # -- derived quantities ------------------------------------------------------------
 
@@ -181,3 +210,30 @@ class Scenario:
     def max_step_m(self) -> float:
         """Longest displacement in one control step, ``v_max dt + a_max dt^2 / 2``."""
         return self.v_max * self.dt + 0.5 * self.a_max * self.dt**2
+
+
+_FLOAT_FIELDS = tuple(f.name for f in dataclasses.fields(Scenario) if f.init and f.type in ("float", "float | None"))
+
+
+def _from_fields(fields: dict[str, Any]) -> Scenario:
+    return Scenario(**fields)
+
+
+def _as_int(name: str, v: Any) -> int:
+    """An integer entry: an int, or a float with an integral value; ValueError otherwise."""
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer, float, np.floating)):
+        raise TypeError(f"{name} must hold integers, got {type(v).__name__} {v!r}")
+    if isinstance(v, (float, np.floating)) and not (float(v).is_integer() and abs(float(v)) < 2**63):
+        raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, {_core.MAX_ELEMENTS}]")
+    return int(v)
+
+
+def _as_float(name: str, v: Any) -> float:
+    """A real number for the core; an int too large for a float becomes inf (which the
+    core refuses as out of range, naming the field)."""
+    if isinstance(v, (bool, str, bytes)) or not isinstance(v, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a real number, got {type(v).__name__} {v!r}")
+    try:
+        return float(v)
+    except OverflowError:
+        return math.inf if v > 0 else -math.inf

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from .._arrays import check_memory
 from ..envs import UavThzPaperEnv
 from ..scenario import Scenario
 from . import checkpoint
@@ -26,11 +27,58 @@ class TrainingInterrupted(Exception):
         self.run_dir = run_dir
 
 
+def training_memory(cfg: TD3Config, obs_dim: int, act_dim: int) -> tuple[float, float]:
+    """Estimated bytes of TD3's networks and of its replay buffer (float32 throughout).
+
+    Networks: the actor and two critics (``net_arch`` each, with biases), each with a
+    target copy, a gradient and Adam's two moments (5 copies), plus the activations of
+    a mini-batch. Buffer: per transition the observation, the next observation, the
+    action, reward, done and timeout (SB3's ``ReplayBuffer``)."""
+
+    def params(n_in: int, n_out: int) -> int:
+        widths = [n_in, *cfg.net_arch, n_out]
+        return sum((a + 1) * b for a, b in zip(widths, widths[1:], strict=False))
+
+    weights = params(obs_dim, act_dim) + 2 * params(obs_dim + act_dim, 1)
+    activations = 6 * cfg.batch_size * sum(cfg.net_arch)
+    networks = 4.0 * (5 * weights + activations)
+    buffer = 4.0 * cfg.buffer_size * (2 * obs_dim + act_dim + 3)
+    return networks, buffer
+
+
+def check_training_memory(cfg: TD3Config, obs_dim: int, act_dim: int) -> None:
+    """ValueError naming ``net_arch`` or ``buffer_size`` (and the limit) when the model
+    would not fit in the core's memory limit, before torch allocates anything."""
+    networks, buffer = training_memory(cfg, obs_dim, act_dim)
+    check_memory("net_arch", ",".join(map(str, cfg.net_arch)), networks)
+    check_memory("buffer_size", cfg.buffer_size, networks + buffer)
+
+
+def check_device(device: str, torch: Any) -> None:
+    """ValueError when the requested torch device is not on this machine (stable-baselines3
+    would fall back to the CPU without a word)."""
+    if device.startswith("cuda"):
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        index = int(device.split(":")[1]) if ":" in device else 0
+        if index >= count:
+            raise ValueError(
+                f"device = {device!r} is out of range: torch sees {count} CUDA device(s) on this machine; "
+                "use 'cpu' or 'auto'"
+            )
+    if device == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(
+            "device = 'mps' is out of range: torch sees no MPS device on this machine; use 'cpu' or 'auto'"
+        )
+
+
 def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = None) -> Any:
     """SB3 TD3 with the hyperparameters of ``cfg`` (actor and critics share ``net_arch``)."""
+    check_training_memory(cfg, int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)))
     import torch
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
+
+    check_device(cfg.device, torch)
 
     torch.set_num_threads(cfg.torch_threads)
     n = env.action_space.shape[0]
@@ -155,28 +203,46 @@ class PaperTrainer:
             checkpoint.save(self.run_dir, self.model, self._state())
 
     @classmethod
-    def resume(cls, run_dir: Path, progress: bool = True, **cfg_changes: Any) -> PaperTrainer:
+    def resume(
+        cls, run_dir: Path, progress: bool = True, trust_run_dir: bool = False, **cfg_changes: Any
+    ) -> PaperTrainer:
         """A trainer in the state of the last checkpoint in ``run_dir``; ``cfg_changes``
-        override saved TD3Config fields (e.g. a larger ``episodes`` budget)."""
+        override saved TD3Config fields (e.g. a larger ``episodes`` budget). The episode
+        log is rewritten to the checkpoint's episodes (a crash may have left later ones).
+        ``trust_run_dir`` allows the old pickle format (see :mod:`.checkpoint`)."""
+        run_dir = Path(run_dir)
         state = checkpoint.load_state(run_dir)
         if state is None:
             raise ValueError(f"resume: {run_dir} holds no {checkpoint.STATE}")
-        if state.get("variant") != "paper":
-            raise ValueError(f"resume: {run_dir} holds a {state.get('variant')!r} run, not 'paper'")
+        if state["variant"] != "paper":
+            raise ValueError(f"resume: {run_dir} holds a {state['variant']!r} run, not 'paper'")
         tr = cls(
-            scenario=Scenario.from_dict(state["scenario"]),
-            cfg=TD3Config.from_dict(state["cfg"]).replace(**cfg_changes),
+            scenario=checkpoint.scenario_of(run_dir, state),
+            cfg=checkpoint.config_of(run_dir, state, cfg_changes),
             seed=state["seed"],
-            run_dir=Path(run_dir),
+            run_dir=run_dir,
             progress=progress,
             history=state["episodes"],
             topology_index=state["topology_index"],
         )
         tr.outage_seed = state["outage_seed"]
-        tr.env = make_paper_env(tr.scenario, np.array(state["sbs"]), np.array(state["start"]), tr.cfg, tr.outage_seed)
+        try:
+            tr.env = make_paper_env(
+                tr.scenario, np.array(state["sbs"]), np.array(state["start"]), tr.cfg, tr.outage_seed
+            )
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{run_dir / checkpoint.STATE}: sbs or start: {exc}") from None
         tr.model = checkpoint.load_model(
-            run_dir, ShiftedReward(tr.env), device=tr.cfg.device, torch_threads=tr.cfg.torch_threads
+            run_dir,
+            ShiftedReward(tr.env),
+            cfg=tr.cfg,
+            seed=tr.seed,
+            device=tr.cfg.device,
+            torch_threads=tr.cfg.torch_threads,
+            trust=trust_run_dir,
+            state=state,
         )
+        checkpoint.rewrite_episode_log(run_dir, tr.history)
         return tr
 
     # -- Algorithm 1 ----------------------------------------------------------------------

@@ -46,6 +46,7 @@ def train_full(
     resume: bool = False,
     progress: bool = True,
     cfg_changes: dict[str, Any] | None = None,
+    trust_run_dir: bool = False,
 ) -> dict[str, Any]:
     """TD3 on the full variant for ``cfg.total_timesteps`` steps, checkpointed every
     ``cfg.checkpoint_every * cfg.episode_steps`` steps; resumable (the saved config
@@ -55,14 +56,24 @@ def train_full(
         if run_dir is None:
             raise ValueError("resume: give the run directory (--out)")
         state = checkpoint.load_state(run_dir)
-        if state is None or state.get("variant") != "full":
+        if state is None or state["variant"] != "full":
             raise ValueError(f"resume: {run_dir} holds no 'full' run")
-        scenario = Scenario.from_dict(state["scenario"])
-        cfg = TD3Config.from_dict(state["cfg"]).replace(**(cfg_changes or {}))
+        scenario = checkpoint.scenario_of(run_dir, state)
+        cfg = checkpoint.config_of(run_dir, state, cfg_changes)
         seed = state["seed"]
         history = state["episodes"]
         env = ShiftedReward(make_full_env(scenario, cfg), math.log(scenario.p_out_th))
-        model = checkpoint.load_model(run_dir, env, device=cfg.device, torch_threads=cfg.torch_threads)
+        model = checkpoint.load_model(
+            run_dir,
+            env,
+            cfg=cfg,
+            seed=seed,
+            device=cfg.device,
+            torch_threads=cfg.torch_threads,
+            trust=trust_run_dir,
+            state=state,
+        )
+        checkpoint.rewrite_episode_log(run_dir, history)
     else:
         env = ShiftedReward(make_full_env(scenario, cfg), math.log(scenario.p_out_th))
         env.reset(seed=seed)

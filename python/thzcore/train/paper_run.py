@@ -52,6 +52,7 @@ def run_paper(
     progress: bool = True,
     eval_samples: int | None = None,
     cfg_changes: dict[str, Any] | None = None,
+    trust_run_dir: bool = False,
 ) -> dict[str, Any]:
     """Trains (or resumes), flies the greedy trajectory, evaluates and writes the figures.
 
@@ -63,7 +64,7 @@ def run_paper(
     if resume:
         if run_dir is None:
             raise ValueError("resume: give the run directory (--out)")
-        trainer = PaperTrainer.resume(run_dir, progress=progress, **(cfg_changes or {}))
+        trainer = PaperTrainer.resume(run_dir, progress=progress, trust_run_dir=trust_run_dir, **(cfg_changes or {}))
     else:
         if scenario is None or sbs is None:
             raise ValueError("a new run needs a scenario and the SBS positions")
@@ -71,7 +72,8 @@ def run_paper(
         trainer = PaperTrainer(scenario, cfg, seed=seed, run_dir=run_dir, progress=progress)
         trainer.set_topology(np.asarray(sbs, dtype=float), first)
     env = trainer.paper_env
-    scenario, cfg, sbs, start = trainer.scenario, trainer.cfg, env.sbs, env.start
+    # a resumed run evaluates with its own seed, not the caller's
+    scenario, cfg, sbs, start, seed = trainer.scenario, trainer.cfg, env.sbs, env.start, trainer.seed
     episodes = trainer.train()
     rewards = [e["reward"] for e in episodes]
     greedy = trainer.greedy()
