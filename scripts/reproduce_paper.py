@@ -22,7 +22,7 @@ import numpy as np
 
 import thzcore
 from thzcore import plots
-from thzcore.envs.topology import TopologyProcess
+from thzcore.topology import TopologyProcess
 from thzcore.train import TD3Config
 from thzcore.train.paper_run import run_paper
 

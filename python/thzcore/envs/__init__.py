@@ -16,10 +16,10 @@ module imports SB3, this package does not).
 
 from gymnasium.envs.registration import register, registry
 
+from ..kinematics import MotionStep, accel_step, displacement_step
+from ..topology import TopologyChange, TopologyProcess
 from .full import UavThzEnv
-from .kinematics import MotionStep, accel_step, displacement_step
 from .paper import UavThzPaperEnv
-from .topology import TopologyChange, TopologyProcess
 from .vector import UavThzVectorEnv
 
 FULL_ID = "thzcore/UavThz-v0"

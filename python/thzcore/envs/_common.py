@@ -3,7 +3,6 @@ observation scaling, the ``info`` dict and rendering."""
 
 from __future__ import annotations
 
-import math
 from typing import Any, Optional
 
 import gymnasium as gym
@@ -11,13 +10,17 @@ import numpy as np
 
 from .. import _core
 from ..channel import GEOMETRIES
+from ..observation import (  # noqa: F401  (re-exported for the env modules)
+    P_FLOOR,
+    normalised_log_outage,
+    normalised_position,
+    position_from_normalised,
+    reward_of,
+)
 from ..outage import METHODS, OutageResult, outage
 from ..scenario import Scenario
 from .render import render_scene
 
-P_FLOOR = 1e-6
-"""Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (SPEC section 5)."""
-LOG10_FLOOR = math.log10(P_FLOOR)
 MAX_SEED = 2**63 - 1
 DEFAULT_OUTAGE_METHOD = "quadrature"
 """The reward's outage estimator: the deterministic quadrature (issue 6); ``"mc"``
@@ -115,42 +118,7 @@ def check_action(action: Any, shape: tuple) -> np.ndarray:
     return np.clip(a, -1.0, 1.0)  # only float32 round-off beyond +-1 reaches this clip
 
 
-# -- observation pieces --------------------------------------------------------------------
-
-
-def normalised_position(scenario: Scenario, p: np.ndarray) -> np.ndarray:
-    """x, y: ``2 x / W - 1``; z: ``2 (z - h_min) / (h_max - h_min) - 1``; all in [-1, 1]."""
-    w = scenario.area_m
-    return np.array(
-        [
-            2.0 * p[0] / w - 1.0,
-            2.0 * p[1] / w - 1.0,
-            2.0 * (p[2] - scenario.h_min) / (scenario.h_max - scenario.h_min) - 1.0,
-        ]
-    )
-
-
-def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`normalised_position`, m."""
-    w = scenario.area_m
-    q = np.asarray(q, dtype=np.float64)
-    return np.array(
-        [
-            (q[0] + 1.0) * w / 2.0,
-            (q[1] + 1.0) * w / 2.0,
-            scenario.h_min + (q[2] + 1.0) * (scenario.h_max - scenario.h_min) / 2.0,
-        ]
-    )
-
-
-def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
-    """``1 + log10(max(P, 1e-6)) / 3``, in [-1, 1]: P = 1 -> 1, P <= 1e-6 -> -1."""
-    return 1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR
-
-
-def reward_of(p_out_max: float) -> float:
-    """SPEC section 5: ``-ln(max(P_out, 1e-6))``, in [0, 13.8]."""
-    return -math.log(max(p_out_max, P_FLOOR))
+# The observation pieces live in thzcore.observation (no gymnasium needed to fly a pilot).
 
 
 # -- the base env ------------------------------------------------------------------------------

@@ -7,9 +7,11 @@ from typing import Any, Optional
 import numpy as np
 from gymnasium import spaces
 
+from .. import kinematics
+from ..observation import full_observation, observation_size
 from ..outage import OutageResult
 from ..scenario import Scenario
-from . import kinematics
+from ..topology import TopologyProcess
 from ._common import (
     DEFAULT_OUTAGE_METHOD,
     DEFAULT_OUTAGE_SAMPLES,
@@ -17,11 +19,8 @@ from ._common import (
     check_action,
     check_int,
     check_point,
-    normalised_log_outage,
-    normalised_position,
     reward_of,
 )
-from .topology import TopologyProcess
 
 Job = tuple  # (uav (3,), sbs (M, 2), antennas (M,)): one outage evaluation for the core
 
@@ -31,7 +30,7 @@ class UavThzEnv(UavThzBase):
 
     State: UAV position and velocity (SPEC section 7) and the active SBSs, which
     change every ``T ~ U[t_min, t_max]`` s as in SPEC section 6 (SBSs sit in ``m_u``
-    antenna slots; see :mod:`thzcore.envs.topology`).
+    antenna slots; see :mod:`thzcore.topology`).
 
     Observation
         ``Box(-1, 1, (6 + 4 m_u,), float32)`` (30 for m_u = 6):
@@ -47,7 +46,7 @@ class UavThzEnv(UavThzBase):
         ``Box(-1, 1, (3,), float32)``: commanded acceleration ``a_max * a / max(1, |a|)``
         m/s^2 (the cube mapped into the ball of radius a_max: linear inside the unit ball,
         radially scaled outside). Components outside [-1, 1] raise ValueError.
-        Motion (:func:`thzcore.envs.kinematics.accel_step`): ``|v| <= v_max`` by projecting
+        Motion (:func:`thzcore.kinematics.accel_step`): ``|v| <= v_max`` by projecting
         the new velocity onto the speed ball with a consistent displacement; a move leaving
         ``[h_min, h_max]`` keeps the old altitude with zero vertical speed [stat_2]; a move
         leaving ``[0, W]`` in x or y is clamped to the edge with that velocity component 0.
@@ -104,7 +103,7 @@ class UavThzEnv(UavThzBase):
         sc = self.scenario
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
         self.start = None if start is None else check_point(sc, "start", start)
-        self.obs_size = 6 + 4 * sc.m_u
+        self.obs_size = observation_size(sc)
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(self.obs_size,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._pos = np.array([sc.area_m / 2.0, sc.area_m / 2.0, (sc.h_min + sc.h_max) / 2.0])
@@ -215,18 +214,8 @@ class UavThzEnv(UavThzBase):
         return self._pos.copy(), topo.active_positions, topo.slots
 
     def _observation(self) -> np.ndarray:
-        sc, topo = self.scenario, self._topology
-        obs = np.empty(self.obs_size)
-        obs[0:3] = normalised_position(sc, self._pos)
-        obs[3:6] = self._vel / sc.v_max
-        slot = obs[6:].reshape(sc.m_u, 4)
-        slot[:] = (0.0, 0.0, 0.0, -1.0)
-        idx = topo.slots
-        slot[idx, 0] = (topo.positions[idx, 0] - self._pos[0]) / sc.area_m
-        slot[idx, 1] = (topo.positions[idx, 1] - self._pos[1]) / sc.area_m
-        slot[idx, 2] = 1.0
-        slot[idx, 3] = normalised_log_outage(self._last.per_link)
-        return np.clip(obs, -1.0, 1.0).astype(np.float32)  # the clip only absorbs round-off
+        topo = self._topology
+        return full_observation(self.scenario, self._pos, self._vel, topo.positions, topo.active, self._last.per_link)
 
     def _info(self) -> dict:
         topo = self._topology

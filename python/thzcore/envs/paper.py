@@ -7,8 +7,9 @@ from typing import Any, Optional
 import numpy as np
 from gymnasium import spaces
 
+from .. import kinematics
 from ..scenario import Scenario
-from . import kinematics
+from ..topology import TopologyProcess
 from ._common import (
     DEFAULT_OUTAGE_METHOD,
     DEFAULT_OUTAGE_SAMPLES,
@@ -21,7 +22,6 @@ from ._common import (
     normalised_position,
     reward_of,
 )
-from .topology import TopologyProcess
 
 
 class UavThzPaperEnv(UavThzBase):

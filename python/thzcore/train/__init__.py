@@ -10,8 +10,8 @@ from importlib import import_module
 
 _EXPORTS = {
     "TD3Config": ".config",
-    "Flight": ".flight",
-    "fly_path": ".flight",
+    "Flight": "..tracker",
+    "fly_path": "..tracker",
     "Greedy": ".algorithm1",
     "PaperTrainer": ".algorithm1",
     "TrainingInterrupted": ".algorithm1",

@@ -11,10 +11,10 @@ import numpy as np
 
 from ..envs import UavThzPaperEnv
 from ..scenario import Scenario
+from ..tracker import Flight, fly_path
 from . import checkpoint
 from .callbacks import EpisodeCheckpoint, EpisodeProgress, EpisodeRecorder
 from .config import TD3Config
-from .flight import Flight, fly_path
 from .reward import StartCentredReward
 
 

@@ -151,7 +151,7 @@ def _progress(args) -> bool:
 def _topology(args, scenario):
     """The SBSs given on the command line, else SPEC section 6's initial topology from --seed."""
     from ..cli import sbs_from_args
-    from ..envs.topology import TopologyProcess
+    from ..topology import TopologyProcess
 
     if args.sbs is None and args.sbs_file is None and args.random is None:
         seed = args.topology_seed if args.topology_seed is not None else args.seed
@@ -161,9 +161,8 @@ def _topology(args, scenario):
 
 def cmd_train(args) -> int:
     from ..cli import scenario_from_args
-    from .algorithm1 import TrainingInterrupted
-
     from . import checkpoint
+    from .algorithm1 import TrainingInterrupted
 
     cfg = config_from_args(args)
     out = Path(args.out or f"runs/{args.variant}-seed{args.seed}")

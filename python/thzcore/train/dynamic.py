@@ -21,10 +21,10 @@ from typing import Optional
 import numpy as np
 
 from .. import plots
-from ..envs.topology import TopologyProcess
 from ..optimum import optimum
 from ..outage import outage_many
 from ..scenario import Scenario
+from ..topology import TopologyProcess
 from . import checkpoint
 from .algorithm1 import PaperTrainer
 from .config import TD3Config

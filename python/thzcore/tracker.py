@@ -16,8 +16,8 @@ import math
 
 import numpy as np
 
-from ..envs import kinematics
-from ..scenario import Scenario
+from . import kinematics
+from .scenario import Scenario
 
 SUBSTEPS = 10
 """Tracker steps per control step ``dt``: finer steps let the tracker brake smoothly."""

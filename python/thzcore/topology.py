@@ -17,7 +17,7 @@ from typing import Optional
 
 import numpy as np
 
-from ..scenario import Scenario
+from .scenario import Scenario
 
 
 @dataclasses.dataclass(frozen=True)

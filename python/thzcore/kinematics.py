@@ -25,7 +25,7 @@ import dataclasses
 
 import numpy as np
 
-from ..scenario import Scenario
+from .scenario import Scenario
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,93 @@
+"""What a pilot sees: the full variant's observation vector, built from plain numpy state.
+
+Pure numpy (no gymnasium, no torch), so a trained pilot can fly from the base install
+(:mod:`thzcore.pilot`) on exactly the observation it was trained on
+(:class:`thzcore.envs.UavThzEnv`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .scenario import Scenario
+
+P_FLOOR = 1e-6
+"""Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (docs/model.md#outage)."""
+LOG10_FLOOR = math.log10(P_FLOOR)
+SLOT_FEATURES = 4
+"""Numbers per antenna slot in the observation: relative x, relative y, mask, log-outage."""
+GLOBAL_FEATURES = 6
+"""Numbers before the slots: normalised position (3) and velocity / v_max (3)."""
+ABSENT_SLOT = (0.0, 0.0, 0.0, -1.0)
+"""The slot features of an antenna without an SBS."""
+
+
+def normalised_position(scenario: Scenario, p: np.ndarray) -> np.ndarray:
+    """x, y: ``2 x / W - 1``; z: ``2 (z - h_min) / (h_max - h_min) - 1``; all in [-1, 1]."""
+    w = scenario.area_m
+    return np.array(
+        [
+            2.0 * p[0] / w - 1.0,
+            2.0 * p[1] / w - 1.0,
+            2.0 * (p[2] - scenario.h_min) / (scenario.h_max - scenario.h_min) - 1.0,
+        ]
+    )
+
+
+def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`normalised_position`, m."""
+    w = scenario.area_m
+    q = np.asarray(q, dtype=np.float64)
+    return np.array(
+        [
+            (q[0] + 1.0) * w / 2.0,
+            (q[1] + 1.0) * w / 2.0,
+            scenario.h_min + (q[2] + 1.0) * (scenario.h_max - scenario.h_min) / 2.0,
+        ]
+    )
+
+
+def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
+    """``1 + log10(max(P, 1e-6)) / 3``, in [-1, 1]: P = 1 -> 1, P <= 1e-6 -> -1."""
+    return 1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR
+
+
+def reward_of(p_out_max: float) -> float:
+    """docs/model.md#outage: ``-ln(max(P_out, 1e-6))``, in [0, 13.8]."""
+    return -math.log(max(p_out_max, P_FLOOR))
+
+
+def observation_size(scenario: Scenario) -> int:
+    """Length of the full variant's observation (30 for ``m_u = 6``)."""
+    return GLOBAL_FEATURES + SLOT_FEATURES * scenario.m_u
+
+
+def full_observation(
+    scenario: Scenario,
+    position: np.ndarray,
+    velocity: np.ndarray,
+    slot_positions: np.ndarray,
+    active: np.ndarray,
+    per_link_outage: np.ndarray,
+) -> np.ndarray:
+    """The full variant's observation (float32, in [-1, 1]).
+
+    ``position``, ``velocity``: the UAV's (3,) state, m and m/s; ``slot_positions``
+    (m_u, 2): SBS ground positions by antenna slot, m; ``active`` (m_u,) bool: which
+    slots hold an SBS; ``per_link_outage``: the outage of each active slot at
+    ``position``, in slot order. See :class:`thzcore.envs.UavThzEnv` for the layout.
+    """
+    sc = scenario
+    obs = np.empty(observation_size(sc))
+    obs[0:3] = normalised_position(sc, position)
+    obs[3:6] = np.asarray(velocity, dtype=np.float64) / sc.v_max
+    slot = obs[GLOBAL_FEATURES:].reshape(sc.m_u, SLOT_FEATURES)
+    slot[:] = ABSENT_SLOT
+    idx = np.flatnonzero(active)
+    slot[idx, 0] = (slot_positions[idx, 0] - position[0]) / sc.area_m
+    slot[idx, 1] = (slot_positions[idx, 1] - position[1]) / sc.area_m
+    slot[idx, 2] = 1.0
+    slot[idx, 3] = normalised_log_outage(np.asarray(per_link_outage, dtype=np.float64))
+    return np.clip(obs, -1.0, 1.0).astype(np.float32)  # the clip only absorbs round-off
