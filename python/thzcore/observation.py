@@ -16,10 +16,20 @@ from .scenario import Scenario
 P_FLOOR = 1e-6
 """Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (docs/model.md#outage)."""
 LOG10_FLOOR = math.log10(P_FLOOR)
+DEFAULT_OUTAGE_METHOD = "quadrature"
+"""The reward's (and the observation's) outage estimator: the deterministic quadrature;
+``"mc"`` with ``outage_samples`` draws is the alternative."""
+REWARD_QUADRATURE_RTOL = 1e-2
+"""Relative tolerance of the reward's quadrature on each conditional outage. Measured
+on 200 random 6-SBS positions: 0.80 ms a call against 1.4 ms at the core's default
+1e-3, with actual errors of the network outage below 6e-5 relative (4096-draw Monte
+Carlo: 0.63 ms, median error 0.7 %, up to 4 %)."""
 SLOT_FEATURES = 4
 """Numbers per antenna slot in the observation: relative x, relative y, mask, log-outage."""
 GLOBAL_FEATURES = 6
-"""Numbers before the slots: normalised position (3) and velocity / v_max (3)."""
+"""Numbers before the slots: normalised position (3) and velocity / v_max (3), then, with
+the waypoint action, the commanded waypoint (3, normalised like the position)."""
+TARGET_FEATURES = 3
 ABSENT_SLOT = (0.0, 0.0, 0.0, -1.0)
 """The slot features of an antenna without an SBS."""
 
@@ -59,9 +69,14 @@ def reward_of(p_out_max: float) -> float:
     return -math.log(max(p_out_max, P_FLOOR))
 
 
-def observation_size(scenario: Scenario) -> int:
-    """Length of the full variant's observation (30 for ``m_u = 6``)."""
-    return GLOBAL_FEATURES + SLOT_FEATURES * scenario.m_u
+def global_size(with_target: bool) -> int:
+    """Numbers before the slots: 6, or 9 with the commanded waypoint."""
+    return GLOBAL_FEATURES + (TARGET_FEATURES if with_target else 0)
+
+
+def observation_size(scenario: Scenario, with_target: bool = False) -> int:
+    """Length of the full variant's observation (30 for ``m_u = 6``; 33 with the waypoint)."""
+    return global_size(with_target) + SLOT_FEATURES * scenario.m_u
 
 
 def full_observation(
@@ -71,19 +86,24 @@ def full_observation(
     slot_positions: np.ndarray,
     active: np.ndarray,
     per_link_outage: np.ndarray,
+    target: np.ndarray | None = None,
 ) -> np.ndarray:
     """The full variant's observation (float32, in [-1, 1]).
 
     ``position``, ``velocity``: the UAV's (3,) state, m and m/s; ``slot_positions``
     (m_u, 2): SBS ground positions by antenna slot, m; ``active`` (m_u,) bool: which
     slots hold an SBS; ``per_link_outage``: the outage of each active slot at
-    ``position``, in slot order. See :class:`thzcore.envs.UavThzEnv` for the layout.
+    ``position``, in slot order; ``target``: the commanded waypoint (m) with the
+    waypoint action, else None. See :class:`thzcore.envs.UavThzEnv` for the layout.
     """
     sc = scenario
-    obs = np.empty(observation_size(sc))
+    n_glob = global_size(target is not None)
+    obs = np.empty(observation_size(sc, target is not None))
     obs[0:3] = normalised_position(sc, position)
     obs[3:6] = np.asarray(velocity, dtype=np.float64) / sc.v_max
-    slot = obs[GLOBAL_FEATURES:].reshape(sc.m_u, SLOT_FEATURES)
+    if target is not None:
+        obs[6:9] = normalised_position(sc, np.asarray(target, dtype=np.float64))
+    slot = obs[n_glob:].reshape(sc.m_u, SLOT_FEATURES)
     slot[:] = ABSENT_SLOT
     idx = np.flatnonzero(active)
     slot[idx, 0] = (slot_positions[idx, 0] - position[0]) / sc.area_m

@@ -13,6 +13,7 @@ order, so the same generator state gives the same process.
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Optional
 
 import numpy as np
@@ -46,10 +47,17 @@ class TopologyProcess:
     """
 
     def __init__(
-        self, scenario: Scenario, rng: np.random.Generator, start_time_s: float = 0.0, sbs: Optional[np.ndarray] = None
+        self,
+        scenario: Scenario,
+        rng: np.random.Generator,
+        start_time_s: float = 0.0,
+        sbs: Optional[np.ndarray] = None,
+        changes: bool = True,
     ):
         """``sbs``: optional (M_s, 2) initial positions (m) instead of the random draw;
-        they take slots ``0..M_s-1``. The change times are drawn in either case."""
+        they take slots ``0..M_s-1``. The change times are drawn in either case, unless
+        ``changes`` is False: then the topology never changes (``next_change_s`` is
+        infinite) and nothing is drawn after the initial topology."""
         self.scenario = scenario
         self.rng = rng
         m_u = scenario.m_u
@@ -64,7 +72,7 @@ class TopologyProcess:
             self.positions[:n] = sbs
         self.active[:n] = True
         self.changes: list[TopologyChange] = []
-        self.next_change_s = float(start_time_s) + self._draw_interval()
+        self.next_change_s = float(start_time_s) + self._draw_interval() if changes else math.inf
 
     def _draw_interval(self) -> float:
         return float(self.rng.uniform(self.scenario.t_min, self.scenario.t_max))

@@ -12,6 +12,7 @@ control step goes through the env's point-mass model, so ``|a| <= a_max``,
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -23,6 +24,13 @@ SUBSTEPS = 10
 """Tracker steps per control step ``dt``: finer steps let the tracker brake smoothly."""
 BRAKING_MARGIN = 0.9
 """Fraction of a_max the tracker plans its braking with, so rounding never overshoots."""
+
+
+@functools.lru_cache(maxsize=32)
+def substep_scenario(scenario: Scenario) -> Scenario:
+    """``scenario`` with the tracker's sub-step ``dt / SUBSTEPS`` (cached: building a
+    Scenario validates it in the core)."""
+    return scenario.replace(dt=scenario.dt / SUBSTEPS)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -55,6 +63,77 @@ class Flight:
         return self.times[idx], self.positions[idx]
 
 
+def braking_accel(
+    scenario: Scenario,
+    velocity: np.ndarray,
+    to_target: np.ndarray,
+    remaining_m: float,
+    last: bool,
+    h: float,
+    a_plan: float,
+) -> np.ndarray:
+    """The tracker's command for one sub-step of ``h`` s: head for the target (offset
+    ``to_target``) at the largest speed from which the UAV can still brake to rest in
+    the ``remaining_m`` m of path left, never past the end point within one sub-step
+    when the target is the ``last`` one; ``|a| <= a_max``."""
+    dist = float(np.linalg.norm(to_target))
+    # Largest speed v' after this step from which the UAV can still brake to rest in
+    # the path left *after* the step: v'^2 = 2 a (s - (v + v') h / 2).
+    v_now = float(np.linalg.norm(velocity))
+    reach = max(0.0, remaining_m - 0.5 * v_now * h)
+    speed = 0.5 * (-a_plan * h + math.sqrt((a_plan * h) ** 2 + 8.0 * a_plan * reach))
+    speed = min(scenario.v_max, speed)
+    direction = to_target / dist if dist > 0 else np.zeros(3)
+    if last:
+        # Never plan to move past the end point within one tracker step.
+        speed = min(speed, dist / h)
+    return kinematics.clip_norm((speed * direction - velocity) / h, scenario.a_max)
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackStep:
+    """One control step of flying toward a target point (``SUBSTEPS`` tracker sub-steps)."""
+
+    position: np.ndarray
+    """(3,) m at the end of the step."""
+    velocity: np.ndarray
+    """(3,) m/s at the end of the step."""
+    positions: np.ndarray
+    """(SUBSTEPS, 3) m after each sub-step (the last row is ``position``)."""
+    velocities: np.ndarray
+    """(SUBSTEPS, 3) m/s after each sub-step."""
+    stopped: np.ndarray
+    """(3,) bool: axes a boundary stopped in some sub-step."""
+    max_accel: float
+    """Largest acceleration applied in the step, m/s^2 (<= a_max)."""
+
+
+def track_step(scenario: Scenario, position: np.ndarray, velocity: np.ndarray, target: np.ndarray) -> TrackStep:
+    """Flies one control step ``dt`` from ``(position, velocity)`` toward ``target`` with
+    the tracker's braking law, so that held long enough the UAV comes to rest at the
+    target; works from any state (a moving UAV turns toward a new target within the
+    acceleration limit). Every sub-step is the point-mass model
+    (:func:`thzcore.kinematics.accel_step` at ``dt / SUBSTEPS``)."""
+    sub = substep_scenario(scenario)
+    h = sub.dt
+    a_plan = BRAKING_MARGIN * scenario.a_max
+    pos = np.asarray(position, dtype=np.float64).copy()
+    vel = np.asarray(velocity, dtype=np.float64).copy()
+    goal = np.asarray(target, dtype=np.float64)
+    positions, velocities = np.empty((SUBSTEPS, 3)), np.empty((SUBSTEPS, 3))
+    stopped = np.zeros(3, dtype=bool)
+    max_accel = 0.0
+    for k in range(SUBSTEPS):
+        to_target = goal - pos
+        accel = braking_accel(scenario, vel, to_target, float(np.linalg.norm(to_target)), True, h, a_plan)
+        step = kinematics.accel_step(sub, pos, vel, accel)
+        max_accel = max(max_accel, float(np.linalg.norm(step.acceleration)))
+        pos, vel = step.position, step.velocity
+        stopped |= step.stopped
+        positions[k], velocities[k] = pos, vel
+    return TrackStep(pos.copy(), vel.copy(), positions, velocities, stopped, max_accel)
+
+
 def fly_path(scenario: Scenario, waypoints: np.ndarray, tolerance_m: float = 0.05) -> Flight:
     """Flies from rest at ``waypoints[0]`` through the others to rest at ``waypoints[-1]``."""
     pts = np.asarray(waypoints, dtype=np.float64)
@@ -84,18 +163,7 @@ def fly_path(scenario: Scenario, waypoints: np.ndarray, tolerance_m: float = 0.0
             continue
         if last and dist < tolerance_m and float(np.linalg.norm(vel)) < tolerance_m:
             break
-        remaining = dist + tail[target]
-        # Largest speed v' after this step from which the UAV can still brake to rest
-        # in the path left *after* the step: v'^2 = 2 a (s - (v + v') h / 2).
-        v_now = float(np.linalg.norm(vel))
-        reach = max(0.0, remaining - 0.5 * v_now * h)
-        speed = 0.5 * (-a_plan * h + math.sqrt((a_plan * h) ** 2 + 8.0 * a_plan * reach))
-        speed = min(scenario.v_max, speed)
-        direction = to_target / dist if dist > 0 else np.zeros(3)
-        if last:
-            # Never plan to move past the end point within one tracker step.
-            speed = min(speed, dist / h)
-        accel = kinematics.clip_norm((speed * direction - vel) / h, scenario.a_max)
+        accel = braking_accel(scenario, vel, to_target, dist + tail[target], last, h, a_plan)
         step = kinematics.accel_step(sub, pos, vel, accel)
         pos, vel = step.position, step.velocity
         t += h

@@ -11,7 +11,9 @@ import numpy as np
 from .. import _core
 from ..channel import GEOMETRIES
 from ..observation import (  # noqa: F401  (re-exported for the env modules)
+    DEFAULT_OUTAGE_METHOD,
     P_FLOOR,
+    REWARD_QUADRATURE_RTOL,
     normalised_log_outage,
     normalised_position,
     position_from_normalised,
@@ -22,14 +24,6 @@ from ..scenario import Scenario
 from .render import render_scene
 
 MAX_SEED = 2**63 - 1
-DEFAULT_OUTAGE_METHOD = "quadrature"
-"""The reward's outage estimator: the deterministic quadrature (issue 6); ``"mc"``
-with ``outage_samples`` draws is the alternative."""
-REWARD_QUADRATURE_RTOL = 1e-2
-"""Relative tolerance of the reward's quadrature on each conditional outage. Measured
-on 200 random 6-SBS positions: 0.80 ms a call against 1.4 ms at the core's default
-1e-3, with actual errors of the network outage below 6e-5 relative (4096-draw Monte
-Carlo: 0.63 ms, median error 0.7 %, up to 4 %)."""
 DEFAULT_OUTAGE_SAMPLES = 4096
 """Monte Carlo draws per step: one chunk of the core (stderr about 0.005 at P_out = 0.1)."""
 

@@ -7,7 +7,7 @@ from typing import Any, Optional
 import numpy as np
 from gymnasium import spaces
 
-from .. import kinematics
+from ..actuation import ACTION_MODES, actuate
 from ..observation import full_observation, observation_size
 from ..outage import OutageResult
 from ..scenario import Scenario
@@ -17,8 +17,10 @@ from ._common import (
     DEFAULT_OUTAGE_SAMPLES,
     UavThzBase,
     check_action,
+    check_choice,
     check_int,
     check_point,
+    check_sbs,
     reward_of,
 )
 
@@ -33,19 +35,30 @@ class UavThzEnv(UavThzBase):
     antenna slots; see :mod:`thzcore.topology`).
 
     Observation
-        ``Box(-1, 1, (6 + 4 m_u,), float32)`` (30 for m_u = 6):
+        ``Box(-1, 1, (6 + 4 m_u,), float32)`` (30 for m_u = 6; 9 + 4 m_u with the waypoint action):
 
         * ``[0:3]`` UAV position: ``2 x / W - 1``, ``2 y / W - 1``, ``2 (z - h_min) / (h_max - h_min) - 1``;
         * ``[3:6]`` velocity ``v / v_max`` (``|v| <= v_max`` so each component is in [-1, 1]);
+        * with ``action="waypoint"`` only (observation of 33 floats): ``[6:9]`` the commanded
+          waypoint, normalised like the position (the start point at a reset);
         * then for each antenna slot ``j = 0..m_u-1`` four numbers: the SBS position relative
           to the UAV on the ground, ``(x_j - x_u) / W`` and ``(y_j - y_u) / W`` (the vertical
           offset is ``-z_u`` for every SBS and already in the position), the mask (1 active,
           0 absent) and the link's outage at the current position ``1 + log10(max(P_out,j, 1e-6)) / 3``
           (1 = certain outage, -1 = at most 1e-6). Absent slots hold ``(0, 0, 0, -1)``.
     Action
-        ``Box(-1, 1, (3,), float32)``: commanded acceleration ``a_max * a / max(1, |a|)``
-        m/s^2 (the cube mapped into the ball of radius a_max: linear inside the unit ball,
-        radially scaled outside). Components outside [-1, 1] raise ValueError.
+        ``Box(-1, 1, (3,), float32)``, read according to ``action`` (:mod:`thzcore.actuation`):
+
+        * ``"acceleration"`` (default): commanded acceleration ``a_max * a / max(1, |a|)``
+          m/s^2 (the cube mapped into the ball of radius a_max: linear inside the unit
+          ball, radially scaled outside);
+        * ``"velocity"``: commanded velocity ``v_max * a / max(1, |a|)`` m/s, reached with
+          at most ``a_max``;
+        * ``"waypoint"``: a target point of the flight box in the position's normalised
+          coordinates; the path tracker flies toward it for the step (10 sub-steps of the
+          same point-mass model) and brakes to rest at it.
+
+        Components outside [-1, 1] raise ValueError.
         Motion (:func:`thzcore.kinematics.accel_step`): ``|v| <= v_max`` by projecting
         the new velocity onto the speed ball with a consistent displacement; a move leaving
         ``[h_min, h_max]`` keeps the old altitude with zero vertical speed [stat_2]; a move
@@ -74,6 +87,12 @@ class UavThzEnv(UavThzBase):
         outage_seed: None (fresh per episode) or a fixed int in [0, 2^63 - 1] for every episode.
         geometry: ``"exact3d"`` (default) or ``"paper"``.
         outage_method: passed to ``thzcore.outage(method=...)`` (default ``"quadrature"``).
+        action: ``"acceleration"`` (default), ``"velocity"`` or ``"waypoint"``.
+        sbs: None (SPEC section 6's changing topology) or a fixed (M, 2) topology in slots
+            ``0..M-1`` that never changes (Algorithm 1 with the full observation); then
+            ``horizon_steps`` is required.
+        horizon_steps: None, or truncate after this many steps, [1, 1e6] (whichever of
+            this and ``horizon_changes`` comes first).
         render_mode: None or ``"rgb_array"``; render_size: (width, height) px in [64, 4096].
 
     Change times are checked at the control instants ``k dt``: a change due at ``t`` takes
@@ -83,8 +102,11 @@ class UavThzEnv(UavThzBase):
     per-slot arrays (length m_u) ``per_link_outage``, ``per_link_stderr``, ``sbs_positions``
     (m), ``active_mask``; ``n_sbs``, ``outage_seed``, ``position`` (m), ``velocity`` (m/s),
     ``time_s``, ``next_change_s``, ``time_to_change_s``, ``topology_changes`` (this episode),
-    and on steps ``changed`` (a change took effect in this step), ``stopped`` (axes a boundary
-    stopped) and ``acceleration`` (m/s^2 applied before any boundary stop).
+    ``target`` (m: the commanded waypoint; at reset, and in the other action modes, the
+    position), and on steps ``changed`` (a change took effect in this step), ``stopped`` (axes
+    a boundary stopped), ``acceleration`` (m/s^2 applied before any boundary stop; the mean
+    over the sub-steps in waypoint mode), ``max_accel`` (the largest acceleration applied in the step, m/s^2)
+    and ``path`` (positions within the step: the tracker's sub-steps in waypoint mode).
     """
 
     def __init__(
@@ -98,16 +120,25 @@ class UavThzEnv(UavThzBase):
         outage_method: str = DEFAULT_OUTAGE_METHOD,
         render_mode: Optional[str] = None,
         render_size: tuple = (480, 480),
+        action: str = "acceleration",
+        sbs: Any = None,
+        horizon_steps: Optional[int] = None,
     ):
         self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
         sc = self.scenario
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
+        self.horizon_steps = None if horizon_steps is None else check_int("horizon_steps", horizon_steps, 1, 10**6)
         self.start = None if start is None else check_point(sc, "start", start)
-        self.obs_size = observation_size(sc)
+        self.action_mode = check_choice("action", action, ACTION_MODES)
+        self.fixed_sbs = None if sbs is None else check_sbs(sc, "sbs", sbs)
+        if self.fixed_sbs is not None and self.horizon_steps is None:
+            raise ValueError("horizon_steps = None is out of range with a fixed sbs: allowed an integer in [1, 1e6]")
+        self.obs_size = observation_size(sc, with_target=self.action_mode == "waypoint")
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(self.obs_size,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._pos = np.array([sc.area_m / 2.0, sc.area_m / 2.0, (sc.h_min + sc.h_max) / 2.0])
         self._vel = np.zeros(3)
+        self._target = self._pos.copy()
         self._t = 0.0
         self._steps = 0
         self._n_changes = 0
@@ -138,10 +169,11 @@ class UavThzEnv(UavThzBase):
         else:
             self._pos = self.start.copy()
         self._vel = np.zeros(3)
+        self._target = self._pos.copy()
         self._t = 0.0
         self._steps = 0
         self._n_changes = 0
-        self._topology = TopologyProcess(sc, rng, start_time_s=0.0)
+        self._topology = TopologyProcess(sc, rng, start_time_s=0.0, sbs=self.fixed_sbs, changes=self.fixed_sbs is None)
         self._path = [self._pos.copy()]
         self._pending = {}
         return self._job()
@@ -155,9 +187,9 @@ class UavThzEnv(UavThzBase):
         if self._topology is None:
             raise RuntimeError("call reset() before step()")
         a = check_action(action, (3,))
-        accel = a * (self.scenario.a_max / max(1.0, float(np.linalg.norm(a))))
-        move = kinematics.accel_step(self.scenario, self._pos, self._vel, accel)
+        move = actuate(self.scenario, self.action_mode, self._pos, self._vel, a)
         self._pos, self._vel = move.position, move.velocity
+        self._target = self._pos.copy() if move.target is None else move.target
         self._steps += 1
         self._t = self._steps * self.scenario.dt  # from the step count: no drift of a running sum
         changes = self._topology.advance_to(self._t)
@@ -170,10 +202,28 @@ class UavThzEnv(UavThzBase):
         self._last = result
         info = self._info()
         move = self._pending["move"]
-        info.update(changed=self._pending["changed"], stopped=move.stopped, acceleration=move.acceleration)
+        info.update(
+            changed=self._pending["changed"],
+            stopped=move.stopped,
+            acceleration=move.acceleration,
+            max_accel=move.max_accel,
+            path=move.path,
+        )
         return self._observation(), reward_of(result.max), False, self.truncation_due, info
 
-    _STATE = ("_pos", "_vel", "_t", "_steps", "_n_changes", "_topology", "_path", "_pending", "_outage_seed", "_last")
+    _STATE = (
+        "_pos",
+        "_vel",
+        "_target",
+        "_t",
+        "_steps",
+        "_n_changes",
+        "_topology",
+        "_path",
+        "_pending",
+        "_outage_seed",
+        "_last",
+    )
 
     def snapshot(self) -> dict:
         """The episode state (not the generator), for the vector env's same-step autoreset.
@@ -189,7 +239,10 @@ class UavThzEnv(UavThzBase):
 
     @property
     def truncation_due(self) -> bool:
-        """Whether the episode has reached its ``horizon_changes``-th topology change."""
+        """Whether the episode has reached its ``horizon_changes``-th topology change
+        (or its ``horizon_steps``-th step)."""
+        if self.horizon_steps is not None and self._steps >= self.horizon_steps:
+            return True
         return self._n_changes >= self.horizon_changes
 
     @property
@@ -215,7 +268,10 @@ class UavThzEnv(UavThzBase):
 
     def _observation(self) -> np.ndarray:
         topo = self._topology
-        return full_observation(self.scenario, self._pos, self._vel, topo.positions, topo.active, self._last.per_link)
+        target = self._target if self.action_mode == "waypoint" else None
+        return full_observation(
+            self.scenario, self._pos, self._vel, topo.positions, topo.active, self._last.per_link, target
+        )
 
     def _info(self) -> dict:
         topo = self._topology
@@ -223,6 +279,7 @@ class UavThzEnv(UavThzBase):
         info.update(
             position=self._pos.copy(),
             velocity=self._vel.copy(),
+            target=self._target.copy(),
             time_s=self._t,
             next_change_s=topo.next_change_s,
             time_to_change_s=topo.next_change_s - self._t,

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import full_options
 from .config import TD3Config
 
 # TD3Config fields that the shared options already cover (--geometry, --samples, --method).
@@ -97,6 +98,7 @@ def add_parsers(sub, common, argtype, point) -> None:
         help="start afresh in an --out that already holds a run (its files are replaced)",
     )
     _run_options(p, argtype, point, METHODS, oracle_help="compare with `thz optimum` (default on)")
+    full_options.add_arguments(p, argtype)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
@@ -109,8 +111,14 @@ def add_parsers(sub, common, argtype, point) -> None:
     p.add_argument("--changes", type=cnt, default=3, help="topologies to fly through (default 3)")
     p.add_argument(
         "--policy",
-        metavar="DIR",
-        help="a `thz train --variant full` run to act with (default: Algorithm 1, trained on the fly)",
+        metavar="PILOT",
+        help="a pilot to fly with: 'default' (the one shipped), a `thz train --variant full` run directory "
+        "or a pilot .npz file (default: Algorithm 1, trained at every change)",
+    )
+    p.add_argument(
+        "--refine",
+        action="store_true",
+        help="with --policy: refine the pilot's hover point with the deterministic outage once it hovers",
     )
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/fly-seed<S>)")
     _run_options(p, argtype, point, METHODS, oracle_help="oracle optimum of every topology for the figure (default on)")
@@ -179,19 +187,41 @@ def cmd_train(args) -> int:
         if args.variant == "full":
             from .full import train_full
 
+            if args.init is not None:
+                raise ValueError("--init applies to --variant paper (Algorithm 1 from a pilot), not to --variant full")
             scenario = scenario_from_args(args)
             summary = train_full(
                 scenario,
-                cfg,
+                full_options.config_from_args(args),
                 seed=args.seed,
                 run_dir=out,
                 resume=args.resume,
                 progress=_progress(args),
-                cfg_changes=config_changes(args) if args.resume else None,
+                cfg_changes=full_options.config_changes(args) if args.resume else None,
             )
+        elif args.init is not None:
+            from .warm import run_warm
+
+            full_options.refuse_full_only(args)
+            if args.resume:
+                raise ValueError("--resume of a warm-started run is not supported: start it again with --init")
+            scenario = scenario_from_args(args)
+            result = run_warm(
+                scenario,
+                _topology(args, scenario),
+                cfg,
+                args.init,
+                seed=args.seed,
+                run_dir=out,
+                start=None if args.start is None else np.array(args.start),
+                oracle=args.oracle,
+                progress=_progress(args),
+            )
+            summary = _paper_summary(result)
         else:
             from .paper_run import run_paper
 
+            full_options.refuse_full_only(args)
             if args.resume:
                 scenario, sbs = None, None
             else:
@@ -256,9 +286,10 @@ def cmd_fly(args) -> int:
             changes=args.changes,
             run_dir=out,
             start=None if args.start is None else np.array(args.start),
-            policy_dir=None if args.policy is None else Path(args.policy),
+            policy=args.policy,
             oracle=args.oracle,
             progress=_progress(args),
+            refine=args.refine,
         )
     except TrainingInterrupted as exc:
         print(f"thz: {exc}", file=sys.stderr)

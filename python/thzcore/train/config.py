@@ -149,3 +149,149 @@ def _check_int(name, value, low, high):
         raise TypeError(f"{name} must be an int, got {value!r}")
     if not low <= value <= high:
         raise ValueError(f"{name} = {value} is out of range: allowed [{low}, {high}]")
+
+
+@dataclasses.dataclass(frozen=True)
+class FullConfig:
+    """The full variant's own hyperparameters and budget (``thz train --variant full``).
+
+    The paper's values (:class:`TD3Config`) belong to Algorithm 1 on one topology; a pilot
+    that generalises over topologies is a different learning problem, and these defaults
+    are the design measured in the README's ablation. Every field is a ``thz train``
+    option (``--variant full --batch-size 64``) or a key of a TOML file (``[full]``).
+    """
+
+    action: str = "waypoint"
+    """Action mode of the env (thzcore.actuation): "waypoint", "velocity" or "acceleration"."""
+    encoder: str = "deepsets"
+    """Observation encoder: "deepsets" (permutation-invariant over the antenna slots) or "flat"."""
+    phi: tuple = (64, 64)
+    """Hidden widths of the Deep Sets per-slot network."""
+    critic: str = "hover"
+    """Critic: "hover" (SB3's critic plus the hover-value head, waypoint action only) or "plain"."""
+    pair: tuple = (32, 32)
+    """Hidden widths of the hover-value head's pair network."""
+    link: tuple = (64, 64)
+    """Hidden widths of the hover-value head's link network."""
+    shaping: bool = True
+    """Potential-based shaping on the commanded waypoint (waypoint action only)."""
+    net_arch: tuple = (128, 128)
+    """Hidden layers of the actor's and each critic's MLP."""
+    learning_rate: float = 3e-4
+    """Adam step size of actor and critics, (0, 1)."""
+    gamma: float = 0.9
+    """Discount factor, [0, 1)."""
+    batch_size: int = 128
+    """Mini-batch size, [1, 65536]."""
+    buffer_size: int = 300_000
+    """Replay buffer capacity in transitions, [batch_size, 1e8]."""
+    tau: float = 0.005
+    """Polyak averaging factor of the target networks, (0, 1]."""
+    policy_delay: int = 2
+    """Critic updates per actor (and target) update, [1, 1000]."""
+    target_policy_noise: float = 0.05
+    """Std of the target policy smoothing noise (action units), [0, 10]."""
+    target_noise_clip: float = 0.1
+    """Clip of the target policy smoothing noise, [0, 10]."""
+    exploration_noise: float = 0.1
+    """Std of the Gaussian exploration noise added to actions, [0, 10]."""
+    learning_starts: int = 2000
+    """Uniformly random steps (all copies together) before learning starts, [0, 1e9]."""
+    n_envs: int = 8
+    """Env copies stepped together (one batched core call per step), [1, 4096]."""
+    gradient_steps: int = 2
+    """Gradient steps per step of all copies, [1, 1e6]."""
+    total_timesteps: int = 60_000
+    """Training budget in env steps (all copies together), [1, 1e10]."""
+    train_t_min: float = 20.0
+    """Shortest time between topology changes during training, s (the scenario's own
+    t_min is the deployment's; a shorter one shows the learner more topologies)."""
+    train_t_max: float = 35.0
+    """Longest time between topology changes during training, s."""
+    outage_method: str = "mc"
+    """Outage estimator of the training reward: "mc" (outage_samples draws, common random
+    numbers; 3x cheaper than the quadrature) or "quadrature"."""
+    outage_samples: int = 4096
+    """Monte Carlo draws per reward with outage_method "mc", [1, 2^36]."""
+    geometry: str = "exact3d"
+    """Geometry of the channel model, "exact3d" or "paper"."""
+    checkpoint_every: int = 10_000
+    """Env steps between checkpoints, [1, 1e10]."""
+    device: str = "cpu"
+    """torch device."""
+    torch_threads: int = 1
+    """torch CPU threads, [1, 256]."""
+
+    def __post_init__(self) -> None:
+        for name in ("phi", "pair", "link", "net_arch"):
+            arch = getattr(self, name)
+            if isinstance(arch, (str, bytes)) or not hasattr(arch, "__iter__"):
+                raise TypeError(f"{name} must be a sequence of layer widths, got {arch!r}")
+            arch = tuple(arch)
+            if not arch or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in arch):
+                raise ValueError(f"{name} = {arch!r} is out of range: allowed 1+ integer widths in [1, 65536]")
+            object.__setattr__(self, name, arch)
+        from ..actuation import ACTION_MODES
+
+        _check_choice("action", self.action, ACTION_MODES)
+        _check_choice("encoder", self.encoder, ("deepsets", "flat"))
+        _check_choice("critic", self.critic, ("hover", "plain"))
+        _check_choice("outage_method", self.outage_method, METHODS)
+        _check_choice("geometry", self.geometry, ("exact3d", "paper"))
+        if not isinstance(self.shaping, bool):
+            raise TypeError(f"shaping must be a bool, got {self.shaping!r}")
+        if self.action != "waypoint" and (self.critic == "hover" or self.shaping):
+            raise ValueError(
+                f"action = {self.action!r} is out of range with critic = {self.critic!r}, shaping = {self.shaping}: "
+                "the hover critic and the waypoint shaping need action 'waypoint' (use critic 'plain', shaping false)"
+            )
+        _check_float("learning_rate", self.learning_rate, 0.0, 1.0, low_open=True, high_open=True)
+        _check_float("gamma", self.gamma, 0.0, 1.0, high_open=True)
+        _check_float("tau", self.tau, 0.0, 1.0, low_open=True)
+        for name in ("target_policy_noise", "target_noise_clip", "exploration_noise"):
+            _check_float(name, getattr(self, name), 0.0, 10.0)
+        _check_float("train_t_min", self.train_t_min, 0.0, 1e6, low_open=True)
+        _check_float("train_t_max", self.train_t_max, self.train_t_min, 1e6)
+        _check_int("batch_size", self.batch_size, 1, 65536)
+        _check_int("buffer_size", self.buffer_size, self.batch_size, 10**8)
+        _check_int("policy_delay", self.policy_delay, 1, 1000)
+        _check_int("learning_starts", self.learning_starts, 0, 10**9)
+        _check_int("n_envs", self.n_envs, 1, 4096)
+        _check_int("gradient_steps", self.gradient_steps, 1, 10**6)
+        _check_int("total_timesteps", self.total_timesteps, 1, 10**10)
+        _check_int("checkpoint_every", self.checkpoint_every, 1, 10**10)
+        _check_int("outage_samples", self.outage_samples, 1, 2**36)
+        _check_int("torch_threads", self.torch_threads, 1, 256)
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def replace(self, **changes: Any) -> "FullConfig":
+        unknown = set(changes) - set(self.field_names())
+        if unknown:
+            raise ValueError(f"unknown FullConfig field(s): {', '.join(sorted(unknown))}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        for name in ("phi", "pair", "link", "net_arch"):
+            d[name] = list(getattr(self, name))
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "FullConfig":
+        return cls().replace(**dict(data))
+
+    @classmethod
+    def from_toml(cls, path: Union[str, Path]) -> "FullConfig":
+        with open(path, "rb") as fh:
+            data = _tomllib().load(fh)
+        if isinstance(data.get("full"), dict):
+            data = data["full"]
+        return cls.from_dict(data)
+
+
+def _check_choice(name: str, value: Any, allowed: tuple) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name} = {value!r} is out of range: allowed one of {', '.join(map(repr, allowed))}")

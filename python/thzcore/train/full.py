@@ -1,127 +1,274 @@
-"""Training the generalising policy on the ``full`` variant (topologies change
-during the episode; the observation carries the SBSs and their outages)."""
+"""Training the generalising pilot: TD3 on the full variant (topologies change during
+the episode; the observation carries the SBSs and their outages), with the full
+variant's own hyperparameters (:class:`thzcore.train.config.FullConfig`).
+
+Design (measured in the README's ablation): the waypoint action flown by the path
+tracker, a Deep Sets encoder over the antenna slots, the waypoint potential as reward
+shaping and a critic with a hover-value head; ``n_envs`` copies of the env step together
+with one batched core call. The run directory gets the SB3 checkpoint (resume) and
+``pilot.npz``, the actor (and critics) as plain arrays, which
+:func:`thzcore.pilot.load` flies with numpy only.
+
+Seeds: copy ``i`` of the vector env is reset with ``TRAIN_SEED_BASE + 1000 seed + i`` and
+then draws every later episode from its own generator, so the training topologies come
+from generators seeded at 1e9 and above, disjoint from the held-out seeds of
+:mod:`thzcore.evaluation` (and from the seeds of ``thz fly`` and the reproduction).
+"""
 
 from __future__ import annotations
 
-import math
+import time
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
-import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 from .. import plots
-from ..envs import UavThzEnv
+from ..pilot import PILOT_FILE
 from ..scenario import Scenario
 from . import checkpoint
-from .algorithm1 import TrainingInterrupted, make_td3
-from .callbacks import EpisodeRecorder, StepProgress
-from .config import TD3Config
+from .algorithm1 import TrainingInterrupted
+from .callbacks import StepProgress
+from .config import FullConfig
+from .export import export_pilot
+
+TRAIN_SEED_BASE = 10**9
+"""Reset seeds of the training copies start here (see the module docstring)."""
 
 
-class QosShiftedReward(gym.Wrapper):
-    """Learns on ``ln(P_out,th / P_out) = r + ln(P_out,th)``: a constant shift of the
-    paper's reward (policy-invariant, see :mod:`thzcore.train.reward`) that is 0 at
-    the QoS bound, so the critic starts near its targets."""
+def train_seeds(seed: int, n_envs: int) -> list[int]:
+    """The reset seed of each training copy."""
+    return [TRAIN_SEED_BASE + 1000 * int(seed) + i for i in range(n_envs)]
 
-    def __init__(self, env: gym.Env, p_out_th: float):
-        super().__init__(env)
-        self.shift = math.log(p_out_th)
 
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        info["paper_reward"] = float(reward)
-        return obs, float(reward) + self.shift, terminated, truncated, info
+def training_scenario(scenario: Scenario, cfg: FullConfig) -> Scenario:
+    """``scenario`` with the training's change interval."""
+    return scenario.replace(t_min=cfg.train_t_min, t_max=cfg.train_t_max)
+
+
+def make_vec_env(scenario: Scenario, cfg: FullConfig, seed: int) -> Any:
+    """The vector env of the training, seeded, wrapped in the learner's reward."""
+    from ..envs.sb3 import UavThzSb3VecEnv
+    from .shaping import LearnerReward
+
+    venv = UavThzSb3VecEnv(
+        cfg.n_envs,
+        scenario=training_scenario(scenario, cfg),
+        action=cfg.action,
+        outage_method=cfg.outage_method,
+        outage_samples=cfg.outage_samples,
+        geometry=cfg.geometry,
+    )
+    venv.seed(train_seeds(seed, cfg.n_envs)[0])  # SB3 seeds copy i with seed + i
+    return LearnerReward(venv, scenario.p_out_th, gamma=cfg.gamma if cfg.shaping else None)
+
+
+def policy_spec(scenario: Scenario, cfg: FullConfig) -> tuple[Any, dict]:
+    """The SB3 policy class and its keyword arguments for ``cfg``."""
+    kwargs: dict = {"net_arch": list(cfg.net_arch)}
+    if cfg.encoder == "deepsets":
+        from .encoder import SlotSetExtractor
+
+        kwargs["features_extractor_class"] = SlotSetExtractor
+        kwargs["features_extractor_kwargs"] = {"m_u": scenario.m_u, "phi": tuple(cfg.phi)}
+    if cfg.critic == "hover":
+        from .critic import WaypointTD3Policy
+
+        kwargs["hover_value"] = {
+            "m_u": scenario.m_u,
+            "box": (scenario.area_m, scenario.h_min, scenario.h_max),
+            "kappa": cfg.gamma / (1.0 - cfg.gamma),
+            "pair": tuple(cfg.pair),
+            "link": tuple(cfg.link),
+        }
+        return WaypointTD3Policy, kwargs
+    return "MlpPolicy", kwargs
+
+
+def make_model(env: Any, scenario: Scenario, cfg: FullConfig, seed: int, tensorboard_log: Optional[str] = None) -> Any:
+    """SB3 TD3 on the full variant with ``cfg``."""
+    import torch
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    torch.set_num_threads(cfg.torch_threads)
+    policy, kwargs = policy_spec(scenario, cfg)
+    return TD3(
+        policy,
+        env,
+        learning_rate=cfg.learning_rate,
+        buffer_size=cfg.buffer_size,
+        learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size,
+        tau=cfg.tau,
+        gamma=cfg.gamma,
+        train_freq=1,
+        gradient_steps=cfg.gradient_steps,
+        action_noise=NormalActionNoise(mean=np.zeros(3), sigma=cfg.exploration_noise * np.ones(3)),
+        policy_delay=cfg.policy_delay,
+        target_policy_noise=cfg.target_policy_noise,
+        target_noise_clip=cfg.target_noise_clip,
+        policy_kwargs=kwargs,
+        tensorboard_log=tensorboard_log,
+        seed=seed,
+        device=cfg.device,
+        verbose=0,
+    )
+
+
+class VecEpisodeRecorder(BaseCallback):
+    """One row per finished episode of any copy in ``episodes.csv`` (flushed): the sum of
+    the paper's rewards, its length and the outage at its last step."""
+
+    def __init__(self, run_dir: Optional[Path], history: list):
+        super().__init__()
+        self.history = history
+        self._path = None if run_dir is None else Path(run_dir) / "episodes.csv"
+        self._sums: Optional[np.ndarray] = None
+        self._lens: Optional[np.ndarray] = None
+
+    def _on_training_start(self) -> None:
+        n = self.training_env.num_envs
+        self._sums, self._lens = np.zeros(n), np.zeros(n, dtype=int)
+        if self._path is not None and not self._path.exists():
+            self._path.write_text("episode,timesteps,copy,steps,reward,final_outage\n")
+
+    def _on_step(self) -> bool:
+        assert self._sums is not None and self._lens is not None
+        infos, dones = self.locals["infos"], self.locals["dones"]
+        for i, info in enumerate(infos):
+            self._sums[i] += float(info.get("paper_reward", 0.0))
+            self._lens[i] += 1
+            if dones[i]:
+                row = {
+                    "episode": len(self.history) + 1,
+                    "timesteps": int(self.num_timesteps),
+                    "copy": i,
+                    "steps": int(self._lens[i]),
+                    "reward": float(self._sums[i]),
+                    "final_outage": float(info.get("outage", np.nan)),
+                }
+                self.history.append(row)
+                self.logger.record("episode/reward_per_step", row["reward"] / max(1, row["steps"]))
+                if self._path is not None:
+                    with open(self._path, "a") as fh:
+                        fh.write(",".join(str(row[k]) for k in row) + "\n")
+                self._sums[i], self._lens[i] = 0.0, 0
+        return True
 
 
 class _StepCheckpoint(BaseCallback):
     def __init__(self, every: int, save):
         super().__init__()
         self.every, self.save = every, save
+        self._last = 0
+
+    def _on_training_start(self) -> None:
+        self._last = int(self.num_timesteps)
 
     def _on_step(self) -> bool:
-        if self.num_timesteps % self.every == 0:
+        if self.num_timesteps - self._last >= self.every:
             self.save()
+            self._last = int(self.num_timesteps)
         return True
-
-
-def make_full_env(scenario: Scenario, cfg: TD3Config) -> UavThzEnv:
-    return UavThzEnv(
-        scenario=scenario, outage_samples=cfg.outage_samples, geometry=cfg.geometry, outage_method=cfg.outage_method
-    )
 
 
 def train_full(
     scenario: Scenario,
-    cfg: TD3Config,
+    cfg: FullConfig,
     seed: int,
     run_dir: Optional[Path],
     resume: bool = False,
     progress: bool = True,
     cfg_changes: Optional[dict] = None,
 ) -> dict:
-    """TD3 on the full variant for ``cfg.total_timesteps`` steps, checkpointed every
-    ``cfg.checkpoint_every * cfg.episode_steps`` steps; resumable (the saved config
-    with ``cfg_changes`` applied, e.g. a larger ``total_timesteps``)."""
+    """TD3 on the full variant for ``cfg.total_timesteps`` env steps, checkpointed every
+    ``cfg.checkpoint_every`` steps (model, replay buffer, state and ``pilot.npz``);
+    resumable with the saved config and ``cfg_changes`` (e.g. a larger
+    ``total_timesteps``). A resumed run starts new episodes (the env state mid-episode is
+    not saved), so it is not bit-identical to an uninterrupted one."""
     history: list = []
+    spent = {"wall_s": 0.0, "cpu_s": 0.0}
     if resume:
         state = checkpoint.load_state(run_dir)
         if state is None or state.get("variant") != "full":
             raise ValueError(f"resume: {run_dir} holds no 'full' run")
+        if "full_cfg" not in state:
+            raise ValueError(f"resume: {run_dir} holds a full run of an older format (no full_cfg)")
         scenario = Scenario.from_dict(state["scenario"])
-        cfg = TD3Config.from_dict(state["cfg"]).replace(**(cfg_changes or {}))
+        cfg = FullConfig.from_dict(state["full_cfg"]).replace(**(cfg_changes or {}))
         seed = state["seed"]
         history = state["episodes"]
-        env = QosShiftedReward(make_full_env(scenario, cfg), scenario.p_out_th)
+        spent = state.get("spent", spent)
+        env = make_vec_env(scenario, cfg, seed)
         model = checkpoint.load_model(run_dir, env, device=cfg.device, torch_threads=cfg.torch_threads)
     else:
-        env = QosShiftedReward(make_full_env(scenario, cfg), scenario.p_out_th)
-        env.reset(seed=seed)
+        env = make_vec_env(scenario, cfg, seed)
         tb = None if run_dir is None else str(Path(run_dir) / "tb")
-        model = make_td3(env, cfg, seed, tensorboard_log=tb)
+        model = make_model(env, scenario, cfg, seed, tensorboard_log=tb)
+    t0, c0 = time.perf_counter(), time.process_time()
 
-    def save():
-        if run_dir is not None:
-            checkpoint.save(
-                run_dir,
-                model,
-                {
-                    "variant": "full",
-                    "seed": seed,
-                    "cfg": cfg.to_dict(),
-                    "scenario": scenario.to_dict(),
-                    "episodes": history,
-                },
-            )
+    def save() -> None:
+        if run_dir is None:
+            return
+        used = {
+            "wall_s": spent["wall_s"] + time.perf_counter() - t0,
+            "cpu_s": spent["cpu_s"] + time.process_time() - c0,
+        }
+        checkpoint.save(
+            run_dir,
+            model,
+            {
+                "variant": "full",
+                "seed": seed,
+                "full_cfg": cfg.to_dict(),
+                "scenario": scenario.to_dict(),
+                "episodes": history,
+                "spent": used,
+            },
+        )
+        export_pilot(
+            model,
+            Path(run_dir) / PILOT_FILE,
+            scenario,
+            cfg.action,
+            cfg.geometry,
+            {"training": {"seed": seed, "timesteps": int(model.num_timesteps), "config": cfg.to_dict(), **used}},
+        )
 
     todo = cfg.total_timesteps - int(model.num_timesteps)
     if todo > 0:
-        callbacks = [
-            EpisodeRecorder(run_dir, history),
-            _StepCheckpoint(cfg.checkpoint_every * cfg.episode_steps, save),
-            StepProgress(todo, desc="full", disable=not progress),
-        ]
         if run_dir is not None:
             Path(run_dir).mkdir(parents=True, exist_ok=True)
+        callbacks = [
+            VecEpisodeRecorder(run_dir, history),
+            _StepCheckpoint(cfg.checkpoint_every, save),
+            StepProgress(todo, desc="full", disable=not progress),
+        ]
         try:
             model.learn(total_timesteps=todo, callback=callbacks, reset_num_timesteps=False, tb_log_name="td3_full")
         except KeyboardInterrupt:
             save()
             raise TrainingInterrupted(run_dir) from None
-        save()
-    rewards = [e["reward"] for e in history]
-    if run_dir is not None and len(rewards) >= 1:
+    save()
+    wall = spent["wall_s"] + time.perf_counter() - t0
+    cpu = spent["cpu_s"] + time.process_time() - c0
+    per_step = [e["reward"] / max(1, e["steps"]) for e in history]
+    if run_dir is not None and len(per_step) >= 1:
         plots.plot_rewards(
-            rewards,
+            per_step,
             Path(run_dir) / "rewards.png",
-            window=min(40, max(1, len(rewards) // 4)),
-            title="TD3, full variant: episode reward",
+            window=min(40, max(1, len(per_step) // 4)),
+            title="TD3, full variant: reward per step of each episode",
         )
     return {
         "timesteps": int(model.num_timesteps),
         "episodes": len(history),
-        "mean_reward_last_10": float(np.mean(rewards[-10:])) if rewards else None,
-        "mean_final_outage_last_10": float(np.mean([e["final_outage"] for e in history[-10:]])) if history else None,
+        "mean_reward_per_step_last_20": float(np.mean(per_step[-20:])) if per_step else None,
+        "mean_final_outage_last_20": float(np.mean([e["final_outage"] for e in history[-20:]])) if history else None,
+        "wall_s": round(wall, 1),
+        "cpu_s": round(cpu, 1),
         "run_dir": None if run_dir is None else str(run_dir),
+        "pilot": None if run_dir is None else str(Path(run_dir) / PILOT_FILE),
     }

@@ -1,0 +1,197 @@
+"""Judging a pilot on held-out topologies against the oracle (issue 9's hover targets).
+
+* **Topologies**: SPEC section 6's initial draw, ``TopologyProcess(scenario,
+  numpy.random.default_rng(seed)).active_positions``, for seeds in
+  ``HELD_OUT_SEEDS`` (50 seeds from 1000). Training draws its topologies from
+  generators seeded at ``thzcore.train.full.TRAIN_SEED_BASE`` (>= 1e9) and beyond, so
+  no held-out seed is ever a training seed.
+* **Flight**: from the area centre at mid altitude, at rest, for ``FLIGHT_S`` seconds.
+* **Hover**: the point where the flight ends; its outage is the deterministic
+  quadrature at rtol 1e-3, like the oracle's (``thzcore.optimum(method="quadrature")``
+  from the same start), so ``hover / oracle`` carries no Monte Carlo noise.
+* **Settle time**: the first instant (on the tracker's 0.1 s sub-steps) after which
+  the outage stays within 2 % of its final value, against the minimum-time bound
+  (bang-coast-bang, ``thzcore.min_time_profile``) from the start to the pilot's own
+  hover point.
+* **Refinement**: the same flight, then :func:`thzcore.refine.refine` from the hover
+  point (reported separately).
+
+The oracle's results are cached in a JSON file (about 6 s per topology to compute).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .optimum import min_time_profile, optimum
+from .outage import outage_many
+from .pilot import HOVER_RTOL, SETTLE_WITHIN, Pilot, fly
+from .refine import refine
+from .scenario import Scenario
+from .topology import TopologyProcess
+
+HELD_OUT_FIRST_SEED = 1000
+HELD_OUT_COUNT = 50
+HELD_OUT_SEEDS = tuple(range(HELD_OUT_FIRST_SEED, HELD_OUT_FIRST_SEED + HELD_OUT_COUNT))
+FLIGHT_S = 60.0
+"""Seconds flown per held-out topology: the longest minimum-time flight in the box is
+about 30 s, so the UAV has settled well before the end."""
+
+
+def start_point(scenario: Scenario) -> np.ndarray:
+    """The area centre at mid altitude."""
+    w = scenario.area_m
+    return np.array([w / 2, w / 2, 0.5 * (scenario.h_min + scenario.h_max)])
+
+
+def topology(scenario: Scenario, seed: int) -> np.ndarray:
+    """SPEC section 6's initial topology drawn from ``default_rng(seed)``: (M_s, 2) m."""
+    return TopologyProcess(scenario, np.random.default_rng(seed)).active_positions
+
+
+class OracleCache:
+    """``thzcore.optimum`` (quadrature, from the start point) per topology seed, cached on
+    disk as JSON (keyed by seed; the SBSs are stored and checked)."""
+
+    def __init__(self, scenario: Scenario, path: str | Path | None, geometry: str = "exact3d"):
+        self.scenario = scenario
+        self.geometry = geometry
+        self.path = None if path is None else Path(path)
+        self._data: dict[str, dict] = {}
+        if self.path is not None and self.path.exists():
+            self._data = json.loads(self.path.read_text())
+
+    def get(self, seed: int, sbs: np.ndarray) -> dict:
+        key = str(seed)
+        hit = self._data.get(key)
+        if (
+            hit is not None
+            and np.allclose(hit["sbs"], sbs, rtol=0, atol=1e-9)
+            and hit["scenario"] == self.scenario.to_dict()
+        ):
+            return hit
+        sc = self.scenario
+        res = optimum(sc, sbs, start=start_point(sc), seed=0, geometry=self.geometry, method="quadrature")
+        entry = {
+            "sbs": np.asarray(sbs).tolist(),
+            "scenario": sc.to_dict(),
+            "point": res.point.tolist(),
+            "max": res.max,
+            "seconds": res.timing_s["total"],
+            "baselines": {b.name: {"point": b.point.tolist(), "max": b.max} for b in res.baselines},
+        }
+        self._data[key] = entry
+        if self.path is not None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = self.path.with_name("tmp-" + self.path.name)
+            tmp.write_text(json.dumps(self._data, indent=1))
+            tmp.replace(self.path)
+        return entry
+
+
+@dataclasses.dataclass(frozen=True)
+class HoverJudgement:
+    """One pilot on one held-out topology."""
+
+    seed: int
+    n_sbs: int
+    hover_point: list
+    hover_outage: float
+    oracle_outage: float
+    ratio: float
+    """hover / oracle."""
+    settle_s: float
+    bound_s: float
+    """Minimum-time bound from the start to the pilot's own hover point."""
+    refined_outage: float | None
+    refined_ratio: float | None
+    refine_evaluations: int | None
+    refine_s: float | None
+    decision_ms_median: float
+    baselines: dict
+    """Each baseline's outage over the oracle's."""
+
+    @property
+    def settle_ratio(self) -> float:
+        return self.settle_s / self.bound_s if self.bound_s > 0 else 1.0
+
+    def to_dict(self) -> dict:
+        return {**dataclasses.asdict(self), "settle_ratio": self.settle_ratio}
+
+
+def judge(
+    pilot: Pilot,
+    scenario: Scenario,
+    seeds: Any = HELD_OUT_SEEDS,
+    oracle: OracleCache | None = None,
+    with_refinement: bool = True,
+    flight_s: float = FLIGHT_S,
+) -> list[HoverJudgement]:
+    """Flies ``pilot`` over each held-out topology and compares with the oracle."""
+    oracle = oracle or OracleCache(scenario, None, pilot.geometry)
+    out = []
+    for seed in seeds:
+        sbs = topology(scenario, int(seed))
+        orc = oracle.get(int(seed), sbs)
+        start = start_point(scenario)
+        flight = fly(pilot, scenario, sbs, start=start, duration_s=flight_s)
+        fine = outage_many(
+            scenario, flight.fine_positions, sbs, geometry=pilot.geometry, method="quadrature", rtol=HOVER_RTOL
+        ).max
+        settle = _settle(flight.fine_times, fine)
+        bound = min_time_profile(float(np.linalg.norm(flight.hover_point - start)), scenario.v_max, scenario.a_max)
+        refined = refine(scenario, sbs, flight.hover_point, geometry=pilot.geometry) if with_refinement else None
+        out.append(
+            HoverJudgement(
+                seed=int(seed),
+                n_sbs=len(sbs),
+                hover_point=flight.hover_point.tolist(),
+                hover_outage=flight.hover_outage,
+                oracle_outage=orc["max"],
+                ratio=flight.hover_outage / orc["max"],
+                settle_s=settle,
+                bound_s=bound.total_time_s,
+                refined_outage=None if refined is None else refined.outage,
+                refined_ratio=None if refined is None else refined.outage / orc["max"],
+                refine_evaluations=None if refined is None else refined.evaluations,
+                refine_s=None if refined is None else refined.wall_s,
+                decision_ms_median=float(np.median(flight.decision_s) * 1e3),
+                baselines={k: v["max"] / orc["max"] for k, v in orc["baselines"].items()},
+            )
+        )
+    return out
+
+
+def _settle(times: np.ndarray, values: np.ndarray) -> float:
+    final = float(values[-1])
+    outside = np.flatnonzero(np.abs(values - final) > SETTLE_WITHIN * final)
+    if len(outside) == 0:
+        return 0.0
+    k = int(outside[-1]) + 1
+    return float(times[min(k, len(times) - 1)])
+
+
+def summary(rows: list[HoverJudgement]) -> dict:
+    """Median and 90th percentile of the ratios, with and without refinement."""
+
+    def q(values: list[float]) -> dict:
+        arr = np.asarray(values, dtype=float)
+        return {"median": float(np.median(arr)), "p90": float(np.quantile(arr, 0.9)), "max": float(arr.max())}
+
+    s = {
+        "topologies": len(rows),
+        "hover_over_oracle": q([r.ratio for r in rows]),
+        "settle_over_bound": q([r.settle_ratio for r in rows]),
+        "decision_ms": q([r.decision_ms_median for r in rows]),
+    }
+    if rows and rows[0].refined_ratio is not None:
+        s["refined_over_oracle"] = q([r.refined_ratio for r in rows if r.refined_ratio is not None])
+        s["refine_s"] = q([r.refine_s for r in rows if r.refine_s is not None])
+    for name in rows[0].baselines if rows else []:
+        s[f"{name}_over_oracle"] = q([r.baselines[name] for r in rows])
+    return s

@@ -1,0 +1,356 @@
+"""A trained pilot that flies any layout, with numpy only (no torch, no gymnasium).
+
+A pilot is the actor of a TD3 policy trained on the full variant
+(``thz train --variant full``), stored as plain arrays in an ``.npz`` file with a JSON
+header: the Deep Sets encoder over the antenna slots (:mod:`thzcore.train.encoder`) and
+the actor's MLP. :class:`PilotNetwork` is its forward pass in float64 numpy; it gives
+the torch policy's actions to about 1e-7 (tested to 1e-6).
+
+```python
+import thzcore.pilot
+
+pilot = thzcore.pilot.load()                   # the pilot shipped with the package
+pilot = thzcore.pilot.load("runs/full-seed0")  # a run directory of thz train --variant full
+action = pilot.act(observation)                # the full variant's observation -> action
+flight = thzcore.pilot.fly(pilot, scenario, sbs, start=[75, 75, 80], duration_s=60)
+flight.hover_point, flight.hover_outage
+```
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .actuation import ACTION_MODES, actuate
+from .observation import (
+    DEFAULT_OUTAGE_METHOD,
+    REWARD_QUADRATURE_RTOL,
+    SLOT_FEATURES,
+    full_observation,
+    observation_size,
+)
+from .outage import outage
+from .scenario import Scenario
+
+FORMAT = 1
+"""Version of the pilot file layout."""
+PILOT_FILE = "pilot.npz"
+"""The pilot's file inside a run directory."""
+DEFAULT_NAME = "default"
+HOVER_RTOL = 1e-3
+"""Quadrature tolerance of the reported hover outage (the core's default)."""
+SETTLE_WITHIN = 0.02
+"""A flight has settled once its outage stays within 2 % of its final value."""
+
+
+# -- the network -------------------------------------------------------------------------
+
+
+def _relu(x: np.ndarray) -> np.ndarray:
+    return np.maximum(x, 0.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class PilotNetwork:
+    """The actor's forward pass: ``encoder`` ("deepsets" or "flat"), then the MLP ``mu``
+    (ReLU between layers, tanh at the end). Weights are ``(out, in)`` as in torch."""
+
+    encoder: str
+    m_u: int
+    n_global: int
+    """Observation numbers before the slots: 6, or 9 with the waypoint action."""
+    phi: tuple[tuple[np.ndarray, np.ndarray], ...]
+    mu: tuple[tuple[np.ndarray, np.ndarray], ...]
+
+    def features(self, obs: np.ndarray) -> np.ndarray:
+        if self.encoder == "flat":
+            return obs
+        n, g = len(obs), self.n_global
+        glob = obs[:, :g]
+        slots = obs[:, g:].reshape(n, self.m_u, SLOT_FEATURES)
+        rel, mask = slots[:, :, 0:2], slots[:, :, 2:3]
+        absolute = glob[:, None, 0:2] + 2.0 * rel
+        h = np.concatenate(
+            [absolute, rel, slots[:, :, 3:4], np.broadcast_to(glob[:, None, :], (n, self.m_u, g))], axis=2
+        )
+        for w, b in self.phi:
+            h = _relu(h @ w.T + b)
+        h = h * mask
+        count = mask.sum(axis=1)
+        mean = h.sum(axis=1) / np.maximum(count, 1.0)
+        peak = h.max(axis=1)
+        return np.concatenate([glob, mean, peak, count / self.m_u], axis=1)
+
+    def forward(self, observations: np.ndarray) -> np.ndarray:
+        """Actions (n, 3) in [-1, 1] for observations (n, obs_size)."""
+        h = self.features(np.asarray(observations, dtype=np.float64))
+        for k, (w, b) in enumerate(self.mu):
+            h = h @ w.T + b
+            if k < len(self.mu) - 1:
+                h = _relu(h)
+        return np.tanh(h)
+
+
+# -- the pilot ---------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Pilot:
+    """A trained policy of the full variant: ``act(observation)`` gives its action."""
+
+    network: PilotNetwork
+    action_mode: str
+    """How the action moves the UAV (:mod:`thzcore.actuation`)."""
+    scenario: Scenario
+    """The scenario it was trained on."""
+    geometry: str
+    meta: dict
+    """The file's JSON header: training command, config, budget, held-out figures."""
+
+    @property
+    def with_target(self) -> bool:
+        """Whether the observation carries the commanded waypoint (waypoint action)."""
+        return self.action_mode == "waypoint"
+
+    @property
+    def observation_size(self) -> int:
+        return observation_size(self.scenario, self.with_target)
+
+    def act(self, observation: Any) -> np.ndarray:
+        """The deterministic action (3,) float32 in [-1, 1] for one observation of the
+        full variant (or (n, 3) for a batch (n, obs_size))."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        batch = obs[None, :] if single else obs
+        if batch.ndim != 2 or batch.shape[1] != self.observation_size:
+            raise ValueError(
+                f"observation must have shape ({self.observation_size},) or (n, {self.observation_size}), "
+                f"got {obs.shape}"
+            )
+        if not np.all(np.isfinite(batch)):
+            raise ValueError("observation is out of range: allowed finite numbers")
+        out = self.network.forward(batch).astype(np.float32)
+        return out[0] if single else out
+
+
+def _pairs(arrays: Any, prefix: str, n: int) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    return tuple(
+        (
+            np.asarray(arrays[f"{prefix}{k}.weight"], dtype=np.float64),
+            np.asarray(arrays[f"{prefix}{k}.bias"], dtype=np.float64),
+        )
+        for k in range(n)
+    )
+
+
+def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
+    """Writes a pilot file: ``arrays`` (``phi{k}.weight`` / ``.bias``, ``mu{k}.weight`` /
+    ``.bias``, optionally the critics for a warm start) and the JSON header ``meta``
+    (it must say ``encoder``, ``action``, ``m_u``, ``phi_layers``, ``mu_layers``,
+    ``scenario`` and ``geometry``). Written to a temporary file and renamed."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    header = json.dumps({"format": FORMAT, **meta}, allow_nan=False)
+    tmp = path.with_name("tmp-" + path.name)
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(
+            fh, meta=np.array(header), **{k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
+        )
+    tmp.replace(path)
+    return path
+
+
+def read(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """The header and the arrays of a pilot file (no pickles are ever loaded)."""
+    with np.load(path, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta"]))
+        arrays = {k: data[k] for k in data.files if k != "meta"}
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path}: pilot format {meta.get('format')!r} is out of range: allowed {FORMAT}")
+    return meta, arrays
+
+
+def resolve(source: str | Path) -> Path:
+    if str(source) == DEFAULT_NAME:
+        return Path(str(resources.files("thzcore") / "data" / "pilot_default.npz"))
+    path = Path(source)
+    if path.is_dir():
+        path = path / PILOT_FILE
+    if not path.is_file():
+        raise ValueError(
+            f"pilot {str(source)!r} is out of range: allowed 'default', a run directory of "
+            f"`thz train --variant full` (with {PILOT_FILE}) or a pilot .npz file"
+        )
+    return path
+
+
+def load(source: str | Path = DEFAULT_NAME) -> Pilot:
+    """The shipped pilot (``"default"``), a run directory of ``thz train --variant full``
+    or a pilot ``.npz`` file."""
+    path = resolve(source)
+    meta, arrays = read(path)
+    if meta["action"] not in ACTION_MODES:
+        raise ValueError(f"{path}: action {meta['action']!r} is out of range: allowed {ACTION_MODES}")
+    scenario = Scenario.from_dict(meta["scenario"])
+    network = PilotNetwork(
+        encoder=meta["encoder"],
+        m_u=int(meta["m_u"]),
+        n_global=observation_size(scenario, meta["action"] == "waypoint") - SLOT_FEATURES * int(meta["m_u"]),
+        phi=_pairs(arrays, "phi", int(meta["phi_layers"])),
+        mu=_pairs(arrays, "mu", int(meta["mu_layers"])),
+    )
+    return Pilot(network, meta["action"], scenario, meta["geometry"], meta)
+
+
+# -- flying one topology -----------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class PilotFlight:
+    """A pilot's flight over one fixed topology, sampled at the control steps."""
+
+    times: np.ndarray
+    """(K,) s from the start, every ``dt``."""
+    positions: np.ndarray
+    """(K, 3) m."""
+    velocities: np.ndarray
+    """(K, 3) m/s."""
+    outage: np.ndarray
+    """(K,) network outage at each control instant (the observation's estimate)."""
+    actions: np.ndarray
+    """(K - 1, 3) the pilot's actions."""
+    fine_times: np.ndarray
+    """(L,) s: the tracker's sub-step instants (equal to ``times`` without sub-steps)."""
+    fine_positions: np.ndarray
+    """(L, 3) m at ``fine_times``."""
+    hover_point: np.ndarray
+    """(3,) m: where the UAV is at the end of the flight."""
+    hover_outage: float
+    """Network outage at the hover point (deterministic quadrature at rtol 1e-3)."""
+    hover_per_link: np.ndarray
+    decision_s: np.ndarray
+    """(K - 1,) wall time of each decision (``pilot.act``), s."""
+
+
+def _observed(
+    scenario: Scenario, position: np.ndarray, sbs: np.ndarray, slots: np.ndarray, geometry: str
+) -> np.ndarray:
+    """Per-link outage as the env observes it (its reward estimator)."""
+    return outage(
+        scenario,
+        position,
+        sbs,
+        geometry=geometry,
+        antennas=slots,
+        method=DEFAULT_OUTAGE_METHOD,
+        rtol=REWARD_QUADRATURE_RTOL,
+    ).per_link
+
+
+def _check_flight_args(pilot: Pilot, scenario: Scenario, sbs: Any, start: Any) -> tuple[np.ndarray, np.ndarray]:
+    if scenario.m_u != pilot.scenario.m_u:
+        raise ValueError(f"scenario.m_u = {scenario.m_u} is out of range for this pilot: allowed {pilot.scenario.m_u}")
+    s = np.asarray(sbs, dtype=np.float64)
+    w = scenario.area_m
+    if s.ndim != 2 or s.shape[1] != 2 or not 1 <= len(s) <= scenario.m_u:
+        raise ValueError(f"sbs must have shape (M, 2) with M in [1, {scenario.m_u}], got {s.shape}")
+    if not np.all(np.isfinite(s)) or np.any(s < 0) or np.any(s > w):
+        raise ValueError(f"sbs is out of range: allowed coordinates in [0, {w:g}] m")
+    if start is None:
+        p = np.array([w / 2, w / 2, 0.5 * (scenario.h_min + scenario.h_max)])
+    else:
+        p = np.asarray(start, dtype=np.float64)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"start must be three finite coordinates (x, y, z) in m, got {start!r}")
+        if not (0 <= p[0] <= w and 0 <= p[1] <= w and scenario.h_min <= p[2] <= scenario.h_max):
+            raise ValueError(
+                f"start = {p.tolist()} is out of range: allowed x, y in [0, {w:g}] m and "
+                f"z in [{scenario.h_min:g}, {scenario.h_max:g}] m"
+            )
+    return s, p
+
+
+def fly(
+    pilot: Pilot,
+    scenario: Scenario,
+    sbs: Any,
+    start: Any = None,
+    duration_s: float = 60.0,
+    velocity: Any = None,
+) -> PilotFlight:
+    """Flies ``pilot`` over the fixed topology ``sbs`` (M, 2) from ``start`` (default the
+    area centre at mid altitude) and ``velocity`` (default at rest) for ``duration_s``
+    seconds, exactly as the full env would (same observation, same motion); the hover
+    point is where the UAV is at the end."""
+    import time
+
+    sbs_arr, pos = _check_flight_args(pilot, scenario, sbs, start)
+    duration = float(duration_s)
+    if not (math.isfinite(duration) and scenario.dt <= duration <= 1e5):
+        raise ValueError(f"duration_s = {duration_s!r} is out of range: allowed [{scenario.dt:g}, 1e5] s")
+    vel = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=np.float64)
+    sc = scenario
+    m_u = sc.m_u
+    slots = np.arange(len(sbs_arr))
+    slot_positions = np.zeros((m_u, 2))
+    slot_positions[slots] = sbs_arr
+    active = np.zeros(m_u, dtype=bool)
+    active[slots] = True
+    steps = int(math.floor(duration / sc.dt + 1e-9))
+    times, positions, velocities, outages, actions, decisions = [0.0], [pos.copy()], [vel.copy()], [], [], []
+    fine_t, fine_p = [0.0], [pos.copy()]
+    per_link = _observed(sc, pos, sbs_arr, slots, pilot.geometry)
+    outages.append(float(per_link.max()))
+    target = pos.copy()  # the waypoint at the start: hold the position
+    for k in range(steps):
+        obs = full_observation(sc, pos, vel, slot_positions, active, per_link, target if pilot.with_target else None)
+        t0 = time.perf_counter()
+        action = pilot.act(obs)
+        decisions.append(time.perf_counter() - t0)
+        move = actuate(sc, pilot.action_mode, pos, vel, np.clip(action.astype(np.float64), -1.0, 1.0))
+        n_sub = len(move.path)
+        fine_t.extend(k * sc.dt + sc.dt * (np.arange(1, n_sub + 1) / n_sub))
+        fine_p.extend(move.path)
+        pos, vel = move.position, move.velocity
+        target = move.target if move.target is not None else pos.copy()
+        per_link = _observed(sc, pos, sbs_arr, slots, pilot.geometry)
+        times.append((k + 1) * sc.dt)
+        positions.append(pos.copy())
+        velocities.append(vel.copy())
+        outages.append(float(per_link.max()))
+        actions.append(action)
+    hover = outage(sc, pos, sbs_arr, geometry=pilot.geometry, method="quadrature", rtol=HOVER_RTOL)
+    return PilotFlight(
+        times=np.array(times),
+        positions=np.array(positions),
+        velocities=np.array(velocities),
+        outage=np.array(outages),
+        actions=np.array(actions).reshape(-1, 3),
+        fine_times=np.array(fine_t),
+        fine_positions=np.array(fine_p),
+        hover_point=pos.copy(),
+        hover_outage=hover.max,
+        hover_per_link=hover.per_link,
+        decision_s=np.array(decisions),
+    )
+
+
+__all__ = [
+    "DEFAULT_NAME",
+    "PILOT_FILE",
+    "Pilot",
+    "PilotFlight",
+    "PilotNetwork",
+    "fly",
+    "load",
+    "read",
+    "resolve",
+    "save",
+]

@@ -1,0 +1,79 @@
+"""Local refinement of a hover point with the core's deterministic outage.
+
+A pilot's hover point is a zero-shot guess. Where a few more milliseconds are
+available once the UAV hovers, a compass search (the oracle's own refinement,
+:func:`thzcore.optimum`) started at that point and run on the deterministic quadrature
+finds the bottom of the basin it is in: each iteration polls the 26 neighbours of the
+current point in one parallel core call and halves its step when none is better.
+It never returns a point worse than its start under that objective.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from .optimum import _compass_search, _Objective
+from .scenario import Scenario
+
+DEFAULT_STEP_M = 4.0
+"""Initial poll step (m, every axis): the basin around a good pilot's hover point."""
+DEFAULT_TOL_M = 0.25
+"""Stop once every step is below this (m), the oracle's tolerance."""
+DEFAULT_MAX_ITER = 40
+REFINE_RTOL = 1e-3
+"""Quadrature tolerance of the refinement's objective (the core's default)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Refinement:
+    """The refined hover point and what it cost."""
+
+    start: np.ndarray
+    point: np.ndarray
+    """(3,) m, never worse than ``start`` under the objective."""
+    start_outage: float
+    outage: float
+    """Network outage at ``point`` (quadrature at ``REFINE_RTOL``)."""
+    evaluations: int
+    iterations: int
+    wall_s: float
+
+
+def refine(
+    scenario: Scenario,
+    sbs: Any,
+    point: Any,
+    step_m: float = DEFAULT_STEP_M,
+    tol_m: float = DEFAULT_TOL_M,
+    max_iter: int = DEFAULT_MAX_ITER,
+    geometry: str = "exact3d",
+) -> Refinement:
+    """Compass search on the quadrature outage from ``point`` (3,) within the flight box."""
+    t0 = time.perf_counter()
+    sbs_arr = np.asarray(sbs, dtype=np.float64)
+    start = np.asarray(point, dtype=np.float64).copy()
+    if start.shape != (3,) or not np.all(np.isfinite(start)):
+        raise ValueError(f"point must be three finite coordinates (x, y, z) in m, got {point!r}")
+    if not (np.isfinite(step_m) and step_m > 0 and np.isfinite(tol_m) and tol_m > 0):
+        raise ValueError(f"step_m = {step_m!r}, tol_m = {tol_m!r} are out of range: allowed (0, inf) m")
+    lo = np.array([0.0, 0.0, scenario.h_min])
+    hi = np.array([scenario.area_m, scenario.area_m, scenario.h_max])
+    start = np.clip(start, lo, hi)
+    objective = _Objective(scenario, sbs_arr, 1, 0, geometry, False, method="quadrature")
+    value = objective(start[None, :])
+    ends, vals, iterations = _compass_search(
+        objective, start[None, :], value, np.full(3, float(step_m)), lo, hi, float(tol_m), int(max_iter)
+    )
+    return Refinement(
+        start=start,
+        point=ends[0],
+        start_outage=float(value[0]),
+        outage=float(vals[0]),
+        evaluations=objective.evaluations,
+        iterations=iterations,
+        wall_s=time.perf_counter() - t0,
+    )

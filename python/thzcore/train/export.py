@@ -1,0 +1,101 @@
+"""From a stable-baselines3 TD3 model of the full variant to a pilot file that flies with
+numpy only (:mod:`thzcore.pilot`), and back (the warm start of Algorithm 1)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from torch import nn
+
+from .. import pilot as pilot_file
+from ..scenario import Scenario
+from .encoder import SlotSetExtractor
+
+
+def _linears(module: nn.Module) -> list[nn.Linear]:
+    return [m for m in module.modules() if isinstance(m, nn.Linear)]
+
+
+def _put(arrays: dict[str, np.ndarray], prefix: str, layers: list[nn.Linear]) -> None:
+    for k, lin in enumerate(layers):
+        arrays[f"{prefix}{k}.weight"] = lin.weight.detach().cpu().numpy()
+        arrays[f"{prefix}{k}.bias"] = lin.bias.detach().cpu().numpy()
+
+
+def _encoder(extractor: nn.Module) -> tuple[str, list[nn.Linear]]:
+    if isinstance(extractor, SlotSetExtractor):
+        return "deepsets", _linears(extractor.phi)
+    if not _linears(extractor):  # SB3's FlattenExtractor: the observation itself
+        return "flat", []
+    raise TypeError(f"cannot export a features extractor of type {type(extractor).__name__}")
+
+
+def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray], dict]:
+    """The actor's arrays (``phi*``, ``mu*``), optionally the critics' (their one encoder
+    ``critic.phi*`` and each twin's MLP ``qf{i}.q*``), and the header fields describing
+    the layers."""
+    policy = model.policy
+    actor = policy.actor
+    encoder, phi = _encoder(actor.features_extractor)
+    mu = _linears(actor.mu)
+    arrays: dict[str, np.ndarray] = {}
+    _put(arrays, "phi", phi)
+    _put(arrays, "mu", mu)
+    meta: dict = {"encoder": encoder, "phi_layers": len(phi), "mu_layers": len(mu)}
+    if encoder == "deepsets":
+        meta["phi_widths"] = [lin.out_features for lin in phi]
+    meta["net_arch"] = [lin.out_features for lin in mu[:-1]]
+    if critics:
+        critic = policy.critic
+        _, critic_phi = _encoder(critic.features_extractor)
+        _put(arrays, "critic.phi", critic_phi)
+        for i, q in enumerate(critic.q_networks):
+            _put(arrays, f"qf{i}.q", _linears(q))
+        meta["critics"] = len(critic.q_networks)
+        meta["critic_phi_layers"] = len(critic_phi)
+    return arrays, meta
+
+
+def export_pilot(model: Any, path: str | Path, scenario: Scenario, action: str, geometry: str, extra: dict) -> Path:
+    """Writes ``model``'s actor (and critics) as a pilot file at ``path``."""
+    arrays, meta = pilot_arrays(model)
+    meta.update(
+        action=action,
+        m_u=scenario.m_u,
+        scenario=scenario.to_dict(),
+        geometry=geometry,
+        **{k: v for k, v in extra.items()},
+    )
+    return pilot_file.save(path, arrays, meta)
+
+
+def _load_linears(layers: list[nn.Linear], arrays: dict[str, np.ndarray], prefix: str) -> None:
+    import torch
+
+    for k, lin in enumerate(layers):
+        w, b = arrays[f"{prefix}{k}.weight"], arrays[f"{prefix}{k}.bias"]
+        if tuple(w.shape) != tuple(lin.weight.shape) or tuple(b.shape) != tuple(lin.bias.shape):
+            raise ValueError(
+                f"pilot layer {prefix}{k} has shape {w.shape}, the model expects {tuple(lin.weight.shape)}"
+            )
+        with torch.no_grad():
+            lin.weight.copy_(torch.as_tensor(w))
+            lin.bias.copy_(torch.as_tensor(b))
+
+
+def load_into(model: Any, arrays: dict[str, np.ndarray], meta: dict) -> None:
+    """Copies a pilot file's actor and critics into ``model`` (built with the same
+    architecture) and its target networks."""
+    policy = model.policy
+    _, phi = _encoder(policy.actor.features_extractor)
+    _load_linears(phi, arrays, "phi")
+    _load_linears(_linears(policy.actor.mu), arrays, "mu")
+    if meta.get("critics"):
+        _, critic_phi = _encoder(policy.critic.features_extractor)
+        _load_linears(critic_phi, arrays, "critic.phi")
+        for i, q in enumerate(policy.critic.q_networks):
+            _load_linears(_linears(q), arrays, f"qf{i}.q")
+    policy.actor_target.load_state_dict(policy.actor.state_dict())
+    policy.critic_target.load_state_dict(policy.critic.state_dict())

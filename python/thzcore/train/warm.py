@@ -1,0 +1,215 @@
+"""Algorithm 1 warm-started from a pilot (``thz train --init default``).
+
+Algorithm 1 of the paper on one fixed topology (``episodes`` episodes of
+``episode_steps`` steps from a fixed start, TD3 with the paper's hyperparameters of
+:class:`TD3Config`), but on the full variant's observation and action (the full env with
+a fixed topology, :class:`thzcore.envs.UavThzEnv` with ``sbs=``) and with the actor and
+the critics initialised from the pilot, whose architecture it keeps. The learner sees the
+reward the pilot was trained on (shifted, with the waypoint potential when the pilot used
+it), so the critic starts consistent with its targets. No random warm-up steps: the
+pilot acts (with the exploration noise) from the first step.
+
+The hover point of a waypoint pilot is the last waypoint of the greedy rollout (the
+tracker brings the UAV to rest there), flown from the start under the kinematic limits.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+from .. import pilot as pilot_file
+from .. import plots
+from ..observation import position_from_normalised
+from ..optimum import min_time_profile, optimum
+from ..outage import outage
+from ..scenario import Scenario
+from ..tracker import fly_path
+from .algorithm1 import TrainingInterrupted
+from .callbacks import EpisodeCheckpoint, EpisodeProgress, EpisodeRecorder
+from .config import FullConfig, TD3Config
+from .export import load_into
+from .paper_run import MA_WINDOW, convergence_episode, default_start
+
+
+def _pilot_config(meta: dict) -> FullConfig:
+    cfg = (meta.get("training") or {}).get("config")
+    if cfg is None:
+        raise ValueError("the pilot file records no training config, so its architecture is unknown")
+    return FullConfig.from_dict(cfg)
+
+
+def make_warm_env(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, cfg: TD3Config, pilot_cfg: FullConfig) -> Any:
+    from ..envs.sb3 import UavThzSb3VecEnv
+    from .shaping import LearnerReward
+
+    venv = UavThzSb3VecEnv(
+        1,
+        outage_seed=int(np.random.default_rng(0).integers(0, 2**62)),
+        scenario=scenario,
+        action=pilot_cfg.action,
+        sbs=sbs,
+        start=start,
+        horizon_steps=cfg.episode_steps,
+        outage_method=cfg.outage_method,
+        outage_samples=cfg.outage_samples,
+        geometry=cfg.geometry,
+    )
+    return LearnerReward(venv, scenario.p_out_th, gamma=cfg.gamma if pilot_cfg.shaping else None)
+
+
+def warm_model(
+    env: Any, scenario: Scenario, cfg: TD3Config, init: str, seed: int, tensorboard_log: Optional[str]
+) -> tuple[Any, FullConfig]:
+    """TD3 with the pilot's architecture, the paper's hyperparameters and the pilot's weights."""
+    from .full import make_model
+
+    meta, arrays = pilot_file.read(pilot_file.resolve(init))
+    pilot_cfg = _pilot_config(meta)
+    if pilot_cfg.critic == "hover" and abs(cfg.gamma - pilot_cfg.gamma) > 1e-12:
+        raise ValueError(
+            f"gamma = {cfg.gamma} is out of range for this pilot: its critic was built for gamma = {pilot_cfg.gamma}"
+        )
+    learner = pilot_cfg.replace(
+        learning_rate=cfg.learning_rate,
+        gamma=cfg.gamma,
+        batch_size=cfg.batch_size,
+        buffer_size=cfg.buffer_size,
+        tau=cfg.tau,
+        policy_delay=cfg.policy_delay,
+        target_policy_noise=cfg.target_policy_noise,
+        target_noise_clip=cfg.target_noise_clip,
+        exploration_noise=cfg.exploration_noise,
+        learning_starts=0,
+        n_envs=1,
+        gradient_steps=1,
+        torch_threads=cfg.torch_threads,
+        device=cfg.device,
+    )
+    model = make_model(env, scenario, learner, seed, tensorboard_log=tensorboard_log)
+    load_into(model, arrays, meta)
+    return model, pilot_cfg
+
+
+def greedy_waypoints(model: Any, env: Any, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The deterministic policy's rollout: positions (steps + 1, 3) and its last waypoint."""
+    obs = env.reset()
+    base = env.venv.envs[0]
+    points = [base.position]
+    for _ in range(steps):
+        action, _ = model.predict(obs, deterministic=True)
+        obs, _, _, _ = env.step(action)
+        points.append(base.position)
+    last = np.clip(np.asarray(action[0], dtype=np.float64), -1.0, 1.0)
+    return np.array(points), last
+
+
+def run_warm(
+    scenario: Scenario,
+    sbs: np.ndarray,
+    cfg: TD3Config,
+    init: str,
+    seed: int,
+    run_dir: Optional[Path],
+    start: Optional[np.ndarray] = None,
+    oracle: bool = True,
+    progress: bool = True,
+) -> dict:
+    """Trains (warm), flies the greedy hover point, compares with the oracle; writes
+    ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``."""
+    from . import checkpoint
+
+    start = default_start(scenario) if start is None else np.asarray(start, dtype=float)
+    sbs = np.asarray(sbs, dtype=float)
+    env = make_warm_env(scenario, sbs, start, cfg, _pilot_config(pilot_file.read(pilot_file.resolve(init))[0]))
+    tb = None if run_dir is None else str(Path(run_dir) / "tb")
+    model, pilot_cfg = warm_model(env, scenario, cfg, init, seed, tb)
+    history: list = []
+
+    def save() -> None:
+        if run_dir is not None:
+            checkpoint.save(
+                run_dir,
+                model,
+                {
+                    "variant": "warm",
+                    "init": str(init),
+                    "seed": seed,
+                    "cfg": cfg.to_dict(),
+                    "scenario": scenario.to_dict(),
+                    "sbs": sbs.tolist(),
+                    "start": start.tolist(),
+                    "episodes": history,
+                },
+            )
+
+    if run_dir is not None:
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+    callbacks = [
+        EpisodeRecorder(run_dir, history),
+        EpisodeCheckpoint(cfg.checkpoint_every, history, save),
+        EpisodeProgress(cfg.episodes, history, desc="warm start", disable=not progress),
+    ]
+    try:
+        model.learn(total_timesteps=cfg.episodes * cfg.episode_steps, callback=callbacks, tb_log_name="td3_warm")
+    except KeyboardInterrupt:
+        save()
+        raise TrainingInterrupted(run_dir) from None
+    save()
+    rewards = [e["reward"] for e in history]
+
+    greedy_env = make_warm_env(scenario, sbs, start, cfg, pilot_cfg)
+    waypoints, last = greedy_waypoints(model, greedy_env, cfg.episode_steps)
+    hover_point = position_from_normalised(scenario, last) if pilot_cfg.action == "waypoint" else waypoints[-1]
+    flight = fly_path(scenario, np.array([start, hover_point]))
+    opt = optimum(scenario, sbs, start=start, seed=seed, geometry=cfg.geometry) if oracle else None
+    n_eval = opt.samples if opt is not None else 500_000
+    eval_seed = opt.seed if opt is not None else seed + 1
+    hover = outage(scenario, flight.end, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
+    at_start = outage(scenario, start, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
+    bound = min_time_profile(float(np.linalg.norm(flight.end - start)), scenario.v_max, scenario.a_max)
+    result: dict = {
+        "seed": seed,
+        "init": str(init),
+        "sbs": sbs.tolist(),
+        "start": start.tolist(),
+        "episodes": len(rewards),
+        "episode_rewards": rewards,
+        "convergence_episode": convergence_episode(rewards) if len(rewards) >= 2 else None,
+        "greedy_waypoints": waypoints.tolist(),
+        "hover_point": flight.end.tolist(),
+        "hover_rule": "last waypoint" if pilot_cfg.action == "waypoint" else "last position",
+        "hover": {"per_link": hover.per_link.tolist(), "max": hover.max, "samples": hover.samples, "seed": hover.seed},
+        "start_outage": at_start.max,
+        "trajectory_time_s": flight.duration_s,
+        "min_time_bound_s": bound.total_time_s,
+        "cfg": cfg.to_dict(),
+        "pilot_config": pilot_cfg.to_dict(),
+        "scenario": scenario.to_dict(),
+    }
+    if opt is not None:
+        result["oracle"] = {
+            "point": opt.point.tolist(),
+            "max": opt.max,
+            "hover_over_oracle": hover.max / opt.max if opt.max > 0 else None,
+        }
+        result["baselines"] = {b.name: {"point": b.point.tolist(), "max": b.max} for b in opt.baselines}
+    if run_dir is not None:
+        run_dir = Path(run_dir)
+        plots.plot_rewards(
+            rewards, run_dir / "rewards.png", window=MA_WINDOW, title="Algorithm 1 from the pilot: episode reward"
+        )
+        plots.plot_trajectory_3d(
+            scenario,
+            sbs,
+            flight.positions,
+            run_dir / "trajectory.png",
+            optimum=None if opt is None else opt.point,
+            waypoints=waypoints,
+            title=f"warm-started greedy trajectory, T_ep = {flight.duration_s:.1f} s",
+        )
+        (run_dir / "result.json").write_text(json.dumps(result, indent=1, allow_nan=False))
+    return result
