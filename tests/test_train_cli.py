@@ -144,6 +144,8 @@ def test_bad_training_input_exits_2_with_one_line(capsys, argv, match):
 def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
     run_dir = tmp_path / "full"
     base = [
+        "--n-envs",
+        "2",
         "--learning-starts",
         "4",
         "--batch-size",

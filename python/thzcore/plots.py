@@ -112,3 +112,32 @@ def plot_outage_vs_time(series: Sequence[dict], path: Path, title: str = "") -> 
     fig.savefig(path)
     plt.close(fig)
     return Path(path)
+
+
+def plot_dynamic_flights(panels: Sequence[dict], path: Path, title: str = "") -> Path:
+    """Paper Fig. 4 in the dynamic setting: network max outage against time across the
+    topology changes, one curve per pilot, one panel per seed.
+
+    Each panel: ``seed``, ``change_times`` (s, drawn as vertical lines) and ``flights``,
+    a list of ``{"name", "times", "outage"}`` (the same names in every panel).
+    """
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(panels), 1, figsize=(7.2, 2.6 * len(panels)), dpi=120, sharex=False, squeeze=False)
+    for ax, panel in zip(axes[:, 0], panels):
+        for k, f in enumerate(panel["flights"]):
+            style = "--" if "oracle" in f["name"] else "-"
+            ax.plot(f["times"], f["outage"], style, color=f"C{k}", lw=1.4, label=f["name"])
+        for t in panel.get("change_times", []):
+            ax.axvline(t, color="grey", lw=0.8, ls=":")
+        ax.set_yscale("log")
+        ax.set_ylabel(r"$\max_i P_{out,i}$")
+        ax.grid(alpha=0.3, which="both")
+        ax.set_title(f"seed {panel['seed']}", fontsize=9)
+    axes[-1, 0].set_xlabel("time (s); dotted: topology changes")
+    axes[0, 0].legend(fontsize=7, ncol=3, loc="upper right")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return Path(path)

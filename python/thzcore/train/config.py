@@ -195,6 +195,9 @@ class FullConfig:
     """Clip of the target policy smoothing noise, [0, 10]."""
     exploration_noise: float = 0.1
     """Std of the Gaussian exploration noise added to actions, [0, 10]."""
+    exploration_jump: float = 0.1
+    """Probability per step and copy of a uniform jump anywhere in the box instead of the
+    Gaussian noise (thzcore.train.noise), [0, 1]."""
     learning_starts: int = 2000
     """Uniformly random steps (all copies together) before learning starts, [0, 1e9]."""
     n_envs: int = 8
@@ -250,6 +253,7 @@ class FullConfig:
         _check_float("tau", self.tau, 0.0, 1.0, low_open=True)
         for name in ("target_policy_noise", "target_noise_clip", "exploration_noise"):
             _check_float(name, getattr(self, name), 0.0, 10.0)
+        _check_float("exploration_jump", self.exploration_jump, 0.0, 1.0)
         _check_float("train_t_min", self.train_t_min, 0.0, 1e6, low_open=True)
         _check_float("train_t_max", self.train_t_max, self.train_t_min, 1e6)
         _check_int("batch_size", self.batch_size, 1, 65536)

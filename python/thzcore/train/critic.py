@@ -41,45 +41,51 @@ PAIR_CLIP = 4.0
 BIG = 1e6
 
 
-class HoverValue(nn.Module):
-    """``R(w; SBSs)``: the learned hover reward at the waypoint (module docstring)."""
+def hover_geometry(
+    obs: torch.Tensor, action: torch.Tensor, m_u: int, n_global: int, box: tuple[float, float, float]
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The head's inputs seen from the waypoint: per-link ``own`` (B, m, 3), per-pair
+    ``pair`` (B, m, m, 3), the pair mask (B, m, m) and the link mask (B, m)."""
+    area, h_min, h_max = box
+    slots = obs[:, n_global:].reshape(-1, m_u, SLOT_FEATURES)
+    mask = slots[:, :, 2]
+    # SBS positions and the waypoint in metres.
+    sbs = (obs[:, None, 0:2] + 2.0 * slots[:, :, 0:2] + 1.0) * (area / 2.0)
+    wxy = (action[:, 0:2] + 1.0) * (area / 2.0)
+    wz = h_min + (action[:, 2:3] + 1.0) * ((h_max - h_min) / 2.0)
+    d = torch.cat([sbs - wxy[:, None, :], -wz[:, None, :].expand(-1, m_u, 1)], dim=2)  # (B, m, 3)
+    length = d.norm(dim=2).clamp(min=1e-6)
+    u = d / length[:, :, None]
+    own = torch.stack([torch.log(length / 100.0), torch.asin((wz / length).clamp(-1.0, 1.0)), mask], dim=2)
+    # Panel frame of antenna j: x' = normalize(e_z x u_j) = normalize((-u_y, u_x, 0)).
+    xp = torch.stack([-u[:, :, 1], u[:, :, 0], torch.zeros_like(u[:, :, 0])], dim=2)
+    xp = xp / xp.norm(dim=2, keepdim=True).clamp(min=1e-9)
+    yp = torch.cross(u, xp, dim=2)
+    cx = torch.bmm(u, xp.transpose(1, 2))  # [b, i, j] = u_i . x'_j
+    cy = torch.bmm(u, yp.transpose(1, 2))
+    cos = torch.bmm(u, u.transpose(1, 2)).clamp(-1.0, 1.0)
+    angle = torch.acos(cos) * (18.0 / math.pi)  # units of 10 deg
+    pair = torch.stack(
+        [(PAIR_SCALE * cx).clamp(-PAIR_CLIP, PAIR_CLIP), (PAIR_SCALE * cy).clamp(-PAIR_CLIP, PAIR_CLIP), angle], dim=3
+    )
+    eye = torch.eye(m_u, device=obs.device, dtype=obs.dtype)
+    pair_mask = mask[:, :, None] * mask[:, None, :] * (1.0 - eye)
+    return own, pair, pair_mask, mask
 
-    def __init__(
-        self, m_u: int, n_global: int, box: tuple[float, float, float], pair: tuple = (32, 32), link: tuple = (64, 64)
-    ):
+
+class HoverValue(nn.Module):
+    """``R(w; SBSs)``: the learned hover reward at the waypoint (module docstring), from
+    the inputs of :func:`hover_geometry`."""
+
+    def __init__(self, pair: tuple = (32, 32), link: tuple = (64, 64)):
         super().__init__()
-        self.m_u, self.n_global = m_u, n_global
-        self.area, self.h_min, self.h_max = (float(v) for v in box)
         self.pair = nn.Sequential(*create_mlp(3, pair[-1], list(pair[:-1]), nn.ReLU), nn.ReLU())
         self.link = nn.Sequential(*create_mlp(3 + pair[-1], 1, list(link), nn.ReLU))
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        m, g = self.m_u, self.n_global
-        slots = obs[:, g:].reshape(-1, m, SLOT_FEATURES)
-        mask = slots[:, :, 2]
-        # SBS positions and the waypoint in metres.
-        sbs = (obs[:, None, 0:2] + 2.0 * slots[:, :, 0:2] + 1.0) * (self.area / 2.0)
-        wxy = (action[:, 0:2] + 1.0) * (self.area / 2.0)
-        wz = self.h_min + (action[:, 2:3] + 1.0) * ((self.h_max - self.h_min) / 2.0)
-        d = torch.cat([sbs - wxy[:, None, :], -wz[:, None, :].expand(-1, m, 1)], dim=2)  # (B, m, 3)
-        length = d.norm(dim=2).clamp(min=1e-6)
-        u = d / length[:, :, None]
-        own = torch.stack([torch.log(length / 100.0), torch.asin((wz / length).clamp(-1.0, 1.0)), mask], dim=2)
-        # Panel frame of antenna j: x' = normalize(e_z x u_j) = normalize((-u_y, u_x, 0)).
-        xp = torch.stack([-u[:, :, 1], u[:, :, 0], torch.zeros_like(u[:, :, 0])], dim=2)
-        xp = xp / xp.norm(dim=2, keepdim=True).clamp(min=1e-9)
-        yp = torch.cross(u, xp, dim=2)
-        cx = torch.einsum("bik,bjk->bij", u, xp)  # u_i . x'_j
-        cy = torch.einsum("bik,bjk->bij", u, yp)
-        cos = torch.einsum("bik,bjk->bij", u, u).clamp(-1.0, 1.0)
-        angle = torch.acos(cos) * (18.0 / math.pi)  # units of 10 deg
-        pair_in = torch.stack(
-            [(PAIR_SCALE * cx).clamp(-PAIR_CLIP, PAIR_CLIP), (PAIR_SCALE * cy).clamp(-PAIR_CLIP, PAIR_CLIP), angle],
-            dim=3,
-        )
-        eye = torch.eye(m, device=obs.device, dtype=obs.dtype)
-        pair_mask = mask[:, :, None] * mask[:, None, :] * (1.0 - eye)
-        interference = (self.pair(pair_in) * pair_mask[:, :, :, None]).sum(dim=2)  # (B, m, P)
+    def forward(
+        self, own: torch.Tensor, pair: torch.Tensor, pair_mask: torch.Tensor, mask: torch.Tensor
+    ) -> torch.Tensor:
+        interference = (self.pair(pair) * pair_mask[:, :, :, None]).sum(dim=2)  # (B, m, P)
         h = self.link(torch.cat([own, interference], dim=2)).squeeze(2)  # (B, m)
         h = torch.where(mask > 0.5, h, torch.full_like(h, BIG))
         return h.min(dim=1, keepdim=True).values
@@ -116,11 +122,13 @@ class WaypointCritic(ContinuousCritic):
             n_critics,
             share_features_extractor,
         )
-        n_global = int(observation_space.shape[0]) - SLOT_FEATURES * m_u
+        self.m_u = m_u
+        self.n_global = int(observation_space.shape[0]) - SLOT_FEATURES * m_u
+        self.box = tuple(float(v) for v in box)
         self.kappa = float(kappa)
         self.hover_heads: list[HoverValue] = []
         for idx in range(n_critics):
-            head = HoverValue(m_u, n_global, box, tuple(pair), tuple(link))
+            head = HoverValue(tuple(pair), tuple(link))
             self.add_module(f"rf{idx}", head)
             self.hover_heads.append(head)
 
@@ -128,14 +136,14 @@ class WaypointCritic(ContinuousCritic):
         with torch.set_grad_enabled(not self.share_features_extractor):
             features = self.extract_features(obs, self.features_extractor)
         q_in = torch.cat([features, actions], dim=1)
-        return tuple(q(q_in) + self.kappa * r(obs, actions) for q, r in zip(self.q_networks, self.hover_heads))
+        geo = hover_geometry(obs, actions, self.m_u, self.n_global, self.box)  # once for both twins
+        return tuple(q(q_in) + self.kappa * r(*geo) for q, r in zip(self.q_networks, self.hover_heads))
 
     def q1_forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             features = self.extract_features(obs, self.features_extractor)
-        return self.q_networks[0](torch.cat([features, actions], dim=1)) + self.kappa * self.hover_heads[0](
-            obs, actions
-        )
+        geo = hover_geometry(obs, actions, self.m_u, self.n_global, self.box)
+        return self.q_networks[0](torch.cat([features, actions], dim=1)) + self.kappa * self.hover_heads[0](*geo)
 
 
 class WaypointTD3Policy(TD3Policy):
@@ -156,4 +164,4 @@ class WaypointTD3Policy(TD3Policy):
         return data
 
 
-__all__ = ["HoverValue", "WaypointCritic", "WaypointTD3Policy"]
+__all__ = ["HoverValue", "WaypointCritic", "WaypointTD3Policy", "hover_geometry"]

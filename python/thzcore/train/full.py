@@ -90,7 +90,6 @@ def make_model(env: Any, scenario: Scenario, cfg: FullConfig, seed: int, tensorb
     """SB3 TD3 on the full variant with ``cfg``."""
     import torch
     from stable_baselines3 import TD3
-    from stable_baselines3.common.noise import NormalActionNoise
 
     torch.set_num_threads(cfg.torch_threads)
     policy, kwargs = policy_spec(scenario, cfg)
@@ -105,7 +104,7 @@ def make_model(env: Any, scenario: Scenario, cfg: FullConfig, seed: int, tensorb
         gamma=cfg.gamma,
         train_freq=1,
         gradient_steps=cfg.gradient_steps,
-        action_noise=NormalActionNoise(mean=np.zeros(3), sigma=cfg.exploration_noise * np.ones(3)),
+        action_noise=exploration_noise(cfg, seed, env.num_envs),
         policy_delay=cfg.policy_delay,
         target_policy_noise=cfg.target_policy_noise,
         target_noise_clip=cfg.target_noise_clip,
@@ -115,6 +114,18 @@ def make_model(env: Any, scenario: Scenario, cfg: FullConfig, seed: int, tensorb
         device=cfg.device,
         verbose=0,
     )
+
+
+def exploration_noise(cfg: FullConfig, seed: int, n_envs: int) -> Any:
+    """One :class:`JumpNoise` per copy, each with its own seeded generator."""
+    from stable_baselines3.common.noise import VectorizedActionNoise
+
+    from .noise import JumpNoise
+
+    noises = [JumpNoise(3, cfg.exploration_noise, cfg.exploration_jump, seed=[seed, i]) for i in range(n_envs)]
+    vec = VectorizedActionNoise(noises[0], n_envs)
+    vec.noises = noises  # SB3 deep-copies one noise per copy: give each its own generator
+    return vec
 
 
 class VecEpisodeRecorder(BaseCallback):

@@ -1,0 +1,70 @@
+"""How long one decision of the shipped pilot takes (issue 9: < 1 ms), numpy only.
+
+    python benches/bench_pilot.py [--repeat 2000]
+
+Times, in one process on the same observations: ``pilot.act`` (the numpy forward pass),
+building the observation from the UAV state (``thzcore.observation.full_observation``),
+and the observation's outage call (the env's quadrature at rtol 1e-2), which a pilot
+flying outside the env needs once per step; and, for scale, the oracle's
+``thzcore.optimum`` on one topology. Prints medians and the machine's load average.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+import thzcore
+import thzcore.pilot
+from thzcore.evaluation import start_point, topology
+from thzcore.observation import REWARD_QUADRATURE_RTOL, full_observation
+
+
+def median_time(fn, repeat: int) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=2000)
+    args = ap.parse_args()
+    sc = thzcore.Scenario()
+    pilot = thzcore.pilot.load()
+    sbs = topology(sc, 1001)
+    pos, vel = start_point(sc), np.zeros(3)
+    m = sc.m_u
+    slots = np.zeros((m, 2))
+    slots[: len(sbs)] = sbs
+    active = np.zeros(m, dtype=bool)
+    active[: len(sbs)] = True
+    per_link = thzcore.outage(sc, pos, sbs, method="quadrature", rtol=REWARD_QUADRATURE_RTOL).per_link
+    target = pos if pilot.with_target else None
+    obs = full_observation(sc, pos, vel, slots, active, per_link, target)
+    load = os.getloadavg()
+    act = median_time(lambda: pilot.act(obs), args.repeat)
+    build = median_time(lambda: full_observation(sc, pos, vel, slots, active, per_link, target), args.repeat)
+    observe = median_time(
+        lambda: thzcore.outage(sc, pos, sbs, method="quadrature", rtol=REWARD_QUADRATURE_RTOL),
+        max(20, args.repeat // 10),
+    )
+    t0 = time.perf_counter()
+    thzcore.optimum(sc, sbs, start=pos, seed=0, method="quadrature")
+    oracle = time.perf_counter() - t0
+    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (2 cores)")
+    print(f"pilot.act (numpy forward pass):        {act * 1e3:8.3f} ms")
+    print(f"observation from the state:            {build * 1e3:8.3f} ms")
+    print(f"observation's outage call (quadrature): {observe * 1e3:8.3f} ms")
+    print(f"one decision, all of the above:        {(act + build + observe) * 1e3:8.3f} ms")
+    print(f"for scale, thzcore.optimum (quadrature): {oracle:8.2f} s = {oracle / act:.0f} decisions")
+
+
+if __name__ == "__main__":
+    main()

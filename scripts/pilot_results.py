@@ -1,0 +1,270 @@
+"""The generalising pilot's results, one command:
+
+    python scripts/pilot_results.py [--pilot default] [--out runs/pilot-results]
+        [--topologies 50] [--dynamic-seeds 11-20] [--changes 3] [--skip-algorithm1]
+
+1. **Held-out hover** (``thzcore.evaluation``): the pilot on 50 held-out topologies from
+   the area centre at rest, zero-shot and with the local refinement, against
+   ``thzcore.optimum`` (quadrature) on the same topology; settle time against the
+   minimum-time bound; decision time.
+2. **The 5 reproduction topologies** (seeds 1-5, as ``scripts/reproduce_paper.py``):
+   zero-shot pilot, pilot + refinement, Algorithm 1 fresh (the paper setting), Algorithm 1
+   warm-started from the pilot (``thz train --init``), the two baselines and the oracle
+   pilot, every hover point judged by the same quadrature.
+3. **Dynamic flight** (``thzcore.mission``): every pilot through the same 3 changes of
+   each of 10 seeds; time-averaged network max-outage; the paper's Fig. 4 in the dynamic
+   setting.
+
+Writes ``pilot_results.json``, ``pilot_results.md`` and ``fig4_dynamic.png`` into
+``--out`` and copies them to ``docs/results/`` and ``docs/figures/`` (``--no-docs`` to
+skip). The oracle is cached in ``--out/oracle.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+import thzcore
+from thzcore import evaluation, mission, pilot, plots
+from thzcore.outage import outage
+from thzcore.refine import refine
+from thzcore.train.config import TD3Config
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _q(values) -> dict:
+    a = np.asarray(values, dtype=float)
+    return {
+        "median": float(np.median(a)),
+        "p90": float(np.quantile(a, 0.9)),
+        "mean": float(a.mean()),
+        "max": float(a.max()),
+    }
+
+
+def _hover(sc: thzcore.Scenario, point, sbs) -> float:
+    return outage(sc, np.asarray(point, dtype=float), sbs, method="quadrature").max
+
+
+def held_out(sc, pil, oracle, n: int) -> dict:
+    rows = evaluation.judge(pil, sc, evaluation.HELD_OUT_SEEDS[:n], oracle, with_refinement=True)
+    return {"summary": evaluation.summary(rows), "rows": [r.to_dict() for r in rows]}
+
+
+def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool) -> list[dict]:
+    from thzcore.train.paper_run import run_paper
+    from thzcore.train.warm import run_warm
+
+    cfg = TD3Config()
+    rows = []
+    start = evaluation.start_point(sc)
+    for k in range(1, 6):
+        sbs = evaluation.topology(sc, k)
+        orc = oracle.get(k, sbs)
+        f = pilot.fly(pil, sc, sbs, start=start, duration_s=evaluation.FLIGHT_S)
+        ref = refine(sc, sbs, f.hover_point, geometry=pil.geometry)
+        row = {
+            "seed": k,
+            "n_sbs": len(sbs),
+            "oracle": orc["max"],
+            "pilot": f.hover_outage,
+            "pilot_refined": ref.outage,
+            "centroid_best_z": orc["baselines"]["centroid_best_z"]["max"],
+            "centroid_z60": orc["baselines"]["centroid_z60"]["max"],
+            "oracle_pilot": orc["max"],
+        }
+        if with_algorithm1:
+            t0 = time.perf_counter()
+            fresh = run_paper(sc, sbs, cfg, seed=k, run_dir=out / f"algorithm1-{k}", start=start, progress=False)
+            t1 = time.perf_counter()
+            warm = run_warm(sc, sbs, cfg, source, seed=k, run_dir=out / f"warm-{k}", start=start, progress=False)
+            t2 = time.perf_counter()
+            row.update(
+                algorithm1=_hover(sc, fresh["hover_point"], sbs),
+                algorithm1_convergence=fresh["convergence_episode"],
+                algorithm1_s=t1 - t0,
+                warm=_hover(sc, warm["hover_point"], sbs),
+                warm_convergence=warm["convergence_episode"],
+                warm_s=t2 - t1,
+            )
+        rows.append(row)
+        print(
+            f"reproduction topology {k}: " + ", ".join(f"{a} {b:.4g}" for a, b in row.items() if isinstance(b, float)),
+            flush=True,
+        )
+    return rows
+
+
+def dynamic(sc, pil, seeds, changes: int, with_algorithm1: bool, out: Path) -> dict:
+    flights: dict[str, list] = {}
+
+    def controllers():
+        yield mission.PilotController(pil)
+        yield mission.PilotController(pil, refine_hover=True)
+        yield mission.PointController("oracle pilot", mission.oracle_point(sc), sc)
+        yield mission.PointController("centroid best z", mission.centroid_point(sc), sc)
+        yield mission.PointController("centroid 60 m", mission.centroid_point(sc, 60.0), sc)
+        if with_algorithm1:
+            from thzcore.train.dynamic import Algorithm1Controller
+
+            yield Algorithm1Controller(sc, TD3Config(), seed, out / f"fly-{seed}", progress=False)
+
+    for seed in seeds:
+        for c in controllers():
+            t0 = time.perf_counter()
+            f = mission.fly_mission(c, sc, seed=seed, changes=changes)
+            flights.setdefault(c.name, []).append(
+                {
+                    "seed": seed,
+                    "mean_outage": f.mean_outage,
+                    "times": f.times.tolist(),
+                    "outage": f.outage.tolist(),
+                    "change_times": [s["t_start_s"] for s in f.segments[1:]],
+                    "segments": [{k: v for k, v in s.items() if k != "sbs"} for s in f.segments],
+                    "wall_s": time.perf_counter() - t0,
+                }
+            )
+        print(
+            f"dynamic seed {seed}: " + ", ".join(f"{n} {v[-1]['mean_outage']:.4f}" for n, v in flights.items()),
+            flush=True,
+        )
+    oracle_means = np.array([f["mean_outage"] for f in flights["oracle pilot"]])
+    summary = {}
+    for name, fl in flights.items():
+        means = np.array([f["mean_outage"] for f in fl])
+        summary[name] = {
+            "mean_outage": float(means.mean()),
+            "over_oracle_pilot": _q(means / oracle_means),
+            "per_seed": means.tolist(),
+        }
+    return {"summary": summary, "flights": flights}
+
+
+def markdown(res: dict) -> str:
+    lines = []
+    h = res["held_out"]["summary"]
+    lines += [
+        f"Held-out topologies: {h['topologies']} (seeds {evaluation.HELD_OUT_FIRST_SEED}-"
+        f"{evaluation.HELD_OUT_FIRST_SEED + h['topologies'] - 1}), from the area centre at rest, hover after "
+        f"{evaluation.FLIGHT_S:.0f} s, against `thzcore.optimum` (quadrature).",
+        "",
+        "| | median | 90th percentile | max |",
+        "|---|---|---|---|",
+    ]
+    for key, label in (
+        ("hover_over_oracle", "pilot hover / oracle (zero-shot)"),
+        ("refined_over_oracle", "pilot + refinement / oracle"),
+        ("centroid_best_z_over_oracle", "centroid at best altitude / oracle"),
+        ("centroid_z60_over_oracle", "centroid at 60 m / oracle"),
+        ("settle_over_bound", "settle time / minimum-time bound"),
+        ("decision_ms", "decision (pilot.act), ms"),
+        ("refine_s", "refinement, s"),
+    ):
+        if key in h:
+            lines.append(f"| {label} | {h[key]['median']:.3f} | {h[key]['p90']:.3f} | {h[key]['max']:.3f} |")
+    rows = res["reproduction"]
+    lines += ["", "Reproduction topologies (seeds 1-5): network outage at the hover point (quadrature), / oracle.", ""]
+    cols = [
+        ("pilot", "pilot"),
+        ("pilot_refined", "pilot + refinement"),
+        ("algorithm1", "Algorithm 1 fresh"),
+        ("warm", "Algorithm 1 warm"),
+        ("centroid_best_z", "centroid best z"),
+        ("centroid_z60", "centroid 60 m"),
+        ("oracle_pilot", "oracle pilot"),
+    ]
+    cols = [c for c in cols if c[0] in rows[0]]
+    lines.append(
+        "| topology | SBSs | oracle | " + " | ".join(c[1] for c in cols) + " | converged fresh / warm (episode) |"
+    )
+    lines.append("|---" * (len(cols) + 4) + "|")
+    for r in rows:
+        conv = f"{r.get('algorithm1_convergence', '-')} / {r.get('warm_convergence', '-')}"
+        lines.append(
+            f"| {r['seed']} | {r['n_sbs']} | {r['oracle']:.4f} | "
+            + " | ".join(f"{r[c] / r['oracle']:.3f}" for c, _ in cols)
+            + f" | {conv} |"
+        )
+    lines.append(
+        "| median | | | " + " | ".join(f"{np.median([r[c] / r['oracle'] for r in rows]):.3f}" for c, _ in cols) + " | |"
+    )
+    d = res["dynamic"]["summary"]
+    lines += [
+        "",
+        f"Dynamic flight: seeds {res['dynamic_seeds'][0]}-{res['dynamic_seeds'][-1]}, "
+        f"{res['changes']} topologies each, time-averaged network max-outage (quadrature at every 1 s instant).",
+        "",
+        "| pilot | mean outage | / oracle pilot: median | mean | max |",
+        "|---|---|---|---|---|",
+    ]
+    for name, s in d.items():
+        r = s["over_oracle_pilot"]
+        lines.append(f"| {name} | {s['mean_outage']:.4f} | {r['median']:.3f} | {r['mean']:.3f} | {r['max']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pilot", default="default")
+    ap.add_argument("--out", default="runs/pilot-results")
+    ap.add_argument("--topologies", type=int, default=evaluation.HELD_OUT_COUNT)
+    ap.add_argument("--dynamic-seeds", default="11-20")
+    ap.add_argument("--changes", type=int, default=3)
+    ap.add_argument("--skip-algorithm1", action="store_true", help="leave out Algorithm 1 (the slow part)")
+    ap.add_argument("--no-docs", action="store_true")
+    args = ap.parse_args()
+    lo, hi = (int(v) for v in args.dynamic_seeds.split("-"))
+    seeds = list(range(lo, hi + 1))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = thzcore.Scenario()
+    pil = pilot.load(args.pilot)
+    oracle = evaluation.OracleCache(sc, out / "oracle.json", pil.geometry)
+    t0, c0 = time.perf_counter(), time.process_time()
+    res = {
+        "pilot": args.pilot,
+        "pilot_meta": {k: v for k, v in pil.meta.items() if k in ("training", "command")},
+        "load_average_start": os.getloadavg(),
+        "dynamic_seeds": seeds,
+        "changes": args.changes,
+    }
+    res["held_out"] = held_out(sc, pil, oracle, args.topologies)
+    print(json.dumps(res["held_out"]["summary"], indent=1), flush=True)
+    res["reproduction"] = reproduction(sc, pil, args.pilot, oracle, out, not args.skip_algorithm1)
+    res["dynamic"] = dynamic(sc, pil, seeds, args.changes, not args.skip_algorithm1, out)
+    res["wall_s"], res["cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
+    res["load_average_end"] = os.getloadavg()
+    (out / "pilot_results.json").write_text(json.dumps(res, indent=1))
+    md = markdown(res)
+    (out / "pilot_results.md").write_text(md)
+    panels = []
+    for seed in seeds[:3]:
+        flights = []
+        change_times: list = []
+        for name, fl in res["dynamic"]["flights"].items():
+            f = next(x for x in fl if x["seed"] == seed)
+            flights.append({"name": name, "times": f["times"], "outage": f["outage"]})
+            change_times = f["change_times"]
+        panels.append({"seed": seed, "flights": flights, "change_times": change_times})
+    plots.plot_dynamic_flights(
+        panels,
+        out / "fig4_dynamic.png",
+        title="network max outage across topology changes, every pilot on the same seeds",
+    )
+    print(md)
+    if not args.no_docs:
+        shutil.copy(out / "pilot_results.md", ROOT / "docs" / "results" / "pilot_results.md")
+        shutil.copy(out / "pilot_results.json", ROOT / "docs" / "results" / "pilot_results.json")
+        shutil.copy(out / "fig4_dynamic.png", ROOT / "docs" / "figures" / "fig4_dynamic.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,198 @@
+"""The pilot without torch: its numpy forward pass equals the torch policy, its encoder does
+not care about the slot order, its flight obeys the kinematic limits, and the shipped
+pilot loads and flies with torch and gymnasium blocked."""
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import thzcore
+from thzcore import pilot as pilot_mod
+from thzcore.evaluation import start_point, topology
+from thzcore.mission import UavState, centroid_point
+
+SC = thzcore.Scenario()
+
+
+def _observations(action: str, n: int = 64) -> np.ndarray:
+    gym = pytest.importorskip("gymnasium")
+    del gym
+    from thzcore.envs import UavThzEnv
+
+    env = UavThzEnv(action=action, outage_method="mc", outage_samples=64)
+    obs, _ = env.reset(seed=5)
+    rows = [obs]
+    rng = np.random.default_rng(0)
+    while len(rows) < n:
+        obs, _, _, truncated, _ = env.step(rng.uniform(-1, 1, 3).astype(np.float32))
+        rows.append(obs)
+        if truncated:
+            obs, _ = env.reset()
+    return np.array(rows)
+
+
+@pytest.mark.parametrize(
+    "encoder, critic, action", [("deepsets", "hover", "waypoint"), ("flat", "plain", "acceleration")]
+)
+def test_numpy_actions_equal_the_torch_policy(tmp_path, encoder, critic, action):
+    torch = pytest.importorskip("torch")
+    from thzcore.train.config import FullConfig
+    from thzcore.train.export import export_pilot
+    from thzcore.train.full import make_model, make_vec_env
+
+    cfg = FullConfig(
+        action=action,
+        encoder=encoder,
+        critic=critic,
+        shaping=action == "waypoint",
+        n_envs=2,
+        outage_samples=64,
+        outage_method="mc",
+    )
+    model = make_model(make_vec_env(SC, cfg, seed=0), SC, cfg, seed=3)
+    # Move the weights off their initialisation (by about a trained net's spread) so
+    # every layer matters and the actions are not saturated at +-1.
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in model.policy.actor.parameters():
+            p.add_(0.05 * torch.randn(p.shape, generator=gen))
+    path = export_pilot(model, tmp_path / "p.npz", SC, action, "exact3d", {"training": {"config": cfg.to_dict()}})
+    pil = pilot_mod.load(path)
+    obs = _observations(action)
+    with torch.no_grad():
+        expected = model.policy.actor(torch.as_tensor(obs)).numpy()
+        actor = model.policy.actor.double()  # SB3's forward casts to float32: call its parts
+        exact = actor.mu(actor.features_extractor(torch.as_tensor(obs, dtype=torch.float64))).numpy()
+    got = pil.network.forward(obs)
+    assert 0.01 < np.abs(expected).mean() < 0.99  # neither dead nor saturated
+    # The torch policy (float32) and the numpy pass agree to 1e-6; in float64 both
+    # compute the same formula, so they agree to round-off.
+    assert np.abs(got - expected).max() < 1e-6
+    assert np.abs(got - exact).max() < 1e-12
+    # act() returns float32 of the same, for one observation or a batch
+    np.testing.assert_allclose(pil.act(obs[3]), got[3], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(pil.act(obs), got, rtol=0, atol=1e-7)
+
+
+def test_deepsets_pilot_ignores_the_slot_order():
+    pil = pilot_mod.load()
+    if pil.network.encoder != "deepsets":
+        pytest.skip("the shipped pilot has no set encoder")
+    rng = np.random.default_rng(1)
+    g = pil.network.n_global
+    obs = _observations(pil.action_mode, 8)
+    perm = rng.permutation(SC.m_u)
+    shuffled = obs.copy()
+    slots = shuffled[:, g:].reshape(len(obs), SC.m_u, 4)
+    shuffled[:, g:] = slots[:, perm].reshape(len(obs), -1)
+    np.testing.assert_allclose(pil.act(shuffled), pil.act(obs), rtol=0, atol=1e-6)
+    # and the slots do matter: moving one SBS changes the action
+    moved = obs.copy()
+    moved[:, g] += 0.2 * moved[:, g + 2]
+    assert np.abs(pil.act(moved) - pil.act(obs)).max() > 1e-4
+
+
+def test_fly_respects_the_kinematic_limits_and_reports_its_hover_point():
+    pil = pilot_mod.load()
+    sbs = topology(SC, 7)
+    f = pilot_mod.fly(pil, SC, sbs, start=start_point(SC), duration_s=40)
+    assert f.times[0] == 0 and f.times[-1] == pytest.approx(40.0)
+    np.testing.assert_allclose(np.diff(f.times), SC.dt)
+    assert len(f.positions) == len(f.velocities) == len(f.times)
+    h = np.diff(f.fine_times)
+    assert np.all(h > 0)
+    v = np.diff(f.fine_positions, axis=0) / h[:, None]
+    assert np.linalg.norm(v, axis=1).max() <= SC.v_max + 1e-6
+    speed_change = np.linalg.norm(np.diff(v, axis=0), axis=1) / h[1:]
+    assert speed_change.max() <= SC.a_max * (1 + 1e-6) + 1e-6
+    assert np.all(f.fine_positions[:, 2] >= SC.h_min - 1e-9) and np.all(f.fine_positions[:, 2] <= SC.h_max + 1e-9)
+    np.testing.assert_array_equal(f.hover_point, f.positions[-1])
+    direct = thzcore.outage(SC, f.hover_point, sbs, method="quadrature")
+    assert f.hover_outage == pytest.approx(direct.max, rel=1e-12)
+
+
+def test_bad_flight_input_is_refused():
+    pil = pilot_mod.load()
+    sbs = topology(SC, 7)
+    with pytest.raises(ValueError, match="start"):
+        pilot_mod.fly(pil, SC, sbs, start=[75, 75, 500])
+    with pytest.raises(ValueError, match="sbs"):
+        pilot_mod.fly(pil, SC, np.zeros((9, 2)))
+    with pytest.raises(ValueError, match="duration_s"):
+        pilot_mod.fly(pil, SC, sbs, duration_s=float("nan"))
+    with pytest.raises(ValueError, match="observation"):
+        pil.act(np.zeros(5))
+    with pytest.raises(ValueError, match="pilot"):
+        pilot_mod.load("/nonexistent/pilot")
+
+
+BLOCKED = textwrap.dedent(
+    """
+    import importlib.abc, sys
+
+    class Block(importlib.abc.MetaPathFinder):
+        def find_spec(self, name, path=None, target=None):
+            if name.split(".")[0] in ("torch", "gymnasium", "stable_baselines3"):
+                raise ImportError(f"blocked: {name}")
+            return None
+
+    sys.meta_path.insert(0, Block())
+    """
+)
+
+
+def test_shipped_pilot_flies_without_torch_and_beats_the_centroid_baseline():
+    """Five fixed topologies, numpy only: the pilot's hover beats hovering above the SBS
+    centroid at its best altitude (the stronger of the two baselines) on every one."""
+    code = BLOCKED + textwrap.dedent(
+        """
+        import json
+        import numpy as np
+        import thzcore, thzcore.pilot
+        from thzcore.evaluation import start_point, topology
+        from thzcore.mission import UavState, centroid_point
+
+        sc = thzcore.Scenario()
+        pil = thzcore.pilot.load()
+        out = []
+        for seed in (1, 2, 3, 4, 5):
+            sbs = topology(sc, seed)
+            f = thzcore.pilot.fly(pil, sc, sbs, start=start_point(sc), duration_s=45)
+            m = sc.m_u
+            slots = np.zeros((m, 2)); slots[: len(sbs)] = sbs
+            active = np.zeros(m, dtype=bool); active[: len(sbs)] = True
+            state = UavState(0.0, start_point(sc), np.zeros(3), slots, active, np.zeros(len(sbs)))
+            c = centroid_point(sc)(state)
+            base = thzcore.outage(sc, c, sbs, method="quadrature").max
+            out.append([f.hover_outage, base])
+        assert "torch" not in sys.modules and "gymnasium" not in sys.modules
+        print(json.dumps(out))
+        """
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False)
+    assert res.returncode == 0, res.stderr
+    pairs = json.loads(res.stdout.strip().splitlines()[-1])
+    assert len(pairs) == 5
+    for hover, base in pairs:
+        assert hover < base, pairs
+
+
+def test_centroid_baseline_matches_the_oracle_definition():
+    """The mission's centroid-at-best-altitude point: above the centroid, and no altitude
+    of the 101 it scans is better (an independent scan with the same estimator)."""
+    sbs = topology(SC, 3)
+    m = SC.m_u
+    slots = np.zeros((m, 2))
+    slots[: len(sbs)] = sbs
+    active = np.zeros(m, dtype=bool)
+    active[: len(sbs)] = True
+    state = UavState(0.0, start_point(SC), np.zeros(3), slots, active, np.zeros(len(sbs)))
+    p = centroid_point(SC)(state)
+    np.testing.assert_allclose(p[:2], sbs.mean(axis=0))
+    zs = np.linspace(SC.h_min, SC.h_max, 101)
+    vals = [thzcore.outage(SC, [p[0], p[1], z], sbs, method="quadrature").max for z in zs]
+    assert thzcore.outage(SC, p, sbs, method="quadrature").max == pytest.approx(min(vals), rel=1e-12)

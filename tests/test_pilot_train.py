@@ -1,0 +1,135 @@
+"""Training the pilot (TD3 on the full variant) with tiny budgets: a real learning signal,
+the run directory's pilot loads like the shipped one, the warm start of Algorithm 1, and
+the command line."""
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import thzcore
+from thzcore import pilot as pilot_mod
+from thzcore.cli import main
+from thzcore.evaluation import start_point, topology
+from thzcore.train.config import FullConfig
+from thzcore.train.full import TRAIN_SEED_BASE, make_model, make_vec_env, train_full, train_seeds
+
+SC = thzcore.Scenario()
+TINY = {"n_envs": 4, "learning_starts": 400, "batch_size": 64, "buffer_size": 20_000, "checkpoint_every": 10**6}
+
+
+def _mean_hover(p, seeds):
+    return float(
+        np.mean(
+            [pilot_mod.fly(p, SC, topology(SC, s), start=start_point(SC), duration_s=30).hover_outage for s in seeds]
+        )
+    )
+
+
+def test_training_seeds_are_disjoint_from_every_evaluation_seed():
+    from thzcore.evaluation import HELD_OUT_SEEDS
+
+    seeds = train_seeds(0, 8) + train_seeds(5, 8)
+    assert min(seeds) >= TRAIN_SEED_BASE > max(HELD_OUT_SEEDS)
+    assert len(set(seeds)) == len(seeds)
+
+
+@pytest.mark.slow
+def test_a_short_training_improves_on_the_untrained_pilot(tmp_path):
+    """Same seed, same held-out topologies: 4000 steps of TD3 lower the mean hover outage."""
+    cfg = FullConfig(total_timesteps=4000, **TINY)
+    model = make_model(make_vec_env(SC, cfg, seed=0), SC, cfg, seed=0)
+    from thzcore.train.export import export_pilot
+
+    before = pilot_mod.load(export_pilot(model, tmp_path / "before.npz", SC, cfg.action, cfg.geometry, {}))
+    run = tmp_path / "run"
+    summary = train_full(SC, cfg, seed=0, run_dir=run, progress=False)
+    assert summary["timesteps"] == 4000
+    after = pilot_mod.load(run)  # the run directory loads like the shipped pilot
+    seeds = (1001, 1002, 1003, 1004)
+    b, a = _mean_hover(before, seeds), _mean_hover(after, seeds)
+    assert a < 0.8 * b, (b, a)
+
+
+def test_run_directory_checkpoints_resume_and_load_as_a_pilot(tmp_path):
+    cfg = FullConfig(total_timesteps=16, n_envs=2, learning_starts=4, batch_size=4, buffer_size=64, checkpoint_every=8)
+    run = tmp_path / "run"
+    s = train_full(SC, cfg, seed=1, run_dir=run, progress=False)
+    assert s["timesteps"] == 16 and (run / "pilot.npz").exists() and (run / "episodes.csv").exists()
+    s = train_full(SC, cfg, seed=1, run_dir=run, resume=True, progress=False, cfg_changes={"total_timesteps": 24})
+    assert s["timesteps"] == 24
+    p = pilot_mod.load(run)
+    assert p.meta["training"]["timesteps"] == 24 and p.action_mode == "waypoint"
+    obs = np.zeros(p.observation_size, dtype=np.float32)
+    assert p.act(obs).shape == (3,)
+
+
+def test_ctrl_c_saves_the_run_before_stopping(tmp_path, monkeypatch):
+    from thzcore.train import full
+    from thzcore.train.algorithm1 import TrainingInterrupted
+
+    calls = {"n": 0}
+    real = full.VecEpisodeRecorder._on_step
+
+    def interrupt(self):
+        calls["n"] += 1
+        if calls["n"] == 5:
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(full.VecEpisodeRecorder, "_on_step", interrupt)
+    cfg = FullConfig(total_timesteps=100, n_envs=2, learning_starts=4, batch_size=4, buffer_size=64)
+    with pytest.raises(TrainingInterrupted):
+        train_full(SC, cfg, seed=1, run_dir=tmp_path, progress=False)
+    state = json.loads((tmp_path / "state.json").read_text())
+    assert 0 < state["num_timesteps"] < 100 and (tmp_path / "pilot.npz").exists()
+
+
+def test_warm_start_runs_algorithm1_from_the_pilot(tmp_path):
+    from thzcore.train.config import TD3Config
+    from thzcore.train.warm import run_warm
+
+    cfg = TD3Config(episodes=3, episode_steps=4, batch_size=8, buffer_size=64, outage_method="mc", outage_samples=256)
+    r = run_warm(SC, topology(SC, 1), cfg, "default", seed=0, run_dir=tmp_path, oracle=False, progress=False)
+    assert r["episodes"] == 3 and len(r["episode_rewards"]) == 3
+    assert (tmp_path / "result.json").exists() and (tmp_path / "checkpoint.zip").exists()
+    assert SC.h_min <= r["hover_point"][2] <= SC.h_max
+
+
+def run(capsys, argv):
+    code = main(argv)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_fly_draws_the_same_topologies_with_and_without_a_policy(tmp_path, capsys):
+    common = ["fly", "--changes", "2", "--seed", "4", "--no-oracle", "--no-progress", "--json"]
+    code, stdout, err = run(capsys, [*common, "--policy", "default", "--out", str(tmp_path / "p")])
+    assert code == 0, err
+    with_policy = json.loads(stdout)["segments"]
+    tiny = ["--episodes", "1", "--episode-steps", "2", "--learning-starts", "2", "--batch-size", "2", "--samples", "64"]
+    code, stdout, err = run(capsys, [*common, *tiny, "--method", "mc", "--out", str(tmp_path / "a")])
+    assert code == 0, err
+    algorithm1 = json.loads(stdout)["segments"]
+    assert len(with_policy) == len(algorithm1) == 2
+    for a, b in zip(with_policy, algorithm1):
+        assert a["sbs"] == b["sbs"] and a["t_start_s"] == b["t_start_s"] and a["t_end_s"] == b["t_end_s"]
+
+
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["train", "--variant", "full", "--episodes", "3"], "--episodes applies to --variant paper only"),
+        (["train", "--n-envs", "3"], "--n-envs applies to --variant full only"),
+        (["train", "--variant", "full", "--init", "default"], "--init applies to --variant paper"),
+        (["train", "--variant", "full", "--action", "jump"], "action"),
+        (["train", "--init", "/nonexistent/pilot"], "pilot"),
+        (["fly", "--refine"], "--refine applies to a pilot"),
+    ],
+)
+def test_bad_pilot_options_exit_2_with_one_line(tmp_path, capsys, argv, match):
+    code, _, err = run(capsys, [*argv, "--out", str(tmp_path / "x"), "--no-progress"])
+    assert code == 2
+    assert err.count("\n") == 1 and err.startswith("thz: error:") and match in err
