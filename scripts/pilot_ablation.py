@@ -91,7 +91,7 @@ def main() -> None:
         "| + refinement median | p90 | settle/bound median |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for key, r in results.items():
+    for r in results.values():
         s = r["summary"]
         lines.append(
             f"| {r['variant']} | {r['seed']} | {r['timesteps']} | {r['train_wall_s']:.0f} | {r['train_cpu_s']:.0f} | "

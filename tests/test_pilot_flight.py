@@ -96,7 +96,7 @@ def test_full_env_with_a_fixed_topology_never_changes_it():
 
 def _same_sequence(a, b):
     assert len(a.segments) == len(b.segments)
-    for sa, sb in zip(a.segments, b.segments):
+    for sa, sb in zip(a.segments, b.segments, strict=True):
         np.testing.assert_allclose(sa["sbs"], sb["sbs"])
         assert sa["t_start_s"] == sb["t_start_s"] and sa["t_end_s"] == sb["t_end_s"]
 

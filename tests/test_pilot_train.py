@@ -114,7 +114,7 @@ def test_fly_draws_the_same_topologies_with_and_without_a_policy(tmp_path, capsy
     assert code == 0, err
     algorithm1 = json.loads(stdout)["segments"]
     assert len(with_policy) == len(algorithm1) == 2
-    for a, b in zip(with_policy, algorithm1):
+    for a, b in zip(with_policy, algorithm1, strict=True):
         assert a["sbs"] == b["sbs"] and a["t_start_s"] == b["t_start_s"] and a["t_end_s"] == b["t_end_s"]
 
 

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from .channel import Geometry
 from .optimum import min_time_profile, optimum
 from .outage import outage_many
 from .pilot import HOVER_RTOL, SETTLE_WITHIN, Pilot, fly
@@ -58,15 +59,15 @@ class OracleCache:
     """``thzcore.optimum`` (quadrature, from the start point) per topology seed, cached on
     disk as JSON (keyed by seed; the SBSs are stored and checked)."""
 
-    def __init__(self, scenario: Scenario, path: str | Path | None, geometry: str = "exact3d"):
+    def __init__(self, scenario: Scenario, path: str | Path | None, geometry: Geometry = "exact3d"):
         self.scenario = scenario
         self.geometry = geometry
         self.path = None if path is None else Path(path)
-        self._data: dict[str, dict] = {}
+        self._data: dict[str, dict[str, Any]] = {}
         if self.path is not None and self.path.exists():
             self._data = json.loads(self.path.read_text())
 
-    def get(self, seed: int, sbs: np.ndarray) -> dict:
+    def get(self, seed: int, sbs: np.ndarray) -> dict[str, Any]:
         key = str(seed)
         hit = self._data.get(key)
         if (
@@ -100,7 +101,7 @@ class HoverJudgement:
 
     seed: int
     n_sbs: int
-    hover_point: list
+    hover_point: list[float]
     hover_outage: float
     oracle_outage: float
     ratio: float
@@ -113,14 +114,14 @@ class HoverJudgement:
     refine_evaluations: int | None
     refine_s: float | None
     decision_ms_median: float
-    baselines: dict
+    baselines: dict[str, float]
     """Each baseline's outage over the oracle's."""
 
     @property
     def settle_ratio(self) -> float:
         return self.settle_s / self.bound_s if self.bound_s > 0 else 1.0
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {**dataclasses.asdict(self), "settle_ratio": self.settle_ratio}
 
 
@@ -176,10 +177,10 @@ def _settle(times: np.ndarray, values: np.ndarray) -> float:
     return float(times[min(k, len(times) - 1)])
 
 
-def summary(rows: list[HoverJudgement]) -> dict:
+def summary(rows: list[HoverJudgement]) -> dict[str, Any]:
     """Median and 90th percentile of the ratios, with and without refinement."""
 
-    def q(values: list[float]) -> dict:
+    def q(values: list[float]) -> dict[str, float]:
         arr = np.asarray(values, dtype=float)
         return {"median": float(np.median(arr)), "p90": float(np.quantile(arr, 0.9)), "max": float(arr.max())}
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from . import tracker
 from .actuation import actuate
+from .channel import Geometry
 from .observation import DEFAULT_OUTAGE_METHOD, REWARD_QUADRATURE_RTOL, full_observation
 from .outage import outage, outage_many
 from .pilot import HOVER_RTOL, Pilot
@@ -57,7 +58,7 @@ class UavState:
 
     @property
     def sbs(self) -> np.ndarray:
-        return self.slot_positions[self.active]
+        return np.asarray(self.slot_positions[self.active], dtype=np.float64)
 
     @property
     def slots(self) -> np.ndarray:
@@ -91,7 +92,7 @@ class PilotController:
         self._target: np.ndarray | None = None
         self._hold: np.ndarray | None = None
         self._steady = False
-        self.refinements: list[dict] = []
+        self.refinements: list[dict[str, Any]] = []
 
     def on_change(self, state: UavState) -> None:
         self._hold = None
@@ -102,8 +103,8 @@ class PilotController:
     def step(self, state: UavState) -> tuple[np.ndarray, np.ndarray]:
         sc = self.pilot.scenario
         if self._hold is not None:
-            move = tracker.track_step(sc, state.position, state.velocity, self._hold)
-            return move.position, move.velocity
+            held = tracker.track_step(sc, state.position, state.velocity, self._hold)
+            return held.position, held.velocity
         assert self._target is not None, "on_change must come first"
         obs = full_observation(
             sc,
@@ -157,7 +158,7 @@ class PointController:
         return move.position, move.velocity
 
 
-def oracle_point(scenario: Scenario, geometry: str = "exact3d", seed: int = 0) -> Callable[[UavState], np.ndarray]:
+def oracle_point(scenario: Scenario, geometry: Geometry = "exact3d", seed: int = 0) -> Callable[[UavState], np.ndarray]:
     """The oracle's hover point of the state's topology (``thzcore.optimum``, quadrature)."""
     from .optimum import optimum
 
@@ -170,7 +171,7 @@ def oracle_point(scenario: Scenario, geometry: str = "exact3d", seed: int = 0) -
 
 
 def centroid_point(
-    scenario: Scenario, altitude: float | None = None, geometry: str = "exact3d"
+    scenario: Scenario, altitude: float | None = None, geometry: Geometry = "exact3d"
 ) -> Callable[[UavState], np.ndarray]:
     """Above the SBS centroid: at ``altitude`` m, or (None) at its best altitude among 101
     over ``[h_min, h_max]`` under the quadrature (the oracle's ``centroid_best_z``)."""
@@ -182,7 +183,7 @@ def centroid_point(
         zs = np.linspace(scenario.h_min, scenario.h_max, 101)
         pts = np.column_stack([np.full_like(zs, c[0]), np.full_like(zs, c[1]), zs])
         vals = outage_many(scenario, pts, state.sbs, geometry=geometry, method="quadrature").max
-        return pts[int(np.argmin(vals))]
+        return np.asarray(pts[int(np.argmin(vals))], dtype=np.float64)
 
     return choose
 
@@ -203,7 +204,7 @@ class MissionFlight:
     """(K, m_u) outage of each antenna slot at each instant (NaN where the slot is free)."""
     topology: np.ndarray
     """(K,) index of the topology in force."""
-    segments: list[dict]
+    segments: list[dict[str, Any]]
     """Per topology: SBSs, start and end time, outage at the end."""
 
     @property
@@ -212,7 +213,7 @@ class MissionFlight:
         return float(np.mean(self.outage))
 
 
-def _per_link(scenario: Scenario, position: np.ndarray, process: TopologyProcess, geometry: str) -> np.ndarray:
+def _per_link(scenario: Scenario, position: np.ndarray, process: TopologyProcess, geometry: Geometry) -> np.ndarray:
     return outage(
         scenario,
         position,
@@ -230,7 +231,7 @@ def fly_mission(
     seed: int,
     changes: int,
     start: Any = None,
-    geometry: str = "exact3d",
+    geometry: Geometry = "exact3d",
 ) -> MissionFlight:
     """Flies ``controller`` from ``start`` (default the area centre at mid altitude, at
     rest) through ``changes`` topologies of the seeded process; the flight ends when the

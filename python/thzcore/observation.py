@@ -11,12 +11,13 @@ import math
 
 import numpy as np
 
+from .outage import Method
 from .scenario import Scenario
 
 P_FLOOR = 1e-6
 """Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (docs/model.md#outage)."""
 LOG10_FLOOR = math.log10(P_FLOOR)
-DEFAULT_OUTAGE_METHOD = "quadrature"
+DEFAULT_OUTAGE_METHOD: Method = "quadrature"
 """The reward's (and the observation's) outage estimator: the deterministic quadrature;
 ``"mc"`` with ``outage_samples`` draws is the alternative."""
 REWARD_QUADRATURE_RTOL = 1e-2
@@ -61,7 +62,7 @@ def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
 
 def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
     """``1 + log10(max(P, 1e-6)) / 3``, in [-1, 1]: P = 1 -> 1, P <= 1e-6 -> -1."""
-    return 1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR
+    return np.asarray(1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR, dtype=np.float64)
 
 
 def reward_of(p_out_max: float) -> float:

@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from .actuation import ACTION_MODES, actuate
+from .channel import Geometry
 from .observation import (
     DEFAULT_OUTAGE_METHOD,
     REWARD_QUADRATURE_RTOL,
@@ -54,7 +55,7 @@ SETTLE_WITHIN = 0.02
 
 
 def _relu(x: np.ndarray) -> np.ndarray:
-    return np.maximum(x, 0.0)
+    return np.asarray(np.maximum(x, 0.0), dtype=np.float64)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +96,7 @@ class PilotNetwork:
             h = h @ w.T + b
             if k < len(self.mu) - 1:
                 h = _relu(h)
-        return np.tanh(h)
+        return np.asarray(np.tanh(h), dtype=np.float64)
 
 
 # -- the pilot ---------------------------------------------------------------------------
@@ -110,8 +111,8 @@ class Pilot:
     """How the action moves the UAV (:mod:`thzcore.actuation`)."""
     scenario: Scenario
     """The scenario it was trained on."""
-    geometry: str
-    meta: dict
+    geometry: Geometry
+    meta: dict[str, Any]
     """The file's JSON header: training command, config, budget, held-out figures."""
 
     @property
@@ -150,7 +151,7 @@ def _pairs(arrays: Any, prefix: str, n: int) -> tuple[tuple[np.ndarray, np.ndarr
     )
 
 
-def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
+def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> Path:
     """Writes a pilot file: ``arrays`` (``phi{k}.weight`` / ``.bias``, ``mu{k}.weight`` /
     ``.bias``, optionally the critics for a warm start) and the JSON header ``meta``
     (it must say ``encoder``, ``action``, ``m_u``, ``phi_layers``, ``mu_layers``,
@@ -160,14 +161,13 @@ def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
     header = json.dumps({"format": FORMAT, **meta}, allow_nan=False)
     tmp = path.with_name("tmp-" + path.name)
     with open(tmp, "wb") as fh:
-        np.savez_compressed(
-            fh, meta=np.array(header), **{k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
-        )
+        payload: dict[str, Any] = {k: np.asarray(v, dtype=np.float32) for k, v in arrays.items()}
+        np.savez_compressed(fh, meta=np.array(header), **payload)
     tmp.replace(path)
     return path
 
 
-def read(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
+def read(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
     """The header and the arrays of a pilot file (no pickles are ever loaded)."""
     with np.load(path, allow_pickle=False) as data:
         meta = json.loads(str(data["meta"]))
@@ -240,7 +240,7 @@ class PilotFlight:
 
 
 def _observed(
-    scenario: Scenario, position: np.ndarray, sbs: np.ndarray, slots: np.ndarray, geometry: str
+    scenario: Scenario, position: np.ndarray, sbs: np.ndarray, slots: np.ndarray, geometry: Geometry
 ) -> np.ndarray:
     """Per-link outage as the env observes it (its reward estimator)."""
     return outage(

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .channel import Geometry
 from .optimum import _compass_search, _Objective
 from .scenario import Scenario
 
@@ -50,7 +51,7 @@ def refine(
     step_m: float = DEFAULT_STEP_M,
     tol_m: float = DEFAULT_TOL_M,
     max_iter: int = DEFAULT_MAX_ITER,
-    geometry: str = "exact3d",
+    geometry: Geometry = "exact3d",
 ) -> Refinement:
     """Compass search on the quadrature outage from ``point`` (3,) within the flight box."""
     t0 = time.perf_counter()

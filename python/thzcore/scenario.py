@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Optional, Union
+from typing import Any
 
 from . import _core
+from ._fields import param
 
-PerAntennaInt = Union[int, Sequence[int]]
-PerAntennaFloat = Union[float, Sequence[float]]
+PerAntennaInt = int | Sequence[int]
+PerAntennaFloat = float | Sequence[float]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,58 +27,35 @@ class Scenario:
     ``ValueError`` naming the field and its allowed range.
     """
 
-    n_uav: PerAntennaInt = 20
-    """Elements per side of each UAV array N_u, [1, 512]."""
-    n_sbs: PerAntennaInt = 20
-    """Elements per side of each SBS array N_s, [1, 512]."""
-    pt_w: PerAntennaFloat = 0.01
-    """Transmit power per UAV antenna, W, (0, 1000]."""
-    fc_hz: float = 140e9
-    """Carrier frequency, Hz, [1e8, 1e13]."""
-    sigma_theta_deg: float = 2.0
-    """Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45]."""
-    k_abs: float = 2.13e-4
-    """Molecular absorption (power) coefficient K, 1/m, [0, 10]."""
-    bandwidth_hz: float = 10e9
-    """Receiver bandwidth, Hz, (0, 1e13]."""
-    noise_figure_db: float = 10.0
-    """Receiver noise figure, dB, [0, 50]."""
-    temperature_k: float = 290.0
-    """Noise temperature, K, (0, 1e4]."""
-    gamma_th_db: float = 5.0
-    """SINR threshold for outage, dB, [-50, 80]."""
-    los_a: float = 9.61
-    """Al-Hourani LoS constant a (urban), (0, 100]."""
-    los_b: float = 0.16
-    """Al-Hourani LoS constant b (urban), (0, 10]."""
-    nlos_loss_db: Optional[float] = None
-    """Excess NLoS loss, dB, [0, 200]; None means an NLoS link is blocked."""
-    p_out_th: float = 0.1
-    """QoS bound: every link needs P_out,i < p_out_th, (0, 1)."""
-    area_m: float = 150.0
-    """Side W of the square service area [0, W]^2, m, (0, 1e5]."""
-    h_min: float = 30.0
-    """Lowest allowed UAV altitude, m, (0, 1e4]."""
-    h_max: float = 130.0
-    """Highest allowed UAV altitude, m, (h_min, 1e4]."""
-    v_max: float = 8.0
-    """UAV speed limit, m/s, (0, 1000]."""
-    a_max: float = 4.0
-    """UAV acceleration limit, m/s^2, (0, 1000]."""
-    dt: float = 1.0
-    """Control step, s, (0, 100]."""
-    m_u: int = 6
-    """Antennas on the UAV = most SBSs served at once, [1, 64]."""
-    m_s_min: int = 3
-    """Fewest active SBSs, [1, m_u]."""
-    m_d_max: int = 2
-    """Most SBSs that disconnect at one topology change, [0, m_u]."""
-    t_min: float = 20.0
-    """Shortest time between topology changes, s, (0, 1e6]."""
-    t_max: float = 35.0
-    """Longest time between topology changes, s, [t_min, 1e6]."""
+    n_uav: PerAntennaInt = param(20, "Elements per side of each UAV array N_u, [1, 512].", per_antenna=True)
+    n_sbs: PerAntennaInt = param(20, "Elements per side of each SBS array N_s, [1, 512].", per_antenna=True)
+    pt_w: PerAntennaFloat = param(0.01, "Transmit power per UAV antenna, W, (0, 1000].", per_antenna=True)
+    fc_hz: float = param(140e9, "Carrier frequency, Hz, [1e8, 1e13].")
+    sigma_theta_deg: float = param(2.0, "Std. dev. of each UAV orientation fluctuation angle, degrees, [0, 45].")
+    k_abs: float = param(2.13e-4, "Molecular absorption (power) coefficient K, 1/m, [0, 10].")
+    bandwidth_hz: float = param(10e9, "Receiver bandwidth, Hz, (0, 1e13].")
+    noise_figure_db: float = param(10.0, "Receiver noise figure, dB, [0, 50].")
+    temperature_k: float = param(290.0, "Noise temperature, K, (0, 1e4].")
+    gamma_th_db: float = param(5.0, "SINR threshold for outage, dB, [-50, 80].")
+    los_a: float = param(9.61, "Al-Hourani LoS constant a (urban), (0, 100].")
+    los_b: float = param(0.16, "Al-Hourani LoS constant b (urban), (0, 10].")
+    nlos_loss_db: float | None = param(
+        None, "Excess NLoS loss, dB, [0, 200]; None means an NLoS link is blocked.", none_text="blocked"
+    )
+    p_out_th: float = param(0.1, "QoS bound: every link needs P_out,i < p_out_th, (0, 1).")
+    area_m: float = param(150.0, "Side W of the square service area [0, W]^2, m, (0, 1e5].")
+    h_min: float = param(30.0, "Lowest allowed UAV altitude, m, (0, 1e4].")
+    h_max: float = param(130.0, "Highest allowed UAV altitude, m, (h_min, 1e4].")
+    v_max: float = param(8.0, "UAV speed limit, m/s, (0, 1000].")
+    a_max: float = param(4.0, "UAV acceleration limit, m/s^2, (0, 1000].")
+    dt: float = param(1.0, "Control step, s, (0, 100].")
+    m_u: int = param(6, "Antennas on the UAV = most SBSs served at once, [1, 64].")
+    m_s_min: int = param(3, "Fewest active SBSs, [1, m_u].")
+    m_d_max: int = param(2, "Most SBSs that disconnect at one topology change, [0, m_u].")
+    t_min: float = param(20.0, "Shortest time between topology changes, s, (0, 1e6].")
+    t_max: float = param(35.0, "Longest time between topology changes, s, [t_min, 1e6].")
 
-    _core_handle: Any = dataclasses.field(init=False, repr=False, compare=False, default=None)
+    _core_handle: _core.CoreScenario = dataclasses.field(init=False, repr=False, compare=False, default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         handle = _core.CoreScenario(**self._core_kwargs())
@@ -84,7 +63,7 @@ class Scenario:
 
     # -- conversion -----------------------------------------------------------------
 
-    def _per_antenna(self, name: str, cast: type) -> list:
+    def _per_antenna(self, name: str, cast: type[int] | type[float]) -> list[int] | list[float]:
         value = getattr(self, name)
         if isinstance(value, (str, bytes)):
             raise TypeError(f"{name} must be a number or a sequence of numbers, got {value!r}")
@@ -92,17 +71,14 @@ class Scenario:
             values = [v for v in value]
         else:
             values = [value] * self.m_u if isinstance(self.m_u, int) else [value]
-        out = []
+        if cast is float:
+            return [float(v) for v in values]
         for v in values:
-            if cast is int:
-                if isinstance(v, bool) or not float(v).is_integer():
-                    raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, 512]")
-                out.append(int(v))
-            else:
-                out.append(float(v))
-        return out
+            if isinstance(v, bool) or not float(v).is_integer():
+                raise ValueError(f"{name} = {v!r} is out of range: allowed an integer in [1, 512]")
+        return [int(v) for v in values]
 
-    def _core_kwargs(self) -> dict:
+    def _core_kwargs(self) -> dict[str, Any]:
         for name in ("m_u", "m_s_min", "m_d_max"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int):
@@ -114,12 +90,12 @@ class Scenario:
         return kwargs
 
     @property
-    def core(self) -> "_core.CoreScenario":
+    def core(self) -> _core.CoreScenario:
         """The validated handle the Rust functions take."""
         return self._core_handle
 
     @classmethod
-    def fields(cls) -> tuple:
+    def fields(cls) -> tuple[dataclasses.Field[Any], ...]:
         """The public parameter fields, in declaration order."""
         return tuple(f for f in dataclasses.fields(cls) if f.init)
 
@@ -127,16 +103,16 @@ class Scenario:
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in cls.fields())
 
-    def replace(self, **changes: Any) -> "Scenario":
+    def replace(self, **changes: Any) -> Scenario:
         """A copy with some fields changed (validated again)."""
         unknown = set(changes) - set(self.field_names())
         if unknown:
             raise ValueError(f"unknown Scenario field(s): {', '.join(sorted(unknown))}")
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """JSON-ready mapping of every field (per-antenna values as given)."""
-        out = {}
+        out: dict[str, Any] = {}
         for name in self.field_names():
             v = getattr(self, name)
             if isinstance(v, Sequence) and not isinstance(v, str):
@@ -147,7 +123,7 @@ class Scenario:
         return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "Scenario":
+    def from_dict(cls, data: Mapping[str, Any]) -> Scenario:
         unknown = set(data) - set(cls.field_names())
         if unknown:
             raise ValueError(
@@ -156,12 +132,8 @@ class Scenario:
         return cls(**dict(data))
 
     @classmethod
-    def from_toml(cls, path: Union[str, Path]) -> "Scenario":
+    def from_toml(cls, path: str | Path) -> Scenario:
         """Reads fields from a TOML file (top level or a ``[scenario]`` table)."""
-        try:
-            import tomllib
-        except ModuleNotFoundError:  # Python 3.10
-            import tomli as tomllib  # type: ignore[no-redef]
         with open(path, "rb") as fh:
             data = tomllib.load(fh)
         if "scenario" in data and isinstance(data["scenario"], dict):
@@ -187,7 +159,7 @@ class Scenario:
 
     @property
     def gamma_th(self) -> float:
-        return 10.0 ** (self.gamma_th_db / 10.0)
+        return float(10.0 ** (self.gamma_th_db / 10.0))
 
     @property
     def sigma_theta_rad(self) -> float:

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Optional
 
 import numpy as np
 
@@ -51,7 +50,7 @@ class TopologyProcess:
         scenario: Scenario,
         rng: np.random.Generator,
         start_time_s: float = 0.0,
-        sbs: Optional[np.ndarray] = None,
+        sbs: np.ndarray | None = None,
         changes: bool = True,
     ):
         """``sbs``: optional (M_s, 2) initial positions (m) instead of the random draw;

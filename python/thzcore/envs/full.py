@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
 
 from ..actuation import ACTION_MODES, actuate
-from ..observation import full_observation, observation_size
-from ..outage import OutageResult
+from ..channel import DEFAULT_GEOMETRY, Geometry
+from ..observation import DEFAULT_OUTAGE_METHOD, full_observation, observation_size, reward_of
+from ..outage import Method, OutageResult
 from ..scenario import Scenario
 from ..topology import TopologyProcess
 from ._common import (
-    DEFAULT_OUTAGE_METHOD,
     DEFAULT_OUTAGE_SAMPLES,
     UavThzBase,
     check_action,
@@ -21,10 +21,10 @@ from ._common import (
     check_int,
     check_point,
     check_sbs,
-    reward_of,
 )
 
-Job = tuple  # (uav (3,), sbs (M, 2), antennas (M,)): one outage evaluation for the core
+Job = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""One outage evaluation for the core: uav (3,), sbs (M, 2), antennas (M,)."""
 
 
 class UavThzEnv(UavThzBase):
@@ -111,19 +111,19 @@ class UavThzEnv(UavThzBase):
 
     def __init__(
         self,
-        scenario: Optional[Scenario] = None,
+        scenario: Scenario | None = None,
         horizon_changes: int = 3,
         start: Any = None,
         outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
-        outage_seed: Optional[int] = None,
-        geometry: str = "exact3d",
-        outage_method: str = DEFAULT_OUTAGE_METHOD,
-        render_mode: Optional[str] = None,
-        render_size: tuple = (480, 480),
+        outage_seed: int | None = None,
+        geometry: Geometry = DEFAULT_GEOMETRY,
+        outage_method: Method = DEFAULT_OUTAGE_METHOD,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (480, 480),
         action: str = "acceleration",
         sbs: Any = None,
-        horizon_steps: Optional[int] = None,
-    ):
+        horizon_steps: int | None = None,
+    ) -> None:
         self._init_common(scenario, outage_samples, geometry, outage_method, outage_seed, render_mode, render_size)
         sc = self.scenario
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
@@ -142,22 +142,24 @@ class UavThzEnv(UavThzBase):
         self._t = 0.0
         self._steps = 0
         self._n_changes = 0
-        self._topology: Optional[TopologyProcess] = None
-        self._pending: dict = {}
+        self._topology: TopologyProcess | None = None
+        self._pending: dict[str, Any] = {}
 
     # -- gymnasium API ----------------------------------------------------------------------
 
-    def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         job = self.begin_episode(seed)
         return self.finish_reset(self.evaluate(*job))
 
-    def step(self, action):
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         job = self.prepare_step(action)
         return self.finish_step(self.evaluate(*job))
 
     # -- the two halves of reset and step (the vector env batches the outage in between) --
 
-    def begin_episode(self, seed: Optional[int]) -> Job:
+    def begin_episode(self, seed: int | None) -> Job:
         """Draws the new episode's state; returns the outage job of its first observation."""
         super().reset(seed=seed)
         sc, rng = self.scenario, self.np_random
@@ -178,27 +180,26 @@ class UavThzEnv(UavThzBase):
         self._pending = {}
         return self._job()
 
-    def finish_reset(self, result: OutageResult):
+    def finish_reset(self, result: OutageResult) -> tuple[np.ndarray, dict[str, Any]]:
         self._last = result
         return self._observation(), self._info()
 
-    def prepare_step(self, action) -> Job:
+    def prepare_step(self, action: Any) -> Job:
         """Moves the UAV and the clock, applies due topology changes; returns the outage job."""
-        if self._topology is None:
-            raise RuntimeError("call reset() before step()")
+        process = self._process()
         a = check_action(action, (3,))
         move = actuate(self.scenario, self.action_mode, self._pos, self._vel, a)
         self._pos, self._vel = move.position, move.velocity
         self._target = self._pos.copy() if move.target is None else move.target
         self._steps += 1
         self._t = self._steps * self.scenario.dt  # from the step count: no drift of a running sum
-        changes = self._topology.advance_to(self._t)
+        changes = process.advance_to(self._t)
         self._n_changes += len(changes)
         self._path.append(self._pos.copy())
         self._pending = {"move": move, "changed": bool(changes)}
         return self._job()
 
-    def finish_step(self, result: OutageResult):
+    def finish_step(self, result: OutageResult) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         self._last = result
         info = self._info()
         move = self._pending["move"]
@@ -225,13 +226,13 @@ class UavThzEnv(UavThzBase):
         "_last",
     )
 
-    def snapshot(self) -> dict:
+    def snapshot(self) -> dict[str, Any]:
         """The episode state (not the generator), for the vector env's same-step autoreset.
         ``begin_episode`` rebinds every one of these fields (it never mutates the old
         objects), so a snapshot taken before it keeps the ended episode intact."""
         return {name: getattr(self, name) for name in self._STATE}
 
-    def restore(self, state: dict) -> None:
+    def restore(self, state: dict[str, Any]) -> None:
         for name, value in state.items():
             setattr(self, name, value)
 
@@ -260,22 +261,27 @@ class UavThzEnv(UavThzBase):
     @property
     def topology(self) -> TopologyProcess:
         """The current episode's change process (its ``changes`` list is the history)."""
+        return self._process()
+
+    def _process(self) -> TopologyProcess:
+        if self._topology is None:
+            raise RuntimeError("call reset() before step()")
         return self._topology
 
     def _job(self) -> Job:
-        topo = self._topology
+        topo = self._process()
         return self._pos.copy(), topo.active_positions, topo.slots
 
     def _observation(self) -> np.ndarray:
-        topo = self._topology
+        topo = self._process()
         target = self._target if self.action_mode == "waypoint" else None
         return full_observation(
-            self.scenario, self._pos, self._vel, topo.positions, topo.active, self._last.per_link, target
+            self.scenario, self._pos, self._vel, topo.positions, topo.active, self.last_result.per_link, target
         )
 
-    def _info(self) -> dict:
-        topo = self._topology
-        info = self._slot_info(self._last, topo.slots, topo.active_positions)
+    def _info(self) -> dict[str, Any]:
+        topo = self._process()
+        info = self._slot_info(self.last_result, topo.slots, topo.active_positions)
         info.update(
             position=self._pos.copy(),
             velocity=self._vel.copy(),

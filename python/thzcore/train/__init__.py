@@ -7,6 +7,7 @@ training commands) never pays for importing torch.
 """
 
 from importlib import import_module
+from typing import Any
 
 _EXPORTS = {
     "TD3Config": ".config",
@@ -14,7 +15,7 @@ _EXPORTS = {
     "fly_path": "..tracker",
     "Greedy": ".algorithm1",
     "PaperTrainer": ".algorithm1",
-    "TrainingInterrupted": ".algorithm1",
+    "TrainingInterrupted": ".interrupt",
     "greedy_trajectory": ".algorithm1",
     "make_td3": ".algorithm1",
     "run_paper": ".paper_run",
@@ -25,7 +26,7 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         return getattr(import_module(_EXPORTS[name], __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

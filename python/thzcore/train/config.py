@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tomllib
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping, Union
+from typing import Any
 
-from ..outage import METHODS
+from .._fields import param
+from ..channel import Geometry
+from ..outage import METHODS, Method
 
-
-def _tomllib():
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib  # type: ignore[no-redef]
-    return tomllib
+HOVER_RULES = ("best", "last")
+"""Where the UAV stops on the greedy trajectory (``TD3Config.hover``)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,58 +25,53 @@ class TD3Config:
     or a TOML file (a top-level table or ``[td3]``).
     """
 
-    net_arch: tuple = (256, 128)
-    """Hidden layers of the actor and of each twin critic."""
-    learning_rate: float = 1e-4
-    """Adam step size of actor and critics, (0, 1)."""
-    gamma: float = 0.9
-    """Discount factor, [0, 1)."""
-    batch_size: int = 32
-    """Mini-batch size, [1, 65536]."""
-    buffer_size: int = 1000
-    """Replay buffer capacity in transitions, [batch_size, 1e8]."""
-    tau: float = 0.01
-    """Polyak averaging factor of the target networks, (0, 1]."""
-    policy_delay: int = 2
-    """Critic updates per actor (and target) update, [1, 1000]."""
-    target_policy_noise: float = 0.2
-    """Std of the target policy smoothing noise (action units), [0, 10]."""
-    target_noise_clip: float = 0.5
-    """Clip of the target policy smoothing noise, [0, 10]."""
-    exploration_noise: float = 0.1
-    """Std of the Gaussian exploration noise added to actions, [0, 10] (SB3 default: none)."""
-    learning_starts: int = 100
-    """Uniformly random steps before learning starts (SB3's default; the paper is silent), [0, 1e9]."""
-    episodes: int = 150
-    """Episodes of Algorithm 1 per topology (paper variant), [1, 1e7]."""
-    episode_steps: int = 10
-    """Steps per episode (paper variant), [1, 1e6]."""
-    total_timesteps: int = 60_000
-    """Training budget of the generalising ``full`` variant, [1, 1e10]."""
-    checkpoint_every: int = 25
-    """Episodes between checkpoints (paper variant; the full variant uses x episode_steps x 10 steps), [1, 1e7]."""
-    outage_samples: int = 4096
-    """Monte Carlo draws per reward, [1, 2^36]."""
-    outage_method: str = "quadrature"
-    """Outage estimator of the reward (one of thzcore.outage.METHODS): the deterministic
-    quadrature by default, "mc" for Monte Carlo with ``outage_samples`` draws."""
-    geometry: str = "exact3d"
-    """Geometry of the channel model, "exact3d" or "paper"."""
-    hover: str = "best"
-    """Where the UAV stops on the greedy trajectory: "best" (the waypoint whose
-    reward was highest; the trained policy often passes the optimum and drifts on)
-    or "last" (the paper's literal end point after episode_steps steps)."""
-    device: str = "cpu"
-    """torch device."""
-    torch_threads: int = 1
-    """torch CPU threads, [1, 256]: one is fastest for these small networks, and it
-    leaves the other cores to the Rust outage core."""
+    net_arch: tuple[int, ...] = param((256, 128), "Hidden layers of the actor and of each twin critic.")
+    learning_rate: float = param(1e-4, "Adam step size of actor and critics, (0, 1).")
+    gamma: float = param(0.9, "Discount factor, [0, 1).")
+    batch_size: int = param(32, "Mini-batch size, [1, 65536].")
+    buffer_size: int = param(1000, "Replay buffer capacity in transitions, [batch_size, 1e8].")
+    tau: float = param(0.01, "Polyak averaging factor of the target networks, (0, 1].")
+    policy_delay: int = param(2, "Critic updates per actor (and target) update, [1, 1000].")
+    target_policy_noise: float = param(0.2, "Std of the target policy smoothing noise (action units), [0, 10].")
+    target_noise_clip: float = param(0.5, "Clip of the target policy smoothing noise, [0, 10].")
+    exploration_noise: float = param(
+        0.1, "Std of the Gaussian exploration noise added to actions, [0, 10] (SB3 default: none)."
+    )
+    learning_starts: int = param(
+        100, "Uniformly random steps before learning starts (SB3's default; the paper is silent), [0, 1e9]."
+    )
+    episodes: int = param(150, "Episodes of Algorithm 1 per topology (paper variant), [1, 1e7].")
+    episode_steps: int = param(10, "Steps per episode (paper variant), [1, 1e6].")
+    total_timesteps: int = param(60_000, "Training budget of the generalising ``full`` variant, [1, 1e10].")
+    checkpoint_every: int = param(
+        25, "Episodes between checkpoints (paper variant; the full variant uses x episode_steps x 10 steps), [1, 1e7]."
+    )
+    outage_samples: int = param(4096, "Monte Carlo draws per reward, [1, 2^36].")
+    outage_method: Method = param(
+        "quadrature",
+        "Outage estimator of the reward (one of thzcore.outage.METHODS): the deterministic quadrature by "
+        "default, 'mc' for Monte Carlo with ``outage_samples`` draws.",
+    )
+    geometry: Geometry = param("exact3d", "Geometry of the channel model, 'exact3d' or 'paper'.")
+    hover: str = param(
+        "best",
+        "Where the UAV stops on the greedy trajectory: 'best' (the waypoint whose reward was highest; the "
+        "trained policy often passes the optimum and drifts on) or 'last' (the paper's literal end point "
+        "after episode_steps steps).",
+        choices=HOVER_RULES,
+    )
+    device: str = param("cpu", "torch device.")
+    torch_threads: int = param(
+        1,
+        "torch CPU threads, [1, 256]: one is fastest for these small networks, and it leaves the other "
+        "cores to the Rust outage core.",
+    )
 
     def __post_init__(self) -> None:
-        arch = self.net_arch
-        if isinstance(arch, (str, bytes)) or not hasattr(arch, "__iter__"):
-            raise TypeError(f"net_arch must be a sequence of layer widths, got {arch!r}")
-        arch = tuple(arch)
+        given: Any = self.net_arch  # from TOML or a caller: any sequence, checked here
+        if isinstance(given, (str, bytes)) or not hasattr(given, "__iter__"):
+            raise TypeError(f"net_arch must be a sequence of layer widths, got {given!r}")
+        arch = tuple(given)
         if not arch or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in arch):
             raise ValueError(f"net_arch = {arch!r} is out of range: allowed 1+ integer widths in [1, 65536]")
         object.__setattr__(self, "net_arch", arch)
@@ -98,8 +92,8 @@ class TD3Config:
         _check_int("torch_threads", self.torch_threads, 1, 256)
         if self.outage_method not in METHODS:
             raise ValueError(f"outage_method = {self.outage_method!r} is out of range: allowed one of {METHODS}")
-        if self.hover not in ("best", "last"):
-            raise ValueError(f"hover = {self.hover!r} is out of range: allowed 'best' or 'last'")
+        if self.hover not in HOVER_RULES:
+            raise ValueError(f"hover = {self.hover!r} is out of range: allowed one of {HOVER_RULES}")
         if self.geometry not in ("exact3d", "paper"):
             raise ValueError(f"geometry = {self.geometry!r} is out of range: allowed 'exact3d' or 'paper'")
 
@@ -107,31 +101,33 @@ class TD3Config:
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls))
 
-    def replace(self, **changes: Any) -> "TD3Config":
+    def replace(self, **changes: Any) -> TD3Config:
         unknown = set(changes) - set(self.field_names())
         if unknown:
             raise ValueError(f"unknown TD3Config field(s): {', '.join(sorted(unknown))}")
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
         return d
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "TD3Config":
+    def from_dict(cls, data: Mapping[str, Any]) -> TD3Config:
         return cls().replace(**dict(data))
 
     @classmethod
-    def from_toml(cls, path: Union[str, Path]) -> "TD3Config":
+    def from_toml(cls, path: str | Path) -> TD3Config:
         with open(path, "rb") as fh:
-            data = _tomllib().load(fh)
+            data = tomllib.load(fh)
         if isinstance(data.get("td3"), dict):
             data = data["td3"]
         return cls.from_dict(data)
 
 
-def _check_float(name, value, low, high, low_open=False, high_open=False):
+def _check_float(
+    name: str, value: Any, low: float, high: float, low_open: bool = False, high_open: bool = False
+) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise TypeError(f"{name} must be a number, got {value!r}")
     ok = (
@@ -144,11 +140,17 @@ def _check_float(name, value, low, high, low_open=False, high_open=False):
         raise ValueError(f"{name} = {value!r} is out of range: allowed {lo}{low}, {high}{hi}")
 
 
-def _check_int(name, value, low, high):
+def _check_int(name: str, value: Any, low: int, high: int) -> None:
     if isinstance(value, bool) or not isinstance(value, int):
         raise TypeError(f"{name} must be an int, got {value!r}")
     if not low <= value <= high:
         raise ValueError(f"{name} = {value} is out of range: allowed [{low}, {high}]")
+
+
+ACTIONS = ("waypoint", "velocity", "acceleration")
+"""Action modes of the full env (``thzcore.actuation``), the learner's choice first."""
+ENCODERS = ("deepsets", "flat")
+CRITICS = ("hover", "plain")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -161,69 +163,52 @@ class FullConfig:
     option (``--variant full --batch-size 64``) or a key of a TOML file (``[full]``).
     """
 
-    action: str = "waypoint"
-    """Action mode of the env (thzcore.actuation): "waypoint", "velocity" or "acceleration"."""
-    encoder: str = "deepsets"
-    """Observation encoder: "deepsets" (permutation-invariant over the antenna slots) or "flat"."""
-    phi: tuple = (64, 64)
-    """Hidden widths of the Deep Sets per-slot network."""
-    critic: str = "hover"
-    """Critic: "hover" (SB3's critic plus the hover-value head, waypoint action only) or "plain"."""
-    pair: tuple = (32, 32)
-    """Hidden widths of the hover-value head's pair network."""
-    link: tuple = (64, 64)
-    """Hidden widths of the hover-value head's link network."""
-    shaping: bool = True
-    """Potential-based shaping on the commanded waypoint (waypoint action only)."""
-    net_arch: tuple = (128, 128)
-    """Hidden layers of the actor's and each critic's MLP."""
-    learning_rate: float = 3e-4
-    """Adam step size of actor and critics, (0, 1)."""
-    gamma: float = 0.9
-    """Discount factor, [0, 1)."""
-    batch_size: int = 128
-    """Mini-batch size, [1, 65536]."""
-    buffer_size: int = 300_000
-    """Replay buffer capacity in transitions, [batch_size, 1e8]."""
-    tau: float = 0.005
-    """Polyak averaging factor of the target networks, (0, 1]."""
-    policy_delay: int = 2
-    """Critic updates per actor (and target) update, [1, 1000]."""
-    target_policy_noise: float = 0.05
-    """Std of the target policy smoothing noise (action units), [0, 10]."""
-    target_noise_clip: float = 0.1
-    """Clip of the target policy smoothing noise, [0, 10]."""
-    exploration_noise: float = 0.1
-    """Std of the Gaussian exploration noise added to actions, [0, 10]."""
-    exploration_jump: float = 0.1
-    """Probability per step and copy of a uniform jump anywhere in the box instead of the
-    Gaussian noise (thzcore.train.noise), [0, 1]."""
-    learning_starts: int = 2000
-    """Uniformly random steps (all copies together) before learning starts, [0, 1e9]."""
-    n_envs: int = 8
-    """Env copies stepped together (one batched core call per step), [1, 4096]."""
-    gradient_steps: int = 2
-    """Gradient steps per step of all copies, [1, 1e6]."""
-    total_timesteps: int = 60_000
-    """Training budget in env steps (all copies together), [1, 1e10]."""
-    train_t_min: float = 20.0
-    """Shortest time between topology changes during training, s (the scenario's own
-    t_min is the deployment's; a shorter one shows the learner more topologies)."""
-    train_t_max: float = 35.0
-    """Longest time between topology changes during training, s."""
-    outage_method: str = "mc"
-    """Outage estimator of the training reward: "mc" (outage_samples draws, common random
-    numbers; 3x cheaper than the quadrature) or "quadrature"."""
-    outage_samples: int = 4096
-    """Monte Carlo draws per reward with outage_method "mc", [1, 2^36]."""
-    geometry: str = "exact3d"
-    """Geometry of the channel model, "exact3d" or "paper"."""
-    checkpoint_every: int = 10_000
-    """Env steps between checkpoints, [1, 1e10]."""
-    device: str = "cpu"
-    """torch device."""
-    torch_threads: int = 1
-    """torch CPU threads, [1, 256]."""
+    action: str = param("waypoint", "Action mode of the env (thzcore.actuation).", choices=ACTIONS)
+    encoder: str = param(
+        "deepsets", "Observation encoder: permutation-invariant over the antenna slots, or flat.", choices=ENCODERS
+    )
+    phi: tuple[int, ...] = param((64, 64), "Hidden widths of the Deep Sets per-slot network.")
+    critic: str = param(
+        "hover", "Critic: SB3's plus the hover-value head (waypoint action only), or plain.", choices=CRITICS
+    )
+    pair: tuple[int, ...] = param((32, 32), "Hidden widths of the hover-value head's pair network.")
+    link: tuple[int, ...] = param((64, 64), "Hidden widths of the hover-value head's link network.")
+    shaping: bool = param(True, "Potential-based shaping on the commanded waypoint (waypoint action only).")
+    net_arch: tuple[int, ...] = param((128, 128), "Hidden layers of the actor's and each critic's MLP.")
+    learning_rate: float = param(3e-4, "Adam step size of actor and critics, (0, 1).")
+    gamma: float = param(0.9, "Discount factor, [0, 1).")
+    batch_size: int = param(128, "Mini-batch size, [1, 65536].")
+    buffer_size: int = param(300_000, "Replay buffer capacity in transitions, [batch_size, 1e8].")
+    tau: float = param(0.005, "Polyak averaging factor of the target networks, (0, 1].")
+    policy_delay: int = param(2, "Critic updates per actor (and target) update, [1, 1000].")
+    target_policy_noise: float = param(0.05, "Std of the target policy smoothing noise (action units), [0, 10].")
+    target_noise_clip: float = param(0.1, "Clip of the target policy smoothing noise, [0, 10].")
+    exploration_noise: float = param(0.1, "Std of the Gaussian exploration noise added to actions, [0, 10].")
+    exploration_jump: float = param(
+        0.1,
+        "Probability per step and copy of a uniform jump anywhere in the box instead of the Gaussian noise "
+        "(thzcore.train.noise), [0, 1].",
+    )
+    learning_starts: int = param(2000, "Uniformly random steps (all copies together) before learning, [0, 1e9].")
+    n_envs: int = param(8, "Env copies stepped together (one batched core call per step), [1, 4096].")
+    gradient_steps: int = param(2, "Gradient steps per step of all copies, [1, 1e6].")
+    total_timesteps: int = param(60_000, "Training budget in env steps (all copies together), [1, 1e10].")
+    train_t_min: float = param(
+        20.0,
+        "Shortest time between topology changes during training, s (the scenario's t_min is the deployment's; "
+        "a shorter one shows the learner more topologies).",
+    )
+    train_t_max: float = param(35.0, "Longest time between topology changes during training, s.")
+    outage_method: Method = param(
+        "mc",
+        "Outage estimator of the training reward: 'mc' (outage_samples draws, common random numbers; about 3x "
+        "cheaper than the quadrature) or 'quadrature'.",
+    )
+    outage_samples: int = param(4096, "Monte Carlo draws per reward with outage_method 'mc', [1, 2^36].")
+    geometry: Geometry = param("exact3d", "Geometry of the channel model, 'exact3d' or 'paper'.")
+    checkpoint_every: int = param(10_000, "Env steps between checkpoints, [1, 1e10].")
+    device: str = param("cpu", "torch device.")
+    torch_threads: int = param(1, "torch CPU threads, [1, 256].")
 
     def __post_init__(self) -> None:
         for name in ("phi", "pair", "link", "net_arch"):
@@ -234,11 +219,9 @@ class FullConfig:
             if not arch or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in arch):
                 raise ValueError(f"{name} = {arch!r} is out of range: allowed 1+ integer widths in [1, 65536]")
             object.__setattr__(self, name, arch)
-        from ..actuation import ACTION_MODES
-
-        _check_choice("action", self.action, ACTION_MODES)
-        _check_choice("encoder", self.encoder, ("deepsets", "flat"))
-        _check_choice("critic", self.critic, ("hover", "plain"))
+        _check_choice("action", self.action, ACTIONS)
+        _check_choice("encoder", self.encoder, ENCODERS)
+        _check_choice("critic", self.critic, CRITICS)
         _check_choice("outage_method", self.outage_method, METHODS)
         _check_choice("geometry", self.geometry, ("exact3d", "paper"))
         if not isinstance(self.shaping, bool):
@@ -271,31 +254,31 @@ class FullConfig:
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls))
 
-    def replace(self, **changes: Any) -> "FullConfig":
+    def replace(self, **changes: Any) -> FullConfig:
         unknown = set(changes) - set(self.field_names())
         if unknown:
             raise ValueError(f"unknown FullConfig field(s): {', '.join(sorted(unknown))}")
         return dataclasses.replace(self, **changes)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         for name in ("phi", "pair", "link", "net_arch"):
             d[name] = list(getattr(self, name))
         return d
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "FullConfig":
+    def from_dict(cls, data: Mapping[str, Any]) -> FullConfig:
         return cls().replace(**dict(data))
 
     @classmethod
-    def from_toml(cls, path: Union[str, Path]) -> "FullConfig":
+    def from_toml(cls, path: str | Path) -> FullConfig:
         with open(path, "rb") as fh:
-            data = _tomllib().load(fh)
+            data = tomllib.load(fh)
         if isinstance(data.get("full"), dict):
             data = data["full"]
         return cls.from_dict(data)
 
 
-def _check_choice(name: str, value: Any, allowed: tuple) -> None:
+def _check_choice(name: str, value: Any, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ValueError(f"{name} = {value!r} is out of range: allowed one of {', '.join(map(repr, allowed))}")

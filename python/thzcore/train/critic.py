@@ -77,7 +77,7 @@ class HoverValue(nn.Module):
     """``R(w; SBSs)``: the learned hover reward at the waypoint (module docstring), from
     the inputs of :func:`hover_geometry`."""
 
-    def __init__(self, pair: tuple = (32, 32), link: tuple = (64, 64)):
+    def __init__(self, pair: tuple[int, ...] = (32, 32), link: tuple[int, ...] = (64, 64)):
         super().__init__()
         self.pair = nn.Sequential(*create_mlp(3, pair[-1], list(pair[:-1]), nn.ReLU), nn.ReLU())
         self.link = nn.Sequential(*create_mlp(3 + pair[-1], 1, list(link), nn.ReLU))
@@ -96,7 +96,7 @@ class WaypointCritic(ContinuousCritic):
 
     def __init__(
         self,
-        observation_space: spaces.Space,
+        observation_space: spaces.Space[Any],
         action_space: spaces.Box,
         net_arch: list[int],
         features_extractor: BaseFeaturesExtractor,
@@ -108,8 +108,8 @@ class WaypointCritic(ContinuousCritic):
         m_u: int = 6,
         box: tuple[float, float, float] = (150.0, 30.0, 130.0),
         kappa: float = 9.0,
-        pair: tuple = (32, 32),
-        link: tuple = (64, 64),
+        pair: tuple[int, ...] = (32, 32),
+        link: tuple[int, ...] = (64, 64),
     ):
         super().__init__(
             observation_space,
@@ -123,8 +123,10 @@ class WaypointCritic(ContinuousCritic):
             share_features_extractor,
         )
         self.m_u = m_u
-        self.n_global = int(observation_space.shape[0]) - SLOT_FEATURES * m_u
-        self.box = tuple(float(v) for v in box)
+        shape = observation_space.shape
+        assert shape is not None, "the observation space has a shape"
+        self.n_global = int(shape[0]) - SLOT_FEATURES * m_u
+        self.box = (float(box[0]), float(box[1]), float(box[2]))
         self.kappa = float(kappa)
         self.hover_heads: list[HoverValue] = []
         for idx in range(n_critics):
@@ -137,20 +139,22 @@ class WaypointCritic(ContinuousCritic):
             features = self.extract_features(obs, self.features_extractor)
         q_in = torch.cat([features, actions], dim=1)
         geo = hover_geometry(obs, actions, self.m_u, self.n_global, self.box)  # once for both twins
-        return tuple(q(q_in) + self.kappa * r(*geo) for q, r in zip(self.q_networks, self.hover_heads))
+        return tuple(q(q_in) + self.kappa * r(*geo) for q, r in zip(self.q_networks, self.hover_heads, strict=True))
 
     def q1_forward(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             features = self.extract_features(obs, self.features_extractor)
         geo = hover_geometry(obs, actions, self.m_u, self.n_global, self.box)
-        return self.q_networks[0](torch.cat([features, actions], dim=1)) + self.kappa * self.hover_heads[0](*geo)
+        q: torch.Tensor = self.q_networks[0](torch.cat([features, actions], dim=1))
+        r: torch.Tensor = self.hover_heads[0](*geo)
+        return q + self.kappa * r
 
 
 class WaypointTD3Policy(TD3Policy):
     """TD3's policy with :class:`WaypointCritic` (``hover_value`` in the policy kwargs:
     ``m_u``, ``box``, ``kappa``, ``pair``, ``link``)."""
 
-    def __init__(self, *args: Any, hover_value: dict | None = None, **kwargs: Any):
+    def __init__(self, *args: Any, hover_value: dict[str, Any] | None = None, **kwargs: Any):
         self.hover_value = dict(hover_value or {})
         super().__init__(*args, **kwargs)
 

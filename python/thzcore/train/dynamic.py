@@ -18,18 +18,20 @@ from __future__ import annotations
 import csv
 import json
 from pathlib import Path
-from typing import Optional
+from typing import Any
 
 import numpy as np
 
+from ..channel import Geometry
 from ..evaluation import start_point
 from ..mission import Controller, MissionFlight, PilotController, UavState, fly_mission
 from ..optimum import optimum
 from ..scenario import Scenario
+from ..tracker import Flight
 from .config import TD3Config
 
 
-def _oracle(scenario, sbs, start, seed, geometry) -> Optional[float]:
+def _oracle(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, seed: int, geometry: Geometry) -> float:
     return optimum(scenario, sbs, start=start, seed=seed, geometry=geometry).max
 
 
@@ -39,7 +41,7 @@ class Algorithm1Controller:
 
     name = "Algorithm 1"
 
-    def __init__(self, scenario: Scenario, cfg: TD3Config, seed: int, run_dir: Optional[Path], progress: bool):
+    def __init__(self, scenario: Scenario, cfg: TD3Config, seed: int, run_dir: Path | None, progress: bool):
         from . import checkpoint
         from .algorithm1 import PaperTrainer
 
@@ -48,7 +50,7 @@ class Algorithm1Controller:
             checkpoint.clear(train_dir)  # a flight always trains afresh; an old log must not mix in
         self.trainer = PaperTrainer(scenario, cfg, seed=seed, run_dir=train_dir, progress=progress)
         self.scenario = scenario
-        self._flight = None
+        self._flight: Flight | None = None
         self._since = 0.0
         self.trajectory_times: list[float] = []
 
@@ -72,13 +74,13 @@ def fly_dynamic(
     cfg: TD3Config,
     seed: int,
     changes: int,
-    run_dir: Optional[Path],
-    start: Optional[np.ndarray] = None,
-    policy: Optional[str] = None,
+    run_dir: Path | None,
+    start: np.ndarray | None = None,
+    policy: str | None = None,
     oracle: bool = True,
     progress: bool = True,
     refine: bool = False,
-) -> dict:
+) -> dict[str, Any]:
     """Flies the dynamic network for ``changes`` topologies from ``start`` (default the
     area centre at mid altitude) and writes ``flight.csv``, ``summary.json`` and the
     figure into ``run_dir``. ``policy``: None for Algorithm 1, else a pilot source of
@@ -132,7 +134,7 @@ def fly_dynamic(
     return summary
 
 
-def _write(run_dir: Path, scenario: Scenario, flight: MissionFlight, summary: dict) -> None:
+def _write(run_dir: Path, scenario: Scenario, flight: MissionFlight, summary: dict[str, Any]) -> None:
     run_dir.mkdir(parents=True, exist_ok=True)
     with open(run_dir / "flight.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -140,7 +142,9 @@ def _write(run_dir: Path, scenario: Scenario, flight: MissionFlight, summary: di
         w.writerow(
             ["t_s", "topology", "x", "y", "z", "max_outage", *[f"outage_antenna{j}" for j in range(scenario.m_u)]]
         )
-        for t, k, p, m, links in zip(flight.times, flight.topology, flight.positions, flight.outage, flight.per_link):
+        for t, k, p, m, links in zip(
+            flight.times, flight.topology, flight.positions, flight.outage, flight.per_link, strict=True
+        ):
             by_slot = ["" if np.isnan(v) else float(v) for v in links]
             w.writerow([float(t), int(k), *map(float, p), float(m), *by_slot])
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=1, allow_nan=False))

@@ -32,7 +32,7 @@ def _encoder(extractor: nn.Module) -> tuple[str, list[nn.Linear]]:
     raise TypeError(f"cannot export a features extractor of type {type(extractor).__name__}")
 
 
-def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray], dict]:
+def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """The actor's arrays (``phi*``, ``mu*``), optionally the critics' (their one encoder
     ``critic.phi*`` and each twin's MLP ``qf{i}.q*``), and the header fields describing
     the layers."""
@@ -43,7 +43,7 @@ def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray
     arrays: dict[str, np.ndarray] = {}
     _put(arrays, "phi", phi)
     _put(arrays, "mu", mu)
-    meta: dict = {"encoder": encoder, "phi_layers": len(phi), "mu_layers": len(mu)}
+    meta: dict[str, Any] = {"encoder": encoder, "phi_layers": len(phi), "mu_layers": len(mu)}
     if encoder == "deepsets":
         meta["phi_widths"] = [lin.out_features for lin in phi]
     meta["net_arch"] = [lin.out_features for lin in mu[:-1]]
@@ -58,7 +58,9 @@ def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray
     return arrays, meta
 
 
-def export_pilot(model: Any, path: str | Path, scenario: Scenario, action: str, geometry: str, extra: dict) -> Path:
+def export_pilot(
+    model: Any, path: str | Path, scenario: Scenario, action: str, geometry: str, extra: dict[str, Any]
+) -> Path:
     """Writes ``model``'s actor (and critics) as a pilot file at ``path``."""
     arrays, meta = pilot_arrays(model)
     meta.update(
@@ -85,7 +87,7 @@ def _load_linears(layers: list[nn.Linear], arrays: dict[str, np.ndarray], prefix
             lin.bias.copy_(torch.as_tensor(b))
 
 
-def load_into(model: Any, arrays: dict[str, np.ndarray], meta: dict) -> None:
+def load_into(model: Any, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
     """Copies a pilot file's actor and critics into ``model`` (built with the same
     architecture) and its target networks."""
     policy = model.policy

@@ -18,8 +18,9 @@ from generators seeded at 1e9 and above, disjoint from the held-out seeds of
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
@@ -28,10 +29,10 @@ from .. import plots
 from ..pilot import PILOT_FILE
 from ..scenario import Scenario
 from . import checkpoint
-from .algorithm1 import TrainingInterrupted
 from .callbacks import StepProgress
 from .config import FullConfig
 from .export import export_pilot
+from .interrupt import TrainingInterrupted
 
 TRAIN_SEED_BASE = 10**9
 """Reset seeds of the training copies start here (see the module docstring)."""
@@ -64,9 +65,9 @@ def make_vec_env(scenario: Scenario, cfg: FullConfig, seed: int) -> Any:
     return LearnerReward(venv, scenario.p_out_th, gamma=cfg.gamma if cfg.shaping else None)
 
 
-def policy_spec(scenario: Scenario, cfg: FullConfig) -> tuple[Any, dict]:
+def policy_spec(scenario: Scenario, cfg: FullConfig) -> tuple[Any, dict[str, Any]]:
     """The SB3 policy class and its keyword arguments for ``cfg``."""
-    kwargs: dict = {"net_arch": list(cfg.net_arch)}
+    kwargs: dict[str, Any] = {"net_arch": list(cfg.net_arch)}
     if cfg.encoder == "deepsets":
         from .encoder import SlotSetExtractor
 
@@ -86,7 +87,7 @@ def policy_spec(scenario: Scenario, cfg: FullConfig) -> tuple[Any, dict]:
     return "MlpPolicy", kwargs
 
 
-def make_model(env: Any, scenario: Scenario, cfg: FullConfig, seed: int, tensorboard_log: Optional[str] = None) -> Any:
+def make_model(env: Any, scenario: Scenario, cfg: FullConfig, seed: int, tensorboard_log: str | None = None) -> Any:
     """SB3 TD3 on the full variant with ``cfg``."""
     import torch
     from stable_baselines3 import TD3
@@ -118,11 +119,13 @@ def make_model(env: Any, scenario: Scenario, cfg: FullConfig, seed: int, tensorb
 
 def exploration_noise(cfg: FullConfig, seed: int, n_envs: int) -> Any:
     """One :class:`JumpNoise` per copy, each with its own seeded generator."""
-    from stable_baselines3.common.noise import VectorizedActionNoise
+    from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
 
     from .noise import JumpNoise
 
-    noises = [JumpNoise(3, cfg.exploration_noise, cfg.exploration_jump, seed=[seed, i]) for i in range(n_envs)]
+    noises: list[ActionNoise] = [
+        JumpNoise(3, cfg.exploration_noise, cfg.exploration_jump, seed=[seed, i]) for i in range(n_envs)
+    ]
     vec = VectorizedActionNoise(noises[0], n_envs)
     vec.noises = noises  # SB3 deep-copies one noise per copy: give each its own generator
     return vec
@@ -132,12 +135,12 @@ class VecEpisodeRecorder(BaseCallback):
     """One row per finished episode of any copy in ``episodes.csv`` (flushed): the sum of
     the paper's rewards, its length and the outage at its last step."""
 
-    def __init__(self, run_dir: Optional[Path], history: list):
+    def __init__(self, run_dir: Path | None, history: list[dict[str, Any]]):
         super().__init__()
         self.history = history
         self._path = None if run_dir is None else Path(run_dir) / "episodes.csv"
-        self._sums: Optional[np.ndarray] = None
-        self._lens: Optional[np.ndarray] = None
+        self._sums: np.ndarray | None = None
+        self._lens: np.ndarray | None = None
 
     def _on_training_start(self) -> None:
         n = self.training_env.num_envs
@@ -170,7 +173,7 @@ class VecEpisodeRecorder(BaseCallback):
 
 
 class _StepCheckpoint(BaseCallback):
-    def __init__(self, every: int, save):
+    def __init__(self, every: int, save: Callable[[], None]):
         super().__init__()
         self.every, self.save = every, save
         self._last = 0
@@ -189,19 +192,21 @@ def train_full(
     scenario: Scenario,
     cfg: FullConfig,
     seed: int,
-    run_dir: Optional[Path],
+    run_dir: Path | None,
     resume: bool = False,
     progress: bool = True,
-    cfg_changes: Optional[dict] = None,
-) -> dict:
+    cfg_changes: dict[str, Any] | None = None,
+) -> dict[str, Any]:
     """TD3 on the full variant for ``cfg.total_timesteps`` env steps, checkpointed every
     ``cfg.checkpoint_every`` steps (model, replay buffer, state and ``pilot.npz``);
     resumable with the saved config and ``cfg_changes`` (e.g. a larger
     ``total_timesteps``). A resumed run starts new episodes (the env state mid-episode is
     not saved), so it is not bit-identical to an uninterrupted one."""
-    history: list = []
+    history: list[dict[str, Any]] = []
     spent = {"wall_s": 0.0, "cpu_s": 0.0}
     if resume:
+        if run_dir is None:
+            raise ValueError("resume needs a run directory")
         state = checkpoint.load_state(run_dir)
         if state is None or state.get("variant") != "full":
             raise ValueError(f"resume: {run_dir} holds no 'full' run")

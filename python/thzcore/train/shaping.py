@@ -19,16 +19,17 @@ bound, plus (optionally) potential-based shaping on the commanded waypoint.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
 
 from ..observation import P_FLOOR
 from ..outage import outage_jobs
 
 
 def _shifted(p_out: np.ndarray, shift: float) -> np.ndarray:
-    return -np.log(np.maximum(p_out, P_FLOOR)) + shift
+    return np.asarray(-np.log(np.maximum(p_out, P_FLOOR)) + shift, dtype=np.float64)
 
 
 class LearnerReward(VecEnvWrapper):
@@ -41,9 +42,9 @@ class LearnerReward(VecEnvWrapper):
         self.gamma = gamma
         self._phi = np.zeros(self.num_envs)
 
-    def _potential_of_infos(self, infos: list[dict]) -> np.ndarray:
+    def _potential_of_infos(self, infos: list[dict[str, Any]]) -> np.ndarray:
         """``Phi`` of each info's state: the outage at its waypoint under its topology."""
-        base = self.venv
+        base: Any = self.venv  # a UavThzSb3VecEnv: its copies and its one outage seed
         first = base.envs[0]
         jobs = []
         for info in infos:
@@ -60,7 +61,7 @@ class LearnerReward(VecEnvWrapper):
         assert self.gamma is not None
         return _shifted(np.array([r.max for r in results]), self.shift) / (1.0 - self.gamma)
 
-    def reset(self) -> np.ndarray:
+    def reset(self) -> VecEnvObs:
         obs = self.venv.reset()
         if self.gamma is not None:
             # At a reset the waypoint is the start point, whose outage the reset info has.
@@ -69,7 +70,7 @@ class LearnerReward(VecEnvWrapper):
             )
         return obs
 
-    def step_wait(self):
+    def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
         learner = rewards.astype(np.float64) + self.shift
         if self.gamma is not None:
@@ -77,10 +78,10 @@ class LearnerReward(VecEnvWrapper):
             phi_next = self._potential_of_infos(infos)
             learner += self.gamma * phi_next - self._phi
             self._phi = phi_next
-            for i in np.flatnonzero(dones):
+            for i in (int(k) for k in np.flatnonzero(dones)):
                 self._phi[i] = _shifted(np.array([self.venv.reset_infos[i]["outage"]]), self.shift)[0] / (
                     1.0 - self.gamma
                 )
-        for i, info in enumerate(infos):
-            info["paper_reward"] = float(rewards[i])
+        for k, info in enumerate(infos):
+            info["paper_reward"] = float(rewards[k])
         return obs, learner.astype(np.float32), dones, infos

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import numpy as np
 
@@ -28,14 +28,14 @@ from ..optimum import min_time_profile, optimum
 from ..outage import outage
 from ..scenario import Scenario
 from ..tracker import fly_path
-from .algorithm1 import TrainingInterrupted
 from .callbacks import EpisodeCheckpoint, EpisodeProgress, EpisodeRecorder
 from .config import FullConfig, TD3Config
 from .export import load_into
+from .interrupt import TrainingInterrupted
 from .paper_run import MA_WINDOW, convergence_episode, default_start
 
 
-def _pilot_config(meta: dict) -> FullConfig:
+def _pilot_config(meta: dict[str, Any]) -> FullConfig:
     cfg = (meta.get("training") or {}).get("config")
     if cfg is None:
         raise ValueError("the pilot file records no training config, so its architecture is unknown")
@@ -62,7 +62,7 @@ def make_warm_env(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, cfg: T
 
 
 def warm_model(
-    env: Any, scenario: Scenario, cfg: TD3Config, init: str, seed: int, tensorboard_log: Optional[str]
+    env: Any, scenario: Scenario, cfg: TD3Config, init: str, seed: int, tensorboard_log: str | None
 ) -> tuple[Any, FullConfig]:
     """TD3 with the pilot's architecture, the paper's hyperparameters and the pilot's weights."""
     from .full import make_model
@@ -113,11 +113,11 @@ def run_warm(
     cfg: TD3Config,
     init: str,
     seed: int,
-    run_dir: Optional[Path],
-    start: Optional[np.ndarray] = None,
+    run_dir: Path | None,
+    start: np.ndarray | None = None,
     oracle: bool = True,
     progress: bool = True,
-) -> dict:
+) -> dict[str, Any]:
     """Trains (warm), flies the greedy hover point, compares with the oracle; writes
     ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``."""
     from . import checkpoint
@@ -127,7 +127,7 @@ def run_warm(
     env = make_warm_env(scenario, sbs, start, cfg, _pilot_config(pilot_file.read(pilot_file.resolve(init))[0]))
     tb = None if run_dir is None else str(Path(run_dir) / "tb")
     model, pilot_cfg = warm_model(env, scenario, cfg, init, seed, tb)
-    history: list = []
+    history: list[dict[str, Any]] = []
 
     def save() -> None:
         if run_dir is not None:
@@ -171,7 +171,7 @@ def run_warm(
     hover = outage(scenario, flight.end, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
     at_start = outage(scenario, start, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
     bound = min_time_profile(float(np.linalg.norm(flight.end - start)), scenario.v_max, scenario.a_max)
-    result: dict = {
+    result: dict[str, Any] = {
         "seed": seed,
         "init": str(init),
         "sbs": sbs.tolist(),
