@@ -26,6 +26,11 @@ BRAKING_MARGIN = 0.9
 """Fraction of a_max the tracker plans its braking with, so rounding never overshoots."""
 
 
+def _norm3(v: np.ndarray) -> float:
+    """|v| of a 3-vector (math.hypot: 5x faster than np.linalg.norm at this size)."""
+    return math.hypot(float(v[0]), float(v[1]), float(v[2]))
+
+
 @functools.lru_cache(maxsize=32)
 def substep_scenario(scenario: Scenario) -> Scenario:
     """``scenario`` with the tracker's sub-step ``dt / SUBSTEPS`` (cached: building a
@@ -76,10 +81,10 @@ def braking_accel(
     ``to_target``) at the largest speed from which the UAV can still brake to rest in
     the ``remaining_m`` m of path left, never past the end point within one sub-step
     when the target is the ``last`` one; ``|a| <= a_max``."""
-    dist = float(np.linalg.norm(to_target))
+    dist = _norm3(to_target)
     # Largest speed v' after this step from which the UAV can still brake to rest in
     # the path left *after* the step: v'^2 = 2 a (s - (v + v') h / 2).
-    v_now = float(np.linalg.norm(velocity))
+    v_now = _norm3(velocity)
     reach = max(0.0, remaining_m - 0.5 * v_now * h)
     speed = 0.5 * (-a_plan * h + math.sqrt((a_plan * h) ** 2 + 8.0 * a_plan * reach))
     speed = min(scenario.v_max, speed)
@@ -125,9 +130,9 @@ def track_step(scenario: Scenario, position: np.ndarray, velocity: np.ndarray, t
     max_accel = 0.0
     for k in range(SUBSTEPS):
         to_target = goal - pos
-        accel = braking_accel(scenario, vel, to_target, float(np.linalg.norm(to_target)), True, h, a_plan)
+        accel = braking_accel(scenario, vel, to_target, _norm3(to_target), True, h, a_plan)
         step = kinematics.accel_step(sub, pos, vel, accel)
-        max_accel = max(max_accel, float(np.linalg.norm(step.acceleration)))
+        max_accel = max(max_accel, _norm3(step.acceleration))
         pos, vel = step.position, step.velocity
         stopped |= step.stopped
         positions[k], velocities[k] = pos, vel
