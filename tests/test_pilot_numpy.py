@@ -36,9 +36,14 @@ def _observations(action: str, n: int = 64) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    "encoder, critic, action", [("deepsets", "hover", "waypoint"), ("flat", "plain", "acceleration")]
+    "encoder, critic, action, actor_inputs",
+    [
+        ("deepsets", "hover", "waypoint", "topology"),
+        ("deepsets", "plain", "waypoint", "full"),
+        ("flat", "plain", "acceleration", "full"),
+    ],
 )
-def test_numpy_actions_equal_the_torch_policy(tmp_path, encoder, critic, action):
+def test_numpy_actions_equal_the_torch_policy(tmp_path, encoder, critic, action, actor_inputs):
     torch = pytest.importorskip("torch")
     from thzcore.train.config import FullConfig
     from thzcore.train.export import export_pilot
@@ -48,6 +53,7 @@ def test_numpy_actions_equal_the_torch_policy(tmp_path, encoder, critic, action)
         action=action,
         encoder=encoder,
         critic=critic,
+        actor_inputs=actor_inputs,
         shaping=action == "waypoint",
         n_envs=2,
         outage_samples=64,

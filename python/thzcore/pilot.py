@@ -67,6 +67,8 @@ class PilotNetwork:
     m_u: int
     n_global: int
     """Observation numbers before the slots: 6, or 9 with the waypoint action."""
+    topology_only: bool
+    """The encoder sees the SBS positions only (see :mod:`thzcore.train.encoder`)."""
     phi: tuple[tuple[np.ndarray, np.ndarray], ...]
     mu: tuple[tuple[np.ndarray, np.ndarray], ...]
 
@@ -78,16 +80,22 @@ class PilotNetwork:
         slots = obs[:, g:].reshape(n, self.m_u, SLOT_FEATURES)
         rel, mask = slots[:, :, 0:2], slots[:, :, 2:3]
         absolute = glob[:, None, 0:2] + 2.0 * rel
-        h = np.concatenate(
-            [absolute, rel, slots[:, :, 3:4], np.broadcast_to(glob[:, None, :], (n, self.m_u, g))], axis=2
-        )
+        if self.topology_only:
+            h = absolute * mask
+        else:
+            h = np.concatenate(
+                [absolute, rel, slots[:, :, 3:4], np.broadcast_to(glob[:, None, :], (n, self.m_u, g))], axis=2
+            )
         for w, b in self.phi:
             h = _relu(h @ w.T + b)
         h = h * mask
         count = mask.sum(axis=1)
         mean = h.sum(axis=1) / np.maximum(count, 1.0)
         peak = h.max(axis=1)
-        return np.concatenate([glob, mean, peak, count / self.m_u], axis=1)
+        parts = [mean, peak, count / self.m_u]
+        if not self.topology_only:
+            parts.insert(0, glob)
+        return np.concatenate(parts, axis=1)
 
     def forward(self, observations: np.ndarray) -> np.ndarray:
         """Actions (n, 3) in [-1, 1] for observations (n, obs_size)."""
@@ -203,6 +211,7 @@ def load(source: str | Path = DEFAULT_NAME) -> Pilot:
         encoder=meta["encoder"],
         m_u=int(meta["m_u"]),
         n_global=observation_size(scenario, meta["action"] == "waypoint") - SLOT_FEATURES * int(meta["m_u"]),
+        topology_only=bool(meta.get("topology_only", False)),
         phi=_pairs(arrays, "phi", int(meta["phi_layers"])),
         mu=_pairs(arrays, "mu", int(meta["mu_layers"])),
     )

@@ -151,6 +151,7 @@ ACTIONS = ("waypoint", "velocity", "acceleration")
 """Action modes of the full env (``thzcore.actuation``), the learner's choice first."""
 ENCODERS = ("deepsets", "flat")
 CRITICS = ("hover", "plain")
+ACTOR_INPUTS = ("topology", "full")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -168,6 +169,12 @@ class FullConfig:
         "deepsets", "Observation encoder: permutation-invariant over the antenna slots, or flat.", choices=ENCODERS
     )
     phi: tuple[int, ...] = param((64, 64), "Hidden widths of the Deep Sets per-slot network.")
+    actor_inputs: str = param(
+        "topology",
+        "What the actor sees: the SBS positions only ('topology': the waypoint is a function of the network "
+        "alone), or the whole observation ('full'). The critic always sees the whole observation.",
+        choices=ACTOR_INPUTS,
+    )
     critic: str = param(
         "hover", "Critic: SB3's plus the hover-value head (waypoint action only), or plain.", choices=CRITICS
     )
@@ -222,6 +229,12 @@ class FullConfig:
         _check_choice("action", self.action, ACTIONS)
         _check_choice("encoder", self.encoder, ENCODERS)
         _check_choice("critic", self.critic, CRITICS)
+        _check_choice("actor_inputs", self.actor_inputs, ACTOR_INPUTS)
+        if self.actor_inputs == "topology" and (self.encoder != "deepsets" or self.action != "waypoint"):
+            raise ValueError(
+                f"actor_inputs = 'topology' is out of range with encoder = {self.encoder!r}, action = "
+                f"{self.action!r}: it needs the deepsets encoder and the waypoint action (use actor_inputs 'full')"
+            )
         _check_choice("outage_method", self.outage_method, METHODS)
         _check_choice("geometry", self.geometry, ("exact3d", "paper"))
         if not isinstance(self.shaping, bool):

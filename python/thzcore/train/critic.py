@@ -31,10 +31,11 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
-from stable_baselines3.td3.policies import TD3Policy
+from stable_baselines3.td3.policies import Actor, TD3Policy
 from torch import nn
 
 from ..observation import SLOT_FEATURES
+from .encoder import SlotSetExtractor
 
 PAIR_SCALE = 10.0
 PAIR_CLIP = 4.0
@@ -152,19 +153,38 @@ class WaypointCritic(ContinuousCritic):
 
 class WaypointTD3Policy(TD3Policy):
     """TD3's policy with :class:`WaypointCritic` (``hover_value`` in the policy kwargs:
-    ``m_u``, ``box``, ``kappa``, ``pair``, ``link``)."""
+    ``m_u``, ``box``, ``kappa``, ``pair``, ``link``; None: SB3's critic) and, with
+    ``actor_features`` (the keyword arguments of a :class:`SlotSetExtractor`), an actor
+    whose encoder differs from the critic's (``topology_only``)."""
 
-    def __init__(self, *args: Any, hover_value: dict[str, Any] | None = None, **kwargs: Any):
-        self.hover_value = dict(hover_value or {})
+    def __init__(
+        self,
+        *args: Any,
+        hover_value: dict[str, Any] | None = None,
+        actor_features: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ):
+        self.hover_value = None if hover_value is None else dict(hover_value)
+        self.actor_features = None if actor_features is None else dict(actor_features)
         super().__init__(*args, **kwargs)
 
+    def make_actor(self, features_extractor: BaseFeaturesExtractor | None = None) -> Actor:
+        if self.actor_features is None or features_extractor is not None:
+            return super().make_actor(features_extractor)
+        extractor = SlotSetExtractor(self.observation_space, **self.actor_features)  # type: ignore[arg-type]
+        actor_kwargs = self._update_features_extractor(self.actor_kwargs, extractor)
+        return Actor(**actor_kwargs).to(self.device)
+
     def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ContinuousCritic:
+        if self.hover_value is None:
+            return super().make_critic(features_extractor)
         critic_kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
         return WaypointCritic(**critic_kwargs, **self.hover_value).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data["hover_value"] = self.hover_value
+        data["actor_features"] = self.actor_features
         return data
 
 

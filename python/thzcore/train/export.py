@@ -43,7 +43,12 @@ def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray
     arrays: dict[str, np.ndarray] = {}
     _put(arrays, "phi", phi)
     _put(arrays, "mu", mu)
-    meta: dict[str, Any] = {"encoder": encoder, "phi_layers": len(phi), "mu_layers": len(mu)}
+    meta: dict[str, Any] = {
+        "encoder": encoder,
+        "phi_layers": len(phi),
+        "mu_layers": len(mu),
+        "topology_only": bool(getattr(actor.features_extractor, "topology_only", False)),
+    }
     if encoder == "deepsets":
         meta["phi_widths"] = [lin.out_features for lin in phi]
     meta["net_arch"] = [lin.out_features for lin in mu[:-1]]

@@ -73,16 +73,22 @@ def policy_spec(scenario: Scenario, cfg: FullConfig) -> tuple[Any, dict[str, Any
 
         kwargs["features_extractor_class"] = SlotSetExtractor
         kwargs["features_extractor_kwargs"] = {"m_u": scenario.m_u, "phi": tuple(cfg.phi)}
-    if cfg.critic == "hover":
+        if cfg.actor_inputs == "topology":
+            kwargs["actor_features"] = {"m_u": scenario.m_u, "phi": tuple(cfg.phi), "topology_only": True}
+    if cfg.critic == "hover" or "actor_features" in kwargs:
         from .critic import WaypointTD3Policy
 
-        kwargs["hover_value"] = {
-            "m_u": scenario.m_u,
-            "box": (scenario.area_m, scenario.h_min, scenario.h_max),
-            "kappa": cfg.gamma / (1.0 - cfg.gamma),
-            "pair": tuple(cfg.pair),
-            "link": tuple(cfg.link),
-        }
+        kwargs["hover_value"] = (
+            None
+            if cfg.critic != "hover"
+            else {
+                "m_u": scenario.m_u,
+                "box": (scenario.area_m, scenario.h_min, scenario.h_max),
+                "kappa": cfg.gamma / (1.0 - cfg.gamma),
+                "pair": tuple(cfg.pair),
+                "link": tuple(cfg.link),
+            }
+        )
         return WaypointTD3Policy, kwargs
     return "MlpPolicy", kwargs
 
