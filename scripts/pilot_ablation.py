@@ -18,6 +18,7 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -26,12 +27,13 @@ from thzcore import evaluation, pilot
 from thzcore.train.config import FullConfig
 from thzcore.train.full import train_full
 
-VARIANTS: dict[str, dict] = {
+VARIANTS: dict[str, dict[str, Any]] = {
     "chosen": {},
+    "topology-only actor": {"actor_inputs": "topology"},
     "plain critic": {"critic": "plain"},
     "no shaping": {"shaping": False},
-    "plain critic, no shaping": {"critic": "plain", "shaping": False},
     "flat encoder": {"encoder": "flat"},
+    "no jumps in the exploration": {"exploration_jump": 0.0},
     "velocity action": {"action": "velocity", "critic": "plain", "shaping": False},
     "acceleration action": {"action": "acceleration", "critic": "plain", "shaping": False},
 }

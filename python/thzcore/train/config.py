@@ -151,7 +151,7 @@ ACTIONS = ("waypoint", "velocity", "acceleration")
 """Action modes of the full env (``thzcore.actuation``), the learner's choice first."""
 ENCODERS = ("deepsets", "flat")
 CRITICS = ("hover", "plain")
-ACTOR_INPUTS = ("topology", "full")
+ACTOR_INPUTS = ("full", "topology")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -170,7 +170,7 @@ class FullConfig:
     )
     phi: tuple[int, ...] = param((64, 64), "Hidden widths of the Deep Sets per-slot network.")
     actor_inputs: str = param(
-        "topology",
+        "full",
         "What the actor sees: the SBS positions only ('topology': the waypoint is a function of the network "
         "alone), or the whole observation ('full'). The critic always sees the whole observation.",
         choices=ACTOR_INPUTS,

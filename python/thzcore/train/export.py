@@ -33,8 +33,8 @@ def _encoder(extractor: nn.Module) -> tuple[str, list[nn.Linear]]:
 
 
 def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-    """The actor's arrays (``phi*``, ``mu*``), optionally the critics' (their one encoder
-    ``critic.phi*`` and each twin's MLP ``qf{i}.q*``), and the header fields describing
+    """The actor's arrays (``phi*``, ``mu*``), optionally every tensor of the critic
+    (``critic/<state-dict key>``, for the warm start), and the header fields describing
     the layers."""
     policy = model.policy
     actor = policy.actor
@@ -53,13 +53,9 @@ def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray
         meta["phi_widths"] = [lin.out_features for lin in phi]
     meta["net_arch"] = [lin.out_features for lin in mu[:-1]]
     if critics:
-        critic = policy.critic
-        _, critic_phi = _encoder(critic.features_extractor)
-        _put(arrays, "critic.phi", critic_phi)
-        for i, q in enumerate(critic.q_networks):
-            _put(arrays, f"qf{i}.q", _linears(q))
-        meta["critics"] = len(critic.q_networks)
-        meta["critic_phi_layers"] = len(critic_phi)
+        for key, value in policy.critic.state_dict().items():
+            arrays[f"critic/{key}"] = value.detach().cpu().numpy()
+        meta["critics"] = len(policy.critic.q_networks)
     return arrays, meta
 
 
@@ -100,9 +96,12 @@ def load_into(model: Any, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -
     _load_linears(phi, arrays, "phi")
     _load_linears(_linears(policy.actor.mu), arrays, "mu")
     if meta.get("critics"):
-        _, critic_phi = _encoder(policy.critic.features_extractor)
-        _load_linears(critic_phi, arrays, "critic.phi")
-        for i, q in enumerate(policy.critic.q_networks):
-            _load_linears(_linears(q), arrays, f"qf{i}.q")
+        import torch
+
+        state = {k[len("critic/") :]: torch.as_tensor(v) for k, v in arrays.items() if k.startswith("critic/")}
+        expected = policy.critic.state_dict()
+        if set(state) != set(expected) or any(tuple(state[k].shape) != tuple(expected[k].shape) for k in state):
+            raise ValueError("the pilot's critic does not match the model's architecture")
+        policy.critic.load_state_dict(state)
     policy.actor_target.load_state_dict(policy.actor.state_dict())
     policy.critic_target.load_state_dict(policy.critic.state_dict())
