@@ -141,9 +141,11 @@ BLOCKED = textwrap.dedent(
     import importlib.abc, sys
 
     class Block(importlib.abc.MetaPathFinder):
+        # The base install has numpy only: none of the train extra may load.
         def find_spec(self, name, path=None, target=None):
-            if name.split(".")[0] in ("torch", "gymnasium", "stable_baselines3"):
-                raise ImportError(f"blocked: {name}")
+            top = name.split(".")[0]
+            if top in ("torch", "gymnasium", "stable_baselines3", "matplotlib", "tqdm", "tensorboard"):
+                raise ModuleNotFoundError(f"blocked: {name}", name=top)
             return None
 
     sys.meta_path.insert(0, Block())
@@ -185,6 +187,25 @@ def test_shipped_pilot_flies_without_torch_and_beats_the_centroid_baseline():
     assert len(pairs) == 5
     for hover, base in pairs:
         assert hover < base, pairs
+
+
+def test_thz_fly_with_the_shipped_pilot_needs_numpy_only(tmp_path):
+    code = BLOCKED + textwrap.dedent(
+        f"""
+        import json
+        from thzcore.cli import main
+
+        code = main(["fly", "--policy", "default", "--changes", "2", "--seed", "3", "--no-oracle",
+                     "--out", {str(tmp_path)!r}, "--json"])
+        assert code == 0
+        assert not any(m.split(".")[0] in ("torch", "gymnasium", "matplotlib") for m in sys.modules)
+        """
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, check=False)
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["policy"] == "default" and len(summary["segments"]) == 2
+    assert (tmp_path / "flight.csv").stat().st_size > 0
 
 
 def test_centroid_baseline_matches_the_oracle_definition():

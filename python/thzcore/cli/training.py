@@ -336,5 +336,6 @@ def cmd_fly(args: argparse.Namespace) -> int:
                 + f"outage at the end {seg['hover_outage']:.4g}"
                 + (f", oracle {seg['oracle_outage']:.4g}" if seg.get("oracle_outage") is not None else "")
             )
+        print(f"time-averaged network outage over the flight: {summary['mean_outage']:.4g}")
         print(f"time series: {out / 'flight.csv'}; figure: {out / 'outage_time.png'}")
     return 0
