@@ -117,9 +117,24 @@ def _full_only() -> list[dataclasses.Field[Any]]:
     return [f for f in dataclasses.fields(FullConfig) if f.name not in td3]
 
 
+def _shown(value: Any) -> str:
+    return ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
+
+
 def add_full_options(p: argparse.ArgumentParser) -> None:
     """The full-only options and ``--init`` of ``thz train``."""
-    g = p.add_argument_group("full variant (--variant full; the TD3 options above set the same FullConfig fields)")
+    full, paper = FullConfig(), TD3Config()
+    differ = [
+        f"{f.name.replace('_', '-')} {_shown(getattr(full, f.name))}"
+        for f in dataclasses.fields(FullConfig)
+        if f.name in TD3Config.field_names() and getattr(full, f.name) != getattr(paper, f.name)
+    ]
+    g = p.add_argument_group(
+        "full variant (--variant full)",
+        "The TD3 options above set the FullConfig field of the same name; its own defaults are "
+        + ", ".join(differ).replace("%", "%%")
+        + ".",
+    )
     fields = _full_only()
     add_field_options(g, [f for f in fields if not isinstance(f.default, bool)], "full_")
     for f in fields:
