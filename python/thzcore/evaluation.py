@@ -13,8 +13,9 @@
   the outage stays within 2 % of its final value, against the minimum-time bound
   (bang-coast-bang, ``thzcore.min_time_profile``) from the start to the pilot's own
   hover point.
-* **Refinement**: the same flight, then :func:`thzcore.refine.refine` from the hover
-  point (reported separately).
+* **Refinement** (reported separately): :func:`thzcore.refine.refine` from the pilot's
+  first waypoint, the instant it sees the network; the tracker flies straight to the
+  refined point (waypoint pilots only).
 
 The oracle's results are cached in a JSON file (about 6 s per topology to compute).
 """
@@ -28,7 +29,9 @@ from typing import Any
 
 import numpy as np
 
+from . import tracker
 from .channel import Geometry
+from .observation import position_from_normalised
 from .optimum import min_time_profile, optimum
 from .outage import outage_many
 from .pilot import HOVER_RTOL, SETTLE_WITHIN, Pilot, fly
@@ -113,6 +116,11 @@ class HoverJudgement:
     refined_ratio: float | None
     refine_evaluations: int | None
     refine_s: float | None
+    refined_settle_s: float | None
+    """With the refinement: the refinement runs from the pilot's first waypoint and the
+    tracker flies straight to the refined point; settled as above."""
+    refined_bound_s: float | None
+    """Minimum-time bound from the start to the refined point."""
     decision_ms_median: float
     baselines: dict[str, float]
     """Each baseline's outage over the oracle's."""
@@ -121,8 +129,18 @@ class HoverJudgement:
     def settle_ratio(self) -> float:
         return self.settle_s / self.bound_s if self.bound_s > 0 else 1.0
 
+    @property
+    def refined_settle_ratio(self) -> float | None:
+        if self.refined_settle_s is None or self.refined_bound_s is None:
+            return None
+        return self.refined_settle_s / self.refined_bound_s if self.refined_bound_s > 0 else 1.0
+
     def to_dict(self) -> dict[str, Any]:
-        return {**dataclasses.asdict(self), "settle_ratio": self.settle_ratio}
+        return {
+            **dataclasses.asdict(self),
+            "settle_ratio": self.settle_ratio,
+            "refined_settle_ratio": self.refined_settle_ratio,
+        }
 
 
 def judge(
@@ -146,7 +164,17 @@ def judge(
         ).max
         settle = _settle(flight.fine_times, fine)
         bound = min_time_profile(float(np.linalg.norm(flight.hover_point - start)), scenario.v_max, scenario.a_max)
-        refined = refine(scenario, sbs, flight.hover_point, geometry=pilot.geometry) if with_refinement else None
+        refined, refined_settle, refined_bound = None, None, None
+        if with_refinement:
+            # The refinement starts from the pilot's first waypoint, the instant the network
+            # is seen, and the UAV flies straight to the refined point.
+            first = position_from_normalised(scenario, flight.actions[0].astype(np.float64))
+            refined = refine(scenario, sbs, first, geometry=pilot.geometry)
+            times, path = _fly_to(scenario, start, refined.point, flight_s)
+            along = outage_many(scenario, path, sbs, geometry=pilot.geometry, method="quadrature", rtol=HOVER_RTOL)
+            refined_settle = _settle(times, along.max)
+            dist = float(np.linalg.norm(refined.point - start))
+            refined_bound = min_time_profile(dist, scenario.v_max, scenario.a_max).total_time_s
         out.append(
             HoverJudgement(
                 seed=int(seed),
@@ -161,11 +189,26 @@ def judge(
                 refined_ratio=None if refined is None else refined.outage / orc["max"],
                 refine_evaluations=None if refined is None else refined.evaluations,
                 refine_s=None if refined is None else refined.wall_s,
+                refined_settle_s=refined_settle,
+                refined_bound_s=refined_bound,
                 decision_ms_median=float(np.median(flight.decision_s) * 1e3),
                 baselines={k: v["max"] / orc["max"] for k, v in orc["baselines"].items()},
             )
         )
     return out
+
+
+def _fly_to(scenario: Scenario, start: np.ndarray, point: np.ndarray, flight_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The tracker's flight from rest at ``start`` to ``point``, on its sub-steps."""
+    t, pos = [0.0], [start.copy()]
+    p, vel = start.copy(), np.zeros(3)
+    for k in range(int(flight_s / scenario.dt)):
+        step = tracker.track_step(scenario, p, vel, point)
+        n = len(step.positions)
+        t.extend(k * scenario.dt + scenario.dt * np.arange(1, n + 1) / n)
+        pos.extend(step.positions)
+        p, vel = step.position, step.velocity
+    return np.array(t), np.array(pos)
 
 
 def _settle(times: np.ndarray, values: np.ndarray) -> float:
@@ -192,6 +235,7 @@ def summary(rows: list[HoverJudgement]) -> dict[str, Any]:
     }
     if rows and rows[0].refined_ratio is not None:
         s["refined_over_oracle"] = q([r.refined_ratio for r in rows if r.refined_ratio is not None])
+        s["refined_settle_over_bound"] = q([r.refined_settle_ratio for r in rows if r.refined_settle_ratio is not None])
         s["refine_s"] = q([r.refine_s for r in rows if r.refine_s is not None])
     for name in rows[0].baselines if rows else []:
         s[f"{name}_over_oracle"] = q([r.baselines[name] for r in rows])

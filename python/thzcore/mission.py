@@ -9,8 +9,8 @@ instant the UAV's network outage is evaluated with the deterministic quadrature.
 A controller decides the motion. Shipped here, all pure numpy:
 
 * :class:`PilotController`: a trained pilot (:mod:`thzcore.pilot`) acting at every step,
-  optionally with a local refinement of its hover point (:mod:`thzcore.refine`) once it
-  has settled;
+  optionally with a local refinement (:mod:`thzcore.refine`) of its first waypoint after
+  each change;
 * :class:`PointController`: flies the tracker to a point chosen at each change, the
   instant the change happens. With :func:`oracle_point` it is the *oracle pilot* (the
   minimum-time flight to each new topology's optimum, ``thzcore.optimum``); with
@@ -36,10 +36,6 @@ from .pilot import HOVER_RTOL, Pilot
 from .refine import refine
 from .scenario import Scenario
 from .topology import TopologyProcess
-
-SETTLED_SPEED = 0.05
-"""m/s: below this, and with its waypoint within ``SETTLED_SPEED`` m of the last one,
-a pilot counts as hovering (when the refinement starts)."""
 
 
 @dataclasses.dataclass
@@ -78,25 +74,28 @@ class Controller(Protocol):
 
 
 class PilotController:
-    """A trained pilot acting at every control step; with ``refine_hover`` its hover
-    point is refined once it has settled (see :mod:`thzcore.refine`) and the tracker
-    then holds the refined point until the next change.
+    """A trained pilot acting at every control step.
+
+    With ``refine_hover`` (waypoint pilots) the pilot's first waypoint after each change
+    is refined at once with the deterministic outage (:mod:`thzcore.refine`) and the
+    tracker flies to the refined point until the next change; its computing time, like
+    the oracle pilot's, is not flight time (``refinements`` records it).
 
     The pilot's waypoint is part of its state, as in the env: it starts at the start
     point and carries over a topology change."""
 
     def __init__(self, pilot: Pilot, refine_hover: bool = False, name: str | None = None):
+        if refine_hover and pilot.action_mode != "waypoint":
+            raise ValueError(f"refine_hover needs a waypoint pilot, this one acts with {pilot.action_mode!r}")
         self.pilot = pilot
         self.refine_hover = refine_hover
         self.name = name or ("pilot + refinement" if refine_hover else "pilot")
         self._target: np.ndarray | None = None
         self._hold: np.ndarray | None = None
-        self._steady = False
         self.refinements: list[dict[str, Any]] = []
 
     def on_change(self, state: UavState) -> None:
         self._hold = None
-        self._steady = False
         if self._target is None:
             self._target = state.position.copy()
 
@@ -117,23 +116,14 @@ class PilotController:
         )
         action = np.clip(self.pilot.act(obs).astype(np.float64), -1.0, 1.0)
         move = actuate(sc, self.pilot.action_mode, state.position, state.velocity, action)
-        target = move.target if move.target is not None else move.position
-        # Hovering: at rest, and the waypoint held still for a step (a stage the shipped
-        # pilot reaches within a few seconds of arriving).
-        hovering = (
-            self._steady
-            and float(np.linalg.norm(state.velocity)) < SETTLED_SPEED
-            and float(np.linalg.norm(target - self._target)) < SETTLED_SPEED
-        )
-        self._steady = True
-        self._target = target
-        if self.refine_hover and hovering:
-            r = refine(sc, state.sbs, state.position, geometry=self.pilot.geometry)
+        self._target = move.target if move.target is not None else move.position
+        if self.refine_hover:
+            r = refine(sc, state.sbs, self._target, geometry=self.pilot.geometry)
             self.refinements.append({"time_s": state.time_s, "evaluations": r.evaluations, "wall_s": r.wall_s})
             self._hold = r.point
             self._target = r.point.copy()
-            hold = tracker.track_step(sc, state.position, state.velocity, self._hold)
-            return hold.position, hold.velocity
+            held = tracker.track_step(sc, state.position, state.velocity, self._hold)
+            return held.position, held.velocity
         return move.position, move.velocity
 
 

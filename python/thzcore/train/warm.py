@@ -95,14 +95,13 @@ def warm_model(
 
 
 def greedy_waypoints(model: Any, env: Any, steps: int) -> tuple[np.ndarray, np.ndarray]:
-    """The deterministic policy's rollout: positions (steps + 1, 3) and its last waypoint."""
+    """The deterministic policy's rollout: positions (steps + 1, 3) and its last action."""
     obs = env.reset()
-    base = env.venv.envs[0]
-    points = [base.position]
+    points = [env.venv.envs[0].position]
     for _ in range(steps):
         action, _ = model.predict(obs, deterministic=True)
-        obs, _, _, _ = env.step(action)
-        points.append(base.position)
+        obs, _, _, infos = env.step(action)
+        points.append(np.asarray(infos[0]["position"]))  # the step's own state, before any autoreset
     last = np.clip(np.asarray(action[0], dtype=np.float64), -1.0, 1.0)
     return np.array(points), last
 
