@@ -34,6 +34,10 @@ from .export import load_into
 from .interrupt import TrainingInterrupted
 from .paper_run import MA_WINDOW, convergence_episode, default_start
 
+WARM_ACTOR_START = 50
+"""Episodes of the warm start in which only the critic learns (see
+:class:`thzcore.train.full.WarmStartTD3`)."""
+
 
 def _pilot_config(meta: dict[str, Any]) -> FullConfig:
     cfg = (meta.get("training") or {}).get("config")
@@ -62,7 +66,15 @@ def make_warm_env(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, cfg: T
 
 
 def warm_model(
-    env: Any, scenario: Scenario, cfg: TD3Config, init: str, seed: int, tensorboard_log: str | None
+    env: Any,
+    scenario: Scenario,
+    cfg: TD3Config,
+    init: str,
+    seed: int,
+    tensorboard_log: str | None,
+    actor_start_episodes: int = WARM_ACTOR_START,
+    exploration_jump: float = 0.0,
+    gradient_steps: int = 1,
 ) -> tuple[Any, FullConfig]:
     """TD3 with the pilot's architecture, the paper's hyperparameters and the pilot's weights."""
     from .full import make_model
@@ -85,11 +97,19 @@ def warm_model(
         exploration_noise=cfg.exploration_noise,
         learning_starts=0,
         n_envs=1,
-        gradient_steps=1,
+        gradient_steps=gradient_steps,
+        exploration_jump=exploration_jump,
         torch_threads=cfg.torch_threads,
         device=cfg.device,
     )
-    model = make_model(env, scenario, learner, seed, tensorboard_log=tensorboard_log)
+    model = make_model(
+        env,
+        scenario,
+        learner,
+        seed,
+        tensorboard_log=tensorboard_log,
+        actor_start=actor_start_episodes * cfg.episode_steps,
+    )
     load_into(model, arrays, meta)
     return model, pilot_cfg
 
@@ -116,6 +136,9 @@ def run_warm(
     start: np.ndarray | None = None,
     oracle: bool = True,
     progress: bool = True,
+    actor_start_episodes: int = WARM_ACTOR_START,
+    exploration_jump: float = 0.0,
+    gradient_steps: int = 1,
 ) -> dict[str, Any]:
     """Trains (warm), flies the greedy hover point, compares with the oracle; writes
     ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``."""
@@ -125,7 +148,17 @@ def run_warm(
     sbs = np.asarray(sbs, dtype=float)
     env = make_warm_env(scenario, sbs, start, cfg, _pilot_config(pilot_file.read(pilot_file.resolve(init))[0]))
     tb = None if run_dir is None else str(Path(run_dir) / "tb")
-    model, pilot_cfg = warm_model(env, scenario, cfg, init, seed, tb)
+    model, pilot_cfg = warm_model(
+        env,
+        scenario,
+        cfg,
+        init,
+        seed,
+        tb,
+        actor_start_episodes=actor_start_episodes,
+        exploration_jump=exploration_jump,
+        gradient_steps=gradient_steps,
+    )
     history: list[dict[str, Any]] = []
 
     def save() -> None:
