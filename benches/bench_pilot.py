@@ -20,7 +20,8 @@ import numpy as np
 import thzcore
 import thzcore.pilot
 from thzcore.evaluation import start_point, topology
-from thzcore.observation import REWARD_QUADRATURE_RTOL, full_observation
+from thzcore.observation import full_observation
+from thzcore.outage import REWARD_QUADRATURE_RTOL
 
 
 def median_time(fn, repeat: int) -> float:

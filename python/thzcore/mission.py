@@ -30,8 +30,8 @@ import numpy as np
 from . import tracker
 from .actuation import actuate
 from .channel import Geometry
-from .observation import DEFAULT_OUTAGE_METHOD, REWARD_QUADRATURE_RTOL, full_observation
-from .outage import outage, outage_many
+from .observation import full_observation
+from .outage import REWARD_METHOD, REWARD_QUADRATURE_RTOL, outage, outage_many
 from .pilot import HOVER_RTOL, Pilot
 from .refine import refine
 from .scenario import Scenario
@@ -210,7 +210,7 @@ def _per_link(scenario: Scenario, position: np.ndarray, process: TopologyProcess
         process.active_positions,
         geometry=geometry,
         antennas=process.slots,
-        method=DEFAULT_OUTAGE_METHOD,
+        method=REWARD_METHOD,
         rtol=REWARD_QUADRATURE_RTOL,
     ).per_link
 

@@ -11,20 +11,10 @@ import math
 
 import numpy as np
 
-from .outage import Method
+from .outage import P_FLOOR
 from .scenario import Scenario
 
-P_FLOOR = 1e-6
-"""Outage floor of the reward ``-ln(max(P_out, P_FLOOR))`` (docs/model.md#outage)."""
 LOG10_FLOOR = math.log10(P_FLOOR)
-DEFAULT_OUTAGE_METHOD: Method = "quadrature"
-"""The reward's (and the observation's) outage estimator: the deterministic quadrature;
-``"mc"`` with ``outage_samples`` draws is the alternative."""
-REWARD_QUADRATURE_RTOL = 1e-2
-"""Relative tolerance of the reward's quadrature on each conditional outage. Measured
-on 200 random 6-SBS positions: 0.80 ms a call against 1.4 ms at the core's default
-1e-3, with actual errors of the network outage below 6e-5 relative (4096-draw Monte
-Carlo: 0.63 ms, median error 0.7 %, up to 4 %)."""
 SLOT_FEATURES = 4
 """Numbers per antenna slot in the observation: relative x, relative y, mask, log-outage."""
 GLOBAL_FEATURES = 6
@@ -63,11 +53,6 @@ def position_from_normalised(scenario: Scenario, q: np.ndarray) -> np.ndarray:
 def normalised_log_outage(p_out: np.ndarray) -> np.ndarray:
     """``1 + log10(max(P, 1e-6)) / 3``, in [-1, 1]: P = 1 -> 1, P <= 1e-6 -> -1."""
     return np.asarray(1.0 - 2.0 * np.log10(np.maximum(p_out, P_FLOOR)) / LOG10_FLOOR, dtype=np.float64)
-
-
-def reward_of(p_out_max: float) -> float:
-    """docs/model.md#outage: ``-ln(max(P_out, 1e-6))``, in [0, 13.8]."""
-    return -math.log(max(p_out_max, P_FLOOR))
 
 
 def global_size(with_target: bool) -> int:

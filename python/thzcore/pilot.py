@@ -31,13 +31,11 @@ import numpy as np
 from .actuation import ACTION_MODES, actuate
 from .channel import Geometry
 from .observation import (
-    DEFAULT_OUTAGE_METHOD,
-    REWARD_QUADRATURE_RTOL,
     SLOT_FEATURES,
     full_observation,
     observation_size,
 )
-from .outage import outage
+from .outage import REWARD_METHOD, REWARD_QUADRATURE_RTOL, outage
 from .scenario import Scenario
 
 FORMAT = 1
@@ -258,7 +256,7 @@ def _observed(
         sbs,
         geometry=geometry,
         antennas=slots,
-        method=DEFAULT_OUTAGE_METHOD,
+        method=REWARD_METHOD,
         rtol=REWARD_QUADRATURE_RTOL,
     ).per_link
 

@@ -10,16 +10,14 @@ import numpy as np
 import numpy.typing as npt
 
 from ._arrays import FloatArray
+from ._extras import require
 from .scenario import Scenario
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+def pyplot() -> Any:
+    """matplotlib.pyplot on the file-only Agg backend (no display needed); the ``plot`` extra."""
+    require("matplotlib", "plot").use("Agg", force=True)
+    return require("matplotlib.pyplot", "plot")
 
 
 def moving_average(values: npt.ArrayLike, window: int) -> FloatArray:
@@ -33,7 +31,7 @@ def moving_average(values: npt.ArrayLike, window: int) -> FloatArray:
 
 def plot_rewards(rewards: Sequence[float], path: Path, window: int = 40, title: str = "") -> Path:
     """Paper Fig. 2: episode reward and its ``window``-episode moving average."""
-    plt = _pyplot()
+    plt = pyplot()
     r = np.asarray(rewards, dtype=float)
     ep = np.arange(1, len(r) + 1)
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
@@ -61,7 +59,7 @@ def plot_trajectory_3d(
     title: str = "",
 ) -> Path:
     """Paper Fig. 3: the flown trajectory with the SBSs, start, end and the oracle optimum."""
-    plt = _pyplot()
+    plt = pyplot()
     fig = plt.figure(figsize=(6.4, 5.2), dpi=120)
     ax = fig.add_subplot(projection="3d")
     sbs = np.asarray(sbs)
@@ -99,7 +97,7 @@ def plot_outage_vs_time(series: Sequence[dict[str, Any]], path: Path, title: str
     Each entry: ``times`` (s), ``outage`` (network max outage), ``label`` and
     optionally ``oracle`` (the optimum's outage, drawn dashed in the same colour).
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
     for k, s in enumerate(series):
         color = f"C{k}"
@@ -126,7 +124,7 @@ def plot_dynamic_flights(panels: Sequence[dict[str, Any]], path: Path, title: st
     Each panel: ``seed``, ``change_times`` (s, drawn as vertical lines) and ``flights``,
     a list of ``{"name", "times", "outage"}`` (the same names in every panel).
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(len(panels), 1, figsize=(7.2, 2.6 * len(panels)), dpi=120, sharex=False, squeeze=False)
     for ax, panel in zip(axes[:, 0], panels, strict=True):
         for k, f in enumerate(panel["flights"]):

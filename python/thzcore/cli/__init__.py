@@ -1,4 +1,5 @@
-"""The ``thz`` command line: ``thz outage``, ``thz map``, ``thz optimum``, ``thz train``, ``thz fly``.
+"""The ``thz`` command line: ``thz outage``, ``thz map``, ``thz optimum``, ``thz train``, ``thz fly``,
+``thz sweep``.
 
 Every Scenario field is an option (``--gamma-th-db 3``; per-antenna fields take
 ``20`` or ``20,20,24``; ``--nlos-loss-db blocked|<dB>``), applied on top of
@@ -15,10 +16,11 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from . import calculator, training
+from .._extras import MissingExtra
+from . import calculator, sweep, training
 from .common import PROG, CliError, Parser, common_parent, one_line
 
-COMMAND_GROUPS = (calculator, training)
+COMMAND_GROUPS = (calculator, training, sweep)
 """The modules whose ``register(sub, common)`` adds subcommands, in ``--help`` order."""
 
 
@@ -48,9 +50,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # the reader (e.g. `| head`) went away: not an input error
         sys.stderr.close()
         return 1
-    except (CliError, ValueError, TypeError, OSError) as exc:
+    except (CliError, MissingExtra, ValueError, TypeError, OSError) as exc:
         # Bad user input (including the core's range checks and TOML syntax errors,
-        # which are ValueErrors); anything else is a bug and keeps its traceback.
+        # which are ValueErrors) or a missing optional dependency; anything else is a
+        # bug and keeps its traceback.
         print(f"{PROG}: error: {one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from .._extras import require
 from ..outage import METHODS
 from ..scenario import Scenario
 from ..train.config import FullConfig, TD3Config
@@ -214,7 +215,13 @@ def _start(args: argparse.Namespace) -> np.ndarray | None:
     return None if args.start is None else np.array(args.start)
 
 
+def _require_train_extra() -> None:
+    for module in ("gymnasium", "stable_baselines3", "torch", "matplotlib"):
+        require(module, "train")
+
+
 def cmd_train(args: argparse.Namespace) -> int:
+    _require_train_extra()
     from ..train import checkpoint
     from ..train.interrupt import TrainingInterrupted
 
@@ -318,6 +325,8 @@ def _paper_summary(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
+    if args.policy is None:  # Algorithm 1 trains; a pilot flies with numpy only
+        _require_train_extra()
     from ..train.dynamic import fly_dynamic
     from ..train.interrupt import TrainingInterrupted
 

@@ -9,33 +9,16 @@ import gymnasium as gym
 import numpy as np
 
 from .. import _core
+from .._checks import check_choice, check_int, finite_array
 from ..channel import GEOMETRIES, Geometry
-from ..observation import REWARD_QUADRATURE_RTOL
-from ..outage import METHODS, Method, OutageResult, outage
+from ..outage import METHODS, REWARD_QUADRATURE_RTOL, Method, OutageResult, outage
 from ..scenario import Scenario
 from .render import render_scene
 
-MAX_SEED = 2**63 - 1
-DEFAULT_OUTAGE_SAMPLES = 4096
-"""Monte Carlo draws per step: one chunk of the core (stderr about 0.005 at P_out = 0.1)."""
+MAX_SEED = _core.MAX_SEED
 
 
 # -- argument checks (ValueError naming the argument and its range; TypeError for wrong types) --
-
-
-def check_int(name: str, value: Any, low: int, high: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an int, got {type(value).__name__} {value!r}")
-    number = int(value)
-    if not low <= number <= high:
-        raise ValueError(f"{name} = {number} is out of range: allowed an integer in [{low}, {high}]")
-    return number
-
-
-def check_choice(name: str, value: Any, allowed: tuple[Any, ...]) -> Any:
-    if value not in allowed:
-        raise ValueError(f"{name} = {value!r} is out of range: allowed one of {', '.join(map(repr, allowed))}")
-    return value
 
 
 def check_scenario(scenario: Any) -> Scenario:
@@ -58,39 +41,15 @@ def check_render_size(value: Any) -> tuple[int, int]:
     return check_int("render_size[0]", w, 64, 4096), check_int("render_size[1]", h, 64, 4096)
 
 
-def _finite_array(name: str, value: Any, shape_text: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a numeric array of shape {shape_text}, got {value!r}") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} = {value!r} is out of range: allowed finite numbers")
-    return arr
-
-
-def check_point(scenario: Scenario, name: str, value: Any) -> np.ndarray:
-    """A UAV position (3,) inside ``[0, W]^2 x [h_min, h_max]``."""
-    p = _finite_array(name, value, "(3,)")
-    if p.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,), got {p.shape}")
-    w = scenario.area_m
-    if not (0.0 <= p[0] <= w and 0.0 <= p[1] <= w and scenario.h_min <= p[2] <= scenario.h_max):
-        raise ValueError(
-            f"{name} = {p.tolist()} is out of range: allowed x, y in [0, {w}] m and "
-            f"z in [{scenario.h_min}, {scenario.h_max}] m"
-        )
-    return p.copy()
-
-
 def check_sbs(scenario: Scenario, name: str, value: Any) -> np.ndarray:
     """SBS ground positions (M, 2), 1 <= M <= m_u, inside ``[0, W]^2``."""
-    s = _finite_array(name, value, "(M, 2)")
+    s = finite_array(name, value, "(M, 2)")
     if s.ndim != 2 or s.shape[1] != 2 or not 1 <= s.shape[0] <= scenario.m_u:
         raise ValueError(f"{name} must have shape (M, 2) with M in [1, {scenario.m_u}] (m_u), got {s.shape}")
     w = scenario.area_m
     if np.any(s < 0.0) or np.any(s > w):
         raise ValueError(f"{name} is out of range: allowed coordinates in [0, {w}] m")
-    return s.copy()
+    return s
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -105,9 +64,6 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
 
 
 # The observation pieces live in thzcore.observation (no gymnasium needed to fly a pilot).
-
-
-# -- the base env ------------------------------------------------------------------------------
 
 
 class UavThzBase(gym.Env[np.ndarray, np.ndarray]):

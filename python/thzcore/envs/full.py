@@ -7,19 +7,16 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from .._checks import check_choice, check_flight_point, check_int
 from ..actuation import ACTION_MODES, actuate
 from ..channel import DEFAULT_GEOMETRY, Geometry
-from ..observation import DEFAULT_OUTAGE_METHOD, full_observation, observation_size, reward_of
-from ..outage import Method, OutageResult
+from ..observation import full_observation, observation_size
+from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, OutageResult, reward_of
 from ..scenario import Scenario
 from ..topology import TopologyProcess
 from ._common import (
-    DEFAULT_OUTAGE_SAMPLES,
     UavThzBase,
     check_action,
-    check_choice,
-    check_int,
-    check_point,
     check_sbs,
 )
 
@@ -30,8 +27,8 @@ Job = tuple[np.ndarray, np.ndarray, np.ndarray]
 class UavThzEnv(UavThzBase):
     """UAV serving a changing set of THz small cells (registered as ``thzcore/UavThz-v0``).
 
-    State: UAV position and velocity (SPEC section 7) and the active SBSs, which
-    change every ``T ~ U[t_min, t_max]`` s as in SPEC section 6 (SBSs sit in ``m_u``
+    State: UAV position and velocity (docs/model.md#motion) and the active SBSs, which
+    change every ``T ~ U[t_min, t_max]`` s as in docs/model.md#network-dynamics (SBSs sit in ``m_u``
     antenna slots; see :mod:`thzcore.topology`).
 
     Observation
@@ -61,7 +58,7 @@ class UavThzEnv(UavThzBase):
         Components outside [-1, 1] raise ValueError.
         Motion (:func:`thzcore.kinematics.accel_step`): ``|v| <= v_max`` by projecting
         the new velocity onto the speed ball with a consistent displacement; a move leaving
-        ``[h_min, h_max]`` keeps the old altitude with zero vertical speed [stat_2]; a move
+        ``[h_min, h_max]`` keeps the old altitude with zero vertical speed (docs/model.md#motion); a move
         leaving ``[0, W]`` in x or y is clamped to the edge with that velocity component 0.
     Reward
         ``-ln(max(P_out, 1e-6))``, ``P_out = max_i P_out,i`` from the core at the new
@@ -71,7 +68,7 @@ class UavThzEnv(UavThzBase):
         per episode (``outage_seed`` if given, else drawn from ``np_random`` at reset).
     Starting state
         Time 0, velocity 0, position ``start`` if given, else uniform in
-        ``[0, W]^2 x [h_min, h_max]``; initial topology as in SPEC section 6 (M_s uniform in
+        ``[0, W]^2 x [h_min, h_max]``; initial topology as in docs/model.md#network-dynamics (M_s uniform in
         ``{m_s_min..m_u}``, SBSs uniform in the area, in slots ``0..M_s-1``).
     Episode end
         ``truncated`` at the step where the ``horizon_changes``-th topology change takes
@@ -114,10 +111,10 @@ class UavThzEnv(UavThzBase):
         scenario: Scenario | None = None,
         horizon_changes: int = 3,
         start: Any = None,
-        outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
+        outage_samples: int = REWARD_SAMPLES,
         outage_seed: int | None = None,
         geometry: Geometry = DEFAULT_GEOMETRY,
-        outage_method: Method = DEFAULT_OUTAGE_METHOD,
+        outage_method: Method = REWARD_METHOD,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
         action: str = "acceleration",
@@ -128,7 +125,7 @@ class UavThzEnv(UavThzBase):
         sc = self.scenario
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
         self.horizon_steps = None if horizon_steps is None else check_int("horizon_steps", horizon_steps, 1, 10**6)
-        self.start = None if start is None else check_point(sc, "start", start)
+        self.start = None if start is None else check_flight_point(sc, "start", start)
         self.action_mode = check_choice("action", action, ACTION_MODES)
         self.fixed_sbs = None if sbs is None else check_sbs(sc, "sbs", sbs)
         if self.fixed_sbs is not None and self.horizon_steps is None:

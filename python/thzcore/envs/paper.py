@@ -8,17 +8,15 @@ import numpy as np
 from gymnasium import spaces
 
 from .. import kinematics
+from .._checks import check_flight_point, check_int
 from ..channel import DEFAULT_GEOMETRY, Geometry
-from ..observation import DEFAULT_OUTAGE_METHOD, normalised_position, reward_of
-from ..outage import Method
+from ..observation import normalised_position
+from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, reward_of
 from ..scenario import Scenario
 from ..topology import TopologyProcess
 from ._common import (
-    DEFAULT_OUTAGE_SAMPLES,
     UavThzBase,
     check_action,
-    check_int,
-    check_point,
     check_sbs,
     check_seed,
 )
@@ -40,11 +38,11 @@ class UavThzPaperEnv(UavThzBase):
         with ``max_step = v_max dt + a_max dt^2 / 2`` (m), so ``|d| <= max_step``: linear
         inside the unit ball, radially scaled to the sphere outside it. Components
         outside [-1, 1] raise ValueError (no silent clipping).
-        Boundaries: a move leaving ``[h_min, h_max]`` keeps the old altitude [stat_2];
+        Boundaries: a move leaving ``[h_min, h_max]`` keeps the old altitude (docs/model.md#motion);
         a move leaving ``[0, W]`` in x or y is clamped to the edge along that axis.
     Reward
         ``-ln(max(P_out, 1e-6))`` with ``P_out = max_i P_out,i`` from the core at the new
-        position (SPEC section 5), in [0, 13.82]. By default the outage comes from the
+        position (docs/model.md#outage-and-reward), in [0, 13.82]. By default the outage comes from the
         deterministic quadrature (no estimation noise at all). With
         ``outage_method="mc"``, common random numbers: every step of an episode uses the
         same outage seed (``outage_seed`` if given, else one drawn from the env's
@@ -60,7 +58,7 @@ class UavThzPaperEnv(UavThzBase):
     Arguments
         scenario: ``thzcore.Scenario`` (default ``Scenario()``).
         sbs: (M, 2) SBS positions, m, 1 <= M <= m_u, in the area; default: drawn from
-            ``topology_seed`` as SPEC section 6 draws an initial topology.
+            ``topology_seed`` as docs/model.md#network-dynamics draws an initial topology.
         topology_seed: int >= 0 (default 0), used when ``sbs`` is None.
         start: (3,) start point in ``[0, W]^2 x [h_min, h_max]`` m.
         episode_steps: steps per episode, [1, 1e6] (default 10).
@@ -68,7 +66,7 @@ class UavThzPaperEnv(UavThzBase):
             [1, 2^36] (default 4096).
         outage_seed: None (a fresh seed per episode from ``np_random``) or a fixed int
             in [0, 2^63 - 1] used in every episode.
-        geometry: ``"exact3d"`` (default) or ``"paper"`` (SPEC section 3).
+        geometry: ``"exact3d"`` (default) or ``"paper"`` (docs/model.md#geometry).
         outage_method: passed to ``thzcore.outage(method=...)``; one of
             ``thzcore.outage`` module's ``METHODS`` (default ``"quadrature"``).
         render_mode: None or ``"rgb_array"``; render_size: (width, height) px in [64, 4096].
@@ -87,10 +85,10 @@ class UavThzPaperEnv(UavThzBase):
         topology_seed: int = 0,
         start: Any = None,
         episode_steps: int = 10,
-        outage_samples: int = DEFAULT_OUTAGE_SAMPLES,
+        outage_samples: int = REWARD_SAMPLES,
         outage_seed: int | None = None,
         geometry: Geometry = DEFAULT_GEOMETRY,
-        outage_method: Method = DEFAULT_OUTAGE_METHOD,
+        outage_method: Method = REWARD_METHOD,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
     ) -> None:
@@ -118,7 +116,7 @@ class UavThzPaperEnv(UavThzBase):
 
     def set_start(self, point: Any) -> None:
         """Moves the start point of the following episodes (m, inside the flight box)."""
-        self.start = check_point(self.scenario, "start", point)
+        self.start = check_flight_point(self.scenario, "start", point)
 
     def set_topology(self, sbs: Any) -> None:
         """Replaces the SBS set (M, 2) for the following episodes; SBS i uses antenna i."""

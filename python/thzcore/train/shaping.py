@@ -24,8 +24,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvObs, VecEnvStepReturn, VecEnvWrapper
 
-from ..observation import P_FLOOR
-from ..outage import outage_jobs
+from ..outage import P_FLOOR, outage_jobs
 
 
 def _shifted(p_out: np.ndarray, shift: float) -> np.ndarray:
