@@ -94,38 +94,19 @@ def policy_spec(scenario: Scenario, cfg: FullConfig) -> tuple[Any, dict[str, Any
     return "MlpPolicy", kwargs
 
 
-class WarmStartTD3(TD3):
-    """TD3 whose actor stays still for its first ``actor_start`` steps (its step size is
-    0 until then) while the critic adapts to the new state distribution: the warm start,
-    where a critic trained on many topologies is wrong, at first, about the states of one
-    topology's short episodes, and an actor following it at once flies off (measured)."""
-
-    actor_start = 0
-
-    def _update_learning_rate(self, optimizers: Any) -> None:
-        super()._update_learning_rate(optimizers)
-        if self.num_timesteps < self.actor_start:
-            for group in self.actor.optimizer.param_groups:
-                group["lr"] = 0.0
-
-
 def make_model(
     env: Any,
     scenario: Scenario,
     cfg: FullConfig,
     seed: int,
     tensorboard_log: str | None = None,
-    actor_start: int = 0,
 ) -> Any:
-    """SB3 TD3 on the full variant with ``cfg`` (the actor learning from step ``actor_start``)."""
+    """SB3 TD3 on the full variant with ``cfg``."""
     import torch
 
     torch.set_num_threads(cfg.torch_threads)
     policy, kwargs = policy_spec(scenario, cfg)
-    algorithm: type[TD3] = TD3
-    if actor_start > 0:
-        algorithm = type("WarmStartTD3", (WarmStartTD3,), {"actor_start": int(actor_start)})
-    return algorithm(
+    return TD3(
         policy,
         env,
         learning_rate=cfg.learning_rate,

@@ -10,7 +10,16 @@ it), so the critic starts consistent with its targets. No random warm-up steps: 
 pilot acts (with the exploration noise) from the first step.
 
 The hover point of a waypoint pilot is the last waypoint of the greedy rollout (the
-tracker brings the UAV to rest there), flown from the start under the kinematic limits.
+tracker brings the UAV to rest there), flown from the start under the kinematic limits;
+the rollout lasts ``GREEDY_STEPS`` steps, so that a pilot that corrects its waypoint in
+flight has settled.
+
+Measured on reproduction topology 1 (``thz train --init default --seed 1``): the
+fine-tuning is stable (the 40-episode average converges at episode 1) with the
+paper's step size and the pilot's exploration (Gaussian 0.1 plus 10 % jumps); it
+diverged to a corner of the box (2.5-3x the oracle) without the jumps, with the
+pilot's 3x larger step size, and when the critic first adapted alone for 20 or 50
+episodes (an adapted critic fits one topology's narrow data and leads the actor off).
 """
 
 from __future__ import annotations
@@ -34,9 +43,10 @@ from .export import load_into
 from .interrupt import TrainingInterrupted
 from .paper_run import MA_WINDOW, convergence_episode, default_start
 
-WARM_ACTOR_START = 50
-"""Episodes of the warm start in which only the critic learns (see
-:class:`thzcore.train.full.WarmStartTD3`)."""
+GREEDY_STEPS = 60
+"""Steps of the greedy rollout of a waypoint pilot: it corrects its waypoint as it flies,
+so its hover point is the waypoint it holds once it has settled, not the one of step
+``episode_steps`` (the longest minimum-time flight in the box is about 30 s)."""
 
 
 def _pilot_config(meta: dict[str, Any]) -> FullConfig:
@@ -72,8 +82,7 @@ def warm_model(
     init: str,
     seed: int,
     tensorboard_log: str | None,
-    actor_start_episodes: int = WARM_ACTOR_START,
-    exploration_jump: float = 0.0,
+    exploration_jump: float | None = None,
     gradient_steps: int = 1,
 ) -> tuple[Any, FullConfig]:
     """TD3 with the pilot's architecture, the paper's hyperparameters and the pilot's weights."""
@@ -98,18 +107,11 @@ def warm_model(
         learning_starts=0,
         n_envs=1,
         gradient_steps=gradient_steps,
-        exploration_jump=exploration_jump,
+        exploration_jump=pilot_cfg.exploration_jump if exploration_jump is None else exploration_jump,
         torch_threads=cfg.torch_threads,
         device=cfg.device,
     )
-    model = make_model(
-        env,
-        scenario,
-        learner,
-        seed,
-        tensorboard_log=tensorboard_log,
-        actor_start=actor_start_episodes * cfg.episode_steps,
-    )
+    model = make_model(env, scenario, learner, seed, tensorboard_log=tensorboard_log)
     load_into(model, arrays, meta)
     return model, pilot_cfg
 
@@ -136,8 +138,7 @@ def run_warm(
     start: np.ndarray | None = None,
     oracle: bool = True,
     progress: bool = True,
-    actor_start_episodes: int = WARM_ACTOR_START,
-    exploration_jump: float = 0.0,
+    exploration_jump: float | None = None,
     gradient_steps: int = 1,
 ) -> dict[str, Any]:
     """Trains (warm), flies the greedy hover point, compares with the oracle; writes
@@ -155,7 +156,6 @@ def run_warm(
         init,
         seed,
         tb,
-        actor_start_episodes=actor_start_episodes,
         exploration_jump=exploration_jump,
         gradient_steps=gradient_steps,
     )
@@ -193,8 +193,9 @@ def run_warm(
     save()
     rewards = [e["reward"] for e in history]
 
-    greedy_env = make_warm_env(scenario, sbs, start, cfg, pilot_cfg)
-    waypoints, last = greedy_waypoints(model, greedy_env, cfg.episode_steps)
+    steps = GREEDY_STEPS if pilot_cfg.action == "waypoint" else cfg.episode_steps
+    greedy_env = make_warm_env(scenario, sbs, start, cfg.replace(episode_steps=steps), pilot_cfg)
+    waypoints, last = greedy_waypoints(model, greedy_env, steps)
     hover_point = position_from_normalised(scenario, last) if pilot_cfg.action == "waypoint" else waypoints[-1]
     flight = fly_path(scenario, np.array([start, hover_point]))
     opt = optimum(scenario, sbs, start=start, seed=seed, geometry=cfg.geometry) if oracle else None
