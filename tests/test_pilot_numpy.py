@@ -43,6 +43,8 @@ def _observations(action: str, n: int = 64) -> np.ndarray:
         ("flat", "plain", "acceleration", "full"),
     ],
 )
+@pytest.mark.slow
+@pytest.mark.timeout(300)
 def test_numpy_actions_equal_the_torch_policy(tmp_path, encoder, critic, action, actor_inputs):
     torch = pytest.importorskip("torch")
     from thzcore.train.config import FullConfig
@@ -153,6 +155,8 @@ BLOCKED = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_shipped_pilot_flies_without_torch_and_beats_the_centroid_baseline():
     """Five fixed topologies, numpy only: the pilot's hover beats hovering above the SBS
     centroid at its best altitude (the stronger of the two baselines) on every one."""
@@ -189,6 +193,8 @@ def test_shipped_pilot_flies_without_torch_and_beats_the_centroid_baseline():
         assert hover < base, pairs
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_thz_fly_with_the_shipped_pilot_needs_numpy_only(tmp_path):
     code = BLOCKED + textwrap.dedent(
         f"""

@@ -37,6 +37,7 @@ def test_training_seeds_are_disjoint_from_every_evaluation_seed():
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)
 def test_a_short_training_improves_on_the_untrained_pilot(tmp_path):
     """Same seed, same held-out topologies: 4000 steps of TD3 lower the mean hover outage."""
     cfg = FullConfig(total_timesteps=4000, **TINY)
@@ -87,6 +88,7 @@ def test_ctrl_c_saves_the_run_before_stopping(tmp_path, monkeypatch):
     assert 0 < state["num_timesteps"] < 100 and (tmp_path / "pilot.npz").exists()
 
 
+@pytest.mark.timeout(300)
 def test_warm_start_runs_algorithm1_from_the_pilot(tmp_path):
     from thzcore.train.config import TD3Config
     from thzcore.train.warm import run_warm
@@ -104,6 +106,7 @@ def run(capsys, argv):
     return code, out.out, out.err
 
 
+@pytest.mark.timeout(300)
 def test_fly_draws_the_same_topologies_with_and_without_a_policy(tmp_path, capsys):
     common = ["fly", "--changes", "2", "--seed", "4", "--no-oracle", "--no-progress", "--json"]
     code, stdout, err = run(capsys, [*common, "--policy", "default", "--out", str(tmp_path / "p")])
