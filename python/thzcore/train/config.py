@@ -190,7 +190,7 @@ class FullConfig:
     )
     n_envs: int = param(8, "Env copies stepped together (one batched core call per step)", allowed=_count(1, 4096))
     gradient_steps: int = param(2, "Gradient steps per step of all copies", allowed=_count(1, 1e6))
-    total_timesteps: int = param(150_000, "Training budget in env steps (all copies together)", allowed=_count(1, 1e10))
+    total_timesteps: int = param(25_000, "Training budget in env steps (all copies together)", allowed=_count(1, 1e10))
     train_t_min: float = param(
         20.0,
         "Shortest time between topology changes during training, s (the scenario's t_min is the "
