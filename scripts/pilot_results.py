@@ -2,6 +2,7 @@
 
     python scripts/pilot_results.py [--pilot default] [--out runs/pilot-results]
         [--topologies 50] [--dynamic-seeds 11-20] [--changes 3] [--skip-algorithm1]
+        [--stages held_out,reproduction,dynamic]
 
 1. **Held-out hover** (``thzcore.evaluation``): the pilot on 50 held-out topologies from
    the area centre at rest, zero-shot and with the local refinement, against
@@ -15,9 +16,12 @@
    each of 10 seeds; time-averaged network max-outage; the paper's Fig. 4 in the dynamic
    setting.
 
-Writes ``pilot_results.json``, ``pilot_results.md`` and ``fig4_dynamic.png`` into
-``--out`` and copies them to ``docs/results/`` and ``docs/figures/`` (``--no-docs`` to
-skip). The oracle is cached in ``--out/oracle.json``.
+Each stage writes its own JSON into ``--out`` (``held_out.json``, ``reproduction.json``,
+``dynamic.json``) as it finishes; ``--stages`` picks the stages to compute (the others are
+read back from ``--out`` when present), so the stages can run one after another or be
+redone alone. Then ``pilot_results.json``, ``pilot_results.md`` and ``fig4_dynamic.png``
+are written from whatever stages exist, and copied to ``docs/results/`` and
+``docs/figures/`` (``--no-docs`` to skip). The oracle is cached in ``--out/oracle.json``.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ import os
 import shutil
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -54,9 +59,14 @@ def _hover(sc: thzcore.Scenario, point, sbs) -> float:
     return outage(sc, np.asarray(point, dtype=float), sbs, method="quadrature").max
 
 
-def held_out(sc, pil, oracle, n: int) -> dict:
-    rows = evaluation.judge(pil, sc, evaluation.HELD_OUT_SEEDS[:n], oracle, with_refinement=True)
-    return {"summary": evaluation.summary(rows), "rows": [r.to_dict() for r in rows]}
+def held_out(sc, pil, oracle, n: int, save) -> dict:
+    rows = []
+    for seed in evaluation.HELD_OUT_SEEDS[:n]:
+        rows += evaluation.judge(pil, sc, [seed], oracle, with_refinement=True)
+        r = rows[-1]
+        print(f"held-out topology {seed}: hover/oracle {r.ratio:.4f}, refined {r.refined_ratio:.4f}", flush=True)
+        save({"summary": evaluation.summary(rows), "rows": [r.to_dict() for r in rows], "complete": False})
+    return {"summary": evaluation.summary(rows), "rows": [r.to_dict() for r in rows], "complete": True}
 
 
 def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool) -> list[dict]:
@@ -103,7 +113,7 @@ def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool)
     return rows
 
 
-def dynamic(sc, pil, seeds, changes: int, with_algorithm1: bool, out: Path) -> dict:
+def dynamic(sc, pil, seeds, changes: int, with_algorithm1: bool, out: Path, save) -> dict:
     flights: dict[str, list] = {}
 
     def controllers():
@@ -136,6 +146,12 @@ def dynamic(sc, pil, seeds, changes: int, with_algorithm1: bool, out: Path) -> d
             f"dynamic seed {seed}: " + ", ".join(f"{n} {v[-1]['mean_outage']:.4f}" for n, v in flights.items()),
             flush=True,
         )
+        done = [f["seed"] for f in flights["oracle pilot"]]
+        save({**_dynamic_summary(flights, changes), "complete": done == list(seeds)})
+    return {**_dynamic_summary(flights, changes), "complete": True}
+
+
+def _dynamic_summary(flights: dict[str, list], changes: int) -> dict:
     oracle_means = np.array([f["mean_outage"] for f in flights["oracle pilot"]])
     summary = {}
     for name, fl in flights.items():
@@ -145,13 +161,23 @@ def dynamic(sc, pil, seeds, changes: int, with_algorithm1: bool, out: Path) -> d
             "over_oracle_pilot": _q(means / oracle_means),
             "per_seed": means.tolist(),
         }
-    return {"summary": summary, "flights": flights}
+    seeds = [f["seed"] for f in flights["oracle pilot"]]
+    return {"seeds": seeds, "changes": changes, "summary": summary, "flights": flights}
 
 
 def markdown(res: dict) -> str:
-    lines = []
-    h = res["held_out"]["summary"]
-    lines += [
+    lines: list[str] = []
+    if "held_out" in res:
+        lines += _held_out_markdown(res["held_out"]["summary"])
+    if "reproduction" in res:
+        lines += _reproduction_markdown(res["reproduction"])
+    if "dynamic" in res:
+        lines += _dynamic_markdown(res["dynamic"])
+    return "\n".join(lines) + "\n"
+
+
+def _held_out_markdown(h: dict) -> list[str]:
+    lines = [
         f"Held-out topologies: {h['topologies']} (seeds {evaluation.HELD_OUT_FIRST_SEED}-"
         f"{evaluation.HELD_OUT_FIRST_SEED + h['topologies'] - 1}), from the area centre at rest, hover after "
         f"{evaluation.FLIGHT_S:.0f} s, against `thzcore.optimum` (quadrature).",
@@ -170,8 +196,11 @@ def markdown(res: dict) -> str:
     ):
         if key in h:
             lines.append(f"| {label} | {h[key]['median']:.3f} | {h[key]['p90']:.3f} | {h[key]['max']:.3f} |")
-    rows = res["reproduction"]
-    lines += ["", "Reproduction topologies (seeds 1-5): network outage at the hover point (quadrature), / oracle.", ""]
+    return lines
+
+
+def _reproduction_markdown(rows: list[dict]) -> list[str]:
+    lines = ["", "Reproduction topologies (seeds 1-5): network outage at the hover point (quadrature), / oracle.", ""]
     cols = [
         ("pilot", "pilot"),
         ("pilot_refined", "pilot + refinement"),
@@ -196,11 +225,15 @@ def markdown(res: dict) -> str:
     lines.append(
         "| median | | | " + " | ".join(f"{np.median([r[c] / r['oracle'] for r in rows]):.3f}" for c, _ in cols) + " | |"
     )
-    d = res["dynamic"]["summary"]
-    lines += [
+    return lines
+
+
+def _dynamic_markdown(dyn: dict) -> list[str]:
+    d = dyn["summary"]
+    lines = [
         "",
-        f"Dynamic flight: seeds {res['dynamic_seeds'][0]}-{res['dynamic_seeds'][-1]}, "
-        f"{res['changes']} topologies each, time-averaged network max-outage (quadrature at every 1 s instant).",
+        f"Dynamic flight: seeds {dyn['seeds'][0]}-{dyn['seeds'][-1]}, "
+        f"{dyn['changes']} topologies each, time-averaged network max-outage (quadrature at every 1 s instant).",
         "",
         "| pilot | mean outage | / oracle pilot: median | mean | max |",
         "|---|---|---|---|---|",
@@ -208,7 +241,10 @@ def markdown(res: dict) -> str:
     for name, s in d.items():
         r = s["over_oracle_pilot"]
         lines.append(f"| {name} | {s['mean_outage']:.4f} | {r['median']:.3f} | {r['mean']:.3f} | {r['max']:.3f} |")
-    return "\n".join(lines) + "\n"
+    return lines
+
+
+STAGES = ("held_out", "reproduction", "dynamic")
 
 
 def main() -> None:
@@ -219,8 +255,14 @@ def main() -> None:
     ap.add_argument("--dynamic-seeds", default="11-20")
     ap.add_argument("--changes", type=int, default=3)
     ap.add_argument("--skip-algorithm1", action="store_true", help="leave out Algorithm 1 (the slow part)")
+    ap.add_argument(
+        "--stages", default=",".join(STAGES), help="comma-separated stages to compute: " + ", ".join(STAGES)
+    )
     ap.add_argument("--no-docs", action="store_true")
     args = ap.parse_args()
+    stages = [v.strip() for v in args.stages.split(",") if v.strip()]
+    if unknown := sorted(set(stages) - set(STAGES)):
+        ap.error(f"--stages: unknown {unknown}, allowed {list(STAGES)}")
     lo, hi = (int(v) for v in args.dynamic_seeds.split("-"))
     seeds = list(range(lo, hi + 1))
     out = Path(args.out)
@@ -228,42 +270,67 @@ def main() -> None:
     sc = thzcore.Scenario()
     pil = pilot.load(args.pilot)
     oracle = evaluation.OracleCache(sc, out / "oracle.json", pil.geometry)
-    t0, c0 = time.perf_counter(), time.process_time()
-    res = {
+    for stage in stages:
+        t0, c0 = time.perf_counter(), time.process_time()
+        load0 = os.getloadavg()
+
+        def save(value: dict, stage: str = stage, t0: float = t0, c0: float = c0, load0: Any = load0) -> None:
+            # Written after every topology or seed, so a stopped run keeps what it measured
+            # ("complete": false says it was stopped).
+            value.update(
+                pilot=args.pilot,
+                wall_s=time.perf_counter() - t0,
+                cpu_s=time.process_time() - c0,
+                load_average_start=load0,
+                load_average_end=os.getloadavg(),
+            )
+            tmp = out / f"tmp-{stage}.json"
+            tmp.write_text(json.dumps(value, indent=1))
+            tmp.replace(out / f"{stage}.json")
+
+        if stage == "held_out":
+            value: Any = held_out(sc, pil, oracle, args.topologies, save)
+            print(json.dumps(value["summary"], indent=1), flush=True)
+        elif stage == "reproduction":
+            value = {"rows": reproduction(sc, pil, args.pilot, oracle, out, not args.skip_algorithm1), "complete": True}
+        else:
+            value = dynamic(sc, pil, seeds, args.changes, not args.skip_algorithm1, out, save)
+        save(value)
+    res: dict[str, Any] = {
         "pilot": args.pilot,
         "pilot_meta": {k: v for k, v in pil.meta.items() if k in ("training", "command")},
-        "load_average_start": os.getloadavg(),
-        "dynamic_seeds": seeds,
-        "changes": args.changes,
     }
-    res["held_out"] = held_out(sc, pil, oracle, args.topologies)
-    print(json.dumps(res["held_out"]["summary"], indent=1), flush=True)
-    res["reproduction"] = reproduction(sc, pil, args.pilot, oracle, out, not args.skip_algorithm1)
-    res["dynamic"] = dynamic(sc, pil, seeds, args.changes, not args.skip_algorithm1, out)
-    res["wall_s"], res["cpu_s"] = time.perf_counter() - t0, time.process_time() - c0
-    res["load_average_end"] = os.getloadavg()
+    for stage in STAGES:
+        path = out / f"{stage}.json"
+        if path.exists():
+            res[stage] = json.loads(path.read_text())
+    if "reproduction" in res:
+        res["reproduction"] = res["reproduction"]["rows"]
     (out / "pilot_results.json").write_text(json.dumps(res, indent=1))
     md = markdown(res)
     (out / "pilot_results.md").write_text(md)
-    panels = []
-    for seed in seeds[:3]:
-        flights = []
-        change_times: list = []
-        for name, fl in res["dynamic"]["flights"].items():
-            f = next(x for x in fl if x["seed"] == seed)
-            flights.append({"name": name, "times": f["times"], "outage": f["outage"]})
-            change_times = f["change_times"]
-        panels.append({"seed": seed, "flights": flights, "change_times": change_times})
-    plots.plot_dynamic_flights(
-        panels,
-        out / "fig4_dynamic.png",
-        title="network max outage across topology changes, every pilot on the same seeds",
-    )
+    if "dynamic" in res:
+        panels = []
+        dyn = res["dynamic"]
+        for seed in dyn["seeds"][:3]:
+            flights = []
+            change_times: list = []
+            for name, fl in dyn["flights"].items():
+                f = next(x for x in fl if x["seed"] == seed)
+                flights.append({"name": name, "times": f["times"], "outage": f["outage"]})
+                change_times = f["change_times"]
+            panels.append({"seed": seed, "flights": flights, "change_times": change_times})
+        plots.plot_dynamic_flights(
+            panels,
+            out / "fig4_dynamic.png",
+            title="network max outage across topology changes, every pilot on the same seeds",
+        )
     print(md)
     if not args.no_docs:
         shutil.copy(out / "pilot_results.md", ROOT / "docs" / "results" / "pilot_results.md")
         shutil.copy(out / "pilot_results.json", ROOT / "docs" / "results" / "pilot_results.json")
-        shutil.copy(out / "fig4_dynamic.png", ROOT / "docs" / "figures" / "fig4_dynamic.png")
+        if "dynamic" in res:
+            shutil.copy(out / "fig4_dynamic.png", ROOT / "docs" / "figures" / "fig4_dynamic.png")
 
 
 if __name__ == "__main__":

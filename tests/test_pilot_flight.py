@@ -126,3 +126,18 @@ def test_oracle_pilot_flies_to_each_optimum_in_about_the_minimum_time():
     arrived = flight.times[np.flatnonzero(d < 0.05)[0]]
     bound = opt.flight.total_time_s
     assert bound - 1e-9 <= arrived <= bound + SC.dt + 0.15 * bound
+
+
+def test_the_outage_along_a_flight_equals_one_quadrature_per_position():
+    """The held-out judgement computes each distinct position once; the values must be
+    those of a plain call at every position, repeats and order included."""
+    from thzcore.evaluation import outage_along
+    from thzcore.outage import outage_many
+    from thzcore.pilot import HOVER_RTOL
+
+    sbs = topology(SC, 1000)
+    a, b, c = np.array([75.0, 75.0, 80.0]), np.array([20.0, 130.0, 40.0]), np.array([120.0, 30.0, 110.0])
+    path = np.array([b, a, c, a, b, b])
+    direct = outage_many(SC, path, sbs, method="quadrature", rtol=HOVER_RTOL).max
+    assert len(set(direct[:3].tolist())) == 3  # three different values, so a mix-up would show
+    np.testing.assert_array_equal(outage_along(SC, path, sbs, "exact3d"), direct)

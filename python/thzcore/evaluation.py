@@ -159,9 +159,7 @@ def judge(
         orc = oracle.get(int(seed), sbs)
         start = start_point(scenario)
         flight = fly(pilot, scenario, sbs, start=start, duration_s=flight_s)
-        fine = outage_many(
-            scenario, flight.fine_positions, sbs, geometry=pilot.geometry, method="quadrature", rtol=HOVER_RTOL
-        ).max
+        fine = outage_along(scenario, flight.fine_positions, sbs, pilot.geometry)
         settle = _settle(flight.fine_times, fine)
         bound = min_time_profile(float(np.linalg.norm(flight.hover_point - start)), scenario.v_max, scenario.a_max)
         refined, refined_settle, refined_bound = None, None, None
@@ -171,8 +169,7 @@ def judge(
             first = position_from_normalised(scenario, flight.actions[0].astype(np.float64))
             refined = refine(scenario, sbs, first, geometry=pilot.geometry)
             times, path = _fly_to(scenario, start, refined.point, flight_s)
-            along = outage_many(scenario, path, sbs, geometry=pilot.geometry, method="quadrature", rtol=HOVER_RTOL)
-            refined_settle = _settle(times, along.max)
+            refined_settle = _settle(times, outage_along(scenario, path, sbs, pilot.geometry))
             dist = float(np.linalg.norm(refined.point - start))
             refined_bound = min_time_profile(dist, scenario.v_max, scenario.a_max).total_time_s
         out.append(
@@ -196,6 +193,16 @@ def judge(
             )
         )
     return out
+
+
+def outage_along(scenario: Scenario, positions: np.ndarray, sbs: np.ndarray, geometry: Geometry) -> np.ndarray:
+    """Network max-outage (quadrature at ``HOVER_RTOL``) at each of ``positions`` (K, 3).
+    The quadrature of a position does not depend on the others, so each distinct position
+    is computed once: a settled flight repeats its hover point for most of its sub-steps."""
+    points = np.asarray(positions, dtype=np.float64)
+    unique, inverse = np.unique(points, axis=0, return_inverse=True)
+    values = outage_many(scenario, unique, sbs, geometry=geometry, method="quadrature", rtol=HOVER_RTOL).max
+    return np.asarray(values, dtype=np.float64)[inverse.reshape(-1)]
 
 
 def _fly_to(scenario: Scenario, start: np.ndarray, point: np.ndarray, flight_s: float) -> tuple[np.ndarray, np.ndarray]:
