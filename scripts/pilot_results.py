@@ -169,10 +169,14 @@ def markdown(res: dict) -> str:
     lines: list[str] = []
     if "held_out" in res:
         lines += _held_out_markdown(res["held_out"]["summary"])
+        if not res["held_out"].get("complete", True):
+            lines += ["", "(The run was stopped after these topologies.)"]
     if "reproduction" in res:
         lines += _reproduction_markdown(res["reproduction"])
     if "dynamic" in res:
         lines += _dynamic_markdown(res["dynamic"])
+        if not res["dynamic"].get("complete", True):
+            lines += ["", "(The run was stopped after these seeds.)"]
     return "\n".join(lines) + "\n"
 
 
@@ -191,6 +195,7 @@ def _held_out_markdown(h: dict) -> list[str]:
         ("centroid_best_z_over_oracle", "centroid at best altitude / oracle"),
         ("centroid_z60_over_oracle", "centroid at 60 m / oracle"),
         ("settle_over_bound", "settle time / minimum-time bound"),
+        ("refined_settle_over_bound", "settle time with refinement / its bound"),
         ("decision_ms", "decision (pilot.act), ms"),
         ("refine_s", "refinement, s"),
     ):

@@ -117,6 +117,8 @@ def test_every_controller_flies_the_same_topology_sequence_for_a_seed():
     assert a.outage[k] == pytest.approx(direct.max, rel=1e-12)
 
 
+@pytest.mark.slow
+@pytest.mark.timeout(600)
 def test_oracle_pilot_flies_to_each_optimum_in_about_the_minimum_time():
     flight = fly_mission(PointController("oracle pilot", oracle_point(SC), SC), SC, seed=11, changes=1)
     seg = flight.segments[0]

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from .._extras import MissingExtra
 from ..channel import Geometry
 from ..evaluation import start_point
 from ..mission import Controller, MissionFlight, PilotController, UavState, fly_mission
@@ -167,6 +168,5 @@ def _write(run_dir: Path, scenario: Scenario, flight: MissionFlight, summary: di
         plots.plot_outage_vs_time(
             series, run_dir / "outage_time.png", title="max outage along the trajectory after each topology change"
         )
-    except ModuleNotFoundError as exc:  # the base install has no matplotlib: the data files are enough
-        if exc.name != "matplotlib":
-            raise
+    except MissingExtra:  # the base install has no matplotlib: the data files are enough
+        pass
