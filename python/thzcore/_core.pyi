@@ -30,6 +30,7 @@ __all__ = [
     "fluctuation_samples",
     "outage_quadrature",
     "outage_quadrature_jobs",
+    "outage_quadrature_positions",
     "QUAD_DEFAULT_RTOL",
     "QUAD_DEFAULT_ATOL",
     "QUAD_DEFAULT_MAX_LEVELS",
@@ -43,6 +44,14 @@ __all__ = [
     "MAX_SEED",
     "GEOMETRIES",
     "SCENARIO_DEFAULTS",
+    "allocate",
+    "allocate_jobs",
+    "ALLOC_DEFAULT_SIZE_MIN",
+    "ALLOC_DEFAULT_SIZE_MAX",
+    "ALLOC_DEFAULT_TOL",
+    "ALLOC_DEFAULT_RTOL",
+    "ALLOC_DEFAULT_MAX_EVALUATIONS",
+    "ALLOC_MAX_EVALUATIONS",
 ]
 
 CHUNK: int
@@ -65,6 +74,15 @@ GEOMETRIES: tuple[_Geometry, ...]
 """The geometry models, the default first."""
 SCENARIO_DEFAULTS: dict[str, int | float | None]
 """The core's default scenario (per-antenna fields as one value for every antenna)."""
+ALLOC_DEFAULT_SIZE_MIN: int
+"""Smallest default UAV array size of the allocation (elements per side)."""
+ALLOC_DEFAULT_SIZE_MAX: int
+ALLOC_DEFAULT_TOL: float
+"""Default optimality gap of the allocation search."""
+ALLOC_DEFAULT_RTOL: float
+"""Default quadrature tolerance of the allocation's objective."""
+ALLOC_DEFAULT_MAX_EVALUATIONS: int
+ALLOC_MAX_EVALUATIONS: int
 
 @final
 class CoreScenario:
@@ -137,6 +155,16 @@ class _QuadratureEstimate(_Estimate):
     r_max_rad: float
     converged: bool
 
+class _QuadraturePositions(_Estimate):
+    """``outage_quadrature_positions``: (K, M_s) arrays, (K,) ``converged``, ``levels``, ``directions``."""
+
+    error_given_los: _F64
+    outage_given_nlos: _F64
+    error_given_nlos: _F64
+    levels: npt.NDArray[np.uint32]
+    directions: npt.NDArray[np.uint64]
+    converged: npt.NDArray[np.bool_]
+
 def g0(n: int) -> float: ...
 def g0_quadrature(n: int, rtol: float = 1e-12) -> tuple[float, float]: ...
 def array_gain(n: int, psi_x: _F64, psi_y: _F64) -> _F64: ...
@@ -196,3 +224,73 @@ def outage_quadrature_jobs(
     atol: float | None = None,
     max_levels: int | None = None,
 ) -> list[_QuadratureEstimate]: ...
+def outage_quadrature_positions(
+    scenario: CoreScenario,
+    uavs: _F64,
+    sbs: _F64,
+    geometry: _Geometry = "exact3d",
+    antennas: Sequence[int] | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+) -> _QuadraturePositions: ...
+
+class _Allocation(TypedDict):
+    antennas: list[int]
+    pt_w: _F64
+    n_uav: list[int]
+    p_max_w: _F64
+    before: _QuadratureEstimate
+    after: _QuadratureEstimate
+    lower_bound: float | None
+    power_lower_bound: float | None
+    gap: float | None
+    certified: bool
+    stop: str
+    evaluations: int
+    link_evaluations: int
+    unconverged_evaluations: int
+    history: _F64
+    jacobian: _F64
+    isolated: _F64
+    sizes: list[int]
+    floor: _F64
+
+def allocate(
+    scenario: CoreScenario,
+    uav: _F64,
+    sbs: _F64,
+    antennas: Sequence[int] | None = None,
+    power: bool = True,
+    size: bool = True,
+    sizes: Sequence[int] | None = None,
+    total_power_w: float | None = None,
+    geometry: _Geometry = "exact3d",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+    tol: float | None = None,
+    max_evaluations: int | None = None,
+    least_power: bool = True,
+    start_pt_w: Sequence[float] | None = None,
+    start_n_uav: Sequence[int] | None = None,
+    start_jacobian: Sequence[float] | None = None,
+    size_window: int | None = None,
+) -> _Allocation: ...
+def allocate_jobs(
+    scenario: CoreScenario,
+    jobs: Sequence[_Job],
+    power: bool = True,
+    size: bool = True,
+    sizes: Sequence[int] | None = None,
+    total_power_w: float | None = None,
+    geometry: _Geometry = "exact3d",
+    rtol: float | None = None,
+    atol: float | None = None,
+    max_levels: int | None = None,
+    tol: float | None = None,
+    max_evaluations: int | None = None,
+    least_power: bool = True,
+    starts: Sequence[tuple[Sequence[float] | None, Sequence[int] | None, Sequence[float] | None] | None] | None = None,
+    size_window: int | None = None,
+) -> list[_Allocation]: ...
