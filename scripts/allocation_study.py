@@ -31,8 +31,8 @@ import numpy as np
 
 import thzcore
 from thzcore.allocate import Allocation
-from thzcore.envs.topology import TopologyProcess
 from thzcore.joint import DEFAULT_JOINT_GRID_XY, DEFAULT_JOINT_GRID_Z, joint_optimum
+from thzcore.topology import TopologyProcess
 
 ROOT = Path(__file__).resolve().parents[1]
 SIGMAS_DEG = (0.5, 1.0, 1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0)

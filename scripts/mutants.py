@@ -107,23 +107,23 @@ MUTANTS = [
     ),
     Mutant(
         "disconnections-never-reach-their-maximum",
-        "python/thzcore/envs/topology.py",
+        "python/thzcore/topology.py",
         "rng.integers(0, min(sc.m_d_max, m_s - sc.m_s_min) + 1)",
         "rng.integers(0, max(1, min(sc.m_d_max, m_s - sc.m_s_min)))",
         (*PYTEST, "tests/test_env_topology.py"),
     ),
     Mutant(
         "altitude-rule-clamps",
-        "python/thzcore/envs/kinematics.py",
+        "python/thzcore/kinematics.py",
         "        new[2] = old[2]",
         "        new[2] = min(max(new[2], scenario.h_min), scenario.h_max)",
         (*PYTEST, "tests/test_env_kinematics.py"),
     ),
     Mutant(
         "velocity-scaled-by-a_max",
-        "python/thzcore/envs/full.py",
-        "obs[3:6] = self._vel / sc.v_max",
-        "obs[3:6] = self._vel / sc.a_max",
+        "python/thzcore/observation.py",
+        "obs[3:6] = np.asarray(velocity, dtype=np.float64) / sc.v_max",
+        "obs[3:6] = np.asarray(velocity, dtype=np.float64) / sc.a_max",
         (*PYTEST, "tests/test_env_kinematics.py"),
     ),
     Mutant(
@@ -212,7 +212,7 @@ MUTANTS = [
     ),
     Mutant(
         "walls-not-braked-for",
-        "python/thzcore/envs/kinematics.py",
+        "python/thzcore/kinematics.py",
         "a = _project_ball_box(accel, scenario.a_max, low, high) if braked.any() else accel",
         "a = accel",
         (*PYTEST, "tests/test_env_kinematics.py", "-k", "full_thrust"),
@@ -245,6 +245,34 @@ MUTANTS = [
         "!noise_los[i].is_finite() || noise_los[i] <= 0.0",
         (*PYTEST, "tests/test_input_errors.py", "-k", "unreachable"),
         rebuild=True,
+    ),
+    Mutant(
+        "pilot-pool-counts-empty-slots",
+        "python/thzcore/pilot.py",
+        "        h = h * mask\n",
+        "        h = h * 1.0\n",
+        (*PYTEST, "tests/test_pilot_numpy.py", "-k", "torch_policy"),
+    ),
+    Mutant(
+        "pilot-waypoint-ignores-altitude",
+        "python/thzcore/observation.py",
+        "            scenario.h_min + (q[2] + 1.0) * (scenario.h_max - scenario.h_min) / 2.0,",
+        "            scenario.h_min + (q[2] + 1.0) * (scenario.h_max - scenario.h_min) / 4.0,",
+        (*PYTEST, "tests/test_pilot_flight.py", "-k", "held_waypoint or observes_its_waypoint"),
+    ),
+    Mutant(
+        "tracker-never-brakes",
+        "python/thzcore/tracker.py",
+        "        speed = min(speed, dist / h)",
+        "        speed = scenario.v_max",
+        (*PYTEST, "tests/test_pilot_flight.py", "-k", "held_waypoint or turns"),
+    ),
+    Mutant(
+        "mission-judges-the-old-topology",
+        "python/thzcore/mission.py",
+        '        sel = topo_arr == seg["topology"]',
+        '        sel = topo_arr == max(0, seg["topology"] - 1)',
+        (*PYTEST, "tests/test_pilot_flight.py", "-k", "same_topology_sequence"),
     ),
 ]
 

@@ -7,7 +7,7 @@ import pytest
 
 import thzcore
 from thzcore.envs import UavThzEnv, UavThzPaperEnv, accel_step, displacement_step
-from thzcore.envs.kinematics import BRAKING_SHARE, admissible_box, braking_distance
+from thzcore.kinematics import BRAKING_SHARE, admissible_box, braking_distance
 
 SC = thzcore.Scenario()
 TOL = 1e-9
@@ -85,7 +85,7 @@ def _drive(start, direction, steps=200, sc=SC):
         assert not step.stopped.any(), "a boundary stopped the UAV"
         assert np.linalg.norm(step.acceleration) <= sc.a_max * (1 + 1e-12)
         assert np.linalg.norm(step.velocity) <= sc.v_max * (1 + 1e-12)
-        assert thzcore.envs.kinematics.in_flight_box(sc, step.position)
+        assert thzcore.kinematics.in_flight_box(sc, step.position)
         # a consistent constant-acceleration step
         np.testing.assert_allclose(step.position - p, 0.5 * (v + step.velocity) * sc.dt, atol=1e-9)
         p, v = step.position, step.velocity
@@ -136,12 +136,12 @@ def test_the_safe_set_is_kept_from_random_states_and_commands():
     checked = 0
     while checked < 3000:
         p = rng.uniform(lo, hi)
-        v = thzcore.envs.kinematics.clip_norm(rng.normal(0, SC.v_max, 3), SC.v_max)
+        v = thzcore.kinematics.clip_norm(rng.normal(0, SC.v_max, 3), SC.v_max)
         if not safe(p, v):
             continue
         _, _, is_safe = admissible_box(SC, p, v)
         assert is_safe
-        a = thzcore.envs.kinematics.clip_norm(rng.uniform(-1, 1, 3) * SC.a_max * 1.5, SC.a_max)
+        a = thzcore.kinematics.clip_norm(rng.uniform(-1, 1, 3) * SC.a_max * 1.5, SC.a_max)
         step = accel_step(SC, p, v, a)
         assert not step.stopped.any() and safe(step.position, step.velocity)
         assert np.linalg.norm(step.acceleration) <= SC.a_max * (1 + 1e-12)

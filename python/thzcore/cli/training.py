@@ -1,7 +1,14 @@
 """The training commands: ``thz train`` and ``thz fly``.
 
-The parser needs only :class:`thzcore.train.TD3Config`; torch, stable-baselines3 and
-gymnasium (the ``train`` extra) are imported when a command runs.
+The parser needs only :class:`thzcore.train.TD3Config` and :class:`FullConfig`; torch,
+stable-baselines3 and gymnasium (the ``train`` extra) are imported when a command runs,
+and ``thz fly --policy`` needs none of them.
+
+The TD3 options (``--learning-rate``, ``--batch-size``, ...) are shared by both variants:
+with ``--variant full`` they set the :class:`FullConfig` field of the same name. The
+fields only the full variant has get options of their own (``--action``, ``--n-envs``,
+...); a paper-only option (``--episodes``) with ``--variant full`` is an error, and so is
+a full-only option without it. ``--config FILE.toml`` reads ``[td3]`` or ``[full]``.
 """
 
 from __future__ import annotations
@@ -18,7 +25,7 @@ import numpy as np
 from .._extras import require
 from ..outage import METHODS
 from ..scenario import Scenario
-from ..train.config import TD3Config
+from ..train.config import FullConfig, TD3Config
 from .common import (
     INT,
     POINT,
@@ -66,6 +73,7 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
         "replay_buffer.pkl), which runs code stored in those files; only for run directories you made",
     )
     add_run_options(p, oracle_help="compare with `thz optimum` (default on)")
+    add_full_options(p)
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
@@ -78,20 +86,20 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument("--changes", type=INT, default=3, help="topologies to fly through (default 3)")
     p.add_argument(
         "--policy",
-        metavar="DIR",
-        help="a `thz train --variant full` run to act with (default: Algorithm 1, trained on the fly)",
+        metavar="PILOT",
+        help="a pilot to fly with: 'default' (the one shipped), a `thz train --variant full` run directory "
+        "or a pilot .npz file (default: Algorithm 1, trained at every change)",
+    )
+    p.add_argument(
+        "--refine",
+        action="store_true",
+        help="with --policy: refine the pilot's hover point with the deterministic outage once it hovers",
     )
     p.add_argument("--out", metavar="DIR", help="output directory (default runs/fly-seed<S>)")
     p.add_argument(
         "--overwrite",
         action="store_true",
         help="write into an --out that already holds a flight or a run (its flight files are replaced)",
-    )
-    p.add_argument(
-        "--trust-run-dir",
-        action="store_true",
-        help="also load a --policy run in the old pickle format (checkpoint.zip), which runs code stored "
-        "in that file; only for run directories you made",
     )
     add_run_options(p, oracle_help="oracle optimum of every topology for the figure (default on)")
     p.set_defaults(func=cmd_fly)
@@ -120,6 +128,80 @@ def add_run_options(p: argparse.ArgumentParser, oracle_help: str) -> None:
     add_field_options(g, dataclasses.fields(TD3Config), "td3_", skip=_SHARED_OPTIONS.values())
 
 
+def _full_only() -> list[dataclasses.Field[Any]]:
+    """FullConfig fields without a TD3Config field or a shared option of the same name."""
+    td3 = set(TD3Config.field_names()) | set(_SHARED_OPTIONS.values())
+    return [f for f in dataclasses.fields(FullConfig) if f.name not in td3]
+
+
+def _shown(value: Any) -> str:
+    return ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
+
+
+def add_full_options(p: argparse.ArgumentParser) -> None:
+    """The full-only options and ``--init`` of ``thz train``."""
+    full, paper = FullConfig(), TD3Config()
+    differ = [
+        f"{f.name.replace('_', '-')} {_shown(getattr(full, f.name))}"
+        for f in dataclasses.fields(FullConfig)
+        if f.name in TD3Config.field_names() and getattr(full, f.name) != getattr(paper, f.name)
+    ]
+    g = p.add_argument_group(
+        "full variant (--variant full)",
+        "The TD3 options above set the FullConfig field of the same name; its own defaults are "
+        + ", ".join(differ).replace("%", "%%")
+        + ".",
+    )
+    fields = _full_only()
+    add_field_options(g, [f for f in fields if not isinstance(f.default, bool)], "full_")
+    for f in fields:
+        if isinstance(f.default, bool):
+            g.add_argument(
+                "--" + f.name.replace("_", "-"),
+                dest="full_" + f.name,
+                action=argparse.BooleanOptionalAction,
+                default=argparse.SUPPRESS,
+                help=f"{f.metadata['doc']} (default {f.default})",
+            )
+    p.add_argument(
+        "--init",
+        metavar="PILOT",
+        default=None,
+        help="warm start: Algorithm 1 with the full observation on the fixed topology, its networks "
+        "initialised from a pilot ('default', a full run directory or a pilot .npz); default: the paper setting",
+    )
+
+
+def full_config_changes(args: argparse.Namespace) -> dict[str, Any]:
+    """The FullConfig fields given on the command line."""
+    changes = field_changes(args, "full_")
+    td3 = field_changes(args, "td3_")
+    paper_only = sorted(k for k in td3 if k not in FullConfig.field_names())
+    if paper_only:
+        opts = ", ".join("--" + n.replace("_", "-") for n in paper_only)
+        raise ValueError(f"{opts} applies to --variant paper only (Algorithm 1), not to --variant full")
+    changes.update(td3)
+    for option, name in _SHARED_OPTIONS.items():
+        value = getattr(args, option, None)
+        if value is not None:
+            changes[name] = value
+    return changes
+
+
+def full_config_from_args(args: argparse.Namespace) -> FullConfig:
+    """``--config`` (its ``[full]`` table, or the defaults) with the options given applied."""
+    base = FullConfig.from_toml(args.config) if getattr(args, "config", None) else FullConfig()
+    return base.replace(**full_config_changes(args))
+
+
+def refuse_full_only(args: argparse.Namespace) -> None:
+    """A full-only option without ``--variant full`` is a usage error."""
+    given = sorted(field_changes(args, "full_"))
+    if given:
+        opts = ", ".join("--" + n.replace("_", "-") for n in given)
+        raise ValueError(f"{opts} applies to --variant full only")
+
+
 def config_changes(args: argparse.Namespace) -> dict[str, Any]:
     """The TD3Config fields given on the command line (options left out are absent)."""
     changes = field_changes(args, "td3_")
@@ -138,7 +220,7 @@ def config_from_args(args: argparse.Namespace) -> TD3Config:
 
 def _topology(args: argparse.Namespace, scenario: Scenario) -> np.ndarray:
     """The SBSs given on the command line, else the initial topology of the network dynamics from --seed."""
-    from ..envs.topology import TopologyProcess
+    from ..topology import TopologyProcess
 
     if not sbs_given(args):
         return TopologyProcess(scenario, np.random.default_rng(topology_seed(args))).active_positions
@@ -174,7 +256,7 @@ def _refuse_run_options_on_resume(args: argparse.Namespace, out: Path) -> None:
         )
 
 
-def _effective_method(args: argparse.Namespace, cfg: TD3Config, out: Path) -> str:
+def _effective_method(args: argparse.Namespace, cfg: TD3Config | FullConfig, out: Path) -> str:
     """The reward's outage estimator of this run: --method, else the resumed run's, else the config's."""
     if args.method is not None:
         return str(args.method)
@@ -183,7 +265,12 @@ def _effective_method(args: argparse.Namespace, cfg: TD3Config, out: Path) -> st
 
         state = checkpoint.load_state(out)
         if state is not None:
-            return str(checkpoint.config_of(out, state).outage_method)
+            saved = (
+                checkpoint.full_config_of(out, state)
+                if state["variant"] == "full"
+                else checkpoint.config_of(out, state)
+            )
+            return str(saved.outage_method)
     return str(cfg.outage_method)
 
 
@@ -195,15 +282,22 @@ def _require_train_extra() -> None:
 def cmd_train(args: argparse.Namespace) -> int:
     _require_train_extra()
     from ..train import checkpoint
-    from ..train.algorithm1 import TrainingInterrupted
+    from ..train.interrupt import TrainingInterrupted
 
-    cfg = config_from_args(args)
     out = Path(args.out or f"runs/{args.variant}-seed{args.seed}")
+    if args.variant == "full":
+        if args.init is not None:
+            raise ValueError("--init applies to --variant paper (Algorithm 1 from a pilot), not to --variant full")
+        full_cfg = full_config_from_args(args)
+    else:
+        refuse_full_only(args)
+    cfg = config_from_args(args) if args.variant == "paper" else TD3Config()
     if args.resume and args.overwrite:
         raise ValueError("--resume and --overwrite exclude each other")
     if args.resume:
         _refuse_run_options_on_resume(args, out)
-    if args.samples is not None and _effective_method(args, cfg, out) == "quadrature":
+    run_cfg = full_cfg if args.variant == "full" else cfg
+    if args.samples is not None and _effective_method(args, run_cfg, out) == "quadrature":
         raise CliError("--samples sets Monte Carlo draws of the reward; its quadrature draws none (add --method mc)")
     if args.variant == "full" and not args.resume:
         ignored = [
@@ -220,21 +314,38 @@ def cmd_train(args: argparse.Namespace) -> int:
                 "replace it with --overwrite, or choose another --out"
             )
         checkpoint.clear(out)
-    resume_changes = config_changes(args) if args.resume else None
     try:
         if args.variant == "full":
             from ..train.full import train_full
 
             summary = train_full(
                 scenario_from_args(args),
-                cfg,
+                full_cfg,
                 seed=args.seed,
                 run_dir=out,
                 resume=args.resume,
                 progress=progress_enabled(args),
-                cfg_changes=resume_changes,
+                cfg_changes=full_config_changes(args) if args.resume else None,
                 trust_run_dir=args.trust_run_dir,
             )
+        elif args.init is not None:
+            from ..train.warm import run_warm
+
+            if args.resume:
+                raise ValueError("--resume of a warm-started run is not supported: start it again with --init")
+            scenario = scenario_from_args(args)
+            result = run_warm(
+                scenario,
+                _topology(args, scenario),
+                cfg,
+                args.init,
+                seed=args.seed,
+                run_dir=out,
+                start=_start(args),
+                oracle=args.oracle,
+                progress=progress_enabled(args),
+            )
+            summary = _paper_summary(result)
         else:
             from ..train.paper_run import run_paper
 
@@ -253,7 +364,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 start=_start(args),
                 oracle=args.oracle,
                 progress=progress_enabled(args),
-                cfg_changes=resume_changes,
+                cfg_changes=config_changes(args) if args.resume else None,
                 trust_run_dir=args.trust_run_dir,
             )
             summary = _paper_summary(result)
@@ -288,9 +399,10 @@ def _paper_summary(r: dict[str, Any]) -> dict[str, Any]:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
-    _require_train_extra()
-    from ..train.algorithm1 import TrainingInterrupted
+    if args.policy is None:  # Algorithm 1 trains; a pilot flies with numpy only
+        _require_train_extra()
     from ..train.dynamic import fly_dynamic
+    from ..train.interrupt import TrainingInterrupted
 
     cfg = config_from_args(args)
     scenario = scenario_from_args(args)
@@ -315,10 +427,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
             changes=args.changes,
             run_dir=out,
             start=_start(args),
-            policy_dir=None if args.policy is None else Path(args.policy),
+            policy=args.policy,
             oracle=args.oracle,
             progress=progress_enabled(args),
-            trust_run_dir=args.trust_run_dir,
+            refine=args.refine,
         )
     except TrainingInterrupted as exc:
         print(f"thz: {exc}", file=sys.stderr)
@@ -334,5 +446,6 @@ def cmd_fly(args: argparse.Namespace) -> int:
                 + f"outage at the end {seg['hover_outage']:.4g}"
                 + (f", oracle {seg['oracle_outage']:.4g}" if seg.get("oracle_outage") is not None else "")
             )
+        print(f"time-averaged network outage over the flight: {summary['mean_outage']:.4g}")
         print(f"time series: {out / 'flight.csv'}; figure: {out / 'outage_time.png'}")
     return 0

@@ -8,19 +8,19 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from .._checks import check_flight_point, check_int
+from .._checks import check_choice, check_flight_point, check_int
+from ..actuation import ACTION_MODES, actuate
 from ..allocate import Allocation, allocate
 from ..channel import DEFAULT_GEOMETRY, Geometry
+from ..observation import full_observation, observation_size
 from ..outage import REWARD_METHOD, REWARD_QUADRATURE_RTOL, REWARD_SAMPLES, Method, OutageResult, reward_of
 from ..scenario import Scenario
-from . import kinematics
+from ..topology import TopologyProcess
 from ._common import (
     UavThzBase,
     check_action,
-    normalised_log_outage,
-    normalised_position,
+    check_sbs,
 )
-from .topology import TopologyProcess
 
 Job = tuple[np.ndarray, np.ndarray, np.ndarray]
 """One outage evaluation for the core: uav (3,), sbs (M, 2), antennas (M,)."""
@@ -58,29 +58,40 @@ class UavThzEnv(UavThzBase):
 
     State: UAV position and velocity (docs/model.md#motion) and the active SBSs, which
     change every ``T ~ U[t_min, t_max]`` s as in docs/model.md#network-dynamics (SBSs sit in ``m_u``
-    antenna slots; see :mod:`thzcore.envs.topology`).
+    antenna slots; see :mod:`thzcore.topology`).
 
     Observation
-        ``Box(-1, 1, (6 + 4 m_u,), float32)`` (30 for m_u = 6):
+        ``Box(-1, 1, (6 + 4 m_u,), float32)`` (30 for m_u = 6; 9 + 4 m_u with the waypoint action):
 
         * ``[0:3]`` UAV position: ``2 x / W - 1``, ``2 y / W - 1``, ``2 (z - h_min) / (h_max - h_min) - 1``;
         * ``[3:6]`` velocity ``v / v_max`` (``|v| <= v_max`` so each component is in [-1, 1]);
+        * with ``action="waypoint"`` only (observation of 33 floats): ``[6:9]`` the commanded
+          waypoint, normalised like the position (the start point at a reset);
         * then for each antenna slot ``j = 0..m_u-1`` four numbers: the SBS position relative
           to the UAV on the ground, ``(x_j - x_u) / W`` and ``(y_j - y_u) / W`` (the vertical
           offset is ``-z_u`` for every SBS and already in the position), the mask (1 active,
           0 absent) and the link's outage at the current position ``1 + log10(max(P_out,j, 1e-6)) / 3``
           (1 = certain outage, -1 = at most 1e-6). Absent slots hold ``(0, 0, 0, -1)``.
     Action
-        ``Box(-1, 1, (3,), float32)``: commanded acceleration ``a_max * a / max(1, |a|)``
-        m/s^2 (the cube mapped into the ball of radius a_max: linear inside the unit ball,
-        radially scaled outside). Components outside [-1, 1] raise ValueError.
-        Motion (:func:`thzcore.envs.kinematics.accel_step`): the command is projected onto
-        the accelerations after which the UAV can still brake to rest before every face of
-        ``[0, W]^2 x [h_min, h_max]`` (at ``a_max / sqrt(3)`` per axis, so braking in a corner
-        stays within ``a_max``; the command itself wherever that holds, i.e. away from the
-        faces), then ``|v| <= v_max`` by projecting the new velocity onto the speed ball with a
-        consistent displacement. So ``|a| <= a_max`` and ``|v| <= v_max`` on every step, no
-        move leaves the box, and full thrust toward a face brings the UAV to rest at it (the
+        ``Box(-1, 1, (3,), float32)``, read according to ``action`` (:mod:`thzcore.actuation`):
+
+        * ``"acceleration"`` (default): commanded acceleration ``a_max * a / max(1, |a|)``
+          m/s^2 (the cube mapped into the ball of radius a_max: linear inside the unit
+          ball, radially scaled outside);
+        * ``"velocity"``: commanded velocity ``v_max * a / max(1, |a|)`` m/s, reached with
+          at most ``a_max``;
+        * ``"waypoint"``: a target point of the flight box in the position's normalised
+          coordinates; the path tracker flies toward it for the step (10 sub-steps of the
+          same point-mass model) and brakes to rest at it.
+
+        Components outside [-1, 1] raise ValueError.
+        Motion (:func:`thzcore.kinematics.accel_step`, every step or sub-step): the command is
+        projected onto the accelerations after which the UAV can still brake to rest before
+        every face of ``[0, W]^2 x [h_min, h_max]`` (at ``a_max / sqrt(3)`` per axis, so braking
+        in a corner stays within ``a_max``; the command itself wherever that holds, i.e. away
+        from the faces), then ``|v| <= v_max`` by projecting the new velocity onto the speed ball
+        with a consistent displacement. So ``|a| <= a_max`` and ``|v| <= v_max`` on every step,
+        no move leaves the box, and full thrust toward a face brings the UAV to rest at it (the
         altitude rule and the edge stop of docs/model.md#motion never act).
     Reward
         ``-ln(max(P_out, 1e-6))``, ``P_out = max_i P_out,i`` from the core at the new
@@ -112,6 +123,12 @@ class UavThzEnv(UavThzBase):
         outage_seed: None (fresh per episode) or a fixed int in [0, 2^63 - 1] for every episode.
         geometry: ``"exact3d"`` (default) or ``"paper"``.
         outage_method: passed to ``thzcore.outage(method=...)`` (default ``"quadrature"``).
+        action: ``"acceleration"`` (default), ``"velocity"`` or ``"waypoint"``.
+        sbs: None (SPEC section 6's changing topology) or a fixed (M, 2) topology in slots
+            ``0..M-1`` that never changes (Algorithm 1 with the full observation); then
+            ``horizon_steps`` is required.
+        horizon_steps: None, or truncate after this many steps, [1, 1e6] (whichever of
+            this and ``horizon_changes`` comes first).
         allocate: None (default: the scenario's powers and sizes), ``"power"``, ``"size"`` or
             ``"power,size"``; needs ``outage_method="quadrature"``.
         allocate_window: sizes searched around the last step's, [0, 512] (default 2).
@@ -124,12 +141,15 @@ class UavThzEnv(UavThzBase):
     per-slot arrays (length m_u) ``per_link_outage``, ``per_link_stderr``, ``sbs_positions``
     (m), ``active_mask``; ``n_sbs``, ``outage_seed``, ``position`` (m), ``velocity`` (m/s),
     ``time_s``, ``next_change_s``, ``time_to_change_s``, ``topology_changes`` (this episode),
-    and on steps ``changed`` (a change took effect in this step), ``acceleration`` (m/s^2
-    applied), ``braked`` (axes on which the braking constraint changed the command) and
-    ``stopped`` (axes a boundary stopped: always False here, kept for the paper variant's key).
-    With ``allocate`` also per-slot ``allocation_pt_w`` (W) and ``allocation_n_uav`` (0 where
-    no SBS) and ``allocation_evaluations`` (all-link quadrature evaluations of this step's
-    allocation).
+    ``target`` (m: the commanded waypoint; at reset, and in the other action modes, the
+    position), and on steps ``changed`` (a change took effect in this step), ``acceleration``
+    (m/s^2 applied; the mean over the sub-steps in waypoint mode), ``max_accel`` (the largest
+    acceleration applied in the step, m/s^2), ``braked`` (axes on which the braking constraint
+    changed the command, in any sub-step), ``stopped`` (axes a boundary stopped: always False
+    here, kept for the paper variant's key) and ``path`` (positions within the step: the
+    tracker's sub-steps in waypoint mode). With ``allocate`` also per-slot ``allocation_pt_w``
+    (W) and ``allocation_n_uav`` (0 where no SBS) and ``allocation_evaluations`` (all-link
+    quadrature evaluations of this step's allocation).
     """
 
     def __init__(
@@ -143,6 +163,9 @@ class UavThzEnv(UavThzBase):
         outage_method: Method = REWARD_METHOD,
         render_mode: str | None = None,
         render_size: tuple[int, int] = (480, 480),
+        action: str = "acceleration",
+        sbs: Any = None,
+        horizon_steps: int | None = None,
         allocate: str | None = None,
         allocate_window: int = DEFAULT_ALLOCATE_WINDOW,
     ) -> None:
@@ -157,12 +180,18 @@ class UavThzEnv(UavThzBase):
         self.allocate_window = check_int("allocate_window", allocate_window, 0, 512)
         self._cold = True
         self.horizon_changes = check_int("horizon_changes", horizon_changes, 1, 10**6)
+        self.horizon_steps = None if horizon_steps is None else check_int("horizon_steps", horizon_steps, 1, 10**6)
         self.start = None if start is None else check_flight_point(sc, "start", start)
-        self.obs_size = 6 + 4 * sc.m_u
+        self.action_mode = check_choice("action", action, ACTION_MODES)
+        self.fixed_sbs = None if sbs is None else check_sbs(sc, "sbs", sbs)
+        if self.fixed_sbs is not None and self.horizon_steps is None:
+            raise ValueError("horizon_steps = None is out of range with a fixed sbs: allowed an integer in [1, 1e6]")
+        self.obs_size = observation_size(sc, with_target=self.action_mode == "waypoint")
         self.observation_space = spaces.Box(-1.0, 1.0, shape=(self.obs_size,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(3,), dtype=np.float32)
         self._pos = np.array([sc.area_m / 2.0, sc.area_m / 2.0, (sc.h_min + sc.h_max) / 2.0])
         self._vel = np.zeros(3)
+        self._target = self._pos.copy()
         self._t = 0.0
         self._steps = 0
         self._n_changes = 0
@@ -195,10 +224,11 @@ class UavThzEnv(UavThzBase):
         else:
             self._pos = self.start.copy()
         self._vel = np.zeros(3)
+        self._target = self._pos.copy()
         self._t = 0.0
         self._steps = 0
         self._n_changes = 0
-        self._topology = TopologyProcess(sc, rng, start_time_s=0.0)
+        self._topology = TopologyProcess(sc, rng, start_time_s=0.0, sbs=self.fixed_sbs, changes=self.fixed_sbs is None)
         self._path = [self._pos.copy()]
         self._pending = {}
         self._cold = True  # the first allocation of an episode searches every size
@@ -213,9 +243,9 @@ class UavThzEnv(UavThzBase):
         """Moves the UAV and the clock, applies due topology changes; returns the outage job."""
         process = self._process()
         a = check_action(action, (3,))
-        accel = a * (self.scenario.a_max / max(1.0, float(np.linalg.norm(a))))
-        move = kinematics.accel_step(self.scenario, self._pos, self._vel, accel)
+        move = actuate(self.scenario, self.action_mode, self._pos, self._vel, a)
         self._pos, self._vel = move.position, move.velocity
+        self._target = self._pos.copy() if move.target is None else move.target
         self._steps += 1
         self._t = self._steps * self.scenario.dt  # from the step count: no drift of a running sum
         changes = process.advance_to(self._t)
@@ -229,13 +259,19 @@ class UavThzEnv(UavThzBase):
         info = self._info()
         move = self._pending["move"]
         info.update(
-            changed=self._pending["changed"], stopped=move.stopped, acceleration=move.acceleration, braked=move.braked
+            changed=self._pending["changed"],
+            stopped=move.stopped,
+            acceleration=move.acceleration,
+            max_accel=move.max_accel,
+            braked=move.braked,
+            path=move.path,
         )
         return self._observation(), reward_of(result.max), False, self.truncation_due, info
 
     _STATE = (
         "_pos",
         "_vel",
+        "_target",
         "_t",
         "_steps",
         "_n_changes",
@@ -285,7 +321,10 @@ class UavThzEnv(UavThzBase):
 
     @property
     def truncation_due(self) -> bool:
-        """Whether the episode has reached its ``horizon_changes``-th topology change."""
+        """Whether the episode has reached its ``horizon_changes``-th topology change
+        (or its ``horizon_steps``-th step)."""
+        if self.horizon_steps is not None and self._steps >= self.horizon_steps:
+            return True
         return self._n_changes >= self.horizon_changes
 
     @property
@@ -315,18 +354,11 @@ class UavThzEnv(UavThzBase):
         return self._pos.copy(), topo.active_positions, topo.slots
 
     def _observation(self) -> np.ndarray:
-        sc, topo = self.scenario, self._process()
-        obs = np.empty(self.obs_size)
-        obs[0:3] = normalised_position(sc, self._pos)
-        obs[3:6] = self._vel / sc.v_max
-        slot = obs[6:].reshape(sc.m_u, 4)
-        slot[:] = (0.0, 0.0, 0.0, -1.0)
-        idx = topo.slots
-        slot[idx, 0] = (topo.positions[idx, 0] - self._pos[0]) / sc.area_m
-        slot[idx, 1] = (topo.positions[idx, 1] - self._pos[1]) / sc.area_m
-        slot[idx, 2] = 1.0
-        slot[idx, 3] = normalised_log_outage(self.last_result.per_link)
-        return np.clip(obs, -1.0, 1.0).astype(np.float32)  # the clip only absorbs round-off
+        topo = self._process()
+        target = self._target if self.action_mode == "waypoint" else None
+        return full_observation(
+            self.scenario, self._pos, self._vel, topo.positions, topo.active, self.last_result.per_link, target
+        )
 
     def _info(self) -> dict[str, Any]:
         topo = self._process()
@@ -334,6 +366,7 @@ class UavThzEnv(UavThzBase):
         info.update(
             position=self._pos.copy(),
             velocity=self._vel.copy(),
+            target=self._target.copy(),
             time_s=self._t,
             next_change_s=topo.next_change_s,
             time_to_change_s=topo.next_change_s - self._t,

@@ -7,19 +7,19 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
+from .. import kinematics
 from .._checks import check_flight_point, check_int
 from ..channel import DEFAULT_GEOMETRY, Geometry
+from ..observation import normalised_position
 from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, reward_of
 from ..scenario import Scenario
-from . import kinematics
+from ..topology import TopologyProcess
 from ._common import (
     UavThzBase,
     check_action,
     check_sbs,
     check_seed,
-    normalised_position,
 )
-from .topology import TopologyProcess
 
 
 class UavThzPaperEnv(UavThzBase):

@@ -11,11 +11,11 @@ from typing import Any
 
 _EXPORTS = {
     "TD3Config": ".config",
-    "Flight": ".flight",
-    "fly_path": ".flight",
+    "Flight": "..tracker",
+    "fly_path": "..tracker",
     "Greedy": ".algorithm1",
     "PaperTrainer": ".algorithm1",
-    "TrainingInterrupted": ".algorithm1",
+    "TrainingInterrupted": ".interrupt",
     "greedy_trajectory": ".algorithm1",
     "make_td3": ".algorithm1",
     "run_paper": ".paper_run",

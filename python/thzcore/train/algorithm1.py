@@ -12,19 +12,12 @@ import numpy as np
 from .._arrays import check_memory
 from ..envs import UavThzPaperEnv
 from ..scenario import Scenario
+from ..tracker import Flight, fly_path
 from . import checkpoint
 from .callbacks import EpisodeCheckpoint, EpisodeProgress, EpisodeRecorder
 from .config import TD3Config
-from .flight import Flight, fly_path
+from .interrupt import TrainingInterrupted
 from .reward import ShiftedReward
-
-
-class TrainingInterrupted(Exception):
-    """Ctrl-C during training; the checkpoint was saved first."""
-
-    def __init__(self, run_dir: Path | None):
-        super().__init__(f"training interrupted; checkpoint saved in {run_dir}" if run_dir else "training interrupted")
-        self.run_dir = run_dir
 
 
 def training_memory(cfg: TD3Config, obs_dim: int, act_dim: int) -> tuple[float, float]:

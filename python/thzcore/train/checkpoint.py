@@ -35,6 +35,7 @@ import os
 import re
 import shutil
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -42,7 +43,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from ..scenario import Scenario
-    from .config import TD3Config
+    from .config import FullConfig, TD3Config
 
 STATE = "state.json"
 EPISODES = "episodes.csv"
@@ -187,12 +188,15 @@ def clear(run_dir: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
-def rewrite_episode_log(run_dir: Path, episodes: list[dict[str, Any]]) -> None:
+def rewrite_episode_log(run_dir: Path, episodes: list[dict[str, Any]], variant: str = "paper") -> None:
     """Replaces ``episodes.csv`` with the rows of ``episodes`` (the checkpoint's), so the
     log never holds an episode the checkpoint does not (after a crash, those are re-run)."""
-    lines = [_EPISODE_COLUMNS] + [
-        [e["episode"], e["timesteps"], e["reward"], e["final_outage"], *e["position"]] for e in episodes
-    ]
+    if variant == "full":
+        lines = [FULL_EPISODE_COLUMNS] + [[e[k] for k in FULL_EPISODE_COLUMNS] for e in episodes]
+    else:
+        lines = [_EPISODE_COLUMNS] + [
+            [e["episode"], e["timesteps"], e["reward"], e["final_outage"], *e["position"]] for e in episodes
+        ]
     import io
 
     buf = io.StringIO()
@@ -205,12 +209,12 @@ def rewrite_episode_log(run_dir: Path, episodes: list[dict[str, Any]]) -> None:
 _REQUIRED = {
     "variant": str,
     "seed": int,
-    "cfg": dict,
     "scenario": dict,
     "episodes": list,
     "num_timesteps": int,
 }
-_REQUIRED_PAPER = {"outage_seed": int, "sbs": list, "start": list, "topology_index": int}
+_REQUIRED_PAPER = {"cfg": dict, "outage_seed": int, "sbs": list, "start": list, "topology_index": int}
+_REQUIRED_FULL = {"full_cfg": dict}
 _EPISODE_KEYS = {
     "episode": int,
     "timesteps": int,
@@ -218,6 +222,16 @@ _EPISODE_KEYS = {
     "final_outage": (int, float),
     "position": list,
 }
+# the full variant's episodes end in any of its env copies (thzcore.train.full.VecEpisodeRecorder)
+_FULL_EPISODE_KEYS = {
+    "episode": int,
+    "timesteps": int,
+    "copy": int,
+    "steps": int,
+    "reward": (int, float),
+    "final_outage": (int, float),
+}
+FULL_EPISODE_COLUMNS = list(_FULL_EPISODE_KEYS)
 
 
 def _check_keys(path: Path, data: dict[str, Any], required: dict[str, Any], where: str = "") -> None:
@@ -251,13 +265,13 @@ def load_state(run_dir: Path) -> dict[str, Any] | None:
     _check_keys(path, data, _REQUIRED)
     if data["variant"] not in ("paper", "full"):
         raise _fail(path, f"variant = {data['variant']!r}; expected 'paper' or 'full'")
-    if data["variant"] == "paper":
-        _check_keys(path, data, _REQUIRED_PAPER)
+    paper = data["variant"] == "paper"
+    _check_keys(path, data, _REQUIRED_PAPER if paper else _REQUIRED_FULL)
     for k, e in enumerate(data["episodes"]):
         if not isinstance(e, dict):
             raise _fail(path, f"episodes[{k}] is not a JSON object")
-        _check_keys(path, e, _EPISODE_KEYS, where=f"episodes[{k}].")
-        if len(e["position"]) != 3:
+        _check_keys(path, e, _EPISODE_KEYS if paper else _FULL_EPISODE_KEYS, where=f"episodes[{k}].")
+        if paper and len(e["position"]) != 3:
             raise _fail(path, f"episodes[{k}].position has {len(e['position'])} entries; expected 3")
     return data
 
@@ -281,6 +295,18 @@ def config_of(run_dir: Path, state: dict[str, Any], changes: dict[str, Any] | No
         cfg = TD3Config.from_dict(state["cfg"])
     except (TypeError, ValueError) as exc:
         raise _fail(Path(run_dir) / STATE, f"cfg: {exc}") from None
+    return cfg.replace(**(changes or {}))
+
+
+def full_config_of(run_dir: Path, state: dict[str, Any], changes: dict[str, Any] | None = None) -> FullConfig:
+    """The saved FullConfig of a ``--variant full`` run with ``changes`` applied; a bad saved
+    field is reported with the file."""
+    from .config import FullConfig
+
+    try:
+        cfg = FullConfig.from_dict(state["full_cfg"])
+    except (TypeError, ValueError) as exc:
+        raise _fail(Path(run_dir) / STATE, f"full_cfg: {exc}") from None
     return cfg.replace(**(changes or {}))
 
 
@@ -397,10 +423,12 @@ def load_model(
     torch_threads: int = 1,
     trust: bool = False,
     state: dict[str, Any] | None = None,
+    build: Callable[[str], Any] | None = None,
 ) -> Any:
     """The TD3 model of the checkpoint in ``run_dir``, attached to ``env``, with its replay
-    buffer. ``cfg`` (the run's TD3Config) rebuilds the networks; ``trust`` allows the old
-    pickle format (see the module docs)."""
+    buffer. ``cfg`` (the run's TD3Config) rebuilds the networks, or ``build(tensorboard_log)``
+    when given (the full variant's own model); ``trust`` allows the old pickle format (see
+    the module docs)."""
     import torch
 
     run_dir = Path(run_dir)
@@ -410,11 +438,12 @@ def load_model(
         return _load_legacy(run_dir, env, device, trust)
     from .algorithm1 import make_td3
 
-    if cfg is None:
-        cfg = config_of(run_dir, state)
     ckpt = _checkpoint_dir(run_dir, state)
     tb = str(run_dir / "tb")
-    model = make_td3(env, cfg, seed, tensorboard_log=tb)
+    if build is not None:
+        model = build(tb)
+    else:
+        model = make_td3(env, config_of(run_dir, state) if cfg is None else cfg, seed, tensorboard_log=tb)
     _load_weights(model, ckpt, device)
     _restore_buffer(model.replay_buffer, ckpt)
     model.num_timesteps = int(state["num_timesteps"])
@@ -422,31 +451,6 @@ def load_model(
     model._n_updates = int(counters.get("n_updates", 0)) if isinstance(counters, dict) else 0
     model._episode_num = int(counters.get("episode_num", 0)) if isinstance(counters, dict) else 0
     return model
-
-
-def load_policy(policy_dir: Path, env: Any, device: str = "cpu", torch_threads: int = 1, trust: bool = False) -> Any:
-    """The trained model of a ``thz train --variant full`` run, to act in ``env``."""
-    policy_dir = Path(policy_dir)
-    state = load_state(policy_dir)
-    if state is None:
-        if (policy_dir / LEGACY_MODEL).exists():
-            return _load_legacy(policy_dir, env, device, trust)
-        raise RunDirError(f"--policy: {policy_dir} holds no {STATE}; expected a `thz train --variant full` run")
-    if state["variant"] != "full":
-        raise RunDirError(
-            f"--policy: {policy_dir} holds a {state['variant']!r} run; --policy needs a `thz train --variant full` run "
-            "(a paper-variant policy acts on one topology only)"
-        )
-    m_u = scenario_of(policy_dir, state).m_u
-    want = env.observation_space.shape
-    if want != (6 + 4 * m_u,):
-        raise RunDirError(
-            f"--policy: {policy_dir} was trained with m_u = {m_u} antennas (observation {(6 + 4 * m_u,)}); "
-            f"this flight's scenario gives observation {want}"
-        )
-    if "checkpoint" not in state:
-        return _load_legacy(policy_dir, env, device, trust)
-    return load_model(policy_dir, env, device=device, torch_threads=torch_threads, trust=trust, state=state)
 
 
 def _load_legacy(run_dir: Path, env: Any, device: str, trust: bool) -> Any:

@@ -145,3 +145,159 @@ class TD3Config:
             raise ValueError(f"{path}: {exc}") from None
         except TypeError as exc:
             raise TypeError(f"{path}: {exc}") from None
+
+
+ACTIONS = ("waypoint", "velocity", "acceleration")
+"""Action modes of the full env (``thzcore.actuation``), the learner's choice first."""
+ENCODERS = ("deepsets", "flat")
+CRITICS = ("hover", "plain")
+ACTOR_INPUTS = ("full", "topology")
+_WIDTHS = ("phi", "pair", "link", "net_arch")
+
+
+@dataclasses.dataclass(frozen=True)
+class FullConfig:
+    """The full variant's own hyperparameters and budget (``thz train --variant full``).
+
+    The paper's values (:class:`TD3Config`) belong to Algorithm 1 on one topology; a pilot
+    that generalises over topologies is a different learning problem, and these defaults
+    are the design measured in the README's ablation. Every field is a ``thz train``
+    option (``--variant full --batch-size 64``) or a key of a TOML file (``[full]``).
+    """
+
+    action: str = param("waypoint", "Action mode of the env (thzcore.actuation)", choices=ACTIONS)
+    encoder: str = param(
+        "deepsets", "Observation encoder: permutation-invariant over the antenna slots, or flat", choices=ENCODERS
+    )
+    phi: tuple[int, ...] = param((64, 64), "Hidden widths of the Deep Sets per-slot network")
+    actor_inputs: str = param(
+        "full",
+        "What the actor sees: the whole observation ('full'), or the SBS positions only ('topology': its "
+        "waypoint is a function of the network alone). The critic always sees the whole observation",
+        choices=ACTOR_INPUTS,
+    )
+    critic: str = param(
+        "hover", "Critic: SB3's plus the hover-value head (waypoint action only), or plain", choices=CRITICS
+    )
+    pair: tuple[int, ...] = param((32, 32), "Hidden widths of the hover-value head's pair network")
+    link: tuple[int, ...] = param((64, 64), "Hidden widths of the hover-value head's link network")
+    shaping: bool = param(True, "Potential-based shaping on the commanded waypoint (waypoint action only)")
+    net_arch: tuple[int, ...] = param((128, 128), "Hidden layers of the actor's and each critic's MLP")
+    learning_rate: float = param(3e-4, "Adam step size of actor and critics", allowed=Range(0, 1, True, True))
+    gamma: float = param(0.9, "Discount factor", allowed=Range(0, 1, high_open=True))
+    batch_size: int = param(128, "Mini-batch size", allowed=_count(1, 65536))
+    buffer_size: int = param(
+        300_000, "Replay buffer capacity in transitions, at least batch_size", allowed=_count(1, 1e8)
+    )
+    tau: float = param(0.005, "Polyak averaging factor of the target networks", allowed=Range(0, 1, low_open=True))
+    policy_delay: int = param(2, "Critic updates per actor (and target) update", allowed=_count(1, 1000))
+    target_policy_noise: float = param(
+        0.05, "Std of the target policy smoothing noise (action units)", allowed=Range(0, 10)
+    )
+    target_noise_clip: float = param(0.1, "Clip of the target policy smoothing noise", allowed=Range(0, 10))
+    exploration_noise: float = param(
+        0.1, "Std of the Gaussian exploration noise added to actions", allowed=Range(0, 10)
+    )
+    exploration_jump: float = param(
+        0.1,
+        "Probability per step and copy of a uniform jump anywhere in the box instead of the Gaussian noise "
+        "(thzcore.train.noise)",
+        allowed=Range(0, 1),
+    )
+    learning_starts: int = param(
+        2000, "Uniformly random steps (all copies together) before learning", allowed=_count(0, 1e9)
+    )
+    n_envs: int = param(8, "Env copies stepped together (one batched core call per step)", allowed=_count(1, 4096))
+    gradient_steps: int = param(2, "Gradient steps per step of all copies", allowed=_count(1, 1e6))
+    total_timesteps: int = param(25_000, "Training budget in env steps (all copies together)", allowed=_count(1, 1e10))
+    train_t_min: float = param(
+        20.0,
+        "Shortest time between topology changes during training, s (the scenario's t_min is the "
+        "deployment's; a shorter one shows the learner more topologies)",
+        allowed=Range(0, 1e6, low_open=True),
+    )
+    train_t_max: float = param(
+        35.0, "Longest time between topology changes during training, s", allowed=Range(0, 1e6, low_open=True)
+    )
+    outage_method: Method = param(
+        "mc",
+        "Outage estimator of the training reward: 'mc' (outage_samples draws, common random numbers; about 3x "
+        "cheaper than the quadrature) or 'quadrature'",
+        choices=METHODS,
+    )
+    outage_samples: int = param(
+        REWARD_SAMPLES, "Monte Carlo draws per reward with outage_method 'mc'", allowed=_count(1, _core.MAX_SAMPLES)
+    )
+    geometry: Geometry = param(DEFAULT_GEOMETRY, "Geometry of the channel model", choices=GEOMETRIES)
+    checkpoint_every: int = param(10_000, "Env steps between checkpoints", allowed=_count(1, 1e10))
+    device: str = param("cpu", "torch device")
+    torch_threads: int = param(1, "torch CPU threads", allowed=_count(1, 256))
+
+    def __post_init__(self) -> None:
+        for name in _WIDTHS:
+            given: Any = getattr(self, name)  # from TOML or a caller: any sequence, checked here
+            if isinstance(given, (str, bytes)) or not hasattr(given, "__iter__"):
+                raise TypeError(f"{name} must be a sequence of layer widths, got {given!r}")
+            arch = tuple(given)
+            if not arch or any(isinstance(w, bool) or not isinstance(w, int) or not 1 <= w <= 65536 for w in arch):
+                raise ValueError(f"{name} = {arch!r} is out of range: allowed 1+ integer widths in [1, 65536]")
+            object.__setattr__(self, name, arch)
+        if not isinstance(self.shaping, bool):
+            raise TypeError(f"shaping must be a bool, got {self.shaping!r}")
+        check_fields(self)
+        for f in dataclasses.fields(self):
+            choices = f.metadata.get("choices")
+            if choices is not None:
+                check_choice(f.name, getattr(self, f.name), choices)
+        if self.buffer_size < self.batch_size:
+            raise ValueError(
+                f"buffer_size = {self.buffer_size} is out of range: allowed [batch_size = {self.batch_size}, 1e8]"
+            )
+        if self.train_t_max < self.train_t_min:
+            raise ValueError(
+                f"train_t_max = {self.train_t_max} is out of range: allowed [train_t_min = {self.train_t_min}, 1e6]"
+            )
+        if self.action != "waypoint" and (self.critic == "hover" or self.shaping):
+            raise ValueError(
+                f"action = {self.action!r} is out of range with critic = {self.critic!r}, shaping = {self.shaping}: "
+                "the hover critic and the waypoint shaping need action 'waypoint' (use critic 'plain', shaping false)"
+            )
+        if self.actor_inputs == "topology" and (self.encoder != "deepsets" or self.action != "waypoint"):
+            raise ValueError(
+                f"actor_inputs = 'topology' is out of range with encoder = {self.encoder!r}, action = "
+                f"{self.action!r}: it needs the deepsets encoder and the waypoint action (use actor_inputs 'full')"
+            )
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def replace(self, **changes: Any) -> FullConfig:
+        unknown = set(changes) - set(self.field_names())
+        if unknown:
+            raise ValueError(f"unknown FullConfig field(s): {', '.join(sorted(unknown))}")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        for name in _WIDTHS:
+            d[name] = list(getattr(self, name))
+        return d
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FullConfig:
+        return cls().replace(**dict(data))
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> FullConfig:
+        """Reads fields from a TOML file (top level or a ``[full]`` table; UTF-8, a BOM allowed).
+        Every error names the file."""
+        data = read_toml(path)
+        if isinstance(data.get("full"), dict):
+            data = data["full"]
+        try:
+            return cls.from_dict(data)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+        except TypeError as exc:
+            raise TypeError(f"{path}: {exc}") from None

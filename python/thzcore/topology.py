@@ -13,11 +13,12 @@ order, so the same generator state gives the same process.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
-from ..outage import initial_topology
-from ..scenario import Scenario
+from .outage import initial_topology
+from .scenario import Scenario
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,10 +47,17 @@ class TopologyProcess:
     """
 
     def __init__(
-        self, scenario: Scenario, rng: np.random.Generator, start_time_s: float = 0.0, sbs: np.ndarray | None = None
+        self,
+        scenario: Scenario,
+        rng: np.random.Generator,
+        start_time_s: float = 0.0,
+        sbs: np.ndarray | None = None,
+        changes: bool = True,
     ):
         """``sbs``: optional (M_s, 2) initial positions (m) instead of the random draw;
-        they take slots ``0..M_s-1``. The change times are drawn in either case."""
+        they take slots ``0..M_s-1``. The change times are drawn in either case, unless
+        ``changes`` is False: then the topology never changes (``next_change_s`` is
+        infinite) and nothing is drawn after the initial topology."""
         self.scenario = scenario
         self.rng = rng
         m_u = scenario.m_u
@@ -60,7 +68,7 @@ class TopologyProcess:
         self.positions[:n] = sbs
         self.active[:n] = True
         self.changes: list[TopologyChange] = []
-        self.next_change_s = float(start_time_s) + self._draw_interval()
+        self.next_change_s = float(start_time_s) + self._draw_interval() if changes else math.inf
 
     def _draw_interval(self) -> float:
         return float(self.rng.uniform(self.scenario.t_min, self.scenario.t_max))

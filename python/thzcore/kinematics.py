@@ -57,7 +57,7 @@ import math
 
 import numpy as np
 
-from ..scenario import Scenario
+from .scenario import Scenario
 
 BRAKING_SHARE = 1.0 / math.sqrt(3.0)
 """The per-axis braking reserve as a share of ``a_max``: three axes braking at once stay within ``a_max``."""
