@@ -120,6 +120,8 @@ BAD = [
     ({"task": "map", "params": {"z": 200.0}}, "params.z = 200.0 is out of range"),
     ({"task": "optimum", "params": {"start": [75, 75, 10]}}, "params.start"),
     ({"task": "allocate", "params": {"uav": [75, 75, 60], "sizes": []}}, "params.sizes = [] is out of range"),
+    ({"task": "pilot", "params": {"pilot": "no/such/run"}}, "params.pilot: pilot 'no/such/run' is out of range"),
+    ({"task": "pilot", "params": {"flight_s": 0.5}}, "params.flight_s = 0.5 is out of range"),
     ({"task": "allocate", "params": {"uav": [75, 75, 60], "sizes": [8, 0]}}, "params.sizes[1] = 0 is out of range"),
     (spec(scenario={"sigma_theta_deg": 2}, axes={"scenario.sigma_theta_deg": [1, 2]}), "both in [scenario]"),
 ]
@@ -204,6 +206,32 @@ def test_allocate_task_equals_the_direct_call(tmp_path):
         )
         assert set(row["n_uav"]) <= {12, 16, 20}
     assert json.loads(rows[0]["inputs"])["params"]["sizes"] == [12, 16, 20]
+
+
+def test_pilot_task_equals_the_held_out_judgement_and_is_keyed_by_the_weights(tmp_path):
+    from thzcore import pilot as pilot_mod
+    from thzcore.evaluation import OracleCache, judge_topology
+
+    s = {"task": "pilot", "params": {"refine": False, "flight_s": 20.0}, "topology": {"seed": 1000}}
+    row = serial(s, tmp_path / "p.parquet").table.to_pylist()[0]
+    assert row["error"] is None
+    sc = thzcore.Scenario()
+    sbs = initial_topology(sc, np.random.default_rng(1000))
+    p = pilot_mod.load()
+    orc = OracleCache(sc, None, p.geometry).get(0, sbs)
+    ref = judge_topology(p, sc, sbs, orc, with_refinement=False, flight_s=20.0)
+    assert row["hover_max"] == ref.hover_outage and row["hover_point"] == ref.hover_point
+    assert row["oracle_max"] == thzcore.optimum(sc, sbs, start=[75, 75, 80], method="quadrature").max
+    assert row["hover_over_oracle"] == pytest.approx(row["hover_max"] / row["oracle_max"], rel=1e-12)
+    assert row["refined_max"] is None
+    # the same path with other weights is another row
+    meta, arrays = pilot_mod.read(pilot_mod.resolve("default"))
+    first = pilot_mod.save(tmp_path / "a.npz", arrays, meta)
+    keyed = {**s, "params": {**s["params"], "pilot": str(first)}}
+    key_a = plan(load_spec(keyed))[0].job.key
+    arrays = {k: (v * 1.01 if k.startswith("mu") else v) for k, v in arrays.items()}
+    pilot_mod.save(first, arrays, {k: v for k, v in meta.items() if k != "format"})
+    assert plan(load_spec(keyed))[0].job.key != key_a
 
 
 def test_rerun_skips_done_rows_and_computes_each_missing_one_once(tmp_path):

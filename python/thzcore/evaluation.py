@@ -156,43 +156,57 @@ def judge(
     out = []
     for seed in seeds:
         sbs = topology(scenario, int(seed))
-        orc = oracle.get(int(seed), sbs)
-        start = start_point(scenario)
-        flight = fly(pilot, scenario, sbs, start=start, duration_s=flight_s)
-        fine = outage_along(scenario, flight.fine_positions, sbs, pilot.geometry)
-        settle = _settle(flight.fine_times, fine)
-        bound = min_time_profile(float(np.linalg.norm(flight.hover_point - start)), scenario.v_max, scenario.a_max)
-        refined, refined_settle, refined_bound = None, None, None
-        if with_refinement:
-            # The refinement starts from the pilot's first waypoint, the instant the network
-            # is seen, and the UAV flies straight to the refined point.
-            first = position_from_normalised(scenario, flight.actions[0].astype(np.float64))
-            refined = refine(scenario, sbs, first, geometry=pilot.geometry)
-            times, path = _fly_to(scenario, start, refined.point, flight_s)
-            refined_settle = _settle(times, outage_along(scenario, path, sbs, pilot.geometry))
-            dist = float(np.linalg.norm(refined.point - start))
-            refined_bound = min_time_profile(dist, scenario.v_max, scenario.a_max).total_time_s
         out.append(
-            HoverJudgement(
-                seed=int(seed),
-                n_sbs=len(sbs),
-                hover_point=flight.hover_point.tolist(),
-                hover_outage=flight.hover_outage,
-                oracle_outage=orc["max"],
-                ratio=flight.hover_outage / orc["max"],
-                settle_s=settle,
-                bound_s=bound.total_time_s,
-                refined_outage=None if refined is None else refined.outage,
-                refined_ratio=None if refined is None else refined.outage / orc["max"],
-                refine_evaluations=None if refined is None else refined.evaluations,
-                refine_s=None if refined is None else refined.wall_s,
-                refined_settle_s=refined_settle,
-                refined_bound_s=refined_bound,
-                decision_ms_median=float(np.median(flight.decision_s) * 1e3),
-                baselines={k: v["max"] / orc["max"] for k, v in orc["baselines"].items()},
-            )
+            judge_topology(pilot, scenario, sbs, oracle.get(int(seed), sbs), int(seed), with_refinement, flight_s)
         )
     return out
+
+
+def judge_topology(
+    pilot: Pilot,
+    scenario: Scenario,
+    sbs: np.ndarray,
+    oracle_entry: dict[str, Any],
+    seed: int = -1,
+    with_refinement: bool = True,
+    flight_s: float = FLIGHT_S,
+) -> HoverJudgement:
+    """:func:`judge` on one topology ``sbs`` (M, 2), against ``oracle_entry`` (what
+    :meth:`OracleCache.get` returns for it); ``seed`` only labels the result."""
+    orc = oracle_entry
+    start = start_point(scenario)
+    flight = fly(pilot, scenario, sbs, start=start, duration_s=flight_s)
+    fine = outage_along(scenario, flight.fine_positions, sbs, pilot.geometry)
+    settle = _settle(flight.fine_times, fine)
+    bound = min_time_profile(float(np.linalg.norm(flight.hover_point - start)), scenario.v_max, scenario.a_max)
+    refined, refined_settle, refined_bound = None, None, None
+    if with_refinement:
+        # The refinement starts from the pilot's first waypoint, the instant the network
+        # is seen, and the UAV flies straight to the refined point.
+        first = position_from_normalised(scenario, flight.actions[0].astype(np.float64))
+        refined = refine(scenario, sbs, first, geometry=pilot.geometry)
+        times, path = _fly_to(scenario, start, refined.point, flight_s)
+        refined_settle = _settle(times, outage_along(scenario, path, sbs, pilot.geometry))
+        dist = float(np.linalg.norm(refined.point - start))
+        refined_bound = min_time_profile(dist, scenario.v_max, scenario.a_max).total_time_s
+    return HoverJudgement(
+        seed=int(seed),
+        n_sbs=len(sbs),
+        hover_point=flight.hover_point.tolist(),
+        hover_outage=flight.hover_outage,
+        oracle_outage=orc["max"],
+        ratio=flight.hover_outage / orc["max"],
+        settle_s=settle,
+        bound_s=bound.total_time_s,
+        refined_outage=None if refined is None else refined.outage,
+        refined_ratio=None if refined is None else refined.outage / orc["max"],
+        refine_evaluations=None if refined is None else refined.evaluations,
+        refine_s=None if refined is None else refined.wall_s,
+        refined_settle_s=refined_settle,
+        refined_bound_s=refined_bound,
+        decision_ms_median=float(np.median(flight.decision_s) * 1e3),
+        baselines={k: v["max"] / orc["max"] for k, v in orc["baselines"].items()},
+    )
 
 
 def outage_along(scenario: Scenario, positions: np.ndarray, sbs: np.ndarray, geometry: Geometry) -> np.ndarray:

@@ -10,6 +10,7 @@ a value of the wrong kind). ``describe()`` is the allowed range as shown by
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import math
 from collections.abc import Sequence
 from typing import Any, Protocol
@@ -135,3 +136,29 @@ class Counts:
 
     def describe(self) -> str:
         return f"non-empty list of integers in [{self.low}, {self.high}]"
+
+
+@dataclasses.dataclass(frozen=True)
+class PilotFile:
+    """A trained pilot: ``"default"`` (the shipped one), a run directory of ``thz train
+    --variant full`` or a pilot ``.npz`` file. The canonical value is ``SOURCE@sha256:HEX``,
+    the file's digest, so that a row's key changes when the weights do (a retrained pilot at
+    the same path is computed again, not skipped on resume)."""
+
+    def __call__(self, name: str, value: Any) -> str:
+        if not isinstance(value, str) or not value:
+            raise TypeError(f"{name} must be a non-empty string, got {value!r}")
+        from ..pilot import resolve
+
+        source = value.split(PILOT_DIGEST)[0]
+        try:
+            path = resolve(source)
+        except ValueError as exc:
+            raise ValueError(f"{name}: {exc}") from None
+        return f"{source}{PILOT_DIGEST}{hashlib.sha256(path.read_bytes()).hexdigest()}"
+
+    def describe(self) -> str:
+        return "'default', a `thz train --variant full` run directory or a pilot .npz file"
+
+
+PILOT_DIGEST = "@sha256:"

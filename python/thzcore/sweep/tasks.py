@@ -14,6 +14,7 @@ from .. import _core
 from .._checks import check_flight_point
 from ..allocate import allocate
 from ..channel import DEFAULT_GEOMETRY, GEOMETRIES, Geometry
+from ..evaluation import FLIGHT_S
 from ..maps import check_altitude, outage_map
 from ..optimum import (
     DEFAULT_FINAL_SAMPLES,
@@ -26,7 +27,7 @@ from ..optimum import (
 )
 from ..outage import DEFAULT_METHOD, DEFAULT_SAMPLES, METHODS, Method, outage
 from ..scenario import Scenario
-from .params import Choice, Count, Counts, Flag, Maybe, Point, Real
+from .params import PILOT_DIGEST, Choice, Count, Counts, Flag, Maybe, PilotFile, Point, Real
 from .registry import TaskContext, task
 
 Seed = Annotated[int, Count(0, 2**63 - 2)]
@@ -190,6 +191,56 @@ def allocate_at_point(
     out = a.summary()
     out["alloc_wall_time_s"] = out.pop("wall_time_s")  # the row's own wall_time_s is the task's
     return out
+
+
+DEFAULT_PILOT = PilotFile()("params.pilot", "default")
+"""The shipped pilot, with its digest."""
+
+
+def _flight_fits(scenario: Scenario, params: dict[str, Any]) -> None:
+    if params["flight_s"] < scenario.dt:
+        raise ValueError(
+            f"params.flight_s = {params['flight_s']} is out of range: allowed [dt = {scenario.dt:g}, 1e5] s"
+        )
+
+
+@task(
+    "pilot",
+    "a trained pilot flown over the topology from the area centre at rest, judged against the oracle "
+    "(thzcore.evaluation)",
+    check=_flight_fits,
+)
+def pilot_hover(
+    ctx: TaskContext,
+    *,
+    pilot: Annotated[str, PilotFile()] = DEFAULT_PILOT,
+    refine: Annotated[bool, Flag()] = True,
+    flight_s: Annotated[float, Real(0.0, 1e5, low_open=True)] = FLIGHT_S,
+) -> dict[str, Any]:
+    from ..evaluation import OracleCache, judge_topology
+    from ..pilot import load, resolve
+
+    source, digest = pilot.rsplit(PILOT_DIGEST, 1)
+    if PilotFile()("params.pilot", source) != pilot:  # a worker must fly the weights the key names
+        raise ValueError(f"params.pilot: {resolve(source)} is not the file the sweep was planned with ({digest[:12]})")
+    p = load(source)
+    oracle = OracleCache(ctx.scenario, None, p.geometry).get(0, ctx.sbs)
+    j = judge_topology(p, ctx.scenario, ctx.sbs, oracle, with_refinement=refine, flight_s=flight_s)
+    return {
+        "hover_point": j.hover_point,
+        "hover_max": j.hover_outage,
+        "oracle_point": oracle["point"],
+        "oracle_max": j.oracle_outage,
+        "hover_over_oracle": j.ratio,
+        "settle_s": j.settle_s,
+        "min_time_bound_s": j.bound_s,
+        "settle_over_bound": j.settle_ratio,
+        "refined_max": j.refined_outage,
+        "refined_over_oracle": j.refined_ratio,
+        "refined_settle_over_bound": j.refined_settle_ratio,
+        "decision_ms_median": j.decision_ms_median,
+        "centroid_best_z_over_oracle": j.baselines.get("centroid_best_z"),
+    }
 
 
 @task(
