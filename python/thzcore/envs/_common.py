@@ -3,6 +3,7 @@ observation scaling, the ``info`` dict and rendering."""
 
 from __future__ import annotations
 
+import abc
 from typing import Any
 
 import gymnasium as gym
@@ -66,7 +67,7 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
 # The observation pieces live in thzcore.observation (no gymnasium needed to fly a pilot).
 
 
-class UavThzBase(gym.Env[np.ndarray, np.ndarray]):
+class UavThzBase(gym.Env[np.ndarray, np.ndarray], metaclass=abc.ABCMeta):
     """Shared machinery of :class:`UavThzPaperEnv` and :class:`UavThzEnv` (not registered)."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -154,11 +155,13 @@ class UavThzBase(gym.Env[np.ndarray, np.ndarray]):
             raise RuntimeError("call reset() first")
         return self._last
 
+    @abc.abstractmethod
     def _current_sbs(self) -> np.ndarray:
-        raise NotImplementedError
+        """(M_s, 2) positions of the SBSs served now."""
 
+    @abc.abstractmethod
     def _time_s(self) -> float:
-        raise NotImplementedError
+        """Mission time now, s."""
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":

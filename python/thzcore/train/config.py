@@ -6,7 +6,7 @@ import dataclasses
 import re
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Self
 
 from .. import _core
 from .._checks import check_choice
@@ -27,7 +27,23 @@ def _count(low: float, high: float) -> Range:
 
 
 @dataclasses.dataclass(frozen=True)
-class TD3Config:
+class _Fields:
+    """What both configs do with their fields: list them, replace some by name (an
+    unknown name is an error, not a silent new attribute)."""
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    def replace(self, **changes: Any) -> Self:
+        unknown = set(changes) - set(self.field_names())
+        if unknown:
+            raise ValueError(f"unknown {type(self).__name__} field(s): {', '.join(sorted(unknown))}")
+        return dataclasses.replace(self, **changes)
+
+
+@dataclasses.dataclass(frozen=True)
+class TD3Config(_Fields):
     """TD3 hyperparameters (the paper's values) and the training budget.
 
     Every field can be overridden from the command line (``--learning-rate 3e-4``)
@@ -108,16 +124,6 @@ class TD3Config:
                 f"device = {self.device!r} is out of range: allowed 'cpu', 'auto', 'cuda', 'cuda:N' or 'mps'"
             )
 
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in dataclasses.fields(cls))
-
-    def replace(self, **changes: Any) -> TD3Config:
-        unknown = set(changes) - set(self.field_names())
-        if unknown:
-            raise ValueError(f"unknown TD3Config field(s): {', '.join(sorted(unknown))}")
-        return dataclasses.replace(self, **changes)
-
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
@@ -156,7 +162,7 @@ _WIDTHS = ("phi", "pair", "link", "net_arch")
 
 
 @dataclasses.dataclass(frozen=True)
-class FullConfig:
+class FullConfig(_Fields):
     """The full variant's own hyperparameters and budget (``thz train --variant full``).
 
     The paper's values (:class:`TD3Config`) belong to Algorithm 1 on one topology; a pilot
@@ -267,16 +273,6 @@ class FullConfig:
                 f"actor_inputs = 'topology' is out of range with encoder = {self.encoder!r}, action = "
                 f"{self.action!r}: it needs the deepsets encoder and the waypoint action (use actor_inputs 'full')"
             )
-
-    @classmethod
-    def field_names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in dataclasses.fields(cls))
-
-    def replace(self, **changes: Any) -> FullConfig:
-        unknown = set(changes) - set(self.field_names())
-        if unknown:
-            raise ValueError(f"unknown FullConfig field(s): {', '.join(sorted(unknown))}")
-        return dataclasses.replace(self, **changes)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
