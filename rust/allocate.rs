@@ -103,6 +103,8 @@ const LOG_POWER_RANGE: f64 = 27.631_021_115_928_547;
 const Z_MIN: f64 = 1e-15;
 /// The Jacobian keeps `d ln z_i / d ln p_i <= -BETA_MIN` (own power always helps a little).
 const BETA_MIN: f64 = 0.02;
+/// A max outage this close to 1 is a link in certain outage (no power closes it).
+const CERTAIN_OUTAGE_TOL: f64 = 1e-9;
 /// With `least_power`, links below `P_max` must be within this many `tol` of the level.
 const BALANCE_TOL_FACTOR: f64 = 10.0;
 /// Balancing evaluations per candidate size configuration in the local search.
@@ -626,13 +628,17 @@ fn finish_run(ctx: &Ctx<'_>, run: Run) -> Balanced {
     // Least relative total power among the points within tol / 2 of the best.
     let upper = run.points.iter().map(|p| p.max).fold(f64::INFINITY, f64::min);
     let rel = |p: &Point| p.p.iter().zip(&ctx.p_max).map(|(a, b)| a / b).sum::<f64>();
-    let chosen = run
-        .points
-        .iter()
-        .filter(|p| p.max <= upper * (1.0 + 0.5 * ctx.tol))
-        .min_by(|a, b| rel(a).total_cmp(&rel(b)))
-        .cloned()
-        .unwrap_or_else(|| run.points[0].clone());
+    let ties = run.points.iter().filter(|p| p.max <= upper * (1.0 + 0.5 * ctx.tol));
+    // A link that cannot close at any power makes every point's max 1: the least power
+    // among those ties would switch the other links off too, so keep them alive instead.
+    let chosen = if upper >= 1.0 - CERTAIN_OUTAGE_TOL {
+        let total = |p: &Point| p.est.estimate.per_link.iter().sum::<f64>();
+        ties.min_by(|a, b| total(a).total_cmp(&total(b)))
+    } else {
+        ties.min_by(|a, b| rel(a).total_cmp(&rel(b)))
+    }
+    .cloned()
+    .unwrap_or_else(|| run.points[0].clone());
     Balanced { point: chosen, lower: run.lower, jacobian: run.jacobian, stop: run.stop }
 }
 
@@ -726,6 +732,9 @@ fn trim(ctx: &mut Ctx<'_>, n: &[u32], run: &mut Run, limit: u32) -> Result<()> {
     let best =
         run.points.iter().min_by(|a, b| a.max.total_cmp(&b.max)).cloned().unwrap_or_else(|| run.points[0].clone());
     let level = best.max;
+    if level >= 1.0 - CERTAIN_OUTAGE_TOL {
+        return Ok(()); // a link in certain outage: trimming to its level would switch the others off
+    }
     let log_z = |v: f64, f: f64| (v - f).max(Z_MIN).ln();
     // aim a quarter of the accepted excess above the level, so that a secant from below can cross it
     let target: Vec<f64> = ctx.floor.iter().map(|&f| log_z(level * (1.0 + 0.25 * tol), f)).collect();

@@ -347,3 +347,18 @@ def test_size_search_is_never_worse_than_the_scenarios_own_sizes():
     a = thzcore.allocate(sc, uav, sbs, power=False, size=True)
     assert start > a.max_before  # the case needs the second start
     assert a.max <= a.max_before
+
+
+def test_a_link_in_certain_outage_does_not_switch_the_others_off():
+    """At N = 16 link 5 cannot close at any power, so every allocation's max is 1. The
+    least-power tie-break must not then lower the other links' powers into outage too:
+    they keep (about) their outage at full power, an independent outage call."""
+    sc = thzcore.Scenario()
+    uav = [75.0, 75.0, 80.0]
+    sbs = [[40.468, 6.146], [2.479, 121.99], [136.91, 90.995], [109.42, 81.54], [140.26, 122.38], [0.41, 128.61]]
+    a = thzcore.allocate(sc, uav, sbs, power=True, size=True, sizes=[16])
+    assert a.max == pytest.approx(1.0, abs=1e-9)
+    full = thzcore.outage(sc.replace(n_uav=16), uav, sbs, method="quadrature", rtol=1e-2)
+    alive = full.per_link < 0.5
+    assert alive.sum() == 4
+    assert np.all(a.per_link[alive] <= 1.02 * full.per_link[alive] + 1e-9), (a.per_link, full.per_link)

@@ -253,7 +253,7 @@ def test_fly_with_a_paper_variant_policy_names_the_variant(capsys, tmp_path):
         capsys,
         ["fly", "--policy", str(tmp_path / "paper"), "--changes", "1", "--no-oracle", "--out", str(tmp_path / "f")],
     )
-    assert "holds a 'paper' run; --policy needs a `thz train --variant full` run" in err
+    assert "holds a 'paper' run; a pilot comes from a `thz train --variant full` run" in err
 
 
 # -- negative values need no "=" -----------------------------------------------------------------

@@ -122,6 +122,8 @@ BAD = [
     ({"task": "allocate", "params": {"uav": [75, 75, 60], "sizes": []}}, "params.sizes = [] is out of range"),
     ({"task": "pilot", "params": {"pilot": "no/such/run"}}, "params.pilot: pilot 'no/such/run' is out of range"),
     ({"task": "pilot", "params": {"flight_s": 0.5}}, "params.flight_s = 0.5 is out of range"),
+    ({"task": "pilot", "params": {"pilot": "default@sha256:deadbeef"}}, "not the pinned deadbeef"),
+    ({"task": "pilot", "scenario": {"m_u": 4}}, "scenario.m_u = 4 is out of range for params.pilot: allowed 6"),
     ({"task": "allocate", "params": {"uav": [75, 75, 60], "sizes": [8, 0]}}, "params.sizes[1] = 0 is out of range"),
     (spec(scenario={"sigma_theta_deg": 2}, axes={"scenario.sigma_theta_deg": [1, 2]}), "both in [scenario]"),
 ]

@@ -201,7 +201,7 @@ def resolve(source: str | Path) -> Path:
         run, path = path, path / PILOT_FILE
         variant = _run_variant(run)
         if not path.is_file() and variant not in (None, "full"):
-            raise ValueError(f"{run} holds a {variant!r} run; --policy needs a `thz train --variant full` run")
+            raise ValueError(f"{run} holds a {variant!r} run; a pilot comes from a `thz train --variant full` run")
     if not path.is_file():
         raise ValueError(
             f"pilot {str(source)!r} is out of range: allowed 'default', a run directory of "

@@ -369,7 +369,8 @@ def cmd_train(args: argparse.Namespace) -> int:
             )
             summary = _paper_summary(result)
     except TrainingInterrupted as exc:
-        print(f"thz: {exc}; continue with: thz train --resume --out {out}", file=sys.stderr)
+        variant = " --variant full" if args.variant == "full" else ""
+        print(f"thz: {exc}; continue with: thz train{variant} --resume --out {out}", file=sys.stderr)
         return 130
     if args.json:
         print(json.dumps(summary, indent=2, allow_nan=False))

@@ -150,12 +150,15 @@ class PilotFile:
             raise TypeError(f"{name} must be a non-empty string, got {value!r}")
         from ..pilot import resolve
 
-        source = value.split(PILOT_DIGEST)[0]
+        source, _, pinned = value.partition(PILOT_DIGEST)
         try:
             path = resolve(source)
         except ValueError as exc:
             raise ValueError(f"{name}: {exc}") from None
-        return f"{source}{PILOT_DIGEST}{hashlib.sha256(path.read_bytes()).hexdigest()}"
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        if pinned and pinned != digest:
+            raise ValueError(f"{name}: {path} has SHA-256 {digest}, not the pinned {pinned}")
+        return f"{source}{PILOT_DIGEST}{digest}"
 
     def describe(self) -> str:
         return "'default', a `thz train --variant full` run directory or a pilot .npz file"

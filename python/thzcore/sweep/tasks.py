@@ -198,10 +198,17 @@ DEFAULT_PILOT = PilotFile()("params.pilot", "default")
 
 
 def _flight_fits(scenario: Scenario, params: dict[str, Any]) -> None:
+    """The pilot flies this grid point's scenario: as many antenna slots as it was trained
+    for, and a flight of at least one control step."""
+    from ..pilot import load
+
     if params["flight_s"] < scenario.dt:
         raise ValueError(
             f"params.flight_s = {params['flight_s']} is out of range: allowed [dt = {scenario.dt:g}, 1e5] s"
         )
+    trained = load(params["pilot"].rpartition(PILOT_DIGEST)[0]).scenario.m_u
+    if scenario.m_u != trained:
+        raise ValueError(f"scenario.m_u = {scenario.m_u} is out of range for params.pilot: allowed {trained}")
 
 
 @task(
@@ -218,11 +225,10 @@ def pilot_hover(
     flight_s: Annotated[float, Real(0.0, 1e5, low_open=True)] = FLIGHT_S,
 ) -> dict[str, Any]:
     from ..evaluation import OracleCache, judge_topology
-    from ..pilot import load, resolve
+    from ..pilot import load
 
-    source, digest = pilot.rsplit(PILOT_DIGEST, 1)
-    if PilotFile()("params.pilot", source) != pilot:  # a worker must fly the weights the key names
-        raise ValueError(f"params.pilot: {resolve(source)} is not the file the sweep was planned with ({digest[:12]})")
+    source = pilot.rpartition(PILOT_DIGEST)[0]
+    PilotFile()("params.pilot", pilot)  # a worker must fly the weights the key names (their digest)
     p = load(source)
     oracle = OracleCache(ctx.scenario, None, p.geometry).get(0, ctx.sbs)
     j = judge_topology(p, ctx.scenario, ctx.sbs, oracle, with_refinement=refine, flight_s=flight_s)
