@@ -233,3 +233,30 @@ def test_centroid_baseline_matches_the_oracle_definition():
     zs = np.linspace(SC.h_min, SC.h_max, 101)
     vals = [thzcore.outage(SC, [p[0], p[1], z], sbs, method="quadrature").max for z in zs]
     assert thzcore.outage(SC, p, sbs, method="quadrature").max == pytest.approx(min(vals), rel=1e-12)
+
+
+def test_a_file_that_is_not_a_pilot_is_one_value_error_naming_it(tmp_path):
+    meta, arrays = pilot_mod.read(pilot_mod.resolve("default"))
+    np.savez(tmp_path / "no_meta.npz", w=np.zeros(3))
+    (tmp_path / "text.npz").write_text("not a zip")
+    nan = {k: (np.full_like(v, np.nan) if k == "mu0.weight" else v) for k, v in arrays.items()}
+    pilot_mod.save(tmp_path / "nan.npz", nan, meta)
+    wide = {k: (np.zeros((v.shape[0], v.shape[1] + 1), v.dtype) if k == "mu1.weight" else v) for k, v in arrays.items()}
+    pilot_mod.save(tmp_path / "wide.npz", wide, meta)
+    for name, needle in [
+        ("no_meta.npz", "not a pilot file"),
+        ("text.npz", "not a pilot file"),
+        ("nan.npz", "weights mu0.weight hold NaN or inf"),
+        ("wide.npz", "the weights do not chain into a pilot"),
+    ]:
+        with pytest.raises(ValueError, match=needle) as exc:
+            pilot_mod.load(tmp_path / name)
+        assert name in str(exc.value)
+
+
+def test_act_refuses_an_observation_that_overflows_and_fly_wants_a_pilot():
+    p = pilot_mod.load()
+    with pytest.raises(ValueError, match="observation is out of range"):
+        p.act(np.full(p.observation_size, 1e300))
+    with pytest.raises(TypeError, match="pilot must be a Pilot"):
+        pilot_mod.fly("default", thzcore.Scenario(), [[10.0, 10.0]])

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import zipfile
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -143,7 +144,10 @@ class Pilot:
             )
         if not np.all(np.isfinite(batch)):
             raise ValueError("observation is out of range: allowed finite numbers")
-        out = self.network.forward(batch).astype(np.float32)
+        with np.errstate(over="ignore", invalid="ignore"):
+            out = self.network.forward(batch).astype(np.float32)
+        if not np.all(np.isfinite(out)):
+            raise ValueError("observation is out of range: the network overflowed (observations lie in [-1, 1])")
         return out[0] if single else out
 
 
@@ -174,10 +178,18 @@ def save(path: str | Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) 
 
 
 def read(path: str | Path) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """The header and the arrays of a pilot file (no pickles are ever loaded)."""
-    with np.load(path, allow_pickle=False) as data:
-        meta = json.loads(str(data["meta"]))
-        arrays = {k: data[k] for k in data.files if k != "meta"}
+    """The header and the arrays of a pilot file (no pickles are ever loaded); a file that
+    is not one is a ValueError naming it."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            if not hasattr(data, "files") or "meta" not in data.files:
+                raise ValueError("no 'meta' header")
+            meta = json.loads(str(data["meta"]))
+            arrays = {k: data[k] for k in data.files if k != "meta"}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
+        raise ValueError(f"{path}: not a pilot file ({' '.join(str(exc).split())[:120]})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{path}: not a pilot file (its header is not a JSON object)")
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: pilot format {meta.get('format')!r} is out of range: allowed {FORMAT}")
     return meta, arrays
@@ -213,20 +225,33 @@ def resolve(source: str | Path) -> Path:
 def load(source: str | Path = DEFAULT_NAME) -> Pilot:
     """The shipped pilot (``"default"``), a run directory of ``thz train --variant full``
     or a pilot ``.npz`` file."""
+    if not isinstance(source, (str, Path)):
+        raise TypeError(f"source must be 'default' or a path, got {type(source).__name__}")
     path = resolve(source)
     meta, arrays = read(path)
-    if meta["action"] not in ACTION_MODES:
-        raise ValueError(f"{path}: action {meta['action']!r} is out of range: allowed {ACTION_MODES}")
-    scenario = Scenario.from_dict(meta["scenario"])
-    network = PilotNetwork(
-        encoder=meta["encoder"],
-        m_u=int(meta["m_u"]),
-        n_global=observation_size(scenario, meta["action"] == "waypoint") - SLOT_FEATURES * int(meta["m_u"]),
-        topology_only=bool(meta.get("topology_only", False)),
-        phi=_pairs(arrays, "phi", int(meta["phi_layers"])),
-        mu=_pairs(arrays, "mu", int(meta["mu_layers"])),
-    )
-    return Pilot(network, meta["action"], scenario, meta["geometry"], meta)
+    try:
+        if meta["action"] not in ACTION_MODES:
+            raise ValueError(f"action {meta['action']!r} is out of range: allowed {ACTION_MODES}")
+        scenario = Scenario.from_dict(meta["scenario"])
+        network = PilotNetwork(
+            encoder=meta["encoder"],
+            m_u=int(meta["m_u"]),
+            n_global=observation_size(scenario, meta["action"] == "waypoint") - SLOT_FEATURES * int(meta["m_u"]),
+            topology_only=bool(meta.get("topology_only", False)),
+            phi=_pairs(arrays, "phi", int(meta["phi_layers"])),
+            mu=_pairs(arrays, "mu", int(meta["mu_layers"])),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: not a pilot file ({type(exc).__name__}: {exc})") from None
+    for name, a in arrays.items():
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{path}: weights {name} hold NaN or inf")
+    pilot = Pilot(network, meta["action"], scenario, meta["geometry"], meta)
+    try:
+        pilot.act(np.zeros(pilot.observation_size))
+    except ValueError as exc:  # numpy's shape mismatch between layers
+        raise ValueError(f"{path}: the weights do not chain into a pilot ({exc})") from None
+    return pilot
 
 
 # -- flying one topology -----------------------------------------------------------------
@@ -311,6 +336,8 @@ def fly(
     point is where the UAV is at the end."""
     import time
 
+    if not isinstance(pilot, Pilot):
+        raise TypeError(f"pilot must be a Pilot (thzcore.pilot.load(...)), got {type(pilot).__name__}")
     sbs_arr, pos = _check_flight_args(pilot, scenario, sbs, start)
     duration = float(duration_s)
     if not (math.isfinite(duration) and scenario.dt <= duration <= 1e5):
