@@ -76,6 +76,8 @@ def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool)
     cfg = TD3Config()
     rows = []
     start = evaluation.start_point(sc)
+    saved = out / "reproduction.json"
+    previous = {r["seed"]: r for r in json.loads(saved.read_text())["rows"]} if saved.exists() else {}
     for k in range(1, 6):
         sbs = evaluation.topology(sc, k)
         orc = oracle.get(k, sbs)
@@ -92,18 +94,25 @@ def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool)
             "oracle_pilot": orc["max"],
         }
         if with_algorithm1:
+            # Algorithm 1 fresh does not depend on the pilot: a finished run of the same
+            # config on the same topology is read back, with the time it took then.
             t0 = time.perf_counter()
-            fresh = run_paper(sc, sbs, cfg, seed=k, run_dir=out / f"algorithm1-{k}", start=start, progress=False)
+            fresh = _finished(out / f"algorithm1-{k}", k, sbs, cfg)
+            fresh_s = (previous.get(k) or {}).get("algorithm1_s") if fresh is not None else None
+            if fresh is None or fresh_s is None:
+                fresh = run_paper(sc, sbs, cfg, seed=k, run_dir=out / f"algorithm1-{k}", start=start, progress=False)
+                fresh_s = time.perf_counter() - t0
             t1 = time.perf_counter()
             warm = run_warm(sc, sbs, cfg, source, seed=k, run_dir=out / f"warm-{k}", start=start, progress=False)
             t2 = time.perf_counter()
             row.update(
                 algorithm1=_hover(sc, fresh["hover_point"], sbs),
                 algorithm1_convergence=fresh["convergence_episode"],
-                algorithm1_s=t1 - t0,
+                algorithm1_s=fresh_s,
                 warm=_hover(sc, warm["hover_point"], sbs),
                 warm_convergence=warm["convergence_episode"],
                 warm_s=t2 - t1,
+                warm_trust=warm["trust"],
             )
         rows.append(row)
         print(
@@ -111,6 +120,16 @@ def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool)
             flush=True,
         )
     return rows
+
+
+def _finished(run_dir: Path, seed: int, sbs, cfg: TD3Config) -> dict | None:
+    """The result of a finished Algorithm 1 run in ``run_dir`` with this seed, topology and config, else None."""
+    path = run_dir / "result.json"
+    if not path.exists():
+        return None
+    r = json.loads(path.read_text())
+    same = r.get("seed") == seed and r.get("cfg") == cfg.to_dict() and np.array_equal(np.asarray(r["sbs"]), sbs)
+    return r if same else None
 
 
 def dynamic(sc, pil, seeds, changes: int, with_algorithm1: bool, out: Path, save) -> dict:

@@ -139,6 +139,42 @@ def test_warm_start_runs_algorithm1_from_the_pilot(tmp_path):
     assert SC.h_min <= r["hover_point"][2] <= SC.h_max
 
 
+def test_the_warm_actor_objective_is_the_critic_minus_the_proximal_term():
+    import torch
+
+    from thzcore.train.warm import ProximalQ
+
+    def q1(obs, actions):
+        return obs.sum(dim=1, keepdim=True) + 3.0 * actions[:, :1]
+
+    def anchor(obs):
+        return torch.full((obs.shape[0], 3), 0.5)
+
+    obs = torch.tensor([[1.0, 2.0], [0.0, -1.0]])
+    actions = torch.tensor([[0.5, 0.5, 0.5], [1.0, 0.0, 0.5]])
+    got = ProximalQ(q1, anchor, 2.0)(obs, actions)
+    # second row: 3 * 1.0 - 1.0 - 2 * (0.5^2 + 0.5^2)
+    assert torch.allclose(got, torch.tensor([[3.0 + 1.5], [-1.0 + 3.0 - 1.0]]))
+
+
+def test_the_warm_start_anchors_the_actor_without_changing_what_the_critic_saves():
+    from thzcore.train.config import TD3Config
+    from thzcore.train.warm import ProximalQ, _pilot_config, make_warm_env, warm_model
+
+    cfg = TD3Config(episodes=1, episode_steps=2, batch_size=2, buffer_size=8, outage_method="mc", outage_samples=64)
+    pilot_cfg = _pilot_config(pilot_mod.read(pilot_mod.resolve("default"))[0])
+    env = make_warm_env(SC, topology(SC, 1), start_point(SC), cfg, pilot_cfg)
+    plain, _ = warm_model(env, SC, cfg, "default", 0, None, trust=0.0)
+    anchored, _ = warm_model(env, SC, cfg, "default", 0, None)
+    assert isinstance(anchored.policy.critic.q1_forward, ProximalQ)
+    assert not isinstance(plain.policy.critic.q1_forward, ProximalQ)
+    assert anchored.policy.critic.state_dict().keys() == plain.policy.critic.state_dict().keys()
+    # the pilot's smoothing, not the paper's, unless asked
+    assert anchored.target_policy_noise == pilot_cfg.target_policy_noise != cfg.target_policy_noise
+    with pytest.raises(ValueError, match="trust"):
+        warm_model(env, SC, cfg, "default", 0, None, trust=-1.0)
+
+
 def run(capsys, argv):
     code = main(argv)
     out = capsys.readouterr()

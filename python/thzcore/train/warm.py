@@ -9,17 +9,26 @@ reward the pilot was trained on (shifted, with the waypoint potential when the p
 it), so the critic starts consistent with its targets. No random warm-up steps: the
 pilot acts (with the exploration noise) from the first step.
 
+Two things differ from the paper's TD3, both measured on the 5 reproduction topologies
+(seeds 1-5, README "Warm start"):
+
+* **A trust region around the pilot.** The pilot's critic is right only near the pilot's
+  own choices: on topology 5 its hover value peaks in a corner of the box at 3.2x the
+  oracle's outage, and its gradient at the pilot's waypoint points away from the optimum
+  (cosine -0.48 with the true gradient; 0.86-0.93 on topologies 1, 2 and 4). Plain TD3
+  follows that critic out of the region it knows: hover 1.96x and 3.43x the oracle on
+  topologies 2 and 5 (the pilot alone: 1.14 and 1.04). So the actor maximises
+  ``Q1(s, a) - trust * ||a - a_pilot(s)||^2`` (a proximal term towards the pilot's action,
+  in normalised action units, ``TRUST``; the critic's own loss is unchanged), and moves as
+  far as the critic's gradient is worth: no topology got worse than 1.12x.
+* **The pilot's target-policy smoothing** (std 0.05, clip 0.1 instead of the paper's 0.2
+  and 0.5): with the waypoint action the paper's smoothing averages the hover value over
+  about 15 m, where the pilot's critic was trained on 4 m.
+
 The hover point of a waypoint pilot is the last waypoint of the greedy rollout (the
 tracker brings the UAV to rest there), flown from the start under the kinematic limits;
 the rollout lasts ``GREEDY_STEPS`` steps, so that a pilot that corrects its waypoint in
 flight has settled.
-
-Measured on reproduction topology 1 (``thz train --init default --seed 1``): the
-fine-tuning is stable (the 40-episode average converges at episode 1) with the
-paper's step size and the pilot's exploration (Gaussian 0.1 plus 10 % jumps); it
-diverged to a corner of the box (2.5-3x the oracle) without the jumps, with the
-pilot's 3x larger step size, and when the critic first adapted alone for 20 or 50
-episodes (an adapted critic fits one topology's narrow data and leads the actor off).
 """
 
 from __future__ import annotations
@@ -47,6 +56,39 @@ GREEDY_STEPS = 60
 """Steps of the greedy rollout of a waypoint pilot: it corrects its waypoint as it flies,
 so its hover point is the waypoint it holds once it has settled, not the one of step
 ``episode_steps`` (the longest minimum-time flight in the box is about 30 s)."""
+
+TRUST = 25.0
+"""Weight of the proximal term of the warm actor's objective (module docstring), per unit
+of squared normalised action: the critic's gradient at the pilot's waypoint is 5-10 per
+unit action, so the actor moves up to about 0.1-0.2 (8-15 m) from the pilot's choice."""
+
+
+class ProximalQ:
+    """The critic's ``q1_forward`` (TD3 uses it for the actor's loss only) minus
+    ``weight * ||a - anchor(s)||^2``: the actor improves on ``anchor`` where the critic says
+    so, without leaving the region where the critic was trained."""
+
+    def __init__(self, q1_forward: Any, anchor: Any, weight: float):
+        self.q1_forward, self.anchor, self.weight = q1_forward, anchor, float(weight)
+
+    def __call__(self, obs: Any, actions: Any) -> Any:
+        import torch
+
+        with torch.no_grad():
+            a0 = self.anchor(obs)
+        return self.q1_forward(obs, actions) - self.weight * ((actions - a0) ** 2).sum(dim=1, keepdim=True)
+
+
+def anchor_to_pilot(model: Any, weight: float) -> None:
+    """Adds the proximal term towards ``model``'s current actor (a frozen copy) to the actor's loss."""
+    import copy
+
+    anchor = copy.deepcopy(model.policy.actor)
+    for p in anchor.parameters():
+        p.requires_grad_(False)
+    critic = model.policy.critic
+    # an instance attribute, not a submodule: the critic's state dict (checkpoints, export) is unchanged
+    critic.q1_forward = ProximalQ(critic.q1_forward, anchor, weight)
 
 
 def _pilot_config(meta: dict[str, Any]) -> FullConfig:
@@ -84,8 +126,12 @@ def warm_model(
     tensorboard_log: str | None,
     exploration_jump: float | None = None,
     gradient_steps: int = 1,
+    trust: float = TRUST,
+    pilot_smoothing: bool = True,
 ) -> tuple[Any, FullConfig]:
-    """TD3 with the pilot's architecture, the paper's hyperparameters and the pilot's weights."""
+    """TD3 with the pilot's architecture, the paper's hyperparameters (but the pilot's
+    target-policy smoothing unless ``pilot_smoothing`` is false) and the pilot's weights;
+    ``trust > 0`` adds the proximal term towards the pilot to the actor's objective."""
     from .full import make_model
 
     meta, arrays = pilot_file.read(pilot_file.resolve(init))
@@ -101,8 +147,8 @@ def warm_model(
         buffer_size=cfg.buffer_size,
         tau=cfg.tau,
         policy_delay=cfg.policy_delay,
-        target_policy_noise=cfg.target_policy_noise,
-        target_noise_clip=cfg.target_noise_clip,
+        target_policy_noise=pilot_cfg.target_policy_noise if pilot_smoothing else cfg.target_policy_noise,
+        target_noise_clip=pilot_cfg.target_noise_clip if pilot_smoothing else cfg.target_noise_clip,
         exploration_noise=cfg.exploration_noise,
         learning_starts=0,
         n_envs=1,
@@ -113,6 +159,10 @@ def warm_model(
     )
     model = make_model(env, scenario, learner, seed, tensorboard_log=tensorboard_log)
     load_into(model, arrays, meta)
+    if trust < 0 or not np.isfinite(trust):
+        raise ValueError(f"trust = {trust} is out of range: allowed [0, inf)")
+    if trust > 0:
+        anchor_to_pilot(model, trust)
     return model, pilot_cfg
 
 
@@ -140,6 +190,8 @@ def run_warm(
     progress: bool = True,
     exploration_jump: float | None = None,
     gradient_steps: int = 1,
+    trust: float = TRUST,
+    pilot_smoothing: bool = True,
 ) -> dict[str, Any]:
     """Trains (warm), flies the greedy hover point, compares with the oracle; writes
     ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``."""
@@ -158,6 +210,8 @@ def run_warm(
         tb,
         exploration_jump=exploration_jump,
         gradient_steps=gradient_steps,
+        trust=trust,
+        pilot_smoothing=pilot_smoothing,
     )
     history: list[dict[str, Any]] = []
 
@@ -219,6 +273,8 @@ def run_warm(
         "start_outage": at_start.max,
         "trajectory_time_s": flight.duration_s,
         "min_time_bound_s": bound.total_time_s,
+        "trust": trust,
+        "target_policy_smoothing": "pilot" if pilot_smoothing else "paper",
         "cfg": cfg.to_dict(),
         "pilot_config": pilot_cfg.to_dict(),
         "scenario": scenario.to_dict(),
