@@ -24,7 +24,8 @@
 //! always shows as two sign changes of the margins.
 //! 1. Scan `r_j = j h`, `h = min(lobe / 8, sigma / 3)`, `lobe = 2 / N_max` rad (one
 //!    side-lobe width: every direction cosine moves by at most `|dTheta|`), 16
-//!    points (about 5 sigma) and then 8 at a time, until the Rayleigh tail beyond
+//!    points (about 5 sigma; `r = 0`, common to every ray, evaluated once) and then
+//!    4 at a time, until the Rayleigh tail beyond
 //!    the last point is below `CUT max(atol, rtol M)` (3 %) for the ray's own rough
 //!    outage mass `M` (or below `atol / 100`); that tail is added to the error.
 //! 2. Interferer nulls: where an interferer carries most of `gamma_th (I + N)` in an
@@ -121,7 +122,10 @@ const FEATURED_START_LEVEL: u32 = 2;
 /// Smallest accepted `max_levels`: level 2 is the first with a two-difference estimate.
 const MIN_MAX_LEVELS: u32 = 2;
 const DIRECTIONS_PER_LOBE: f64 = 4.0;
-const CHUNK_DIRS: usize = 8;
+/// Directions per parallel task: a round of a link's rays (8, 8, then 16 at the uniform
+/// levels) is one task, so that the root refinement of all of them shares each kernel
+/// block of `LANES` points (fewer, fuller blocks than 8 directions a task).
+const CHUNK_DIRS: usize = 32;
 const PROBE_ROUNDS: u32 = 6;
 const MAX_ROOT_ITERATIONS: u32 = 100;
 /// A margin extremum within this fraction of `tau` of zero marks a ray as near a
@@ -653,19 +657,30 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Ve
     let mut start = 0;
     let mut out = Vec::new();
     while !open.is_empty() {
-        // the first block reaches about 5 sigma; later ones extend in half steps
-        let end = (start + if start == 0 { SCAN_BLOCK } else { SCAN_BLOCK / 2 }).min(plan.k_limit + 1);
+        // the first block reaches about 5 sigma; later ones extend in quarter steps
+        let end = (start + if start == 0 { SCAN_BLOCK } else { SCAN_BLOCK / 4 }).min(plan.k_limit + 1);
+        // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
+        let skip = usize::from(start == 0);
         let radii: Vec<f64> = (start..end).map(|j| j as f64 * plan.h).collect();
-        let pts: Vec<[f64; 2]> =
-            open.iter().flat_map(|&d| radii.iter().map(move |&r| [r * dirs[d].0, r * dirs[d].1])).collect();
+        let own = radii.len() - skip;
+        let mut pts: Vec<[f64; 2]> =
+            open.iter().flat_map(|&d| radii[skip..].iter().map(move |&r| [r * dirs[d].0, r * dirs[d].1])).collect();
+        if skip == 1 {
+            pts.push([0.0, 0.0]);
+        }
         out.resize(pts.len() * stride, 0.0);
         eval_link(plan, i, &pts, &mut out);
+        let origin = &out[(pts.len() - skip) * stride..pts.len() * stride];
         for (o, &d) in open.iter().enumerate() {
-            let block = &out[o * radii.len() * stride..(o + 1) * radii.len() * stride];
+            let block = &out[o * own * stride..(o + 1) * own * stride];
             rays[d].r.extend_from_slice(&radii);
             rays[d].tail.extend_from_slice(&plan.tails[start..end]);
+            rays[d].rec.extend_from_slice(origin);
             rays[d].rec.extend_from_slice(block);
-            evals[d] += radii.len() as u64;
+            evals[d] += own as u64;
+        }
+        if let Some(&d) = open.first() {
+            evals[d] += skip as u64;
         }
         start = end;
         open.retain(|&d| {
