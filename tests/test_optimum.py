@@ -225,3 +225,46 @@ def test_quadrature_optimum_is_below_every_grid_cell_and_its_own_estimate(scenar
     assert r.search_value <= cells.min() + 1e-12
     direct = thzcore.outage(scenario, r.point, sbs, method="quadrature")
     assert r.max == pytest.approx(direct.max, rel=1e-12)
+
+
+# -- the grid screen (issue 12) -------------------------------------------------------------
+
+
+def test_screened_search_never_ends_above_its_starts_and_is_reproducible(scenario):
+    """With a screen (fewer draws than the objective), every refinement end is still no
+    worse than its start under the search objective, checked by re-evaluating both
+    directly; fewer grid points are evaluated under the objective than the grid has."""
+    sbs = thzcore.random_topology(scenario, 4, 7)
+    kw = {**FAST, "search_samples": 4096, "screen_samples": 256, "screen_keep": 8}
+    r = optimum(scenario, sbs, seed=3, **kw)
+    assert r.grid["screen_samples"] == 256 and r.grid["evaluated"] < r.grid["points"]
+    for st in r.refinement["starts"]:
+        pts = np.array([st["point"], st["end"]])
+        start, end = thzcore.outage_many(scenario, pts, sbs, r.search_samples, r.search_seed).max
+        assert (start, end) == (st["value"], st["end_value"])
+        assert end <= start
+    assert r.search_value == min(st["end_value"] for st in r.refinement["starts"])
+    again = optimum(scenario, sbs, seed=3, **kw)
+    np.testing.assert_array_equal(again.point, r.point)
+    assert again.max == r.max
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("topology_seed", [1, 2, 3, 4, 5])
+def test_screened_search_matches_the_exhaustive_search(scenario, topology_seed):
+    """The default (screened) search against every cell of the default 16 x 16 x 11 grid
+    evaluated directly under the search objective, and against the exhaustive search
+    (``screen_samples=None``): no worse than any cell, the same point to within the
+    grid's resolution, and no worse an outage under the same draws."""
+    sbs = thzcore.random_topology(scenario, 6, topology_seed)
+    r = optimum(scenario, sbs, seed=0)
+    xs = np.linspace(0, scenario.area_m, 16)
+    zs = np.linspace(scenario.h_min, scenario.h_max, 11)
+    grid = np.array(np.meshgrid(xs, xs, zs, indexing="ij")).reshape(3, -1).T
+    cells = thzcore.outage_many(scenario, grid, sbs, r.search_samples, r.search_seed).max
+    assert r.search_value <= cells.min()
+    exhaustive = optimum(scenario, sbs, seed=0, screen_samples=None)
+    spacing = np.array([xs[1] - xs[0], xs[1] - xs[0], zs[1] - zs[0]])
+    assert np.all(np.abs(r.point - exhaustive.point) <= spacing)
+    assert r.search_value <= exhaustive.search_value
+    assert r.max <= exhaustive.max + 2.0 * math.hypot(r.max_stderr, exhaustive.max_stderr)

@@ -3,7 +3,9 @@
 ``optimum`` minimises the network outage ``max_i P_out,i`` over the feasible box
 ``[0, W]^2 x [h_min, h_max]``:
 
-1. a coarse 3-D grid, evaluated by the Rust core in parallel;
+1. a coarse 3-D grid, evaluated by the Rust core in parallel: screened with few
+   Monte Carlo draws (``screen_samples``), and its best ``screen_keep`` points (plus
+   the best well-separated ones) evaluated again under the search objective;
 2. compass (pattern) search from the best few well-separated grid points and from
    the baseline points, with shrinking steps, inside the box;
 3. a final evaluation with many more draws and an independent seed.
@@ -12,7 +14,10 @@ Stages 1 and 2 use one seed and one sample count everywhere (common random
 numbers): every candidate sees the same fluctuation draws, so comparing two
 candidates compares geometry, not noise. The search objective is therefore a
 deterministic function, and the returned point is never worse than any grid
-point or baseline point *under that objective*. Stage 3 re-estimates the
+point the screen kept or any baseline point *under that objective* (with
+``screen_samples=None``, never worse than any grid point). The screen only picks
+where the refinement starts; with the default 1024 draws it costs 1/8 of evaluating
+the grid under the objective, which was most of the search's time. Stage 3 re-estimates the
 winner and the baselines on fresh draws, so the reported numbers carry no
 selection bias from the search.
 
@@ -48,6 +53,11 @@ DEFAULT_BASELINE_Z_POINTS = 101
 DEFAULT_FIXED_Z = 60.0
 DEFAULT_TOL_M = 0.25
 DEFAULT_MAX_ITER = 80
+DEFAULT_SCREEN_SAMPLES = 1024
+DEFAULT_SCREEN_KEEP = 64
+# With a screen, the refinement's last halvings of its step (down to below tol_m) run under
+# the search objective and the ones before under the screen's draws.
+SCREEN_FINE_HALVINGS = 4
 
 
 # -- minimum-time flight -----------------------------------------------------------------
@@ -303,6 +313,14 @@ _POLL_DIRECTIONS = np.array(
 )
 
 
+def _halvings(step: np.ndarray, tol: float) -> int:
+    """Halvings of ``step`` until every component is below ``tol`` (as ``_compass_search`` stops)."""
+    n = 0
+    while np.any(step / 2.0**n >= tol):
+        n += 1
+    return n
+
+
 def _compass_search(
     objective: Callable[[np.ndarray], np.ndarray],
     starts: np.ndarray,
@@ -359,6 +377,8 @@ def optimum(
     max_iter: int = DEFAULT_MAX_ITER,
     progress: bool = False,
     method: Method = DEFAULT_METHOD,
+    screen_samples: int | None = DEFAULT_SCREEN_SAMPLES,
+    screen_keep: int = DEFAULT_SCREEN_KEEP,
 ) -> OptimumResult:
     """Hover point minimising ``max_i P_out,i`` over ``[0, W]^2 x [h_min, h_max]`` for SBSs ``sbs`` (M_s, 2).
 
@@ -374,6 +394,12 @@ def optimum(
     when ``fixed_z`` is outside ``[h_min, h_max]``). Both baseline points also
     start a refinement, so under the search objective the optimum is never
     worse than either.
+
+    ``screen_samples`` draws (seed ``seed``, Monte Carlo whatever ``method``) screen the
+    grid; its ``screen_keep`` best points and its ``refine_starts`` best well-separated
+    ones are then evaluated under the search objective, and the refinement starts from
+    the best well-separated among those. ``screen_samples=None`` (or a value not below
+    ``search_samples`` with ``method="mc"``) evaluates the whole grid under the objective.
     """
     t0 = time.perf_counter()
     sbs_arr = as_float_array("sbs", sbs)
@@ -388,6 +414,11 @@ def optimum(
     refine_starts = check_int("refine_starts", refine_starts, 1, 1000)
     baseline_z_points = check_int("baseline_z_points", baseline_z_points, 1, 100_000)
     max_iter = check_int("max_iter", max_iter, 0, 100_000)
+    if screen_samples is not None:
+        screen_samples = check_int("screen_samples", screen_samples, 1, _core.MAX_SAMPLES)
+        if method == "mc" and screen_samples >= search_samples:
+            screen_samples = None  # a screen as costly as the objective itself
+    screen_keep = check_int("screen_keep", screen_keep, 1, 10**9)
     tol_m = _positive("tol_m", tol_m)
     fixed_z = float(fixed_z)
     if not math.isfinite(fixed_z):
@@ -413,7 +444,20 @@ def optimum(
     xs, zs = area_grid(scenario, grid_xy), altitude_grid(scenario, grid_z)
     gx, gy, gz = np.meshgrid(xs, xs, zs, indexing="ij")
     grid_pts = np.column_stack([gx.ravel(), gy.ravel(), gz.ravel()])
-    grid_vals = objective(grid_pts, desc="coarse grid")
+    spacing = np.array([xs[1] - xs[0], xs[1] - xs[0], (zs[1] - zs[0]) if len(zs) > 1 else (h_max - h_min) / 2])
+    if screen_samples is None:
+        kept = np.arange(len(grid_pts))
+        grid_screen = None
+    else:
+        screen = evaluate_points(
+            scenario, grid_pts, sbs_arr, screen_samples, seed, geometry, progress=progress, desc="grid screen"
+        ).max
+        order = np.argsort(screen, kind="stable")[:screen_keep]
+        spread = _separated_best(screen, grid_pts, refine_starts, min_sep=1.5 * spacing)
+        kept = np.unique(np.concatenate([order, np.asarray(spread, dtype=np.int64)]))
+        grid_screen = screen
+    grid_vals = np.full(len(grid_pts), np.inf)
+    grid_vals[kept] = objective(grid_pts[kept], desc="coarse grid")
     t_grid = time.perf_counter()
 
     # Baselines: the SBS centroid, at its best altitude (1-D grid) and at fixed_z.
@@ -443,19 +487,43 @@ def optimum(
         omitted.append(f"centroid at {fixed_z:g} m: outside [h_min, h_max] = [{h_min:g}, {h_max:g}] m")
 
     # 2. Refinement from the best separated grid points and from the baselines.
-    spacing = np.array([xs[1] - xs[0], xs[1] - xs[0], (zs[1] - zs[0]) if len(zs) > 1 else (h_max - h_min) / 2])
-    grid_best = _separated_best(grid_vals, grid_pts, refine_starts, min_sep=1.5 * spacing)
+    grid_best = kept[_separated_best(grid_vals[kept], grid_pts[kept], refine_starts, min_sep=1.5 * spacing)]
     start_names = [f"grid#{r}" for r in range(len(grid_best))] + [b[0] for b in baseline_pts]
     start_pts = np.vstack([grid_pts[grid_best]] + [b[2] for b in baseline_pts])
     start_vals = objective(start_pts)
-    ends, end_vals, iterations = _compass_search(objective, start_pts, start_vals, spacing / 2, lo, hi, tol_m, max_iter)
+    if screen_samples is None:
+        ends, end_vals, iterations = _compass_search(
+            objective, start_pts, start_vals, spacing / 2, lo, hi, tol_m, max_iter
+        )
+        screen_iterations = 0
+    else:
+        # The large steps under the screen's draws (where a step moves the outage by far
+        # more than their noise), the last SCREEN_FINE_HALVINGS halvings under the
+        # objective. A start whose screened end is worse under the objective than the
+        # start itself refines from the start instead, so every end is still no worse
+        # than its start under the objective.
+        screened = _Objective(scenario, sbs_arr, screen_samples, seed, geometry, progress, "mc")
+        coarse_tol = tol_m * 2.0**SCREEN_FINE_HALVINGS
+        mids, _, screen_iterations = _compass_search(
+            screened, start_pts, screened(start_pts), spacing / 2, lo, hi, coarse_tol, max_iter
+        )
+        mid_vals = objective(mids)
+        back = mid_vals > start_vals
+        mids[back], mid_vals[back] = start_pts[back], start_vals[back]
+        fine_step = spacing / 2 / 2.0 ** _halvings(spacing / 2, coarse_tol)
+        ends, end_vals, iterations = _compass_search(objective, mids, mid_vals, fine_step, lo, hi, tol_m, max_iter)
     win = int(np.argmin(end_vals))  # first (best grid start) on ties
     t_refine = time.perf_counter()
 
     # 3. Final evaluation: every refinement end and the baselines on the same fresh draws.
     nb = len(baseline_pts)
     final_pts = np.vstack([b[2] for b in baseline_pts] + [ends])
-    final = evaluate_points(scenario, final_pts, sbs_arr, final_samples, final_seed, geometry, method=method)
+    # Refinements often end at the very same point; each distinct point is evaluated once
+    # (the same draws at every point, so a point's numbers do not depend on the batch).
+    distinct, row_of = np.unique(final_pts, axis=0, return_inverse=True)
+    once = evaluate_points(scenario, distinct, sbs_arr, final_samples, final_seed, geometry, method=method)
+    row_of = row_of.reshape(-1)
+    final = dataclasses.replace(once, positions=final_pts, per_link=once.per_link[row_of], stderr=once.stderr[row_of])
     baselines = tuple(
         PointOutage(name, desc, p, final.per_link[k], final.stderr[k], float(objective(p[None, :])[0]))
         for k, (name, desc, p) in enumerate(baseline_pts)
@@ -504,10 +572,13 @@ def optimum(
             "spacing_m": spacing.tolist(),
             "best_point": grid_pts[gk].tolist(),
             "best_value": float(grid_vals[gk]),
-            "median_value": float(np.median(grid_vals)),
-            "worst_value": float(np.max(grid_vals)),
+            # over the whole grid: the screen's values when it screened
+            "median_value": float(np.median(grid_vals if grid_screen is None else grid_screen)),
+            "worst_value": float(np.max(grid_vals if grid_screen is None else grid_screen)),
             "samples": int(search_samples),
             "seed": seed,
+            "screen_samples": screen_samples,
+            "evaluated": int(len(kept)),
         },
         refinement={
             "method": "compass search, common random numbers, steps halved to < tol_m",
@@ -516,6 +587,7 @@ def optimum(
                 for n, p, v, e, ev in zip(start_names, start_pts, start_vals, ends, end_vals, strict=True)
             ],
             "iterations": iterations,
+            "screen_iterations": screen_iterations,
             "tol_m": tol_m,
             "evaluations": objective.evaluations,
             "core_calls": objective.calls,
