@@ -7,8 +7,9 @@
 largest of ``--steps``, the same model, env, seeds and ``learn`` call as
 :func:`thzcore.train.full.train_full`) and writes ``pilot-<steps>.npz`` at every budget of
 ``--steps``. The learning rate is constant and nothing in the run depends on the total
-budget, so ``pilot-<N>.npz`` is the pilot ``thz train --variant full --total-timesteps N``
-gives (checked on the shipped 25 000-step pilot: same arrays). ``judge`` flies every
+budget, and the snapshot is taken after the gradient steps of its last env step
+(:class:`thzcore.train.full.PilotSnapshots`), so ``pilot-<N>.npz`` is the pilot
+``thz train --variant full --total-timesteps N`` gives, bit for bit (tested). ``judge`` flies every
 snapshot zero-shot over the held-out topologies (no refinement) and writes
 ``curve.json``.
 """
@@ -29,11 +30,9 @@ from thzcore import evaluation, pilot
 
 
 def train(args: argparse.Namespace) -> None:
-    from stable_baselines3.common.callbacks import BaseCallback
-
     from thzcore.train.config import FullConfig
     from thzcore.train.export import export_pilot
-    from thzcore.train.full import make_model, make_vec_env
+    from thzcore.train.full import PilotSnapshots, make_model, make_vec_env
 
     steps = sorted(int(s) for s in args.steps.split(","))
     sc = thzcore.Scenario()
@@ -45,26 +44,19 @@ def train(args: argparse.Namespace) -> None:
     t0, c0 = time.perf_counter(), time.process_time()
     log: list[dict[str, Any]] = []
 
-    class Snapshots(BaseCallback):
-        def _on_step(self) -> bool:
-            if steps and self.num_timesteps >= steps[0]:
-                n = steps.pop(0)
-                used = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
-                meta = {
-                    "training": {
-                        "seed": args.seed,
-                        "timesteps": n,
-                        "config": cfg.replace(total_timesteps=n).to_dict(),
-                        **used,
-                    }
-                }
-                export_pilot(model, out / f"pilot-{n}.npz", sc, cfg.action, cfg.geometry, meta)
-                log.append({"steps": n, **used, "load_average": os.getloadavg()})
-                (out / "train_log.json").write_text(json.dumps(log, indent=1))
-                print(f"{n} steps: {used['wall_s']:.0f} s wall, {used['cpu_s']:.0f} s CPU", flush=True)
-            return True
+    def snapshot(n: int) -> None:
+        used = {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}
+        meta = {
+            "training": {"seed": args.seed, "timesteps": n, "config": cfg.replace(total_timesteps=n).to_dict(), **used}
+        }
+        export_pilot(model, out / f"pilot-{n}.npz", sc, cfg.action, cfg.geometry, meta)
+        log.append({"steps": n, **used, "load_average": os.getloadavg()})
+        (out / "train_log.json").write_text(json.dumps(log, indent=1))
+        print(f"{n} steps: {used['wall_s']:.0f} s wall, {used['cpu_s']:.0f} s CPU", flush=True)
 
-    model.learn(total_timesteps=cfg.total_timesteps, callback=[Snapshots()], reset_num_timesteps=False)
+    model.learn(
+        total_timesteps=cfg.total_timesteps, callback=[PilotSnapshots(steps, snapshot)], reset_num_timesteps=False
+    )
 
 
 def judge(args: argparse.Namespace) -> None:

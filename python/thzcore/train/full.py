@@ -184,6 +184,38 @@ class VecEpisodeRecorder(BaseCallback):
         return True
 
 
+class PilotSnapshots(BaseCallback):
+    """Calls ``export(n)`` with the model as it stands after ``n`` env steps for every
+    budget ``n`` of ``budgets``: the model :func:`train_full` with ``total_timesteps = n``
+    returns.
+
+    SB3 calls ``_on_step`` after each env step but before that step's gradient steps, so a
+    snapshot taken there misses the last ``gradient_steps`` updates (up to 1e-3 in an actor
+    weight with the defaults). The budget is noted there and exported when the next
+    rollout starts or the training ends, both after the gradient steps."""
+
+    def __init__(self, budgets: list[int], export: Callable[[int], None]):
+        super().__init__()
+        self.budgets = sorted(int(n) for n in budgets)
+        self.export = export
+        self._due: list[int] = []
+
+    def _on_step(self) -> bool:
+        while self.budgets and self.num_timesteps >= self.budgets[0]:
+            self._due.append(self.budgets.pop(0))
+        return True
+
+    def _flush(self) -> None:
+        while self._due:
+            self.export(self._due.pop(0))
+
+    def _on_rollout_start(self) -> None:
+        self._flush()
+
+    def _on_training_end(self) -> None:
+        self._flush()
+
+
 class _StepCheckpoint(BaseCallback):
     def __init__(self, every: int, save: Callable[[], None]):
         super().__init__()
