@@ -32,15 +32,14 @@ from thzcore import evaluation, pilot
 def train(args: argparse.Namespace) -> None:
     from thzcore.train.config import FullConfig
     from thzcore.train.export import export_pilot
-    from thzcore.train.full import PilotSnapshots, make_model, make_vec_env
+    from thzcore.train.full import PilotSnapshots, make_training
 
     steps = sorted(int(s) for s in args.steps.split(","))
     sc = thzcore.Scenario()
     cfg = FullConfig(total_timesteps=steps[-1])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    env = make_vec_env(sc, cfg, args.seed)
-    model = make_model(env, sc, cfg, args.seed)
+    _, model = make_training(sc, cfg, args.seed)
     t0, c0 = time.perf_counter(), time.process_time()
     log: list[dict[str, Any]] = []
 

@@ -15,7 +15,8 @@ pytest.importorskip("stable_baselines3")
 import thzcore
 from thzcore.train.config import FullConfig
 from thzcore.train.export import pilot_arrays
-from thzcore.train.full import PilotSnapshots, make_model, make_vec_env, train_full
+from thzcore.envs import UavThzEnv
+from thzcore.train.full import PilotSnapshots, make_training, train_full, train_seeds, training_scenario
 
 SC = thzcore.Scenario()
 # Small, but past learning_starts (so gradient steps, target noise and replay sampling all
@@ -91,7 +92,7 @@ def test_a_snapshot_at_n_steps_is_the_pilot_of_an_n_step_run(tmp_path):
     expected = _weights(tmp_path / "run" / "pilot.npz")
 
     longer = cfg.replace(total_timesteps=128)
-    model = make_model(make_vec_env(SC, longer, 3), SC, longer, 3)
+    _, model = make_training(SC, longer, 3)
     snaps: dict[int, dict[str, np.ndarray]] = {}
 
     def snapshot(n: int) -> None:
@@ -102,3 +103,22 @@ def test_a_snapshot_at_n_steps_is_the_pilot_of_an_n_step_run(tmp_path):
     assert sorted(snaps) == [64, 96]
     _assert_identical(expected, snaps[96])
     assert any(snaps[64][k].tobytes() != expected[k].tobytes() for k in expected)
+
+
+def test_the_training_copies_draw_their_topologies_from_the_training_seeds():
+    """Copy i of a training env starts like a lone env reset with ``train_seeds(...)[i]``
+    (seeds of 1e9 and above), not with the model's seed + i (what building TD3 sets)."""
+    cfg = FullConfig(**TINY)
+    env, _ = make_training(SC, cfg, seed=5)
+    obs = env.reset()
+    for i, s in enumerate(train_seeds(5, cfg.n_envs)):
+        lone = UavThzEnv(
+            scenario=training_scenario(SC, cfg),
+            action=cfg.action,
+            outage_method=cfg.outage_method,
+            outage_samples=cfg.outage_samples,
+            geometry=cfg.geometry,
+            outage_seed=env.venv.vector.outage_seed,
+        )
+        first, _ = lone.reset(seed=s)
+        assert np.array_equal(obs[i], first), i

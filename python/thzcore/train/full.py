@@ -129,6 +129,23 @@ def make_model(
     )
 
 
+def make_training(
+    scenario: Scenario, cfg: FullConfig, seed: int, tensorboard_log: str | None = None
+) -> tuple[Any, Any]:
+    """The seeded vector env and the TD3 model of a fresh training run."""
+    env = make_vec_env(scenario, cfg, seed)
+    model = make_model(env, scenario, cfg, seed, tensorboard_log=tensorboard_log)
+    reseed_copies(env, seed)
+    return env, model
+
+
+def reseed_copies(env: Any, seed: int) -> None:
+    """Puts back the training seeds of the copies (the module docstring): building TD3 with
+    ``seed`` reseeds its env with ``seed`` itself (copy i: ``seed + i``, the seeds of
+    ordinary topologies)."""
+    env.seed(train_seeds(seed, env.num_envs)[0])
+
+
 def exploration_noise(cfg: FullConfig, seed: int, n_envs: int) -> Any:
     """One :class:`JumpNoise` per copy, each with its own seeded generator."""
     from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
@@ -271,11 +288,11 @@ def train_full(
             state=state,
             build=lambda tb: make_model(env, scenario, cfg, seed, tensorboard_log=tb),
         )
+        reseed_copies(env, seed)
         checkpoint.rewrite_episode_log(run_dir, history, variant="full")
     else:
-        env = make_vec_env(scenario, cfg, seed)
         tb = None if run_dir is None else str(Path(run_dir) / "tb")
-        model = make_model(env, scenario, cfg, seed, tensorboard_log=tb)
+        env, model = make_training(scenario, cfg, seed, tensorboard_log=tb)
     t0, c0 = time.perf_counter(), time.process_time()
 
     def save() -> None:
