@@ -71,13 +71,20 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
+    from .flat_adam import FlatAdam
+    from .policy import PaperTD3Policy
+
     check_device(cfg.device, torch)
 
     torch.set_num_threads(cfg.torch_threads)
     n = env.action_space.shape[0]
     noise = NormalActionNoise(mean=np.zeros(n), sigma=cfg.exploration_noise * np.ones(n))
+    # FlatAdam: torch's Adam arithmetic in a few operations a step, and no import of torch's
+    # compiler stack (benches/bench_algorithm1.py); CUDA/MPS keep torch's Adam.
+    flat = torch.device(cfg.device).type == "cpu" or (cfg.device == "auto" and not torch.cuda.is_available())
+    optimizer = {"optimizer_class": FlatAdam} if flat else {}
     return TD3(
-        "MlpPolicy",
+        PaperTD3Policy,
         env,
         learning_rate=cfg.learning_rate,
         buffer_size=cfg.buffer_size,
@@ -91,7 +98,7 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
         policy_delay=cfg.policy_delay,
         target_policy_noise=cfg.target_policy_noise,
         target_noise_clip=cfg.target_noise_clip,
-        policy_kwargs={"net_arch": list(cfg.net_arch)},
+        policy_kwargs={"net_arch": list(cfg.net_arch), **optimizer},
         tensorboard_log=tensorboard_log,
         seed=seed,
         device=cfg.device,

@@ -1,0 +1,153 @@
+"""torch's Adam over one flat buffer: the same arithmetic, a handful of tensor operations a step.
+
+TD3's networks here are small (256 x 128): a step of ``torch.optim.Adam`` (single-tensor
+path, torch's default on the CPU) costs about ten tensor operations per parameter tensor,
+and with 12 tensors in the twin critics that dispatch overhead, not arithmetic, is most of
+the optimizer's time (and, in the measurements of ``benches/bench_algorithm1.py``, the
+largest single share of a gradient step). :class:`FlatAdam` keeps the parameters, their
+gradients and Adam's two moments as views into one contiguous buffer each, so a step is the
+same eight elementwise operations applied once to the whole buffer.
+
+Same numbers: Adam is elementwise, and the step applies torch's own single-tensor
+formulas in the same order, with the same Python-float scalars (``tests/test_flat_adam.py``
+compares it bit for bit with ``torch.optim.Adam`` and the Algorithm 1 bench compares whole
+training runs). Each tensor starts on a 64-byte boundary of the buffer, as torch's own
+allocations do, and the padding between them stays zero (its gradient is zero, so its
+moments and parameters never move).
+
+Also: ``torch.optim.Optimizer`` wraps ``add_param_group``, ``zero_grad``, ``state_dict``,
+``load_state_dict`` and ``Adam.step`` in guards for ``torch.compile`` whose first call
+imports ``torch._dynamo`` and the inductor stack (2.5-4 s on the development machine, for a
+run that never compiles). :class:`FlatAdam` uses the unwrapped methods (``__wrapped__``, as
+``functools.wraps`` records them) and its own step, so nothing of the compiler is imported.
+
+Outside what it supports (several parameter groups, ``amsgrad``, ``weight_decay``,
+``maximize``, ``capturable``, ``differentiable``, a closure, or tensors that are not dense
+float32 on the CPU) it refuses at construction with a ValueError rather than silently
+computing something else.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import torch
+
+_ALIGN = 16
+"""Float32 elements per 64 bytes: every tensor starts on a 64-byte boundary of the buffer."""
+
+
+def _unwrapped(method: Any) -> Any:
+    return getattr(method, "__wrapped__", method)
+
+
+class FlatAdam(torch.optim.Adam):
+    """``torch.optim.Adam(params, lr, betas, eps)`` with parameters, gradients and moments in
+    one flat buffer each (see the module docs); ``state_dict`` has torch's layout."""
+
+    # the torch.compile guards of the base class import torch._dynamo on first call
+    add_param_group = _unwrapped(torch.optim.Optimizer.add_param_group)
+    state_dict = _unwrapped(torch.optim.Optimizer.state_dict)
+
+    def __init__(
+        self,
+        params: Iterable[torch.Tensor],
+        lr: float = 1e-3,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+        **unsupported: Any,
+    ) -> None:
+        given = {k: v for k, v in unsupported.items() if v not in (None, False, 0, 0.0)}
+        if given:
+            raise ValueError(f"FlatAdam supports lr, betas and eps only; got {', '.join(sorted(given))}")
+        super().__init__(params, lr=lr, betas=betas, eps=eps, foreach=False)
+        if len(self.param_groups) != 1:
+            raise ValueError(f"FlatAdam takes one parameter group, got {len(self.param_groups)}")
+        self._params: list[torch.Tensor] = list(self.param_groups[0]["params"])
+        for p in self._params:
+            if p.dtype != torch.float32 or p.device.type != "cpu" or p.is_sparse:
+                raise ValueError(f"FlatAdam takes dense float32 CPU tensors, got {p.dtype} on {p.device}")
+        self._offsets: list[int] = []
+        total = 0
+        for p in self._params:
+            self._offsets.append(total)
+            total += -(-p.numel() // _ALIGN) * _ALIGN
+        self._flat = self._flatten(total, [p.detach() for p in self._params])
+        for p, view in zip(self._params, self._views(self._flat), strict=True):
+            p.data = view
+        self._grad = torch.zeros(total)
+        self._grad_views = self._views(self._grad)
+        self._bind_grads()
+        self._exp_avg = torch.zeros(total)
+        self._exp_avg_sq = torch.zeros(total)
+        self._step = torch.tensor(0.0)
+
+    # -- layout -----------------------------------------------------------------------------------
+
+    def _views(self, flat: torch.Tensor) -> list[torch.Tensor]:
+        return [flat[o : o + p.numel()].view_as(p) for p, o in zip(self._params, self._offsets, strict=True)]
+
+    def _flatten(self, total: int, tensors: list[torch.Tensor]) -> torch.Tensor:
+        flat = torch.zeros(total)
+        for view, t in zip(self._views(flat), tensors, strict=True):
+            view.copy_(t)
+        return flat
+
+    def _bind_grads(self) -> None:
+        for p, g in zip(self._params, self._grad_views, strict=True):
+            p.grad = g
+
+    def _bind_state(self) -> None:
+        for p, m, v in zip(self._params, self._views(self._exp_avg), self._views(self._exp_avg_sq), strict=True):
+            self.state[p] = {"step": self._step, "exp_avg": m, "exp_avg_sq": v}
+
+    # -- the optimizer ----------------------------------------------------------------------------
+
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        """Zeroes the flat gradient (``set_to_none`` is accepted for the API: the gradients
+        stay bound to the buffer, which autograd then accumulates into in place)."""
+        self._grad.zero_()
+        if any(p.grad is not g for p, g in zip(self._params, self._grad_views, strict=True)):
+            self._bind_grads()
+
+    @torch.no_grad()
+    def step(self, closure: Callable[[], float] | None = None) -> None:  # type: ignore[override]
+        """One Adam step over the whole buffer, with torch's single-tensor formulas."""
+        if closure is not None:
+            raise ValueError("FlatAdam.step takes no closure")
+        if any(p.grad is not g for p, g in zip(self._params, self._grad_views, strict=True)):
+            # a gradient was replaced rather than accumulated into (set by hand, say)
+            for p, g in zip(self._params, self._grad_views, strict=True):
+                g.copy_(p.grad if p.grad is not None else torch.zeros_like(g))
+            self._bind_grads()
+        if not self.state or self.state[self._params[0]].get("exp_avg") is None:
+            self._bind_state()
+        group = self.param_groups[0]
+        lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
+        self._step += 1
+        step = self._step.item()
+        bias_correction1 = 1 - beta1**step
+        bias_correction2 = 1 - beta2**step
+        step_size = lr / bias_correction1
+        bias_correction2_sqrt = bias_correction2**0.5
+        self._exp_avg.lerp_(self._grad, 1 - beta1)
+        self._exp_avg_sq.mul_(beta2).addcmul_(self._grad, self._grad, value=1 - beta2)
+        denom = (self._exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(eps)
+        self._flat.addcdiv_(self._exp_avg, denom, value=-step_size)
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        """torch's loading, then the loaded moments copied into the flat buffers."""
+        _unwrapped(torch.optim.Optimizer.load_state_dict)(self, state_dict)
+        self._params = list(self.param_groups[0]["params"])
+        loaded = [self.state.get(p, {}) for p in self._params]
+        if all("exp_avg" in s for s in loaded):
+            self._exp_avg = self._flatten(self._exp_avg.numel(), [s["exp_avg"] for s in loaded])
+            self._exp_avg_sq = self._flatten(self._exp_avg_sq.numel(), [s["exp_avg_sq"] for s in loaded])
+            steps = {float(s["step"]) for s in loaded}
+            if len(steps) != 1:
+                raise ValueError(f"FlatAdam: the loaded parameters are at different steps {sorted(steps)}")
+            self._step = torch.tensor(steps.pop())
+            self._bind_state()
+        elif any(loaded):
+            raise ValueError("FlatAdam: the loaded state has moments for some parameters only")
