@@ -48,7 +48,6 @@ class FlatAdam(torch.optim.Adam):
 
     # the torch.compile guards of the base class import torch._dynamo on first call
     add_param_group = _unwrapped(torch.optim.Optimizer.add_param_group)
-    state_dict = _unwrapped(torch.optim.Optimizer.state_dict)
 
     def __init__(
         self,
@@ -81,6 +80,7 @@ class FlatAdam(torch.optim.Adam):
         self._bind_grads()
         self._exp_avg = torch.zeros(total)
         self._exp_avg_sq = torch.zeros(total)
+        self._denom = torch.zeros(total)  # scratch: no 300 kB allocation a step
         self._step = torch.tensor(0.0)
 
     # -- layout -----------------------------------------------------------------------------------
@@ -133,8 +133,16 @@ class FlatAdam(torch.optim.Adam):
         bias_correction2_sqrt = bias_correction2**0.5
         self._exp_avg.lerp_(self._grad, 1 - beta1)
         self._exp_avg_sq.mul_(beta2).addcmul_(self._grad, self._grad, value=1 - beta2)
-        denom = (self._exp_avg_sq.sqrt() / bias_correction2_sqrt).add_(eps)
+        denom = torch.sqrt(self._exp_avg_sq, out=self._denom).div_(bias_correction2_sqrt).add_(eps)
         self._flat.addcdiv_(self._exp_avg, denom, value=-step_size)
+
+    def state_dict(self) -> dict[str, Any]:
+        """torch's layout, each parameter with a step tensor of its own (as torch's Adam,
+        which increments each one, expects)."""
+        packed: dict[str, Any] = _unwrapped(torch.optim.Optimizer.state_dict)(self)
+        for entry in packed["state"].values():
+            entry["step"] = entry["step"].clone()
+        return packed
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         """torch's loading, then the loaded moments copied into the flat buffers."""

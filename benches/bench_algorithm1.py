@@ -1,0 +1,244 @@
+"""Wall time of one Algorithm 1 run (150 episodes, no oracle): the current model against the
+reference construction (SB3's "MlpPolicy" with torch's Adam), issue 12.
+
+Run: ``.venv/bin/python benches/bench_algorithm1.py [--rounds 2] [--seed 0]``.
+
+Each round runs two fresh processes back to back, the reference then the current build
+(alternating, so both see the same load). A process imports torch, stable-baselines3 and
+thzcore.train (timed apart: what ``thz train`` imports before it starts), then times
+``run_paper(Scenario(), sbs, TD3Config(), seed, None, oracle=False, progress=False)`` on
+the topology ``thz train --seed S`` uses, split into model construction, SB3 gradient
+steps (``TD3.train``), outage calls (the env's core calls) and the rest. The reference is
+the same code with ``FlatAdam`` and ``PaperTD3Policy`` replaced by torch's ``Adam`` and
+SB3's ``TD3Policy`` (what ``make_td3`` built before). Both runs must give the same episode
+rewards bit for bit, the same convergence episode and hover point; the script says so.
+
+Then, in one process, one SB3 gradient step (``model.train(1, 32)``, fastest of 400, interleaved) against
+the same update written in plain torch on the same networks (batch from preallocated
+tensors, no logger, ``torch._foreach`` Polyak), and the forward and backward passes alone:
+what SB3 adds per step and what is left for torch. The load average is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from typing import Any
+
+
+def child(variant: str, seed: int) -> dict[str, Any]:
+    t0 = time.perf_counter()
+    import numpy as np
+    import stable_baselines3
+    import torch
+
+    import thzcore
+    from thzcore.envs._common import UavThzBase
+    from thzcore.topology import TopologyProcess
+    from thzcore.train import TD3Config, algorithm1, run_paper
+
+    imports = time.perf_counter() - t0
+    if variant == "reference":
+        from stable_baselines3.td3.policies import TD3Policy
+
+        from thzcore.train import flat_adam, policy
+
+        flat_adam.FlatAdam = torch.optim.Adam  # type: ignore[misc]
+        policy.PaperTD3Policy = TD3Policy  # type: ignore[misc]
+
+    spent = {"construction": 0.0, "gradient_steps": 0.0, "outage": 0.0}
+    first_step = [0.0]
+
+    def timed(owner: Any, name: str, key: str) -> None:
+        fn = getattr(owner, name)
+
+        def wrapper(*a: Any, **k: Any) -> Any:
+            s = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                dt = time.perf_counter() - s
+                if key == "gradient_steps" and first_step[0] == 0.0:
+                    first_step[0] = dt
+                spent[key] += dt
+
+        setattr(owner, name, wrapper)
+
+    timed(stable_baselines3.TD3, "train", "gradient_steps")
+    timed(UavThzBase, "evaluate", "outage")
+    timed(algorithm1, "make_td3", "construction")
+    sc = thzcore.Scenario()
+    sbs = TopologyProcess(sc, np.random.default_rng(seed)).active_positions
+    t1 = time.perf_counter()
+    r = run_paper(sc, sbs, TD3Config(), seed, None, oracle=False, progress=False)
+    wall = time.perf_counter() - t1
+    return {
+        "variant": variant,
+        "imports_s": imports,
+        "run_s": wall,
+        **{f"{k}_s": v for k, v in spent.items()},
+        "first_gradient_step_s": first_step[0],
+        "compiler_imported": "torch._dynamo" in sys.modules,
+        "rewards": r["episode_rewards"],
+        "convergence_episode": r["convergence_episode"],
+        "hover_point": r["hover_point"],
+        "hover_outage": r["hover"]["max"],
+        "load": os.getloadavg()[0],
+    }
+
+
+def step_costs(repeats: int) -> dict[str, float]:
+    import numpy as np
+    import torch
+    import torch.nn.functional as F
+
+    import thzcore
+    from thzcore.train import TD3Config
+    from thzcore.train.algorithm1 import make_paper_env, make_td3
+    from thzcore.train.reward import ShiftedReward
+
+    cfg = TD3Config()
+    sc = thzcore.Scenario()
+    env = make_paper_env(sc, thzcore.random_topology(sc, 6, 0), np.array([75.0, 75.0, 80.0]), cfg, 1)
+    model = make_td3(ShiftedReward(env), cfg, 0)
+    model.learn(total_timesteps=cfg.learning_starts + 50)  # a filled buffer, the logger set up
+
+    def sb3() -> None:
+        model.train(1, cfg.batch_size)
+
+    buf = model.replay_buffer
+    n = buf.size()
+    obs = torch.as_tensor(buf.observations[:n, 0])
+    nxt = torch.as_tensor(buf.next_observations[:n, 0])
+    act = torch.as_tensor(buf.actions[:n, 0])
+    rew = torch.as_tensor(buf.rewards[:n, 0:1])
+    gen = torch.Generator().manual_seed(0)
+    actor, critic, actor_t, critic_t = model.actor, model.critic, model.actor_target, model.critic_target
+    online = list(critic.parameters()) + list(actor.parameters())
+    target = list(critic_t.parameters()) + list(actor_t.parameters())
+    count = [0]
+
+    def plain() -> None:
+        idx = torch.randint(0, n, (cfg.batch_size,), generator=gen)
+        o, a, r, o2 = obs[idx], act[idx], rew[idx], nxt[idx]
+        with torch.no_grad():
+            noise = (torch.randn(a.shape, generator=gen) * cfg.target_policy_noise).clamp(
+                -cfg.target_noise_clip, cfg.target_noise_clip
+            )
+            a2 = (actor_t(o2) + noise).clamp(-1, 1)
+            q_next = torch.min(*critic_t(o2, a2))
+            y = r + cfg.gamma * q_next
+        loss = sum(F.mse_loss(q, y) for q in critic(o, a))
+        critic.optimizer.zero_grad()
+        loss.backward()  # type: ignore[union-attr]
+        critic.optimizer.step()
+        count[0] += 1
+        if count[0] % cfg.policy_delay == 0:
+            actor_loss = -critic.q1_forward(o, actor(o)).mean()
+            actor.optimizer.zero_grad()
+            actor_loss.backward()
+            actor.optimizer.step()
+            with torch.no_grad():
+                torch._foreach_mul_(target, 1 - cfg.tau)
+                torch._foreach_add_(target, online, alpha=cfg.tau)
+
+    o, a = obs[: cfg.batch_size], act[: cfg.batch_size]
+
+    def passes() -> None:
+        # forward and backward of the same nets, no optimizer, no sampling
+        with torch.no_grad():
+            critic_t(o, actor_t(o))
+        loss = sum(q.mean() for q in critic(o, a))
+        loss.backward()  # type: ignore[union-attr]
+        count[0] += 1
+        if count[0] % cfg.policy_delay == 0:
+            critic.q1_forward(o, actor(o)).mean().backward()
+
+    # interleaved, so that the three see the same load
+    fns = {"sb3_ms": sb3, "plain_torch_ms": plain, "forward_backward_ms": passes}
+    times: dict[str, list[float]] = {k: [] for k in fns}
+    for k in range(repeats + 20):
+        for name, fn in fns.items():
+            s = time.perf_counter()
+            fn()
+            if k >= 20:
+                times[name].append(time.perf_counter() - s)
+    # the minimum: on a shared machine most samples include time the process was not running
+    return {**{k: min(v) * 1e3 for k, v in times.items()}, "load": os.getloadavg()[0]}
+
+
+def run_child(variant: str, seed: int) -> dict[str, Any]:
+    out = subprocess.run(
+        [sys.executable, __file__, "--child", variant, "--seed", str(seed)],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    return json.loads(out.strip().splitlines()[-1])  # type: ignore[no-any-return]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rounds", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--repeats", type=int, default=400, help="gradient steps timed per variant of the step bench")
+    ap.add_argument("--child", choices=("reference", "current", "step"), help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.child == "step":
+        print(json.dumps(step_costs(args.repeats)))
+        return
+    if args.child:
+        print(json.dumps(child(args.child, args.seed)))
+        return
+
+    print(f"load average at start {os.getloadavg()[0]:.1f} (2 cores here; 1 torch thread)")
+    runs: dict[str, list[dict[str, Any]]] = {"reference": [], "current": []}
+    for _ in range(args.rounds):
+        for variant in ("reference", "current"):
+            r = run_child(variant, args.seed)
+            runs[variant].append(r)
+            rest = r["run_s"] - r["construction_s"] - r["gradient_steps_s"] - r["outage_s"]
+            print(
+                f"  {variant:9s}  run {r['run_s']:6.2f} s = construction {r['construction_s']:5.2f}"
+                f" + gradient steps {r['gradient_steps_s']:5.2f} + outage calls {r['outage_s']:5.2f}"
+                f" + rest {rest:5.2f}  (imports before it {r['imports_s']:.2f} s,"
+                f" torch._dynamo imported: {r['compiler_imported']}, load {r['load']:.1f})"
+            )
+    ref, cur = runs["reference"], runs["current"]
+    best_ref, best_cur = min(r["run_s"] for r in ref), min(r["run_s"] for r in cur)
+    print(f"best of {args.rounds}: reference {best_ref:.2f} s, current {best_cur:.2f} s: {best_ref / best_cur:.2f}x")
+    same = all(r["rewards"] == ref[0]["rewards"] for r in ref + cur)
+    same_hover = all(
+        (r["convergence_episode"], r["hover_point"], r["hover_outage"])
+        == (ref[0]["convergence_episode"], ref[0]["hover_point"], ref[0]["hover_outage"])
+        for r in cur
+    )
+    print(
+        f"episode rewards bit-identical in every run: {same}; convergence episode {cur[0]['convergence_episode']},"
+        f" hover point {[round(v, 2) for v in cur[0]['hover_point']]}, hover outage {cur[0]['hover_outage']:.6f}"
+        f" (same in both: {same_hover})"
+    )
+    s = json.loads(
+        subprocess.run(
+            [sys.executable, __file__, "--child", "step", "--repeats", str(args.repeats)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        .stdout.strip()
+        .splitlines()[-1]
+    )
+    print(
+        f"one gradient step, fastest of {args.repeats}: SB3 {s['sb3_ms']:.2f} ms, the same update in plain torch"
+        f" {s['plain_torch_ms']:.2f} ms, forward + backward passes alone {s['forward_backward_ms']:.2f} ms"
+        f" (load {s['load']:.1f})"
+    )
+    print(f"load average at end {os.getloadavg()[0]:.1f}")
+
+
+if __name__ == "__main__":
+    main()
