@@ -4,13 +4,21 @@ Both estimate the outage of the same 6 links with the same number of draws; the
 numpy side draws its own Gaussian fluctuation with numpy's generator. Run after a
 release build (`make bench` or `maturin develop --release`):
 
-    python benches/bench_outage.py [--samples 100000] [--repeats 5]
+    python benches/bench_outage.py [--samples 100000] [--repeats 15]
+
+The two are timed alternately (Rust, numpy, Rust, ...) and each keeps its fastest call:
+on a shared machine most calls include time the process was not running, and the
+alternation gives both the same chances. The ratio is printed for the Rust core on every
+core (its default; numpy is single-threaded) and, from a second process with
+``RAYON_NUM_THREADS=1``, on one thread: the per-core ratio, which a busy second core does
+not change. The load average is printed with the numbers.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 
@@ -30,35 +38,48 @@ def numpy_outage(samples: int, seed: int, sigma: float) -> np.ndarray:
     return ref.outage(UAV, SBS, tx, ty)
 
 
-def best_of(fn, repeats: int) -> float:
-    best = float("inf")
+def fastest_alternating(fns: list, repeats: int) -> list[float]:
+    best = [float("inf")] * len(fns)
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - t0)
     return best
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=100_000)
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=15)
+    ap.add_argument("--one-run", action="store_true", help="this process only (no one-thread second process)")
     args = ap.parse_args()
     sc = thzcore.Scenario()
     n = args.samples
 
     rust = thzcore.outage(sc, UAV, SBS, samples=n, seed=1)
     numpy_est = numpy_outage(n, 1, sc.sigma_theta_rad)
-    t_rust = best_of(lambda: thzcore.outage(sc, UAV, SBS, samples=n, seed=1), args.repeats)
-    t_numpy = best_of(lambda: numpy_outage(n, 1, sc.sigma_theta_rad), args.repeats)
+    load = os.getloadavg()[0]
+    t_rust, t_numpy = fastest_alternating(
+        [
+            lambda: thzcore.outage(sc, UAV, SBS, samples=n, seed=1),
+            lambda: numpy_outage(n, 1, sc.sigma_theta_rad),
+        ],
+        args.repeats,
+    )
 
     z = np.max(np.abs(rust.per_link - numpy_est) / np.maximum(rust.stderr * np.sqrt(2), 1e-12))
     threads = os.environ.get("RAYON_NUM_THREADS", str(os.cpu_count()))
-    print(f"6 links x {n} draws, best of {args.repeats}, {threads} threads")
+    print(f"6 links x {n} draws, fastest of {args.repeats} alternating calls, {threads} Rust thread(s)")
     print(f"  rust   {t_rust * 1e3:9.2f} ms")
     print(f"  numpy  {t_numpy * 1e3:9.2f} ms")
     print(f"  ratio  {t_numpy / t_rust:9.1f}x")
     print(f"  estimates agree: max |difference| = {z:.2f} combined standard errors")
+    print(f"  load average {load:.1f} -> {os.getloadavg()[0]:.1f}")
+    if not args.one_run and "RAYON_NUM_THREADS" not in os.environ:
+        sys.stdout.flush()
+        cmd = [sys.executable, __file__, "--samples", str(n), "--repeats", str(args.repeats), "--one-run"]
+        subprocess.run(cmd, check=True, env={**os.environ, "RAYON_NUM_THREADS": "1"})
 
 
 if __name__ == "__main__":
