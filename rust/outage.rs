@@ -70,10 +70,17 @@ pub fn chunk_angles(sigma: f64, seed: u64, chunk: u64, count: usize) -> (Vec<f64
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     rng.set_stream(chunk);
     // the raw words first, in the order the draws use them: the little-endian bytes of
-    // the stream are the words next_u64 would return one by one
-    let mut bytes = vec![0u8; 16 * count];
-    rng.fill_bytes(&mut bytes);
-    let words: Vec<u64> = bytes.chunks_exact(8).map(|b| u64::from_le_bytes(b.try_into().unwrap())).collect();
+    // the stream are the words next_u64 would return one by one (filled in place, as
+    // bytes, then read as words in the machine's order)
+    let mut words = vec![0u64; 2 * count];
+    for w in words.chunks_mut(64) {
+        let mut buf = [0u8; 512];
+        let buf = &mut buf[..8 * w.len()];
+        rng.fill_bytes(buf);
+        for (word, b) in w.iter_mut().zip(buf.chunks_exact(8)) {
+            *word = u64::from_le_bytes(b.try_into().unwrap());
+        }
+    }
     let mut tx = vec![0.0; count];
     let mut ty = vec![0.0; count];
     box_muller(sigma, &words, &mut tx, &mut ty);
@@ -207,16 +214,23 @@ dispatched! {
             for i in 0..m {
                 let th = links.gamma_th;
                 let noise = links.noise_los[i];
-                for l in 0..valid {
-                    // gamma < th  <=>  S < th (I + N): no division on the hot path.
-                    let out_los = sig[i][l] < th * (int[i][l] + noise);
-                    c.los[i] += out_los as u64;
+                // gamma < th  <=>  S < th (I + N): no division on the hot path. Lanes past
+                // `valid` (the chunk's last block only) count nothing; the masks keep the
+                // loops the same length for every block, so they vectorise.
+                let (mut los, mut nlos, mut both) = (0u64, 0u64, 0u64);
+                for l in 0..LANES {
+                    let inside = l < valid;
+                    let out_los = inside & (sig[i][l] < th * (int[i][l] + noise));
+                    los += out_los as u64;
                     if let Some(f) = nlos_factor {
-                        let out_nlos = sig[i][l] < th * (int[i][l] + noise * f);
-                        c.nlos[i] += out_nlos as u64;
-                        c.both[i] += (out_los && out_nlos) as u64;
+                        let out_nlos = inside & (sig[i][l] < th * (int[i][l] + noise * f));
+                        nlos += out_nlos as u64;
+                        both += (out_los & out_nlos) as u64;
                     }
                 }
+                c.los[i] += los;
+                c.nlos[i] += nlos;
+                c.both[i] += both;
             }
         }
         c
