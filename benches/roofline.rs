@@ -67,38 +67,52 @@ impl Flops {
     }
 }
 
+// The AVX-512 intrinsics are stable from Rust 1.89: the pinned toolchain (rust-toolchain.toml)
+// builds the benches; the library's MSRV is unaffected (benches are not built by `cargo
+// build` or a plain `cargo test`). A plain `mul_add` loop does not stay in registers.
 #[cfg(target_arch = "x86_64")]
+#[allow(clippy::incompatible_msrv)]
 mod peak {
+    use std::arch::x86_64::*;
+
     /// Independent accumulator chains: more than FMA latency x ports (4 x 2), so the loop is
     /// bound by throughput.
     const CHAINS: usize = 16;
 
-    /// `iters x CHAINS` fused multiply-adds on `W` doubles each, as plain loops that the
-    /// variant's vector unit runs one FMA instruction per chain (the kernels are written the
-    /// same way; no intrinsics); returns a sum so nothing is elided.
-    #[inline(always)]
-    fn chains<const W: usize>(iters: u64, a: f64, b: f64) -> f64 {
-        let mut acc = [[1.0f64; W]; CHAINS];
-        for _ in 0..iters {
-            for c in acc.iter_mut() {
-                for x in c.iter_mut() {
-                    *x = x.mul_add(a, b);
-                }
-            }
-        }
-        acc.iter().flatten().sum()
-    }
-
-    /// 512-bit FMAs (8 doubles each).
+    /// `iters x CHAINS` 512-bit FMAs (8 doubles each); returns a sum so nothing is elided.
     #[target_feature(enable = "avx512f,fma")]
     pub unsafe fn fma512(iters: u64, a: f64, b: f64) -> f64 {
-        chains::<8>(iters, a, b)
+        let (va, vb) = (_mm512_set1_pd(a), _mm512_set1_pd(b));
+        let mut acc = [_mm512_set1_pd(1.0); CHAINS];
+        for _ in 0..iters {
+            for x in acc.iter_mut() {
+                *x = _mm512_fmadd_pd(*x, va, vb);
+            }
+        }
+        let mut s = _mm512_setzero_pd();
+        for x in acc {
+            s = _mm512_add_pd(s, x);
+        }
+        _mm512_reduce_add_pd(s)
     }
 
-    /// 256-bit FMAs (4 doubles each).
+    /// The same with 256-bit FMAs (4 doubles each).
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn fma256(iters: u64, a: f64, b: f64) -> f64 {
-        chains::<4>(iters, a, b)
+        let (va, vb) = (_mm256_set1_pd(a), _mm256_set1_pd(b));
+        let mut acc = [_mm256_set1_pd(1.0); CHAINS];
+        for _ in 0..iters {
+            for x in acc.iter_mut() {
+                *x = _mm256_fmadd_pd(*x, va, vb);
+            }
+        }
+        let mut s = _mm256_setzero_pd();
+        for x in acc {
+            s = _mm256_add_pd(s, x);
+        }
+        let mut out = [0.0; 4];
+        _mm256_storeu_pd(out.as_mut_ptr(), s);
+        out.iter().sum()
     }
 
     pub const LANES512: u64 = 8;
@@ -195,9 +209,9 @@ fn main() {
     );
     for threads in [1, cores] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
-        let t = pool.install(|| best_of(7, || drop(black_box(outage(&sc, &job, &opts).unwrap()))));
+        let t = pool.install(|| best_of(15, || drop(black_box(outage(&sc, &job, &opts).unwrap()))));
         let t_draws =
-            pool.install(|| best_of(7, || drop(black_box(fluctuation_samples(sc.sigma_theta_rad(), 1, samples)))));
+            pool.install(|| best_of(15, || drop(black_box(fluctuation_samples(sc.sigma_theta_rad(), 1, samples)))));
         let gflops = (per_draw * samples) as f64 / t / 1e9;
         let peak = if threads == 1 { peak_core.0 } else { peak_core.1 };
         println!(

@@ -81,7 +81,8 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
     noise = NormalActionNoise(mean=np.zeros(n), sigma=cfg.exploration_noise * np.ones(n))
     # FlatAdam: torch's Adam arithmetic in a few operations a step, and no import of torch's
     # compiler stack (benches/bench_algorithm1.py); CUDA/MPS keep torch's Adam.
-    flat = torch.device(cfg.device).type == "cpu" or (cfg.device == "auto" and not torch.cuda.is_available())
+    # ("auto" is SB3's: CUDA when available, else the CPU)
+    flat = not torch.cuda.is_available() if cfg.device == "auto" else torch.device(cfg.device).type == "cpu"
     optimizer = {"optimizer_class": FlatAdam} if flat else {}
     return TD3(
         PaperTD3Policy,
