@@ -38,7 +38,7 @@ class PaperTD3Policy(TD3Policy):
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self._mode_free = all(type(m) in _MODE_FREE for m in self.modules())
+        self._mode_free = all(m is self or type(m) in _MODE_FREE for m in self.modules())
 
     def set_training_mode(self, mode: bool) -> None:
         if self._mode_free:
