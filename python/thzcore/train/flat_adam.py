@@ -3,8 +3,8 @@
 TD3's networks here are small (256 x 128): a step of ``torch.optim.Adam`` (single-tensor
 path, torch's default on the CPU) costs about ten tensor operations per parameter tensor,
 and with 12 tensors in the twin critics that dispatch overhead, not arithmetic, is most of
-the optimizer's time (and, in the measurements of ``benches/bench_algorithm1.py``, the
-largest single share of a gradient step). :class:`FlatAdam` keeps the parameters, their
+the optimizer's time (in a torch profile of SB3's gradient step on the paper env, Adam was
+the largest single share, about 45 %). :class:`FlatAdam` keeps the parameters, their
 gradients and Adam's two moments as views into one contiguous buffer each, so a step is the
 same eight elementwise operations applied once to the whole buffer.
 
@@ -17,14 +17,15 @@ moments and parameters never move).
 
 Also: ``torch.optim.Optimizer`` wraps ``add_param_group``, ``zero_grad``, ``state_dict``,
 ``load_state_dict`` and ``Adam.step`` in guards for ``torch.compile`` whose first call
-imports ``torch._dynamo`` and the inductor stack (2.5-4 s on the development machine, for a
-run that never compiles). :class:`FlatAdam` uses the unwrapped methods (``__wrapped__``, as
-``functools.wraps`` records them) and its own step, so nothing of the compiler is imported.
+imports ``torch._dynamo`` and the inductor stack (2.5 s with cached bytecode, 4-7 s without,
+on the development machine, for a run that never compiles). :class:`FlatAdam` uses the
+unwrapped methods (``__wrapped__``, as ``functools.wraps`` records them) and its own step, so
+nothing of the compiler is imported.
 
 Outside what it supports (several parameter groups, ``amsgrad``, ``weight_decay``,
 ``maximize``, ``capturable``, ``differentiable``, a closure, or tensors that are not dense
-float32 on the CPU) it refuses at construction with a ValueError rather than silently
-computing something else.
+float32 on the CPU) it refuses with a ValueError (at construction; a closure at the step)
+rather than silently computing something else.
 """
 
 from __future__ import annotations
