@@ -382,3 +382,20 @@ def test_episode_log_matches_the_checkpoint_after_kill_9_and_resume(tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
     state = json.loads((run / "state.json").read_text())
     assert _episode_numbers(run) == list(range(1, target + 1)) == [e["episode"] for e in state["episodes"]]
+
+
+def _snapshot(run: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(run)): p.read_bytes() for p in sorted(run.rglob("*")) if p.is_file()}
+
+
+def test_resume_with_a_budget_below_the_episodes_done_is_refused_and_changes_nothing(tmp_path, saved_run, capsys):
+    run = copy_run(saved_run, tmp_path / "run")
+    before = _snapshot(run)  # 3 episodes done
+    code = main(["train", "--resume", "--out", str(run), "--episodes", "2", "--no-oracle", "--no-progress"])
+    err = one_error_line(code, capsys.readouterr().err)
+    assert "episodes = 2" in err and "at least 3" in err
+    assert _snapshot(run) == before
+    with pytest.raises(ValueError, match="episodes = 1 is out of range"):
+        PaperTrainer.resume(run, progress=False, episodes=1)
+    # the budget already done continues nothing but is not an error (the run is evaluated again)
+    assert PaperTrainer.resume(run, progress=False, episodes=3).train()[-1]["episode"] == 3

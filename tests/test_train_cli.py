@@ -194,6 +194,19 @@ def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
     assert len(segs) == 1 and 20.0 <= segs[0]["t_end_s"] <= 36.0
 
 
+def test_full_resume_with_a_budget_below_the_steps_done_is_refused_and_changes_nothing(tmp_path, capsys):
+    run_dir = tmp_path / "full"
+    base = ["--n-envs", "2", "--learning-starts", "4", "--batch-size", "4", "--buffer-size", "16",
+            "--method", "mc", "--samples", "64", "--no-progress", "--out", str(run_dir)]  # fmt: skip
+    code, _, err = run(capsys, ["train", "--variant", "full", "--total-timesteps", "12", *base])
+    assert code == 0, err
+    saved = {p.name: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}
+    code, _, err = run(capsys, ["train", "--variant", "full", "--resume", "--total-timesteps", "8", *base])
+    assert code == 2 and err.count("\n") == 1 and err.startswith("thz: error: total_timesteps = 8"), err
+    assert "at least 12" in err
+    assert {p.name: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()} == saved
+
+
 @pytest.mark.slow
 def test_train_refuses_to_overwrite_a_run_unless_asked(tmp_path, capsys):
     argv = [

@@ -295,7 +295,23 @@ def config_of(run_dir: Path, state: dict[str, Any], changes: dict[str, Any] | No
         cfg = TD3Config.from_dict(state["cfg"])
     except (TypeError, ValueError) as exc:
         raise _fail(Path(run_dir) / STATE, f"cfg: {exc}") from None
+    topology = state.get("topology_index", 0)
+    done = sum(1 for e in state["episodes"] if e.get("topology", 0) == topology)
+    _refuse_budget_below_done(run_dir, changes, "episodes", done, "episodes on its topology")
     return cfg.replace(**(changes or {}))
+
+
+def _refuse_budget_below_done(
+    run_dir: Path, changes: dict[str, Any] | None, field: str, done: int, what: str
+) -> None:
+    """A resumed run's budget ``field`` may grow or stay, never drop below the work already
+    done: the run would not train and its checkpoint would record a budget it has exceeded."""
+    asked = (changes or {}).get(field)
+    if isinstance(asked, int) and not isinstance(asked, bool) and asked < done:
+        raise ValueError(
+            f"{field} = {asked} is out of range for resuming {run_dir}: it has done {done} {what}; "
+            f"allowed at least {done} (the saved run is left as it is)"
+        )
 
 
 def full_config_of(run_dir: Path, state: dict[str, Any], changes: dict[str, Any] | None = None) -> FullConfig:
@@ -307,6 +323,7 @@ def full_config_of(run_dir: Path, state: dict[str, Any], changes: dict[str, Any]
         cfg = FullConfig.from_dict(state["full_cfg"])
     except (TypeError, ValueError) as exc:
         raise _fail(Path(run_dir) / STATE, f"full_cfg: {exc}") from None
+    _refuse_budget_below_done(run_dir, changes, "total_timesteps", int(state["num_timesteps"]), "env steps")
     return cfg.replace(**(changes or {}))
 
 
