@@ -74,11 +74,14 @@ use nalgebra::DMatrix;
 use rayon::prelude::*;
 
 use crate::antenna::{g0, LANES, MAX_ELEMENTS};
+use crate::cancel::Cancel;
 use crate::channel::{check_antennas, FluctuationBlock, LinkSet};
 use crate::error::{ensure_finite, CoreError, Result};
 use crate::geometry::Topology;
 use crate::outage::Job;
-use crate::quadrature::{outage_quadrature, QuadratureEstimate, QuadratureOptions};
+#[cfg(test)]
+use crate::quadrature::outage_quadrature;
+use crate::quadrature::{outage_quadrature_batch_with_cancel, QuadratureEstimate, QuadratureOptions};
 use crate::scenario::{Geometry, Scenario};
 
 /// Smallest and largest default array size (elements per side).
@@ -336,6 +339,8 @@ struct Ctx<'a> {
     /// The last evaluations, so that revisiting a point (e.g. the size search's point as
     /// the balancing's start) costs nothing.
     recent: Vec<Point>,
+    /// Polled by every quadrature the search runs (Ctrl-C from Python).
+    cancel: &'a Cancel,
 }
 
 /// Evaluations kept in [`Ctx`]'s cache.
@@ -372,7 +377,7 @@ impl<'a> Ctx<'a> {
         if let Some(hit) = self.recent.iter().find(|q| q.p == p && q.n == n) {
             return Ok(hit.clone());
         }
-        let est = outage_quadrature(&self.scenario_with(p, n), self.job, &self.qopts)?;
+        let est = self.quadrature(&self.scenario_with(p, n), self.job)?;
         self.evaluations += 1;
         self.unconverged += u32::from(!est.converged);
         let max = est.estimate.max().0;
@@ -400,7 +405,12 @@ impl<'a> Ctx<'a> {
         let mut s = self.sc.clone();
         s.pt_w[self.antennas[i]] = self.p_max[i];
         s.n_uav[self.antennas[i]] = n;
-        outage_quadrature(&s, &job, &self.qopts)
+        self.quadrature(&s, &job)
+    }
+
+    /// The objective's quadrature of one topology, stopped by [`Ctx::cancel`].
+    fn quadrature(&self, sc: &Scenario, job: &Job) -> Result<QuadratureEstimate> {
+        Ok(outage_quadrature_batch_with_cancel(sc, std::slice::from_ref(job), &self.qopts, self.cancel)?.remove(0))
     }
 
     fn count_alone(&mut self, results: &[QuadratureEstimate]) {
@@ -1258,6 +1268,12 @@ fn search_sizes(ctx: &mut Ctx<'_>, opts: &AllocationOptions, sizes: &[u32], p_st
 
 /// Power and/or size allocation of one topology (see the module documentation).
 pub fn allocate(sc: &Scenario, job: &Job, opts: &AllocationOptions) -> Result<Allocation> {
+    allocate_with_cancel(sc, job, opts, &Cancel::never())
+}
+
+/// [`allocate`] with a [`Cancel`] token polled by every quadrature of the search: once it is
+/// cancelled the allocation ends with [`CoreError::Cancelled`] within one quadrature chunk.
+pub fn allocate_with_cancel(sc: &Scenario, job: &Job, opts: &AllocationOptions, cancel: &Cancel) -> Result<Allocation> {
     sc.validate()?;
     opts.validate()?;
     let m = job.topology.len();
@@ -1289,6 +1305,7 @@ pub fn allocate(sc: &Scenario, job: &Job, opts: &AllocationOptions) -> Result<Al
         unconverged: 0,
         history: Vec::new(),
         recent: Vec::new(),
+        cancel,
     };
     let n_scenario: Vec<u32> = antennas.iter().map(|&a| sc.n_uav[a]).collect();
     let before = ctx.evaluate(&p_max, &n_scenario)?;
@@ -1353,17 +1370,46 @@ pub fn allocate(sc: &Scenario, job: &Job, opts: &AllocationOptions) -> Result<Al
 /// Allocations of independent topologies, in parallel (each one deterministic, so the
 /// results do not depend on the thread count).
 pub fn allocate_batch(sc: &Scenario, jobs: &[Job], opts: &AllocationOptions) -> Result<Vec<Allocation>> {
+    allocate_batch_with_cancel(sc, jobs, opts, &Cancel::never())
+}
+
+/// [`allocate_batch`] with a [`Cancel`] token (see [`allocate_with_cancel`]).
+pub fn allocate_batch_with_cancel(
+    sc: &Scenario,
+    jobs: &[Job],
+    opts: &AllocationOptions,
+    cancel: &Cancel,
+) -> Result<Vec<Allocation>> {
     let many = jobs.len() > 1;
-    jobs.par_iter().enumerate().map(|(k, j)| allocate(sc, j, opts).map_err(|e| in_job(many, k, e))).collect()
+    jobs.par_iter()
+        .enumerate()
+        .map(|(k, j)| allocate_with_cancel(sc, j, opts, cancel).map_err(|e| in_job(many, k, e)))
+        .collect()
 }
 
 /// Like [`allocate_batch`], with options per job (e.g. each its own warm start).
 pub fn allocate_each(sc: &Scenario, jobs: &[(Job, AllocationOptions)]) -> Result<Vec<Allocation>> {
+    allocate_each_with_cancel(sc, jobs, &Cancel::never())
+}
+
+/// [`allocate_each`] with a [`Cancel`] token (see [`allocate_with_cancel`]).
+pub fn allocate_each_with_cancel(
+    sc: &Scenario,
+    jobs: &[(Job, AllocationOptions)],
+    cancel: &Cancel,
+) -> Result<Vec<Allocation>> {
     let many = jobs.len() > 1;
-    jobs.par_iter().enumerate().map(|(k, (j, o))| allocate(sc, j, o).map_err(|e| in_job(many, k, e))).collect()
+    jobs.par_iter()
+        .enumerate()
+        .map(|(k, (j, o))| allocate_with_cancel(sc, j, o, cancel).map_err(|e| in_job(many, k, e)))
+        .collect()
 }
 
 fn in_job(many: bool, k: usize, e: CoreError) -> CoreError {
+    // a cancellation is not a job's failure: it stays `Cancelled` (Python: KeyboardInterrupt)
+    if e == CoreError::Cancelled {
+        return e;
+    }
     if many {
         CoreError::Invalid(format!("job {k}: {e}"))
     } else {

@@ -124,6 +124,22 @@ mod tests {
     }
 
     #[test]
+    fn an_allocation_stops_between_quadrature_chunks() {
+        use crate::allocate::{allocate_with_cancel, AllocationOptions};
+        use crate::scenario::{Geometry, Scenario};
+        let sc = Scenario::default();
+        // power and size at a tolerance no evaluation reaches quickly: seconds of work uncancelled
+        let mut opts = AllocationOptions::new(Geometry::Exact3d);
+        opts.quadrature.rtol = 0.0;
+        opts.quadrature.atol = 1e-15;
+        opts.quadrature.max_levels = 12;
+        let wait = std::time::Duration::from_millis(200);
+        let (r, took) = cancelled_after(wait, |c| allocate_with_cancel(&sc, &job(), &opts, c));
+        assert_eq!(r.unwrap_err(), CoreError::Cancelled);
+        assert!(took < wait + std::time::Duration::from_millis(300), "{took:?}");
+    }
+
+    #[test]
     fn an_uncancelled_token_changes_no_number() {
         use crate::outage::{outage_batch, outage_batch_with_cancel, McOptions};
         use crate::scenario::{Geometry, Scenario};

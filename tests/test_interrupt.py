@@ -127,6 +127,19 @@ def test_fluctuation_draws_raise_keyboard_interrupt_within_half_a_second(referen
 
 
 @pytest.mark.slow
+def test_allocation_raises_keyboard_interrupt_within_half_a_second(reference):
+    # power and size at rtol 0 (the absolute tolerance alone): minutes of quadratures uncancelled
+    report = interrupt("thzcore.allocate(sc, uav, sbs, rtol=0.0)")
+    assert_interrupted_quickly(report, reference)
+
+
+@pytest.mark.slow
+def test_allocation_jobs_raise_keyboard_interrupt_within_half_a_second(reference):
+    report = interrupt("thzcore.allocate_jobs(sc, [(uav, sbs)] * 4, rtol=0.0)")
+    assert_interrupted_quickly(report, reference)
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [

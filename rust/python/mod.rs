@@ -747,59 +747,63 @@ fn sizes_arg(field: &str, values: &[i64]) -> PyResult<Vec<u32>> {
         .collect()
 }
 
-/// The allocation options, validated (see `AllocationOptions`).
-#[allow(clippy::too_many_arguments)]
-fn allocation_options(
+/// The allocation keywords `allocate` and `allocate_jobs` share (checked by [`AllocationArgs::options`]).
+struct AllocationArgs<'a> {
     power: bool,
     size: bool,
     sizes: Option<Vec<i64>>,
     total_power_w: Option<f64>,
-    geometry: &str,
+    geometry: &'a str,
     rtol: Option<f64>,
     atol: Option<f64>,
     max_levels: Option<i64>,
     tol: Option<f64>,
     max_evaluations: Option<i64>,
     least_power: bool,
-    start_pt_w: Option<Vec<f64>>,
-    start_n_uav: Option<Vec<i64>>,
-    start_jacobian: Option<Vec<f64>>,
     size_window: Option<i64>,
-) -> PyResult<AllocationOptions> {
-    // the allocation's own default tolerance (the quadrature's default is tighter)
-    let quadrature =
-        quadrature_options(geometry, Some(rtol.unwrap_or(alloc::DEFAULT_RTOL)), atol, max_levels.map(|v| Int(Ok(v))))?;
-    let tol = tol.unwrap_or(alloc::DEFAULT_TOL);
-    let max_evaluations = max_evaluations.unwrap_or(i64::from(alloc::DEFAULT_MAX_EVALUATIONS));
-    let mut opts = AllocationOptions::new(quadrature.geometry);
-    opts.quadrature = quadrature;
-    opts.power = power;
-    opts.size = size;
-    if let Some(s) = sizes {
-        opts.sizes = sizes_arg("sizes", &s)?;
+}
+
+impl AllocationArgs<'_> {
+    /// The options, validated (see `AllocationOptions`), with the warm start `start` (if any).
+    fn options(&self, start: Option<PyStart>) -> PyResult<AllocationOptions> {
+        // the allocation's own default tolerance (the quadrature's default is tighter)
+        let quadrature = quadrature_options(
+            self.geometry,
+            Some(self.rtol.unwrap_or(alloc::DEFAULT_RTOL)),
+            self.atol,
+            self.max_levels.map(|v| Int(Ok(v))),
+        )?;
+        let max_evaluations = self.max_evaluations.unwrap_or(i64::from(alloc::DEFAULT_MAX_EVALUATIONS));
+        let mut opts = AllocationOptions::new(quadrature.geometry);
+        opts.quadrature = quadrature;
+        opts.power = self.power;
+        opts.size = self.size;
+        if let Some(s) = &self.sizes {
+            opts.sizes = sizes_arg("sizes", s)?;
+        }
+        opts.total_power_w = self.total_power_w;
+        opts.tol = self.tol.unwrap_or(alloc::DEFAULT_TOL);
+        opts.max_evaluations = u32::try_from(max_evaluations).map_err(|_| {
+            to_py(CoreError::out_of_range(
+                "max_evaluations",
+                max_evaluations,
+                &format!("an integer in [1, {}]", alloc::MAX_EVALUATIONS),
+            ))
+        })?;
+        opts.least_power = self.least_power;
+        opts.size_window = self
+            .size_window
+            .map(|w| {
+                usize::try_from(w).map_err(|_| to_py(CoreError::out_of_range("size_window", w, "None or [0, 512]")))
+            })
+            .transpose()?;
+        if let Some((pt_w, n_uav, jacobian)) = start.filter(|(p, n, j)| p.is_some() || n.is_some() || j.is_some()) {
+            opts.start =
+                Some(WarmStart { pt_w, n_uav: n_uav.map(|n| sizes_arg("start.n_uav", &n)).transpose()?, jacobian });
+        }
+        opts.validate().map_err(to_py)?;
+        Ok(opts)
     }
-    opts.total_power_w = total_power_w;
-    opts.tol = tol;
-    opts.max_evaluations = u32::try_from(max_evaluations).map_err(|_| {
-        to_py(CoreError::out_of_range(
-            "max_evaluations",
-            max_evaluations,
-            &format!("an integer in [1, {}]", alloc::MAX_EVALUATIONS),
-        ))
-    })?;
-    opts.least_power = least_power;
-    opts.size_window = size_window
-        .map(|w| usize::try_from(w).map_err(|_| to_py(CoreError::out_of_range("size_window", w, "None or [0, 512]"))))
-        .transpose()?;
-    if start_pt_w.is_some() || start_n_uav.is_some() || start_jacobian.is_some() {
-        opts.start = Some(WarmStart {
-            pt_w: start_pt_w,
-            n_uav: start_n_uav.map(|n| sizes_arg("start.n_uav", &n)).transpose()?,
-            jacobian: start_jacobian,
-        });
-    }
-    opts.validate().map_err(to_py)?;
-    Ok(opts)
 }
 
 fn allocation_dict<'py>(py: Python<'py>, a: Allocation) -> PyResult<Bound<'py, PyDict>> {
@@ -860,7 +864,7 @@ fn allocate<'py>(
     size_window: Option<i64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let job = Job { topology: topology(&uav, &sbs, Some(scenario.inner.m_u))?, antennas: antennas_arg(antennas)? };
-    let opts = allocation_options(
+    let args = AllocationArgs {
         power,
         size,
         sizes,
@@ -872,14 +876,12 @@ fn allocate<'py>(
         tol,
         max_evaluations,
         least_power,
-        start_pt_w,
-        start_n_uav,
-        start_jacobian,
         size_window,
-    )?;
+    };
+    let opts = args.options(Some((start_pt_w, start_n_uav, start_jacobian)))?;
     let sc = &scenario.inner;
-    // on the core's fork-safe pool (`run`); the search is bounded by its evaluation budget
-    let a = run(py, |_| alloc::allocate(sc, &job, &opts))?;
+    // on the core's fork-safe pool (`run`), cancelled by Ctrl-C between quadrature chunks
+    let a = run(py, |c| alloc::allocate_with_cancel(sc, &job, &opts, c))?;
     allocation_dict(py, a)
 }
 
@@ -913,32 +915,34 @@ fn allocate_jobs<'py>(
     size_window: Option<i64>,
 ) -> PyResult<Vec<Bound<'py, PyDict>>> {
     let jobs = jobs_arg(&scenario.inner, &jobs)?;
+    let args = AllocationArgs {
+        power,
+        size,
+        sizes,
+        total_power_w,
+        geometry,
+        rtol,
+        atol,
+        max_levels,
+        tol,
+        max_evaluations,
+        least_power,
+        size_window,
+    };
+    // `size_window` applies to the jobs with a warm start only
     let options = |start: Option<PyStart>| {
-        let (pt, n, jac) = start.unwrap_or((None, None, None));
-        let window = if pt.is_some() || n.is_some() || jac.is_some() { size_window } else { None };
-        allocation_options(
-            power,
-            size,
-            sizes.clone(),
-            total_power_w,
-            geometry,
-            rtol,
-            atol,
-            max_levels,
-            tol,
-            max_evaluations,
-            least_power,
-            pt,
-            n,
-            jac,
-            window,
-        )
+        let cold = start.as_ref().is_none_or(|(p, n, j)| p.is_none() && n.is_none() && j.is_none());
+        if cold {
+            AllocationArgs { size_window: None, sizes: args.sizes.clone(), ..args }.options(None)
+        } else {
+            args.options(start)
+        }
     };
     let sc = &scenario.inner;
     let out = match starts {
         None => {
             let opts = options(None)?;
-            run(py, |_| alloc::allocate_batch(sc, &jobs, &opts))
+            run(py, |c| alloc::allocate_batch_with_cancel(sc, &jobs, &opts, c))
         }
         Some(starts) => {
             if starts.len() != jobs.len() {
@@ -950,7 +954,7 @@ fn allocate_jobs<'py>(
             }
             let each: Vec<(Job, AllocationOptions)> =
                 jobs.into_iter().zip(starts).map(|(j, s)| options(s).map(|o| (j, o))).collect::<PyResult<_>>()?;
-            run(py, |_| alloc::allocate_each(sc, &each))
+            run(py, |c| alloc::allocate_each_with_cancel(sc, &each, c))
         }
     }?;
     out.into_iter().map(|a| allocation_dict(py, a)).collect()
