@@ -362,3 +362,31 @@ def test_a_link_in_certain_outage_does_not_switch_the_others_off():
     alive = full.per_link < 0.5
     assert alive.sum() == 4
     assert np.all(a.per_link[alive] <= 1.02 * full.per_link[alive] + 1e-9), (a.per_link, full.per_link)
+
+
+def test_options_of_a_lever_that_is_off_are_refused_not_ignored():
+    sc = thzcore.Scenario()
+    sbs = thzcore.random_topology(sc, 2, seed=0)
+    uav = [75.0, 75.0, 60.0]
+    with pytest.raises(ValueError, match=r"total_power_w = 0.01 is out of range with power=False: allowed None"):
+        thzcore.allocate(sc, uav, sbs, power=False, size=True, total_power_w=0.01)
+    with pytest.raises(ValueError, match="sizes is out of range with size=False: allowed None"):
+        thzcore.allocate(sc, uav, sbs, power=True, size=False, sizes=[12, 16])
+    with pytest.raises(ValueError, match="total_power_w = 0.01 is out of range with power=False"):
+        thzcore.allocate_jobs(sc, [(uav, sbs)], power=False, size=True, total_power_w=0.01)
+    prev = thzcore.allocate(sc, uav, sbs, power=False, size=True, sizes=[12, 16, 20], max_evaluations=6)
+    # size_window counts places around a start's sizes: without one (or with size off) it would do nothing
+    with pytest.raises(ValueError, match="size_window = 1 is out of range with start has no n_uav: allowed None"):
+        thzcore.allocate(sc, uav, sbs, size_window=1)
+    with pytest.raises(ValueError, match="size_window = 1 is out of range with start has no n_uav"):
+        thzcore.allocate(sc, uav, sbs, size_window=1, start={"pt_w": prev.pt_w.tolist()})
+    with pytest.raises(ValueError, match="size_window = 1 is out of range with size=False"):
+        thzcore.allocate(sc, uav, sbs, power=True, size=False, start=prev, size_window=1)
+    with pytest.raises(ValueError, match="size_window = 1 is out of range with no start has n_uav"):
+        thzcore.allocate_jobs(sc, [(uav, sbs)], size_window=1)
+    # with a start's sizes the window acts: only sizes within one place of them are searched
+    a = thzcore.allocate(sc, uav, sbs, power=False, size=True, sizes=[8, 12, 16, 20, 24], start=prev, size_window=1)
+    isolated = np.isfinite(a.isolated)
+    for i, n in enumerate(prev.n_uav.tolist()):
+        k = a.sizes.index(n)
+        assert set(np.flatnonzero(isolated[i]).tolist()) <= {k - 1, k, k + 1}

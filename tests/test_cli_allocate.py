@@ -87,3 +87,29 @@ def test_optimum_allocate_reports_the_joint_improvement(capsys):
     sc = thzcore.Scenario(m_u=2, m_s_min=1, m_d_max=0, n_uav=j["allocation"]["n_uav"])
     again = thzcore.outage(sc, np.array(j["point"]), SBS, method="quadrature").max
     assert again == pytest.approx(j["max"], rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "command, extra, message",
+    [
+        (["outage", "--uav", "75,75,60"], ["--sizes", "10-16"], "--sizes sets the array sizes"),
+        (["outage", "--uav", "75,75,60"], ["--total-power-w", "0.01"], "--total-power-w budgets the allocated"),
+        (["outage", "--uav", "75,75,60"], ["--allocate", "power", "--sizes", "10-16"], "it needs --allocate size"),
+        (["outage", "--uav", "75,75,60"], ["--allocate", "size", "--total-power-w", "1"], "needs --allocate power"),
+        (["optimum"], ["--sizes", "10-16"], "--sizes sets the array sizes"),
+        (["optimum"], ["--total-power-w", "0.01"], "--total-power-w budgets the allocated"),
+        (["optimum"], ["--joint-grid-z", "3"], "--joint-grid-z sets the grid of the --allocate search"),
+        (["optimum"], ["--allocate", "power", "--sizes", "8,9"], "it needs --allocate size"),
+    ],
+)
+def test_allocation_options_without_their_lever_exit_2_before_any_work(capsys, monkeypatch, command, extra, message):
+    from thzcore.cli import calculator
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("work started before the options were checked")
+
+    for name in ("outage", "optimum", "allocate", "joint_optimum"):
+        monkeypatch.setattr(calculator, name, no_work)
+    code, out, err = run(capsys, [*command, *SBS_ARGS, *TWO, *extra])
+    assert code == 2 and out == "", err
+    assert err.startswith("thz: error: ") and message in err and err.count("\n") == 1

@@ -229,6 +229,19 @@ def _sizes(sizes: Any) -> list[int]:
     return out
 
 
+def _size_window(size_window: Any, size: bool, anchored: bool, why_not: str) -> int:
+    """``size_window`` in [0, 512]; it narrows the size search around a warm start's sizes, so
+    without ``size=True`` and such a start it would do nothing: refused."""
+    size_window = check_int("size_window", size_window, 0, _core.MAX_ELEMENTS)
+    if not size or not anchored:
+        reason = "size=False" if not size else why_not
+        raise ValueError(
+            f"size_window = {size_window} is out of range with {reason}: allowed None (the window is counted "
+            "around a start's sizes: give start= a previous Allocation, or a mapping with n_uav, and size=True)"
+        )
+    return size_window
+
+
 def _start(start: StartLike) -> tuple[list[float] | None, list[int] | None, list[float] | None]:
     """(pt_w, n_uav, flat jacobian) of a warm start given as an Allocation or a mapping."""
     if start is None:
@@ -259,11 +272,22 @@ def _options(
     max_evaluations: Any,
     least_power: Any,
 ) -> dict[str, Any]:
-    """The keyword arguments every core allocation call takes, checked for type (the core checks ranges)."""
+    """The keyword arguments every core allocation call takes, checked for type (the core checks
+    ranges); an option of a lever that is off is refused, not ignored."""
     total = None if total_power_w is None else _real("total_power_w", total_power_w, 0.0)
+    power, size = _flag("power", power), _flag("size", size)
+    if total is not None and not power:
+        raise ValueError(
+            f"total_power_w = {total_power_w!r} is out of range with power=False: allowed None "
+            "(the budget limits the allocated powers; without power allocation they stay at pt_w)"
+        )
+    if sizes is not None and not size:
+        raise ValueError(
+            "sizes is out of range with size=False: allowed None (the allowed sizes are searched only with size=True)"
+        )
     return {
-        "power": _flag("power", power),
-        "size": _flag("size", size),
+        "power": power,
+        "size": size,
         "sizes": _sizes(sizes),
         "total_power_w": total,
         "geometry": geometry,
@@ -359,9 +383,9 @@ def allocate(
     many places of them in ``sizes``. Bad values raise ``ValueError`` naming the argument.
     """
     options = _options(power, size, sizes, total_power_w, geometry, rtol, tol, max_evaluations, least_power)
-    if size_window is not None:
-        size_window = check_int("size_window", size_window, 0, _core.MAX_ELEMENTS)
     start_pt, start_n, start_jac = _start(start)
+    if size_window is not None:
+        size_window = _size_window(size_window, options["size"], start_n is not None, "start has no n_uav")
     t0 = time.perf_counter()
     d = _core.allocate(
         scenario.core,
@@ -398,7 +422,8 @@ def allocate_jobs(
     ``start=starts[k]``; ``size_window`` applies to the jobs with a start)."""
     options = _options(power, size, sizes, total_power_w, geometry, rtol, tol, max_evaluations, least_power)
     if size_window is not None:
-        size_window = check_int("size_window", size_window, 0, _core.MAX_ELEMENTS)
+        anchored = starts is not None and any(s is not None and _start(s)[1] is not None for s in starts)
+        size_window = _size_window(size_window, options["size"], anchored, "no start has n_uav")
     core_starts = None
     if starts is not None:
         if len(starts) != len(jobs):

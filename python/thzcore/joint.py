@@ -79,12 +79,13 @@ class _AllocatedObjective:
             for s in range(0, len(todo), JOINT_CHUNK):
                 part = todo[s : s + JOINT_CHUNK]
                 starts = [self._start(k) for k in part]
+                warm = any(st is not None for st in starts)
                 done = allocate_jobs(
                     self.scenario,
                     [(np.array(k), self.sbs) for k in part],
                     **self.options,
-                    starts=starts if any(st is not None for st in starts) else None,
-                    size_window=WARM_SIZE_WINDOW,
+                    starts=starts if warm else None,
+                    size_window=WARM_SIZE_WINDOW if warm and self.options["size"] else None,
                 )
                 self.cache.update(zip(part, done, strict=True))
                 self.evaluations += len(part)

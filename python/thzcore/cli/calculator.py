@@ -40,6 +40,7 @@ from .common import (
     emit_json,
     fmt_point,
     geometry_from_args,
+    given,
     progress_enabled,
     refuse_samples_with_quadrature,
     sbs_from_args,
@@ -94,16 +95,30 @@ def _add_allocation(p: argparse.ArgumentParser, what: str) -> None:
     g.add_argument(
         "--sizes",
         type=argtype(_sizes, "sizes"),
-        default=DEFAULT_SIZES,
+        default=Default(DEFAULT_SIZES),
         metavar="N-M|N,M,..",
         help=f"allowed UAV array sizes (default {DEFAULT_SIZES[0]}-{DEFAULT_SIZES[-1]})",
     )
     g.add_argument("--total-power-w", type=FLOAT, metavar="W", help="total power budget sum P_t,i <= W (default none)")
 
 
+def _refuse_allocation_options_unused(args: argparse.Namespace) -> None:
+    """--sizes and --total-power-w act only on the lever they belong to: refused without it,
+    before any work (a long `thz optimum` would otherwise end without the asked allocation)."""
+    power, size = args.allocate if args.allocate else (False, False)
+    if given(args, "sizes") and not size:
+        raise CliError("--sizes sets the array sizes the allocation searches: it needs --allocate size (or power,size)")
+    if args.total_power_w is not None and not power:
+        raise CliError("--total-power-w budgets the allocated powers: it needs --allocate power (or power,size)")
+    for dest in ("joint_grid_xy", "joint_grid_z"):
+        if hasattr(args, dest) and given(args, dest) and not args.allocate:
+            raise CliError(f"--{dest.replace('_', '-')} sets the grid of the --allocate search: it needs --allocate")
+
+
 def _allocation_kwargs(args: argparse.Namespace) -> dict[str, Any]:
     power, size = args.allocate
-    return {"power": power, "size": size, "sizes": list(args.sizes), "total_power_w": args.total_power_w}
+    sizes = list(args.sizes) if size else None
+    return {"power": power, "size": size, "sizes": sizes, "total_power_w": args.total_power_w}
 
 
 def _levers_text(a: Allocation) -> str:
@@ -237,13 +252,13 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--joint-grid-xy",
         type=INT,
-        default=DEFAULT_JOINT_GRID_XY,
+        default=Default(DEFAULT_JOINT_GRID_XY),
         help=f"coarse grid points per side of the --allocate search (default {DEFAULT_JOINT_GRID_XY})",
     )
     p.add_argument(
         "--joint-grid-z",
         type=INT,
-        default=DEFAULT_JOINT_GRID_Z,
+        default=Default(DEFAULT_JOINT_GRID_Z),
         help=f"coarse grid altitudes of the --allocate search (default {DEFAULT_JOINT_GRID_Z})",
     )
     add_progress_option(p)
@@ -270,6 +285,7 @@ def _warn_outside_flight_box(scenario: Scenario, uav: np.ndarray) -> bool:
 
 def cmd_outage(args: argparse.Namespace) -> int:
     refuse_samples_with_quadrature(args, args.method, "samples")
+    _refuse_allocation_options_unused(args)
     geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)
@@ -446,6 +462,7 @@ def cmd_map(args: argparse.Namespace) -> int:
 
 def cmd_optimum(args: argparse.Namespace) -> int:
     refuse_samples_with_quadrature(args, args.method, "samples", "final_samples")
+    _refuse_allocation_options_unused(args)
     geometry = geometry_from_args(args)
     scenario = scenario_from_args(args)
     sbs = sbs_from_args(args, scenario)
