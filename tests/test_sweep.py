@@ -272,25 +272,24 @@ def test_table_alone_is_enough_to_resume(tmp_path):
 
 
 def test_failing_task_is_recorded_and_the_sweep_goes_on(tmp_path, capsys):
-    # rtol is refused at run time by thzcore.outage for method "mc" (not by the spec checks).
-    s = spec(axes={"params.method": ["mc", "quadrature"], "params.rtol": [0.01, 0.02]})
+    # a failure only the task meets (the spec checks cannot see it): odd points raise
+    s = {"task": "test_failing_odd", "axes": {"params.i": {"range": [0, 4]}}}
     out = tmp_path / "f.parquet"
     r = serial(s, out)
     rows = r.table.to_pylist()
     assert (r.computed, r.failed) == (4, 2)
     for row in rows:
-        if row["params.method"] == "mc":
-            assert row["error"].startswith("ValueError: rtol applies only to method='quadrature'")
-            assert row["max"] is None
+        if row["params.i"] % 2:
+            assert row["error"] == f"ValueError: point {row['params.i']} is odd" and row["i"] is None
         else:
-            assert row["error"] is None and 0 < row["max"] < 1
+            assert row["error"] is None and row["i"] == row["params.i"]
     again = serial(s, out)
     assert (again.skipped, again.computed, again.failed) == (2, 2, 2)  # failed rows run again
     path = tmp_path / "f.toml"
-    path.write_text('task = "outage"\n[params]\nuav = [75, 75, 80]\nrtol = 0.01\n[topology]\nkind = "uniform"\nm = 3\n')
+    path.write_text('task = "test_failing_odd"\n[params]\ni = 3\n')
     assert main(["sweep", str(path), "--backend", "serial"]) == 1
     out_text, err = capsys.readouterr()
-    assert "1 computed (1 failed)" in out_text and "first error: ValueError: rtol applies" in err
+    assert "1 computed (1 failed)" in out_text and "first error: ValueError: point 3 is odd" in err
 
 
 Small = Annotated[int, Count(-1, 100)]
@@ -301,6 +300,13 @@ def _interruptible(ctx: TaskContext, *, i: Small = 0, stop: Small = -1) -> dict:
     if i == stop:
         raise KeyboardInterrupt
     return {"i": i, "n": len(ctx.sbs)}
+
+
+@task("test_failing_odd", "test only: odd points raise")
+def _failing_odd(ctx: TaskContext, *, i: Small = 0) -> dict:
+    if i % 2:
+        raise ValueError(f"point {i} is odd")
+    return {"i": i}
 
 
 def test_ctrl_c_keeps_every_finished_row(tmp_path):
@@ -375,3 +381,164 @@ def test_cli_lists_tasks_and_dry_runs(tmp_path, capsys):
     (tmp_path / "d.rows.jsonl").write_text("\n".join((tmp_path / "d.rows.jsonl").read_text().splitlines()[:1]) + "\n")
     assert main(["sweep", str(p), "--dry-run"]) == 0
     assert f"{p}: task outage, 3 points, 2 to compute; table {tmp_path / 'd.parquet'}" in capsys.readouterr().out
+
+
+# -- every point checked before task 1 (the probe's findings) --------------------------------
+
+
+@pytest.mark.parametrize("name", ["outage", "allocate"])
+def test_a_uav_below_the_ground_at_any_point_is_refused_before_task_1(tmp_path, name):
+    # point 0 is fine and would run first; point 1 would fail in its task
+    s = {"task": name, "params": {"rtol": 0.05} if name == "allocate" else {"method": "quadrature"}}
+    s["axes"] = {"params.uav": [[75, 75, 80], [75, 75, 0]]}
+    out = tmp_path / "u.parquet"
+    with pytest.raises(SpecError, match=r"point 1 .*params.uav = \[75.0, 75.0, 0.0\] is out of range: allowed z > 0"):
+        serial(s, out)
+    assert not out.exists() and not journal_path(out).exists()
+    # outside the flight box but above the ground: the calculators compute it (as thz outage does)
+    s["axes"] = {"params.uav": [[75, 75, 80], [300, 75, 200]]}
+    assert [p.job.params["uav"] for p in plan(load_spec(s))] == [[75.0, 75.0, 80.0], [300.0, 75.0, 200.0]]
+
+
+@pytest.mark.parametrize(
+    "params, needle",
+    [
+        ({"method": "mc", "rtol": 0.01}, "params.rtol applies only to method = 'quadrature'"),
+        ({"method": "quadrature", "samples": 5000}, "params.samples sets Monte Carlo draws"),
+    ],
+)
+def test_an_outage_option_its_method_ignores_is_refused_before_task_1(tmp_path, params, needle):
+    s = spec(params={"uav": [75, 75, 80], **params})
+    with pytest.raises(SpecError, match=needle):
+        serial(s, tmp_path / "o.parquet")
+
+
+@pytest.mark.parametrize(
+    "params, needle",
+    [
+        ({"power": False, "total_power_w": 0.01}, "params.total_power_w budgets the allocated powers"),
+        ({"size": False, "sizes": [12, 16]}, "params.sizes sets the sizes the allocation searches"),
+    ],
+)
+def test_an_allocation_option_of_a_lever_that_is_off_is_refused_before_task_1(tmp_path, params, needle):
+    s = {"task": "allocate", "params": {"uav": [75, 75, 80], **params}, "topology": {"kind": "uniform", "m": 2}}
+    with pytest.raises(SpecError, match=needle):
+        serial(s, tmp_path / "a.parquet")
+
+
+def test_rtol_has_one_range_in_every_task_and_the_core():
+    from thzcore.sweep.registry import TASKS
+
+    ranges = {name: TASKS[name].params["rtol"].check.describe() for name in ("outage", "allocate")}
+    assert ranges == {"outage": "[0, 0.5]", "allocate": "[0, 0.5]"}
+    for name, extra in (("outage", {"method": "quadrature"}), ("allocate", {})):
+        for ok in (0.0, 0.5):
+            s = {"task": name, "params": {"uav": [75, 75, 80], "rtol": ok, **extra}}
+            assert plan(load_spec(s))[0].job.params["rtol"] == ok
+        for bad in (-1e-3, 0.6):
+            s = {"task": name, "params": {"uav": [75, 75, 80], "rtol": bad, **extra}}
+            with pytest.raises(SpecError, match=r"params.rtol = .* is out of range: allowed \[0, 0.5\]"):
+                plan(load_spec(s))
+    # the core's own rule, which the Python API passes on: the same closed range
+    sc = thzcore.Scenario()
+    sbs = thzcore.random_topology(sc, 2, 0)
+    for call in (
+        lambda r: thzcore.outage(sc, [75, 75, 80], sbs, method="quadrature", rtol=r, atol=1e-6),
+        lambda r: thzcore.allocate(sc, [75, 75, 80], sbs, True, False, rtol=r, max_evaluations=2),
+    ):
+        assert 0.0 <= call(0.5).max <= 1.0
+        with pytest.raises(ValueError, match=r"rtol = 0.6 is out of range: allowed \[0, 0.5\]"):
+            call(0.6)
+    # rtol = 0 is the absolute tolerance alone: valid and converged (checked where it is cheap)
+    r = thzcore.outage(sc, [75, 75, 80], sbs, method="quadrature", rtol=0.0, atol=1e-6)
+    ref = thzcore.outage(sc, [75, 75, 80], sbs, method="quadrature", rtol=1e-6)
+    assert np.allclose(r.per_link, ref.per_link, rtol=0, atol=3e-6)
+
+
+def _pilot_copy(path):
+    from thzcore import pilot as pilot_mod
+
+    meta, arrays = pilot_mod.read(pilot_mod.resolve("default"))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return pilot_mod.save(path, arrays, meta)
+
+
+def test_a_relative_pilot_path_in_a_spec_file_is_the_spec_directory_s(tmp_path, monkeypatch):
+    study = tmp_path / "study"
+    pilot = _pilot_copy(study / "pilots" / "p.npz")
+    spec_file = study / "s.toml"
+    spec_file.write_text('task = "pilot"\n[params]\npilot = "pilots/p.npz"\nrefine = false\n')
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)  # the spec's directory, not the current one, anchors the path
+    (point,) = plan(load_spec(spec_file))
+    source = point.job.params["pilot"].rpartition("@sha256:")[0]
+    assert source == str(pilot.resolve())
+    # the same for an axis, and a mapping (no file) keeps the current directory, as its `out` does
+    spec_file.write_text('task = "pilot"\n[params]\nrefine = false\n[axes]\n"params.pilot" = ["pilots/p.npz"]\n')
+    assert plan(load_spec(spec_file))[0].job.key == point.job.key
+    with pytest.raises(SpecError, match="params.pilot: pilot 'pilots/p.npz' is out of range"):
+        plan(load_spec({"task": "pilot", "params": {"pilot": "pilots/p.npz"}}))
+    assert load_spec(spec_file).out == study / "s.parquet"
+
+
+def test_a_pilot_file_is_hashed_and_loaded_once_for_a_whole_grid(tmp_path, monkeypatch):
+    from thzcore import pilot as pilot_mod
+    from thzcore.sweep import params as params_mod
+    from thzcore.sweep import tasks as tasks_mod
+
+    pilot = _pilot_copy(tmp_path / "p.npz")
+    params_mod._digest.cache_clear()
+    tasks_mod._load_pilot.cache_clear()
+    loads = []
+    real_load = pilot_mod.load
+    monkeypatch.setattr(pilot_mod, "load", lambda source: loads.append(source) or real_load(source))
+    s = {"task": "pilot", "params": {"pilot": str(pilot), "refine": False}, "axes": {"topology.seed": [1, 2, 3, 4]}}
+    assert len(plan(load_spec(s))) == 4
+    assert params_mod._digest.cache_info().misses == 1 and loads == [str(pilot)]
+    # a rewritten file is hashed again, and its new digest is what the key names
+    meta, arrays = pilot_mod.read(pilot)
+    pilot_mod.save(pilot, {k: v * 1.01 for k, v in arrays.items()}, {k: v for k, v in meta.items() if k != "format"})
+    assert len(plan(load_spec(s))) == 4 and params_mod._digest.cache_info().misses == 2 and len(loads) == 2
+
+
+# -- the output path ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("out", [".", "results/", "s.toml", "results.csv"])
+def test_out_must_name_a_parquet_file_so_nothing_else_is_overwritten(tmp_path, capsys, out):
+    spec_file = tmp_path / "s.toml"
+    text = f'task = "outage"\nout = "{out}"\n[params]\nuav = [75, 75, 80]\nsamples = 100\n'
+    spec_file.write_text(text)
+    assert main(["sweep", str(spec_file), "--backend", "serial"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"out = '{out}' is out of range: allowed a file path ending in .parquet" in err
+    spec_file.write_text(text.replace(f'out = "{out}"\n', ""))
+    assert main(["sweep", str(spec_file), "--backend", "serial", "--out", str(tmp_path / out)]) == 2
+    assert "--out = " in capsys.readouterr().err
+    assert spec_file.read_text() == text.replace(f'out = "{out}"\n', "")  # the spec itself is intact
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]
+
+
+def test_out_that_is_a_directory_or_a_foreign_file_is_refused(tmp_path, capsys):
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text('task = "outage"\n[params]\nuav = [75, 75, 80]\nsamples = 100\n')
+    (tmp_path / "d.parquet").mkdir()
+    assert main(["sweep", str(spec_file), "--backend", "serial", "--out", str(tmp_path / "d.parquet")]) == 2
+    assert "is a directory" in capsys.readouterr().err
+    foreign = tmp_path / "notes.parquet"
+    foreign.write_text("my notes")
+    assert main(["sweep", str(spec_file), "--backend", "serial", "--out", str(foreign)]) == 2
+    assert "not a sweep table" in capsys.readouterr().err and foreign.read_text() == "my notes"
+    import pyarrow as pa
+
+    pq.write_table(pa.table({"x": [1, 2]}), foreign)  # a Parquet table, but someone else's
+    before = foreign.read_bytes()
+    assert main(["sweep", str(spec_file), "--backend", "serial", "--out", str(foreign)]) == 2
+    assert "not a sweep's" in capsys.readouterr().err and foreign.read_bytes() == before
+
+
+def test_a_missing_output_directory_is_created(tmp_path):
+    out = tmp_path / "new" / "deeper" / "t.parquet"
+    r = serial(spec(), out)
+    assert r.computed == 1 and out.is_file() and journal_path(out).is_file()

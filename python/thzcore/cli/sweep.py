@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
 
 from .common import INT, add_progress_option, progress_enabled
@@ -56,6 +55,7 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     from ..sweep import SweepInterrupted, describe_tasks, load_spec, plan, run
+    from ..sweep.spec import check_out
     from ..sweep.store import ResultStore
 
     if args.list_tasks:
@@ -66,16 +66,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     if args.dry_run:
         points = plan(spec)
-        out = Path(args.out) if args.out else spec.out
-        if out is None:
+        if args.out is None and spec.out is None:
             raise ValueError("give --out FILE.parquet")
+        out = check_out(args.out, "--out") if args.out is not None else spec.out
         left = sum(not ResultStore(out).done(p.job.key) for p in points)
         print(f"{spec.source}: task {spec.task}, {len(points)} points, {left} to compute; table {out}")
         return 0
     try:
         result = run(
             spec,
-            out=args.out,
+            out=None if args.out is None else check_out(args.out, "--out"),
             backend=args.backend,
             address=args.address,
             num_cpus=args.num_cpus,

@@ -10,9 +10,11 @@ a value of the wrong kind). ``describe()`` is the allowed range as shown by
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, Protocol
 
 from .._checks import check_choice, check_float, check_int
@@ -155,7 +157,7 @@ class PilotFile:
             path = resolve(source)
         except ValueError as exc:
             raise ValueError(f"{name}: {exc}") from None
-        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        digest = file_digest(path)
         if pinned and pinned != digest:
             raise ValueError(f"{name}: {path} has SHA-256 {digest}, not the pinned {pinned}")
         return f"{source}{PILOT_DIGEST}{digest}"
@@ -163,5 +165,28 @@ class PilotFile:
     def describe(self) -> str:
         return "'default', a `thz train --variant full` run directory or a pilot .npz file"
 
+    def rebase(self, value: Any, base_dir: Path) -> Any:
+        """``value`` with a relative path made absolute against ``base_dir`` (a spec file's
+        directory, as its ``out``); ``"default"``, absolute paths and non-strings unchanged."""
+        if not isinstance(value, str) or not value:
+            return value
+        source, sep, pinned = value.partition(PILOT_DIGEST)
+        if source == "default" or Path(source).is_absolute():
+            return value
+        return f"{(base_dir / source).resolve()}{sep}{pinned}"
+
 
 PILOT_DIGEST = "@sha256:"
+
+
+@functools.lru_cache(maxsize=64)
+def _digest(path: Path, inode: int, mtime_ns: int, size: int) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def file_digest(path: Path) -> str:
+    """SHA-256 of the file at ``path``, read once per version of the file (its path, inode, size
+    and modification time): a grid of many points on one pilot hashes it once, not per point."""
+    path = Path(path).resolve()
+    st = path.stat()
+    return _digest(path, st.st_ino, st.st_mtime_ns, st.st_size)

@@ -42,6 +42,11 @@ RESERVED = frozenset(
 """Column names of the table that a task's outputs may not take."""
 
 
+PointCheck = Callable[[Scenario, dict[str, Any], frozenset[str]], None]
+"""``check(scenario, params, given)``: the grid point's Scenario, every parameter (defaults
+filled in) and the names of those the spec gave; raises ValueError naming the bad one."""
+
+
 @dataclasses.dataclass(frozen=True)
 class TaskContext:
     """What a task computes on besides its own parameters."""
@@ -71,9 +76,9 @@ class TaskDef:
     """Whether the task trains (takes a ``[td3]`` table and ``td3.*`` axes)."""
     version: int
     """Part of every row's key: bump it when a task's numbers change meaning."""
-    check: Callable[[Scenario, dict[str, Any]], None] | None = None
-    """Checks that need the grid point's Scenario (an altitude inside [h_min, h_max]);
-    run on every point before any task starts."""
+    check: PointCheck | None = None
+    """Checks that need the grid point's Scenario (an altitude inside [h_min, h_max]) or
+    several parameters together; run on every point before any task starts."""
 
     def resolve(self, given: Mapping[str, Any]) -> dict[str, Any]:
         """Every parameter, checked and canonical, with defaults filled in."""
@@ -103,7 +108,7 @@ def task(
     *,
     td3: bool = False,
     version: int = 1,
-    check: Callable[[Scenario, dict[str, Any]], None] | None = None,
+    check: PointCheck | None = None,
 ) -> Callable[[Callable[..., Mapping[str, Any]]], Callable[..., Mapping[str, Any]]]:
     """Registers ``fn`` as the sweep task ``name`` (see the module docstring)."""
 

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from .backends import RayBackend, SerialBackend
-from .spec import GridPoint, SweepSpec, load_spec, plan
+from .spec import GridPoint, SweepSpec, check_out, load_spec, plan
 from .store import ResultStore, csv_path
 
 BACKENDS = ("ray", "serial")
@@ -108,9 +108,9 @@ def run(
     sweep = load_spec(spec)
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r} is out of range: allowed one of {', '.join(map(repr, BACKENDS))}")
-    out_path = Path(out) if out is not None else sweep.out
-    if out_path is None:
+    if out is None and sweep.out is None:
         raise ValueError("no output path: give out= (a spec from a file defaults to <spec stem>.parquet)")
+    out_path = check_out(out) if out is not None else sweep.out  # a spec's own out is checked when it is read
     points = plan(sweep)  # every check before anything runs
     engine = (
         SerialBackend()

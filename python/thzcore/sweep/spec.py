@@ -55,6 +55,27 @@ class SpecError(ValueError):
     """A spec that cannot run: unknown task or field, empty axis, unequal zip, out of range."""
 
 
+TABLE_SUFFIX = ".parquet"
+
+
+def check_out(out: str | Path, field: str = "out", given: str | None = None) -> Path:
+    """``out`` as the path of a sweep table: a file name ending in ``.parquet`` (the journal
+    and the CSV are named from its stem, so another suffix could name the spec itself or
+    another file) that is not a directory. A missing parent directory is created on the
+    first row. ``given``: the value as the user wrote it (a spec's ``out`` before it is
+    joined to the spec's directory), for the message."""
+    path = Path(out)
+    shown = str(out) if given is None else given
+    if path.suffix != TABLE_SUFFIX or not path.stem:
+        raise ValueError(
+            f"{field} = {shown!r} is out of range: allowed a file path ending in {TABLE_SUFFIX} "
+            "(e.g. results/study.parquet; a missing directory is created)"
+        )
+    if path.is_dir():
+        raise ValueError(f"{field} = {shown!r} is a directory: allowed a file path ending in {TABLE_SUFFIX}")
+    return path
+
+
 @dataclasses.dataclass(frozen=True)
 class Axis:
     name: str
@@ -120,6 +141,14 @@ class SweepSpec:
                 _check_name(taskdef, ns, k, fail)
             fixed[ns] = dict(table)
         axes = _parse_axes(data.get("axes", {}), taskdef, fail)
+        if base_dir is not None:  # relative paths of a spec file are its directory's, as `out` is
+            fixed["params"] = {k: _rebase(taskdef, k, v, base_dir) for k, v in fixed["params"].items()}
+            axes = tuple(
+                Axis(a.name, tuple(_rebase(taskdef, a.name[len("params.") :], v, base_dir) for v in a.values))
+                if a.name.startswith("params.")
+                else a
+                for a in axes
+            )
         for a in axes:
             ns, field = a.name.split(".", 1)
             if field in fixed[ns]:
@@ -132,6 +161,11 @@ class SweepSpec:
         if out is not None and not isinstance(out, str):
             raise fail(f"out must be a path string, got {out!r}")
         out_path = (base_dir / out if base_dir is not None else Path(out)) if out is not None else default_out
+        if out_path is not None:
+            try:
+                check_out(out_path, "out", given=out)
+            except ValueError as exc:
+                raise fail(str(exc)) from None
         description = data.get("description", "")
         if not isinstance(description, str):
             raise fail("description must be a string")
@@ -147,6 +181,13 @@ def load_spec(spec: str | Path | Mapping[str, Any] | SweepSpec) -> SweepSpec:
     if isinstance(spec, (str, Path)):
         return SweepSpec.from_toml(spec)
     raise TypeError(f"spec must be a path, a mapping or a SweepSpec, got {type(spec).__name__}")
+
+
+def _rebase(taskdef: TaskDef, param: str, value: Any, base_dir: Path) -> Any:
+    """A parameter value with its relative path resolved against ``base_dir`` (for checks
+    that take paths: ``rebase``)."""
+    rebase = getattr(taskdef.params[param].check, "rebase", None)
+    return value if rebase is None else rebase(value, base_dir)
 
 
 def _check_name(taskdef: TaskDef, ns: str, name: str, fail: Any) -> None:
@@ -374,7 +415,7 @@ def _resolve(taskdef: TaskDef, index: int, given: Mapping[str, Any]) -> GridPoin
     topology, sbs = _topology(scenario, by_ns["topology"])
     params = taskdef.resolve(by_ns["params"])
     if taskdef.check is not None:
-        taskdef.check(scenario, params)
+        taskdef.check(scenario, params, frozenset(by_ns["params"]))
     td3 = None
     if taskdef.td3:
         from ..train.config import TD3Config
@@ -415,4 +456,14 @@ def describe_tasks() -> str:
     return "\n".join(lines)
 
 
-__all__ = ["Axis", "GridPoint", "SpecError", "SweepSpec", "describe_tasks", "grid_size", "load_spec", "plan"]
+__all__ = [
+    "Axis",
+    "GridPoint",
+    "SpecError",
+    "SweepSpec",
+    "check_out",
+    "describe_tasks",
+    "grid_size",
+    "load_spec",
+    "plan",
+]

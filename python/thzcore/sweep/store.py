@@ -77,8 +77,14 @@ class ResultStore:
 
     def _read_table(self) -> None:
         """Rows of an earlier table whose journal is gone (a table copied elsewhere, say)."""
-        pq = _pyarrow("pyarrow.parquet")
-        rows = pq.read_table(self.out).to_pylist()
+        pq, pa = _pyarrow("pyarrow.parquet"), _pyarrow()
+        try:
+            table = pq.read_table(self.out)
+        except (OSError, pa.ArrowException) as exc:
+            raise ValueError(f"{self.out}: not a sweep table, and a sweep would overwrite it ({exc})") from None
+        if not {"key", "inputs", *META_TAIL} <= set(table.column_names):
+            raise ValueError(f"{self.out}: a Parquet table, but not a sweep's (no key/inputs columns); not overwritten")
+        rows = table.to_pylist()
         for row in rows:
             outputs = {
                 k: v

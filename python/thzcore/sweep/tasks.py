@@ -7,6 +7,7 @@ call computes.
 
 from __future__ import annotations
 
+import functools
 import inspect
 from typing import Annotated, Any
 
@@ -37,6 +38,9 @@ GeometryParam = Annotated[Geometry, Choice(GEOMETRIES)]
 Position = Annotated[list[float], Point(3)]
 GridSize = Annotated[int, Count(2, 1000)]
 Altitudes = Annotated[int, Count(1, 1000)]
+Rtol = Annotated[float | None, Maybe(Real(0.0, _core.QUAD_MAX_TOL))]
+"""A quadrature's relative tolerance, the core's one rule for every caller: [0, QUAD_MAX_TOL]
+(0 leaves the absolute tolerance alone, 1e-12: valid, and about 1000 times the work of 1e-2)."""
 
 
 def _default(fn: Any, name: str) -> Any:
@@ -48,17 +52,44 @@ MAP_NZ = _default(outage_map, "nz")
 MAP_SAMPLES = _default(outage_map, "samples")
 
 
-def _start_in_box(scenario: Scenario, params: dict[str, Any]) -> None:
+def _start_in_box(scenario: Scenario, params: dict[str, Any], given: frozenset[str]) -> None:
     if params["start"] is not None:
         check_flight_point(scenario, "params.start", params["start"])
 
 
-def _altitude_in_range(scenario: Scenario, params: dict[str, Any]) -> None:
+def _altitude_in_range(scenario: Scenario, params: dict[str, Any], given: frozenset[str]) -> None:
     if params["z"] is not None:
         check_altitude(scenario, params["z"], "params.z")
 
 
-@task("outage", "outage of every link at one UAV position (thzcore.outage)")
+def _uav_above_ground(uav: list[float]) -> None:
+    """What the core refuses of a position (a grid point must fail here, before any task, not
+    in its task): the calculators evaluate any position above the ground, inside the flight
+    box or not."""
+    if not uav[2] > 0.0:
+        raise ValueError(
+            f"params.uav = {uav} is out of range: allowed z > 0 m (any position above the ground; "
+            "the flight box [0, W]^2 x [h_min, h_max] is not required)"
+        )
+
+
+def _outage_inputs(scenario: Scenario, params: dict[str, Any], given: frozenset[str]) -> None:
+    _uav_above_ground(params["uav"])
+    if params["method"] != "quadrature" and params["rtol"] is not None:
+        raise ValueError(f"params.rtol applies only to method = 'quadrature', not {params['method']!r}")
+    if params["method"] == "quadrature" and "samples" in given:
+        raise ValueError("params.samples sets Monte Carlo draws; method = 'quadrature' draws none")
+
+
+def _allocation_inputs(scenario: Scenario, params: dict[str, Any], given: frozenset[str]) -> None:
+    _uav_above_ground(params["uav"])
+    if params["total_power_w"] is not None and not params["power"]:
+        raise ValueError("params.total_power_w budgets the allocated powers: it needs params.power = true")
+    if params["sizes"] is not None and not params["size"]:
+        raise ValueError("params.sizes sets the sizes the allocation searches: it needs params.size = true")
+
+
+@task("outage", "outage of every link at one UAV position (thzcore.outage)", check=_outage_inputs)
 def outage_at_point(
     ctx: TaskContext,
     *,
@@ -67,7 +98,7 @@ def outage_at_point(
     seed: Seed = 0,
     method: MethodParam = DEFAULT_METHOD,
     geometry: GeometryParam = DEFAULT_GEOMETRY,
-    rtol: Annotated[float | None, Maybe(Real(0.0, _core.QUAD_MAX_TOL))] = None,
+    rtol: Rtol = None,
 ) -> dict[str, Any]:
     r = outage(ctx.scenario, uav, ctx.sbs, samples, seed, geometry, method=method, rtol=rtol)
     return {
@@ -161,7 +192,11 @@ def map_grid(
     }
 
 
-@task("allocate", "powers and array sizes of the serving antennas at one UAV position (thzcore.allocate)")
+@task(
+    "allocate",
+    "powers and array sizes of the serving antennas at one UAV position (thzcore.allocate)",
+    check=_allocation_inputs,
+)
 def allocate_at_point(
     ctx: TaskContext,
     *,
@@ -173,7 +208,7 @@ def allocate_at_point(
     # (0, 1e5] W is the core's own bound on the budget
     total_power_w: Annotated[float | None, Maybe(Real(0.0, 1e5, low_open=True))] = None,
     geometry: GeometryParam = DEFAULT_GEOMETRY,
-    rtol: Annotated[float | None, Maybe(Real(0.0, _core.QUAD_MAX_TOL, low_open=True))] = None,
+    rtol: Rtol = None,
     max_evaluations: Annotated[int | None, Maybe(Count(1, _core.ALLOC_MAX_EVALUATIONS))] = None,
 ) -> dict[str, Any]:
     a = allocate(
@@ -197,16 +232,32 @@ DEFAULT_PILOT = PilotFile()("params.pilot", "default")
 """The shipped pilot, with its digest."""
 
 
-def _flight_fits(scenario: Scenario, params: dict[str, Any]) -> None:
-    """The pilot flies this grid point's scenario: as many antenna slots as it was trained
-    for, and a flight of at least one control step."""
+@functools.lru_cache(maxsize=8)
+def _load_pilot(source: str, digest: str) -> Any:
+    """The pilot ``source`` whose file has SHA-256 ``digest`` (just checked by the caller),
+    loaded once per process rather than once per grid point."""
     from ..pilot import load
 
+    return load(source)
+
+
+def _pilot_of(canonical: str) -> Any:
+    """The pilot a canonical ``params.pilot`` (``SOURCE@sha256:HEX``) names, its digest
+    checked again: a worker must fly the weights the row's key names."""
+    PilotFile()("params.pilot", canonical)  # raises if the file is no longer the one planned
+    source, _, digest = canonical.rpartition(PILOT_DIGEST)
+    return _load_pilot(source, digest)
+
+
+def _flight_fits(scenario: Scenario, params: dict[str, Any], given: frozenset[str]) -> None:
+    """The pilot flies this grid point's scenario: as many antenna slots as it was trained
+    for, and a flight of at least one control step."""
     if params["flight_s"] < scenario.dt:
         raise ValueError(
             f"params.flight_s = {params['flight_s']} is out of range: allowed [dt = {scenario.dt:g}, 1e5] s"
         )
-    trained = load(params["pilot"].rpartition(PILOT_DIGEST)[0]).scenario.m_u
+    source, _, digest = params["pilot"].rpartition(PILOT_DIGEST)
+    trained = _load_pilot(source, digest).scenario.m_u
     if scenario.m_u != trained:
         raise ValueError(f"scenario.m_u = {scenario.m_u} is out of range for params.pilot: allowed {trained}")
 
@@ -225,11 +276,8 @@ def pilot_hover(
     flight_s: Annotated[float, Real(0.0, 1e5, low_open=True)] = FLIGHT_S,
 ) -> dict[str, Any]:
     from ..evaluation import OracleCache, judge_topology
-    from ..pilot import load
 
-    source = pilot.rpartition(PILOT_DIGEST)[0]
-    PilotFile()("params.pilot", pilot)  # a worker must fly the weights the key names (their digest)
-    p = load(source)
+    p = _pilot_of(pilot)
     oracle = OracleCache(ctx.scenario, None, p.geometry).get(0, ctx.sbs)
     j = judge_topology(p, ctx.scenario, ctx.sbs, oracle, with_refinement=refine, flight_s=flight_s)
     return {
