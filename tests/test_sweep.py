@@ -542,3 +542,17 @@ def test_a_missing_output_directory_is_created(tmp_path):
     out = tmp_path / "new" / "deeper" / "t.parquet"
     r = serial(spec(), out)
     assert r.computed == 1 and out.is_file() and journal_path(out).is_file()
+
+
+@pytest.mark.parametrize(
+    "extra", [["--threads-per-task", "2"], ["--num-cpus", "1"], ["--node-ip-address", "127.0.0.2"]]
+)
+def test_ray_options_with_the_serial_backend_exit_2_instead_of_being_ignored(tmp_path, capsys, extra):
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text('task = "outage"\n[params]\nuav = [75, 75, 80]\nsamples = 100\n')
+    assert main(["sweep", str(spec_file), "--backend", "serial", *extra]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{extra[0]} applies to --backend ray only" in err
+    with pytest.raises(ValueError, match="threads_per_task applies to the ray backend only"):
+        serial(spec(), tmp_path / "t.parquet", threads_per_task=1)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["s.toml"]

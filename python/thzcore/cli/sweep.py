@@ -10,7 +10,7 @@ import argparse
 import sys
 from typing import Any
 
-from .common import INT, add_progress_option, progress_enabled
+from .common import INT, CliError, add_progress_option, progress_enabled
 
 SUMMARY = "parameter sweeps on Ray"
 
@@ -38,9 +38,8 @@ def register(sub: Any, common: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--threads-per-task",
         type=INT,
-        default=1,
         metavar="N",
-        help="Ray CPUs and RAYON_NUM_THREADS of each task, so tasks x threads <= cores (default 1)",
+        help="Ray CPUs and RAYON_NUM_THREADS of each task, so tasks x threads <= cores (default 1; ray backend)",
     )
     p.add_argument(
         "--node-ip-address",
@@ -63,6 +62,14 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         return 0
     if args.spec is None:
         raise ValueError("give a spec: thz sweep SPEC.toml (thz sweep --list-tasks shows the tasks)")
+    if args.backend == "serial":
+        ray_only = ("address", "num_cpus", "threads_per_task", "node_ip_address")
+        given = ["--" + d.replace("_", "-") for d in ray_only if getattr(args, d) is not None]
+        if given:
+            raise CliError(
+                f"{', '.join(given)} applies to --backend ray only: the serial backend runs every task in this "
+                "process on the core's own threads (set RAYON_NUM_THREADS to limit them)"
+            )
     spec = load_spec(args.spec)
     if args.dry_run:
         points = plan(spec)

@@ -88,7 +88,7 @@ def run(
     backend: str = "ray",
     address: str | None = None,
     num_cpus: int | None = None,
-    threads_per_task: int = 1,
+    threads_per_task: int | None = None,
     node_ip_address: str | None = None,
     csv: bool = False,
     progress: bool = False,
@@ -100,14 +100,25 @@ def run(
     computed once. A task that raises records its error and the sweep goes on; a
     failed row runs again on the next call. ``backend``: ``"ray"`` (embedded local Ray
     unless ``address`` is ``"HOST:PORT"`` or ``"auto"``) or ``"serial"`` (this process,
-    no Ray). ``threads_per_task``: Ray CPUs and RAYON_NUM_THREADS of each task.
+    no Ray). ``threads_per_task``: Ray CPUs and RAYON_NUM_THREADS of each task (default 1).
     ``node_ip_address`` (or env ``THZCORE_RAY_NODE_IP``): the embedded node's address.
+    ``address``, ``num_cpus``, ``threads_per_task`` and ``node_ip_address`` are Ray's: with
+    the serial backend they are refused (it runs in this process on the core's own threads).
     Ctrl-C raises :class:`SweepInterrupted` after the table is written.
     """
     t0 = time.perf_counter()
     sweep = load_spec(spec)
     if backend not in BACKENDS:
         raise ValueError(f"backend = {backend!r} is out of range: allowed one of {', '.join(map(repr, BACKENDS))}")
+    if backend == "serial":
+        ray_only = {"address": address, "num_cpus": num_cpus, "threads_per_task": threads_per_task}
+        ray_only["node_ip_address"] = node_ip_address
+        given = [name for name, value in ray_only.items() if value is not None]
+        if given:
+            raise ValueError(
+                f"{', '.join(given)} applies to the ray backend only: the serial backend runs every task in "
+                "this process on the core's own threads (set RAYON_NUM_THREADS before starting to limit them)"
+            )
     if out is None and sweep.out is None:
         raise ValueError("no output path: give out= (a spec from a file defaults to <spec stem>.parquet)")
     out_path = check_out(out) if out is not None else sweep.out  # a spec's own out is checked when it is read
@@ -115,7 +126,12 @@ def run(
     engine = (
         SerialBackend()
         if backend == "serial"
-        else RayBackend(address=address, num_cpus=num_cpus, threads=threads_per_task, node_ip_address=node_ip_address)
+        else RayBackend(
+            address=address,
+            num_cpus=num_cpus,
+            threads=1 if threads_per_task is None else threads_per_task,
+            node_ip_address=node_ip_address,
+        )
     )
     store = ResultStore(out_path)
     todo = [p for p in points if not store.done(p.job.key)]
