@@ -229,3 +229,10 @@ def test_train_refuses_to_overwrite_a_run_unless_asked(tmp_path, capsys):
     assert code == 0, err
     lines = (tmp_path / "episodes.csv").read_text().strip().splitlines()
     assert len(lines) == 2  # header + the new run's one episode, nothing of the old run
+
+
+@pytest.mark.parametrize("command", ["train", "fly"])
+def test_the_full_variant_budget_is_refused_where_algorithm_1_would_ignore_it(tmp_path, capsys, command):
+    code, _, err = run(capsys, [command, "--total-timesteps", "5", "--out", str(tmp_path / "x"), "--no-progress"])
+    assert code == 2 and err.count("\n") == 1 and err.startswith("thz: error: --total-timesteps"), err
+    assert not (tmp_path / "x").exists()

@@ -197,6 +197,8 @@ def full_config_from_args(args: argparse.Namespace) -> FullConfig:
 def refuse_full_only(args: argparse.Namespace) -> None:
     """A full-only option without ``--variant full`` is a usage error."""
     given = sorted(field_changes(args, "full_"))
+    if "total_timesteps" in field_changes(args, "td3_"):  # the full variant's budget; paper trains --episodes
+        given.append("total_timesteps")
     if given:
         opts = ", ".join("--" + n.replace("_", "-") for n in given)
         raise ValueError(f"{opts} applies to --variant full only")
@@ -405,6 +407,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from ..train.dynamic import fly_dynamic
     from ..train.interrupt import TrainingInterrupted
 
+    if "total_timesteps" in field_changes(args, "td3_"):
+        raise CliError("--total-timesteps is the budget of thz train --variant full; thz fly trains --episodes")
     cfg = config_from_args(args)
     scenario = scenario_from_args(args)
     out = Path(args.out or f"runs/fly-seed{args.seed}")

@@ -301,9 +301,7 @@ def config_of(run_dir: Path, state: dict[str, Any], changes: dict[str, Any] | No
     return cfg.replace(**(changes or {}))
 
 
-def _refuse_budget_below_done(
-    run_dir: Path, changes: dict[str, Any] | None, field: str, done: int, what: str
-) -> None:
+def _refuse_budget_below_done(run_dir: Path, changes: dict[str, Any] | None, field: str, done: int, what: str) -> None:
     """A resumed run's budget ``field`` may grow or stay, never drop below the work already
     done: the run would not train and its checkpoint would record a budget it has exceeded."""
     asked = (changes or {}).get(field)
