@@ -372,7 +372,8 @@ def allocate(
     ``power``: each ``P_t,i`` in ``(0, P_max,i]``, ``P_max`` the scenario's ``pt_w``;
     ``total_power_w`` adds ``sum_i P_t,i <= P_tot``. ``size``: each ``N_u,i`` from
     ``sizes`` (default 8..32, each in [1, 512]); with ``size`` alone the powers stay at
-    ``P_max``. ``rtol``: the quadrature's tolerance (default 1e-2); ``tol``: the
+    ``P_max``. ``rtol``: the quadrature's tolerance in [0, 0.5] (default 1e-2; 0 leaves the
+    absolute tolerance 1e-12 alone, about 1000 times the work); ``tol``: the
     optimality gap at which the search stops (default 1e-3); ``max_evaluations``: the
     budget of all-link evaluations (default 40; with ``power`` and ``size`` the powers get
     16 more, and trimming the spare power 20 more). ``least_power`` (default True): balance
@@ -380,7 +381,9 @@ def allocate(
     powers that reach it; False stops as soon as the max outage is certified.
     ``start``: a previous :class:`Allocation` (or ``{"pt_w", "n_uav", "jacobian"}``)
     to start from; ``size_window``: with a start's sizes, search only sizes within that
-    many places of them in ``sizes``. Bad values raise ``ValueError`` naming the argument.
+    many places of them in ``sizes``. Bad values raise ``ValueError`` naming the argument, and
+    so does an option that would do nothing: ``total_power_w`` without ``power``, ``sizes``
+    without ``size``, ``size_window`` without ``size`` and a start's sizes.
     """
     options = _options(power, size, sizes, total_power_w, geometry, rtol, tol, max_evaluations, least_power)
     start_pt, start_n, start_jac = _start(start)
