@@ -232,14 +232,14 @@ def _sizes(sizes: Any) -> list[int]:
 def _size_window(size_window: Any, size: bool, anchored: bool, why_not: str) -> int:
     """``size_window`` in [0, 512]; it narrows the size search around a warm start's sizes, so
     without ``size=True`` and such a start it would do nothing: refused."""
-    size_window = check_int("size_window", size_window, 0, _core.MAX_ELEMENTS)
+    window = check_int("size_window", size_window, 0, _core.MAX_ELEMENTS)
     if not size or not anchored:
         reason = "size=False" if not size else why_not
         raise ValueError(
-            f"size_window = {size_window} is out of range with {reason}: allowed None (the window is counted "
+            f"size_window = {window} is out of range with {reason}: allowed None (the window is counted "
             "around a start's sizes: give start= a previous Allocation, or a mapping with n_uav, and size=True)"
         )
-    return size_window
+    return window
 
 
 def _start(start: StartLike) -> tuple[list[float] | None, list[int] | None, list[float] | None]:

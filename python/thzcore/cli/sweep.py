@@ -73,9 +73,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     spec = load_spec(args.spec)
     if args.dry_run:
         points = plan(spec)
-        if args.out is None and spec.out is None:
-            raise ValueError("give --out FILE.parquet")
         out = check_out(args.out, "--out") if args.out is not None else spec.out
+        if out is None:
+            raise ValueError("give --out FILE.parquet")
         left = sum(not ResultStore(out).done(p.job.key) for p in points)
         print(f"{spec.source}: task {spec.task}, {len(points)} points, {left} to compute; table {out}")
         return 0

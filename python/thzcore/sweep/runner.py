@@ -119,9 +119,10 @@ def run(
                 f"{', '.join(given)} applies to the ray backend only: the serial backend runs every task in "
                 "this process on the core's own threads (set RAYON_NUM_THREADS before starting to limit them)"
             )
-    if out is None and sweep.out is None:
+    # a spec's own out is checked when the spec is read
+    out_path = check_out(out) if out is not None else sweep.out
+    if out_path is None:
         raise ValueError("no output path: give out= (a spec from a file defaults to <spec stem>.parquet)")
-    out_path = check_out(out) if out is not None else sweep.out  # a spec's own out is checked when it is read
     points = plan(sweep)  # every check before anything runs
     engine = (
         SerialBackend()
