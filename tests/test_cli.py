@@ -293,12 +293,12 @@ def test_map_writes_png_npz_csv_and_reports_the_npz_minimum(tmp_path, capsys):
     png = tmp_path / "out" / "map.png"
     assert d["files"]["png"] == str(png) and png.stat().st_size > 5000
     assert png.read_bytes()[:4] == b"\x89PNG"
-    z = np.load(d["files"]["npz"])
-    iy, ix = np.unravel_index(np.argmin(z["max"]), z["max"].shape)
-    cell = d["optimum_cell"]
-    assert (cell["ix"], cell["iy"]) == (ix, iy)
-    assert cell["point"] == [z["xs"][ix], z["ys"][iy], z["best_z"][iy, ix]]
-    assert cell["max"] == z["max"].min()
+    with np.load(d["files"]["npz"]) as z:  # closed here, not whenever the GC runs
+        iy, ix = np.unravel_index(np.argmin(z["max"]), z["max"].shape)
+        cell = d["optimum_cell"]
+        assert (cell["ix"], cell["iy"]) == (ix, iy)
+        assert cell["point"] == [z["xs"][ix], z["ys"][iy], z["best_z"][iy, ix]]
+        assert cell["max"] == z["max"].min()
     assert (tmp_path / "out" / "map.csv").stat().st_size > 0
     assert (tmp_path / "out" / "map_profile.png").stat().st_size > 5000
     assert d["profile"]["best"]["max"] == min(d["profile"]["max"])

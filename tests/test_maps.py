@@ -57,11 +57,11 @@ def test_map_files_round_trip_and_mark_the_grid_minimum(tmp_path, scenario, sbs)
     m = outage_map(scenario, sbs, z=None, nx=5, nz=2, samples=SAMPLES, seed=0)
     cell = m.optimum_cell()
     assert cell["max"] == m.max.min()
-    npz = np.load(m.save_npz(tmp_path / "m.npz"))
-    np.testing.assert_array_equal(npz["max"], m.max)
-    iy, ix = np.unravel_index(np.argmin(npz["max"]), npz["max"].shape)
-    assert [npz["xs"][ix], npz["ys"][iy], npz["best_z"][iy, ix]] == cell["point"]
-    assert json.loads(str(npz["scenario_json"])) == scenario.to_dict()
+    with np.load(m.save_npz(tmp_path / "m.npz")) as npz:  # closed here, not whenever the GC runs
+        np.testing.assert_array_equal(npz["max"], m.max)
+        iy, ix = np.unravel_index(np.argmin(npz["max"]), npz["max"].shape)
+        assert [npz["xs"][ix], npz["ys"][iy], npz["best_z"][iy, ix]] == cell["point"]
+        assert json.loads(str(npz["scenario_json"])) == scenario.to_dict()
     with open(m.save_csv(tmp_path / "m.csv")) as fh:
         rows = list(csv.DictReader(fh))
     assert len(rows) == 25

@@ -118,7 +118,8 @@ def test_training_writes_a_loadable_checkpoint_and_resume_continues(tmp_path):
     tr = PaperTrainer.resume(tmp_path, progress=False)
     assert tr.model.num_timesteps == 3 * 4
     # the restored networks are the saved ones, tensor for tensor
-    saved = np.load(ckpt / "weights.npz")
+    with np.load(ckpt / "weights.npz") as npz:  # closed here, not whenever the GC runs
+        saved = {k: npz[k] for k in npz.files}
     layout = json.loads((ckpt / "weights.json").read_text())
     names = dict(p for p in layout["parameters"]["dict"])["policy"]["dict"]
     for name, node in names:
