@@ -400,17 +400,13 @@ def test_a_uav_below_the_ground_at_any_point_is_refused_before_task_1(tmp_path, 
     assert [p.job.params["uav"] for p in plan(load_spec(s))] == [[75.0, 75.0, 80.0], [300.0, 75.0, 200.0]]
 
 
-@pytest.mark.parametrize(
-    "params, needle",
-    [
-        ({"method": "mc", "rtol": 0.01}, "params.rtol applies only to method = 'quadrature'"),
-        ({"method": "quadrature", "samples": 5000}, "params.samples sets Monte Carlo draws"),
-    ],
-)
-def test_an_outage_option_its_method_ignores_is_refused_before_task_1(tmp_path, params, needle):
-    s = spec(params={"uav": [75, 75, 80], **params})
-    with pytest.raises(SpecError, match=needle):
-        serial(s, tmp_path / "o.parquet")
+def test_rtol_at_a_monte_carlo_point_is_refused_before_task_1(tmp_path):
+    # point 0 (quadrature) would run; point 1 would fail in thzcore.outage
+    s = spec(params={"uav": [75, 75, 80], "rtol": 0.01}, axes={"params.method": ["quadrature", "mc"]})
+    out = tmp_path / "o.parquet"
+    with pytest.raises(SpecError, match="point 1 .*params.rtol applies only to method = 'quadrature', not 'mc'"):
+        serial(s, out)
+    assert not out.exists() and not journal_path(out).exists()
 
 
 @pytest.mark.parametrize(

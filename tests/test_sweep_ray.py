@@ -101,8 +101,8 @@ def test_local_ray_gives_the_serial_table(tmp_path):
         "topology": {"kind": "uniform", "m": 4},
         "params": {"samples": 20_000},
         "axes": {
-            # z < 0 is refused by the core at run time: those rows fail and the sweep goes on.
-            "params.uav": [[75, 75, 80], [40, 100, 50], [75, 75, -5]],
+            # (a point the core would refuse, z < 0, is now refused before task 1: test_sweep.py)
+            "params.uav": [[75, 75, 80], [40, 100, 50], [300, 75, 200]],
             "params.method": ["mc", "quadrature"],
             "topology.seed": [0, 1],
         },
@@ -111,14 +111,15 @@ def test_local_ray_gives_the_serial_table(tmp_path):
     ray = run(spec, out=tmp_path / "ray.parquet", backend="ray", num_cpus=2)
     assert ray.node_addresses == ["127.0.0.2"] and all(is_loopback(a) for a in ray.node_addresses)
     a, b = ser.table.to_pylist(), ray.table.to_pylist()
-    assert len(a) == len(b) == 12 and ser.failed == ray.failed == 4
+    assert len(a) == len(b) == 12 and ser.failed == ray.failed == 0
     for x, y in zip(a, b, strict=True):
         assert {k: v for k, v in x.items() if k not in RUN_COLUMNS} == {
             k: v for k, v in y.items() if k not in RUN_COLUMNS
         }
         assert x["node_id"] is None and x["rayon_num_threads"] is None
         assert len(y["node_id"]) == 56 and y["node_ip"] == "127.0.0.2" and y["rayon_num_threads"] == 1
-    assert all(r["error"].startswith("ValueError: uav[2]") for r in b if r["params.uav"][2] < 0)
+    # outside the flight box, above the ground: computed, as by the calculator
+    assert all(0 <= r["max"] <= 1 for r in b if r["params.uav"][0] > 150)
 
 
 # -- a two-node cluster on the loopback -----------------------------------------------------------

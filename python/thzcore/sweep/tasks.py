@@ -75,10 +75,10 @@ def _uav_above_ground(uav: list[float]) -> None:
 
 def _outage_inputs(scenario: Scenario, params: dict[str, Any], given: frozenset[str]) -> None:
     _uav_above_ground(params["uav"])
+    # (thzcore.outage refuses rtol with Monte Carlo: here before task 1. `samples` is not refused
+    # with the quadrature: a method axis shares one [params] table, whose samples are the mc points')
     if params["method"] != "quadrature" and params["rtol"] is not None:
         raise ValueError(f"params.rtol applies only to method = 'quadrature', not {params['method']!r}")
-    if params["method"] == "quadrature" and "samples" in given:
-        raise ValueError("params.samples sets Monte Carlo draws; method = 'quadrature' draws none")
 
 
 def _allocation_inputs(scenario: Scenario, params: dict[str, Any], given: frozenset[str]) -> None:
