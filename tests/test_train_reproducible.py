@@ -13,9 +13,9 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import thzcore
+from thzcore.envs import UavThzEnv
 from thzcore.train.config import FullConfig
 from thzcore.train.export import pilot_arrays
-from thzcore.envs import UavThzEnv
 from thzcore.train.full import PilotSnapshots, make_training, train_full, train_seeds, training_scenario
 
 SC = thzcore.Scenario()
