@@ -129,6 +129,23 @@ def make_model(
     )
 
 
+def make_training(
+    scenario: Scenario, cfg: FullConfig, seed: int, tensorboard_log: str | None = None
+) -> tuple[Any, Any]:
+    """The seeded vector env and the TD3 model of a fresh training run."""
+    env = make_vec_env(scenario, cfg, seed)
+    model = make_model(env, scenario, cfg, seed, tensorboard_log=tensorboard_log)
+    reseed_copies(env, seed)
+    return env, model
+
+
+def reseed_copies(env: Any, seed: int) -> None:
+    """Puts back the training seeds of the copies (the module docstring): building TD3 with
+    ``seed`` reseeds its env with ``seed`` itself (copy i: ``seed + i``, the seeds of
+    ordinary topologies)."""
+    env.seed(train_seeds(seed, env.num_envs)[0])
+
+
 def exploration_noise(cfg: FullConfig, seed: int, n_envs: int) -> Any:
     """One :class:`JumpNoise` per copy, each with its own seeded generator."""
     from stable_baselines3.common.noise import ActionNoise, VectorizedActionNoise
@@ -182,6 +199,38 @@ class VecEpisodeRecorder(BaseCallback):
                         fh.write(",".join(str(row[k]) for k in row) + "\n")
                 self._sums[i], self._lens[i] = 0.0, 0
         return True
+
+
+class PilotSnapshots(BaseCallback):
+    """Calls ``export(n)`` with the model as it stands after ``n`` env steps for every
+    budget ``n`` of ``budgets``: the model :func:`train_full` with ``total_timesteps = n``
+    returns.
+
+    SB3 calls ``_on_step`` after each env step but before that step's gradient steps, so a
+    snapshot taken there misses the last ``gradient_steps`` updates (up to 1e-3 in an actor
+    weight with the defaults). The budget is noted there and exported when the next
+    rollout starts or the training ends, both after the gradient steps."""
+
+    def __init__(self, budgets: list[int], export: Callable[[int], None]):
+        super().__init__()
+        self.budgets = sorted(int(n) for n in budgets)
+        self.export = export
+        self._due: list[int] = []
+
+    def _on_step(self) -> bool:
+        while self.budgets and self.num_timesteps >= self.budgets[0]:
+            self._due.append(self.budgets.pop(0))
+        return True
+
+    def _flush(self) -> None:
+        while self._due:
+            self.export(self._due.pop(0))
+
+    def _on_rollout_start(self) -> None:
+        self._flush()
+
+    def _on_training_end(self) -> None:
+        self._flush()
 
 
 class _StepCheckpoint(BaseCallback):
@@ -239,11 +288,11 @@ def train_full(
             state=state,
             build=lambda tb: make_model(env, scenario, cfg, seed, tensorboard_log=tb),
         )
+        reseed_copies(env, seed)
         checkpoint.rewrite_episode_log(run_dir, history, variant="full")
     else:
-        env = make_vec_env(scenario, cfg, seed)
         tb = None if run_dir is None else str(Path(run_dir) / "tb")
-        model = make_model(env, scenario, cfg, seed, tensorboard_log=tb)
+        env, model = make_training(scenario, cfg, seed, tensorboard_log=tb)
     t0, c0 = time.perf_counter(), time.process_time()
 
     def save() -> None:
