@@ -76,20 +76,27 @@ def test_run_directory_checkpoints_resume_and_load_as_a_pilot(tmp_path):
     assert p.act(obs).shape == (3,)
 
 
-def test_ctrl_c_saves_the_run_before_stopping(tmp_path, monkeypatch):
+def _press_ctrl_c_at_step(monkeypatch, n):
+    """A KeyboardInterrupt at the recorder's ``n``-th step; returns the real ``_on_step``."""
     from thzcore.train import full
-    from thzcore.train.algorithm1 import TrainingInterrupted
 
-    calls = {"n": 0}
     real = full.VecEpisodeRecorder._on_step
+    calls = {"n": 0}
 
     def interrupt(self):
         calls["n"] += 1
-        if calls["n"] == 5:
+        if calls["n"] == n:
             raise KeyboardInterrupt
         return real(self)
 
     monkeypatch.setattr(full.VecEpisodeRecorder, "_on_step", interrupt)
+    return real
+
+
+def test_ctrl_c_saves_the_run_before_stopping(tmp_path, monkeypatch):
+    from thzcore.train.algorithm1 import TrainingInterrupted
+
+    _press_ctrl_c_at_step(monkeypatch, 5)
     cfg = FullConfig(total_timesteps=100, n_envs=2, learning_starts=4, batch_size=4, buffer_size=64)
     with pytest.raises(TrainingInterrupted):
         train_full(SC, cfg, seed=1, run_dir=tmp_path, progress=False)
@@ -101,16 +108,7 @@ def test_an_interrupted_pilot_run_resumes_from_its_data_only_checkpoint(tmp_path
     from thzcore.train import checkpoint, full
     from thzcore.train.interrupt import TrainingInterrupted
 
-    real = full.VecEpisodeRecorder._on_step
-    calls = {"n": 0}
-
-    def interrupt(self):
-        calls["n"] += 1
-        if calls["n"] == 30:
-            raise KeyboardInterrupt
-        return real(self)
-
-    monkeypatch.setattr(full.VecEpisodeRecorder, "_on_step", interrupt)
+    real = _press_ctrl_c_at_step(monkeypatch, 30)
     cfg = FullConfig(total_timesteps=120, n_envs=2, learning_starts=4, batch_size=4, buffer_size=256)
     with pytest.raises(TrainingInterrupted):
         train_full(SC, cfg, seed=1, run_dir=tmp_path, progress=False)
