@@ -112,10 +112,18 @@ const SCAN_PER_SIGMA: f64 = 3.0;
 /// Scan points per ray in the first block (two rays fill the `LANES` of one kernel
 /// block); later blocks take half as many.
 const SCAN_BLOCK: usize = 16;
-/// The scan of a ray stops where the Rayleigh tail is below `CUT max(atol, rtol M)`.
+/// The first block of a ray has at least this many radii (about 2.3 sigma, or 7/8 of a side lobe).
+const MIN_FIRST_SCAN: usize = 8;
+/// The scan of a ray stops where the Rayleigh tail is below `CUT max(atol, rtol M)`
+/// (`M`: the larger of the ray's rough mass and the link's outage so far).
 const CUT: f64 = 0.03;
-/// Root brackets are refined until their Rayleigh mass is below `ROOT_TOL max(atol, rtol M)`.
-const ROOT_TOL: f64 = 1e-3;
+/// Root brackets are refined until their Rayleigh mass is below `ROOT_TOL max(atol, rtol M)`;
+/// that mass (the root lies inside) is added to the error estimate.
+const ROOT_TOL: f64 = 2e-2;
+/// After the first step a root proposal is the secant moved this fraction of the
+/// bracket tolerance's width toward the end not moved last, so that an accurate
+/// secant closes the bracket.
+const NUDGE: f64 = 0.3;
 const MIN_STOP_LEVEL: u32 = 2;
 /// A link with side-lobe structure goes adaptive from this uniform level on (32 directions) at the earliest.
 const FEATURED_START_LEVEL: u32 = 2;
@@ -417,13 +425,24 @@ impl Bracket {
         Bracket { item, a, b, fa, fb, side: 0, iterations: 0, width_check: b - a, bisect: false, guess }
     }
 
-    /// The next point to evaluate: the first guess, the secant, or the midpoint.
-    fn proposal(&self) -> f64 {
+    /// The next point to evaluate: the first guess, the midpoint (safeguard), or the
+    /// secant moved by `nudge` toward the end that the last update left in place.
+    /// Once the secant is accurate the bracket then closes around it in one step:
+    /// otherwise the updates come from one side (the root is found long before the
+    /// bracket is narrow) and the far end waits for the Illinois halving.
+    fn proposal(&self, nudge: f64) -> f64 {
         let secant = (self.a * self.fb - self.b * self.fa) / (self.fb - self.fa);
+        let nudged = match self.side {
+            -1 => secant + nudge,
+            1 => secant - nudge,
+            _ => secant,
+        };
         if self.iterations == 0 && self.guess > self.a && self.guess < self.b {
             self.guess
         } else if self.bisect || !(secant > self.a && secant < self.b) {
             0.5 * (self.a + self.b)
+        } else if nudged > self.a && nudged < self.b {
+            nudged
         } else {
             secant
         }
@@ -580,19 +599,19 @@ impl Items {
 }
 
 /// The rays of link `i` in directions `angles` (radians).
-fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
+fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<RayResult> {
     let nc = plan.nc;
     let stride = plan.records.stride();
     let dirs: Vec<(f64, f64)> = angles.iter().map(|w| (w.cos(), w.sin())).collect();
     let mut evals = vec![0u64; dirs.len()];
-    let mut rays = scan(plan, i, &dirs, &mut evals);
+    let mut rays = scan(plan, i, &dirs, floor, &mut evals);
     let cuts: Vec<f64> = rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)).collect();
     add_interferer_nulls(plan, i, &dirs, &mut rays, &mut evals);
 
     // per-ray tolerance of each state from its rough mass
     let items = Items { nc };
     let tau: Vec<f64> = (0..dirs.len() * nc)
-        .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride)))
+        .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride).max(floor[slot % nc])))
         .collect();
 
     // roots (and near extrema) beyond which the ray holds less than a tenth of its
@@ -618,9 +637,10 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
         let (d, c) = (slot / nc, slot % nc);
         let first = &rays[d].rec[..stride];
         let mut inside = first[0].abs() < first[1 + c];
-        let (mut start, mut total, mut count) = (0.0, 0.0, 0);
+        let (mut start, mut total, mut count, mut unsure) = (0.0, 0.0, 0, 0.0);
         while next < roots.len() && roots[next].0 == slot {
-            let x = roots[next].1;
+            let (x, width) = (roots[next].1, roots[next].2);
+            unsure += width;
             if inside {
                 total += mass(start, x, plan.inv_2s2);
             }
@@ -635,7 +655,7 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
         let r = &mut out[d];
         r.near_r[c] = near[slot];
         r.mass[c] = total;
-        r.tail[c] = tail(cuts[d], plan.inv_2s2);
+        r.tail[c] = tail(cuts[d], plan.inv_2s2) + unsure;
         r.roots[c] = count;
     }
     out
@@ -643,7 +663,7 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
 
 /// Step 1: uniform samples of every ray, in blocks of `SCAN_BLOCK` radii, until the tail
 /// beyond the last is below `CUT` of the ray's tolerance.
-fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Vec<Ray> {
+fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: &mut [u64]) -> Vec<Ray> {
     let stride = plan.records.stride();
     let cap = SCAN_BLOCK + SCAN_BLOCK / 2;
     let mut rays: Vec<Ray> = (0..dirs.len())
@@ -656,9 +676,14 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Ve
     let mut open: Vec<usize> = (0..dirs.len()).collect();
     let mut start = 0;
     let mut out = Vec::new();
+    // The first block reaches about 5 sigma, or only as far as the link's outage so far
+    // needs (no ray of a round after the first stops before that radius); later blocks
+    // extend in quarter steps.
+    let cut = (0..plan.nc).map(|c| CUT * plan.ray_tol(floor[c])).fold(f64::INFINITY, f64::min);
+    let needed = plan.tails.iter().position(|&t| t <= cut).map_or(SCAN_BLOCK, |k| k + 1);
+    let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);
     while !open.is_empty() {
-        // the first block reaches about 5 sigma; later ones extend in quarter steps
-        let end = (start + if start == 0 { SCAN_BLOCK } else { SCAN_BLOCK / 4 }).min(plan.k_limit + 1);
+        let end = (start + if start == 0 { first } else { SCAN_BLOCK / 4 }).min(plan.k_limit + 1);
         // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
         let skip = usize::from(start == 0);
         let radii: Vec<f64> = (start..end).map(|j| j as f64 * plan.h).collect();
@@ -686,7 +711,8 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Ve
         open.retain(|&d| {
             let ray = &rays[d];
             let t = *ray.tail.last().unwrap_or(&1.0);
-            start <= plan.k_limit && (0..plan.nc).any(|c| t > CUT * plan.ray_tol(ray.rough_mass(c, stride)))
+            start <= plan.k_limit
+                && (0..plan.nc).any(|c| t > CUT * plan.ray_tol(ray.rough_mass(c, stride).max(floor[c])))
         });
     }
     rays
@@ -788,7 +814,7 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
     }
     let mut live = brackets;
     while !live.is_empty() {
-        let xs: Vec<f64> = live.iter().map(|(_, _, br)| br.proposal()).collect();
+        let xs: Vec<f64> = live.iter().map(|(_, _, br)| br.proposal(0.0)).collect();
         let pts: Vec<[f64; 2]> = live.iter().zip(&xs).map(|((d, _, _), &x)| point(*d, x)).collect();
         let js: Vec<usize> = live.iter().map(|v| v.1).collect();
         let mut at = vec![0.0; pts.len()];
@@ -956,12 +982,20 @@ fn refine(
     mut live: Vec<Bracket>,
     tau: &[f64],
     evals: &mut [u64],
-) -> Vec<(usize, f64)> {
+) -> Vec<(usize, f64, f64)> {
     let stride = plan.records.stride();
     let mut roots = Vec::with_capacity(live.len());
     let mut values = Vec::new();
     while !live.is_empty() {
-        let xs: Vec<f64> = live.iter().map(Bracket::proposal).collect();
+        let xs: Vec<f64> = live
+            .iter()
+            .map(|br| {
+                // a fraction of the width whose Rayleigh mass is the bracket's tolerance
+                let x = 0.5 * (br.a + br.b);
+                let density = 2.0 * x * plan.inv_2s2 * tail(x, plan.inv_2s2);
+                br.proposal(NUDGE * tau[items.slot(br.item)] / density)
+            })
+            .collect();
         let props: Vec<[f64; 2]> = live
             .iter()
             .zip(&xs)
@@ -977,8 +1011,9 @@ fn refine(
         for (n, mut br) in live.into_iter().enumerate() {
             br.update(xs[n], items.margin(br.item, &values[n * stride..(n + 1) * stride]));
             let slot = items.slot(br.item);
-            if mass(br.a, br.b, plan.inv_2s2) <= tau[slot] || br.tiny() || br.iterations >= MAX_ROOT_ITERATIONS {
-                roots.push((slot, br.root()));
+            let width = mass(br.a, br.b, plan.inv_2s2);
+            if width <= tau[slot] || br.tiny() || br.iterations >= MAX_ROOT_ITERATIONS {
+                roots.push((slot, br.root(), width));
             } else {
                 next.push(br);
             }
@@ -1292,6 +1327,11 @@ impl LinkQuad {
         }
     }
 
+    /// The next round of link `link`.
+    fn next_task(&self, link: usize) -> Task {
+        Task { link, keys: self.next_keys(), floor: if self.rounds == 0 { [0.0; 2] } else { self.q } }
+    }
+
     /// Levels in the sense of the uniform rule: the finest spacing is `2 pi / (8 2^levels)`.
     fn levels(&self) -> u32 {
         let finest = match &self.leaves {
@@ -1306,19 +1346,33 @@ impl LinkQuad {
     }
 }
 
+/// The directions of one link that a round computes, with the link's outage per
+/// state so far (0 before its first round): a ray works to the tolerance of the
+/// larger of its own mass and this one, since the link's error budget is
+/// `max(atol, rtol q)`, not that of each ray.
+#[derive(Debug, Clone)]
+struct Task {
+    link: usize,
+    keys: Vec<u64>,
+    floor: [f64; 2],
+}
+
 /// Computes the rays `(link, keys)` of every task, in parallel, in a fixed order.
-fn run_tasks(plan: &Plan<'_>, tasks: &[(usize, Vec<u64>)], cancel: &Cancel) -> Vec<Vec<(u64, RayResult)>> {
-    let chunks: Vec<(usize, usize, &[u64])> =
-        tasks.iter().enumerate().flat_map(|(t, (i, keys))| keys.chunks(CHUNK_DIRS).map(move |c| (t, *i, c))).collect();
+fn run_tasks(plan: &Plan<'_>, tasks: &[Task], cancel: &Cancel) -> Vec<Vec<(u64, RayResult)>> {
+    let chunks: Vec<(usize, usize, [f64; 2], &[u64])> = tasks
+        .iter()
+        .enumerate()
+        .flat_map(|(t, task)| task.keys.chunks(CHUNK_DIRS).map(move |c| (t, task.link, task.floor, c)))
+        .collect();
     let parts: Vec<(usize, Vec<(u64, RayResult)>)> = chunks
         .par_iter()
-        .map(|&(t, i, keys)| {
+        .map(|&(t, i, floor, keys)| {
             // once cancelled, the remaining chunks are skipped (the caller discards the round)
             if cancel.is_cancelled() {
                 return (t, Vec::new());
             }
             let angles: Vec<f64> = keys.iter().map(|&k| angle(k)).collect();
-            (t, keys.iter().copied().zip(link_rays(plan, i, &angles)).collect())
+            (t, keys.iter().copied().zip(link_rays(plan, i, &angles, floor)).collect())
         })
         .collect();
     let mut out: Vec<Vec<(u64, RayResult)>> = vec![Vec::new(); tasks.len()];
@@ -1452,15 +1506,15 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions, cancel: &C
         if active.is_empty() {
             break;
         }
-        let tasks: Vec<(usize, Vec<u64>)> = active.iter().map(|&i| (i, quads[i].next_keys())).collect();
+        let tasks: Vec<Task> = active.iter().map(|&i| quads[i].next_task(i)).collect();
         // The round would take the work past the budget (its new directions at the
         // rays' mean cost so far): stop with the last estimate, unconverged. The
         // first two uniform levels always run, to have an error estimate.
         let used: u64 = quads.iter().map(LinkQuad::link_evals).sum();
         let projected: f64 = tasks
             .iter()
-            .map(|(i, keys)| {
-                let q = &quads[*i];
+            .map(|Task { link, keys, .. }| {
+                let q = &quads[*link];
                 let per_ray =
                     if q.rays.is_empty() { SCAN_BLOCK as f64 } else { q.link_evals() as f64 / q.rays.len() as f64 };
                 keys.len() as f64 * per_ray
@@ -1475,8 +1529,8 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions, cancel: &C
         }
         let results = run_tasks(&plan, &tasks, cancel);
         cancel.check()?;
-        for ((i, _), rays) in tasks.iter().zip(results) {
-            quads[*i].finish_round(rays, &plan, resolve_level, opts.max_levels);
+        for (task, rays) in tasks.iter().zip(results) {
+            quads[task.link].finish_round(rays, &plan, resolve_level, opts.max_levels);
         }
     }
 
@@ -1694,7 +1748,8 @@ mod tests {
         let angles: Vec<f64> = (0..nd).map(|d| 2.0 * PI * (d as f64 + 0.5) / nd as f64).collect();
         let mut q = vec![0.0; nc * m];
         for i in 0..m {
-            let rays: Vec<RayResult> = angles.par_chunks(CHUNK_DIRS).flat_map(|c| link_rays(&plan, i, c)).collect();
+            let rays: Vec<RayResult> =
+                angles.par_chunks(CHUNK_DIRS).flat_map(|c| link_rays(&plan, i, c, [0.0; 2])).collect();
             for c in 0..nc {
                 q[c * m + i] = rays.iter().map(|r| r.mass[c]).sum::<f64>() / nd as f64;
             }
@@ -1818,7 +1873,7 @@ mod scratch {
             let mut lq = LinkQuad::new(1, 0.1);
             while !lq.done {
                 let keys = lq.next_keys();
-                let r = run_tasks(&plan, &[(i, keys)], &Cancel::never()).remove(0);
+                let r = run_tasks(&plan, &[Task { link: i, keys, floor: [0.0; 2] }], &Cancel::never()).remove(0);
                 lq.finish_round(r, &plan, 2, 10);
             }
             let nroots: Vec<u32> = lq.rays.values().map(|r| r.roots[0]).collect();
