@@ -134,6 +134,8 @@ const DIRECTIONS_PER_LOBE: f64 = 4.0;
 /// levels) is one task, so that the root refinement of all of them shares each kernel
 /// block of `LANES` points (fewer, fuller blocks than 8 directions a task).
 const CHUNK_DIRS: usize = 32;
+/// Links whose block amplitudes [`eval_link`] keeps on the stack.
+const STACK_LINKS: usize = 8;
 const PROBE_ROUNDS: u32 = 6;
 const MAX_ROOT_ITERATIONS: u32 = 100;
 /// A margin extremum within this fraction of `tau` of zero marks a ray as near a
@@ -307,7 +309,15 @@ dispatched! {
     /// `m` patterns per point.
     fn eval_link(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
         let stride = plan.records.stride();
-        let mut amp = vec![[0.0; LANES]; plan.links.m];
+        // the amplitudes of a block on the stack for up to STACK_LINKS links (no allocation per call)
+        let mut stack = [[0.0; LANES]; STACK_LINKS];
+        let mut heap = Vec::new();
+        let amp: &mut [[f64; LANES]] = if plan.links.m <= STACK_LINKS {
+            &mut stack[..plan.links.m]
+        } else {
+            heap.resize(plan.links.m, [0.0; LANES]);
+            &mut heap
+        };
         let mut tx = [0.0; LANES];
         let mut ty = [0.0; LANES];
         for (b, chunk) in pts.chunks(LANES).enumerate() {
@@ -316,10 +326,10 @@ dispatched! {
                 ty[l] = p[1];
             }
             let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
-            plan.links.link_amplitudes(i, &block, &mut amp);
+            plan.links.link_amplitudes(i, &block, amp);
             for l in 0..chunk.len() {
                 let at = (b * LANES + l) * stride;
-                record(plan, i, &amp, l, &mut out[at..at + stride]);
+                record(plan, i, amp, l, &mut out[at..at + stride]);
             }
         }
     }
@@ -986,39 +996,35 @@ fn refine(
     let stride = plan.records.stride();
     let mut roots = Vec::with_capacity(live.len());
     let mut values = Vec::new();
+    let (mut xs, mut props, mut next) = (Vec::new(), Vec::new(), Vec::with_capacity(live.len()));
     while !live.is_empty() {
-        let xs: Vec<f64> = live
-            .iter()
-            .map(|br| {
-                // a fraction of the width whose Rayleigh mass is the bracket's tolerance
-                let x = 0.5 * (br.a + br.b);
-                let density = 2.0 * x * plan.inv_2s2 * tail(x, plan.inv_2s2);
-                br.proposal(NUDGE * tau[items.slot(br.item)] / density)
-            })
-            .collect();
-        let props: Vec<[f64; 2]> = live
-            .iter()
-            .zip(&xs)
-            .map(|(br, &x)| {
-                let d = items.ray(br.item);
-                evals[d] += 1;
-                [x * dirs[d].0, x * dirs[d].1]
-            })
-            .collect();
+        xs.clear();
+        xs.extend(live.iter().map(|br| {
+            // a fraction of the width whose Rayleigh mass is the bracket's tolerance
+            let x = 0.5 * (br.a + br.b);
+            let density = 2.0 * x * plan.inv_2s2 * tail(x, plan.inv_2s2);
+            br.proposal(NUDGE * tau[items.slot(br.item)] / density)
+        }));
+        props.clear();
+        props.extend(live.iter().zip(&xs).map(|(br, &x)| {
+            let d = items.ray(br.item);
+            evals[d] += 1;
+            [x * dirs[d].0, x * dirs[d].1]
+        }));
         values.resize(props.len() * stride, 0.0);
         eval_link(plan, i, &props, &mut values);
-        let mut next = Vec::with_capacity(live.len());
-        for (n, mut br) in live.into_iter().enumerate() {
+        next.clear();
+        for (n, br) in live.iter_mut().enumerate() {
             br.update(xs[n], items.margin(br.item, &values[n * stride..(n + 1) * stride]));
             let slot = items.slot(br.item);
             let width = mass(br.a, br.b, plan.inv_2s2);
             if width <= tau[slot] || br.tiny() || br.iterations >= MAX_ROOT_ITERATIONS {
                 roots.push((slot, br.root(), width));
             } else {
-                next.push(br);
+                next.push(*br);
             }
         }
-        live = next;
+        std::mem::swap(&mut live, &mut next);
     }
     roots.sort_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
     roots
@@ -1215,20 +1221,21 @@ impl LinkQuad {
     /// Leaves whose error estimate exceeds an equal share of half the tolerance, and
     /// leaves around a ray that passes near a feature while their rays are more than
     /// `NEAR_SPACING` side-lobe widths apart there (an island could hide between them).
-    fn to_split(&self) -> Vec<(u64, u64)> {
+    /// `errors`: the error estimate of every leaf, in leaf order.
+    fn to_split(&self, errors: &[[f64; 2]]) -> Vec<(u64, u64)> {
         let Some(leaves) = &self.leaves else { return Vec::new() };
         let n = leaves.len() as f64;
         leaves
             .iter()
-            .filter(|(&a, &b)| {
-                let (_, e, _) = self.leaf(a, b);
+            .zip(errors)
+            .filter(|((&a, &b), e)| {
                 let spacing = PI * (b - a) as f64 / FULL_TURN as f64;
                 let near = [a, a + (b - a) / 2, b]
                     .iter()
                     .any(|&k| self.ray(k).near_r.iter().any(|&r| spacing * r > NEAR_SPACING * self.lobe));
                 b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n))
             })
-            .map(|(&a, &b)| (a, b))
+            .map(|((&a, &b), _)| (a, b))
             .collect()
     }
 
@@ -1275,11 +1282,14 @@ impl LinkQuad {
             let n = FULL_TURN / step;
             self.leaves = Some((0..n / 2).map(|k| (2 * k * step, 2 * (k + 1) * step)).collect());
         }
+        let mut leaf_errors = Vec::new();
         let (q, err, tails) = match &self.leaves {
             Some(leaves) => {
                 let (mut q, mut e, mut t) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+                leaf_errors.reserve(leaves.len());
                 for (&a, &b) in leaves {
                     let (v, err, tl) = self.leaf(a, b);
+                    leaf_errors.push(err);
                     for c in 0..self.nc {
                         q[c] += v[c];
                         e[c] += err[c];
@@ -1314,7 +1324,7 @@ impl LinkQuad {
             self.tol[c] = plan.atol.max(plan.rtol * q[c]);
         }
         self.q = q;
-        self.splits = self.to_split();
+        self.splits = self.to_split(&leaf_errors);
         let ok = (0..self.nc).all(|c| self.err[c] <= self.tol[c]);
         let adaptive = self.leaves.is_some();
         if ok && (adaptive || (level >= resolve_level.max(MIN_STOP_LEVEL) && !self.featured)) {
