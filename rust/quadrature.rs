@@ -1030,18 +1030,22 @@ fn refine(
     roots
 }
 
-/// Outage in every (state, link) at zero fluctuation, with exactly the Monte Carlo test.
-fn boresight(links: &LinkSet, noise: &[f64]) -> Vec<f64> {
-    let m = links.m;
-    let block = FluctuationBlock::from_angles(&[0.0], &[0.0]);
-    let mut q = vec![0.0; noise.len()];
-    for i in 0..m {
-        let (s, int) = links.link_powers(i, &block);
-        for c in 0..noise.len() / m {
-            q[c * m + i] = if s[0] < links.gamma_th * (int[0] + noise[c * m + i]) { 1.0 } else { 0.0 };
+dispatched! {
+    /// Outage in every (state, link) at zero fluctuation, with exactly the Monte Carlo
+    /// test (dispatched like the kernels: the baseline build would call `fma` in software
+    /// for every fused multiply-add of the 32-lane block, about 150 us for six links).
+    fn boresight(links: &LinkSet, noise: &[f64]) -> Vec<f64> {
+        let m = links.m;
+        let block = FluctuationBlock::from_angles(&[0.0], &[0.0]);
+        let mut q = vec![0.0; noise.len()];
+        for i in 0..m {
+            let (s, int) = links.link_powers(i, &block);
+            for c in 0..noise.len() / m {
+                q[c * m + i] = if s[0] < links.gamma_th * (int[0] + noise[c * m + i]) { 1.0 } else { 0.0 };
+            }
         }
+        q
     }
-    q
 }
 
 /// Noise per (state, link): LoS, then NLoS when it is not blocked.
