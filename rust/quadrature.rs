@@ -22,7 +22,7 @@
 //! and a band narrower than the scan step can lie between two scan points that
 //! both show a comfortable margin. `phi` changes sign across the null, so the band
 //! always shows as two sign changes of the margins.
-//! 1. Scan `r_j = j h`, `h = min(lobe / 8, sigma / 3)`, `lobe = 2 / N_max` rad (one
+//! 1. Scan `r_j = j h`, `h = min(lobe / 8, sigma / 2.5)`, `lobe = 2 / N_max` rad (one
 //!    side-lobe width: every direction cosine moves by at most `|dTheta|`), 16
 //!    points (about 5 sigma; `r = 0`, common to every ray, evaluated once) and then
 //!    4 at a time, until the Rayleigh tail beyond
@@ -108,7 +108,7 @@ const FIRST_DIRECTIONS: u64 = 8;
 const KEY_BITS: u32 = 40;
 const FULL_TURN: u64 = 1 << KEY_BITS;
 const SCAN_PER_LOBE: f64 = 8.0;
-const SCAN_PER_SIGMA: f64 = 3.0;
+const SCAN_PER_SIGMA: f64 = 2.5;
 /// Scan points per ray in the first block (two rays fill the `LANES` of one kernel
 /// block); later blocks take half as many.
 const SCAN_BLOCK: usize = 16;
@@ -1744,8 +1744,8 @@ mod tests {
         }
     }
 
-    /// A fine uniform polar grid (8192 directions at half-offsets, a scan three times
-    /// denser, roots to 1e-9 relative): the reference of the angular rule. Its radial
+    /// A fine uniform polar grid (8192 directions at half-offsets, a scan of 1/24 side lobe and sigma / 9,
+    /// roots to 1e-9 relative): the reference of the angular rule. Its radial
     /// part is checked against closed forms elsewhere; here it only needs the
     /// directions to be far too many for any cusp or island to matter.
     fn dense_grid(sc: &Scenario, links: &LinkSet) -> Vec<f64> {
@@ -1756,7 +1756,8 @@ mod tests {
         let atol = 1e-15;
         let r_limit = sigma * (-2.0 * (0.01f64 * atol).ln()).sqrt();
         let n_max = links.n_tx.iter().copied().max().unwrap();
-        let h = (2.0 / n_max as f64 / (3.0 * SCAN_PER_LOBE)).min(sigma / (3.0 * SCAN_PER_SIGMA));
+        // fixed, not tied to the rule's own constants: 1/24 of a side lobe, sigma / 9
+        let h = (2.0 / n_max as f64 / 24.0).min(sigma / 9.0);
         let plan = Plan::new(links, noise, sigma, h, r_limit, 1e-9, atol);
         let nd = 8192;
         let angles: Vec<f64> = (0..nd).map(|d| 2.0 * PI * (d as f64 + 0.5) / nd as f64).collect();
