@@ -1775,11 +1775,16 @@ mod tests {
     /// Checks every conditional outage of one case against the dense grid: within the
     /// tolerance and within the reported error. Returns the worst actual / tolerance.
     fn check_against_dense_grid(sc: &Scenario, job: &Job, geometry: Geometry, label: &str) -> f64 {
+        check_tolerances(sc, job, geometry, label, &[1e-2, 1e-3])
+    }
+
+    /// [`check_against_dense_grid`] at the given relative tolerances.
+    fn check_tolerances(sc: &Scenario, job: &Job, geometry: Geometry, label: &str, rtols: &[f64]) -> f64 {
         let links = LinkSet::new(sc, &job.topology, None, geometry).unwrap();
         let reference = dense_grid(sc, &links);
         let m = links.m;
         let mut worst = 0.0f64;
-        for rtol in [1e-2, 1e-3] {
+        for &rtol in rtols {
             let est =
                 outage_quadrature(sc, job, &QuadratureOptions { rtol, ..QuadratureOptions::new(geometry) }).unwrap();
             assert!(est.converged, "{label} rtol {rtol}");
@@ -1833,6 +1838,26 @@ mod tests {
         ];
         let j = job([40.23856271908148, 44.22419472336178, 58.44781164759948], sbs);
         check_against_dense_grid(&island, &j, Geometry::Exact3d, "island");
+    }
+
+    /// Loose tolerances, where a ray's own tolerance gives way to the link's (its rays
+    /// are cut off and their roots located to a share of `rtol q`, not of `rtol M`)
+    /// and the root brackets are widest: the error estimate (which holds the tails and
+    /// the bracket masses) must still cover the actual error against the dense grid.
+    /// Cases: one link in a sector of strong interference (the rays' masses differ
+    /// by orders of magnitude), the bench's six links with NLoS, one high-margin link
+    /// whose outage is the narrow null bands.
+    #[test]
+    fn loose_tolerances_stay_honest() {
+        let sector = Scenario { pt_w: vec![1.0, 3.0, 0.01, 0.01, 0.01, 0.01], gamma_th_db: 3.0, ..Scenario::default() };
+        let j = job([75.0, 75.0, 70.0], vec![[30.0, 80.0], [120.0, 75.0]]);
+        check_tolerances(&sector, &j, Geometry::Exact3d, "sector", &[0.05, 0.3]);
+        let nlos = Scenario { nlos_loss_db: Some(10.0), ..Scenario::default() };
+        let sbs = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
+        check_tolerances(&nlos, &job([91.3, 115.5, 66.4], sbs), Geometry::Exact3d, "six links", &[0.05, 0.3]);
+        let nulls = Scenario { sigma_theta_deg: 3.0, pt_w: vec![10.0; 6], gamma_th_db: -10.0, ..Scenario::default() };
+        let j = job([75.0, 75.0, 60.0], vec![[75.0, 75.0]]);
+        check_tolerances(&nulls, &j, Geometry::Exact3d, "null bands", &[0.05, 0.3]);
     }
 
     /// On demand (`cargo test --release -- --ignored honesty_sweep`; CASES, SEED):
