@@ -23,11 +23,14 @@
 //! both show a comfortable margin. `phi` changes sign across the null, so the band
 //! always shows as two sign changes of the margins.
 //! 1. Scan `r_j = j h`, `h = min(lobe / 8, sigma / 2.5)`, `lobe = 2 / N_max` rad (one
-//!    side-lobe width: every direction cosine moves by at most `|dTheta|`), 16
-//!    points (about 5 sigma; `r = 0`, common to every ray, evaluated once) and then
-//!    4 at a time, until the Rayleigh tail beyond
-//!    the last point is below `CUT max(atol, rtol M)` (3 %) for the ray's own rough
-//!    outage mass `M` (or below `atol / 100`); that tail is added to the error.
+//!    side-lobe width: every direction cosine moves by at most `|dTheta|`), a first
+//!    block of up to 16 points (about 5 sigma, fewer once the link's outage so far
+//!    says where the cut-off will be; `r = 0`, common to every ray, evaluated once)
+//!    and then 4 at a time, until the Rayleigh tail beyond the last point is below
+//!    `CUT max(atol, rtol M)` (3 %), `M` the larger of the ray's own rough outage
+//!    mass and the link's outage from its earlier rounds (the link's error budget is
+//!    `rtol q`, so a ray with little outage of its own need not be followed to
+//!    `atol`); that tail is added to the error.
 //! 2. Interferer nulls: where an interferer carries most of `gamma_th (I + N)` in an
 //!    outage stretch and its amplitude crosses zero (a sign change between samples,
 //!    or a near miss seen by a parabola), its zero is located on that one pattern
@@ -37,8 +40,12 @@
 //!    crossing (or a much deeper dip) is probed by successive parabolic
 //!    interpolation.
 //! 4. Brackets are refined by Illinois steps (inverse-cubic start, bisection
-//!    safeguard) until the Rayleigh mass inside is below `1e-3 max(atol, rtol M)`,
-//!    and the exact Rayleigh masses of the outage intervals are summed.
+//!    safeguard; after the first step the secant is moved a little toward the end
+//!    that did not move, so that an accurate secant closes the bracket instead of
+//!    approaching the root from one side) until the Rayleigh mass inside is below
+//!    `ROOT_TOL max(atol, rtol M)` (2 %); the exact Rayleigh masses of the outage
+//!    intervals are summed and the final bracket masses (the root lies inside) are
+//!    added to the error.
 //!
 //! **Over directions**: `w = 2 pi key / 2^40` with dyadic keys; a round reuses every
 //! direction computed before. A link starts with the periodic trapezoid rule on
@@ -62,7 +69,8 @@
 //! **Error control** per link and state: uniform rule, `max(|q_l - q_(l-1)|,
 //! |q_(l-1) - q_(l-2)| / 2)` (no better than first-order convergence per doubling is
 //! assumed); adaptive, the sum of the leaf estimates, and no less than what the last
-//! round moved the result; plus, in both, the Rayleigh tail beyond the cut-offs. A
+//! round moved the result; plus, in both, the Rayleigh tail beyond the cut-offs and
+//! the masses of the final root brackets. A
 //! link stops when its estimate is within `max(atol, rtol q)`, not before level 2
 //! (two differences) and not before the directions put 4 points on every side-lobe
 //! width at radius 3 sigma (`n >= 2 pi 3 sigma 4 / lobe`; coarser grids can agree by
