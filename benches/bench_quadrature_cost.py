@@ -4,7 +4,8 @@ On 200 seeded UAV positions over the six SBSs of benches/core.rs (default scenar
 times one 6-link ``thzcore.outage`` call per position with ``method="quadrature"`` at
 rtol 1e-2 and 1e-3 and with the 4096-draw Monte Carlo, interleaved position by
 position so that machine noise hits every method alike, and prints the per-call
-medians and the ratios quadrature / Monte Carlo. It also times the same 200
+medians and the ratios quadrature / Monte Carlo, with the quadrature's mean number of
+single-link SINR evaluations per call (deterministic: the work, free of machine noise). It also times the same 200
 positions in one ``outage_many`` call (the quadrature positions entry point), and
 checks the actual error of every conditional outage against a rtol = 1e-6 run:
 ``max |q - q_ref| / (rtol q_ref)`` must stay below 1 and the reported error must
@@ -64,13 +65,18 @@ def main() -> None:
     for u in uavs:
         for name, fn in calls.items():
             times[name].append(per_call(fn, args.repeats, u))
+    # single-link SINR evaluations per call (``samples`` counts them per fluctuation point of all links)
+    evals = {
+        name: statistics.mean(fn(u).samples * len(SBS) for u in uavs) for name, fn in calls.items() if "quad" in name
+    }
     batch = per_call(lambda: thzcore.outage_many(sc, uavs, SBS, method="quadrature", rtol=1e-2), args.repeats)
     loop = sum(times["quad 1e-2"])
     mc = statistics.median(times["mc 4096"])
     print(f"{args.positions} positions, 6 links, load average at start {load:.2f}")
     for name, t in times.items():
         med = statistics.median(t)
-        print(f"  {name:10s} median {med * 1e3:7.3f} ms/call  ({med / mc:.2f}x the 4096-draw Monte Carlo)")
+        work = f", {evals[name]:.0f} single-link SINR evaluations/call" if name in evals else ""
+        print(f"  {name:10s} median {med * 1e3:7.3f} ms/call  ({med / mc:.2f}x the 4096-draw Monte Carlo{work})")
     print(f"  outage_many quadrature 1e-2, {args.positions} positions in one call: {batch * 1e3:.1f} ms ")
     print(f"    ({batch / args.positions * 1e3:.3f} ms/position; the per-position loop {loop * 1e3:.1f} ms)")
     if args.no_check:
