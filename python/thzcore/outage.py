@@ -43,9 +43,10 @@ REWARD_METHOD: Method = "quadrature"
 with ``REWARD_SAMPLES`` draws is the alternative."""
 REWARD_QUADRATURE_RTOL = 1e-2
 """Relative tolerance of the reward's quadrature on each conditional outage. Measured
-on 200 random 6-SBS positions: 0.80 ms a call against 1.4 ms at the core's default
-1e-3, with actual errors of the network outage below 6e-5 relative (4096-draw Monte
-Carlo: 0.63 ms, median error 0.7 %, up to 4 %)."""
+on 200 random 6-SBS positions (``benches/bench_quadrature_cost.py``'s, in one run at load
+5.8): 0.51 ms a call against 0.85 ms at the core's default 1e-3 and 0.50 ms for the
+4096-draw Monte Carlo (median error 0.7 %, up to 4 %), with actual errors of the network
+outage below 2e-6 relative against a rtol 1e-6 run."""
 REWARD_SAMPLES = 4096
 """Monte Carlo draws per reward with ``method="mc"``: one chunk of the core (stderr
 about 0.005 at P_out = 0.1)."""
