@@ -173,6 +173,14 @@ MUTANTS = [
         rebuild=True,
     ),
     Mutant(
+        "quadrature-rays-cut-far-above-the-links-tolerance",
+        "rust/quadrature.rs",
+        "    let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);\n",
+        "    let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);\n"
+        "    let floor = [floor[0] * 1e3, floor[1] * 1e3];\n",
+        ("cargo", "test", "--release", "--quiet", "loose_tolerances_stay_honest"),
+    ),
+    Mutant(
         "quadrature-round-ignores-ctrl-c",
         "rust/quadrature.rs",
         "            if cancel.is_cancelled() {\n                return (t, Vec::new());",
