@@ -69,20 +69,29 @@ def actuate(scenario: Scenario, mode: str, position: np.ndarray, velocity: np.nd
         return Actuation(
             step.position, step.velocity, step.stopped, mean_accel, step.max_accel, target, step.positions, step.braked
         )
+    # plain floats: the same operations as on (3,) arrays, bit for bit (kinematics.Vec3)
+    ax, ay, az = np.asarray(action, dtype=np.float64).tolist()
+    scale = max(1.0, kinematics.norm3(ax, ay, az))
+    ux, uy, uz = ax / scale, ay / scale, az / scale
+    vel = kinematics.as_xyz(velocity)
     if mode == "acceleration":
-        accel = sc.a_max * unit_ball(action)
+        accel = (sc.a_max * ux, sc.a_max * uy, sc.a_max * uz)
     elif mode == "velocity":
-        accel = kinematics.clip_norm((sc.v_max * unit_ball(action) - velocity) / sc.dt, sc.a_max)
+        v_max, dt = sc.v_max, sc.dt
+        accel = kinematics.clip_norm3(
+            (v_max * ux - vel[0]) / dt, (v_max * uy - vel[1]) / dt, (v_max * uz - vel[2]) / dt, sc.a_max
+        )
     else:
         raise ValueError(f"action mode = {mode!r} is out of range: allowed one of {', '.join(ACTION_MODES)}")
-    move = kinematics.accel_step(sc, position, velocity, accel)
+    pos, new_vel, acc, stopped, braked = kinematics.accel_step_xyz(sc, kinematics.as_xyz(position), vel, accel)
+    end = np.array(pos)
     return Actuation(
-        move.position,
-        move.velocity,
-        move.stopped,
-        move.acceleration,
-        float(np.linalg.norm(move.acceleration)),
+        end,
+        np.array(new_vel),
+        np.array(stopped),
+        np.array(acc),
+        kinematics.norm3(*acc),
         None,
-        move.position[None, :].copy(),
-        move.braked,
+        end[None, :].copy(),
+        np.array(braked),
     )

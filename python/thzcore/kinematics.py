@@ -84,12 +84,56 @@ class MotionStep:
     """(3,) bool: axes on which the braking constraint changed the commanded acceleration."""
 
 
+def norm3(x: float, y: float, z: float) -> float:
+    """``float(np.linalg.norm((x, y, z)))`` bit for bit, for the hot path on plain floats.
+
+    numpy's norm of a vector is the square root of its BLAS dot product, which may fuse the
+    multiply-adds (it does on this build), so ``math.sqrt(x * x + y * y + z * z)`` differs from
+    it in the last bit for about one vector in ten; a different last bit would change every
+    trajectory after it. So this takes the same dot product, without the wrapper of
+    ``np.linalg.norm`` (a third of its cost)."""
+    v = np.array((x, y, z))
+    return math.sqrt(v.dot(v))
+
+
+_DECISIVE = 1e-12
+"""Relative margin beyond which ``x*x + y*y + z*z`` in plain floats (at most five roundings)
+decides ``|v| <= r`` the same way as the dot product of :func:`norm3` (at most three)."""
+
+
+def _within(x: float, y: float, z: float, radius: float) -> bool:
+    """``norm3(x, y, z) <= radius``, from the plain sum unless it is within the margin."""
+    s = x * x + y * y + z * z
+    r2 = radius * radius
+    if s < r2 * (1.0 - _DECISIVE):
+        return True
+    if s > r2 * (1.0 + _DECISIVE):
+        return False
+    return norm3(x, y, z) <= radius
+
+
+def _clip_array_bound(x: float, low: float, high: float) -> float:
+    """``np.clip(x, low, high)`` with array bounds, bit for bit (signed zeros included:
+    numpy takes ``low`` unless ``x > low``, then ``high`` unless below it)."""
+    m = x if x > low else low
+    return m if m < high else high
+
+
 def clip_norm(vec: np.ndarray, limit: float) -> np.ndarray:
     """``vec`` scaled down to norm ``limit`` if longer (direction kept)."""
     norm = float(np.linalg.norm(vec))
     if norm > limit:
         return vec * (limit / norm)
     return vec.copy()
+
+
+def clip_norm3(x: float, y: float, z: float, limit: float) -> tuple[float, float, float]:
+    """:func:`clip_norm` on plain floats, bit for bit."""
+    norm = norm3(x, y, z)
+    if norm > limit:
+        s = limit / norm
+        return x * s, y * s, z * s
+    return x, y, z
 
 
 def braking_distance(u: float, b: float, dt: float) -> float:
@@ -127,33 +171,45 @@ def admissible_box(
     """Per-axis bounds ``(low, high)`` on the acceleration that keep the next state safe
     (see the module docs; infinite on an axis far from both faces), and whether the
     current state is safe."""
-    found = _bounds(scenario, position, velocity)
+    found = _bounds(scenario, as_xyz(position), as_xyz(velocity))
     if found is None:
         return np.full(3, -np.inf), np.full(3, np.inf), True
-    return found
+    low, high, safe = found
+    return np.array(low), np.array(high), safe
 
 
-def _bounds(
-    scenario: Scenario, position: np.ndarray, velocity: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, bool] | None:
-    """:func:`admissible_box`, or None when no command of norm ``a_max`` can bind (the
-    common case, kept cheap: the env takes this step every time)."""
+Vec3 = tuple[float, float, float]
+"""A 3-vector as plain floats: the step's arithmetic on them is numpy's on (3,) arrays
+(the same IEEE operations in the same order), at a fraction of the cost per operation."""
+
+
+def as_xyz(v: np.ndarray) -> Vec3:
+    """A (3,) vector as plain floats."""
+    x, y, z = np.asarray(v, dtype=np.float64).tolist()
+    return x, y, z
+
+
+def _bounds(scenario: Scenario, position: Vec3, velocity: Vec3) -> tuple[list[float], list[float], bool] | None:
+    """:func:`admissible_box` on plain floats, or None when no command of norm ``a_max`` can
+    bind (the common case, kept cheap: the env takes this step every time)."""
     sc, dt = scenario, scenario.dt
-    b = BRAKING_SHARE * sc.a_max
+    a_max = sc.a_max
+    b = BRAKING_SHARE * a_max
     faces = ((0.0, sc.area_m), (0.0, sc.area_m), (sc.h_min, sc.h_max))
-    low: np.ndarray | None = None
-    high: np.ndarray | None = None
+    low: list[float] | None = None
+    high: list[float] | None = None
     safe = True
-    for i, (lo, hi) in enumerate(faces):
-        p, v = float(position[i]), float(velocity[i])
+    for i in range(3):
+        lo, hi = faces[i]
+        p, v = position[i], velocity[i]
         # Far from both faces no command of norm a_max can bind: the step covers at most
         # (2|v| + a_max dt) dt / 2 and sigma(w) <= w^2 / (2 b) + b dt^2 / 8.
-        w = abs(v) + sc.a_max * dt
+        w = abs(v) + a_max * dt
         reach = (abs(v) + 0.5 * w) * dt + w * w / (2.0 * b) + b * dt * dt / 8.0
         if min(hi - p, p - lo) > reach:
             continue
         if low is None or high is None:
-            low, high = np.full(3, -np.inf), np.full(3, np.inf)
+            low, high = [-math.inf] * 3, [math.inf] * 3
         up = _toward_limit(hi - p, v, b, dt)
         down = _toward_limit(p - lo, -v, b, dt)
         if up is None or down is None or -down > up:
@@ -167,48 +223,82 @@ def _bounds(
     return low, high, safe
 
 
-def _project_ball_box(a: np.ndarray, radius: float, low: np.ndarray, high: np.ndarray) -> np.ndarray:
+def _project_ball_box(a: Vec3, radius: float, low: list[float], high: list[float]) -> Vec3:
     """Euclidean projection of ``a`` onto ``{|x| <= radius} x [low, high]``: ``clip(t a)``
     for the largest ``t`` in [0, 1] whose norm is within the radius (the norm of ``clip(t a)``
-    does not grow as ``t`` shrinks). The box must meet the ball (``|clip(0)| <= radius``)."""
-    full: np.ndarray = np.clip(a, low, high)
-    if float(np.linalg.norm(full)) <= radius:
+    does not grow as ``t`` shrinks). The box must meet the ball (``|clip(0)| <= radius``).
+    The same bisection as on numpy arrays, bit for bit (:func:`_within`, :func:`_clip_array_bound`)."""
+    ax, ay, az = a
+    lx, ly, lz = low
+    hx, hy, hz = high
+    clip = _clip_array_bound
+    full = (clip(ax, lx, hx), clip(ay, ly, hy), clip(az, lz, hz))
+    if _within(*full, radius):
         return full
     t_in, t_out = 0.0, 1.0
     for _ in range(_BISECTION_STEPS):
         t = 0.5 * (t_in + t_out)
-        if float(np.linalg.norm(np.clip(t * a, low, high))) <= radius:
+        if _within(clip(t * ax, lx, hx), clip(t * ay, ly, hy), clip(t * az, lz, hz), radius):
             t_in = t
         else:
             t_out = t
-    inside: np.ndarray = np.clip(t_in * a, low, high)
-    return inside
+    return clip(t_in * ax, lx, hx), clip(t_in * ay, ly, hy), clip(t_in * az, lz, hz)
 
 
 def _apply_bounds(
-    scenario: Scenario, old: np.ndarray, new: np.ndarray, vel: np.ndarray, rounding: float = 0.0
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    scenario: Scenario, old: Vec3, new: Vec3, vel: Vec3, rounding: float = 0.0
+) -> tuple[list[float], list[float], list[bool]]:
     """The boundary rules of the module docstring, applied to a tentative move; a position
     at most ``rounding`` outside a face is put on the face and is not a stop."""
-    new = new.copy()
-    vel = vel.copy()
-    stopped = np.zeros(3, dtype=bool)
+    pos, v = list(new), list(vel)
+    stopped = [False, False, False]
+    w = scenario.area_m
     for axis in (0, 1):
-        if new[axis] < 0.0 or new[axis] > scenario.area_m:
-            outside = max(-new[axis], new[axis] - scenario.area_m)
-            new[axis] = min(max(new[axis], 0.0), scenario.area_m)
+        c = pos[axis]
+        if c < 0.0 or c > w:
+            outside = max(-c, c - w)
+            pos[axis] = min(max(c, 0.0), w)
             if outside > rounding:
-                vel[axis] = 0.0
+                v[axis] = 0.0
                 stopped[axis] = True
-    if new[2] < scenario.h_min or new[2] > scenario.h_max:
-        outside = max(scenario.h_min - new[2], new[2] - scenario.h_max)
+    z, h_min, h_max = pos[2], scenario.h_min, scenario.h_max
+    if z < h_min or z > h_max:
+        outside = max(h_min - z, z - h_max)
         if outside > rounding:
-            new[2] = old[2]  # keep the old altitude (docs/model.md#motion)
-            vel[2] = 0.0
+            pos[2] = old[2]  # keep the old altitude (docs/model.md#motion)
+            v[2] = 0.0
             stopped[2] = True
         else:
-            new[2] = min(max(new[2], scenario.h_min), scenario.h_max)
-    return new, vel, stopped
+            pos[2] = min(max(z, h_min), h_max)
+    return pos, v, stopped
+
+
+MotionTuple = tuple[list[float], list[float], Vec3, list[bool], list[bool]]
+""":func:`accel_step_xyz`'s result: position, velocity, applied acceleration, stopped, braked."""
+
+
+def accel_step_xyz(scenario: Scenario, position: Vec3, velocity: Vec3, accel: Vec3) -> MotionTuple:
+    """:func:`accel_step` on plain floats (the env's and the tracker's inner loop), bit for bit."""
+    dt = scenario.dt
+    bounds = _bounds(scenario, position, velocity)
+    braked = [False, False, False]
+    safe = True
+    a = accel
+    if bounds is not None:
+        low, high, safe = bounds
+        braked = [accel[i] < low[i] or accel[i] > high[i] for i in range(3)]
+        a = _project_ball_box(accel, scenario.a_max, low, high) if any(braked) else accel
+    px, py, pz = position
+    vx, vy, vz = velocity
+    nx, ny, nz = clip_norm3(vx + a[0] * dt, vy + a[1] * dt, vz + a[2] * dt, scenario.v_max)
+    ex, ey, ez = (nx - vx) / dt, (ny - vy) / dt, (nz - vz) / dt
+    tentative = (
+        px + vx * dt + 0.5 * ex * dt * dt,
+        py + vy * dt + 0.5 * ey * dt * dt,
+        pz + vz * dt + 0.5 * ez * dt * dt,
+    )
+    pos, vel, stopped = _apply_bounds(scenario, position, tentative, (nx, ny, nz), ROUNDING_M if safe else 0.0)
+    return pos, vel, (ex, ey, ez), stopped, braked
 
 
 def accel_step(scenario: Scenario, position: np.ndarray, velocity: np.ndarray, accel: np.ndarray) -> MotionStep:
@@ -225,28 +315,22 @@ def accel_step(scenario: Scenario, position: np.ndarray, velocity: np.ndarray, a
     throughout the step. From a safe state nothing leaves the box; otherwise the
     boundary rules apply.
     """
-    dt = scenario.dt
-    bounds = _bounds(scenario, position, velocity)
-    if bounds is None:  # away from every face: the command as given
-        a, safe, braked = accel, True, np.zeros(3, dtype=bool)
-    else:
-        low, high, safe = bounds
-        accel = np.asarray(accel, dtype=np.float64)
-        braked = (accel < low) | (accel > high)
-        a = _project_ball_box(accel, scenario.a_max, low, high) if braked.any() else accel
-    v_new = clip_norm(velocity + a * dt, scenario.v_max)
-    a_eff = (v_new - velocity) / dt
-    tentative = position + velocity * dt + 0.5 * a_eff * dt * dt
-    pos, vel, stopped = _apply_bounds(scenario, position, tentative, v_new, ROUNDING_M if safe else 0.0)
-    return MotionStep(position=pos, velocity=vel, acceleration=a_eff, stopped=stopped, braked=braked)
+    pos, vel, acc, stopped, braked = accel_step_xyz(scenario, as_xyz(position), as_xyz(velocity), as_xyz(accel))
+    return MotionStep(
+        position=np.array(pos),
+        velocity=np.array(vel),
+        acceleration=np.array(acc),
+        stopped=np.array(stopped),
+        braked=np.array(braked),
+    )
 
 
 def displacement_step(scenario: Scenario, position: np.ndarray, displacement: np.ndarray) -> MotionStep:
     """One step of the paper's model: ``p' = p + d`` with ``|d| <= max_step_m`` (the env
     scales its action so), then the boundary rules of the module docstring."""
     tentative = position + displacement
-    pos, _vel, stopped = _apply_bounds(scenario, position, tentative, np.zeros(3))
-    return MotionStep(position=pos, velocity=np.zeros(3), acceleration=np.zeros(3), stopped=stopped)
+    pos, _vel, stopped = _apply_bounds(scenario, as_xyz(position), as_xyz(tentative), (0.0, 0.0, 0.0))
+    return MotionStep(position=np.array(pos), velocity=np.zeros(3), acceleration=np.zeros(3), stopped=np.array(stopped))
 
 
 def in_flight_box(scenario: Scenario, position: np.ndarray) -> bool:
