@@ -83,17 +83,33 @@ def full_observation(
     waypoint action, else None. See :class:`thzcore.envs.UavThzEnv` for the layout.
     """
     sc = scenario
-    n_glob = global_size(target is not None)
-    obs = np.empty(observation_size(sc, target is not None))
-    obs[0:3] = normalised_position(sc, position)
-    obs[3:6] = np.asarray(velocity, dtype=np.float64) / sc.v_max
+    w, h_min, h_span, v_max = sc.area_m, sc.h_min, sc.h_max - sc.h_min, sc.v_max
+    # Plain floats: the same operations as on float64 arrays, in the same order, at a
+    # fraction of the cost per operation; the logarithm stays numpy's (its own kernel).
+    px, py, pz = np.asarray(position, dtype=np.float64).tolist()
+    vx, vy, vz = np.asarray(velocity, dtype=np.float64).tolist()
+    values = [
+        2.0 * px / w - 1.0,
+        2.0 * py / w - 1.0,
+        2.0 * (pz - h_min) / h_span - 1.0,
+        vx / v_max,
+        vy / v_max,
+        vz / v_max,
+    ]
     if target is not None:
-        obs[6:9] = normalised_position(sc, np.asarray(target, dtype=np.float64))
-    slot = obs[n_glob:].reshape(sc.m_u, SLOT_FEATURES)
-    slot[:] = ABSENT_SLOT
-    idx = np.flatnonzero(active)
-    slot[idx, 0] = (slot_positions[idx, 0] - position[0]) / sc.area_m
-    slot[idx, 1] = (slot_positions[idx, 1] - position[1]) / sc.area_m
-    slot[idx, 2] = 1.0
-    slot[idx, 3] = normalised_log_outage(np.asarray(per_link_outage, dtype=np.float64))
-    return np.clip(obs, -1.0, 1.0).astype(np.float32)  # the clip only absorbs round-off
+        tx, ty, tz = np.asarray(target, dtype=np.float64).tolist()
+        values += [2.0 * tx / w - 1.0, 2.0 * ty / w - 1.0, 2.0 * (tz - h_min) / h_span - 1.0]
+    logs = np.log10(np.maximum(np.asarray(per_link_outage, dtype=np.float64), P_FLOOR)).tolist()
+    sbs = np.asarray(slot_positions).tolist()
+    k = 0
+    for j, on in enumerate(np.asarray(active).tolist()):
+        if on:
+            sx, sy = sbs[j]
+            values += [(sx - px) / w, (sy - py) / w, 1.0, 1.0 - 2.0 * logs[k] / LOG10_FLOOR]
+            k += 1
+        else:
+            values += ABSENT_SLOT
+    if k != len(logs):
+        raise ValueError(f"per_link_outage has {len(logs)} entries for {k} active slots")
+    # the clip only absorbs round-off; float32 as numpy casts it
+    return np.array([-1.0 if v < -1.0 else (1.0 if v > 1.0 else v) for v in values], dtype=np.float32)

@@ -4,6 +4,7 @@ observation scaling, the ``info`` dict and rendering."""
 from __future__ import annotations
 
 import abc
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -55,16 +56,50 @@ def check_sbs(scenario: Scenario, name: str, value: Any) -> np.ndarray:
 
 def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     """The agent's action: finite, the right shape, every component in [-1, 1]
-    (the action space; out-of-space actions are refused, not clipped)."""
-    a = np.asarray(action, dtype=np.float64)
+    (the action space; out-of-space actions are refused, not clipped). A new float64 array."""
+    a = np.array(action, dtype=np.float64)
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got {a.shape}")
-    if not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1.0 + 1e-6):
+    values = a.ravel().tolist()
+    # comparisons on plain floats (a NaN fails both): no numpy reduction per step
+    if not all(-_ACTION_LIMIT <= v <= _ACTION_LIMIT for v in values):
         raise ValueError(f"action = {a.tolist()} is out of range: allowed finite components in [-1, 1]")
-    return np.clip(a, -1.0, 1.0)  # only float32 round-off beyond +-1 reaches this clip
+    if any(v < -1.0 or v > 1.0 for v in values):
+        return np.clip(a, -1.0, 1.0)  # only float32 round-off beyond +-1 reaches this clip
+    return a
+
+
+_ACTION_LIMIT = 1.0 + 1e-6
+"""Largest action component accepted (float32 round-off of 1), clipped to 1."""
 
 
 # The observation pieces live in thzcore.observation (no gymnasium needed to fly a pilot).
+
+
+def summary(result: OutageResult) -> tuple[float, int, bool]:
+    """``(result.max, result.argmax, result.qos)`` in one pass over plain floats (the first
+    worst link on ties, as ``np.argmax``)."""
+    values = result.per_link.tolist()
+    worst = max(values)
+    th = result.p_out_th
+    return worst, values.index(worst), all(v < th for v in values)
+
+
+@dataclasses.dataclass(frozen=True)
+class SlotLayout:
+    """What the ``info`` of a topology repeats at every step: the active mask and the SBS
+    positions by antenna slot (m_u entries; zero where no SBS)."""
+
+    mask: np.ndarray
+    positions: np.ndarray
+
+    @classmethod
+    def of(cls, m_u: int, slots: np.ndarray, sbs: np.ndarray) -> SlotLayout:
+        mask = np.zeros(m_u, dtype=bool)
+        mask[slots] = True
+        positions = np.zeros((m_u, 2))
+        positions[slots] = sbs
+        return cls(mask, positions)
 
 
 class UavThzBase(gym.Env[np.ndarray, np.ndarray], metaclass=abc.ABCMeta):
@@ -124,26 +159,28 @@ class UavThzBase(gym.Env[np.ndarray, np.ndarray], metaclass=abc.ABCMeta):
             **self.outage_options,
         )
 
-    def _slot_info(self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray) -> dict[str, Any]:
-        """Per-slot (= per UAV antenna) arrays of length m_u; entries of inactive slots are 0."""
+    def _slot_info(
+        self, result: OutageResult, slots: np.ndarray, sbs: np.ndarray, layout: SlotLayout | None = None
+    ) -> dict[str, Any]:
+        """Per-slot (= per UAV antenna) arrays of length m_u; entries of inactive slots are 0.
+        ``layout``: the topology's mask and per-slot positions, when the caller keeps them."""
         m_u = self.scenario.m_u
-        mask = np.zeros(m_u, dtype=bool)
-        mask[slots] = True
+        if layout is None:
+            layout = SlotLayout.of(m_u, slots, sbs)
         per_link = np.zeros(m_u)
         per_link[slots] = result.per_link
         stderr = np.zeros(m_u)
         stderr[slots] = result.stderr
-        positions = np.zeros((m_u, 2))
-        positions[slots] = sbs
+        worst, argmax, qos = summary(result)
         return {
-            "outage": result.max,
-            "outage_stderr": float(result.stderr[result.argmax]),
-            "worst_slot": int(slots[result.argmax]),
-            "qos": result.qos,
+            "outage": worst,
+            "outage_stderr": float(result.stderr[argmax]),
+            "worst_slot": int(slots[argmax]),
+            "qos": qos,
             "per_link_outage": per_link,
             "per_link_stderr": stderr,
-            "active_mask": mask,
-            "sbs_positions": positions,
+            "active_mask": layout.mask.copy(),
+            "sbs_positions": layout.positions.copy(),
             "n_sbs": int(len(slots)),
             "outage_seed": self._outage_seed,
         }

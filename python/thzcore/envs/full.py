@@ -17,6 +17,7 @@ from ..outage import REWARD_METHOD, REWARD_QUADRATURE_RTOL, REWARD_SAMPLES, Meth
 from ..scenario import Scenario
 from ..topology import TopologyProcess
 from ._common import (
+    SlotLayout,
     UavThzBase,
     check_action,
     check_sbs,
@@ -250,7 +251,7 @@ class UavThzEnv(UavThzBase):
         self._t = self._steps * self.scenario.dt  # from the step count: no drift of a running sum
         changes = process.advance_to(self._t)
         self._n_changes += len(changes)
-        self._path.append(self._pos.copy())
+        self._path.append(self._pos)  # never changed in place: each step binds a new array
         self._pending = {"move": move, "changed": bool(changes)}
         return self._job()
 
@@ -266,7 +267,7 @@ class UavThzEnv(UavThzBase):
             braked=move.braked,
             path=move.path,
         )
-        return self._observation(), reward_of(result.max), False, self.truncation_due, info
+        return self._observation(), reward_of(info["outage"]), False, self.truncation_due, info
 
     _STATE = (
         "_pos",
@@ -349,9 +350,22 @@ class UavThzEnv(UavThzBase):
             raise RuntimeError("call reset() before step()")
         return self._topology
 
-    def _job(self) -> Job:
+    def _layout(self) -> tuple[np.ndarray, np.ndarray, SlotLayout]:
+        """The current topology's slots, active positions and info layout, rebuilt only when
+        the topology changed (a new process, or a change applied to it)."""
         topo = self._process()
-        return self._pos.copy(), topo.active_positions, topo.slots
+        key = (topo, len(topo.changes))
+        cached = getattr(self, "_layout_cache", None)
+        if cached is None or cached[0][0] is not topo or cached[0][1] != key[1]:
+            slots, sbs = topo.slots, topo.active_positions
+            cached = (key, (slots, sbs, SlotLayout.of(self.scenario.m_u, slots, sbs)))
+            self._layout_cache = cached
+        return cached[1]
+
+    def _job(self) -> Job:
+        slots, sbs, _ = self._layout()
+        # the arrays are never changed in place (the layout is rebuilt, the position rebound)
+        return self._pos, sbs, slots
 
     def _observation(self) -> np.ndarray:
         topo = self._process()
@@ -362,7 +376,8 @@ class UavThzEnv(UavThzBase):
 
     def _info(self) -> dict[str, Any]:
         topo = self._process()
-        info = self._slot_info(self.last_result, topo.slots, topo.active_positions)
+        slots, sbs, layout = self._layout()
+        info = self._slot_info(self.last_result, slots, sbs, layout)
         info.update(
             position=self._pos.copy(),
             velocity=self._vel.copy(),
@@ -376,8 +391,8 @@ class UavThzEnv(UavThzBase):
         if alloc is not None:
             m_u = self.scenario.m_u
             pt, n = np.zeros(m_u), np.zeros(m_u, dtype=np.int64)
-            pt[topo.slots] = alloc.pt_w
-            n[topo.slots] = alloc.n_uav
+            pt[slots] = alloc.pt_w
+            n[slots] = alloc.n_uav
             info.update(allocation_pt_w=pt, allocation_n_uav=n, allocation_evaluations=alloc.evaluations)
         return info
 

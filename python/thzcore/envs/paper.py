@@ -15,6 +15,7 @@ from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, reward_of
 from ..scenario import Scenario
 from ..topology import TopologyProcess
 from ._common import (
+    SlotLayout,
     UavThzBase,
     check_action,
     check_sbs,
@@ -122,6 +123,7 @@ class UavThzPaperEnv(UavThzBase):
         """Replaces the SBS set (M, 2) for the following episodes; SBS i uses antenna i."""
         self.sbs = check_sbs(self.scenario, "sbs", sbs)
         self.slots = np.arange(len(self.sbs))
+        self._layout = SlotLayout.of(self.scenario.m_u, self.slots, self.sbs)
 
     # -- gymnasium API ----------------------------------------------------------------------
 
@@ -147,7 +149,7 @@ class UavThzPaperEnv(UavThzBase):
         info = self._info()
         info["stopped"] = move.stopped
         truncated = self._steps >= self.episode_steps
-        return self._observation(), reward_of(self.last_result.max), False, truncated, info
+        return self._observation(), reward_of(info["outage"]), False, truncated, info
 
     # -- pieces -------------------------------------------------------------------------------
 
@@ -160,7 +162,7 @@ class UavThzPaperEnv(UavThzBase):
         return np.clip(normalised_position(self.scenario, self._pos), -1.0, 1.0).astype(np.float32)  # type: ignore[no-any-return]
 
     def _info(self) -> dict[str, Any]:
-        info = self._slot_info(self.last_result, self.slots, self.sbs)
+        info = self._slot_info(self.last_result, self.slots, self.sbs, self._layout)
         info.update(position=self._pos.copy(), step=self._steps, max_step_m=self.max_step_m)
         return info
 
