@@ -68,10 +68,10 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
     """SB3 TD3 with the hyperparameters of ``cfg`` (actor and critics share ``net_arch``)."""
     check_training_memory(cfg, int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)))
     import torch
-    from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
     from .flat_adam import FlatAdam
+    from .lean_td3 import LeanTD3
     from .policy import PaperTD3Policy
 
     check_device(cfg.device, torch)
@@ -84,7 +84,8 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
     # ("auto" is SB3's: CUDA when available, else the CPU)
     flat = not torch.cuda.is_available() if cfg.device == "auto" else torch.device(cfg.device).type == "cpu"
     optimizer = {"optimizer_class": FlatAdam} if flat else {}
-    return TD3(
+    # LeanTD3: TD3's update with fewer tensor operations around it, bit for bit (lean_td3.py)
+    return LeanTD3(
         PaperTD3Policy,
         env,
         learning_rate=cfg.learning_rate,

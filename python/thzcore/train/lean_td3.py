@@ -1,0 +1,171 @@
+"""SB3's TD3 with a leaner gradient step: the same update, fewer tensor operations around it.
+
+``TD3.train`` per gradient step, besides the networks' forward and backward passes: five
+copies of the sampled batch into new tensors, a tensor cloned only to hold the target
+noise, ``0 + loss_1 + loss_2`` for the critic loss (the ``sum`` of a generator), the twin
+target values concatenated then reduced along a dimension, and at every policy update two
+Polyak averages that walk every parameter of the actor and the critics (two tensor
+operations each, 36 in all). :class:`LeanTD3` does the same arithmetic with:
+
+* the batch as tensors over the sampled arrays (fancy indexing already made them new
+  arrays; the same two ``np.random.randint`` draws of SB3's ``ReplayBuffer.sample``);
+* the target noise drawn into an empty tensor of the actions' shape (the same
+  ``normal_`` call on the same generator, so the same numbers);
+* ``loss_1 + loss_2`` (adding 0 first changes no bit and no gradient);
+* the elementwise minimum of the two target values (the same selection);
+* with :class:`~thzcore.train.flat_adam.FlatAdam` on both networks, the targets' parameters
+  in one flat buffer per network laid out like the optimizer's, so each Polyak average is
+  the same two elementwise operations applied once.
+
+``tests/test_lean_td3.py`` checks a short run against ``TD3.train`` bit for bit (weights,
+targets and Adam moments). Anything outside what it covers (a ``VecNormalize`` env,
+n-step or other replay buffers, batch-norm statistics, ``optimize_memory_usage``, an
+optimizer that is not FlatAdam for the flat Polyak step) goes through SB3's own code.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from stable_baselines3 import TD3
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.utils import polyak_update
+
+from .flat_adam import FlatAdam
+
+
+class FlatTargets:
+    """The parameters of a target network as views into one flat buffer laid out like the
+    online network's :class:`FlatAdam` buffer, so that a Polyak step is two operations."""
+
+    def __init__(self, optimizer: FlatAdam, target: torch.nn.Module) -> None:
+        self.online = optimizer._flat
+        params = list(target.parameters())
+        shapes = [p.shape for p in optimizer._params]
+        if [p.shape for p in params] != shapes:
+            raise ValueError("the target network's parameters do not match the online network's")
+        self.flat = torch.zeros_like(self.online)
+        views = optimizer._views(self.flat)
+        with torch.no_grad():
+            for p, view in zip(params, views, strict=True):
+                view.copy_(p)
+                p.data = view
+        self._params = params
+        self._pointers = [v.data_ptr() for v in views]
+        self._online_pointers = [p.data_ptr() for p in optimizer._params]
+        self._optimizer = optimizer
+
+    def bound(self) -> bool:
+        """Whether every parameter still lives in the flat buffers (nothing rebound them)."""
+        return (
+            self._optimizer._flat is self.online
+            and [p.data_ptr() for p in self._params] == self._pointers
+            and [p.data_ptr() for p in self._optimizer._params] == self._online_pointers
+        )
+
+    @torch.no_grad()
+    def update(self, tau: float) -> None:
+        """``polyak_update(online, target, tau)`` over the whole buffer."""
+        self.flat.mul_(1 - tau)
+        torch.add(self.flat, self.online, alpha=tau, out=self.flat)
+
+
+class LeanTD3(TD3):
+    """``stable_baselines3.TD3`` whose ``train`` does the same update with fewer tensor
+    operations (see the module docs); everything else is SB3's."""
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._flat_targets: list[tuple[FlatTargets, torch.nn.Module, torch.nn.Module]] | None = None
+
+    def _lean(self) -> bool:
+        buf = self.replay_buffer
+        return (
+            self._vec_normalize_env is None
+            and type(buf) is ReplayBuffer
+            and not buf.optimize_memory_usage
+            and not self.critic_batch_norm_stats
+            and not self.actor_batch_norm_stats
+        )
+
+    def _targets(self) -> list[tuple[FlatTargets, torch.nn.Module, torch.nn.Module]] | None:
+        """The flat target buffers (made on first use, after any loading of weights), or None
+        when an optimizer is not FlatAdam."""
+        pairs = ((self.critic, self.critic_target), (self.actor, self.actor_target))
+        if not all(isinstance(net.optimizer, FlatAdam) for net, _ in pairs):
+            return None
+        if self._flat_targets is None or not all(flat.bound() for flat, _, _ in self._flat_targets):
+            made: list[tuple[FlatTargets, torch.nn.Module, torch.nn.Module]] = []
+            for net, target in pairs:
+                optimizer = net.optimizer
+                assert isinstance(optimizer, FlatAdam)
+                made.append((FlatTargets(optimizer, target), net, target))
+            self._flat_targets = made
+        return self._flat_targets
+
+    def _sample(self, batch_size: int) -> tuple[torch.Tensor, ...]:
+        """SB3's ``ReplayBuffer.sample`` without a VecNormalize env: the same draws, the same
+        values, the tensors over the freshly indexed arrays."""
+        buf = self.replay_buffer
+        assert isinstance(buf, ReplayBuffer)
+        upper = buf.buffer_size if buf.full else buf.pos
+        rows = np.random.randint(0, upper, size=batch_size)
+        envs = np.random.randint(0, high=buf.n_envs, size=(len(rows),))
+        dones = (buf.dones[rows, envs] * (1 - buf.timeouts[rows, envs])).reshape(-1, 1)
+        arrays = (
+            buf.observations[rows, envs, :],
+            buf.actions[rows, envs, :],
+            buf.next_observations[rows, envs, :],
+            dones,
+            buf.rewards[rows, envs].reshape(-1, 1),
+        )
+        return tuple(torch.as_tensor(a, device=self.device) for a in arrays)
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        if not self._lean():
+            super().train(gradient_steps, batch_size)
+            return
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        targets = self._targets()
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            obs, actions, next_obs, dones, rewards = self._sample(batch_size)
+            with torch.no_grad():
+                noise = torch.empty_like(actions).normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_actions = (self.actor_target(next_obs) + noise).clamp(-1, 1)
+                next_q = self.critic_target(next_obs, next_actions)
+                next_q_values = next_q[0] if len(next_q) == 1 else torch.minimum(next_q[0], next_q[1])
+                for q in next_q[2:]:
+                    next_q_values = torch.minimum(next_q_values, q)
+                target_q_values = rewards + (1 - dones) * self.gamma * next_q_values
+            current_q = self.critic(obs, actions)
+            critic_loss = F.mse_loss(current_q[0], target_q_values)
+            for q in current_q[1:]:
+                critic_loss = critic_loss + F.mse_loss(q, target_q_values)
+            critic_losses.append(critic_loss.item())
+            self.critic.optimizer.zero_grad()
+            critic_loss.backward()  # type: ignore[no-untyped-call]
+            self.critic.optimizer.step()
+            if self._n_updates % self.policy_delay == 0:
+                actor_loss = -self.critic.q1_forward(obs, self.actor(obs)).mean()
+                actor_losses.append(actor_loss.item())
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()  # type: ignore[no-untyped-call]
+                self.actor.optimizer.step()
+                if targets is not None:
+                    for flat, _, _ in targets:
+                        flat.update(self.tau)
+                else:
+                    polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                    polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if len(actor_losses) > 0:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_flat_targets"]
