@@ -109,3 +109,41 @@ def test_training_never_imports_the_compiler_stack() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     assert out.strip() == "False"
+
+
+@pytest.mark.timeout(300)
+def test_the_full_variant_trains_the_same_weights_with_flat_adam_as_with_torch_adam(tmp_path, monkeypatch):
+    """train_full's model uses FlatAdam on the CPU; a tiny run (past learning_starts, several
+    episode ends) gives the same exported weights bit for bit as the run with torch's Adam."""
+    pytest.importorskip("stable_baselines3")
+    import numpy as np
+
+    import thzcore
+    import thzcore.train.flat_adam as flat_adam
+    from thzcore.train.config import FullConfig
+    from thzcore.train.full import make_training, train_full
+
+    tiny = FullConfig(
+        total_timesteps=96,
+        n_envs=2,
+        learning_starts=32,
+        batch_size=16,
+        buffer_size=512,
+        train_t_min=4.0,
+        train_t_max=6.0,
+        outage_samples=512,
+        checkpoint_every=10**6,
+    )
+    sc = thzcore.Scenario()
+    _, model = make_training(sc, tiny, seed=3)
+    assert type(model.actor.optimizer) is FlatAdam and type(model.critic.optimizer) is FlatAdam
+    train_full(sc, tiny, seed=3, run_dir=tmp_path / "flat", progress=False)
+    monkeypatch.setattr(flat_adam, "FlatAdam", torch.optim.Adam)
+    _, model = make_training(sc, tiny, seed=3)
+    assert type(model.critic.optimizer) is torch.optim.Adam
+    train_full(sc, tiny, seed=3, run_dir=tmp_path / "torch", progress=False)
+    with np.load(tmp_path / "flat" / "pilot.npz") as a, np.load(tmp_path / "torch" / "pilot.npz") as b:
+        assert a.files == b.files and len(a.files) > 4
+        for k in a.files:
+            if k != "meta":
+                assert a[k].tobytes() == b[k].tobytes(), k

@@ -70,7 +70,7 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
     import torch
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from .flat_adam import FlatAdam
+    from .flat_adam import optimizer_kwargs
     from .lean_td3 import LeanTD3
     from .policy import PaperTD3Policy
 
@@ -81,9 +81,7 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
     noise = NormalActionNoise(mean=np.zeros(n), sigma=cfg.exploration_noise * np.ones(n))
     # FlatAdam: torch's Adam arithmetic in a few operations a step, and no import of torch's
     # compiler stack (benches/bench_algorithm1.py); CUDA/MPS keep torch's Adam.
-    # ("auto" is SB3's: CUDA when available, else the CPU)
-    flat = not torch.cuda.is_available() if cfg.device == "auto" else torch.device(cfg.device).type == "cpu"
-    optimizer = {"optimizer_class": FlatAdam} if flat else {}
+    optimizer = optimizer_kwargs(cfg.device)
     # LeanTD3: TD3's update with fewer tensor operations around it, bit for bit (lean_td3.py)
     return LeanTD3(
         PaperTD3Policy,

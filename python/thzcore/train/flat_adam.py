@@ -39,6 +39,13 @@ _ALIGN = 16
 """Float32 elements per 64 bytes: every tensor starts on a 64-byte boundary of the buffer."""
 
 
+def optimizer_kwargs(device: str) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` that make the optimizers FlatAdam on the CPU (``device`` "cpu",
+    or "auto" without CUDA, as SB3 resolves it); CUDA and MPS keep torch's Adam."""
+    flat = not torch.cuda.is_available() if device == "auto" else torch.device(device).type == "cpu"
+    return {"optimizer_class": FlatAdam} if flat else {}
+
+
 def _unwrapped(method: Any) -> Any:
     return getattr(method, "__wrapped__", method)
 

@@ -104,8 +104,11 @@ def make_model(
     """SB3 TD3 on the full variant with ``cfg``."""
     import torch
 
+    from .flat_adam import optimizer_kwargs
+
     torch.set_num_threads(cfg.torch_threads)
     policy, kwargs = policy_spec(scenario, cfg)
+    kwargs.update(optimizer_kwargs(cfg.device))  # FlatAdam on the CPU: torch's Adam bit for bit, faster
     return TD3(
         policy,
         env,
