@@ -9,11 +9,12 @@ thzcore.train (timed apart: what ``thz train`` imports before it starts), then t
 ``run_paper(Scenario(), sbs, TD3Config(), seed, None, oracle=False, progress=False)`` on
 the topology ``thz train --seed S`` uses, split into model construction, SB3 gradient
 steps (``TD3.train``), outage calls (the env's core calls) and the rest. The reference is
-the same code with ``FlatAdam`` and ``PaperTD3Policy`` replaced by torch's ``Adam`` and
-SB3's ``TD3Policy`` (what ``make_td3`` built before). Both runs must give the same episode
+the same code with ``FlatAdam``, ``PaperTD3Policy`` and ``LeanTD3`` replaced by torch's
+``Adam``, SB3's ``TD3Policy`` and SB3's ``TD3`` (what ``make_td3`` built before). Both runs must give the same episode
 rewards bit for bit, the same convergence episode and hover point; the script says so.
 
-Then, in one process, one SB3 gradient step (``model.train(1, 32)``, fastest of 400, interleaved) against
+Then, in one process, one SB3 gradient step (``TD3.train(model, 1, 32)``) and one of ``LeanTD3``
+(``model.train(1, 32)``), fastest of 400, interleaved, against
 the same update written in plain torch on the same networks (batch from preallocated
 tensors, no logger, ``torch._foreach`` Polyak), and the forward and backward passes alone:
 what SB3 adds per step and what is left for torch. The load average is printed.
@@ -45,10 +46,11 @@ def child(variant: str, seed: int) -> dict[str, Any]:
     if variant == "reference":
         from stable_baselines3.td3.policies import TD3Policy
 
-        from thzcore.train import flat_adam, policy
+        from thzcore.train import flat_adam, lean_td3, policy
 
         flat_adam.FlatAdam = torch.optim.Adam  # type: ignore[misc]
         policy.PaperTD3Policy = TD3Policy  # type: ignore[misc]
+        lean_td3.LeanTD3 = stable_baselines3.TD3  # type: ignore[misc]
 
     spent = {"construction": 0.0, "gradient_steps": 0.0, "outage": 0.0}
     first_step = [0.0]
@@ -68,7 +70,10 @@ def child(variant: str, seed: int) -> dict[str, Any]:
 
         setattr(owner, name, wrapper)
 
-    timed(stable_baselines3.TD3, "train", "gradient_steps")
+    from thzcore.train import lean_td3
+
+    for cls in {stable_baselines3.TD3, lean_td3.LeanTD3}:  # one class in the reference
+        timed(cls, "train", "gradient_steps")
     timed(UavThzBase, "evaluate", "outage")
     timed(algorithm1, "make_td3", "construction")
     sc = thzcore.Scenario()
@@ -107,7 +112,12 @@ def step_costs(repeats: int) -> dict[str, float]:
     model = make_td3(ShiftedReward(env), cfg, 0)
     model.learn(total_timesteps=cfg.learning_starts + 50)  # a filled buffer, the logger set up
 
+    from stable_baselines3 import TD3
+
     def sb3() -> None:
+        TD3.train(model, 1, cfg.batch_size)
+
+    def lean() -> None:
         model.train(1, cfg.batch_size)
 
     buf = model.replay_buffer
@@ -159,7 +169,7 @@ def step_costs(repeats: int) -> dict[str, float]:
             critic.q1_forward(o, actor(o)).mean().backward()
 
     # interleaved, so that the three see the same load
-    fns = {"sb3_ms": sb3, "plain_torch_ms": plain, "forward_backward_ms": passes}
+    fns = {"sb3_ms": sb3, "lean_ms": lean, "plain_torch_ms": plain, "forward_backward_ms": passes}
     times: dict[str, list[float]] = {k: [] for k in fns}
     for k in range(repeats + 20):
         for name, fn in fns.items():
@@ -233,7 +243,8 @@ def main() -> None:
         .splitlines()[-1]
     )
     print(
-        f"one gradient step, fastest of {args.repeats}: SB3 {s['sb3_ms']:.2f} ms, the same update in plain torch"
+        f"one gradient step, fastest of {args.repeats}: SB3 {s['sb3_ms']:.2f} ms, LeanTD3 {s['lean_ms']:.2f} ms,"
+        f" the same update in plain torch"
         f" {s['plain_torch_ms']:.2f} ms, forward + backward passes alone {s['forward_backward_ms']:.2f} ms"
         f" (load {s['load']:.1f})"
     )

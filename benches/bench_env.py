@@ -1,15 +1,25 @@
-"""Step cost of the Gymnasium envs (issue 4: one full-variant step with 6 SBSs well under 5 ms).
+"""Step cost of the Gymnasium envs, split into the core's outage call and the Python around it.
 
-Run: ``.venv/bin/python benches/bench_env.py [--steps 2000] [--copies 8]``.
-Prints the mean wall time of one ``step`` of the full variant with 6 SBSs at the default
-outage samples (4096), the core's outage call alone for the same job, and the vector env's
-time per copy-step. Random actions come from a fixed seed.
+Run: ``.venv/bin/python benches/bench_env.py [--steps 2000] [--copies 8 32]``.
+
+For the full variant with 6 SBSs (random actions from a fixed seed), in one run:
+
+* ``UavThzEnv.step``: wall time per step, the time spent in the env's outage call during
+  those steps (``evaluate``: the core plus its thin wrapper) and the difference, the Python
+  of the step (motion, topology, observation, info);
+* the same steps with the outage call replaced by a fixed result, timed by CPU time
+  (``time.process_time``: the Python alone, one thread, little affected by other jobs);
+* ``UavThzVectorEnv``: wall time per copy-step, the batched core call's share, the rest.
+
+The load average is printed: on a shared machine wall times follow it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
+from typing import Any
 
 import numpy as np
 
@@ -23,34 +33,54 @@ def _scenario() -> thzcore.Scenario:
     return thzcore.Scenario(m_s_min=6)
 
 
-def bench_single(steps: int, method: str) -> tuple[float, float]:
+class _Timed:
+    """Wraps a callable and sums the wall time spent in it."""
+
+    def __init__(self, fn: Any) -> None:
+        self.fn, self.total = fn, 0.0
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        try:
+            return self.fn(*args, **kwargs)
+        finally:
+            self.total += time.perf_counter() - t0
+
+
+def bench_single(steps: int, method: str) -> dict[str, float]:
     env = UavThzEnv(_scenario(), horizon_changes=10**6, outage_method=method)
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 3)).astype(np.float32)
     for a in actions[:50]:  # warm-up (thread pool, caches)
         env.step(a)
+    timed = _Timed(env.evaluate)
+    env.evaluate = timed  # type: ignore[method-assign]
     t0 = time.perf_counter()
     for a in actions:
         env.step(a)
     per_step = (time.perf_counter() - t0) / steps
-    job = env._job()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        env.evaluate(*job)
-    per_outage = (time.perf_counter() - t0) / steps
-    return per_step, per_outage
+    fixed = env.last_result
+    env.evaluate = lambda *job: fixed  # type: ignore[method-assign]
+    c0 = time.process_time()
+    for a in actions:
+        env.step(a)
+    python_cpu = (time.process_time() - c0) / steps
+    return {"step": per_step, "core": timed.total / steps, "python_cpu": python_cpu}
 
 
-def bench_vector(steps: int, copies: int, method: str) -> float:
+def bench_vector(steps: int, copies: int, method: str) -> dict[str, float]:
     vec = UavThzVectorEnv(copies, outage_seed=0, scenario=_scenario(), horizon_changes=10**6, outage_method=method)
     vec.reset(seed=0)
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, copies, 3)).astype(np.float32)
     for a in actions[:20]:
         vec.step(a)
+    timed = _Timed(vec._evaluate)
+    vec._evaluate = timed  # type: ignore[method-assign]
     t0 = time.perf_counter()
     for a in actions:
         vec.step(a)
-    return (time.perf_counter() - t0) / (steps * copies)
+    n = steps * copies
+    return {"step": (time.perf_counter() - t0) / n, "core": timed.total / n}
 
 
 def main() -> None:
@@ -59,16 +89,27 @@ def main() -> None:
     parser.add_argument("--copies", type=int, nargs="+", default=[8, 32])
     parser.add_argument("--methods", nargs="+", default=["quadrature", "mc"], choices=["quadrature", "mc"])
     args = parser.parse_args()
+    print(f"load average at start {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)")
     for method in args.methods:
-        per_step, per_outage = bench_single(args.steps, method)
+        s = bench_single(args.steps, method)
         what = f"{REWARD_SAMPLES} draws" if method == "mc" else "default tolerance"
         print(f"full variant, 6 SBSs, outage method {method} ({what}), {args.steps} random-action steps:")
-        print(f"  UavThzEnv.step            {per_step * 1e3:.3f} ms/step")
-        print(f"  thzcore.outage at the last position  {per_outage * 1e3:.3f} ms/call")
+        print(
+            f"  UavThzEnv.step            {s['step'] * 1e3:.3f} ms/step = outage call {s['core'] * 1e3:.3f}"
+            f" + the rest {(s['step'] - s['core']) * 1e3:.3f}"
+        )
+        print(
+            f"  the step's Python alone (outage call replaced by a fixed result): CPU time"
+            f" {s['python_cpu'] * 1e3:.3f} ms/step"
+        )
         for copies in args.copies:
             vsteps = max(1, args.steps // copies)
-            per_copy = bench_vector(vsteps, copies, method)
-            print(f"  UavThzVectorEnv x{copies:<4d}    {per_copy * 1e3:.3f} ms/copy-step ({vsteps} steps)")
+            v = bench_vector(vsteps, copies, method)
+            print(
+                f"  UavThzVectorEnv x{copies:<4d}    {v['step'] * 1e3:.3f} ms/copy-step = batched outage call"
+                f" {v['core'] * 1e3:.3f} + the rest {(v['step'] - v['core']) * 1e3:.3f} ({vsteps} steps)"
+            )
+    print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":
