@@ -168,13 +168,16 @@ def step_costs(repeats: int) -> dict[str, float]:
         if count[0] % cfg.policy_delay == 0:
             critic.q1_forward(o, actor(o)).mean().backward()
 
-    # interleaved, so that the three see the same load
+    # interleaved, so that they see the same load, in a shuffled order each round (a fixed
+    # order can lock onto the scheduler's time slices on a saturated machine)
     fns = {"sb3_ms": sb3, "lean_ms": lean, "plain_torch_ms": plain, "forward_backward_ms": passes}
     times: dict[str, list[float]] = {k: [] for k in fns}
+    order = np.random.default_rng(0)
+    names = list(fns)
     for k in range(repeats + 20):
-        for name, fn in fns.items():
+        for name in order.permutation(names):
             s = time.perf_counter()
-            fn()
+            fns[name]()
             if k >= 20:
                 times[name].append(time.perf_counter() - s)
     # the minimum: on a shared machine most samples include time the process was not running

@@ -13,6 +13,8 @@ operations each, 36 in all). :class:`LeanTD3` does the same arithmetic with:
   ``normal_`` call on the same generator, so the same numbers);
 * ``loss_1 + loss_2`` (adding 0 first changes no bit and no gradient);
 * the elementwise minimum of the two target values (the same selection);
+* the actor loss differentiated for the actor's parameters only: SB3's backward also
+  accumulates the critic's gradients of it, which the next critic update zeroes unread;
 * with :class:`~thzcore.train.flat_adam.FlatAdam` on both networks, the targets' parameters
   in one flat buffer per network laid out like the optimizer's, so each Polyak average is
   the same two elementwise operations applied once.
@@ -151,7 +153,16 @@ class LeanTD3(TD3):
             critic_loss.backward()  # type: ignore[no-untyped-call]
             self.critic.optimizer.step()
             if self._n_updates % self.policy_delay == 0:
-                actor_loss = -self.critic.q1_forward(obs, self.actor(obs)).mean()
+                # the critic's own gradients are not wanted here (the next critic update zeroes
+                # them first): only the actor's, which are the same without them
+                critic_params = list(self.critic.parameters())
+                for p in critic_params:
+                    p.requires_grad_(False)
+                try:
+                    actor_loss = -self.critic.q1_forward(obs, self.actor(obs)).mean()
+                finally:
+                    for p in critic_params:
+                        p.requires_grad_(True)
                 actor_losses.append(actor_loss.item())
                 self.actor.optimizer.zero_grad()
                 actor_loss.backward()  # type: ignore[no-untyped-call]
