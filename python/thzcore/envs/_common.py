@@ -69,6 +69,18 @@ def check_action(action: Any, shape: tuple[int, ...]) -> np.ndarray:
     return a
 
 
+def check_actions(actions: Any, n: int) -> np.ndarray:
+    """:func:`check_action` for ``n`` actions of 3 at once: (n, 3) float64, the same rows
+    (a bad one raises the same error, before anything moves)."""
+    a = np.array(actions, dtype=np.float64)
+    if a.shape != (n, 3):
+        raise ValueError(f"actions must have shape ({n}, 3), got {a.shape}")
+    inside = np.abs(a) <= _ACTION_LIMIT  # False for NaN
+    if not inside.all():
+        check_action(a[int(np.flatnonzero(~inside.all(axis=1))[0])], (3,))
+    return np.clip(a, -1.0, 1.0)
+
+
 _ACTION_LIMIT = 1.0 + 1e-6
 """Largest action component accepted (float32 round-off of 1), clipped to 1."""
 

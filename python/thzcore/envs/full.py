@@ -240,10 +240,12 @@ class UavThzEnv(UavThzBase):
         self._cold = False
         return self._observation(), self._info()
 
-    def prepare_step(self, action: Any) -> Job:
-        """Moves the UAV and the clock, applies due topology changes; returns the outage job."""
+    def prepare_step(self, action: Any, checked: bool = False) -> Job:
+        """Moves the UAV and the clock, applies due topology changes; returns the outage job.
+        ``checked``: ``action`` is already what :func:`check_action` returns (the vector env
+        checks every copy's at once)."""
         process = self._process()
-        a = check_action(action, (3,))
+        a = action if checked else check_action(action, (3,))
         move = actuate(self.scenario, self.action_mode, self._pos, self._vel, a)
         self._pos, self._vel = move.position, move.velocity
         self._target = self._pos.copy() if move.target is None else move.target

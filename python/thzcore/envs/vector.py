@@ -11,7 +11,7 @@ from gymnasium.vector.utils import batch_space
 
 from .._checks import check_int
 from ..outage import OutageResult, outage_jobs
-from ._common import MAX_SEED, check_action, check_seed
+from ._common import MAX_SEED, check_actions, check_seed
 from .full import Job, UavThzEnv
 
 StepLists = tuple[
@@ -130,15 +130,11 @@ class UavThzVectorEnv(VectorEnv):
         bool, ``step_infos`` (N dicts, the info of this step) and ``ended``: for each copy
         that ended, ``{i: (final_obs, final_info, reset_info)}``.
         """
-        actions = np.asarray(actions)
-        if actions.shape != (self.num_envs, 3):
-            raise ValueError(f"actions must have shape ({self.num_envs}, 3), got {actions.shape}")
-        for a in actions:  # refuse a bad action before any copy moves
-            check_action(a, (3,))
+        checked = check_actions(actions, self.num_envs)  # a bad action is refused before any copy moves
         jobs: list[Job] = []
         ending: list[tuple[int, dict[str, Any], dict[str, Any]]] = []
-        for env, a in zip(self.envs, actions, strict=True):
-            jobs.append(env.prepare_step(a))
+        for env, a in zip(self.envs, checked, strict=True):
+            jobs.append(env.prepare_step(a, checked=True))
         # With allocate, each copy's step is evaluated before any autoreset touches the copy
         # (its warm start belongs to the episode that ends), as a lone env would do it.
         early = self._evaluate(jobs) if self.envs[0].allocate is not None else []
