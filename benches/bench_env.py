@@ -9,7 +9,9 @@ For the full variant with 6 SBSs (random actions from a fixed seed), in one run:
   of the step (motion, topology, observation, info);
 * the same steps with the outage call replaced by a fixed result, timed by CPU time
   (``time.process_time``: the Python alone, one thread, little affected by other jobs);
-* ``UavThzVectorEnv``: wall time per copy-step, the batched core call's share, the rest.
+* ``UavThzVectorEnv``: wall time per copy-step, the batched core call's share, the rest;
+  and the Python alone by CPU time as above, through gymnasium's ``step`` (whose ``info``
+  gymnasium batches copy by copy) and through ``step_lists`` (what the SB3 VecEnv calls).
 
 The load average is printed: on a shared machine wall times follow it.
 """
@@ -80,7 +82,15 @@ def bench_vector(steps: int, copies: int, method: str) -> dict[str, float]:
     for a in actions:
         vec.step(a)
     n = steps * copies
-    return {"step": (time.perf_counter() - t0) / n, "core": timed.total / n}
+    out = {"step": (time.perf_counter() - t0) / n, "core": timed.total / n}
+    fixed = [env.last_result for env in vec.envs]
+    vec._evaluate = lambda jobs, owners=None: [fixed[0]] * len(jobs)  # type: ignore[method-assign]
+    for name, step in (("python_cpu", vec.step), ("python_cpu_lists", vec.step_lists)):
+        c0 = time.process_time()
+        for a in actions:
+            step(a)
+        out[name] = (time.process_time() - c0) / n
+    return out
 
 
 def main() -> None:
@@ -108,6 +118,10 @@ def main() -> None:
             print(
                 f"  UavThzVectorEnv x{copies:<4d}    {v['step'] * 1e3:.3f} ms/copy-step = batched outage call"
                 f" {v['core'] * 1e3:.3f} + the rest {(v['step'] - v['core']) * 1e3:.3f} ({vsteps} steps)"
+            )
+            print(
+                f"    its Python alone (outage call replaced by fixed results): CPU time {v['python_cpu'] * 1e3:.3f}"
+                f" ms/copy-step (gymnasium step, batched infos), {v['python_cpu_lists'] * 1e3:.3f} (step_lists, SB3's)"
             )
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 

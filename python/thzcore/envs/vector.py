@@ -107,10 +107,7 @@ class UavThzVectorEnv(VectorEnv):
         else:
             seeds = list(seed)
         obs, info_list = self.reset_lists(seeds)
-        infos: dict[str, Any] = {}
-        for i, info in enumerate(info_list):
-            infos = self._add_info(infos, info, i)
-        return obs, infos
+        return obs, self.batch_infos({}, info_list)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         obs, rewards, terminated, truncated, step_infos, ended = self.step_lists(actions)
@@ -118,9 +115,41 @@ class UavThzVectorEnv(VectorEnv):
         for i, (final_obs, final_info, reset_info) in ended.items():
             infos = self._add_info(infos, {"final_obs": final_obs, "final_info": final_info}, i)
             step_infos[i] = reset_info
-        for i in range(self.num_envs):
-            infos = self._add_info(infos, step_infos[i], i)
-        return obs, rewards, terminated, truncated, infos
+        return obs, rewards, terminated, truncated, self.batch_infos(infos, step_infos)
+
+    def batch_infos(self, infos: dict[str, Any], copies: list[dict[str, Any]]) -> dict[str, Any]:
+        """``infos`` updated with ``self._add_info(infos, copies[i], i)`` for every copy
+        (gymnasium's batching of per-copy info dicts); when every copy's dict has the same keys,
+        values of the same types and arrays of the same shapes, and ``infos`` holds none of
+        those keys, the same dict is built one key at a time: one array per key from the
+        column of values (the dtype gymnasium picks from the first value), and masks all True."""
+        first = copies[0]
+        keys = list(first)
+        uniform = not any(key in infos for key in keys) and all(list(info) == keys for info in copies)
+        columns: list[tuple[str, np.ndarray]] = []
+        for key in keys if uniform else ():
+            value = first[key]
+            kind = type(value)
+            column = [info[key] for info in copies]
+            if kind in (int, float, bool) or issubclass(kind, np.number):
+                if not all(type(v) is kind for v in column):
+                    uniform = False
+                    break
+                columns.append((key, np.array(column, dtype=kind)))
+            elif kind is np.ndarray and all(
+                type(v) is np.ndarray and v.shape == value.shape and v.dtype == value.dtype for v in column
+            ):
+                columns.append((key, np.stack(column)))
+            else:  # nested dicts, objects, ragged arrays: gymnasium's own way
+                uniform = False
+                break
+        if not uniform:
+            for i, info in enumerate(copies):
+                infos = self._add_info(infos, info, i)
+            return infos
+        for key, array in columns:
+            infos[key], infos[f"_{key}"] = array, np.ones(self.num_envs, dtype=np.bool_)
+        return infos
 
     def step_lists(self, actions: Any) -> StepLists:
         """One step of every copy with per-copy info dicts (the form SB3 wants).
