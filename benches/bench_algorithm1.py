@@ -3,8 +3,9 @@ reference construction (SB3's "MlpPolicy" with torch's Adam), issue 12.
 
 Run: ``.venv/bin/python benches/bench_algorithm1.py [--rounds 2] [--seed 0]``.
 
-Each round runs two fresh processes back to back, the reference then the current build
-(alternating, so both see the same load). A process imports torch, stable-baselines3 and
+Each round runs three fresh processes back to back (alternating, so all see the same load):
+the reference, the current build with SB3's ``TD3`` instead of ``LeanTD3``, and the current
+build. A process imports torch, stable-baselines3 and
 thzcore.train (timed apart: what ``thz train`` imports before it starts), then times
 ``run_paper(Scenario(), sbs, TD3Config(), seed, None, oracle=False, progress=False)`` on
 the topology ``thz train --seed S`` uses, split into model construction, SB3 gradient
@@ -43,6 +44,10 @@ def child(variant: str, seed: int) -> dict[str, Any]:
     from thzcore.train import TD3Config, algorithm1, run_paper
 
     imports = time.perf_counter() - t0
+    if variant == "sb3-td3":  # the current construction with SB3's TD3 instead of LeanTD3
+        from thzcore.train import lean_td3
+
+        lean_td3.LeanTD3 = stable_baselines3.TD3  # type: ignore[misc]
     if variant == "reference":
         from stable_baselines3.td3.policies import TD3Policy
 
@@ -78,13 +83,14 @@ def child(variant: str, seed: int) -> dict[str, Any]:
     timed(algorithm1, "make_td3", "construction")
     sc = thzcore.Scenario()
     sbs = TopologyProcess(sc, np.random.default_rng(seed)).active_positions
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     r = run_paper(sc, sbs, TD3Config(), seed, None, oracle=False, progress=False)
-    wall = time.perf_counter() - t1
+    wall, cpu = time.perf_counter() - t1, time.process_time() - c1
     return {
         "variant": variant,
         "imports_s": imports,
         "run_s": wall,
+        "cpu_s": cpu,
         **{f"{k}_s": v for k, v in spent.items()},
         "first_gradient_step_s": first_step[0],
         "compiler_imported": "torch._dynamo" in sys.modules,
@@ -199,7 +205,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=400, help="gradient steps timed per variant of the step bench")
-    ap.add_argument("--child", choices=("reference", "current", "step"), help=argparse.SUPPRESS)
+    ap.add_argument("--child", choices=("reference", "sb3-td3", "current", "step"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child == "step":
         print(json.dumps(step_costs(args.repeats)))
@@ -209,31 +215,37 @@ def main() -> None:
         return
 
     print(f"load average at start {os.getloadavg()[0]:.1f} (2 cores here; 1 torch thread)")
-    runs: dict[str, list[dict[str, Any]]] = {"reference": [], "current": []}
+    variants = ("reference", "sb3-td3", "current")
+    runs: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     for _ in range(args.rounds):
-        for variant in ("reference", "current"):
+        for variant in variants:
             r = run_child(variant, args.seed)
             runs[variant].append(r)
             rest = r["run_s"] - r["construction_s"] - r["gradient_steps_s"] - r["outage_s"]
             print(
                 f"  {variant:9s}  run {r['run_s']:6.2f} s = construction {r['construction_s']:5.2f}"
                 f" + gradient steps {r['gradient_steps_s']:5.2f} + outage calls {r['outage_s']:5.2f}"
-                f" + rest {rest:5.2f}  (imports before it {r['imports_s']:.2f} s,"
+                f" + rest {rest:5.2f}  (CPU time {r['cpu_s']:.2f} s, every thread;"
+                f" imports before it {r['imports_s']:.2f} s,"
                 f" torch._dynamo imported: {r['compiler_imported']}, load {r['load']:.1f})"
             )
     ref, cur = runs["reference"], runs["current"]
-    best_ref, best_cur = min(r["run_s"] for r in ref), min(r["run_s"] for r in cur)
-    print(f"best of {args.rounds}: reference {best_ref:.2f} s, current {best_cur:.2f} s: {best_ref / best_cur:.2f}x")
-    same = all(r["rewards"] == ref[0]["rewards"] for r in ref + cur)
+    best = {v: min(r["run_s"] for r in runs[v]) for v in variants}
+    print(
+        f"best of {args.rounds}: reference {best['reference']:.2f} s, current with SB3's TD3 {best['sb3-td3']:.2f} s,"
+        f" current {best['current']:.2f} s: {best['reference'] / best['current']:.2f}x the reference"
+    )
+    same = all(r["rewards"] == ref[0]["rewards"] for v in variants for r in runs[v])
     same_hover = all(
         (r["convergence_episode"], r["hover_point"], r["hover_outage"])
         == (ref[0]["convergence_episode"], ref[0]["hover_point"], ref[0]["hover_outage"])
-        for r in cur
+        for v in variants[1:]
+        for r in runs[v]
     )
     print(
         f"episode rewards bit-identical in every run: {same}; convergence episode {cur[0]['convergence_episode']},"
         f" hover point {[round(v, 2) for v in cur[0]['hover_point']]}, hover outage {cur[0]['hover_outage']:.6f}"
-        f" (same in both: {same_hover})"
+        f" (same in all: {same_hover})"
     )
     s = json.loads(
         subprocess.run(
