@@ -11,7 +11,7 @@ thzcore.train (timed apart: what ``thz train`` imports before it starts), then t
 the topology ``thz train --seed S`` uses, split into model construction, SB3 gradient
 steps (``TD3.train``), outage calls (the env's core calls) and the rest. The reference is
 the same code with ``FlatAdam``, ``PaperTD3Policy`` and ``LeanTD3`` replaced by torch's
-``Adam``, SB3's ``TD3Policy`` and SB3's ``TD3`` (what ``make_td3`` built before). Both runs must give the same episode
+``Adam``, SB3's ``TD3Policy`` and SB3's ``TD3`` (what ``make_td3`` built before). All runs must give the same episode
 rewards bit for bit, the same convergence episode and hover point; the script says so.
 
 Then, in one process, one SB3 gradient step (``TD3.train(model, 1, 32)``) and one of ``LeanTD3``
@@ -186,8 +186,19 @@ def step_costs(repeats: int) -> dict[str, float]:
             fns[name]()
             if k >= 20:
                 times[name].append(time.perf_counter() - s)
+    # SB3's step against LeanTD3's by CPU time, in alternating blocks of 50 steps: the median
+    # block (the minimum of single steps above misses what contention does to each)
+    blocks: dict[str, list[float]] = {"sb3_cpu_ms": [], "lean_cpu_ms": []}
+    for b in range(40):
+        for name in ("sb3_cpu_ms", "lean_cpu_ms")[:: 1 if b % 2 else -1]:
+            fn = sb3 if name == "sb3_cpu_ms" else lean
+            c0 = time.process_time()
+            for _ in range(50):
+                fn()
+            blocks[name].append((time.process_time() - c0) / 50)
+    medians = {k: float(np.median(v)) * 1e3 for k, v in blocks.items()}
     # the minimum: on a shared machine most samples include time the process was not running
-    return {**{k: min(v) * 1e3 for k, v in times.items()}, "load": os.getloadavg()[0]}
+    return {**{k: min(v) * 1e3 for k, v in times.items()}, **medians, "load": os.getloadavg()[0]}
 
 
 def run_child(variant: str, seed: int) -> dict[str, Any]:
@@ -262,6 +273,10 @@ def main() -> None:
         f" the same update in plain torch"
         f" {s['plain_torch_ms']:.2f} ms, forward + backward passes alone {s['forward_backward_ms']:.2f} ms"
         f" (load {s['load']:.1f})"
+    )
+    print(
+        f"CPU time per gradient step, median of 40 alternating blocks of 50: SB3 {s['sb3_cpu_ms']:.3f} ms,"
+        f" LeanTD3 {s['lean_cpu_ms']:.3f} ms ({1 - s['lean_cpu_ms'] / s['sb3_cpu_ms']:.1%} less)"
     )
     print(f"load average at end {os.getloadavg()[0]:.1f}")
 
