@@ -213,7 +213,7 @@ MUTANTS = [
     Mutant(
         "walls-not-braked-for",
         "python/thzcore/kinematics.py",
-        "a = _project_ball_box(accel, scenario.a_max, low, high) if braked.any() else accel",
+        "a = _project_ball_box(accel, scenario.a_max, low, high) if any(braked) else accel",
         "a = accel",
         (*PYTEST, "tests/test_env_kinematics.py", "-k", "full_thrust"),
     ),
