@@ -1,7 +1,8 @@
 """UAV motion (docs/model.md#motion): the point-mass model of the full variant and the
 bounded-displacement model of the paper variant.
 
-Pure numpy on (3,) float64 arrays; no randomness. Units: m, m/s, m/s^2, s.
+(3,) float64 arrays in and out, plain Python floats inside (the same IEEE operations in the
+same order, at a fraction of the cost per operation); no randomness. Units: m, m/s, m/s^2, s.
 
 **Point-mass model (full variant): the UAV can always brake inside the box.** The
 flight box is ``[0, W]^2 x [h_min, h_max]``. Each axis keeps a braking reserve: the
