@@ -22,12 +22,15 @@
 //! and a band narrower than the scan step can lie between two scan points that
 //! both show a comfortable margin. `phi` changes sign across the null, so the band
 //! always shows as two sign changes of the margins.
-//! 1. Scan `r_j = j h`, `h = min(lobe / 8, sigma / 3)`, `lobe = 2 / N_max` rad (one
-//!    side-lobe width: every direction cosine moves by at most `|dTheta|`), 16
-//!    points (about 5 sigma; `r = 0`, common to every ray, evaluated once) and then
-//!    4 at a time, until the Rayleigh tail beyond
-//!    the last point is below `CUT max(atol, rtol M)` (3 %) for the ray's own rough
-//!    outage mass `M` (or below `atol / 100`); that tail is added to the error.
+//! 1. Scan `r_j = j h`, `h = min(lobe / 8, sigma / 2.5)`, `lobe = 2 / N_max` rad (one
+//!    side-lobe width: every direction cosine moves by at most `|dTheta|`), a first
+//!    block of up to 16 points (about 5 sigma, fewer once the link's outage so far
+//!    says where the cut-off will be; `r = 0`, common to every ray, evaluated once)
+//!    and then 4 at a time, until the Rayleigh tail beyond the last point is below
+//!    `CUT max(atol, rtol M)` (3 %), `M` the larger of the ray's own rough outage
+//!    mass and the link's outage from its earlier rounds (the link's error budget is
+//!    `rtol q`, so a ray with little outage of its own need not be followed to
+//!    `atol`); that tail is added to the error.
 //! 2. Interferer nulls: where an interferer carries most of `gamma_th (I + N)` in an
 //!    outage stretch and its amplitude crosses zero (a sign change between samples,
 //!    or a near miss seen by a parabola), its zero is located on that one pattern
@@ -37,8 +40,12 @@
 //!    crossing (or a much deeper dip) is probed by successive parabolic
 //!    interpolation.
 //! 4. Brackets are refined by Illinois steps (inverse-cubic start, bisection
-//!    safeguard) until the Rayleigh mass inside is below `1e-3 max(atol, rtol M)`,
-//!    and the exact Rayleigh masses of the outage intervals are summed.
+//!    safeguard; after the first step the secant is moved a little toward the end
+//!    that did not move, so that an accurate secant closes the bracket instead of
+//!    approaching the root from one side) until the Rayleigh mass inside is below
+//!    `ROOT_TOL max(atol, rtol M)` (2 %); the exact Rayleigh masses of the outage
+//!    intervals are summed and the final bracket masses (the root lies inside) are
+//!    added to the error.
 //!
 //! **Over directions**: `w = 2 pi key / 2^40` with dyadic keys; a round reuses every
 //! direction computed before. A link starts with the periodic trapezoid rule on
@@ -62,7 +69,8 @@
 //! **Error control** per link and state: uniform rule, `max(|q_l - q_(l-1)|,
 //! |q_(l-1) - q_(l-2)| / 2)` (no better than first-order convergence per doubling is
 //! assumed); adaptive, the sum of the leaf estimates, and no less than what the last
-//! round moved the result; plus, in both, the Rayleigh tail beyond the cut-offs. A
+//! round moved the result; plus, in both, the Rayleigh tail beyond the cut-offs and
+//! the masses of the final root brackets. A
 //! link stops when its estimate is within `max(atol, rtol q)`, not before level 2
 //! (two differences) and not before the directions put 4 points on every side-lobe
 //! width at radius 3 sigma (`n >= 2 pi 3 sigma 4 / lobe`; coarser grids can agree by
@@ -108,14 +116,22 @@ const FIRST_DIRECTIONS: u64 = 8;
 const KEY_BITS: u32 = 40;
 const FULL_TURN: u64 = 1 << KEY_BITS;
 const SCAN_PER_LOBE: f64 = 8.0;
-const SCAN_PER_SIGMA: f64 = 3.0;
+const SCAN_PER_SIGMA: f64 = 2.5;
 /// Scan points per ray in the first block (two rays fill the `LANES` of one kernel
 /// block); later blocks take half as many.
 const SCAN_BLOCK: usize = 16;
-/// The scan of a ray stops where the Rayleigh tail is below `CUT max(atol, rtol M)`.
+/// The first block of a ray has at least this many radii (about 2.3 sigma, or 7/8 of a side lobe).
+const MIN_FIRST_SCAN: usize = 8;
+/// The scan of a ray stops where the Rayleigh tail is below `CUT max(atol, rtol M)`
+/// (`M`: the larger of the ray's rough mass and the link's outage so far).
 const CUT: f64 = 0.03;
-/// Root brackets are refined until their Rayleigh mass is below `ROOT_TOL max(atol, rtol M)`.
-const ROOT_TOL: f64 = 1e-3;
+/// Root brackets are refined until their Rayleigh mass is below `ROOT_TOL max(atol, rtol M)`;
+/// that mass (the root lies inside) is added to the error estimate.
+const ROOT_TOL: f64 = 2e-2;
+/// After the first step a root proposal is the secant moved this fraction of the
+/// bracket tolerance's width toward the end not moved last, so that an accurate
+/// secant closes the bracket.
+const NUDGE: f64 = 0.3;
 const MIN_STOP_LEVEL: u32 = 2;
 /// A link with side-lobe structure goes adaptive from this uniform level on (32 directions) at the earliest.
 const FEATURED_START_LEVEL: u32 = 2;
@@ -126,6 +142,8 @@ const DIRECTIONS_PER_LOBE: f64 = 4.0;
 /// levels) is one task, so that the root refinement of all of them shares each kernel
 /// block of `LANES` points (fewer, fuller blocks than 8 directions a task).
 const CHUNK_DIRS: usize = 32;
+/// Links whose block amplitudes [`eval_link`] keeps on the stack.
+const STACK_LINKS: usize = 8;
 const PROBE_ROUNDS: u32 = 6;
 const MAX_ROOT_ITERATIONS: u32 = 100;
 /// A margin extremum within this fraction of `tau` of zero marks a ray as near a
@@ -299,7 +317,15 @@ dispatched! {
     /// `m` patterns per point.
     fn eval_link(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
         let stride = plan.records.stride();
-        let mut amp = vec![[0.0; LANES]; plan.links.m];
+        // the amplitudes of a block on the stack for up to STACK_LINKS links (no allocation per call)
+        let mut stack = [[0.0; LANES]; STACK_LINKS];
+        let mut heap = Vec::new();
+        let amp: &mut [[f64; LANES]] = if plan.links.m <= STACK_LINKS {
+            &mut stack[..plan.links.m]
+        } else {
+            heap.resize(plan.links.m, [0.0; LANES]);
+            &mut heap
+        };
         let mut tx = [0.0; LANES];
         let mut ty = [0.0; LANES];
         for (b, chunk) in pts.chunks(LANES).enumerate() {
@@ -308,10 +334,10 @@ dispatched! {
                 ty[l] = p[1];
             }
             let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
-            plan.links.link_amplitudes(i, &block, &mut amp);
+            plan.links.link_amplitudes(i, &block, amp);
             for l in 0..chunk.len() {
                 let at = (b * LANES + l) * stride;
-                record(plan, i, &amp, l, &mut out[at..at + stride]);
+                record(plan, i, amp, l, &mut out[at..at + stride]);
             }
         }
     }
@@ -417,13 +443,24 @@ impl Bracket {
         Bracket { item, a, b, fa, fb, side: 0, iterations: 0, width_check: b - a, bisect: false, guess }
     }
 
-    /// The next point to evaluate: the first guess, the secant, or the midpoint.
-    fn proposal(&self) -> f64 {
+    /// The next point to evaluate: the first guess, the midpoint (safeguard), or the
+    /// secant moved by `nudge` toward the end that the last update left in place.
+    /// Once the secant is accurate the bracket then closes around it in one step:
+    /// otherwise the updates come from one side (the root is found long before the
+    /// bracket is narrow) and the far end waits for the Illinois halving.
+    fn proposal(&self, nudge: f64) -> f64 {
         let secant = (self.a * self.fb - self.b * self.fa) / (self.fb - self.fa);
+        let nudged = match self.side {
+            -1 => secant + nudge,
+            1 => secant - nudge,
+            _ => secant,
+        };
         if self.iterations == 0 && self.guess > self.a && self.guess < self.b {
             self.guess
         } else if self.bisect || !(secant > self.a && secant < self.b) {
             0.5 * (self.a + self.b)
+        } else if nudged > self.a && nudged < self.b {
+            nudged
         } else {
             secant
         }
@@ -580,19 +617,19 @@ impl Items {
 }
 
 /// The rays of link `i` in directions `angles` (radians).
-fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
+fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<RayResult> {
     let nc = plan.nc;
     let stride = plan.records.stride();
     let dirs: Vec<(f64, f64)> = angles.iter().map(|w| (w.cos(), w.sin())).collect();
     let mut evals = vec![0u64; dirs.len()];
-    let mut rays = scan(plan, i, &dirs, &mut evals);
+    let mut rays = scan(plan, i, &dirs, floor, &mut evals);
     let cuts: Vec<f64> = rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)).collect();
     add_interferer_nulls(plan, i, &dirs, &mut rays, &mut evals);
 
     // per-ray tolerance of each state from its rough mass
     let items = Items { nc };
     let tau: Vec<f64> = (0..dirs.len() * nc)
-        .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride)))
+        .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride).max(floor[slot % nc])))
         .collect();
 
     // roots (and near extrema) beyond which the ray holds less than a tenth of its
@@ -618,9 +655,10 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
         let (d, c) = (slot / nc, slot % nc);
         let first = &rays[d].rec[..stride];
         let mut inside = first[0].abs() < first[1 + c];
-        let (mut start, mut total, mut count) = (0.0, 0.0, 0);
+        let (mut start, mut total, mut count, mut unsure) = (0.0, 0.0, 0, 0.0);
         while next < roots.len() && roots[next].0 == slot {
-            let x = roots[next].1;
+            let (x, width) = (roots[next].1, roots[next].2);
+            unsure += width;
             if inside {
                 total += mass(start, x, plan.inv_2s2);
             }
@@ -635,7 +673,7 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
         let r = &mut out[d];
         r.near_r[c] = near[slot];
         r.mass[c] = total;
-        r.tail[c] = tail(cuts[d], plan.inv_2s2);
+        r.tail[c] = tail(cuts[d], plan.inv_2s2) + unsure;
         r.roots[c] = count;
     }
     out
@@ -643,7 +681,7 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64]) -> Vec<RayResult> {
 
 /// Step 1: uniform samples of every ray, in blocks of `SCAN_BLOCK` radii, until the tail
 /// beyond the last is below `CUT` of the ray's tolerance.
-fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Vec<Ray> {
+fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: &mut [u64]) -> Vec<Ray> {
     let stride = plan.records.stride();
     let cap = SCAN_BLOCK + SCAN_BLOCK / 2;
     let mut rays: Vec<Ray> = (0..dirs.len())
@@ -656,9 +694,14 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Ve
     let mut open: Vec<usize> = (0..dirs.len()).collect();
     let mut start = 0;
     let mut out = Vec::new();
+    // The first block reaches about 5 sigma, or only as far as the link's outage so far
+    // needs (no ray of a round after the first stops before that radius); later blocks
+    // extend in quarter steps.
+    let cut = (0..plan.nc).map(|c| CUT * plan.ray_tol(floor[c])).fold(f64::INFINITY, f64::min);
+    let needed = plan.tails.iter().position(|&t| t <= cut).map_or(SCAN_BLOCK, |k| k + 1);
+    let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);
     while !open.is_empty() {
-        // the first block reaches about 5 sigma; later ones extend in quarter steps
-        let end = (start + if start == 0 { SCAN_BLOCK } else { SCAN_BLOCK / 4 }).min(plan.k_limit + 1);
+        let end = (start + if start == 0 { first } else { SCAN_BLOCK / 4 }).min(plan.k_limit + 1);
         // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
         let skip = usize::from(start == 0);
         let radii: Vec<f64> = (start..end).map(|j| j as f64 * plan.h).collect();
@@ -686,7 +729,8 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], evals: &mut [u64]) -> Ve
         open.retain(|&d| {
             let ray = &rays[d];
             let t = *ray.tail.last().unwrap_or(&1.0);
-            start <= plan.k_limit && (0..plan.nc).any(|c| t > CUT * plan.ray_tol(ray.rough_mass(c, stride)))
+            start <= plan.k_limit
+                && (0..plan.nc).any(|c| t > CUT * plan.ray_tol(ray.rough_mass(c, stride).max(floor[c])))
         });
     }
     rays
@@ -788,7 +832,7 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
     }
     let mut live = brackets;
     while !live.is_empty() {
-        let xs: Vec<f64> = live.iter().map(|(_, _, br)| br.proposal()).collect();
+        let xs: Vec<f64> = live.iter().map(|(_, _, br)| br.proposal(0.0)).collect();
         let pts: Vec<[f64; 2]> = live.iter().zip(&xs).map(|((d, _, _), &x)| point(*d, x)).collect();
         let js: Vec<usize> = live.iter().map(|v| v.1).collect();
         let mut at = vec![0.0; pts.len()];
@@ -956,51 +1000,60 @@ fn refine(
     mut live: Vec<Bracket>,
     tau: &[f64],
     evals: &mut [u64],
-) -> Vec<(usize, f64)> {
+) -> Vec<(usize, f64, f64)> {
     let stride = plan.records.stride();
     let mut roots = Vec::with_capacity(live.len());
     let mut values = Vec::new();
+    let (mut xs, mut props, mut next) = (Vec::new(), Vec::new(), Vec::with_capacity(live.len()));
     while !live.is_empty() {
-        let xs: Vec<f64> = live.iter().map(Bracket::proposal).collect();
-        let props: Vec<[f64; 2]> = live
-            .iter()
-            .zip(&xs)
-            .map(|(br, &x)| {
-                let d = items.ray(br.item);
-                evals[d] += 1;
-                [x * dirs[d].0, x * dirs[d].1]
-            })
-            .collect();
+        xs.clear();
+        xs.extend(live.iter().map(|br| {
+            // a fraction of the width whose Rayleigh mass is the bracket's tolerance
+            let x = 0.5 * (br.a + br.b);
+            let density = 2.0 * x * plan.inv_2s2 * tail(x, plan.inv_2s2);
+            br.proposal(NUDGE * tau[items.slot(br.item)] / density)
+        }));
+        props.clear();
+        props.extend(live.iter().zip(&xs).map(|(br, &x)| {
+            let d = items.ray(br.item);
+            evals[d] += 1;
+            [x * dirs[d].0, x * dirs[d].1]
+        }));
         values.resize(props.len() * stride, 0.0);
         eval_link(plan, i, &props, &mut values);
-        let mut next = Vec::with_capacity(live.len());
-        for (n, mut br) in live.into_iter().enumerate() {
+        next.clear();
+        for (n, br) in live.iter_mut().enumerate() {
             br.update(xs[n], items.margin(br.item, &values[n * stride..(n + 1) * stride]));
             let slot = items.slot(br.item);
-            if mass(br.a, br.b, plan.inv_2s2) <= tau[slot] || br.tiny() || br.iterations >= MAX_ROOT_ITERATIONS {
-                roots.push((slot, br.root()));
+            let width = mass(br.a, br.b, plan.inv_2s2);
+            if width <= tau[slot] || br.tiny() || br.iterations >= MAX_ROOT_ITERATIONS {
+                roots.push((slot, br.root(), width));
             } else {
-                next.push(br);
+                next.push(*br);
             }
         }
-        live = next;
+        std::mem::swap(&mut live, &mut next);
     }
     roots.sort_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
     roots
 }
 
-/// Outage in every (state, link) at zero fluctuation, with exactly the Monte Carlo test.
-fn boresight(links: &LinkSet, noise: &[f64]) -> Vec<f64> {
-    let m = links.m;
-    let block = FluctuationBlock::from_angles(&[0.0], &[0.0]);
-    let mut q = vec![0.0; noise.len()];
-    for i in 0..m {
-        let (s, int) = links.link_powers(i, &block);
-        for c in 0..noise.len() / m {
-            q[c * m + i] = if s[0] < links.gamma_th * (int[0] + noise[c * m + i]) { 1.0 } else { 0.0 };
+dispatched! {
+    /// Outage in every (state, link) at zero fluctuation, with exactly the Monte Carlo
+    /// test (dispatched like the kernels: the baseline build would call `fma` in software
+    /// for every fused multiply-add of the 32-lane block, about 150 us for six links).
+    fn boresight(links: &LinkSet, noise: &[f64]) -> Vec<f64> {
+        let m = links.m;
+        let block = FluctuationBlock::from_angles(&[0.0], &[0.0]);
+        let mut q = vec![0.0; noise.len()];
+        for i in 0..m {
+            let (s, int) = links.link_powers(i, &block);
+            for c in 0..noise.len() / m {
+                q[c * m + i] = if s[0] < links.gamma_th * (int[0] + noise[c * m + i]) { 1.0 } else { 0.0 };
+            }
         }
+        q
     }
-    q
 }
 
 /// Noise per (state, link): LoS, then NLoS when it is not blocked.
@@ -1180,20 +1233,21 @@ impl LinkQuad {
     /// Leaves whose error estimate exceeds an equal share of half the tolerance, and
     /// leaves around a ray that passes near a feature while their rays are more than
     /// `NEAR_SPACING` side-lobe widths apart there (an island could hide between them).
-    fn to_split(&self) -> Vec<(u64, u64)> {
+    /// `errors`: the error estimate of every leaf, in leaf order.
+    fn to_split(&self, errors: &[[f64; 2]]) -> Vec<(u64, u64)> {
         let Some(leaves) = &self.leaves else { return Vec::new() };
         let n = leaves.len() as f64;
         leaves
             .iter()
-            .filter(|(&a, &b)| {
-                let (_, e, _) = self.leaf(a, b);
+            .zip(errors)
+            .filter(|((&a, &b), e)| {
                 let spacing = PI * (b - a) as f64 / FULL_TURN as f64;
                 let near = [a, a + (b - a) / 2, b]
                     .iter()
                     .any(|&k| self.ray(k).near_r.iter().any(|&r| spacing * r > NEAR_SPACING * self.lobe));
                 b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n))
             })
-            .map(|(&a, &b)| (a, b))
+            .map(|((&a, &b), _)| (a, b))
             .collect()
     }
 
@@ -1240,11 +1294,14 @@ impl LinkQuad {
             let n = FULL_TURN / step;
             self.leaves = Some((0..n / 2).map(|k| (2 * k * step, 2 * (k + 1) * step)).collect());
         }
+        let mut leaf_errors = Vec::new();
         let (q, err, tails) = match &self.leaves {
             Some(leaves) => {
                 let (mut q, mut e, mut t) = ([0.0; 2], [0.0; 2], [0.0; 2]);
+                leaf_errors.reserve(leaves.len());
                 for (&a, &b) in leaves {
                     let (v, err, tl) = self.leaf(a, b);
+                    leaf_errors.push(err);
                     for c in 0..self.nc {
                         q[c] += v[c];
                         e[c] += err[c];
@@ -1279,7 +1336,7 @@ impl LinkQuad {
             self.tol[c] = plan.atol.max(plan.rtol * q[c]);
         }
         self.q = q;
-        self.splits = self.to_split();
+        self.splits = self.to_split(&leaf_errors);
         let ok = (0..self.nc).all(|c| self.err[c] <= self.tol[c]);
         let adaptive = self.leaves.is_some();
         if ok && (adaptive || (level >= resolve_level.max(MIN_STOP_LEVEL) && !self.featured)) {
@@ -1290,6 +1347,11 @@ impl LinkQuad {
         {
             self.done = true;
         }
+    }
+
+    /// The next round of link `link`.
+    fn next_task(&self, link: usize) -> Task {
+        Task { link, keys: self.next_keys(), floor: if self.rounds == 0 { [0.0; 2] } else { self.q } }
     }
 
     /// Levels in the sense of the uniform rule: the finest spacing is `2 pi / (8 2^levels)`.
@@ -1306,19 +1368,33 @@ impl LinkQuad {
     }
 }
 
+/// The directions of one link that a round computes, with the link's outage per
+/// state so far (0 before its first round): a ray works to the tolerance of the
+/// larger of its own mass and this one, since the link's error budget is
+/// `max(atol, rtol q)`, not that of each ray.
+#[derive(Debug, Clone)]
+struct Task {
+    link: usize,
+    keys: Vec<u64>,
+    floor: [f64; 2],
+}
+
 /// Computes the rays `(link, keys)` of every task, in parallel, in a fixed order.
-fn run_tasks(plan: &Plan<'_>, tasks: &[(usize, Vec<u64>)], cancel: &Cancel) -> Vec<Vec<(u64, RayResult)>> {
-    let chunks: Vec<(usize, usize, &[u64])> =
-        tasks.iter().enumerate().flat_map(|(t, (i, keys))| keys.chunks(CHUNK_DIRS).map(move |c| (t, *i, c))).collect();
+fn run_tasks(plan: &Plan<'_>, tasks: &[Task], cancel: &Cancel) -> Vec<Vec<(u64, RayResult)>> {
+    let chunks: Vec<(usize, usize, [f64; 2], &[u64])> = tasks
+        .iter()
+        .enumerate()
+        .flat_map(|(t, task)| task.keys.chunks(CHUNK_DIRS).map(move |c| (t, task.link, task.floor, c)))
+        .collect();
     let parts: Vec<(usize, Vec<(u64, RayResult)>)> = chunks
         .par_iter()
-        .map(|&(t, i, keys)| {
+        .map(|&(t, i, floor, keys)| {
             // once cancelled, the remaining chunks are skipped (the caller discards the round)
             if cancel.is_cancelled() {
                 return (t, Vec::new());
             }
             let angles: Vec<f64> = keys.iter().map(|&k| angle(k)).collect();
-            (t, keys.iter().copied().zip(link_rays(plan, i, &angles)).collect())
+            (t, keys.iter().copied().zip(link_rays(plan, i, &angles, floor)).collect())
         })
         .collect();
     let mut out: Vec<Vec<(u64, RayResult)>> = vec![Vec::new(); tasks.len()];
@@ -1452,15 +1528,15 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions, cancel: &C
         if active.is_empty() {
             break;
         }
-        let tasks: Vec<(usize, Vec<u64>)> = active.iter().map(|&i| (i, quads[i].next_keys())).collect();
+        let tasks: Vec<Task> = active.iter().map(|&i| quads[i].next_task(i)).collect();
         // The round would take the work past the budget (its new directions at the
         // rays' mean cost so far): stop with the last estimate, unconverged. The
         // first two uniform levels always run, to have an error estimate.
         let used: u64 = quads.iter().map(LinkQuad::link_evals).sum();
         let projected: f64 = tasks
             .iter()
-            .map(|(i, keys)| {
-                let q = &quads[*i];
+            .map(|Task { link, keys, .. }| {
+                let q = &quads[*link];
                 let per_ray =
                     if q.rays.is_empty() { SCAN_BLOCK as f64 } else { q.link_evals() as f64 / q.rays.len() as f64 };
                 keys.len() as f64 * per_ray
@@ -1475,8 +1551,8 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions, cancel: &C
         }
         let results = run_tasks(&plan, &tasks, cancel);
         cancel.check()?;
-        for ((i, _), rays) in tasks.iter().zip(results) {
-            quads[*i].finish_round(rays, &plan, resolve_level, opts.max_levels);
+        for (task, rays) in tasks.iter().zip(results) {
+            quads[task.link].finish_round(rays, &plan, resolve_level, opts.max_levels);
         }
     }
 
@@ -1676,8 +1752,8 @@ mod tests {
         }
     }
 
-    /// A fine uniform polar grid (8192 directions at half-offsets, a scan three times
-    /// denser, roots to 1e-9 relative): the reference of the angular rule. Its radial
+    /// A fine uniform polar grid (8192 directions at half-offsets, a scan of 1/24 side lobe and sigma / 9,
+    /// roots to 1e-9 relative): the reference of the angular rule. Its radial
     /// part is checked against closed forms elsewhere; here it only needs the
     /// directions to be far too many for any cusp or island to matter.
     fn dense_grid(sc: &Scenario, links: &LinkSet) -> Vec<f64> {
@@ -1688,13 +1764,15 @@ mod tests {
         let atol = 1e-15;
         let r_limit = sigma * (-2.0 * (0.01f64 * atol).ln()).sqrt();
         let n_max = links.n_tx.iter().copied().max().unwrap();
-        let h = (2.0 / n_max as f64 / (3.0 * SCAN_PER_LOBE)).min(sigma / (3.0 * SCAN_PER_SIGMA));
+        // fixed, not tied to the rule's own constants: 1/24 of a side lobe, sigma / 9
+        let h = (2.0 / n_max as f64 / 24.0).min(sigma / 9.0);
         let plan = Plan::new(links, noise, sigma, h, r_limit, 1e-9, atol);
         let nd = 8192;
         let angles: Vec<f64> = (0..nd).map(|d| 2.0 * PI * (d as f64 + 0.5) / nd as f64).collect();
         let mut q = vec![0.0; nc * m];
         for i in 0..m {
-            let rays: Vec<RayResult> = angles.par_chunks(CHUNK_DIRS).flat_map(|c| link_rays(&plan, i, c)).collect();
+            let rays: Vec<RayResult> =
+                angles.par_chunks(CHUNK_DIRS).flat_map(|c| link_rays(&plan, i, c, [0.0; 2])).collect();
             for c in 0..nc {
                 q[c * m + i] = rays.iter().map(|r| r.mass[c]).sum::<f64>() / nd as f64;
             }
@@ -1705,11 +1783,16 @@ mod tests {
     /// Checks every conditional outage of one case against the dense grid: within the
     /// tolerance and within the reported error. Returns the worst actual / tolerance.
     fn check_against_dense_grid(sc: &Scenario, job: &Job, geometry: Geometry, label: &str) -> f64 {
+        check_tolerances(sc, job, geometry, label, &[1e-2, 1e-3])
+    }
+
+    /// [`check_against_dense_grid`] at the given relative tolerances.
+    fn check_tolerances(sc: &Scenario, job: &Job, geometry: Geometry, label: &str, rtols: &[f64]) -> f64 {
         let links = LinkSet::new(sc, &job.topology, None, geometry).unwrap();
         let reference = dense_grid(sc, &links);
         let m = links.m;
         let mut worst = 0.0f64;
-        for rtol in [1e-2, 1e-3] {
+        for &rtol in rtols {
             let est =
                 outage_quadrature(sc, job, &QuadratureOptions { rtol, ..QuadratureOptions::new(geometry) }).unwrap();
             assert!(est.converged, "{label} rtol {rtol}");
@@ -1765,6 +1848,26 @@ mod tests {
         check_against_dense_grid(&island, &j, Geometry::Exact3d, "island");
     }
 
+    /// Loose tolerances, where a ray's own tolerance gives way to the link's (its rays
+    /// are cut off and their roots located to a share of `rtol q`, not of `rtol M`)
+    /// and the root brackets are widest: the error estimate (which holds the tails and
+    /// the bracket masses) must still cover the actual error against the dense grid.
+    /// Cases: one link in a sector of strong interference (the rays' masses differ
+    /// by orders of magnitude), the bench's six links with NLoS, one high-margin link
+    /// whose outage is the narrow null bands.
+    #[test]
+    fn loose_tolerances_stay_honest() {
+        let sector = Scenario { pt_w: vec![1.0, 3.0, 0.01, 0.01, 0.01, 0.01], gamma_th_db: 3.0, ..Scenario::default() };
+        let j = job([75.0, 75.0, 70.0], vec![[30.0, 80.0], [120.0, 75.0]]);
+        check_tolerances(&sector, &j, Geometry::Exact3d, "sector", &[0.05, 0.3]);
+        let nlos = Scenario { nlos_loss_db: Some(10.0), ..Scenario::default() };
+        let sbs = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
+        check_tolerances(&nlos, &job([91.3, 115.5, 66.4], sbs), Geometry::Exact3d, "six links", &[0.05, 0.3]);
+        let nulls = Scenario { sigma_theta_deg: 3.0, pt_w: vec![10.0; 6], gamma_th_db: -10.0, ..Scenario::default() };
+        let j = job([75.0, 75.0, 60.0], vec![[75.0, 75.0]]);
+        check_tolerances(&nulls, &j, Geometry::Exact3d, "null bands", &[0.05, 0.3]);
+    }
+
     /// On demand (`cargo test --release -- --ignored honesty_sweep`; CASES, SEED):
     /// random scenarios over jitter 0.5-6 deg, power 10 mW-10 W, threshold -10..10 dB,
     /// 1-6 links, NLoS blocked or 10 dB, both geometries, against the dense grid.
@@ -1818,7 +1921,7 @@ mod scratch {
             let mut lq = LinkQuad::new(1, 0.1);
             while !lq.done {
                 let keys = lq.next_keys();
-                let r = run_tasks(&plan, &[(i, keys)], &Cancel::never()).remove(0);
+                let r = run_tasks(&plan, &[Task { link: i, keys, floor: [0.0; 2] }], &Cancel::never()).remove(0);
                 lq.finish_round(r, &plan, 2, 10);
             }
             let nroots: Vec<u32> = lq.rays.values().map(|r| r.roots[0]).collect();
