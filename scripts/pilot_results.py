@@ -39,7 +39,7 @@ import numpy as np
 import thzcore
 from thzcore import evaluation, mission, pilot, plots
 from thzcore.outage import outage
-from thzcore.refine import refine
+from thzcore.refine import refine_pilot
 from thzcore.train.config import TD3Config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,7 +82,7 @@ def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool)
         sbs = evaluation.topology(sc, k)
         orc = oracle.get(k, sbs)
         f = pilot.fly(pil, sc, sbs, start=start, duration_s=evaluation.FLIGHT_S)
-        ref = refine(sc, sbs, f.hover_point, geometry=pil.geometry)
+        ref = refine_pilot(pil, sc, sbs, start)  # as it flies: the refined first waypoint
         row = {
             "seed": k,
             "n_sbs": len(sbs),
@@ -113,6 +113,9 @@ def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool)
                 warm_convergence=warm["convergence_episode"],
                 warm_s=t2 - t1,
                 warm_trust=warm["trust"],
+                warm_anchor=warm["anchor"],
+                warm_anchor_point=warm["anchor_point"],
+                warm_hover_point=warm["hover_point"],
             )
         rows.append(row)
         print(

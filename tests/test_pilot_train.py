@@ -206,6 +206,8 @@ def test_fly_draws_the_same_topologies_with_and_without_a_policy(tmp_path, capsy
         (["train", "--variant", "full", "--init", "default"], "--init applies to --variant paper"),
         (["train", "--variant", "full", "--action", "jump"], "action"),
         (["train", "--init", "/nonexistent/pilot"], "pilot"),
+        (["train", "--init-anchor", "pilot"], "--init-anchor applies to a warm start"),
+        (["train", "--init", "default", "--init-anchor", "centroid"], "--init-anchor"),
         (["fly", "--refine"], "--refine applies to a pilot"),
     ],
 )

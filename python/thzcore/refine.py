@@ -17,7 +17,9 @@ from typing import Any
 import numpy as np
 
 from .channel import Geometry
+from .observation import position_from_normalised
 from .optimum import _compass_search, _Objective
+from .pilot import Pilot, fly
 from .scenario import Scenario
 
 DEFAULT_STEP_M = 4.0
@@ -78,3 +80,20 @@ def refine(
         iterations=iterations,
         wall_s=time.perf_counter() - t0,
     )
+
+
+def first_waypoint(pilot: Pilot, scenario: Scenario, sbs: Any, start: Any = None) -> np.ndarray:
+    """The waypoint (3,) m a waypoint pilot commands first on the fixed topology ``sbs``,
+    at rest at ``start`` (default the area centre at mid altitude): the instant the
+    network is seen, where ``thz fly --refine`` and the evaluation's "pilot + refinement"
+    start their search."""
+    if pilot.action_mode != "waypoint":
+        raise ValueError(f"a first waypoint needs a waypoint pilot, this one acts with {pilot.action_mode!r}")
+    flight = fly(pilot, scenario, sbs, start=start, duration_s=scenario.dt)
+    return position_from_normalised(scenario, flight.actions[0].astype(np.float64))
+
+
+def refine_pilot(pilot: Pilot, scenario: Scenario, sbs: Any, start: Any = None) -> Refinement:
+    """The pilot as it flies with the refinement: :func:`refine` from its
+    :func:`first_waypoint` (the point the tracker then flies to and holds)."""
+    return refine(scenario, sbs, first_waypoint(pilot, scenario, sbs, start), geometry=pilot.geometry)

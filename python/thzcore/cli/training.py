@@ -170,6 +170,13 @@ def add_full_options(p: argparse.ArgumentParser) -> None:
         help="warm start: Algorithm 1 with the full observation on the fixed topology, its networks "
         "initialised from a pilot ('default', a full run directory or a pilot .npz); default: the paper setting",
     )
+    p.add_argument(
+        "--init-anchor",
+        choices=("refined", "pilot"),
+        default=None,
+        help="with --init: the centre of the warm start's trust region, 'refined' (the pilot's refined hover "
+        "point on the topology, the default) or 'pilot' (the pilot's own action in each state)",
+    )
 
 
 def full_config_changes(args: argparse.Namespace) -> dict[str, Any]:
@@ -287,6 +294,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     from ..train.interrupt import TrainingInterrupted
 
     out = Path(args.out or f"runs/{args.variant}-seed{args.seed}")
+    if args.init_anchor is not None and args.init is None:
+        raise ValueError("--init-anchor applies to a warm start (--init PILOT) only")
     if args.variant == "full":
         if args.init is not None:
             raise ValueError("--init applies to --variant paper (Algorithm 1 from a pilot), not to --variant full")
@@ -331,7 +340,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 trust_run_dir=args.trust_run_dir,
             )
         elif args.init is not None:
-            from ..train.warm import run_warm
+            from ..train.warm import DEFAULT_ANCHOR, run_warm
 
             if args.resume:
                 raise ValueError("--resume of a warm-started run is not supported: start it again with --init")
@@ -346,6 +355,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 start=_start(args),
                 oracle=args.oracle,
                 progress=progress_enabled(args),
+                anchor=args.init_anchor or DEFAULT_ANCHOR,
             )
             summary = _paper_summary(result)
         else:

@@ -41,9 +41,10 @@ import numpy as np
 
 from .. import pilot as pilot_file
 from .. import plots
-from ..observation import position_from_normalised
+from ..observation import normalised_position, position_from_normalised
 from ..optimum import min_time_profile, optimum
 from ..outage import outage
+from ..refine import Refinement, refine_pilot
 from ..scenario import Scenario
 from ..tracker import fly_path
 from .callbacks import EpisodeCheckpoint, EpisodeProgress, EpisodeRecorder
@@ -63,6 +64,30 @@ of squared normalised action: the critic's gradient at the pilot's waypoint is 5
 unit action, so the actor moves up to about 0.1-0.2 (8-15 m) from the pilot's choice."""
 
 
+REFINED_TRUST = 100.0
+"""Weight of the proximal term around the refined hover point: that anchor is already
+within 1 % of the oracle, so the critic's pull away from it is mostly the critic's own
+error; at 100 the actor ends up to about 0.05 (4 m) from it (25 let topology 4 drift to
+1.07x the oracle)."""
+
+
+ANCHORS = ("refined", "pilot")
+"""Centres of the trust region: ``"refined"``, the hover point of the pilot as it flies
+with its refinement (:func:`thzcore.refine.refine_pilot`) on the run's topology, one
+fixed action for every state; ``"pilot"``, the pilot's own action in each state."""
+DEFAULT_ANCHOR = "refined"
+ANCHOR_TRUST = {"refined": REFINED_TRUST, "pilot": TRUST}
+"""The default weight of the proximal term for each anchor."""
+
+
+def refined_anchor(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, init: str) -> Refinement:
+    """The pilot's refined hover point on ``sbs`` from ``start``: the warm start's anchor."""
+    pil = pilot_file.load(init)
+    if pil.action_mode != "waypoint":
+        raise ValueError(f"anchor = 'refined' needs a waypoint pilot, this one acts with {pil.action_mode!r}")
+    return refine_pilot(pil, scenario, sbs, start)
+
+
 class ProximalQ:
     """The critic's ``q1_forward`` (TD3 uses it for the actor's loss only) minus
     ``weight * ||a - anchor(s)||^2``: the actor improves on ``anchor`` where the critic says
@@ -79,13 +104,32 @@ class ProximalQ:
         return self.q1_forward(obs, actions) - self.weight * ((actions - a0) ** 2).sum(dim=1, keepdim=True)
 
 
-def anchor_to_pilot(model: Any, weight: float) -> None:
-    """Adds the proximal term towards ``model``'s current actor (a frozen copy) to the actor's loss."""
+class FixedAction:
+    """The same normalised action (3,) for every observation: the anchor at one point."""
+
+    def __init__(self, action: Any):
+        a = np.asarray(action, dtype=np.float32)
+        if a.ndim != 1 or not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1):
+            raise ValueError(f"anchor action must be one finite action in [-1, 1], got {action!r}")
+        self.action = a
+
+    def __call__(self, obs: Any) -> Any:
+        import torch
+
+        return torch.as_tensor(self.action, device=obs.device).expand(obs.shape[0], -1)
+
+
+def anchor_to_pilot(model: Any, weight: float, action: Any = None) -> None:
+    """Adds the proximal term to the actor's loss, towards ``model``'s current actor (a
+    frozen copy) or, given ``action`` (normalised, (3,)), towards that fixed action."""
     import copy
 
-    anchor = copy.deepcopy(model.policy.actor)
-    for p in anchor.parameters():
-        p.requires_grad_(False)
+    if action is None:
+        anchor: Any = copy.deepcopy(model.policy.actor)
+        for p in anchor.parameters():
+            p.requires_grad_(False)
+    else:
+        anchor = FixedAction(action)
     critic = model.policy.critic
     # an instance attribute, not a submodule: the critic's state dict (checkpoints, export) is unchanged
     critic.q1_forward = ProximalQ(critic.q1_forward, anchor, weight)
@@ -128,10 +172,12 @@ def warm_model(
     gradient_steps: int = 1,
     trust: float = TRUST,
     pilot_smoothing: bool = True,
+    anchor_action: Any = None,
 ) -> tuple[Any, FullConfig]:
     """TD3 with the pilot's architecture, the paper's hyperparameters (but the pilot's
     target-policy smoothing unless ``pilot_smoothing`` is false) and the pilot's weights;
-    ``trust > 0`` adds the proximal term towards the pilot to the actor's objective."""
+    ``trust > 0`` adds the proximal term to the actor's objective, towards the pilot's own
+    action or, given ``anchor_action`` (normalised (3,)), towards that fixed action."""
     from .full import make_model
 
     meta, arrays = pilot_file.read(pilot_file.resolve(init))
@@ -162,7 +208,7 @@ def warm_model(
     if trust < 0 or not np.isfinite(trust):
         raise ValueError(f"trust = {trust} is out of range: allowed [0, inf)")
     if trust > 0:
-        anchor_to_pilot(model, trust)
+        anchor_to_pilot(model, trust, anchor_action)
     return model, pilot_cfg
 
 
@@ -190,16 +236,24 @@ def run_warm(
     progress: bool = True,
     exploration_jump: float | None = None,
     gradient_steps: int = 1,
-    trust: float = TRUST,
+    trust: float | None = None,
     pilot_smoothing: bool = True,
+    anchor: str = DEFAULT_ANCHOR,
 ) -> dict[str, Any]:
     """Trains (warm), flies the greedy hover point, compares with the oracle; writes
-    ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``."""
+    ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``.
+    ``anchor`` is the centre of the trust region (:data:`ANCHORS`), ``trust`` its weight
+    (default :data:`ANCHOR_TRUST` of the anchor; 0: plain TD3 from the pilot)."""
     from . import checkpoint
 
+    if anchor not in ANCHORS:
+        raise ValueError(f"anchor = {anchor!r} is out of range: allowed {list(ANCHORS)}")
+    trust = ANCHOR_TRUST[anchor] if trust is None else float(trust)
     start = default_start(scenario) if start is None else np.asarray(start, dtype=float)
     sbs = np.asarray(sbs, dtype=float)
-    env = make_warm_env(scenario, sbs, start, cfg, _pilot_config(pilot_file.read(pilot_file.resolve(init))[0]))
+    pilot_cfg = _pilot_config(pilot_file.read(pilot_file.resolve(init))[0])
+    env = make_warm_env(scenario, sbs, start, cfg, pilot_cfg)
+    anchored = refined_anchor(scenario, sbs, start, init) if anchor == "refined" and trust > 0 else None
     tb = None if run_dir is None else str(Path(run_dir) / "tb")
     model, pilot_cfg = warm_model(
         env,
@@ -212,6 +266,7 @@ def run_warm(
         gradient_steps=gradient_steps,
         trust=trust,
         pilot_smoothing=pilot_smoothing,
+        anchor_action=None if anchored is None else normalised_position(scenario, anchored.point),
     )
     history: list[dict[str, Any]] = []
 
@@ -274,6 +329,9 @@ def run_warm(
         "trajectory_time_s": flight.duration_s,
         "min_time_bound_s": bound.total_time_s,
         "trust": trust,
+        "anchor": anchor if trust > 0 else None,
+        "anchor_point": None if anchored is None else anchored.point.tolist(),
+        "anchor_outage": None if anchored is None else anchored.outage,
         "target_policy_smoothing": "pilot" if pilot_smoothing else "paper",
         "cfg": cfg.to_dict(),
         "pilot_config": pilot_cfg.to_dict(),
