@@ -12,15 +12,22 @@ pilot acts (with the exploration noise) from the first step.
 Two things differ from the paper's TD3, both measured on the 5 reproduction topologies
 (seeds 1-5, README "Warm start"):
 
-* **A trust region around the pilot.** The pilot's critic is right only near the pilot's
-  own choices: on topology 5 its hover value peaks in a corner of the box at 3.2x the
-  oracle's outage, and its gradient at the pilot's waypoint points away from the optimum
-  (cosine -0.48 with the true gradient; 0.86-0.93 on topologies 1, 2 and 4). Plain TD3
-  follows that critic out of the region it knows: hover 1.96x and 3.43x the oracle on
-  topologies 2 and 5 (the pilot alone: 1.14 and 1.04). So the actor maximises
-  ``Q1(s, a) - trust * ||a - a_pilot(s)||^2`` (a proximal term towards the pilot's action,
-  in normalised action units, ``TRUST``; the critic's own loss is unchanged), and moves as
-  far as the critic's gradient is worth: no topology got worse than 1.12x.
+* **A trust region around the pilot as it flies.** The pilot's critic is right only near
+  the pilot's own choices (on topology 5 of an earlier pilot its hover value peaked in a
+  corner of the box at 3.2x the oracle's outage, its gradient at the pilot's waypoint
+  pointing away from the optimum). Plain TD3 follows that critic out of the region it
+  knows: hover 1.96x and 3.43x the oracle on topologies 2 and 5 (that pilot alone: 1.14
+  and 1.04). So the actor maximises ``Q1(s, a) - trust * ||a - anchor(s)||^2`` (a
+  proximal term in normalised action units; the critic's own loss is unchanged).
+  The anchor (``anchor=``, :data:`ANCHORS`) is by default the pilot as it is flown, with
+  its refinement (``thz fly --refine``): the hover point :func:`thzcore.refine.refine_pilot`
+  finds on the run's topology from the pilot's first waypoint, one fixed action for
+  every state, at weight :data:`REFINED_TRUST` = 100. Centred on the pilot's raw action
+  instead (``anchor="pilot"``, weight :data:`TRUST` = 25, the earlier warm start), the
+  warm start cannot leave the pilot's zero-shot basin: with the shipped pilot it hovered
+  at 1.198, 1.106, 1.128, 1.027, 1.088x the oracle on topologies 1-5. Around the refined
+  point: 1.008, 1.040, 1.026, 1.017, 1.000 (trust 100; at 25 the critic pulled topology 4
+  to 1.070 and topology 2 to 1.036), converged at episode 1 on every one.
 * **The pilot's target-policy smoothing** (std 0.05, clip 0.1 instead of the paper's 0.2
   and 0.5): with the waypoint action the paper's smoothing averages the hover value over
   about 15 m, where the pilot's critic was trained on 4 m.
@@ -67,8 +74,8 @@ unit action, so the actor moves up to about 0.1-0.2 (8-15 m) from the pilot's ch
 REFINED_TRUST = 100.0
 """Weight of the proximal term around the refined hover point: that anchor is already
 within 1 % of the oracle, so the critic's pull away from it is mostly the critic's own
-error; at 100 the actor ends up to about 0.05 (4 m) from it (25 let topology 4 drift to
-1.07x the oracle)."""
+error. At 100 the greedy hover point ended 0.4-1.8 m from it on topologies 1-5 (hover
+1.000-1.040x the oracle); at 25 the critic pulled topology 4 to 1.070x."""
 
 
 ANCHORS = ("refined", "pilot")
