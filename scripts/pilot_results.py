@@ -7,11 +7,12 @@
 1. **Held-out hover** (``thzcore.evaluation``): the pilot on 50 held-out topologies from
    the area centre at rest, zero-shot and with the local refinement, against
    ``thzcore.optimum`` (quadrature) on the same topology; settle time against the
-   minimum-time bound; decision time.
+   minimum-time bound; decision time. The refinement alone (from the start point, no
+   pilot) says what the pilot adds to it.
 2. **The 5 reproduction topologies** (seeds 1-5, as ``scripts/reproduce_paper.py``):
    zero-shot pilot, pilot + refinement, Algorithm 1 fresh (the paper setting), Algorithm 1
    warm-started from the pilot (``thz train --init``), the two baselines and the oracle
-   pilot, every hover point judged by the same quadrature.
+   pilot, the refinement alone, every hover point judged by the same quadrature.
 3. **Dynamic flight** (``thzcore.mission``): every pilot through the same 3 changes of
    each of 10 seeds; time-averaged network max-outage; the paper's Fig. 4 in the dynamic
    setting.
@@ -39,7 +40,7 @@ import numpy as np
 import thzcore
 from thzcore import evaluation, mission, pilot, plots
 from thzcore.outage import outage
-from thzcore.refine import refine_pilot
+from thzcore.refine import refine, refine_pilot
 from thzcore.train.config import TD3Config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -61,12 +62,26 @@ def _hover(sc: thzcore.Scenario, point, sbs) -> float:
 
 def held_out(sc, pil, oracle, n: int, save) -> dict:
     rows = []
+    alone: list[float] = []  # the refinement without the pilot, from the start point: what the pilot adds to it
+
+    def value(complete: bool) -> dict:
+        summary = evaluation.summary(rows)
+        summary["refinement_alone_over_oracle"] = {k: v for k, v in _q(alone).items() if k != "mean"}
+        out = [{**r.to_dict(), "refinement_alone_ratio": a} for r, a in zip(rows, alone, strict=True)]
+        return {"summary": summary, "rows": out, "complete": complete}
+
     for seed in evaluation.HELD_OUT_SEEDS[:n]:
         rows += evaluation.judge(pil, sc, [seed], oracle, with_refinement=True)
         r = rows[-1]
-        print(f"held-out topology {seed}: hover/oracle {r.ratio:.4f}, refined {r.refined_ratio:.4f}", flush=True)
-        save({"summary": evaluation.summary(rows), "rows": [r.to_dict() for r in rows], "complete": False})
-    return {"summary": evaluation.summary(rows), "rows": [r.to_dict() for r in rows], "complete": True}
+        sbs = evaluation.topology(sc, seed)
+        alone.append(refine(sc, sbs, evaluation.start_point(sc), geometry=pil.geometry).outage / r.oracle_outage)
+        print(
+            f"held-out topology {seed}: hover/oracle {r.ratio:.4f}, refined {r.refined_ratio:.4f}, "
+            f"refinement alone {alone[-1]:.4f}",
+            flush=True,
+        )
+        save(value(False))
+    return value(True)
 
 
 def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool) -> list[dict]:
@@ -89,6 +104,7 @@ def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool)
             "oracle": orc["max"],
             "pilot": f.hover_outage,
             "pilot_refined": ref.outage,
+            "refinement_alone": refine(sc, sbs, start, geometry=pil.geometry).outage,
             "centroid_best_z": orc["baselines"]["centroid_best_z"]["max"],
             "centroid_z60": orc["baselines"]["centroid_z60"]["max"],
             "oracle_pilot": orc["max"],
@@ -142,6 +158,7 @@ def dynamic(sc, pil, seeds, changes: int, with_algorithm1: bool, out: Path, save
         yield mission.PilotController(pil)
         yield mission.PilotController(pil, refine_hover=True)
         yield mission.PointController("oracle pilot", mission.oracle_point(sc), sc)
+        yield mission.PointController("refinement alone", mission.refined_point(sc, pil.geometry), sc)
         yield mission.PointController("centroid best z", mission.centroid_point(sc), sc)
         yield mission.PointController("centroid 60 m", mission.centroid_point(sc, 60.0), sc)
         if with_algorithm1:
@@ -214,6 +231,7 @@ def _held_out_markdown(h: dict) -> list[str]:
     for key, label in (
         ("hover_over_oracle", "pilot hover / oracle (zero-shot)"),
         ("refined_over_oracle", "pilot + refinement / oracle"),
+        ("refinement_alone_over_oracle", "refinement alone (from the start, no pilot) / oracle"),
         ("centroid_best_z_over_oracle", "centroid at best altitude / oracle"),
         ("centroid_z60_over_oracle", "centroid at 60 m / oracle"),
         ("settle_over_bound", "settle time / minimum-time bound"),
@@ -231,6 +249,7 @@ def _reproduction_markdown(rows: list[dict]) -> list[str]:
     cols = [
         ("pilot", "pilot"),
         ("pilot_refined", "pilot + refinement"),
+        ("refinement_alone", "refinement alone"),
         ("algorithm1", "Algorithm 1 fresh"),
         ("warm", "Algorithm 1 warm"),
         ("centroid_best_z", "centroid best z"),

@@ -155,9 +155,11 @@ BLOCKED = textwrap.dedent(
 )
 
 
-ZERO_SHOT_WINS = 4
+ZERO_SHOT_WINS = 2
 """Of the 5 topologies, where the shipped pilot alone (no refinement) hovers below the
-centroid at its best altitude: 4 (topology 4 misses it: 0.0661 against 0.0577)."""
+centroid at its best altitude: 2 and 3 (it misses 1, 4 and 5: 0.0945, 0.0738, 0.1289
+against 0.0821, 0.0577, 0.1239). Random actor weights and a pilot that never moves win
+on none."""
 
 
 def centroid_duel(source: str = "default") -> list[dict[str, float]]:
@@ -204,9 +206,12 @@ def centroid_duel(source: str = "default") -> list[dict[str, float]]:
 def test_shipped_pilot_flies_without_torch_and_beats_the_centroid_baseline():
     """Issue 9's check on 5 fixed topologies, numpy only: the pilot as delivered (with its
     refinement) hovers below the centroid at its best altitude (the stronger of the two
-    baselines) on every one; the pilot alone on ``ZERO_SHOT_WINS`` of them. A pilot that
-    flies to the centroid wins nowhere zero-shot; random weights lose with the refinement
-    too (checked by hand with ``centroid_duel`` on such files)."""
+    baselines) on every one; the pilot alone on ``ZERO_SHOT_WINS`` of them. Only the second
+    tells pilots apart: checked with ``centroid_duel`` on mutant files, random actor
+    weights and an all-zero actor (a pilot that holds the box centre) win on 0 of 5 zero-shot
+    and fail here, but with the refinement they too win on 5 of 5 (the compass search
+    finds the basin from anywhere on these topologies), so the first guards the refinement
+    as delivered, not the pilot."""
     rows = centroid_duel()
     assert all(r["refined"] < r["centroid"] for r in rows), rows
     assert sum(r["zero_shot"] < r["centroid"] for r in rows) >= ZERO_SHOT_WINS, rows

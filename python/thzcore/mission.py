@@ -160,6 +160,16 @@ def oracle_point(scenario: Scenario, geometry: Geometry = "exact3d", seed: int =
     return choose
 
 
+def refined_point(scenario: Scenario, geometry: Geometry = "exact3d") -> Callable[[UavState], np.ndarray]:
+    """The refinement alone, without a pilot: :func:`thzcore.refine.refine` from where the
+    UAV is when the topology changes (the baseline that says what the pilot adds to it)."""
+
+    def choose(state: UavState) -> np.ndarray:
+        return refine(scenario, state.sbs, state.position, geometry=geometry).point
+
+    return choose
+
+
 def centroid_point(
     scenario: Scenario, altitude: float | None = None, geometry: Geometry = "exact3d"
 ) -> Callable[[UavState], np.ndarray]:
