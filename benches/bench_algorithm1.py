@@ -3,17 +3,19 @@ reference construction (SB3's "MlpPolicy" with torch's Adam), issue 12.
 
 Run: ``.venv/bin/python benches/bench_algorithm1.py [--rounds 2] [--seed 0]``.
 
-Each round runs two fresh processes back to back, the reference then the current build
-(alternating, so both see the same load). A process imports torch, stable-baselines3 and
+Each round runs three fresh processes back to back (alternating, so all see the same load):
+the reference, the current build with SB3's ``TD3`` instead of ``LeanTD3``, and the current
+build. A process imports torch, stable-baselines3 and
 thzcore.train (timed apart: what ``thz train`` imports before it starts), then times
 ``run_paper(Scenario(), sbs, TD3Config(), seed, None, oracle=False, progress=False)`` on
 the topology ``thz train --seed S`` uses, split into model construction, SB3 gradient
 steps (``TD3.train``), outage calls (the env's core calls) and the rest. The reference is
-the same code with ``FlatAdam`` and ``PaperTD3Policy`` replaced by torch's ``Adam`` and
-SB3's ``TD3Policy`` (what ``make_td3`` built before). Both runs must give the same episode
+the same code with ``FlatAdam``, ``PaperTD3Policy`` and ``LeanTD3`` replaced by torch's
+``Adam``, SB3's ``TD3Policy`` and SB3's ``TD3`` (what ``make_td3`` built before). All runs must give the same episode
 rewards bit for bit, the same convergence episode and hover point; the script says so.
 
-Then, in one process, one SB3 gradient step (``model.train(1, 32)``, fastest of 400, interleaved) against
+Then, in one process, one SB3 gradient step (``TD3.train(model, 1, 32)``) and one of ``LeanTD3``
+(``model.train(1, 32)``), fastest of 400, interleaved, against
 the same update written in plain torch on the same networks (batch from preallocated
 tensors, no logger, ``torch._foreach`` Polyak), and the forward and backward passes alone:
 what SB3 adds per step and what is left for torch. The load average is printed.
@@ -42,13 +44,18 @@ def child(variant: str, seed: int) -> dict[str, Any]:
     from thzcore.train import TD3Config, algorithm1, run_paper
 
     imports = time.perf_counter() - t0
+    if variant == "sb3-td3":  # the current construction with SB3's TD3 instead of LeanTD3
+        from thzcore.train import lean_td3
+
+        lean_td3.LeanTD3 = stable_baselines3.TD3  # type: ignore[misc]
     if variant == "reference":
         from stable_baselines3.td3.policies import TD3Policy
 
-        from thzcore.train import flat_adam, policy
+        from thzcore.train import flat_adam, lean_td3, policy
 
         flat_adam.FlatAdam = torch.optim.Adam  # type: ignore[misc]
         policy.PaperTD3Policy = TD3Policy  # type: ignore[misc]
+        lean_td3.LeanTD3 = stable_baselines3.TD3  # type: ignore[misc]
 
     spent = {"construction": 0.0, "gradient_steps": 0.0, "outage": 0.0}
     first_step = [0.0]
@@ -68,18 +75,22 @@ def child(variant: str, seed: int) -> dict[str, Any]:
 
         setattr(owner, name, wrapper)
 
-    timed(stable_baselines3.TD3, "train", "gradient_steps")
+    from thzcore.train import lean_td3
+
+    for cls in {stable_baselines3.TD3, lean_td3.LeanTD3}:  # one class in the reference
+        timed(cls, "train", "gradient_steps")
     timed(UavThzBase, "evaluate", "outage")
     timed(algorithm1, "make_td3", "construction")
     sc = thzcore.Scenario()
     sbs = TopologyProcess(sc, np.random.default_rng(seed)).active_positions
-    t1 = time.perf_counter()
+    t1, c1 = time.perf_counter(), time.process_time()
     r = run_paper(sc, sbs, TD3Config(), seed, None, oracle=False, progress=False)
-    wall = time.perf_counter() - t1
+    wall, cpu = time.perf_counter() - t1, time.process_time() - c1
     return {
         "variant": variant,
         "imports_s": imports,
         "run_s": wall,
+        "cpu_s": cpu,
         **{f"{k}_s": v for k, v in spent.items()},
         "first_gradient_step_s": first_step[0],
         "compiler_imported": "torch._dynamo" in sys.modules,
@@ -107,7 +118,12 @@ def step_costs(repeats: int) -> dict[str, float]:
     model = make_td3(ShiftedReward(env), cfg, 0)
     model.learn(total_timesteps=cfg.learning_starts + 50)  # a filled buffer, the logger set up
 
+    from stable_baselines3 import TD3
+
     def sb3() -> None:
+        TD3.train(model, 1, cfg.batch_size)
+
+    def lean() -> None:
         model.train(1, cfg.batch_size)
 
     buf = model.replay_buffer
@@ -158,17 +174,31 @@ def step_costs(repeats: int) -> dict[str, float]:
         if count[0] % cfg.policy_delay == 0:
             critic.q1_forward(o, actor(o)).mean().backward()
 
-    # interleaved, so that the three see the same load
-    fns = {"sb3_ms": sb3, "plain_torch_ms": plain, "forward_backward_ms": passes}
+    # interleaved, so that they see the same load, in a shuffled order each round (a fixed
+    # order can lock onto the scheduler's time slices on a saturated machine)
+    fns = {"sb3_ms": sb3, "lean_ms": lean, "plain_torch_ms": plain, "forward_backward_ms": passes}
     times: dict[str, list[float]] = {k: [] for k in fns}
+    order = np.random.default_rng(0)
+    names = list(fns)
     for k in range(repeats + 20):
-        for name, fn in fns.items():
+        for name in order.permutation(names):
             s = time.perf_counter()
-            fn()
+            fns[name]()
             if k >= 20:
                 times[name].append(time.perf_counter() - s)
+    # SB3's step against LeanTD3's by CPU time, in alternating blocks of 50 steps: the median
+    # block (the minimum of single steps above misses what contention does to each)
+    blocks: dict[str, list[float]] = {"sb3_cpu_ms": [], "lean_cpu_ms": []}
+    for b in range(40):
+        for name in ("sb3_cpu_ms", "lean_cpu_ms")[:: 1 if b % 2 else -1]:
+            fn = sb3 if name == "sb3_cpu_ms" else lean
+            c0 = time.process_time()
+            for _ in range(50):
+                fn()
+            blocks[name].append((time.process_time() - c0) / 50)
+    medians = {k: float(np.median(v)) * 1e3 for k, v in blocks.items()}
     # the minimum: on a shared machine most samples include time the process was not running
-    return {**{k: min(v) * 1e3 for k, v in times.items()}, "load": os.getloadavg()[0]}
+    return {**{k: min(v) * 1e3 for k, v in times.items()}, **medians, "load": os.getloadavg()[0]}
 
 
 def run_child(variant: str, seed: int) -> dict[str, Any]:
@@ -186,7 +216,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=400, help="gradient steps timed per variant of the step bench")
-    ap.add_argument("--child", choices=("reference", "current", "step"), help=argparse.SUPPRESS)
+    ap.add_argument("--child", choices=("reference", "sb3-td3", "current", "step"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child == "step":
         print(json.dumps(step_costs(args.repeats)))
@@ -196,31 +226,37 @@ def main() -> None:
         return
 
     print(f"load average at start {os.getloadavg()[0]:.1f} (2 cores here; 1 torch thread)")
-    runs: dict[str, list[dict[str, Any]]] = {"reference": [], "current": []}
+    variants = ("reference", "sb3-td3", "current")
+    runs: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     for _ in range(args.rounds):
-        for variant in ("reference", "current"):
+        for variant in variants:
             r = run_child(variant, args.seed)
             runs[variant].append(r)
             rest = r["run_s"] - r["construction_s"] - r["gradient_steps_s"] - r["outage_s"]
             print(
                 f"  {variant:9s}  run {r['run_s']:6.2f} s = construction {r['construction_s']:5.2f}"
                 f" + gradient steps {r['gradient_steps_s']:5.2f} + outage calls {r['outage_s']:5.2f}"
-                f" + rest {rest:5.2f}  (imports before it {r['imports_s']:.2f} s,"
+                f" + rest {rest:5.2f}  (CPU time {r['cpu_s']:.2f} s, every thread;"
+                f" imports before it {r['imports_s']:.2f} s,"
                 f" torch._dynamo imported: {r['compiler_imported']}, load {r['load']:.1f})"
             )
     ref, cur = runs["reference"], runs["current"]
-    best_ref, best_cur = min(r["run_s"] for r in ref), min(r["run_s"] for r in cur)
-    print(f"best of {args.rounds}: reference {best_ref:.2f} s, current {best_cur:.2f} s: {best_ref / best_cur:.2f}x")
-    same = all(r["rewards"] == ref[0]["rewards"] for r in ref + cur)
+    best = {v: min(r["run_s"] for r in runs[v]) for v in variants}
+    print(
+        f"best of {args.rounds}: reference {best['reference']:.2f} s, current with SB3's TD3 {best['sb3-td3']:.2f} s,"
+        f" current {best['current']:.2f} s: {best['reference'] / best['current']:.2f}x the reference"
+    )
+    same = all(r["rewards"] == ref[0]["rewards"] for v in variants for r in runs[v])
     same_hover = all(
         (r["convergence_episode"], r["hover_point"], r["hover_outage"])
         == (ref[0]["convergence_episode"], ref[0]["hover_point"], ref[0]["hover_outage"])
-        for r in cur
+        for v in variants[1:]
+        for r in runs[v]
     )
     print(
         f"episode rewards bit-identical in every run: {same}; convergence episode {cur[0]['convergence_episode']},"
         f" hover point {[round(v, 2) for v in cur[0]['hover_point']]}, hover outage {cur[0]['hover_outage']:.6f}"
-        f" (same in both: {same_hover})"
+        f" (same in all: {same_hover})"
     )
     s = json.loads(
         subprocess.run(
@@ -233,9 +269,14 @@ def main() -> None:
         .splitlines()[-1]
     )
     print(
-        f"one gradient step, fastest of {args.repeats}: SB3 {s['sb3_ms']:.2f} ms, the same update in plain torch"
+        f"one gradient step, fastest of {args.repeats}: SB3 {s['sb3_ms']:.2f} ms, LeanTD3 {s['lean_ms']:.2f} ms,"
+        f" the same update in plain torch"
         f" {s['plain_torch_ms']:.2f} ms, forward + backward passes alone {s['forward_backward_ms']:.2f} ms"
         f" (load {s['load']:.1f})"
+    )
+    print(
+        f"CPU time per gradient step, median of 40 alternating blocks of 50: SB3 {s['sb3_cpu_ms']:.3f} ms,"
+        f" LeanTD3 {s['lean_cpu_ms']:.3f} ms ({1 - s['lean_cpu_ms'] / s['sb3_cpu_ms']:.1%} less)"
     )
     print(f"load average at end {os.getloadavg()[0]:.1f}")
 
