@@ -12,15 +12,22 @@ pilot acts (with the exploration noise) from the first step.
 Two things differ from the paper's TD3, both measured on the 5 reproduction topologies
 (seeds 1-5, README "Warm start"):
 
-* **A trust region around the pilot.** The pilot's critic is right only near the pilot's
-  own choices: on topology 5 its hover value peaks in a corner of the box at 3.2x the
-  oracle's outage, and its gradient at the pilot's waypoint points away from the optimum
-  (cosine -0.48 with the true gradient; 0.86-0.93 on topologies 1, 2 and 4). Plain TD3
-  follows that critic out of the region it knows: hover 1.96x and 3.43x the oracle on
-  topologies 2 and 5 (the pilot alone: 1.14 and 1.04). So the actor maximises
-  ``Q1(s, a) - trust * ||a - a_pilot(s)||^2`` (a proximal term towards the pilot's action,
-  in normalised action units, ``TRUST``; the critic's own loss is unchanged), and moves as
-  far as the critic's gradient is worth: no topology got worse than 1.12x.
+* **A trust region around the pilot as it flies.** The pilot's critic is right only near
+  the pilot's own choices (on topology 5 of an earlier pilot its hover value peaked in a
+  corner of the box at 3.2x the oracle's outage, its gradient at the pilot's waypoint
+  pointing away from the optimum). Plain TD3 follows that critic out of the region it
+  knows: hover 1.96x and 3.43x the oracle on topologies 2 and 5 (that pilot alone: 1.14
+  and 1.04). So the actor maximises ``Q1(s, a) - trust * ||a - anchor(s)||^2`` (a
+  proximal term in normalised action units; the critic's own loss is unchanged).
+  The anchor (``anchor=``, :data:`ANCHORS`) is by default the pilot as it is flown, with
+  its refinement (``thz fly --refine``): the hover point :func:`thzcore.refine.refine_pilot`
+  finds on the run's topology from the pilot's first waypoint, one fixed action for
+  every state, at weight :data:`REFINED_TRUST` = 100. Centred on the pilot's raw action
+  instead (``anchor="pilot"``, weight :data:`TRUST` = 25, the earlier warm start), the
+  warm start cannot leave the pilot's zero-shot basin: with the shipped pilot it hovered
+  at 1.198, 1.106, 1.128, 1.027, 1.088x the oracle on topologies 1-5. Around the refined
+  point: 1.008, 1.040, 1.026, 1.017, 1.000 (trust 100; at 25 the critic pulled topology 4
+  to 1.070 and topology 2 to 1.036), converged at episode 1 on every one.
 * **The pilot's target-policy smoothing** (std 0.05, clip 0.1 instead of the paper's 0.2
   and 0.5): with the waypoint action the paper's smoothing averages the hover value over
   about 15 m, where the pilot's critic was trained on 4 m.
@@ -41,9 +48,10 @@ import numpy as np
 
 from .. import pilot as pilot_file
 from .. import plots
-from ..observation import position_from_normalised
+from ..observation import normalised_position, position_from_normalised
 from ..optimum import min_time_profile, optimum
 from ..outage import outage
+from ..refine import Refinement, refine_pilot
 from ..scenario import Scenario
 from ..tracker import fly_path
 from .callbacks import EpisodeCheckpoint, EpisodeProgress, EpisodeRecorder
@@ -63,6 +71,30 @@ of squared normalised action: the critic's gradient at the pilot's waypoint is 5
 unit action, so the actor moves up to about 0.1-0.2 (8-15 m) from the pilot's choice."""
 
 
+REFINED_TRUST = 100.0
+"""Weight of the proximal term around the refined hover point: that anchor is already
+within 1 % of the oracle, so the critic's pull away from it is mostly the critic's own
+error. At 100 the greedy hover point ended 0.4-1.8 m from it on topologies 1-5 (hover
+1.000-1.040x the oracle); at 25 the critic pulled topology 4 to 1.070x."""
+
+
+ANCHORS = ("refined", "pilot")
+"""Centres of the trust region: ``"refined"``, the hover point of the pilot as it flies
+with its refinement (:func:`thzcore.refine.refine_pilot`) on the run's topology, one
+fixed action for every state; ``"pilot"``, the pilot's own action in each state."""
+DEFAULT_ANCHOR = "refined"
+ANCHOR_TRUST = {"refined": REFINED_TRUST, "pilot": TRUST}
+"""The default weight of the proximal term for each anchor."""
+
+
+def refined_anchor(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, init: str) -> Refinement:
+    """The pilot's refined hover point on ``sbs`` from ``start``: the warm start's anchor."""
+    pil = pilot_file.load(init)
+    if pil.action_mode != "waypoint":
+        raise ValueError(f"anchor = 'refined' needs a waypoint pilot, this one acts with {pil.action_mode!r}")
+    return refine_pilot(pil, scenario, sbs, start)
+
+
 class ProximalQ:
     """The critic's ``q1_forward`` (TD3 uses it for the actor's loss only) minus
     ``weight * ||a - anchor(s)||^2``: the actor improves on ``anchor`` where the critic says
@@ -79,13 +111,32 @@ class ProximalQ:
         return self.q1_forward(obs, actions) - self.weight * ((actions - a0) ** 2).sum(dim=1, keepdim=True)
 
 
-def anchor_to_pilot(model: Any, weight: float) -> None:
-    """Adds the proximal term towards ``model``'s current actor (a frozen copy) to the actor's loss."""
+class FixedAction:
+    """The same normalised action (3,) for every observation: the anchor at one point."""
+
+    def __init__(self, action: Any):
+        a = np.asarray(action, dtype=np.float32)
+        if a.ndim != 1 or not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1):
+            raise ValueError(f"anchor action must be one finite action in [-1, 1], got {action!r}")
+        self.action = a
+
+    def __call__(self, obs: Any) -> Any:
+        import torch
+
+        return torch.as_tensor(self.action, device=obs.device).expand(obs.shape[0], -1)
+
+
+def anchor_to_pilot(model: Any, weight: float, action: Any = None) -> None:
+    """Adds the proximal term to the actor's loss, towards ``model``'s current actor (a
+    frozen copy) or, given ``action`` (normalised, (3,)), towards that fixed action."""
     import copy
 
-    anchor = copy.deepcopy(model.policy.actor)
-    for p in anchor.parameters():
-        p.requires_grad_(False)
+    if action is None:
+        anchor: Any = copy.deepcopy(model.policy.actor)
+        for p in anchor.parameters():
+            p.requires_grad_(False)
+    else:
+        anchor = FixedAction(action)
     critic = model.policy.critic
     # an instance attribute, not a submodule: the critic's state dict (checkpoints, export) is unchanged
     critic.q1_forward = ProximalQ(critic.q1_forward, anchor, weight)
@@ -128,10 +179,12 @@ def warm_model(
     gradient_steps: int = 1,
     trust: float = TRUST,
     pilot_smoothing: bool = True,
+    anchor_action: Any = None,
 ) -> tuple[Any, FullConfig]:
     """TD3 with the pilot's architecture, the paper's hyperparameters (but the pilot's
     target-policy smoothing unless ``pilot_smoothing`` is false) and the pilot's weights;
-    ``trust > 0`` adds the proximal term towards the pilot to the actor's objective."""
+    ``trust > 0`` adds the proximal term to the actor's objective, towards the pilot's own
+    action or, given ``anchor_action`` (normalised (3,)), towards that fixed action."""
     from .full import make_model
 
     meta, arrays = pilot_file.read(pilot_file.resolve(init))
@@ -162,7 +215,7 @@ def warm_model(
     if trust < 0 or not np.isfinite(trust):
         raise ValueError(f"trust = {trust} is out of range: allowed [0, inf)")
     if trust > 0:
-        anchor_to_pilot(model, trust)
+        anchor_to_pilot(model, trust, anchor_action)
     return model, pilot_cfg
 
 
@@ -190,16 +243,24 @@ def run_warm(
     progress: bool = True,
     exploration_jump: float | None = None,
     gradient_steps: int = 1,
-    trust: float = TRUST,
+    trust: float | None = None,
     pilot_smoothing: bool = True,
+    anchor: str = DEFAULT_ANCHOR,
 ) -> dict[str, Any]:
     """Trains (warm), flies the greedy hover point, compares with the oracle; writes
-    ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``."""
+    ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``.
+    ``anchor`` is the centre of the trust region (:data:`ANCHORS`), ``trust`` its weight
+    (default :data:`ANCHOR_TRUST` of the anchor; 0: plain TD3 from the pilot)."""
     from . import checkpoint
 
+    if anchor not in ANCHORS:
+        raise ValueError(f"anchor = {anchor!r} is out of range: allowed {list(ANCHORS)}")
+    trust = ANCHOR_TRUST[anchor] if trust is None else float(trust)
     start = default_start(scenario) if start is None else np.asarray(start, dtype=float)
     sbs = np.asarray(sbs, dtype=float)
-    env = make_warm_env(scenario, sbs, start, cfg, _pilot_config(pilot_file.read(pilot_file.resolve(init))[0]))
+    pilot_cfg = _pilot_config(pilot_file.read(pilot_file.resolve(init))[0])
+    env = make_warm_env(scenario, sbs, start, cfg, pilot_cfg)
+    anchored = refined_anchor(scenario, sbs, start, init) if anchor == "refined" and trust > 0 else None
     tb = None if run_dir is None else str(Path(run_dir) / "tb")
     model, pilot_cfg = warm_model(
         env,
@@ -212,6 +273,7 @@ def run_warm(
         gradient_steps=gradient_steps,
         trust=trust,
         pilot_smoothing=pilot_smoothing,
+        anchor_action=None if anchored is None else normalised_position(scenario, anchored.point),
     )
     history: list[dict[str, Any]] = []
 
@@ -274,6 +336,9 @@ def run_warm(
         "trajectory_time_s": flight.duration_s,
         "min_time_bound_s": bound.total_time_s,
         "trust": trust,
+        "anchor": anchor if trust > 0 else None,
+        "anchor_point": None if anchored is None else anchored.point.tolist(),
+        "anchor_outage": None if anchored is None else anchored.outage,
         "target_policy_smoothing": "pilot" if pilot_smoothing else "paper",
         "cfg": cfg.to_dict(),
         "pilot_config": pilot_cfg.to_dict(),
