@@ -3,22 +3,30 @@ reference construction (SB3's "MlpPolicy" with torch's Adam), issue 12.
 
 Run: ``.venv/bin/python benches/bench_algorithm1.py [--rounds 2] [--seed 0]``.
 
-Each round runs three fresh processes back to back (alternating, so all see the same load):
-the reference, the current build with SB3's ``TD3`` instead of ``LeanTD3``, and the current
-build. A process imports torch, stable-baselines3 and
+Each round runs four fresh processes back to back (alternating, so all see the same load):
+the reference, the current build with SB3's ``TD3`` instead of ``LeanTD3``, the current
+build with LeanTD3's autograd path (no written-out passes, SB3's ``predict``), and the
+current build. A process imports torch, stable-baselines3 and
 thzcore.train (timed apart: what ``thz train`` imports before it starts), then times
 ``run_paper(Scenario(), sbs, TD3Config(), seed, None, oracle=False, progress=False)`` on
 the topology ``thz train --seed S`` uses, split into model construction, SB3 gradient
-steps (``TD3.train``), outage calls (the env's core calls) and the rest. The reference is
-the same code with ``FlatAdam``, ``PaperTD3Policy`` and ``LeanTD3`` replaced by torch's
-``Adam``, SB3's ``TD3Policy`` and SB3's ``TD3`` (what ``make_td3`` built before). All runs must give the same episode
-rewards bit for bit, the same convergence episode and hover point; the script says so.
+steps (``TD3.train``), outage calls (the env's core calls, counted), the rest of the
+training (collection: SB3's loop, ``predict``, the env's Python, callbacks) and what
+``run_paper`` does after it (the greedy rollout, three 500 000-draw evaluations, the outage
+along the flown path). The reference is the same code with ``FlatAdam``,
+``PaperTD3Policy``, ``LeanTD3`` and ``CopyFreeVecEnv`` replaced by torch's ``Adam``, SB3's
+``TD3Policy``, SB3's ``TD3`` and ``DummyVecEnv``, and the paper env evaluating the start
+point at every reset (what ``make_td3`` and the env did before). All runs must give the
+same episode rewards bit for bit, the same convergence episode and hover point; the script
+says so.
 
-Then, in one process, one SB3 gradient step (``TD3.train(model, 1, 32)``) and one of ``LeanTD3``
-(``model.train(1, 32)``), fastest of 400, interleaved, against
+Then, in one process, one SB3 gradient step (``TD3.train(model, 1, 32)``), one of
+``LeanTD3`` with autograd and one of ``LeanTD3`` (``model.train(1, 32)``, the written-out
+passes), fastest of 400, interleaved, against
 the same update written in plain torch on the same networks (batch from preallocated
 tensors, no logger, ``torch._foreach`` Polyak), and the forward and backward passes alone:
-what SB3 adds per step and what is left for torch. The load average is printed.
+what SB3 adds per step and what is left for torch; then their CPU time per step. The load
+average is printed.
 """
 
 from __future__ import annotations
@@ -48,22 +56,33 @@ def child(variant: str, seed: int) -> dict[str, Any]:
         from thzcore.train import lean_td3
 
         lean_td3.LeanTD3 = stable_baselines3.TD3  # type: ignore[misc]
+    if variant == "autograd":  # LeanTD3 with autograd and SB3's predict (no written-out passes)
+        from thzcore.train import lean_td3
+
+        lean_td3.LeanTD3._written_out = lambda self: None  # type: ignore[method-assign]
     if variant == "reference":
+        from stable_baselines3.common.vec_env import DummyVecEnv
         from stable_baselines3.td3.policies import TD3Policy
 
-        from thzcore.train import flat_adam, lean_td3, policy
+        from thzcore.envs.paper import UavThzPaperEnv
+        from thzcore.train import flat_adam, lean_td3, lean_vec_env, policy
 
         flat_adam.FlatAdam = torch.optim.Adam  # type: ignore[misc]
         policy.PaperTD3Policy = TD3Policy  # type: ignore[misc]
         lean_td3.LeanTD3 = stable_baselines3.TD3  # type: ignore[misc]
+        lean_vec_env.CopyFreeVecEnv = DummyVecEnv  # type: ignore[misc]
+        # every reset evaluates the start point again
+        UavThzPaperEnv._outage_at_start = lambda self: self.evaluate(self._pos, self.sbs, self.slots)  # type: ignore[method-assign]
 
-    spent = {"construction": 0.0, "gradient_steps": 0.0, "outage": 0.0}
+    spent = {"construction": 0.0, "gradient_steps": 0.0, "outage": 0.0, "training": 0.0}
+    calls = {k: 0 for k in spent}
     first_step = [0.0]
 
     def timed(owner: Any, name: str, key: str) -> None:
         fn = getattr(owner, name)
 
         def wrapper(*a: Any, **k: Any) -> Any:
+            calls[key] += 1
             s = time.perf_counter()
             try:
                 return fn(*a, **k)
@@ -81,6 +100,7 @@ def child(variant: str, seed: int) -> dict[str, Any]:
         timed(cls, "train", "gradient_steps")
     timed(UavThzBase, "evaluate", "outage")
     timed(algorithm1, "make_td3", "construction")
+    timed(algorithm1.PaperTrainer, "train", "training")
     sc = thzcore.Scenario()
     sbs = TopologyProcess(sc, np.random.default_rng(seed)).active_positions
     t1, c1 = time.perf_counter(), time.process_time()
@@ -93,6 +113,7 @@ def child(variant: str, seed: int) -> dict[str, Any]:
         "cpu_s": cpu,
         **{f"{k}_s": v for k, v in spent.items()},
         "first_gradient_step_s": first_step[0],
+        "outage_calls": calls["outage"],
         "compiler_imported": "torch._dynamo" in sys.modules,
         "rewards": r["episode_rewards"],
         "convergence_episode": r["convergence_episode"],
@@ -125,6 +146,13 @@ def step_costs(repeats: int) -> dict[str, float]:
 
     def lean() -> None:
         model.train(1, cfg.batch_size)
+
+    def autograd() -> None:  # LeanTD3 without the written-out passes
+        model._written_out = lambda: None
+        try:
+            model.train(1, cfg.batch_size)
+        finally:
+            del model._written_out
 
     buf = model.replay_buffer
     n = buf.size()
@@ -176,7 +204,13 @@ def step_costs(repeats: int) -> dict[str, float]:
 
     # interleaved, so that they see the same load, in a shuffled order each round (a fixed
     # order can lock onto the scheduler's time slices on a saturated machine)
-    fns = {"sb3_ms": sb3, "lean_ms": lean, "plain_torch_ms": plain, "forward_backward_ms": passes}
+    fns = {
+        "sb3_ms": sb3,
+        "autograd_ms": autograd,
+        "lean_ms": lean,
+        "plain_torch_ms": plain,
+        "forward_backward_ms": passes,
+    }
     times: dict[str, list[float]] = {k: [] for k in fns}
     order = np.random.default_rng(0)
     names = list(fns)
@@ -188,10 +222,11 @@ def step_costs(repeats: int) -> dict[str, float]:
                 times[name].append(time.perf_counter() - s)
     # SB3's step against LeanTD3's by CPU time, in alternating blocks of 50 steps: the median
     # block (the minimum of single steps above misses what contention does to each)
-    blocks: dict[str, list[float]] = {"sb3_cpu_ms": [], "lean_cpu_ms": []}
+    block_fns = {"sb3_cpu_ms": sb3, "autograd_cpu_ms": autograd, "lean_cpu_ms": lean}
+    blocks: dict[str, list[float]] = {k: [] for k in block_fns}
     for b in range(40):
-        for name in ("sb3_cpu_ms", "lean_cpu_ms")[:: 1 if b % 2 else -1]:
-            fn = sb3 if name == "sb3_cpu_ms" else lean
+        for name in list(block_fns)[:: 1 if b % 2 else -1]:
+            fn = block_fns[name]
             c0 = time.process_time()
             for _ in range(50):
                 fn()
@@ -216,7 +251,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=400, help="gradient steps timed per variant of the step bench")
-    ap.add_argument("--child", choices=("reference", "sb3-td3", "current", "step"), help=argparse.SUPPRESS)
+    ap.add_argument("--child", choices=("reference", "sb3-td3", "autograd", "current", "step"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child == "step":
         print(json.dumps(step_costs(args.repeats)))
@@ -226,17 +261,19 @@ def main() -> None:
         return
 
     print(f"load average at start {os.getloadavg()[0]:.1f} (2 cores here; 1 torch thread)")
-    variants = ("reference", "sb3-td3", "current")
+    variants = ("reference", "sb3-td3", "autograd", "current")
     runs: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     for _ in range(args.rounds):
         for variant in variants:
             r = run_child(variant, args.seed)
             runs[variant].append(r)
-            rest = r["run_s"] - r["construction_s"] - r["gradient_steps_s"] - r["outage_s"]
+            after = r["run_s"] - r["training_s"] - r["construction_s"]
+            rest = r["training_s"] - r["gradient_steps_s"] - r["outage_s"]
             print(
                 f"  {variant:9s}  run {r['run_s']:6.2f} s = construction {r['construction_s']:5.2f}"
                 f" + gradient steps {r['gradient_steps_s']:5.2f} + outage calls {r['outage_s']:5.2f}"
-                f" + rest {rest:5.2f}  (CPU time {r['cpu_s']:.2f} s, every thread;"
+                f" ({r['outage_calls']}) + rest of training {rest:5.2f} + after training {after:5.2f}"
+                f"  (CPU time {r['cpu_s']:.2f} s, every thread;"
                 f" imports before it {r['imports_s']:.2f} s,"
                 f" torch._dynamo imported: {r['compiler_imported']}, load {r['load']:.1f})"
             )
@@ -269,14 +306,16 @@ def main() -> None:
         .splitlines()[-1]
     )
     print(
-        f"one gradient step, fastest of {args.repeats}: SB3 {s['sb3_ms']:.2f} ms, LeanTD3 {s['lean_ms']:.2f} ms,"
+        f"one gradient step, fastest of {args.repeats}: SB3 {s['sb3_ms']:.2f} ms, LeanTD3 with autograd"
+        f" {s['autograd_ms']:.2f} ms, LeanTD3 {s['lean_ms']:.2f} ms,"
         f" the same update in plain torch"
         f" {s['plain_torch_ms']:.2f} ms, forward + backward passes alone {s['forward_backward_ms']:.2f} ms"
         f" (load {s['load']:.1f})"
     )
     print(
         f"CPU time per gradient step, median of 40 alternating blocks of 50: SB3 {s['sb3_cpu_ms']:.3f} ms,"
-        f" LeanTD3 {s['lean_cpu_ms']:.3f} ms ({1 - s['lean_cpu_ms'] / s['sb3_cpu_ms']:.1%} less)"
+        f" LeanTD3 with autograd {s['autograd_cpu_ms']:.3f} ms, LeanTD3 {s['lean_cpu_ms']:.3f} ms"
+        f" ({1 - s['lean_cpu_ms'] / s['sb3_cpu_ms']:.1%} less than SB3)"
     )
     print(f"load average at end {os.getloadavg()[0]:.1f}")
 

@@ -11,7 +11,7 @@ from .. import kinematics
 from .._checks import check_flight_point, check_int
 from ..channel import DEFAULT_GEOMETRY, Geometry
 from ..observation import normalised_position
-from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, reward_of
+from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, OutageResult, reward_of
 from ..scenario import Scenario
 from ..topology import TopologyProcess
 from ._common import (
@@ -124,6 +124,7 @@ class UavThzPaperEnv(UavThzBase):
         self.sbs = check_sbs(self.scenario, "sbs", sbs)
         self.slots = np.arange(len(self.sbs))
         self._layout = SlotLayout.of(self.scenario.m_u, self.slots, self.sbs)
+        self._start_outage: tuple[tuple[int, bytes], OutageResult] | None = None
 
     # -- gymnasium API ----------------------------------------------------------------------
 
@@ -135,7 +136,7 @@ class UavThzPaperEnv(UavThzBase):
         self._pos = self.start.copy()
         self._steps = 0
         self._path = [self._pos.copy()]
-        self._last = self.evaluate(self._pos, self.sbs, self.slots)
+        self._last = self._outage_at_start()
         return self._observation(), self._info()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -152,6 +153,15 @@ class UavThzPaperEnv(UavThzBase):
         return self._observation(), reward_of(info["outage"]), False, truncated, info
 
     # -- pieces -------------------------------------------------------------------------------
+
+    def _outage_at_start(self) -> OutageResult:
+        """The outage at the start point, computed once per start point, outage seed and
+        topology: the core's result is a function of those and the env's fixed settings,
+        and Algorithm 1 resets to the same start with the same seed every episode."""
+        key = (self._outage_seed, self.start.tobytes())
+        if self._start_outage is None or self._start_outage[0] != key:
+            self._start_outage = (key, self.evaluate(self._pos, self.sbs, self.slots))
+        return self._start_outage[1]
 
     @property
     def position(self) -> np.ndarray:

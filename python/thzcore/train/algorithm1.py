@@ -68,13 +68,20 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
     """SB3 TD3 with the hyperparameters of ``cfg`` (actor and critics share ``net_arch``)."""
     check_training_memory(cfg, int(np.prod(env.observation_space.shape)), int(np.prod(env.action_space.shape)))
     import torch
+    from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import VecEnv
 
     from .flat_adam import optimizer_kwargs
     from .lean_td3 import LeanTD3
+    from .lean_vec_env import CopyFreeVecEnv
     from .policy import PaperTD3Policy
 
     check_device(cfg.device, torch)
+    if not isinstance(env, VecEnv) and isinstance(env.unwrapped, UavThzPaperEnv):
+        # SB3's own wrapping (Monitor, then a DummyVecEnv) without the deep copy of every
+        # step's infos, which the paper env builds afresh (lean_vec_env.py)
+        env = CopyFreeVecEnv([lambda: Monitor(env)])
 
     torch.set_num_threads(cfg.torch_threads)
     n = env.action_space.shape[0]
@@ -318,16 +325,20 @@ class _TaggedRecorder(EpisodeRecorder):
 
 
 class _TopologyView:
-    """The episodes of one topology, as a live list view for the progress bar."""
+    """The episodes of one topology, as a live list view for the progress bar, while
+    :meth:`PaperTrainer.train` appends this topology's episodes to the history (the
+    progress bar asks for the length at every step: counted, not filtered, each time)."""
 
     def __init__(self, history: list[dict[str, Any]], topology: int) -> None:
         self._h, self._t = history, topology
+        self._before = [e for e in history if e.get("topology", 0) == topology]
+        self._start = len(history)
 
     def _items(self) -> list[dict[str, Any]]:
-        return [e for e in self._h if e.get("topology", 0) == self._t]
+        return self._before + self._h[self._start :]
 
     def __len__(self) -> int:
-        return len(self._items())
+        return len(self._before) + len(self._h) - self._start
 
     def __getitem__(self, k: int) -> dict[str, Any]:
         return self._items()[k]

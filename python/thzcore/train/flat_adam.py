@@ -34,6 +34,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 import torch
+from torch.optim import optimizer as _optimizer
 
 _ALIGN = 16
 """Float32 elements per 64 bytes: every tensor starts on a 64-byte boundary of the buffer."""
@@ -119,11 +120,28 @@ class FlatAdam(torch.optim.Adam):
         if any(p.grad is not g for p, g in zip(self._params, self._grad_views, strict=True)):
             self._bind_grads()
 
+    def step_hooks(self) -> bool:
+        """Whether a step pre- or post-hook is registered (on this optimizer or globally):
+        without one, :meth:`update` does what ``step()`` does, without torch's wrapper
+        (a ``record_function`` for the profiler and the hook walks, about 20 us a call)."""
+        return bool(
+            self._optimizer_step_pre_hooks
+            or self._optimizer_step_post_hooks
+            or _optimizer._global_optimizer_pre_hooks
+            or _optimizer._global_optimizer_post_hooks
+        )
+
     @torch.no_grad()
     def step(self, closure: Callable[[], float] | None = None) -> None:  # type: ignore[override]
         """One Adam step over the whole buffer, with torch's single-tensor formulas."""
         if closure is not None:
             raise ValueError("FlatAdam.step takes no closure")
+        self.update()
+
+    @torch.no_grad()
+    def update(self) -> None:
+        """The step's arithmetic (``step()`` without a closure, called without torch's
+        profiling wrapper and hooks: see :meth:`step_hooks`)."""
         if any(p.grad is not g for p, g in zip(self._params, self._grad_views, strict=True)):
             # a gradient was replaced rather than accumulated into (set by hand, say)
             for p, g in zip(self._params, self._grad_views, strict=True):

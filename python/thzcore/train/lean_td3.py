@@ -27,14 +27,21 @@ optimizer that is not FlatAdam for the flat Polyak step) goes through SB3's own 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 import torch.nn.functional as F
+from gymnasium import spaces
 from stable_baselines3 import TD3
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.policies import ContinuousCritic
+from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.td3.policies import Actor
 
 from .flat_adam import FlatAdam
+from .mlp_passes import MLPPasses
 
 
 class FlatTargets:
@@ -73,6 +80,57 @@ class FlatTargets:
         torch.add(self.flat, self.online, alpha=tau, out=self.flat)
 
 
+def shape_of(space: spaces.Space[Any]) -> tuple[int, ...]:
+    shape = space.shape
+    assert shape is not None, "a Box space has a shape"
+    return shape
+
+
+class Passes:
+    """The written-out passes (:mod:`.mlp_passes`) of TD3's actor, critics and their
+    targets, for networks SB3's ``Actor`` and ``ContinuousCritic`` build on a flat Box
+    observation (no image preprocessing, ``FlattenExtractor``)."""
+
+    def __init__(self, model: TD3) -> None:
+        self.nets = (model.actor, model.actor_target, model.critic, model.critic_target)
+        made = self._of(model)
+        self.ok = made is not None
+        if made is not None:
+            self.actor, self.actor_target, self.critics, self.critic_targets = made
+
+    def current(self, model: TD3) -> bool:
+        """Whether these passes are over the model's networks (nothing replaced them)."""
+        nets = (model.actor, model.actor_target, model.critic, model.critic_target)
+        return all(a is b for a, b in zip(nets, self.nets, strict=True))
+
+    @staticmethod
+    def _of(model: TD3) -> tuple[MLPPasses, MLPPasses, list[MLPPasses], list[MLPPasses]] | None:
+        space = model.observation_space
+        if not (isinstance(space, spaces.Box) and len(space.shape) == 1 and space.dtype == np.float32):
+            return None
+        actors = []
+        for actor in (model.actor, model.actor_target):
+            if type(actor) is not Actor or type(actor.features_extractor) is not FlattenExtractor:
+                return None
+            actors.append(MLPPasses.of(actor.mu))
+        critics: list[list[MLPPasses | None]] = []
+        for critic in (model.critic, model.critic_target):
+            if type(critic) is not ContinuousCritic or type(critic.features_extractor) is not FlattenExtractor:
+                return None
+            critics.append([MLPPasses.of(q) for q in critic.q_networks])
+        a, a_t = actors
+        if a is None or a_t is None or any(c is None for twins in critics for c in twins):
+            return None
+        online = [c for c in critics[0] if c is not None]
+        target = [c for c in critics[1] if c is not None]
+        # the gradients the passes write must be all the optimizers read
+        for optimizer, nets in ((model.actor.optimizer, [a]), (model.critic.optimizer, online)):
+            written = [p for net in nets for p in net.parameters()]
+            if not isinstance(optimizer, FlatAdam) or [id(p) for p in optimizer._params] != [id(p) for p in written]:
+                return None
+        return a, a_t, online, target
+
+
 class LeanTD3(TD3):
     """``stable_baselines3.TD3`` whose ``train`` does the same update with fewer tensor
     operations (see the module docs); everything else is SB3's."""
@@ -80,6 +138,7 @@ class LeanTD3(TD3):
     def _setup_model(self) -> None:
         super()._setup_model()
         self._flat_targets: list[tuple[FlatTargets, torch.nn.Module, torch.nn.Module]] | None = None
+        self._passes: Passes | None = None
 
     def _lean(self) -> bool:
         buf = self.replay_buffer
@@ -124,6 +183,16 @@ class LeanTD3(TD3):
         )
         return tuple(torch.as_tensor(a, device=self.device) for a in arrays)
 
+    def _written_out(self) -> Passes | None:
+        """The written-out passes when this model's networks and optimizers allow them (and
+        no optimizer step hook is registered), else None: autograd's path."""
+        if self._passes is None or not self._passes.current(self):
+            self._passes = Passes(self)
+        optimizers = (self.actor.optimizer, self.critic.optimizer)
+        if not self._passes.ok or any(not isinstance(o, FlatAdam) or o.step_hooks() for o in optimizers):
+            return None
+        return self._passes
+
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         if not self._lean():
             super().train(gradient_steps, batch_size)
@@ -131,52 +200,151 @@ class LeanTD3(TD3):
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         targets = self._targets()
-        actor_losses, critic_losses = [], []
+        passes = self._written_out() if targets is not None else None
+        actor_losses: list[float] = []
+        critic_losses: list[float] = []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            obs, actions, next_obs, dones, rewards = self._sample(batch_size)
-            with torch.no_grad():
-                noise = torch.empty_like(actions).normal_(0, self.target_policy_noise)
-                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-                next_actions = (self.actor_target(next_obs) + noise).clamp(-1, 1)
-                next_q = self.critic_target(next_obs, next_actions)
-                next_q_values = next_q[0] if len(next_q) == 1 else torch.minimum(next_q[0], next_q[1])
-                for q in next_q[2:]:
-                    next_q_values = torch.minimum(next_q_values, q)
-                target_q_values = rewards + (1 - dones) * self.gamma * next_q_values
-            current_q = self.critic(obs, actions)
-            critic_loss = F.mse_loss(current_q[0], target_q_values)
-            for q in current_q[1:]:
-                critic_loss = critic_loss + F.mse_loss(q, target_q_values)
-            critic_losses.append(critic_loss.item())
-            self.critic.optimizer.zero_grad()
-            critic_loss.backward()  # type: ignore[no-untyped-call]
-            self.critic.optimizer.step()
-            if self._n_updates % self.policy_delay == 0:
-                # the critic's own gradients are not wanted here (the next critic update zeroes
-                # them first): only the actor's, which are the same without them
-                critic_params = list(self.critic.parameters())
-                for p in critic_params:
-                    p.requires_grad_(False)
-                try:
-                    actor_loss = -self.critic.q1_forward(obs, self.actor(obs)).mean()
-                finally:
-                    for p in critic_params:
-                        p.requires_grad_(True)
-                actor_losses.append(actor_loss.item())
-                self.actor.optimizer.zero_grad()
-                actor_loss.backward()  # type: ignore[no-untyped-call]
-                self.actor.optimizer.step()
-                if targets is not None:
-                    for flat, _, _ in targets:
-                        flat.update(self.tau)
-                else:
-                    polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
-                    polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+            batch = self._sample(batch_size)
+            if passes is not None and targets is not None:
+                self._step_written_out(passes, targets, batch, actor_losses, critic_losses)
+            else:
+                self._step_autograd(targets, batch, actor_losses, critic_losses)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if len(actor_losses) > 0:
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
 
+    @torch.no_grad()
+    def _step_written_out(
+        self,
+        passes: Passes,
+        targets: list[tuple[FlatTargets, torch.nn.Module, torch.nn.Module]],
+        batch: tuple[torch.Tensor, ...],
+        actor_losses: list[float],
+        critic_losses: list[float],
+    ) -> None:
+        """One gradient step with the written-out passes: :meth:`_step_autograd`'s
+        operations in its order, the backward passes as autograd computes them."""
+        obs, actions, next_obs, dones, rewards = batch
+        noise = torch.empty_like(actions).normal_(0, self.target_policy_noise)
+        noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+        next_actions = (passes.actor_target.forward(next_obs) + noise).clamp(-1, 1)
+        next_in = torch.cat([next_obs, next_actions], dim=1)
+        next_q_values = passes.critic_targets[0].forward(next_in)
+        for critic in passes.critic_targets[1:]:
+            next_q_values = torch.minimum(next_q_values, critic.forward(next_in))
+        target_q_values = rewards + (1 - dones) * self.gamma * next_q_values
+        q_in = torch.cat([obs, actions], dim=1)
+        current = [critic.forward_saved(q_in) for critic in passes.critics]
+        critic_loss = F.mse_loss(current[0][0], target_q_values)
+        for q, _ in current[1:]:
+            critic_loss = critic_loss + F.mse_loss(q, target_q_values)
+        critic_losses.append(critic_loss.item())
+        critic_optimizer = self.critic.optimizer
+        assert isinstance(critic_optimizer, FlatAdam)
+        critic_optimizer.zero_grad()
+        # d(loss)/d(loss) = 1, passed unchanged through the sum to every twin's mse_loss
+        one = torch.ones_like(critic_loss)
+        for critic, (q, saved) in zip(passes.critics, current, strict=True):
+            critic.backward(torch.ops.aten.mse_loss_backward.default(one, q, target_q_values, 1), saved)  # 1: mean
+        critic_optimizer.update()
+        if self._n_updates % self.policy_delay == 0:
+            pi, saved_pi = passes.actor.forward_saved(obs)
+            q, saved_q = passes.critics[0].forward_saved(torch.cat([obs, pi], dim=1))
+            actor_loss = -q.mean()
+            actor_losses.append(actor_loss.item())
+            actor_optimizer = self.actor.optimizer
+            assert isinstance(actor_optimizer, FlatAdam)
+            actor_optimizer.zero_grad()
+            # neg, then mean: grad.neg(), then grad.expand(sizes) / numel (autograd's formulas)
+            grad = torch.ones_like(actor_loss).neg().expand(q.shape) / q.numel()
+            grad_in = passes.critics[0].backward(grad, saved_q, params=False, input_grad=True)
+            assert grad_in is not None
+            # cat's backward: the slice of the actions
+            passes.actor.backward(grad_in.narrow(1, obs.shape[1], pi.shape[1]), saved_pi)
+            actor_optimizer.update()
+            for flat, _, _ in targets:
+                flat.update(self.tau)
+
+    def _step_autograd(
+        self,
+        targets: list[tuple[FlatTargets, torch.nn.Module, torch.nn.Module]] | None,
+        batch: tuple[torch.Tensor, ...],
+        actor_losses: list[float],
+        critic_losses: list[float],
+    ) -> None:
+        """One gradient step with the networks' modules and autograd."""
+        obs, actions, next_obs, dones, rewards = batch
+        with torch.no_grad():
+            noise = torch.empty_like(actions).normal_(0, self.target_policy_noise)
+            noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+            next_actions = (self.actor_target(next_obs) + noise).clamp(-1, 1)
+            next_q = self.critic_target(next_obs, next_actions)
+            next_q_values = next_q[0] if len(next_q) == 1 else torch.minimum(next_q[0], next_q[1])
+            for q in next_q[2:]:
+                next_q_values = torch.minimum(next_q_values, q)
+            target_q_values = rewards + (1 - dones) * self.gamma * next_q_values
+        current_q = self.critic(obs, actions)
+        critic_loss = F.mse_loss(current_q[0], target_q_values)
+        for q in current_q[1:]:
+            critic_loss = critic_loss + F.mse_loss(q, target_q_values)
+        critic_losses.append(critic_loss.item())
+        self.critic.optimizer.zero_grad()
+        critic_loss.backward()  # type: ignore[no-untyped-call]
+        self.critic.optimizer.step()
+        if self._n_updates % self.policy_delay == 0:
+            # the critic's own gradients are not wanted here (the next critic update zeroes
+            # them first): only the actor's, which are the same without them
+            critic_params = list(self.critic.parameters())
+            for p in critic_params:
+                p.requires_grad_(False)
+            try:
+                actor_loss = -self.critic.q1_forward(obs, self.actor(obs)).mean()
+            finally:
+                for p in critic_params:
+                    p.requires_grad_(True)
+            actor_losses.append(actor_loss.item())
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()  # type: ignore[no-untyped-call]
+            self.actor.optimizer.step()
+            if targets is not None:
+                for flat, _, _ in targets:
+                    flat.update(self.tau)
+            else:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+
+    def predict(
+        self,
+        observation: Any,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """SB3's ``predict`` (``BasePolicy.predict``: evaluation mode, the actor's output
+        unscaled to the action space, the batch dimension removed for a single observation)
+        with the actor's written-out forward pass; SB3's own for anything else."""
+        passes = self._written_out()
+        shape = self.observation_space.shape
+        if (
+            passes is None
+            or state is not None
+            or not isinstance(observation, np.ndarray)
+            or observation.dtype != np.float32
+            or not self.policy.squash_output
+            or shape is None
+            or (observation.shape != shape and observation.shape[1:] != shape)
+        ):
+            return super().predict(observation, state, episode_start, deterministic)
+        self.policy.set_training_mode(False)
+        obs = torch.as_tensor(observation.reshape((-1, *shape)))
+        with torch.no_grad():
+            actions = passes.actor.forward(obs).numpy().reshape((-1, *shape_of(self.action_space)))
+        actions = self.policy.unscale_action(actions)
+        if observation.shape == shape:
+            actions = actions.squeeze(axis=0)
+        return actions, state
+
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_flat_targets"]
+        return [*super()._excluded_save_params(), "_flat_targets", "_passes"]
