@@ -275,6 +275,7 @@ def main() -> None:
                 f" ({r['outage_calls']}) + rest of training {rest:5.2f} + after training {after:5.2f}"
                 f"  (CPU time {r['cpu_s']:.2f} s, every thread;"
                 f" imports before it {r['imports_s']:.2f} s,"
+                f" first gradient step {r['first_gradient_step_s'] * 1e3:.1f} ms,"
                 f" torch._dynamo imported: {r['compiler_imported']}, load {r['load']:.1f})"
             )
     ref, cur = runs["reference"], runs["current"]

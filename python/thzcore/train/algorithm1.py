@@ -81,7 +81,8 @@ def make_td3(env: Any, cfg: TD3Config, seed: int, tensorboard_log: str | None = 
     if not isinstance(env, VecEnv) and isinstance(env.unwrapped, UavThzPaperEnv):
         # SB3's own wrapping (Monitor, then a DummyVecEnv) without the deep copy of every
         # step's infos, which the paper env builds afresh (lean_vec_env.py)
-        env = CopyFreeVecEnv([lambda: Monitor(env)])
+        single = env
+        env = CopyFreeVecEnv([lambda: Monitor(single)])
 
     torch.set_num_threads(cfg.torch_threads)
     n = env.action_space.shape[0]

@@ -237,9 +237,10 @@ class LeanTD3(TD3):
         target_q_values = rewards + (1 - dones) * self.gamma * next_q_values
         q_in = torch.cat([obs, actions], dim=1)
         current = [critic.forward_saved(q_in) for critic in passes.critics]
-        critic_loss = F.mse_loss(current[0][0], target_q_values)
+        # F.mse_loss's operation, without its broadcasting checks (the shapes are equal)
+        critic_loss = torch.ops.aten.mse_loss.default(current[0][0], target_q_values, 1)  # 1: mean
         for q, _ in current[1:]:
-            critic_loss = critic_loss + F.mse_loss(q, target_q_values)
+            critic_loss = critic_loss + torch.ops.aten.mse_loss.default(q, target_q_values, 1)
         critic_losses.append(critic_loss.item())
         critic_optimizer = self.critic.optimizer
         assert isinstance(critic_optimizer, FlatAdam)

@@ -42,6 +42,8 @@ class PaperTD3Policy(TD3Policy):
 
     def set_training_mode(self, mode: bool) -> None:
         if self._mode_free:
-            self.training = mode
+            # nn.Module.__setattr__ would first look for the name among the parameters,
+            # buffers and submodules (three times a step)
+            object.__setattr__(self, "training", mode)
         else:
             super().set_training_mode(mode)
