@@ -19,6 +19,12 @@ operations each, 36 in all). :class:`LeanTD3` does the same arithmetic with:
   in one flat buffer per network laid out like the optimizer's, so each Polyak average is
   the same two elementwise operations applied once.
 
+For SB3's MLP ``Actor`` and ``ContinuousCritic`` with :class:`FlatAdam` (and no optimizer
+step hook), the gradient step and :meth:`LeanTD3.predict` go further: the networks' forward
+and backward passes are written out (:mod:`.mlp_passes`: the aten operations autograd runs
+for them, without the module calls and the autograd graph), and FlatAdam's arithmetic is
+called without torch's step wrapper. Anything else takes the autograd path above.
+
 ``tests/test_lean_td3.py`` checks a short run against ``TD3.train`` bit for bit (weights,
 targets and Adam moments). Anything outside what it covers (a ``VecNormalize`` env,
 n-step or other replay buffers, batch-norm statistics, ``optimize_memory_usage``, an
