@@ -49,7 +49,8 @@
 //!
 //! **Over directions**: `w = 2 pi key / 2^40` with dyadic keys; a round reuses every
 //! direction computed before. A link starts with the periodic trapezoid rule on
-//! `8 2^l` uniform directions. Where it has side-lobe structure (some ray with more
+//! `8 2^l` uniform directions (levels 1 and 2, 8 and 16 new directions, are one round
+//! on level 0's outage: level 1 never stops a link). Where it has side-lobe structure (some ray with more
 //! than one significant root, or a margin extremum within `NEAR tau` of zero),
 //! `M(w)` is not smooth: where a ray becomes tangent to an outage boundary (two
 //! roots merge, e.g. near the corners where null bands cross) it behaves like
@@ -138,8 +139,8 @@ const FEATURED_START_LEVEL: u32 = 2;
 /// Smallest accepted `max_levels`: level 2 is the first with a two-difference estimate.
 const MIN_MAX_LEVELS: u32 = 2;
 const DIRECTIONS_PER_LOBE: f64 = 4.0;
-/// Directions per parallel task: a round of a link's rays (8, 8, then 16 at the uniform
-/// levels) is one task, so that the root refinement of all of them shares each kernel
+/// Directions per parallel task: a round of a link's rays (8, then 24 for levels 1 and 2
+/// together) is one task, so that the root refinement of all of them shares each kernel
 /// block of `LANES` points (fewer, fuller blocks than 8 directions a task).
 const CHUNK_DIRS: usize = 32;
 /// Links whose block amplitudes [`eval_link`] keeps on the stack.
@@ -291,24 +292,67 @@ impl<'a> Plan<'a> {
     }
 }
 
-/// Fills the record of link `i` from the amplitudes of lane `l`.
+/// `phi` and `tau_c` of link `i` for every lane of one block, from its amplitudes:
+/// the interference of LinkSet::link_powers, term by term in the same order, so
+/// the same bits, computed lane-parallel.
 #[inline(always)]
-fn record(plan: &Plan<'_>, i: usize, amp: &[[f64; LANES]], l: usize, rec: &mut [f64]) {
+#[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
+fn margins_of_block(plan: &Plan<'_>, i: usize, amp: &[[f64; LANES]]) -> ([f64; LANES], [[f64; LANES]; 2]) {
     let links = plan.links;
-    let (m, nc) = (links.m, plan.nc);
-    // the interference of LinkSet::link_powers, term by term in the same order
-    let mut int = 0.0;
+    let m = links.m;
+    let mut int = [0.0; LANES];
     for (j, a) in amp.iter().enumerate().take(m) {
         if j != i {
-            int = links.tx_weight[j].mul_add(a[l] * a[l], int);
+            let w = links.tx_weight[j];
+            for l in 0..LANES {
+                int[l] = w.mul_add(a[l] * a[l], int[l]);
+            }
         }
     }
-    rec[0] = plan.sqrt_weight[i] * amp[i][l];
-    for c in 0..nc {
-        rec[1 + c] = (links.gamma_th * (int + plan.noise[c * m + i])).sqrt();
+    let mut phi = [0.0; LANES];
+    let sw = plan.sqrt_weight[i];
+    for l in 0..LANES {
+        phi[l] = sw * amp[i][l];
     }
-    for j in 0..m {
-        rec[1 + nc + j] = amp[j][l];
+    let mut tau = [[0.0; LANES]; 2];
+    for c in 0..plan.nc {
+        let noise = plan.noise[c * m + i];
+        for l in 0..LANES {
+            tau[c][l] = (links.gamma_th * (int[l] + noise)).sqrt();
+        }
+    }
+    (phi, tau)
+}
+
+/// Evaluates link `i`'s amplitudes at `pts` block by block and hands every block
+/// (its first point's index, its points, amplitudes, `phi` and `tau`) to `emit`.
+#[inline(always)]
+fn for_blocks(
+    plan: &Plan<'_>,
+    i: usize,
+    pts: &[[f64; 2]],
+    mut emit: impl FnMut(usize, usize, &[[f64; LANES]], &[f64; LANES], &[[f64; LANES]; 2]),
+) {
+    // the amplitudes of a block on the stack for up to STACK_LINKS links (no allocation per call)
+    let mut stack = [[0.0; LANES]; STACK_LINKS];
+    let mut heap = Vec::new();
+    let amp: &mut [[f64; LANES]] = if plan.links.m <= STACK_LINKS {
+        &mut stack[..plan.links.m]
+    } else {
+        heap.resize(plan.links.m, [0.0; LANES]);
+        &mut heap
+    };
+    let mut tx = [0.0; LANES];
+    let mut ty = [0.0; LANES];
+    for (b, chunk) in pts.chunks(LANES).enumerate() {
+        for (l, p) in chunk.iter().enumerate() {
+            tx[l] = p[0];
+            ty[l] = p[1];
+        }
+        let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
+        plan.links.link_amplitudes(i, &block, amp);
+        let (phi, tau) = margins_of_block(plan, i, amp);
+        emit(b * LANES, chunk.len(), amp, &phi, &tau);
     }
 }
 
@@ -317,29 +361,39 @@ dispatched! {
     /// `m` patterns per point.
     fn eval_link(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
         let stride = plan.records.stride();
-        // the amplitudes of a block on the stack for up to STACK_LINKS links (no allocation per call)
-        let mut stack = [[0.0; LANES]; STACK_LINKS];
-        let mut heap = Vec::new();
-        let amp: &mut [[f64; LANES]] = if plan.links.m <= STACK_LINKS {
-            &mut stack[..plan.links.m]
-        } else {
-            heap.resize(plan.links.m, [0.0; LANES]);
-            &mut heap
-        };
-        let mut tx = [0.0; LANES];
-        let mut ty = [0.0; LANES];
-        for (b, chunk) in pts.chunks(LANES).enumerate() {
-            for (l, p) in chunk.iter().enumerate() {
-                tx[l] = p[0];
-                ty[l] = p[1];
+        let (m, nc) = (plan.links.m, plan.nc);
+        for_blocks(plan, i, pts, |first, n, amp, phi, tau| {
+            let recs = &mut out[first * stride..(first + n) * stride];
+            for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
+                let (head, amps) = rec.split_at_mut(1 + nc);
+                head[0] = phi[l];
+                for (h, t) in head[1..].iter_mut().zip(tau) {
+                    *h = t[l];
+                }
+                for (dst, a) in amps.iter_mut().zip(&amp[..m]) {
+                    *dst = a[l];
+                }
             }
-            let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
-            plan.links.link_amplitudes(i, &block, amp);
-            for l in 0..chunk.len() {
-                let at = (b * LANES + l) * stride;
-                record(plan, i, amp, l, &mut out[at..at + stride]);
+        });
+    }
+}
+
+dispatched! {
+    /// `[phi, tau_0 .. tau_(nc-1)]` of link `i` at every point of `pts`, at
+    /// `out[n (1 + nc)..]`: the part of a record that the margins need (root and
+    /// probe steps), without the amplitudes.
+    fn eval_margins(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
+        let nc = plan.nc;
+        let stride = 1 + nc;
+        for_blocks(plan, i, pts, |first, n, _, phi, tau| {
+            let recs = &mut out[first * stride..(first + n) * stride];
+            for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
+                rec[0] = phi[l];
+                for (h, t) in rec[1..].iter_mut().zip(tau) {
+                    *h = t[l];
+                }
             }
-        }
+        });
     }
 }
 
@@ -386,21 +440,35 @@ struct Ray {
 }
 
 impl Ray {
+    /// 1 where sample `n` is in outage in state c, else 0.
+    #[inline]
+    fn outside(&self, c: usize, stride: usize, n: usize) -> f64 {
+        let rec = &self.rec[n * stride..n * stride + 2 + c];
+        if rec[0].abs() < rec[1 + c] {
+            1.0
+        } else {
+            0.0
+        }
+    }
+
+    /// The terms of [`Self::rough_mass`] for the intervals between samples `lo..hi`.
+    fn interval_terms(&self, c: usize, stride: usize, lo: usize, hi: usize) -> f64 {
+        let mut total = 0.0;
+        for n in lo..hi {
+            total +=
+                0.5 * (self.outside(c, stride, n) + self.outside(c, stride, n + 1)) * (self.tail[n] - self.tail[n + 1]);
+        }
+        total
+    }
+
     /// Outage mass in state c from the samples alone (an interval between two
     /// samples counts by the share of its ends in outage): sets the ray's tolerances.
     fn rough_mass(&self, c: usize, stride: usize) -> f64 {
-        let out = |n: usize| {
-            let rec = &self.rec[n * stride..(n + 1) * stride];
-            if rec[0].abs() < rec[1 + c] {
-                1.0
-            } else {
-                0.0
-            }
-        };
         let last = self.r.len() - 1;
-        let mut total = out(last) * self.tail[last];
+        let mut total = self.outside(c, stride, last) * self.tail[last];
         for n in 0..last {
-            total += 0.5 * (out(n) + out(n + 1)) * (self.tail[n] - self.tail[n + 1]);
+            total +=
+                0.5 * (self.outside(c, stride, n) + self.outside(c, stride, n + 1)) * (self.tail[n] - self.tail[n + 1]);
         }
         total
     }
@@ -596,11 +664,14 @@ impl Items {
     fn id(&self, d: usize, c: usize, s: usize) -> usize {
         (d * self.nc + c) * 2 + s
     }
+    // `nc` is 1 (NLoS blocked) or 2: shifts and masks instead of divisions, which
+    // cost more than the rest of a root step's bookkeeping
     fn ray(&self, item: usize) -> usize {
-        item / (2 * self.nc)
+        debug_assert!(self.nc == 1 || self.nc == 2);
+        item >> self.nc
     }
     fn state(&self, item: usize) -> usize {
-        (item / 2) % self.nc
+        (item >> 1) & (self.nc - 1)
     }
     /// Output slot `(d, c)` of an item.
     fn slot(&self, item: usize) -> usize {
@@ -635,9 +706,8 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
     // roots (and near extrema) beyond which the ray holds less than a tenth of its
     // tolerance do not count
     let significant: Vec<f64> = tau.iter().map(|t| 0.1 * t / ROOT_TOL).collect();
-    let (mut brackets, probes, near) = brackets_and_probes(&rays, items, stride, &significant);
-    probe(plan, i, &dirs, items, probes, &mut brackets, &mut evals);
-    let roots = refine(plan, i, &dirs, items, brackets, &tau, &mut evals);
+    let (brackets, probes, near) = brackets_and_probes(&rays, items, stride, &significant);
+    let roots = probe_and_refine(plan, i, &dirs, items, probes, brackets, &tau, &mut evals);
 
     // masses of the outage intervals: both margins' zeros toggle the state
     let mut out: Vec<RayResult> = (0..dirs.len())
@@ -676,24 +746,60 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
         r.tail[c] = tail(cuts[d], plan.inv_2s2) + unsure;
         r.roots[c] = count;
     }
+    recycle(rays);
     out
+}
+
+thread_local! {
+    /// Emptied rays of this thread's earlier chunks, kept with their buffers: a chunk
+    /// takes its rays from here instead of allocating three vectors per ray.
+    static RAY_POOL: std::cell::RefCell<Vec<Ray>> = const { std::cell::RefCell::new(Vec::new()) };
+    /// The record buffer of this thread's scans (see [`scan`]).
+    static SCAN_RECORDS: std::cell::Cell<Vec<f64>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
+/// Returns a chunk's rays to this thread's pool, emptied (at most a few chunks' worth).
+fn recycle(mut rays: Vec<Ray>) {
+    RAY_POOL.with_borrow_mut(|pool| {
+        for ray in &mut rays {
+            ray.r.clear();
+            ray.tail.clear();
+            ray.rec.clear();
+        }
+        if pool.len() < 4 * CHUNK_DIRS {
+            pool.append(&mut rays);
+        }
+    });
 }
 
 /// Step 1: uniform samples of every ray, in blocks of `SCAN_BLOCK` radii, until the tail
 /// beyond the last is below `CUT` of the ray's tolerance.
 fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: &mut [u64]) -> Vec<Ray> {
     let stride = plan.records.stride();
-    let cap = SCAN_BLOCK + SCAN_BLOCK / 2;
-    let mut rays: Vec<Ray> = (0..dirs.len())
-        .map(|_| Ray {
-            r: Vec::with_capacity(cap),
-            tail: Vec::with_capacity(cap),
-            rec: Vec::with_capacity(cap * stride),
-        })
-        .collect();
+    // every scan radius and a few interferer nulls (rays rarely pass 2 blocks; beyond,
+    // they grow as needed): most rays never grow past their first allocation
+    let cap = (plan.k_limit + 1).min(2 * SCAN_BLOCK) + SCAN_BLOCK / 4;
+    let mut rays = RAY_POOL.with_borrow_mut(|pool| {
+        let keep = pool.len().saturating_sub(dirs.len());
+        let mut rays = pool.split_off(keep);
+        rays.resize_with(dirs.len(), Ray::default);
+        rays
+    });
+    for ray in &mut rays {
+        ray.r.reserve(cap);
+        ray.tail.reserve(cap);
+        ray.rec.reserve(cap * stride);
+    }
     let mut open: Vec<usize> = (0..dirs.len()).collect();
+    // per open ray and state, the interval terms of its rough mass so far (a screen for
+    // the exact `Ray::rough_mass`, which decides only near the cut)
+    let mut partial = vec![[0.0f64; 2]; dirs.len()];
     let mut start = 0;
-    let mut out = Vec::new();
+    // this thread's record buffer from its earlier scans: every entry the kernel reads
+    // back is written first, so it is never cleared (no fill of fresh memory per scan)
+    let mut out = SCAN_RECORDS.take();
+    let mut radii = Vec::with_capacity(SCAN_BLOCK);
+    let mut pts = Vec::with_capacity(dirs.len() * SCAN_BLOCK + 1);
     // The first block reaches about 5 sigma, or only as far as the link's outage so far
     // needs (no ray of a round after the first stops before that radius); later blocks
     // extend in quarter steps.
@@ -704,23 +810,34 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
         let end = (start + if start == 0 { first } else { SCAN_BLOCK / 4 }).min(plan.k_limit + 1);
         // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
         let skip = usize::from(start == 0);
-        let radii: Vec<f64> = (start..end).map(|j| j as f64 * plan.h).collect();
+        radii.clear();
+        radii.extend((start..end).map(|j| j as f64 * plan.h));
         let own = radii.len() - skip;
-        let mut pts: Vec<[f64; 2]> =
-            open.iter().flat_map(|&d| radii[skip..].iter().map(move |&r| [r * dirs[d].0, r * dirs[d].1])).collect();
+        pts.clear();
+        for &d in &open {
+            let (c, s) = dirs[d];
+            pts.extend(radii[skip..].iter().map(|&r| [r * c, r * s]));
+        }
         if skip == 1 {
             pts.push([0.0, 0.0]);
         }
-        out.resize(pts.len() * stride, 0.0);
-        eval_link(plan, i, &pts, &mut out);
+        if out.len() < pts.len() * stride {
+            out.resize(pts.len() * stride, 0.0);
+        }
+        eval_link(plan, i, &pts, &mut out[..pts.len() * stride]);
         let origin = &out[(pts.len() - skip) * stride..pts.len() * stride];
         for (o, &d) in open.iter().enumerate() {
             let block = &out[o * own * stride..(o + 1) * own * stride];
-            rays[d].r.extend_from_slice(&radii);
-            rays[d].tail.extend_from_slice(&plan.tails[start..end]);
-            rays[d].rec.extend_from_slice(origin);
-            rays[d].rec.extend_from_slice(block);
+            let ray = &mut rays[d];
+            let before = ray.r.len();
+            ray.r.extend_from_slice(&radii);
+            ray.tail.extend_from_slice(&plan.tails[start..end]);
+            ray.rec.extend_from_slice(origin);
+            ray.rec.extend_from_slice(block);
             evals[d] += own as u64;
+            for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
+                *p += ray.interval_terms(c, stride, before.saturating_sub(1), ray.r.len() - 1);
+            }
         }
         if let Some(&d) = open.first() {
             evals[d] += skip as u64;
@@ -730,9 +847,21 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
             let ray = &rays[d];
             let t = *ray.tail.last().unwrap_or(&1.0);
             start <= plan.k_limit
-                && (0..plan.nc).any(|c| t > CUT * plan.ray_tol(ray.rough_mass(c, stride).max(floor[c])))
+                && (0..plan.nc).any(|c| {
+                    let last = ray.r.len() - 1;
+                    let approx = partial[d][c] + ray.outside(c, stride, last) * ray.tail[last];
+                    let bound = CUT * plan.ray_tol(approx.max(floor[c]));
+                    // the screen's sum differs from the exact one by rounding only: decide
+                    // on it unless t is that close to the cut
+                    if (t - bound).abs() > 1e-9 * bound {
+                        t > bound
+                    } else {
+                        t > CUT * plan.ray_tol(ray.rough_mass(c, stride).max(floor[c]))
+                    }
+                })
         });
     }
+    SCAN_RECORDS.set(out);
     rays
 }
 
@@ -932,80 +1061,31 @@ fn brackets_and_probes(
     (brackets, probes, near)
 }
 
-/// Step 3b: successive parabolic interpolation of every probe (batched); a probe
-/// that finds a crossing turns into two brackets.
-fn probe(
+/// Steps 3b and 4 in one loop, so that a probe's points and the root steps share the
+/// kernel blocks of each pass: successive parabolic interpolation of every probe (a
+/// probe that finds a crossing turns into two brackets, refined from the next pass
+/// on), and Illinois refinement of every bracket until its Rayleigh mass is below
+/// the tolerance of its ray and state. Every probe and bracket follows its own
+/// sequence of points, whatever else shares its pass. Returns `(slot, root, width)`
+/// sorted.
+#[allow(clippy::too_many_arguments)]
+fn probe_and_refine(
     plan: &Plan<'_>,
     i: usize,
     dirs: &[(f64, f64)],
     items: Items,
     mut active: Vec<Probe>,
-    brackets: &mut Vec<Bracket>,
-    evals: &mut [u64],
-) {
-    let stride = plan.records.stride();
-    let mut values = Vec::new();
-    while !active.is_empty() {
-        let mut props = Vec::with_capacity(active.len());
-        let mut ts = Vec::with_capacity(active.len());
-        let mut keep = Vec::with_capacity(active.len());
-        for p in &active {
-            if let Some(t) = probe_wanted(&p.x, &p.f, p.s) {
-                if p.rounds < PROBE_ROUNDS {
-                    let t = probe_point(p, t);
-                    let d = items.ray(p.item);
-                    ts.push(t);
-                    props.push([t * dirs[d].0, t * dirs[d].1]);
-                    keep.push(*p);
-                    evals[d] += 1;
-                }
-            }
-        }
-        if keep.is_empty() {
-            break;
-        }
-        values.resize(props.len() * stride, 0.0);
-        eval_link(plan, i, &props, &mut values);
-        active.clear();
-        for (n, mut p) in keep.into_iter().enumerate() {
-            let t = ts[n];
-            let ft = items.margin(p.item, &values[n * stride..(n + 1) * stride]);
-            let [x0, x1, x2] = p.x;
-            if (ft < 0.0) != (p.s < 0.0) {
-                let (lo, flo, hi, fhi) = if t < x1 { (x0, p.f[0], x1, p.f[1]) } else { (x1, p.f[1], x2, p.f[2]) };
-                brackets.push(Bracket::new(p.item, lo, flo, t, ft, f64::NAN));
-                brackets.push(Bracket::new(p.item, t, ft, hi, fhi, f64::NAN));
-                continue;
-            }
-            let closer = p.s * ft < p.s * p.f[1];
-            (p.x, p.f) = match (t < x1, closer) {
-                (true, true) => ([x0, t, x1], [p.f[0], ft, p.f[1]]),
-                (true, false) => ([t, x1, x2], [ft, p.f[1], p.f[2]]),
-                (false, true) => ([x1, t, x2], [p.f[1], ft, p.f[2]]),
-                (false, false) => ([x0, x1, t], [p.f[0], p.f[1], ft]),
-            };
-            p.rounds += 1;
-            active.push(p);
-        }
-    }
-}
-
-/// Step 4: Illinois refinement of every bracket (batched) until its Rayleigh mass is
-/// below the tolerance of its ray and state; returns `(slot, root)` sorted.
-fn refine(
-    plan: &Plan<'_>,
-    i: usize,
-    dirs: &[(f64, f64)],
-    items: Items,
     mut live: Vec<Bracket>,
     tau: &[f64],
     evals: &mut [u64],
 ) -> Vec<(usize, f64, f64)> {
-    let stride = plan.records.stride();
+    let stride = 1 + plan.nc;
     let mut roots = Vec::with_capacity(live.len());
     let mut values = Vec::new();
     let (mut xs, mut props, mut next) = (Vec::new(), Vec::new(), Vec::with_capacity(live.len()));
-    while !live.is_empty() {
+    let mut ts = Vec::with_capacity(active.len());
+    let mut keep = Vec::with_capacity(active.len());
+    while !live.is_empty() || !active.is_empty() {
         xs.clear();
         xs.extend(live.iter().map(|br| {
             // a fraction of the width whose Rayleigh mass is the bracket's tolerance
@@ -1019,8 +1099,26 @@ fn refine(
             evals[d] += 1;
             [x * dirs[d].0, x * dirs[d].1]
         }));
+        ts.clear();
+        keep.clear();
+        for p in &active {
+            if let Some(t) = probe_wanted(&p.x, &p.f, p.s) {
+                if p.rounds < PROBE_ROUNDS {
+                    let t = probe_point(p, t);
+                    let d = items.ray(p.item);
+                    ts.push(t);
+                    props.push([t * dirs[d].0, t * dirs[d].1]);
+                    keep.push(*p);
+                    evals[d] += 1;
+                }
+            }
+        }
+        active.clear();
+        if props.is_empty() {
+            break;
+        }
         values.resize(props.len() * stride, 0.0);
-        eval_link(plan, i, &props, &mut values);
+        eval_margins(plan, i, &props, &mut values);
         next.clear();
         for (n, br) in live.iter_mut().enumerate() {
             br.update(xs[n], items.margin(br.item, &values[n * stride..(n + 1) * stride]));
@@ -1031,6 +1129,27 @@ fn refine(
             } else {
                 next.push(*br);
             }
+        }
+        let base = live.len();
+        for (n, mut p) in keep.drain(..).enumerate() {
+            let t = ts[n];
+            let ft = items.margin(p.item, &values[(base + n) * stride..(base + n + 1) * stride]);
+            let [x0, x1, x2] = p.x;
+            if (ft < 0.0) != (p.s < 0.0) {
+                let (lo, flo, hi, fhi) = if t < x1 { (x0, p.f[0], x1, p.f[1]) } else { (x1, p.f[1], x2, p.f[2]) };
+                next.push(Bracket::new(p.item, lo, flo, t, ft, f64::NAN));
+                next.push(Bracket::new(p.item, t, ft, hi, fhi, f64::NAN));
+                continue;
+            }
+            let closer = p.s * ft < p.s * p.f[1];
+            (p.x, p.f) = match (t < x1, closer) {
+                (true, true) => ([x0, t, x1], [p.f[0], ft, p.f[1]]),
+                (true, false) => ([t, x1, x2], [ft, p.f[1], p.f[2]]),
+                (false, true) => ([x1, t, x2], [p.f[1], ft, p.f[2]]),
+                (false, false) => ([x0, x1, t], [p.f[0], p.f[1], ft]),
+            };
+            p.rounds += 1;
+            active.push(p);
         }
         std::mem::swap(&mut live, &mut next);
     }
@@ -1120,6 +1239,8 @@ struct LinkQuad {
     /// Uniform levels done (the next uniform level is this one).
     uniform_levels: u32,
     rounds: u32,
+    /// Single-link evaluations of all its rays so far.
+    evals: u64,
     done: bool,
     converged: bool,
 }
@@ -1144,6 +1265,7 @@ impl LinkQuad {
             featured: false,
             uniform_levels: 0,
             rounds: 0,
+            evals: 0,
             done: false,
             converged: false,
         }
@@ -1274,7 +1396,12 @@ impl LinkQuad {
     /// asked for them, updates the estimate, its error and whether the link stops.
     fn finish_round(&mut self, new: Vec<(u64, RayResult)>, plan: &Plan<'_>, resolve_level: u32, max_levels: u32) {
         let split = std::mem::take(&mut self.splits);
-        self.rays.extend(new);
+        for (key, ray) in new {
+            self.evals += ray.evals;
+            if let Some(old) = self.rays.insert(key, ray) {
+                self.evals -= old.evals;
+            }
+        }
         self.rounds += 1;
         if let Some(leaves) = &mut self.leaves {
             for (a, b) in split {
@@ -1349,9 +1476,14 @@ impl LinkQuad {
         }
     }
 
-    /// The next round of link `link`.
+    /// The next round of link `link`. Level 1 never ends a link (none stops before
+    /// level 2, none goes adaptive before it), so its directions and those of level 2
+    /// are one round, on the floor of level 0, closed level by level: one pass of
+    /// scan and root steps fewer, with fuller kernel blocks.
     fn next_task(&self, link: usize) -> Task {
-        Task { link, keys: self.next_keys(), floor: if self.rounds == 0 { [0.0; 2] } else { self.q } }
+        let both = self.leaves.is_none() && self.uniform_levels == 1;
+        let keys = if both { self.uniform_keys(2) } else { self.next_keys() };
+        Task { link, keys, floor: if self.rounds == 0 { [0.0; 2] } else { self.q }, two_levels: both }
     }
 
     /// Levels in the sense of the uniform rule: the finest spacing is `2 pi / (8 2^levels)`.
@@ -1364,7 +1496,7 @@ impl LinkQuad {
     }
 
     fn link_evals(&self) -> u64 {
-        self.rays.values().map(|r| r.evals).sum()
+        self.evals
     }
 }
 
@@ -1377,6 +1509,8 @@ struct Task {
     link: usize,
     keys: Vec<u64>,
     floor: [f64; 2],
+    /// The keys are uniform levels 1 and 2 together (see [`LinkQuad::next_task`]).
+    two_levels: bool,
 }
 
 /// Computes the rays `(link, keys)` of every task, in parallel, in a fixed order.
@@ -1552,7 +1686,16 @@ fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions, cancel: &C
         let results = run_tasks(&plan, &tasks, cancel);
         cancel.check()?;
         for (task, rays) in tasks.iter().zip(results) {
-            quads[task.link].finish_round(rays, &plan, resolve_level, opts.max_levels);
+            let quad = &mut quads[task.link];
+            if task.two_levels {
+                let step = FULL_TURN / (FIRST_DIRECTIONS << 1);
+                let (first, second): (Vec<_>, Vec<_>) = rays.into_iter().partition(|(k, _)| k % step == 0);
+                quad.finish_round(first, &plan, resolve_level, opts.max_levels);
+                debug_assert!(!quad.done, "level 1 ended a link");
+                quad.finish_round(second, &plan, resolve_level, opts.max_levels);
+            } else {
+                quad.finish_round(rays, &plan, resolve_level, opts.max_levels);
+            }
         }
     }
 
@@ -1720,6 +1863,57 @@ mod tests {
                 .install(|| outage_quadrature(&sc, &j, &opts).unwrap())
         };
         assert_eq!(run(1), run(3));
+    }
+
+    /// Levels 1 and 2 computed in one round (on level 0's outage) give exactly what
+    /// computing them one level at a time on that same floor gives, by hand here: the
+    /// round's rays are split back into their levels and each level is closed on its own,
+    /// and a ray does not depend on the other rays of its chunk.
+    #[test]
+    fn levels_1_and_2_in_one_round_equal_level_by_level() {
+        let sc = Scenario { nlos_loss_db: Some(10.0), ..Scenario::default() };
+        let j = job([70.0, 75.0, 90.0], vec![[60.0, 50.0], [120.0, 90.0], [20.0, 130.0]]);
+        let opts = QuadratureOptions { rtol: 1e-3, ..QuadratureOptions::new(Geometry::Exact3d) };
+        let got = outage_quadrature(&sc, &j, &opts).unwrap();
+        let links = LinkSet::new(&sc, &j.topology, None, opts.geometry).unwrap();
+        let noise = state_noise(&links);
+        let (m, nc) = (links.m, noise.len() / links.m);
+        let sigma = sc.sigma_theta_rad();
+        let r_limit = sigma * (-2.0 * (0.01 * opts.atol).ln()).sqrt();
+        let lobe = 2.0 / 20.0;
+        let h = (lobe / SCAN_PER_LOBE).min(sigma / SCAN_PER_SIGMA);
+        let plan = Plan::new(&links, noise, sigma, h, r_limit, opts.rtol, opts.atol);
+        let n_resolve = 2.0 * PI * (3.0 * sigma).min(r_limit) * DIRECTIONS_PER_LOBE / lobe;
+        let resolve_level = (0..MAX_LEVELS).find(|&l| (FIRST_DIRECTIONS << l) as f64 >= n_resolve).unwrap();
+        let run = |lq: &mut LinkQuad, i: usize, keys: Vec<u64>, floor: [f64; 2]| {
+            let task = Task { link: i, keys, floor, two_levels: false };
+            let rays = run_tasks(&plan, &[task], &Cancel::never()).remove(0);
+            lq.finish_round(rays, &plan, resolve_level, opts.max_levels);
+        };
+        let mut rounds = 0;
+        for i in 0..m {
+            let mut lq = LinkQuad::new(nc, lobe);
+            let keys = lq.uniform_keys(0);
+            run(&mut lq, i, keys, [0.0; 2]);
+            let floor = lq.q;
+            for level in 1..=2 {
+                let keys = lq.uniform_keys(level);
+                assert_eq!(keys.len(), 8 << (level - 1));
+                run(&mut lq, i, keys, floor);
+            }
+            while !lq.done {
+                let task = lq.next_task(i);
+                assert!(!task.two_levels);
+                run(&mut lq, i, task.keys, task.floor);
+            }
+            rounds += lq.rounds;
+            assert_eq!(got.estimate.outage_given_los[i], lq.q[0], "link {i}");
+            assert_eq!(got.error_given_los[i], lq.err[0], "link {i}");
+            assert_eq!(got.outage_given_nlos[i], lq.q[1], "link {i}");
+            assert_eq!(got.error_given_nlos[i], lq.err[1], "link {i}");
+        }
+        // some link goes past level 2, so the rounds after the merged one are covered too
+        assert!(rounds > 3 * m as u32, "{rounds} rounds");
     }
 
     #[test]
@@ -1921,7 +2115,9 @@ mod scratch {
             let mut lq = LinkQuad::new(1, 0.1);
             while !lq.done {
                 let keys = lq.next_keys();
-                let r = run_tasks(&plan, &[Task { link: i, keys, floor: [0.0; 2] }], &Cancel::never()).remove(0);
+                let r =
+                    run_tasks(&plan, &[Task { link: i, keys, floor: [0.0; 2], two_levels: false }], &Cancel::never())
+                        .remove(0);
                 lq.finish_round(r, &plan, 2, 10);
             }
             let nroots: Vec<u32> = lq.rays.values().map(|r| r.roots[0]).collect();
