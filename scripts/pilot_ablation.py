@@ -27,15 +27,19 @@ from thzcore import evaluation, pilot
 from thzcore.train.config import FullConfig
 from thzcore.train.full import train_full
 
+PLAIN_TD3: dict[str, Any] = {"demonstrations": 0, "actor_inputs": "full"}
+"""The design before the oracle demonstrations: the base of the variants measured then."""
 VARIANTS: dict[str, dict[str, Any]] = {
     "chosen": {},
-    "topology-only actor": {"actor_inputs": "topology"},
-    "plain critic": {"critic": "plain"},
-    "no shaping": {"shaping": False},
-    "flat encoder": {"encoder": "flat"},
-    "no jumps in the exploration": {"exploration_jump": 0.0},
-    "velocity action": {"action": "velocity", "critic": "plain", "shaping": False},
-    "acceleration action": {"action": "acceleration", "critic": "plain", "shaping": False},
+    "full-observation actor with demonstrations": {"actor_inputs": "full"},
+    "chosen before the demonstrations": PLAIN_TD3,
+    "topology-only actor": {**PLAIN_TD3, "actor_inputs": "topology"},
+    "plain critic": {**PLAIN_TD3, "critic": "plain"},
+    "no shaping": {**PLAIN_TD3, "shaping": False},
+    "flat encoder": {**PLAIN_TD3, "encoder": "flat"},
+    "no jumps in the exploration": {**PLAIN_TD3, "exploration_jump": 0.0},
+    "velocity action": {**PLAIN_TD3, "action": "velocity", "critic": "plain", "shaping": False},
+    "acceleration action": {**PLAIN_TD3, "action": "acceleration", "critic": "plain", "shaping": False},
 }
 
 

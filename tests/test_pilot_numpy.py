@@ -52,6 +52,7 @@ def test_numpy_actions_equal_the_torch_policy(tmp_path, encoder, critic, action,
     from thzcore.train.full import make_model, make_vec_env
 
     cfg = FullConfig(
+        demonstrations=0,
         action=action,
         encoder=encoder,
         critic=critic,
@@ -155,11 +156,12 @@ BLOCKED = textwrap.dedent(
 )
 
 
-ZERO_SHOT_WINS = 2
+ZERO_SHOT_WINS = 3
 """Of the 5 topologies, where the shipped pilot alone (no refinement) hovers below the
-centroid at its best altitude: 2 and 3 (it misses 1, 4 and 5: 0.0945, 0.0738, 0.1289
-against 0.0821, 0.0577, 0.1239). Random actor weights and a pilot that never moves win
-on none."""
+centroid at its best altitude: 2, 3 and 5 (0.0731, 0.0784, 0.1233 against 0.0929, 0.0845,
+0.1239; it misses 1 and 4: 0.0886, 0.0663 against 0.0821, 0.0577). The pilot shipped before
+it (trained without demonstrations) won on 2 of 5. Random actor weights and a pilot that
+never moves win on none."""
 
 
 def centroid_duel(source: str = "default") -> list[dict[str, float]]:

@@ -40,7 +40,10 @@ def test_training_seeds_are_disjoint_from_every_evaluation_seed():
 @pytest.mark.timeout(900)
 def test_a_short_training_improves_on_the_untrained_pilot(tmp_path):
     """A real learning signal on topologies the training never saw: ``thz train --variant
-    full`` with its defaults but 8000 steps (about 1 min of CPU), seed 0, against the same
+    full`` with the design before the oracle demonstrations (its defaults with
+    ``demonstrations = 0``, ``actor_inputs = "full"``: plain TD3, whose learning this checks;
+    the TD3+BC term has its own tests in test_pilot_demonstrations.py) but 8000 steps
+    (about 1 min of CPU), seed 0, against the same
     model before any update, both flown for the held-out flight time from the area centre
     over the held-out topologies 1000-1009. Measured (``scripts/pilot_budget.py``): the
     hover outage falls on 9 of the 10, by a median factor of 0.79 (mean outage 0.83x);
@@ -50,7 +53,7 @@ def test_a_short_training_improves_on_the_untrained_pilot(tmp_path):
     from thzcore.evaluation import FLIGHT_S, HELD_OUT_SEEDS
     from thzcore.train.export import export_pilot
 
-    cfg = FullConfig(total_timesteps=8000, checkpoint_every=10**6)
+    cfg = FullConfig(total_timesteps=8000, checkpoint_every=10**6, demonstrations=0, actor_inputs="full")
     untrained = make_model(make_vec_env(SC, cfg, seed=0), SC, cfg, seed=0)
     before = pilot_mod.load(export_pilot(untrained, tmp_path / "before.npz", SC, cfg.action, cfg.geometry, {}))
     run = tmp_path / "run"
@@ -64,7 +67,15 @@ def test_a_short_training_improves_on_the_untrained_pilot(tmp_path):
 
 
 def test_run_directory_checkpoints_resume_and_load_as_a_pilot(tmp_path):
-    cfg = FullConfig(total_timesteps=16, n_envs=2, learning_starts=4, batch_size=4, buffer_size=64, checkpoint_every=8)
+    cfg = FullConfig(
+        total_timesteps=16,
+        demonstrations=0,
+        n_envs=2,
+        learning_starts=4,
+        batch_size=4,
+        buffer_size=64,
+        checkpoint_every=8,
+    )
     run = tmp_path / "run"
     s = train_full(SC, cfg, seed=1, run_dir=run, progress=False)
     assert s["timesteps"] == 16 and (run / "pilot.npz").exists() and (run / "episodes.csv").exists()
@@ -97,7 +108,7 @@ def test_ctrl_c_saves_the_run_before_stopping(tmp_path, monkeypatch):
     from thzcore.train.algorithm1 import TrainingInterrupted
 
     _press_ctrl_c_at_step(monkeypatch, 5)
-    cfg = FullConfig(total_timesteps=100, n_envs=2, learning_starts=4, batch_size=4, buffer_size=64)
+    cfg = FullConfig(total_timesteps=100, demonstrations=0, n_envs=2, learning_starts=4, batch_size=4, buffer_size=64)
     with pytest.raises(TrainingInterrupted):
         train_full(SC, cfg, seed=1, run_dir=tmp_path, progress=False)
     state = json.loads((tmp_path / "state.json").read_text())
@@ -109,7 +120,7 @@ def test_an_interrupted_pilot_run_resumes_from_its_data_only_checkpoint(tmp_path
     from thzcore.train.interrupt import TrainingInterrupted
 
     real = _press_ctrl_c_at_step(monkeypatch, 30)
-    cfg = FullConfig(total_timesteps=120, n_envs=2, learning_starts=4, batch_size=4, buffer_size=256)
+    cfg = FullConfig(total_timesteps=120, demonstrations=0, n_envs=2, learning_starts=4, batch_size=4, buffer_size=256)
     with pytest.raises(TrainingInterrupted):
         train_full(SC, cfg, seed=1, run_dir=tmp_path, progress=False)
     monkeypatch.setattr(full.VecEpisodeRecorder, "_on_step", real)

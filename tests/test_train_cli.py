@@ -160,6 +160,8 @@ def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
         "mc",
         "--samples",
         "64",
+        "--demonstrations",
+        "0",
         "--no-progress",
         "--out",
         str(run_dir),
@@ -197,7 +199,8 @@ def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
 def test_full_resume_with_a_budget_below_the_steps_done_is_refused_and_changes_nothing(tmp_path, capsys):
     run_dir = tmp_path / "full"
     base = ["--n-envs", "2", "--learning-starts", "4", "--batch-size", "4", "--buffer-size", "16",
-            "--method", "mc", "--samples", "64", "--no-progress", "--out", str(run_dir)]  # fmt: skip
+            "--method", "mc", "--samples", "64", "--demonstrations", "0", "--no-progress", "--out",
+            str(run_dir)]  # fmt: skip
     code, _, err = run(capsys, ["train", "--variant", "full", "--total-timesteps", "12", *base])
     assert code == 0, err
     saved = {p.name: p.read_bytes() for p in run_dir.rglob("*") if p.is_file()}

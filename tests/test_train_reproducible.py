@@ -31,6 +31,9 @@ TINY = {
     "train_t_max": 6.0,
     "outage_samples": 512,
     "checkpoint_every": 10**6,
+    # TD3+BC on: two labelled topologies, a short pretraining, the BC term in every actor update
+    "demonstrations": 2,
+    "bc_pretrain_steps": 5,
 }
 
 

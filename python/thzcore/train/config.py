@@ -177,7 +177,7 @@ class FullConfig(_Fields):
     )
     phi: tuple[int, ...] = param((64, 64), "Hidden widths of the Deep Sets per-slot network")
     actor_inputs: str = param(
-        "full",
+        "topology",
         "What the actor sees: the whole observation ('full'), or the SBS positions only ('topology': its "
         "waypoint is a function of the network alone). The critic always sees the whole observation",
         choices=ACTOR_INPUTS,
@@ -235,6 +235,26 @@ class FullConfig(_Fields):
         REWARD_SAMPLES, "Monte Carlo draws per reward with outage_method 'mc'", allowed=_count(1, _core.MAX_SAMPLES)
     )
     geometry: Geometry = param(DEFAULT_GEOMETRY, "Geometry of the channel model", choices=GEOMETRIES)
+    demonstrations: int = param(
+        1000,
+        "Training topologies labelled with the oracle's hover point (thzcore.train.demonstrations) for the "
+        "behaviour-cloning term of TD3+BC (thzcore.train.demo_td3); 0: plain TD3",
+        allowed=_count(0, 1e6),
+    )
+    bc_alpha: float = param(
+        2.5, "TD3+BC's alpha: weight of the Q term, normalised by mean |Q|, in the actor loss", allowed=Range(0, 1e6)
+    )
+    bc_weight: float = param(
+        10.0, "Weight of the behaviour-cloning term in the actor loss at the first step", allowed=Range(0, 1e6)
+    )
+    bc_weight_final: float = param(
+        10.0, "Weight of the behaviour-cloning term at the end of the budget (linear in between)", allowed=Range(0, 1e6)
+    )
+    bc_pretrain_steps: int = param(
+        5000,
+        "Gradient steps of the actor on the demonstrations alone before the first env step",
+        allowed=_count(0, 1e7),
+    )
     checkpoint_every: int = param(10_000, "Env steps between checkpoints", allowed=_count(1, 1e10))
     device: str = param("cpu", "torch device")
     torch_threads: int = param(1, "torch CPU threads", allowed=_count(1, 256))
@@ -267,6 +287,11 @@ class FullConfig(_Fields):
             raise ValueError(
                 f"action = {self.action!r} is out of range with critic = {self.critic!r}, shaping = {self.shaping}: "
                 "the hover critic and the waypoint shaping need action 'waypoint' (use critic 'plain', shaping false)"
+            )
+        if self.demonstrations > 0 and self.action != "waypoint":
+            raise ValueError(
+                f"demonstrations = {self.demonstrations} is out of range with action = {self.action!r}: the "
+                "demonstrations label waypoints (use action 'waypoint', or demonstrations 0)"
             )
         if self.actor_inputs == "topology" and (self.encoder != "deepsets" or self.action != "waypoint"):
             raise ValueError(

@@ -109,7 +109,12 @@ def make_model(
     torch.set_num_threads(cfg.torch_threads)
     policy, kwargs = policy_spec(scenario, cfg)
     kwargs.update(optimizer_kwargs(cfg.device))  # FlatAdam on the CPU: torch's Adam bit for bit, faster
-    return TD3(
+    learner: type[TD3] = TD3
+    if cfg.demonstrations > 0:
+        from .demo_td3 import DemoTD3
+
+        learner = DemoTD3  # TD3+BC; set_demonstrations before training (train_full does)
+    return learner(
         policy,
         env,
         learning_rate=cfg.learning_rate,
@@ -133,12 +138,21 @@ def make_model(
 
 
 def make_training(
-    scenario: Scenario, cfg: FullConfig, seed: int, tensorboard_log: str | None = None
+    scenario: Scenario,
+    cfg: FullConfig,
+    seed: int,
+    tensorboard_log: str | None = None,
+    run_dir: Path | None = None,
+    progress: bool = False,
 ) -> tuple[Any, Any]:
-    """The seeded vector env and the TD3 model of a fresh training run."""
+    """The seeded vector env and the TD3 model of a fresh training run; with
+    ``cfg.demonstrations``, the learner has its demonstrations (labelled, or read back from
+    ``run_dir``) and its actor is pretrained on them."""
     env = make_vec_env(scenario, cfg, seed)
     model = make_model(env, scenario, cfg, seed, tensorboard_log=tensorboard_log)
     reseed_copies(env, seed)
+    if cfg.demonstrations > 0:
+        attach_demonstrations(model, scenario, cfg, seed, run_dir, pretrain=True, progress=progress)
     return env, model
 
 
@@ -147,6 +161,30 @@ def reseed_copies(env: Any, seed: int) -> None:
     ``seed`` reseeds its env with ``seed`` itself (copy i: ``seed + i``, the seeds of
     ordinary topologies)."""
     env.seed(train_seeds(seed, env.num_envs)[0])
+
+
+def attach_demonstrations(
+    model: Any,
+    scenario: Scenario,
+    cfg: FullConfig,
+    seed: int,
+    run_dir: Path | None,
+    pretrain: bool,
+    progress: bool = False,
+) -> None:
+    """Labels the run's demonstrations (or reads them back from ``run_dir``), gives their
+    mirrored observations and actions to the TD3+BC learner and, for a fresh run, fits the
+    actor to them first (``cfg.bc_pretrain_steps``)."""
+    from . import demonstrations as demo
+    from .demo_td3 import pretrain_actor
+
+    if run_dir is not None:
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+    demos = demo.load_or_label(run_dir, scenario, seed, cfg.demonstrations, cfg.geometry, progress=progress)
+    obs, actions = demo.observations(demo.mirrored(demos, scenario), scenario, cfg.geometry)
+    model.set_demonstrations(obs, actions, cfg.bc_alpha, cfg.bc_weight, cfg.bc_weight_final)
+    if pretrain and cfg.bc_pretrain_steps > 0:
+        pretrain_actor(model, cfg.bc_pretrain_steps, cfg.batch_size)
 
 
 def exploration_noise(cfg: FullConfig, seed: int, n_envs: int) -> Any:
@@ -269,6 +307,7 @@ def train_full(
     not saved), so it is not bit-identical to an uninterrupted one."""
     history: list[dict[str, Any]] = []
     spent = {"wall_s": 0.0, "cpu_s": 0.0}
+    t0, c0 = time.perf_counter(), time.process_time()  # the labelling of demonstrations counts
     if resume:
         if run_dir is None:
             raise ValueError("resume needs a run directory")
@@ -292,11 +331,12 @@ def train_full(
             build=lambda tb: make_model(env, scenario, cfg, seed, tensorboard_log=tb),
         )
         reseed_copies(env, seed)
+        if cfg.demonstrations > 0:  # read back from the run directory, the actor already fitted
+            attach_demonstrations(model, scenario, cfg, seed, run_dir, pretrain=False, progress=progress)
         checkpoint.rewrite_episode_log(run_dir, history, variant="full")
     else:
         tb = None if run_dir is None else str(Path(run_dir) / "tb")
-        env, model = make_training(scenario, cfg, seed, tensorboard_log=tb)
-    t0, c0 = time.perf_counter(), time.process_time()
+        env, model = make_training(scenario, cfg, seed, tensorboard_log=tb, run_dir=run_dir, progress=progress)
 
     def save() -> None:
         if run_dir is None:

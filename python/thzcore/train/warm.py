@@ -209,6 +209,9 @@ def warm_model(
         exploration_jump=pilot_cfg.exploration_jump if exploration_jump is None else exploration_jump,
         torch_threads=cfg.torch_threads,
         device=cfg.device,
+        # Algorithm 1 on one topology with its own (proximal) actor objective: the pilot's
+        # oracle demonstrations belong to its training, not to the warm start
+        demonstrations=0,
     )
     model = make_model(env, scenario, learner, seed, tensorboard_log=tensorboard_log)
     load_into(model, arrays, meta)
