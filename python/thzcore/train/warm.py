@@ -22,12 +22,13 @@ Two things differ from the paper's TD3, both measured on the 5 reproduction topo
   The anchor (``anchor=``, :data:`ANCHORS`) is by default the pilot as it is flown, with
   its refinement (``thz fly --refine``): the hover point :func:`thzcore.refine.refine_pilot`
   finds on the run's topology from the pilot's first waypoint, one fixed action for
-  every state, at weight :data:`REFINED_TRUST` = 100. Centred on the pilot's raw action
+  every state, at weight :data:`REFINED_TRUST` = 400. Centred on the pilot's raw action
   instead (``anchor="pilot"``, weight :data:`TRUST` = 25, the earlier warm start), the
   warm start cannot leave the pilot's zero-shot basin: with the shipped pilot it hovered
-  at 1.198, 1.106, 1.128, 1.027, 1.088x the oracle on topologies 1-5. Around the refined
-  point: 1.008, 1.040, 1.026, 1.017, 1.000 (trust 100; at 25 the critic pulled topology 4
-  to 1.070 and topology 2 to 1.036), converged at episode 1 on every one.
+  at 1.198, 1.106, 1.128, 1.027, 1.088x the oracle on topologies 1-5 (the plain-TD3 pilot
+  shipped before the demonstrations). Around the refined point with the current pilot:
+  1.010, 1.016, 1.015, 1.005, 1.008 (trust 400; at 100, 1.032, 1.022, 1.031, 1.063,
+  1.018), converged at episode 1 on every one.
 * **The pilot's target-policy smoothing** (std 0.05, clip 0.1 instead of the paper's 0.2
   and 0.5): with the waypoint action the paper's smoothing averages the hover value over
   about 15 m, where the pilot's critic was trained on 4 m.
@@ -71,11 +72,13 @@ of squared normalised action: the critic's gradient at the pilot's waypoint is 5
 unit action, so the actor moves up to about 0.1-0.2 (8-15 m) from the pilot's choice."""
 
 
-REFINED_TRUST = 100.0
+REFINED_TRUST = 400.0
 """Weight of the proximal term around the refined hover point: that anchor is already
 within 1 % of the oracle, so the critic's pull away from it is mostly the critic's own
-error. At 100 the greedy hover point ended 0.4-1.8 m from it on topologies 1-5 (hover
-1.000-1.040x the oracle); at 25 the critic pulled topology 4 to 1.070x."""
+error. With the pilot trained on demonstrations, at 100 the greedy hover point ended
+0.6-2.3 m from it on topologies 1-5 and the critic pulled topology 4 to 1.063x the
+oracle; at 400, 0.2-1.0 m on topologies 1, 2 and 4 (1.010, 1.016, 1.005x). (With the
+pilot shipped before it, 100 gave 1.000-1.040x and 25 pulled topology 4 to 1.070x.)"""
 
 
 ANCHORS = ("refined", "pilot")
