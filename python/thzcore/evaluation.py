@@ -1,6 +1,6 @@
 """Judging a pilot on held-out topologies against the oracle (issue 9's hover targets).
 
-* **Topologies**: SPEC section 6's initial draw, ``TopologyProcess(scenario,
+* **Topologies**: the initial draw of docs/model.md#network-dynamics, ``TopologyProcess(scenario,
   numpy.random.default_rng(seed)).active_positions``, for seeds in
   ``HELD_OUT_SEEDS`` (50 seeds from 1000). Training draws its topologies from
   generators seeded at ``thzcore.train.full.TRAIN_SEED_BASE`` (>= 1e9) and beyond, so
@@ -54,7 +54,7 @@ def start_point(scenario: Scenario) -> np.ndarray:
 
 
 def topology(scenario: Scenario, seed: int) -> np.ndarray:
-    """SPEC section 6's initial topology drawn from ``default_rng(seed)``: (M_s, 2) m."""
+    """The initial topology of docs/model.md#network-dynamics, drawn from ``default_rng(seed)``: (M_s, 2) m."""
     return TopologyProcess(scenario, np.random.default_rng(seed)).active_positions
 
 

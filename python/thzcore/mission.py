@@ -1,7 +1,7 @@
 """The dynamic network flown by any pilot: one topology sequence per seed, the same for
 every pilot, so their flights compare (the paper's Fig. 4 in the dynamic setting).
 
-The topology process is SPEC section 6's (:class:`thzcore.topology.TopologyProcess`,
+The topology process is the one of docs/model.md#network-dynamics (:class:`thzcore.topology.TopologyProcess`,
 seeded with ``numpy.random.default_rng(seed)``); a change due at ``t`` takes effect at
 the first control instant at or after ``t``, as in the full env. At every control
 instant the UAV's network outage is evaluated with the deterministic quadrature.

@@ -125,7 +125,7 @@ class UavThzEnv(UavThzBase):
         geometry: ``"exact3d"`` (default) or ``"paper"``.
         outage_method: passed to ``thzcore.outage(method=...)`` (default ``"quadrature"``).
         action: ``"acceleration"`` (default), ``"velocity"`` or ``"waypoint"``.
-        sbs: None (SPEC section 6's changing topology) or a fixed (M, 2) topology in slots
+        sbs: None (the changing topology of docs/model.md#network-dynamics) or a fixed (M, 2) topology in slots
             ``0..M-1`` that never changes (Algorithm 1 with the full observation); then
             ``horizon_steps`` is required.
         horizon_steps: None, or truncate after this many steps, [1, 1e6] (whichever of

@@ -1,7 +1,7 @@
 """Oracle demonstrations for the full variant: training topologies labelled with their
 best hover point, for the behaviour-cloning term of TD3+BC (:mod:`thzcore.train.demo_td3`).
 
-* **Topologies**: SPEC section 6's initial draw (``thzcore.evaluation.topology``) from
+* **Topologies**: the initial draw of docs/model.md#network-dynamics (``thzcore.evaluation.topology``) from
   the seeds ``DEMO_SEED_BASE + 10**6 seed + k``, ``k < demonstrations``: 2e9 and above,
   disjoint from every evaluation seed and from the reset seeds of the training copies
   (1e9 + 1000 seed + i).
