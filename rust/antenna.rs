@@ -105,21 +105,21 @@ pub fn cos_half_pi_fused(c: f64) -> f64 {
 /// 36 for the three-term recurrence, and a dependency chain 4 steps long instead
 /// of 18. The branches follow `n`, not the data, so every lane runs the same code.
 #[inline(always)]
-fn chebyshev_u_lanes(n: u32, x: &[f64; LANES]) -> [f64; LANES] {
-    let mut s = [0.0; LANES];
-    for l in 0..LANES {
+fn chebyshev_u_lanes<const L: usize>(n: u32, x: &[f64; L]) -> [f64; L] {
+    let mut s = [0.0; L];
+    for l in 0..L {
         s[l] = (-x[l]).mul_add(x[l], 1.0);
     }
     let mut t = *x;
-    let mut u = [1.0; LANES];
+    let mut u = [1.0; L];
     for bit in (0..31 - n.leading_zeros()).rev() {
-        for l in 0..LANES {
+        for l in 0..L {
             let tt = t[l] + t[l];
             u[l] *= tt;
             t[l] = tt.mul_add(t[l], -1.0);
         }
         if (n >> bit) & 1 == 1 {
-            for l in 0..LANES {
+            for l in 0..L {
                 let next = x[l].mul_add(t[l], -(s[l] * u[l]));
                 u[l] = x[l].mul_add(u[l], t[l]);
                 t[l] = next;
@@ -132,23 +132,25 @@ fn chebyshev_u_lanes(n: u32, x: &[f64; LANES]) -> [f64; LANES] {
 /// Signed amplitude `D_N(pi cx) D_N(pi cy)` over a block of lanes, written so the
 /// compiler keeps every lane in vector registers. Its square is the power pattern;
 /// its sign flips across every null, which the quadrature uses to see null bands
-/// narrower than its scan (docs/model.md#quadrature).
+/// narrower than its scan (docs/model.md#quadrature). Every lane is computed alone, so a
+/// block of `L` lanes gives the same bits lane by lane as one of [`LANES`] (the quadrature's
+/// root steps take blocks of 8 where a pass has few points).
 #[inline(always)]
-pub fn amplitude_lanes(n: u32, cx: &[f64; LANES], cy: &[f64; LANES]) -> [f64; LANES] {
+pub fn amplitude_lanes<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64; L]) -> [f64; L] {
     if n <= 1 {
-        return [1.0; LANES];
+        return [1.0; L];
     }
-    let mut hx = [0.0; LANES];
-    let mut hy = [0.0; LANES];
-    for l in 0..LANES {
+    let mut hx = [0.0; L];
+    let mut hy = [0.0; L];
+    for l in 0..L {
         hx[l] = cos_half_pi_fused(cx[l]);
         hy[l] = cos_half_pi_fused(cy[l]);
     }
     let ux = chebyshev_u_lanes(n, &hx);
     let uy = chebyshev_u_lanes(n, &hy);
     let inv_n2 = 1.0 / (n as f64 * n as f64);
-    let mut out = [0.0; LANES];
-    for l in 0..LANES {
+    let mut out = [0.0; L];
+    for l in 0..L {
         out[l] = ux[l] * uy[l] * inv_n2;
     }
     out

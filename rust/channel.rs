@@ -21,29 +21,29 @@ pub fn los_probability(a: f64, b: f64, elevation_deg: f64) -> f64 {
     1.0 / (1.0 + a * (-b * (elevation_deg - a)).exp())
 }
 
-/// Fluctuation samples of one block: cosines and sines of `Theta_x`, `Theta_y`.
+/// Fluctuation samples of one block of `L` lanes (the kernels' [`LANES`] unless a caller
+/// wants fewer): cosines and sines of `Theta_x`, `Theta_y`.
 #[derive(Debug, Clone, Copy)]
-pub struct FluctuationBlock {
-    pub cos_x: [f64; LANES],
-    pub sin_x: [f64; LANES],
-    pub cos_y: [f64; LANES],
-    pub sin_y: [f64; LANES],
+pub struct FluctuationBlock<const L: usize = LANES> {
+    pub cos_x: [f64; L],
+    pub sin_x: [f64; L],
+    pub cos_y: [f64; L],
+    pub sin_y: [f64; L],
 }
 
-impl FluctuationBlock {
-    /// The block of the first `min(len, LANES)` angles; lanes beyond hold `Theta = 0`.
+impl<const L: usize> FluctuationBlock<L> {
+    /// The block of the first `min(len, L)` angles; lanes beyond hold `Theta = 0`.
     /// Same values as [`sin_cos`] lane by lane: the polynomial for every lane (the loop
     /// vectorises), libm for the rare lanes beyond pi/4.
     #[inline(always)]
     pub fn from_angles(theta_x: &[f64], theta_y: &[f64]) -> Self {
-        let n = theta_x.len().min(theta_y.len()).min(LANES);
-        let mut tx = [0.0; LANES];
-        let mut ty = [0.0; LANES];
+        let n = theta_x.len().min(theta_y.len()).min(L);
+        let mut tx = [0.0; L];
+        let mut ty = [0.0; L];
         tx[..n].copy_from_slice(&theta_x[..n]);
         ty[..n].copy_from_slice(&theta_y[..n]);
-        let mut b =
-            FluctuationBlock { cos_x: [1.0; LANES], sin_x: [0.0; LANES], cos_y: [1.0; LANES], sin_y: [0.0; LANES] };
-        for l in 0..LANES {
+        let mut b = FluctuationBlock { cos_x: [1.0; L], sin_x: [0.0; L], cos_y: [1.0; L], sin_y: [0.0; L] };
+        for l in 0..L {
             (b.sin_x[l], b.cos_x[l]) = sin_cos_quarter(tx[l]);
             (b.sin_y[l], b.cos_y[l]) = sin_cos_quarter(ty[l]);
         }
@@ -218,7 +218,7 @@ impl LinkSet {
     /// block (`amp[j]`, `m` entries): the square of `amp[j]` is the pattern that
     /// [`Self::link_powers`] weights, with the same arithmetic.
     #[inline(always)]
-    pub fn link_amplitudes(&self, i: usize, f: &FluctuationBlock, amp: &mut [[f64; LANES]]) {
+    pub fn link_amplitudes<const L: usize>(&self, i: usize, f: &FluctuationBlock<L>, amp: &mut [[f64; L]]) {
         let target = self.target(i, f);
         for (j, a) in amp.iter_mut().enumerate().take(self.m) {
             *a = self.amplitude(i, j, f, &target);
@@ -227,7 +227,7 @@ impl LinkSet {
 
     /// Signed amplitude of antenna j toward SBS i alone for one block.
     #[inline(always)]
-    pub fn pair_amplitude(&self, i: usize, j: usize, f: &FluctuationBlock) -> [f64; LANES] {
+    pub fn pair_amplitude<const L: usize>(&self, i: usize, j: usize, f: &FluctuationBlock<L>) -> [f64; L] {
         self.amplitude(i, j, f, &self.target(i, f))
     }
 
@@ -235,11 +235,11 @@ impl LinkSet {
     /// (unused by the paper geometry).
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // one loop over lanes writes three arrays: it vectorises as written
-    fn target(&self, i: usize, f: &FluctuationBlock) -> [[f64; LANES]; 3] {
-        let mut w = [[0.0; LANES]; 3];
+    fn target<const L: usize>(&self, i: usize, f: &FluctuationBlock<L>) -> [[f64; L]; 3] {
+        let mut w = [[0.0; L]; 3];
         if self.geometry == Geometry::Exact3d {
             let [ux, uy, uz] = self.dir[i];
-            for l in 0..LANES {
+            for l in 0..L {
                 let (ca, sa, cb, sb) = (f.cos_x[l], f.sin_x[l], f.cos_y[l], f.sin_y[l]);
                 // R^T u with R = R_y(b) R_x(a), fused where a product meets a sum
                 w[0][l] = cb.mul_add(ux, -(sb * uz));
@@ -254,13 +254,13 @@ impl LinkSet {
     /// Signed amplitude of antenna j toward SBS i: the direction cosines along the
     /// rotated panel axes (exact3d) or the paper's shifted spatial angles.
     #[inline(always)]
-    fn amplitude(&self, i: usize, j: usize, f: &FluctuationBlock, w: &[[f64; LANES]; 3]) -> [f64; LANES] {
-        let mut cx = [0.0; LANES];
-        let mut cy = [0.0; LANES];
+    fn amplitude<const L: usize>(&self, i: usize, j: usize, f: &FluctuationBlock<L>, w: &[[f64; L]; 3]) -> [f64; L] {
+        let mut cx = [0.0; L];
+        let mut cy = [0.0; L];
         match self.geometry {
             Geometry::Exact3d => {
                 let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
-                for l in 0..LANES {
+                for l in 0..L {
                     cx[l] = w[2][l].mul_add(ax[2], w[1][l].mul_add(ax[1], w[0][l] * ax[0]));
                     cy[l] = w[2][l].mul_add(ay[2], w[1][l].mul_add(ay[1], w[0][l] * ay[0]));
                 }
@@ -268,7 +268,7 @@ impl LinkSet {
             Geometry::Paper => {
                 let k = i * self.m + j;
                 let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
-                for l in 0..LANES {
+                for l in 0..L {
                     // sin(theta_ij + Theta) by the addition theorem
                     cx[l] = stx.mul_add(f.cos_x[l], ctx * f.sin_x[l]);
                     cy[l] = sty.mul_add(f.cos_y[l], cty * f.sin_y[l]);

@@ -297,62 +297,120 @@ impl<'a> Plan<'a> {
 /// the same bits, computed lane-parallel.
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
-fn margins_of_block(plan: &Plan<'_>, i: usize, amp: &[[f64; LANES]]) -> ([f64; LANES], [[f64; LANES]; 2]) {
+fn margins_of_block<const L: usize>(plan: &Plan<'_>, i: usize, amp: &[[f64; L]]) -> ([f64; L], [[f64; L]; 2]) {
     let links = plan.links;
     let m = links.m;
-    let mut int = [0.0; LANES];
+    let mut int = [0.0; L];
     for (j, a) in amp.iter().enumerate().take(m) {
         if j != i {
             let w = links.tx_weight[j];
-            for l in 0..LANES {
+            for l in 0..L {
                 int[l] = w.mul_add(a[l] * a[l], int[l]);
             }
         }
     }
-    let mut phi = [0.0; LANES];
+    let mut phi = [0.0; L];
     let sw = plan.sqrt_weight[i];
-    for l in 0..LANES {
+    for l in 0..L {
         phi[l] = sw * amp[i][l];
     }
-    let mut tau = [[0.0; LANES]; 2];
+    let mut tau = [[0.0; L]; 2];
     for c in 0..plan.nc {
         let noise = plan.noise[c * m + i];
-        for l in 0..LANES {
+        for l in 0..L {
             tau[c][l] = (links.gamma_th * (int[l] + noise)).sqrt();
         }
     }
     (phi, tau)
 }
 
+/// Lanes of the blocks that take the points left after a pass's full blocks of `LANES`:
+/// the root steps of a task's last passes have only a few brackets left (a pass of 5 points
+/// costs a fifth of a 32-lane block so), and the scan's blocks end with a partial one.
+/// Every lane is computed alone, so the results are the same bits whatever the block.
+const SMALL_LANES: usize = 8;
+
 /// Evaluates link `i`'s amplitudes at `pts` block by block and hands every block
 /// (its first point's index, its points, amplitudes, `phi` and `tau`) to `emit`.
 #[inline(always)]
-fn for_blocks(
+fn for_blocks<const L: usize>(
     plan: &Plan<'_>,
     i: usize,
     pts: &[[f64; 2]],
-    mut emit: impl FnMut(usize, usize, &[[f64; LANES]], &[f64; LANES], &[[f64; LANES]; 2]),
+    mut emit: impl FnMut(usize, usize, &[[f64; L]], &[f64; L], &[[f64; L]; 2]),
 ) {
     // the amplitudes of a block on the stack for up to STACK_LINKS links (no allocation per call)
-    let mut stack = [[0.0; LANES]; STACK_LINKS];
+    let mut stack = [[0.0; L]; STACK_LINKS];
     let mut heap = Vec::new();
-    let amp: &mut [[f64; LANES]] = if plan.links.m <= STACK_LINKS {
+    let amp: &mut [[f64; L]] = if plan.links.m <= STACK_LINKS {
         &mut stack[..plan.links.m]
     } else {
-        heap.resize(plan.links.m, [0.0; LANES]);
+        heap.resize(plan.links.m, [0.0; L]);
         &mut heap
     };
-    let mut tx = [0.0; LANES];
-    let mut ty = [0.0; LANES];
-    for (b, chunk) in pts.chunks(LANES).enumerate() {
+    let mut tx = [0.0; L];
+    let mut ty = [0.0; L];
+    for (b, chunk) in pts.chunks(L).enumerate() {
         for (l, p) in chunk.iter().enumerate() {
             tx[l] = p[0];
             ty[l] = p[1];
         }
-        let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
+        let block = FluctuationBlock::<L>::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
         plan.links.link_amplitudes(i, &block, amp);
         let (phi, tau) = margins_of_block(plan, i, amp);
-        emit(b * LANES, chunk.len(), amp, &phi, &tau);
+        emit(b * L, chunk.len(), amp, &phi, &tau);
+    }
+}
+
+/// The points of `pts` that full blocks of `LANES` take; the rest go in blocks of
+/// [`SMALL_LANES`].
+#[inline(always)]
+fn full_blocks(pts: &[[f64; 2]]) -> usize {
+    pts.len() - pts.len() % LANES
+}
+
+/// Writes the records of the `n` points of one block, the first at `out[0..]`.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn write_records<const L: usize>(
+    out: &mut [f64],
+    (stride, m, nc): (usize, usize, usize),
+    first: usize,
+    n: usize,
+    amp: &[[f64; L]],
+    phi: &[f64; L],
+    tau: &[[f64; L]; 2],
+) {
+    let recs = &mut out[first * stride..(first + n) * stride];
+    for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
+        let (head, amps) = rec.split_at_mut(1 + nc);
+        head[0] = phi[l];
+        for (h, t) in head[1..].iter_mut().zip(tau) {
+            *h = t[l];
+        }
+        for (dst, a) in amps.iter_mut().zip(&amp[..m]) {
+            *dst = a[l];
+        }
+    }
+}
+
+/// Writes `[phi, tau_0 .. tau_(nc-1)]` of the `n` points of one block.
+#[inline(always)]
+fn write_margins<const L: usize>(
+    out: &mut [f64],
+    nc: usize,
+    first: usize,
+    n: usize,
+    phi: &[f64; L],
+    tau: &[[f64; L]; 2],
+) {
+    let stride = 1 + nc;
+    let recs = &mut out[first * stride..(first + n) * stride];
+    for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
+        rec[0] = phi[l];
+        for (h, t) in rec[1..].iter_mut().zip(tau) {
+            *h = t[l];
+        }
     }
 }
 
@@ -360,20 +418,14 @@ dispatched! {
     /// Records of link `i` at every point of `pts`, at `out[n stride..]`: one link's
     /// `m` patterns per point.
     fn eval_link(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
-        let stride = plan.records.stride();
-        let (m, nc) = (plan.links.m, plan.nc);
-        for_blocks(plan, i, pts, |first, n, amp, phi, tau| {
-            let recs = &mut out[first * stride..(first + n) * stride];
-            for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
-                let (head, amps) = rec.split_at_mut(1 + nc);
-                head[0] = phi[l];
-                for (h, t) in head[1..].iter_mut().zip(tau) {
-                    *h = t[l];
-                }
-                for (dst, a) in amps.iter_mut().zip(&amp[..m]) {
-                    *dst = a[l];
-                }
-            }
+        let shape = (plan.records.stride(), plan.links.m, plan.nc);
+        let bulk = full_blocks(pts);
+        let (head, rest) = out.split_at_mut(bulk * shape.0);
+        for_blocks::<LANES>(plan, i, &pts[..bulk], |first, n, amp, phi, tau| {
+            write_records(head, shape, first, n, amp, phi, tau);
+        });
+        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..], |first, n, amp, phi, tau| {
+            write_records(rest, shape, first, n, amp, phi, tau);
         });
     }
 }
@@ -384,15 +436,11 @@ dispatched! {
     /// probe steps), without the amplitudes.
     fn eval_margins(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
         let nc = plan.nc;
-        let stride = 1 + nc;
-        for_blocks(plan, i, pts, |first, n, _, phi, tau| {
-            let recs = &mut out[first * stride..(first + n) * stride];
-            for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
-                rec[0] = phi[l];
-                for (h, t) in rec[1..].iter_mut().zip(tau) {
-                    *h = t[l];
-                }
-            }
+        let bulk = full_blocks(pts);
+        let (head, rest) = out.split_at_mut(bulk * (1 + nc));
+        for_blocks::<LANES>(plan, i, &pts[..bulk], |first, n, _, phi, tau| write_margins(head, nc, first, n, phi, tau));
+        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..], |first, n, _, phi, tau| {
+            write_margins(rest, nc, first, n, phi, tau);
         });
     }
 }
@@ -409,7 +457,7 @@ dispatched! {
                     tx[l] = pts[n][0];
                     ty[l] = pts[n][1];
                 }
-                let block = FluctuationBlock::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
+                let block = FluctuationBlock::<LANES>::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
                 let a = links.pair_amplitude(i, j, &block);
                 for (l, &n) in chunk.iter().enumerate() {
                     out[n] = a[l];
@@ -1846,6 +1894,45 @@ mod tests {
                 let (a, b) = (q.estimate.outage_given_los[i], mc.outage_given_los[i]);
                 let se = (b * (1.0 - b) / 400_000.0).sqrt().max(1.0 / 400_000.0);
                 assert!((a - b).abs() < 4.0 * se, "{geometry:?} link {i}: quadrature {a} mc {b} se {se}");
+            }
+        }
+    }
+
+    /// Points evaluated in blocks of `SMALL_LANES` (what a pass leaves after its full
+    /// blocks) get the same bits as each point alone in a block of `LANES`, records and
+    /// margins, for counts around both block sizes.
+    #[test]
+    fn small_blocks_give_the_same_bits() {
+        let sc = Scenario { nlos_loss_db: Some(10.0), ..Scenario::default() };
+        let j = job([70.0, 75.0, 90.0], vec![[60.0, 50.0], [120.0, 90.0], [20.0, 130.0]]);
+        let links = LinkSet::new(&sc, &j.topology, None, Geometry::Exact3d).unwrap();
+        let plan = Plan::new(&links, state_noise(&links), sc.sigma_theta_rad(), 0.01, 0.2, 1e-2, 1e-12);
+        let (stride, nc) = (plan.records.stride(), plan.nc);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for n in [1usize, 5, 8, 9, 17, 31, 32, 33, 45, 64, 71] {
+            let pts: Vec<[f64; 2]> = (0..n)
+                .map(|k| {
+                    let (r, w) = (0.004 * k as f64, 0.7 * k as f64);
+                    [r * w.cos(), r * w.sin()]
+                })
+                .collect();
+            for i in 0..links.m {
+                let mut recs = vec![f64::NAN; n * stride];
+                eval_link(&plan, i, &pts, &mut recs);
+                let mut margins = vec![f64::NAN; n * (1 + nc)];
+                eval_margins(&plan, i, &pts, &mut margins);
+                for (k, p) in pts.iter().enumerate() {
+                    let mut alone = vec![f64::NAN; stride];
+                    for_blocks::<LANES>(&plan, i, std::slice::from_ref(p), |first, n, amp, phi, tau| {
+                        write_records(&mut alone, (stride, links.m, nc), first, n, amp, phi, tau);
+                    });
+                    assert_eq!(
+                        bits(&recs[k * stride..(k + 1) * stride]),
+                        bits(&alone),
+                        "{n} points, link {i}, point {k}"
+                    );
+                    assert_eq!(bits(&margins[k * (1 + nc)..(k + 1) * (1 + nc)]), bits(&alone[..1 + nc]));
+                }
             }
         }
     }
