@@ -25,12 +25,24 @@ best hover point, for the behaviour-cloning term of TD3+BC (:mod:`thzcore.train.
 
 The labels are saved in the run directory (``demonstrations.npz``) and read back on
 resume or when the file matches the run (same seeds, scenario and geometry).
+
+Labelling 1000 topologies takes minutes, so it is incremental: the labels done so far are
+written to ``demonstrations.partial.npz`` (atomically: a temporary file, then one
+``os.replace``) every ``PARTIAL_EVERY_S`` seconds and when the labelling stops on Ctrl-C
+or an error. A new labelling in the same directory continues after the saved labels when
+they are a prefix of its own (the same training seed, scenario and geometry; any count);
+a partial file of another run is ignored (and replaced), one that cannot be read as the
+partial labels thzcore writes raises a ValueError naming the file. The labels are
+deterministic, so the resumed ones are those of an uninterrupted labelling bit for bit.
+The partial file is removed once ``demonstrations.npz`` is written.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
+import time
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +59,10 @@ DEMO_SEED_BASE = 2 * 10**9
 DEMO_SEED_STRIDE = 10**6
 """Seeds per training seed: at most this many demonstrations."""
 DEMO_FILE = "demonstrations.npz"
+PARTIAL_FILE = "demonstrations.partial.npz"
+"""The labels done so far of an unfinished labelling (module docstring)."""
+PARTIAL_EVERY_S = 10.0
+"""Seconds between two saves of the partial labels (a save takes milliseconds)."""
 MIRRORS = ((1.0, 1.0), (-1.0, 1.0), (1.0, -1.0), (-1.0, -1.0))
 """The exact symmetries of the model (module docstring), as signs of (x, y) about the centre."""
 
@@ -76,9 +92,15 @@ class Demonstrations:
 
 
 def label(
-    scenario: Scenario, seeds: list[int], geometry: Geometry = "exact3d", progress: bool = False
+    scenario: Scenario,
+    seeds: list[int],
+    geometry: Geometry = "exact3d",
+    progress: bool = False,
+    partial: str | Path | None = None,
 ) -> Demonstrations:
-    """Labels the topology of every seed (module docstring)."""
+    """Labels the topology of every seed (module docstring); with ``partial`` (a file
+    path), continues after the labels saved there and saves the labels done so far to it
+    as it goes and when it stops (module docstring)."""
     from tqdm import tqdm
 
     n, m_u = len(seeds), scenario.m_u
@@ -86,19 +108,81 @@ def label(
     sbs = np.zeros((n, m_u, 2))
     points = np.zeros((n, 3))
     outages = np.zeros(n)
+    demos = Demonstrations(np.asarray(seeds, dtype=np.int64), counts, sbs, points, outages)
+    done = 0 if partial is None else _read_partial(Path(partial), demos, scenario, geometry)
+    saved, saved_at = done, time.monotonic()
     start = start_point(scenario)
-    for k, s in enumerate(tqdm(seeds, desc="demonstrations", disable=not progress, leave=False)):
-        layout = topology(scenario, int(s))
-        found = refine(scenario, layout, start, geometry=geometry)
-        counts[k] = len(layout)
-        sbs[k, : len(layout)] = layout
-        points[k], outages[k] = found.point, found.outage
-    return Demonstrations(np.asarray(seeds, dtype=np.int64), counts, sbs, points, outages)
+    try:
+        for k in tqdm(range(done, n), desc="demonstrations", total=n, initial=done, leave=False, disable=not progress):
+            layout = topology(scenario, int(seeds[k]))
+            found = refine(scenario, layout, start, geometry=geometry)
+            counts[k] = len(layout)
+            sbs[k, : len(layout)] = layout
+            points[k], outages[k] = found.point, found.outage
+            done = k + 1
+            if partial is not None and time.monotonic() - saved_at >= PARTIAL_EVERY_S:
+                _save_partial(Path(partial), demos, done, scenario, geometry)
+                saved, saved_at = done, time.monotonic()
+    finally:  # Ctrl-C or an error: keep what is done
+        if partial is not None and saved < done < n:
+            _save_partial(Path(partial), demos, done, scenario, geometry)
+    return demos
+
+
+def _header(scenario: Scenario, geometry: Geometry) -> str:
+    return json.dumps({"scenario": scenario.to_dict(), "geometry": geometry})
+
+
+def _save_partial(path: Path, demos: Demonstrations, done: int, scenario: Scenario, geometry: Geometry) -> None:
+    """The first ``done`` labels of ``demos``, written atomically to ``path``."""
+    from .checkpoint import replace_atomically
+
+    buf = io.BytesIO()
+    arrays = {f.name: getattr(demos, f.name)[:done] for f in dataclasses.fields(demos)}
+    np.savez(buf, header=np.array(_header(scenario, geometry)), **arrays)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    replace_atomically(path, buf.getvalue())
+
+
+def _read_partial(path: Path, demos: Demonstrations, scenario: Scenario, geometry: Geometry) -> int:
+    """Copies the labels saved in ``path`` into ``demos`` when they are a prefix of its
+    seeds on ``scenario`` and ``geometry``; returns how many (0: no file, or the partial
+    labels of another run). A file that is not such a record is a ValueError."""
+    if not path.exists():
+        return 0
+    names = [f.name for f in dataclasses.fields(Demonstrations)]
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            header = json.loads(str(z["header"]))
+            saved = {name: np.array(z[name]) for name in names}
+    except Exception as exc:  # a truncated zip, a missing array, a pickled object, bad JSON
+        raise ValueError(
+            f"{path}: not a partial labelling thzcore wrote ({type(exc).__name__}: {exc}); "
+            "remove it to label from the first topology"
+        ) from None
+    if header != json.loads(_header(scenario, geometry)):
+        return 0  # another scenario or geometry: not these labels
+    k = len(saved["seeds"])
+    n, m_u = len(demos), scenario.m_u
+    shapes = {"seeds": (k,), "counts": (k,), "sbs": (k, m_u, 2), "points": (k, 3), "outages": (k,)}
+    bad = [
+        name for name in names if saved[name].shape != shapes[name] or saved[name].dtype != getattr(demos, name).dtype
+    ]
+    if bad or k > n or not np.all((saved["counts"] >= 1) & (saved["counts"] <= m_u)):
+        raise ValueError(
+            f"{path}: the partial labels are malformed ({', '.join(bad) or 'counts'}); "
+            "remove it to label from the first topology"
+        )
+    if saved["seeds"].tolist() != demos.seeds[:k].tolist():
+        return 0  # another training seed: not these labels
+    for name in names:
+        getattr(demos, name)[:k] = saved[name]
+    return k
 
 
 def save(path: str | Path, demos: Demonstrations, scenario: Scenario, geometry: Geometry) -> Path:
     path = Path(path)
-    header = json.dumps({"scenario": scenario.to_dict(), "geometry": geometry})
+    header = _header(scenario, geometry)
     tmp = path.with_name("tmp-" + path.name)
     with open(tmp, "wb") as fh:
         np.savez(fh, header=np.array(header), **{f.name: getattr(demos, f.name) for f in dataclasses.fields(demos)})
@@ -125,15 +209,17 @@ def load_or_label(
     run_dir: Path | None, scenario: Scenario, seed: int, count: int, geometry: Geometry, progress: bool = False
 ) -> Demonstrations:
     """The run's demonstrations: read back from ``run_dir`` when they match, else labelled
-    (and saved there)."""
+    (continuing after the partial labels saved there, if any) and saved there."""
     seeds = demonstration_seeds(seed, count)
     path = None if run_dir is None else Path(run_dir) / DEMO_FILE
     demos = None if path is None else read(path, scenario, seeds, geometry)
     if demos is None:
-        demos = label(scenario, seeds, geometry, progress)
-        if path is not None:
+        partial = None if run_dir is None else Path(run_dir) / PARTIAL_FILE
+        demos = label(scenario, seeds, geometry, progress, partial=partial)
+        if path is not None and partial is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             save(path, demos, scenario, geometry)
+            partial.unlink(missing_ok=True)
     return demos
 
 
@@ -188,6 +274,8 @@ __all__ = [
     "DEMO_FILE",
     "DEMO_SEED_BASE",
     "MIRRORS",
+    "PARTIAL_EVERY_S",
+    "PARTIAL_FILE",
     "Demonstrations",
     "demonstration_seeds",
     "label",
