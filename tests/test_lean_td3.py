@@ -64,3 +64,52 @@ def test_lean_td3_trains_sb3s_td3_bit_for_bit(flat):
     assert lean.keys() == sb3.keys() and len(lean) > 40
     for k in lean:
         assert torch.equal(lean[k], sb3[k]), k
+
+
+@pytest.mark.parametrize("full", [False, True], ids=["filling", "full"])
+def test_the_preallocated_batch_is_sb3s_sample_and_draws_the_same(full):
+    """LeanTD3's one-env sample (SampledBatch) against SB3's ReplayBuffer.sample from the same
+    numpy state: the same five tensors bit for bit (dones times one minus the timeouts, with
+    both set on some rows), and the same generator state afterwards although SB3's second
+    draw, ``randint(0, high=1)``, is left out (it draws nothing)."""
+    from gymnasium import spaces
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    from thzcore.train.lean_td3 import SampledBatch
+
+    obs_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    buf = ReplayBuffer(64, obs_space, act_space, device="cpu", n_envs=1)
+    rng = np.random.default_rng(5)
+    for _ in range(64 + 7 if full else 40):
+        done = rng.random() < 0.3
+        buf.add(
+            rng.standard_normal((1, 3)).astype(np.float32),
+            rng.standard_normal((1, 3)).astype(np.float32),
+            rng.standard_normal((1, 3)).astype(np.float32),
+            rng.standard_normal(1).astype(np.float32),
+            np.array([done]),
+            [{"TimeLimit.truncated": bool(done and rng.random() < 0.5)}],
+        )
+    assert buf.full == full and buf.timeouts.any() and (buf.dones * (1 - buf.timeouts)).any()
+    batch = SampledBatch(buf, 32)
+    assert batch.fits(buf, 32) and not batch.fits(buf, 16)
+    for seed in range(5):
+        np.random.seed(seed)
+        reference = buf.sample(32)
+        after_sb3 = np.random.get_state()
+        np.random.seed(seed)
+        upper = buf.buffer_size if buf.full else buf.pos
+        ours = batch.take(np.random.randint(0, upper, size=32))
+        after_ours = np.random.get_state()
+        assert after_sb3[2:] == after_ours[2:] and np.array_equal(after_sb3[1], after_ours[1])
+        expected = (
+            reference.observations,
+            reference.actions,
+            reference.next_observations,
+            reference.dones,
+            reference.rewards,
+        )
+        for mine, theirs in zip(ours, expected, strict=True):
+            assert mine.dtype == theirs.dtype and mine.shape == theirs.shape
+            assert torch.equal(mine, theirs)

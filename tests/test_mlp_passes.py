@@ -110,3 +110,21 @@ def test_passes_refuse_what_they_do_not_write_out():
     hooked = nn.Sequential(nn.Linear(3, 4))
     hooked[0].register_forward_hook(lambda *_: None)
     assert MLPPasses.of(hooked) is None
+
+
+def test_the_forward_pass_follows_parameters_moved_to_new_storage():
+    """The transposed weights are kept between calls; a parameter whose ``.data`` is rebound
+    (FlatAdam and the flat targets do it) or changed in place is seen by the next call."""
+    torch.set_num_threads(1)
+    net = _net((6, 16, 8, 1))
+    passes = MLPPasses.of(net)
+    x = torch.randn(4, 6, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        assert torch.equal(passes.forward(x), net(x))
+        for p in net.parameters():
+            p.data = p.data.clone() * 1.5 + 0.25  # new storage, new values
+        assert torch.equal(passes.forward(x), net(x))
+        assert torch.equal(passes.forward_saved(x)[0], net(x))
+        for p in net.parameters():
+            p.mul_(-0.5)  # in place: the same storage
+        assert torch.equal(passes.forward(x), net(x))

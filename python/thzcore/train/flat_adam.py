@@ -40,6 +40,26 @@ _ALIGN = 16
 """Float32 elements per 64 bytes: every tensor starts on a 64-byte boundary of the buffer."""
 
 
+_SCALARS: dict[float, torch.Tensor] = {}
+
+
+def scalar(value: float) -> torch.Tensor:
+    """``value`` as a float32 0-dim tensor, made once per value.
+
+    ``tensor.mul_(0.999)`` wraps the Python float in a float64 0-dim tensor and casts it to
+    the tensor's float32 before the arithmetic: four dispatched operations (``to``,
+    ``_to_copy``, ``empty_strided``, ``copy_``), about 4 us. The arithmetic then uses
+    ``float32(value)``, which is what this tensor holds (the same round-to-nearest cast), so
+    the results are the same bits (``tests/test_flat_adam.py``). The tensors are read-only
+    by convention: nothing may write into them."""
+    t = _SCALARS.get(value)
+    if t is None:
+        if len(_SCALARS) > 1024:  # a caller passing ever new values: no unbounded cache
+            _SCALARS.clear()
+        t = _SCALARS[value] = torch.tensor(value, dtype=torch.float32)
+    return t
+
+
 def optimizer_kwargs(device: str) -> dict[str, Any]:
     """SB3 ``policy_kwargs`` that make the optimizers FlatAdam on the CPU (``device`` "cpu",
     or "auto" without CUDA, as SB3 resolves it); CUDA and MPS keep torch's Adam."""
@@ -91,6 +111,7 @@ class FlatAdam(torch.optim.Adam):
         self._exp_avg_sq = torch.zeros(total)
         self._denom = torch.zeros(total)  # scratch: no 300 kB allocation a step
         self._step = torch.tensor(0.0)
+        self._bias_correction2_sqrt = torch.tensor(1.0)  # refilled every step (see update)
 
     # -- layout -----------------------------------------------------------------------------------
 
@@ -117,6 +138,15 @@ class FlatAdam(torch.optim.Adam):
         """Zeroes the flat gradient (``set_to_none`` is accepted for the API: the gradients
         stay bound to the buffer, which autograd then accumulates into in place)."""
         self._grad.zero_()
+        if any(p.grad is not g for p, g in zip(self._params, self._grad_views, strict=True)):
+            self._bind_grads()
+
+    def prepare_overwrite(self) -> None:
+        """:meth:`zero_grad` for a caller that then writes every entry of every gradient
+        (the written-out passes of :mod:`.mlp_passes`, with ``mm(out=)`` and ``sum(out=)``):
+        the gradients are bound to the buffer again if one was replaced, and the zeroing of
+        a buffer about to be overwritten is left out. The padding between the tensors is
+        never written by anyone, so it stays zero."""
         if any(p.grad is not g for p, g in zip(self._params, self._grad_views, strict=True)):
             self._bind_grads()
 
@@ -151,15 +181,18 @@ class FlatAdam(torch.optim.Adam):
             self._bind_state()
         group = self.param_groups[0]
         lr, (beta1, beta2), eps = group["lr"], group["betas"], group["eps"]
-        self._step += 1
+        self._step.add_(scalar(1.0))
         step = self._step.item()
         bias_correction1 = 1 - beta1**step
         bias_correction2 = 1 - beta2**step
         step_size = lr / bias_correction1
         bias_correction2_sqrt = bias_correction2**0.5
         self._exp_avg.lerp_(self._grad, 1 - beta1)
-        self._exp_avg_sq.mul_(beta2).addcmul_(self._grad, self._grad, value=1 - beta2)
-        denom = torch.sqrt(self._exp_avg_sq, out=self._denom).div_(bias_correction2_sqrt).add_(eps)
+        # the Python floats that torch would wrap, then cast to float32 in four dispatched
+        # operations each time, as float32 0-dim tensors (scalar(): the same cast, once)
+        self._exp_avg_sq.mul_(scalar(beta2)).addcmul_(self._grad, self._grad, value=1 - beta2)
+        self._bias_correction2_sqrt.fill_(bias_correction2_sqrt)
+        denom = torch.sqrt(self._exp_avg_sq, out=self._denom).div_(self._bias_correction2_sqrt).add_(scalar(eps))
         self._flat.addcdiv_(self._exp_avg, denom, value=-step_size)
 
     def state_dict(self) -> dict[str, Any]:

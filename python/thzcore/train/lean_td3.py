@@ -7,8 +7,10 @@ target values concatenated then reduced along a dimension, and at every policy u
 Polyak averages that walk every parameter of the actor and the critics (two tensor
 operations each, 36 in all). :class:`LeanTD3` does the same arithmetic with:
 
-* the batch as tensors over the sampled arrays (fancy indexing already made them new
-  arrays; the same two ``np.random.randint`` draws of SB3's ``ReplayBuffer.sample``);
+* the batch as tensors over the sampled arrays (the same ``np.random.randint`` draws as
+  SB3's ``ReplayBuffer.sample``); with one env, :class:`SampledBatch` takes the rows into
+  the same arrays every step, and SB3's second draw, ``randint(0, high=1)``, which is all
+  zeros and consumes nothing from the generator, is left out;
 * the target noise drawn into an empty tensor of the actions' shape (the same
   ``normal_`` call on the same generator, so the same numbers);
 * ``loss_1 + loss_2`` (adding 0 first changes no bit and no gradient);
@@ -23,7 +25,11 @@ For SB3's MLP ``Actor`` and ``ContinuousCritic`` with :class:`FlatAdam` (and no 
 step hook), the gradient step and :meth:`LeanTD3.predict` go further: the networks' forward
 and backward passes are written out (:mod:`.mlp_passes`: the aten operations autograd runs
 for them, without the module calls and the autograd graph), and FlatAdam's arithmetic is
-called without torch's step wrapper. Anything else takes the autograd path above.
+called without torch's step wrapper. On that path the gradients are not zeroed first (the
+backward passes overwrite every entry), the two gradient seeds of the losses are made once,
+the target noise is drawn into one tensor, and the Python numbers of the target values are
+float32 0-dim tensors (:func:`~thzcore.train.flat_adam.scalar`: torch would cast each one
+in four dispatched operations). Anything else takes the autograd path above.
 
 ``tests/test_lean_td3.py`` checks a short run against ``TD3.train`` bit for bit (weights,
 targets and Adam moments). Anything outside what it covers (a ``VecNormalize`` env,
@@ -46,7 +52,7 @@ from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.td3.policies import Actor
 
-from .flat_adam import FlatAdam
+from .flat_adam import FlatAdam, scalar
 from .mlp_passes import MLPPasses
 
 
@@ -82,8 +88,14 @@ class FlatTargets:
     @torch.no_grad()
     def update(self, tau: float) -> None:
         """``polyak_update(online, target, tau)`` over the whole buffer."""
-        self.flat.mul_(1 - tau)
+        self.flat.mul_(scalar(1 - tau))
         torch.add(self.flat, self.online, alpha=tau, out=self.flat)
+
+
+def _mean(values: list[float]) -> np.float64:
+    """``np.mean(values)``; one value (one gradient step a call) is itself, without numpy's
+    reduction machinery (about 10 us)."""
+    return np.float64(values[0]) if len(values) == 1 else np.float64(np.mean(values))
 
 
 def shape_of(space: spaces.Space[Any]) -> tuple[int, ...]:
@@ -137,6 +149,50 @@ class Passes:
         return a, a_t, online, target
 
 
+class SampledBatch:
+    """The arrays a one-env ``ReplayBuffer.sample`` fills, allocated once, and tensors over
+    them: :meth:`take` writes the sampled rows into them with ``np.take`` (the values of
+    SB3's fancy indexing, without five new arrays and five new tensors a step). The tensors
+    are overwritten by the next sample, so a gradient step must be done with them first
+    (LeanTD3's are)."""
+
+    def __init__(self, buf: ReplayBuffer, batch_size: int) -> None:
+        self._sources = (buf.observations, buf.actions, buf.next_observations, buf.dones, buf.timeouts, buf.rewards)
+        self.batch_size = batch_size
+        obs_dim, act_dim = buf.observations.shape[-1], buf.actions.shape[-1]
+        self._obs = np.empty((batch_size, obs_dim), dtype=buf.observations.dtype)
+        self._actions = np.empty((batch_size, act_dim), dtype=buf.actions.dtype)
+        self._next_obs = np.empty((batch_size, obs_dim), dtype=buf.next_observations.dtype)
+        self._dones = np.empty((batch_size, 1), dtype=buf.dones.dtype)
+        self._timeouts = np.empty((batch_size, 1), dtype=buf.timeouts.dtype)
+        self._rewards = np.empty((batch_size, 1), dtype=buf.rewards.dtype)
+        self.tensors = tuple(
+            torch.from_numpy(a) for a in (self._obs, self._actions, self._next_obs, self._dones, self._rewards)
+        )
+
+    def fits(self, buf: ReplayBuffer, batch_size: int) -> bool:
+        """Whether this batch is for ``buf``'s current arrays and this batch size."""
+        sources = (buf.observations, buf.actions, buf.next_observations, buf.dones, buf.timeouts, buf.rewards)
+        return batch_size == self.batch_size and all(a is b for a, b in zip(sources, self._sources, strict=True))
+
+    def take(self, rows: np.ndarray) -> tuple[torch.Tensor, ...]:
+        """The transitions ``rows`` of env 0: observations, actions, next observations,
+        dones (``done * (1 - timeout)``) and rewards, as (batch, dim) tensors. (``clip``:
+        the rows are drawn inside the buffer, so no index is clipped, and numpy writes
+        into ``out`` without a buffer.)"""
+        obs, actions, next_obs, dones, timeouts, rewards = self._sources
+        np.take(obs[:, 0, :], rows, axis=0, mode="clip", out=self._obs)
+        np.take(actions[:, 0, :], rows, axis=0, mode="clip", out=self._actions)
+        np.take(next_obs[:, 0, :], rows, axis=0, mode="clip", out=self._next_obs)
+        np.take(dones[:, 0:1], rows, axis=0, mode="clip", out=self._dones)
+        np.take(timeouts[:, 0:1], rows, axis=0, mode="clip", out=self._timeouts)
+        np.take(rewards[:, 0:1], rows, axis=0, mode="clip", out=self._rewards)
+        # SB3's dones * (1 - timeouts), the same float32 operations
+        np.subtract(1, self._timeouts, out=self._timeouts)
+        np.multiply(self._dones, self._timeouts, out=self._dones)
+        return self.tensors
+
+
 class LeanTD3(TD3):
     """``stable_baselines3.TD3`` whose ``train`` does the same update with fewer tensor
     operations (see the module docs); everything else is SB3's."""
@@ -145,6 +201,9 @@ class LeanTD3(TD3):
         super()._setup_model()
         self._flat_targets: list[tuple[FlatTargets, torch.nn.Module, torch.nn.Module]] | None = None
         self._passes: Passes | None = None
+        self._batch: SampledBatch | None = None
+        self._noise: torch.Tensor | None = None
+        self._constants: dict[tuple[str, int], torch.Tensor] = {}
 
     def _lean(self) -> bool:
         buf = self.replay_buffer
@@ -173,11 +232,19 @@ class LeanTD3(TD3):
 
     def _sample(self, batch_size: int) -> tuple[torch.Tensor, ...]:
         """SB3's ``ReplayBuffer.sample`` without a VecNormalize env: the same draws, the same
-        values, the tensors over the freshly indexed arrays."""
+        values; with one env (:class:`SampledBatch`) into the same arrays every step, else
+        the tensors over the freshly indexed arrays."""
         buf = self.replay_buffer
         assert isinstance(buf, ReplayBuffer)
         upper = buf.buffer_size if buf.full else buf.pos
         rows = np.random.randint(0, upper, size=batch_size)
+        if buf.n_envs == 1 and self.device.type == "cpu":
+            # randint(0, high=1) is all zeros and draws nothing from the generator
+            # (tests/test_lean_td3.py checks both), so SB3's second draw is left out
+            batch = self._batch
+            if batch is None or not batch.fits(buf, batch_size):
+                batch = self._batch = SampledBatch(buf, batch_size)
+            return batch.take(rows)
         envs = np.random.randint(0, high=buf.n_envs, size=(len(rows),))
         dones = (buf.dones[rows, envs] * (1 - buf.timeouts[rows, envs])).reshape(-1, 1)
         arrays = (
@@ -218,8 +285,8 @@ class LeanTD3(TD3):
                 self._step_autograd(targets, batch, actor_losses, critic_losses)
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         if len(actor_losses) > 0:
-            self.logger.record("train/actor_loss", np.mean(actor_losses))
-        self.logger.record("train/critic_loss", np.mean(critic_losses))
+            self.logger.record("train/actor_loss", _mean(actor_losses))
+        self.logger.record("train/critic_loss", _mean(critic_losses))
 
     @torch.no_grad()
     def _step_written_out(
@@ -233,14 +300,20 @@ class LeanTD3(TD3):
         """One gradient step with the written-out passes: :meth:`_step_autograd`'s
         operations in its order, the backward passes as autograd computes them."""
         obs, actions, next_obs, dones, rewards = batch
-        noise = torch.empty_like(actions).normal_(0, self.target_policy_noise)
-        noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
-        next_actions = (passes.actor_target.forward(next_obs) + noise).clamp(-1, 1)
+        # the same normal_ call on a tensor of the same shape draws the same numbers; the
+        # in-place clamps and add give the values of the out-of-place ones
+        noise = self._noise
+        if noise is None or noise.shape != actions.shape:
+            noise = self._noise = torch.empty_like(actions)
+        noise.normal_(0, self.target_policy_noise).clamp_(-self.target_noise_clip, self.target_noise_clip)
+        next_actions = passes.actor_target.forward(next_obs).add_(noise).clamp_(-1, 1)
         next_in = torch.cat([next_obs, next_actions], dim=1)
         next_q_values = passes.critic_targets[0].forward(next_in)
         for critic in passes.critic_targets[1:]:
             next_q_values = torch.minimum(next_q_values, critic.forward(next_in))
-        target_q_values = rewards + (1 - dones) * self.gamma * next_q_values
+        # rewards + (1 - dones) * gamma * next_q, the same operations in the same order
+        # (scalar(): the Python numbers as the float32 they become, without four casts each)
+        target_q_values = rewards + torch.sub(scalar(1.0), dones).mul_(scalar(self.gamma)).mul_(next_q_values)
         q_in = torch.cat([obs, actions], dim=1)
         current = [critic.forward_saved(q_in) for critic in passes.critics]
         # F.mse_loss's operation, without its broadcasting checks (the shapes are equal)
@@ -250,9 +323,10 @@ class LeanTD3(TD3):
         critic_losses.append(critic_loss.item())
         critic_optimizer = self.critic.optimizer
         assert isinstance(critic_optimizer, FlatAdam)
-        critic_optimizer.zero_grad()
+        # the backward passes write every gradient entry (no zeroing needed)
+        critic_optimizer.prepare_overwrite()
         # d(loss)/d(loss) = 1, passed unchanged through the sum to every twin's mse_loss
-        one = torch.ones_like(critic_loss)
+        one = self._constant("one", 1, lambda: torch.ones_like(critic_loss))
         for critic, (q, saved) in zip(passes.critics, current, strict=True):
             critic.backward(torch.ops.aten.mse_loss_backward.default(one, q, target_q_values, 1), saved)  # 1: mean
         critic_optimizer.update()
@@ -263,9 +337,12 @@ class LeanTD3(TD3):
             actor_losses.append(actor_loss.item())
             actor_optimizer = self.actor.optimizer
             assert isinstance(actor_optimizer, FlatAdam)
-            actor_optimizer.zero_grad()
-            # neg, then mean: grad.neg(), then grad.expand(sizes) / numel (autograd's formulas)
-            grad = torch.ones_like(actor_loss).neg().expand(q.shape) / q.numel()
+            actor_optimizer.prepare_overwrite()
+            # neg, then mean: grad.neg(), then grad.expand(sizes) / numel (autograd's formulas),
+            # the same (contiguous, the division's result) tensor at every step
+            grad = self._constant(
+                "actor_loss_grad", len(q), lambda: torch.ones_like(actor_loss).neg().expand(q.shape) / q.numel()
+            )
             grad_in = passes.critics[0].backward(grad, saved_q, params=False, input_grad=True)
             assert grad_in is not None
             # cat's backward: the slice of the actions
@@ -273,6 +350,15 @@ class LeanTD3(TD3):
             actor_optimizer.update()
             for flat, _, _ in targets:
                 flat.update(self.tau)
+
+    def _constant(self, name: str, rows: int, make: Any) -> torch.Tensor:
+        """A tensor that is the same at every gradient step (for a batch of ``rows``), made
+        once by ``make()``; the steps only read it."""
+        key = (name, rows)
+        value = self._constants.get(key)
+        if value is None:
+            value = self._constants[key] = make()
+        return value
 
     def _step_autograd(
         self,
@@ -354,4 +440,4 @@ class LeanTD3(TD3):
         return actions, state
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_flat_targets", "_passes"]
+        return [*super()._excluded_save_params(), "_flat_targets", "_passes", "_batch", "_noise", "_constants"]

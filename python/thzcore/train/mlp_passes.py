@@ -43,6 +43,8 @@ class MLPPasses:
         # the Parameter objects (what ``module.weight`` returns, without nn.Module's
         # attribute lookup at every use); rebinding their ``.data`` keeps them valid
         self.layers = [(m.weight, m.bias, a) for m, a in zip(linears, activations, strict=True)]
+        self._pointers: list[int] = []
+        self._forward_layers: list[tuple[torch.Tensor, torch.Tensor, str | None]] = []
 
     @classmethod
     def of(cls, net: nn.Module) -> MLPPasses | None:
@@ -66,10 +68,20 @@ class MLPPasses:
         """The weights and biases, in ``nn.Module.parameters()`` order."""
         return [p for weight, bias, _ in self.layers for p in (weight, bias)]
 
+    def _forward_views(self) -> list[tuple[torch.Tensor, torch.Tensor, str | None]]:
+        """``(weight.t(), bias, activation)`` per layer, the transposed views made once and
+        made again only when a parameter's storage changed (``.data`` rebound, as
+        FlatAdam and the flat targets do): a ``t()`` is a dispatched operation, 18 a step."""
+        pointers = [p.data_ptr() for weight, bias, _ in self.layers for p in (weight, bias)]
+        if pointers != self._pointers:
+            self._forward_layers = [(w.detach().t(), b.detach(), a) for w, b, a in self.layers]
+            self._pointers = pointers
+        return self._forward_layers
+
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """The network's output (call under ``torch.no_grad``)."""
-        for weight, bias, activation in self.layers:
-            x = torch.addmm(bias, x, weight.t())
+        for weight_t, bias, activation in self._forward_views():
+            x = torch.addmm(bias, x, weight_t)
             if activation == "relu":
                 x = torch.relu(x)
             elif activation == "tanh":
@@ -80,8 +92,8 @@ class MLPPasses:
         """The output and what the backward pass needs: the input of every layer and the
         output (``[x, h_1, ..., h_L]``, each after its activation)."""
         saved = [x]
-        for weight, bias, activation in self.layers:
-            x = torch.addmm(bias, x, weight.t())
+        for weight_t, bias, activation in self._forward_views():
+            x = torch.addmm(bias, x, weight_t)
             if activation == "relu":
                 x = torch.relu(x)
             elif activation == "tanh":
