@@ -66,8 +66,10 @@ def test_lean_td3_trains_sb3s_td3_bit_for_bit(flat):
         assert torch.equal(lean[k], sb3[k]), k
 
 
-@pytest.mark.parametrize("full", [False, True], ids=["filling", "full"])
-def test_the_preallocated_batch_is_sb3s_sample_and_draws_the_same(full):
+@pytest.mark.parametrize(
+    ("full", "obs_shape"), [(False, (3,)), (True, (3,)), (True, (2, 3))], ids=["filling", "full", "2-d"]
+)
+def test_the_preallocated_batch_is_sb3s_sample_and_draws_the_same(full, obs_shape):
     """LeanTD3's one-env sample (SampledBatch) against SB3's ReplayBuffer.sample from the same
     numpy state: the same five tensors bit for bit (dones times one minus the timeouts, with
     both set on some rows), and the same generator state afterwards although SB3's second
@@ -77,15 +79,15 @@ def test_the_preallocated_batch_is_sb3s_sample_and_draws_the_same(full):
 
     from thzcore.train.lean_td3 import SampledBatch
 
-    obs_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
+    obs_space = spaces.Box(-1.0, 1.0, obs_shape, np.float32)
     act_space = spaces.Box(-1.0, 1.0, (3,), np.float32)
     buf = ReplayBuffer(64, obs_space, act_space, device="cpu", n_envs=1)
     rng = np.random.default_rng(5)
     for _ in range(64 + 7 if full else 40):
         done = rng.random() < 0.3
         buf.add(
-            rng.standard_normal((1, 3)).astype(np.float32),
-            rng.standard_normal((1, 3)).astype(np.float32),
+            rng.standard_normal((1, *obs_shape)).astype(np.float32),
+            rng.standard_normal((1, *obs_shape)).astype(np.float32),
             rng.standard_normal((1, 3)).astype(np.float32),
             rng.standard_normal(1).astype(np.float32),
             np.array([done]),

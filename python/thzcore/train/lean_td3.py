@@ -159,10 +159,10 @@ class SampledBatch:
     def __init__(self, buf: ReplayBuffer, batch_size: int) -> None:
         self._sources = (buf.observations, buf.actions, buf.next_observations, buf.dones, buf.timeouts, buf.rewards)
         self.batch_size = batch_size
-        obs_dim, act_dim = buf.observations.shape[-1], buf.actions.shape[-1]
-        self._obs = np.empty((batch_size, obs_dim), dtype=buf.observations.dtype)
-        self._actions = np.empty((batch_size, act_dim), dtype=buf.actions.dtype)
-        self._next_obs = np.empty((batch_size, obs_dim), dtype=buf.next_observations.dtype)
+        # (buffer rows, envs, *shape) -> (batch, *shape)
+        self._obs = np.empty((batch_size, *buf.observations.shape[2:]), dtype=buf.observations.dtype)
+        self._actions = np.empty((batch_size, *buf.actions.shape[2:]), dtype=buf.actions.dtype)
+        self._next_obs = np.empty((batch_size, *buf.next_observations.shape[2:]), dtype=buf.next_observations.dtype)
         self._dones = np.empty((batch_size, 1), dtype=buf.dones.dtype)
         self._timeouts = np.empty((batch_size, 1), dtype=buf.timeouts.dtype)
         self._rewards = np.empty((batch_size, 1), dtype=buf.rewards.dtype)
@@ -177,13 +177,13 @@ class SampledBatch:
 
     def take(self, rows: np.ndarray) -> tuple[torch.Tensor, ...]:
         """The transitions ``rows`` of env 0: observations, actions, next observations,
-        dones (``done * (1 - timeout)``) and rewards, as (batch, dim) tensors. (``clip``:
+        dones (``done * (1 - timeout)``) and rewards, as (batch, *shape) tensors. (``clip``:
         the rows are drawn inside the buffer, so no index is clipped, and numpy writes
         into ``out`` without a buffer.)"""
         obs, actions, next_obs, dones, timeouts, rewards = self._sources
-        np.take(obs[:, 0, :], rows, axis=0, mode="clip", out=self._obs)
-        np.take(actions[:, 0, :], rows, axis=0, mode="clip", out=self._actions)
-        np.take(next_obs[:, 0, :], rows, axis=0, mode="clip", out=self._next_obs)
+        np.take(obs[:, 0], rows, axis=0, mode="clip", out=self._obs)
+        np.take(actions[:, 0], rows, axis=0, mode="clip", out=self._actions)
+        np.take(next_obs[:, 0], rows, axis=0, mode="clip", out=self._next_obs)
         np.take(dones[:, 0:1], rows, axis=0, mode="clip", out=self._dones)
         np.take(timeouts[:, 0:1], rows, axis=0, mode="clip", out=self._timeouts)
         np.take(rewards[:, 0:1], rows, axis=0, mode="clip", out=self._rewards)
