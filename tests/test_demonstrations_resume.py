@@ -18,6 +18,7 @@ import thzcore
 from thzcore.train import demonstrations as demo
 
 SC = thzcore.Scenario()
+FIELDS = ("seeds", "counts", "sbs", "points", "outages")
 SEED = 3  # a training seed of its own (other tests label seeds 0 and 1)
 
 
@@ -29,7 +30,7 @@ def uninterrupted():
 
 
 def _assert_same(a, b):
-    for name in ("seeds", "counts", "sbs", "points", "outages"):
+    for name in FIELDS:
         x, y = getattr(a, name), getattr(b, name)
         assert x.dtype == y.dtype and x.shape == y.shape, name
         assert np.array_equal(x, y), name  # bit for bit (no NaN in labels)
@@ -90,6 +91,9 @@ def test_the_partial_labels_are_saved_as_they_go_and_an_error_keeps_them(tmp_pat
         demo.label(SC, demo.demonstration_seeds(SEED, 3 + 1), partial=path)
     assert seen == [0, 1, 2, 3]
     calls = _counting_refine(monkeypatch)
+    fewer = demo.label(SC, demo.demonstration_seeds(SEED, 2), partial=path)
+    assert calls[0] == 0  # the first two of the three saved
+    _assert_same(fewer, demo.Demonstrations(*(getattr(uninterrupted, f)[:2] for f in FIELDS)))
     resumed = demo.label(SC, demo.demonstration_seeds(SEED, 5), partial=path)
     assert calls[0] == 2
     _assert_same(resumed, uninterrupted)

@@ -146,8 +146,9 @@ def _save_partial(path: Path, demos: Demonstrations, done: int, scenario: Scenar
 
 def _read_partial(path: Path, demos: Demonstrations, scenario: Scenario, geometry: Geometry) -> int:
     """Copies the labels saved in ``path`` into ``demos`` when they are a prefix of its
-    seeds on ``scenario`` and ``geometry``; returns how many (0: no file, or the partial
-    labels of another run). A file that is not such a record is a ValueError."""
+    seeds on ``scenario`` and ``geometry`` (or its seeds a prefix of theirs); returns how
+    many (0: no file, or the partial labels of another run). A file that is not such a
+    record is a ValueError."""
     if not path.exists():
         return 0
     names = [f.name for f in dataclasses.fields(Demonstrations)]
@@ -168,15 +169,16 @@ def _read_partial(path: Path, demos: Demonstrations, scenario: Scenario, geometr
     bad = [
         name for name in names if saved[name].shape != shapes[name] or saved[name].dtype != getattr(demos, name).dtype
     ]
-    if bad or k > n or not np.all((saved["counts"] >= 1) & (saved["counts"] <= m_u)):
+    if bad or not np.all((saved["counts"] >= 1) & (saved["counts"] <= m_u)):
         raise ValueError(
             f"{path}: the partial labels are malformed ({', '.join(bad) or 'counts'}); "
             "remove it to label from the first topology"
         )
-    if saved["seeds"].tolist() != demos.seeds[:k].tolist():
+    k = min(k, n)  # a labelling of fewer topologies than saved uses the first ones
+    if saved["seeds"][:k].tolist() != demos.seeds[:k].tolist():
         return 0  # another training seed: not these labels
     for name in names:
-        getattr(demos, name)[:k] = saved[name]
+        getattr(demos, name)[:k] = saved[name][:k]
     return k
 
 
