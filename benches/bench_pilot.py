@@ -5,8 +5,10 @@
 Times, in one process on the same observations: ``pilot.act`` (the numpy forward pass),
 building the observation from the UAV state (``thzcore.observation.full_observation``),
 and the observation's outage call (the env's quadrature at rtol 1e-2), which a pilot
-flying outside the env needs once per step; and, for scale, the oracle's
-``thzcore.optimum`` on one topology. Prints medians and the machine's load average.
+flying outside the env needs once per step; the decision that scores the
+candidates under the learned hover value (the first after a topology change; later ones
+reuse its answer) on 20 held-out topologies of 3-6 SBSs, wall and CPU time; and, for scale,
+the oracle's ``thzcore.optimum`` on one topology. Prints medians and the machine's load average.
 """
 
 from __future__ import annotations
@@ -33,6 +35,21 @@ def median_time(fn, repeat: int) -> float:
     return float(np.median(times))
 
 
+def _scoring(pilot: thzcore.pilot.Pilot, sc: thzcore.Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """Wall and CPU ms of the candidates' scoring, once per held-out topology 1000-1019."""
+    from thzcore.hover_value import best_candidate
+
+    assert pilot.value is not None
+    wall, cpu = [], []
+    for seed in range(1000, 1020):
+        sbs = topology(sc, seed)
+        t0, c0 = time.perf_counter(), time.process_time()
+        best_candidate(pilot.value, sbs, extra=start_point(sc)[None, :])
+        wall.append((time.perf_counter() - t0) * 1e3)
+        cpu.append((time.process_time() - c0) * 1e3)
+    return np.array(wall), np.array(cpu)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=2000)
@@ -56,11 +73,20 @@ def main() -> None:
         lambda: thzcore.outage(sc, pos, sbs, method="quadrature", rtol=REWARD_QUADRATURE_RTOL),
         max(20, args.repeat // 10),
     )
+    scoring = _scoring(pilot, sc) if pilot.value is not None else None
+    actor = median_time(lambda: pilot.actor_act(obs), args.repeat)
     t0 = time.perf_counter()
     thzcore.optimum(sc, sbs, start=pos, seed=0, method="quadrature")
     oracle = time.perf_counter() - t0
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (2 cores)")
     print(f"pilot.act (numpy forward pass):        {act * 1e3:8.3f} ms")
+    print(f"  its actor alone:                     {actor * 1e3:8.3f} ms")
+    if scoring is not None:
+        wall, cpu = scoring
+        print(
+            f"scoring decision (hover value), ms:     wall median {np.median(wall):.2f} max {np.max(wall):.2f}; "
+            f"CPU median {np.median(cpu):.2f} max {np.max(cpu):.2f}"
+        )
     print(f"observation from the state:            {build * 1e3:8.3f} ms")
     print(f"observation's outage call (quadrature): {observe * 1e3:8.3f} ms")
     print(f"one decision, all of the above:        {(act + build + observe) * 1e3:8.3f} ms")

@@ -27,11 +27,12 @@ from thzcore import evaluation, pilot
 from thzcore.train.config import FullConfig
 from thzcore.train.full import train_full
 
-PLAIN_TD3: dict[str, Any] = {"demonstrations": 0, "actor_inputs": "full"}
+PLAIN_TD3: dict[str, Any] = {"demonstrations": 0, "actor_inputs": "full", "hover_value_topologies": 0}
 """The design before the oracle demonstrations: the base of the variants measured then."""
 VARIANTS: dict[str, dict[str, Any]] = {
     "chosen": {},
-    "full-observation actor with demonstrations": {"actor_inputs": "full"},
+    "the actor's own waypoint (no hover value)": {"hover_value_topologies": 0},
+    "full-observation actor with demonstrations": {"actor_inputs": "full", "hover_value_topologies": 0},
     "chosen before the demonstrations": PLAIN_TD3,
     "topology-only actor": {**PLAIN_TD3, "actor_inputs": "topology"},
     "plain critic": {**PLAIN_TD3, "critic": "plain"},

@@ -28,6 +28,7 @@ are written from whatever stages exist, and copied to ``docs/results/`` and
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import shutil
@@ -63,10 +64,14 @@ def _hover(sc: thzcore.Scenario, point, sbs) -> float:
 def held_out(sc, pil, oracle, n: int, save) -> dict:
     rows = []
     alone: list[float] = []  # the refinement without the pilot, from the start point: what the pilot adds to it
+    actor: list[float] = []  # a pilot with a hover value: its actor's own waypoint, what the value adds to it
+    bare = None if pil.value is None else dataclasses.replace(pil, value=None)
 
     def value(complete: bool) -> dict:
         summary = evaluation.summary(rows)
         summary["refinement_alone_over_oracle"] = {k: v for k, v in _q(alone).items() if k != "mean"}
+        if actor:
+            summary["actor_alone_over_oracle"] = {k: v for k, v in _q(actor).items() if k != "mean"}
         out = [{**r.to_dict(), "refinement_alone_ratio": a} for r, a in zip(rows, alone, strict=True)]
         return {"summary": summary, "rows": out, "complete": complete}
 
@@ -75,6 +80,8 @@ def held_out(sc, pil, oracle, n: int, save) -> dict:
         r = rows[-1]
         sbs = evaluation.topology(sc, seed)
         alone.append(refine(sc, sbs, evaluation.start_point(sc), geometry=pil.geometry).outage / r.oracle_outage)
+        if bare is not None:
+            actor.append(evaluation.judge(bare, sc, [seed], oracle, with_refinement=False)[0].ratio)
         print(
             f"held-out topology {seed}: hover/oracle {r.ratio:.4f}, refined {r.refined_ratio:.4f}, "
             f"refinement alone {alone[-1]:.4f}",
@@ -230,13 +237,15 @@ def _held_out_markdown(h: dict) -> list[str]:
     ]
     for key, label in (
         ("hover_over_oracle", "pilot hover / oracle (zero-shot)"),
+        ("actor_alone_over_oracle", "its actor alone (no hover value) / oracle"),
         ("refined_over_oracle", "pilot + refinement / oracle"),
         ("refinement_alone_over_oracle", "refinement alone (from the start, no pilot) / oracle"),
         ("centroid_best_z_over_oracle", "centroid at best altitude / oracle"),
         ("centroid_z60_over_oracle", "centroid at 60 m / oracle"),
         ("settle_over_bound", "settle time / minimum-time bound"),
         ("refined_settle_over_bound", "settle time with refinement / its bound"),
-        ("decision_ms", "decision (pilot.act), ms"),
+        ("decision_ms", "decision (pilot.act), ms: median of each flight"),
+        ("decision_max_ms", "slowest decision of each flight (scoring the candidates), ms"),
         ("refine_s", "refinement, s"),
     ):
         if key in h:

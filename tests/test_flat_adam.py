@@ -126,6 +126,7 @@ def test_the_full_variant_trains_the_same_weights_with_flat_adam_as_with_torch_a
     tiny = FullConfig(
         total_timesteps=96,
         demonstrations=0,
+        hover_value_topologies=0,
         n_envs=2,
         learning_starts=32,
         batch_size=16,

@@ -150,6 +150,7 @@ def test_demonstrations_are_saved_in_the_run_directory_and_read_back_on_resume(t
         checkpoint_every=8,
         demonstrations=2,
         bc_pretrain_steps=5,
+        hover_value_topologies=0,
     )
     run = tmp_path / "run"
     train_full(SC, cfg, seed=1, run_dir=run, progress=False)

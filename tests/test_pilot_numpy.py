@@ -53,6 +53,7 @@ def test_numpy_actions_equal_the_torch_policy(tmp_path, encoder, critic, action,
 
     cfg = FullConfig(
         demonstrations=0,
+        hover_value_topologies=0,
         action=action,
         encoder=encoder,
         critic=critic,
@@ -156,12 +157,13 @@ BLOCKED = textwrap.dedent(
 )
 
 
-ZERO_SHOT_WINS = 3
+ZERO_SHOT_WINS = 5
 """Of the 5 topologies, where the shipped pilot alone (no refinement) hovers below the
-centroid at its best altitude: 2, 3 and 5 (0.0731, 0.0784, 0.1233 against 0.0929, 0.0845,
-0.1239; it misses 1 and 4: 0.0886, 0.0663 against 0.0821, 0.0577). The pilot shipped before
-it (trained without demonstrations) won on 2 of 5. Random actor weights and a pilot that
-never moves win on none."""
+centroid at its best altitude: all 5 (0.0783, 0.0693, 0.0740, 0.0533, 0.1159 after 45 s
+against 0.0821, 0.0929, 0.0845, 0.0577, 0.1239), with its waypoint scored by the learned
+hover value. Its actor alone (the pilot shipped before, without the value) won on 3 of 5
+and fails here (checked with ``centroid_duel`` on that file); the plain-TD3 pilot before
+it won on 2. Random actor weights and a pilot that never moves win on none."""
 
 
 def centroid_duel(source: str = "default") -> list[dict[str, float]]:

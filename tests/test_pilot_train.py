@@ -53,7 +53,9 @@ def test_a_short_training_improves_on_the_untrained_pilot(tmp_path):
     from thzcore.evaluation import FLIGHT_S, HELD_OUT_SEEDS
     from thzcore.train.export import export_pilot
 
-    cfg = FullConfig(total_timesteps=8000, checkpoint_every=10**6, demonstrations=0, actor_inputs="full")
+    cfg = FullConfig(
+        total_timesteps=8000, checkpoint_every=10**6, demonstrations=0, actor_inputs="full", hover_value_topologies=0
+    )
     untrained = make_model(make_vec_env(SC, cfg, seed=0), SC, cfg, seed=0)
     before = pilot_mod.load(export_pilot(untrained, tmp_path / "before.npz", SC, cfg.action, cfg.geometry, {}))
     run = tmp_path / "run"
@@ -70,6 +72,7 @@ def test_run_directory_checkpoints_resume_and_load_as_a_pilot(tmp_path):
     cfg = FullConfig(
         total_timesteps=16,
         demonstrations=0,
+        hover_value_topologies=0,
         n_envs=2,
         learning_starts=4,
         batch_size=4,
@@ -108,7 +111,15 @@ def test_ctrl_c_saves_the_run_before_stopping(tmp_path, monkeypatch):
     from thzcore.train.algorithm1 import TrainingInterrupted
 
     _press_ctrl_c_at_step(monkeypatch, 5)
-    cfg = FullConfig(total_timesteps=100, demonstrations=0, n_envs=2, learning_starts=4, batch_size=4, buffer_size=64)
+    cfg = FullConfig(
+        total_timesteps=100,
+        demonstrations=0,
+        hover_value_topologies=0,
+        n_envs=2,
+        learning_starts=4,
+        batch_size=4,
+        buffer_size=64,
+    )
     with pytest.raises(TrainingInterrupted):
         train_full(SC, cfg, seed=1, run_dir=tmp_path, progress=False)
     state = json.loads((tmp_path / "state.json").read_text())
@@ -120,7 +131,15 @@ def test_an_interrupted_pilot_run_resumes_from_its_data_only_checkpoint(tmp_path
     from thzcore.train.interrupt import TrainingInterrupted
 
     real = _press_ctrl_c_at_step(monkeypatch, 30)
-    cfg = FullConfig(total_timesteps=120, demonstrations=0, n_envs=2, learning_starts=4, batch_size=4, buffer_size=256)
+    cfg = FullConfig(
+        total_timesteps=120,
+        demonstrations=0,
+        hover_value_topologies=0,
+        n_envs=2,
+        learning_starts=4,
+        batch_size=4,
+        buffer_size=256,
+    )
     with pytest.raises(TrainingInterrupted):
         train_full(SC, cfg, seed=1, run_dir=tmp_path, progress=False)
     monkeypatch.setattr(full.VecEpisodeRecorder, "_on_step", real)

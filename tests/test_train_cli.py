@@ -162,6 +162,8 @@ def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
         "64",
         "--demonstrations",
         "0",
+        "--hover-value-topologies",
+        "0",
         "--no-progress",
         "--out",
         str(run_dir),
@@ -199,7 +201,8 @@ def test_full_variant_trains_resumes_and_flies(tmp_path, capsys):
 def test_full_resume_with_a_budget_below_the_steps_done_is_refused_and_changes_nothing(tmp_path, capsys):
     run_dir = tmp_path / "full"
     base = ["--n-envs", "2", "--learning-starts", "4", "--batch-size", "4", "--buffer-size", "16",
-            "--method", "mc", "--samples", "64", "--demonstrations", "0", "--no-progress", "--out",
+            "--method", "mc", "--samples", "64", "--demonstrations", "0", "--hover-value-topologies", "0",
+            "--no-progress", "--out",
             str(run_dir)]  # fmt: skip
     code, _, err = run(capsys, ["train", "--variant", "full", "--total-timesteps", "12", *base])
     assert code == 0, err

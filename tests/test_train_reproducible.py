@@ -34,6 +34,11 @@ TINY = {
     # TD3+BC on: two labelled topologies, a short pretraining, the BC term in every actor update
     "demonstrations": 2,
     "bc_pretrain_steps": 5,
+    # the learned hover value on: three topologies, a few points each, a short fit
+    "hover_value_topologies": 3,
+    "value_spread": 4,
+    "value_focus": 4,
+    "value_steps": 30,
 }
 
 
@@ -92,7 +97,8 @@ def test_a_snapshot_at_n_steps_is_the_pilot_of_an_n_step_run(tmp_path):
     ``_on_step`` (before that env step's gradient steps) fails this."""
     cfg = FullConfig(**TINY)
     train_full(SC, cfg, seed=3, run_dir=tmp_path / "run", progress=False)
-    expected = _weights(tmp_path / "run" / "pilot.npz")
+    # the hover value is fitted beside TD3, not by it (its own torch generator): leave it out
+    expected = {k: v for k, v in _weights(tmp_path / "run" / "pilot.npz").items() if not k.startswith("value/")}
 
     longer = cfg.replace(total_timesteps=128)
     _, model = make_training(SC, longer, 3)

@@ -122,6 +122,9 @@ class HoverJudgement:
     refined_bound_s: float | None
     """Minimum-time bound from the start to the refined point."""
     decision_ms_median: float
+    decision_ms_max: float
+    """The flight's slowest decision: with a hover value, the one that scores the
+    candidates (the first; later ones reuse it while the topology stays)."""
     baselines: dict[str, float]
     """Each baseline's outage over the oracle's."""
 
@@ -205,6 +208,7 @@ def judge_topology(
         refined_settle_s=refined_settle,
         refined_bound_s=refined_bound,
         decision_ms_median=float(np.median(flight.decision_s) * 1e3),
+        decision_ms_max=float(np.max(flight.decision_s) * 1e3),
         baselines={k: v["max"] / orc["max"] for k, v in orc["baselines"].items()},
     )
 
@@ -253,6 +257,7 @@ def summary(rows: list[HoverJudgement]) -> dict[str, Any]:
         "hover_over_oracle": q([r.ratio for r in rows]),
         "settle_over_bound": q([r.settle_ratio for r in rows]),
         "decision_ms": q([r.decision_ms_median for r in rows]),
+        "decision_max_ms": q([r.decision_ms_max for r in rows]),
     }
     if rows and rows[0].refined_ratio is not None:
         s["refined_over_oracle"] = q([r.refined_ratio for r in rows if r.refined_ratio is not None])

@@ -29,12 +29,15 @@ from typing import Any
 
 import numpy as np
 
+from . import hover_value
 from .actuation import ACTION_MODES, actuate
 from .channel import Geometry
 from .observation import (
     SLOT_FEATURES,
     full_observation,
+    normalised_position,
     observation_size,
+    position_from_normalised,
 )
 from .outage import REWARD_METHOD, REWARD_QUADRATURE_RTOL, outage
 from .scenario import Scenario
@@ -121,6 +124,15 @@ class Pilot:
     geometry: Geometry
     meta: dict[str, Any]
     """The file's JSON header: training command, config, budget, held-out figures."""
+    value: hover_value.HoverValueNetwork | None = None
+    """The learned hover value (waypoint pilots trained with ``hover_value_topologies``):
+    the waypoint is then the best of the candidates under it, the actor's among them
+    (:func:`thzcore.hover_value.best_candidate`); None: the actor's waypoint."""
+    _last: dict[tuple[float, ...], np.ndarray] = dataclasses.field(
+        default_factory=dict, init=False, repr=False, compare=False
+    )
+    """With a topology-only actor the scored waypoint is a function of the SBSs alone:
+    the last topology's answer, reused until the SBSs change."""
 
     @property
     def with_target(self) -> bool:
@@ -145,10 +157,40 @@ class Pilot:
         if not np.all(np.isfinite(batch)):
             raise ValueError("observation is out of range: allowed finite numbers")
         with np.errstate(over="ignore", invalid="ignore"):
-            out = self.network.forward(batch).astype(np.float32)
+            raw = self.network.forward(batch)
+            if self.value is not None:
+                raw = np.stack([self._scored(o, a) for o, a in zip(batch, raw, strict=True)])
+            out = raw.astype(np.float32)
         if not np.all(np.isfinite(out)):
             raise ValueError("observation is out of range: the network overflowed (observations lie in [-1, 1])")
         return out[0] if single else out
+
+    def actor_act(self, observation: Any) -> np.ndarray:
+        """The actor's own action (3,) float32, without the value's candidates."""
+        obs = np.asarray(observation, dtype=np.float64).reshape(1, -1)
+        return np.asarray(self.network.forward(obs)[0], dtype=np.float32)
+
+    def _scored(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The best candidate waypoint (normalised) for one observation, the actor's
+        ``action`` among the candidates."""
+        assert self.value is not None
+        sc = self.scenario
+        g = self.network.n_global
+        slots = obs[g:].reshape(sc.m_u, SLOT_FEATURES)
+        here = position_from_normalised(sc, obs[0:3])
+        # mm: the float32 observation carries the SBSs to about 1e-5 m
+        sbs = np.round(here[None, 0:2] + sc.area_m * slots[slots[:, 2] > 0.5, 0:2], 3)
+        if len(sbs) == 0:
+            return action
+        key = tuple(sbs.ravel().tolist())
+        if self.network.topology_only and key in self._last:
+            return self._last[key]
+        best = hover_value.best_candidate(self.value, sbs, extra=position_from_normalised(sc, action)[None, :])
+        out = normalised_position(sc, best)
+        if self.network.topology_only:
+            self._last.clear()
+            self._last[key] = out
+        return out
 
 
 def _pairs(arrays: Any, prefix: str, n: int) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
@@ -246,7 +288,17 @@ def load(source: str | Path = DEFAULT_NAME) -> Pilot:
     for name, a in arrays.items():
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{path}: weights {name} hold NaN or inf")
-    pilot = Pilot(network, meta["action"], scenario, meta["geometry"], meta)
+    value = None
+    if meta.get("hover_value") is not None:
+        if meta["action"] != "waypoint":
+            raise ValueError(f"{path}: not a pilot file (a hover value needs the waypoint action)")
+        try:
+            value = hover_value.from_arrays(meta["hover_value"], arrays)
+            w = scenario.area_m  # the layers chain: one point, two SBSs
+            value.network(np.array([[w / 2, w / 2, scenario.h_max]]), np.array([[0.0, 0.0], [w, w]]))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"{path}: not a pilot file (hover value: {type(exc).__name__}: {exc})") from None
+    pilot = Pilot(network, meta["action"], scenario, meta["geometry"], meta, value)
     try:
         pilot.act(np.zeros(pilot.observation_size))
     except ValueError as exc:  # numpy's shape mismatch between layers

@@ -158,7 +158,7 @@ ACTIONS = ("waypoint", "velocity", "acceleration")
 ENCODERS = ("deepsets", "flat")
 CRITICS = ("hover", "plain")
 ACTOR_INPUTS = ("full", "topology")
-_WIDTHS = ("phi", "pair", "link", "net_arch")
+_WIDTHS = ("phi", "pair", "link", "net_arch", "value_pair", "value_link")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -255,6 +255,24 @@ class FullConfig(_Fields):
         "Gradient steps of the actor on the demonstrations alone before the first env step",
         allowed=_count(0, 1e7),
     )
+    hover_value_topologies: int = param(
+        1000,
+        "Training topologies of the learned hover value (thzcore.hover_value, thzcore.train.hover_data): the "
+        "pilot's waypoint is the best of its candidates under the value, the actor's among them; 0: the actor's "
+        "waypoint (waypoint action only)",
+        allowed=_count(0, 1e6),
+    )
+    value_spread: int = param(
+        64,
+        "Hover-value points per topology in each of the box, above the SBSs and around their centroid",
+        allowed=_count(1, 1e5),
+    )
+    value_focus: int = param(
+        96, "Hover-value points per topology around the best point of the first round", allowed=_count(0, 1e5)
+    )
+    value_steps: int = param(15_000, "Adam steps of the hover value's fit", allowed=_count(1, 1e8))
+    value_pair: tuple[int, ...] = param((16, 16), "Hidden widths of the hover value's pair network")
+    value_link: tuple[int, ...] = param((32, 32), "Hidden widths of the hover value's link network")
     checkpoint_every: int = param(10_000, "Env steps between checkpoints", allowed=_count(1, 1e10))
     device: str = param("cpu", "torch device")
     torch_threads: int = param(1, "torch CPU threads", allowed=_count(1, 256))
@@ -292,6 +310,12 @@ class FullConfig(_Fields):
             raise ValueError(
                 f"demonstrations = {self.demonstrations} is out of range with action = {self.action!r}: the "
                 "demonstrations label waypoints (use action 'waypoint', or demonstrations 0)"
+            )
+        if self.hover_value_topologies > 0 and self.action != "waypoint":
+            raise ValueError(
+                f"hover_value_topologies = {self.hover_value_topologies} is out of range with action = "
+                f"{self.action!r}: the hover value scores waypoints (use action 'waypoint', or "
+                "hover_value_topologies 0)"
             )
         if self.actor_inputs == "topology" and (self.encoder != "deepsets" or self.action != "waypoint"):
             raise ValueError(

@@ -60,10 +60,21 @@ def pilot_arrays(model: Any, critics: bool = True) -> tuple[dict[str, np.ndarray
 
 
 def export_pilot(
-    model: Any, path: str | Path, scenario: Scenario, action: str, geometry: str, extra: dict[str, Any]
+    model: Any,
+    path: str | Path,
+    scenario: Scenario,
+    action: str,
+    geometry: str,
+    extra: dict[str, Any],
+    value: tuple[dict[str, np.ndarray], dict[str, Any]] | None = None,
 ) -> Path:
-    """Writes ``model``'s actor (and critics) as a pilot file at ``path``."""
+    """Writes ``model``'s actor (and critics) as a pilot file at ``path``, with the learned
+    hover value ``value`` (arrays and header of :func:`thzcore.train.value_fit.load_or_fit`)
+    if given."""
     arrays, meta = pilot_arrays(model)
+    if value is not None:
+        arrays.update(value[0])
+        meta["hover_value"] = value[1]
     meta.update(
         action=action,
         m_u=scenario.m_u,

@@ -337,6 +337,11 @@ def train_full(
     else:
         tb = None if run_dir is None else str(Path(run_dir) / "tb")
         env, model = make_training(scenario, cfg, seed, tensorboard_log=tb, run_dir=run_dir, progress=progress)
+    value = None
+    if cfg.hover_value_topologies > 0:  # fitted once (data resumed), read back from the run directory
+        from .value_fit import load_or_fit
+
+        value = load_or_fit(run_dir, scenario, cfg, seed, progress=progress)
 
     def save() -> None:
         if run_dir is None:
@@ -364,6 +369,7 @@ def train_full(
             cfg.action,
             cfg.geometry,
             {"training": {"seed": seed, "timesteps": int(model.num_timesteps), "config": cfg.to_dict(), **used}},
+            value=value,
         )
 
     todo = cfg.total_timesteps - int(model.num_timesteps)

@@ -1,0 +1,266 @@
+"""The learned hover value (thzcore.hover_value): its closed-form inputs equal the core's,
+its structure (per link, pairwise, max over links) is invariant to the SBS order and to a
+translation of the scene, numpy equals torch, a short fit learns, and the decision over
+candidates finds the true argmin when the value is exact."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import thzcore
+from thzcore import channel
+from thzcore import hover_value as hv
+from thzcore.evaluation import topology
+
+SC = thzcore.Scenario()
+SNR = hv.SnrModel.of(SC)
+
+
+def _points(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.column_stack([rng.uniform(0, SC.area_m, (n, 2)), rng.uniform(SC.h_min, SC.h_max, n)])
+
+
+def _random_network(
+    seed: int, pair: tuple[int, ...] = (16, 16), link: tuple[int, ...] = (32, 32)
+) -> hv.HoverValueNetwork:
+    rng = np.random.default_rng(seed)
+
+    def layers(widths: list[int]) -> hv.Layers:
+        return tuple(
+            (rng.normal(0, 1 / np.sqrt(widths[k]), (widths[k + 1], widths[k])), rng.normal(0, 0.1, widths[k + 1]))
+            for k in range(len(widths) - 1)
+        )
+
+    return hv.HoverValueNetwork(SNR, layers([hv.PAIR_FEATURES, *pair]), layers([hv.OWN_FEATURES + pair[-1], *link, 1]))
+
+
+def test_closed_form_inputs_equal_the_core():
+    """The SNR at boresight, the SINR without fluctuation and 1 - P_LoS against the core's
+    link budget and SINR (a second implementation), including a UAV straight above an SBS
+    (the panel frame's e_x fallback)."""
+    sbs = topology(SC, 1003)
+    pts = np.vstack([_points(6, 1), [[sbs[0][0], sbs[0][1], 50.0]]])
+    own, _ = hv.features(SNR, pts, sbs)
+    for k, p in enumerate(pts):
+        budget = channel.link_budget(SC, p, sbs)
+        sinr0 = channel.sinr(SC, p, sbs, np.zeros(1), np.zeros(1))[0]
+        np.testing.assert_allclose(own[k, :, 3] * 10.0, np.log(budget.snr), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(own[k, :, 4] * 10.0, np.log(sinr0), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(np.exp(own[k, :, 2] * 5.0), 1.0 - budget.p_los, rtol=1e-12, atol=0)
+
+
+def test_value_is_the_max_of_per_link_values_and_ignores_the_sbs_order():
+    net = _random_network(0)
+    sbs = topology(SC, 1001)
+    assert len(sbs) >= 4
+    pts = _points(9, 2)
+    per = net.per_link(pts, sbs)
+    np.testing.assert_array_equal(net.network(pts, sbs), per.max(axis=1))
+    perm = np.random.default_rng(3).permutation(len(sbs))
+    assert not np.array_equal(perm, np.arange(len(sbs)))
+    np.testing.assert_allclose(net.per_link(pts, sbs[perm]), per[:, perm], rtol=0, atol=1e-12)
+    # a translation of the whole scene changes nothing (the outage does not either)
+    shift = np.array([7.5, -3.25])
+    moved = pts.copy()
+    moved[:, :2] += shift
+    np.testing.assert_allclose(net.per_link(moved, sbs + shift), per, rtol=0, atol=1e-9)
+    # one link's prediction sees the others: moving SBS 1 changes link 0's value
+    other = sbs.copy()
+    other[1] += 10.0
+    assert np.abs(net.per_link(pts, other)[:, 0] - per[:, 0]).max() > 1e-3
+
+
+def test_numpy_value_equals_torch():
+    torch = pytest.importorskip("torch")
+    from thzcore.train.value_fit import TorchHoverValue, to_numpy
+
+    torch.manual_seed(1)
+    model = TorchHoverValue(SNR, (16, 16), (32, 32))
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():  # off the initialisation, so every layer matters
+        for p in model.parameters():
+            p.add_(0.1 * torch.randn(p.shape, generator=gen))
+    net = to_numpy(model)
+    sbs = topology(SC, 1002)
+    pts = _points(11, 4)
+    m = SC.m_u
+    slots = np.zeros((len(pts), m, 2))
+    slots[:, : len(sbs)] = sbs
+    mask = np.zeros((len(pts), m))
+    mask[:, : len(sbs)] = 1.0
+    with torch.no_grad():
+        single = model.per_link(
+            torch.as_tensor(pts, dtype=torch.float32),
+            torch.as_tensor(slots, dtype=torch.float32),
+            torch.as_tensor(mask, dtype=torch.float32),
+        ).numpy()[:, : len(sbs)]
+        double = model.double().per_link(torch.as_tensor(pts), torch.as_tensor(slots), torch.as_tensor(mask)).numpy()
+    got = net.per_link(pts, sbs)
+    assert np.abs(got).mean() > 0.05
+    np.testing.assert_allclose(got, double[:, : len(sbs)], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got, single, rtol=0, atol=1e-5 * max(1.0, np.abs(got).max()))
+    # padded slots never win the max
+    assert np.all(np.isinf(double[:, len(sbs) :]))
+
+
+@pytest.mark.timeout(300)
+def test_a_short_fit_improves_the_value_on_unseen_topologies():
+    """A few hundred Adam steps on 24 training topologies lower the RMS error of the log
+    network outage on 6 other topologies (the core's quadrature at rtol 1e-2) well below
+    the untrained value's."""
+    torch = pytest.importorskip("torch")
+    from thzcore.train import hover_data, value_fit
+
+    train = hover_data.generate(SC, 0, 24, spread=8, focus=8)
+    held = hover_data.generate(SC, 1, 6, spread=8, focus=8)
+    assert set(train.seeds.tolist()).isdisjoint(held.seeds.tolist())
+    assert min(train.seeds.tolist() + held.seeds.tolist()) >= 2 * 10**9
+    torch.set_num_threads(1)
+    untrained, _ = value_fit.fit(train, SNR, seed=0, steps=0, pair=(16,), link=(32, 32))
+    fitted, losses = value_fit.fit(train, SNR, seed=0, steps=400, pair=(16,), link=(32, 32), batch_size=128)
+    before = value_fit.evaluate(untrained, held, SC.area_m)
+    after = value_fit.evaluate(fitted, held, SC.area_m)
+    assert np.mean(losses[-50:]) < 0.5 * np.mean(losses[:50])
+    assert after < 0.5 * before, (before, after)
+
+
+@dataclasses.dataclass(frozen=True)
+class _ExactValue:
+    """A closed-form value with two basins: a shallow one at ``shallow`` and the deeper,
+    true argmin at ``deep`` (log outage -2 and -3 at their bottoms)."""
+
+    snr: hv.SnrModel
+    shallow: np.ndarray
+    deep: np.ndarray
+
+    def network(self, points: np.ndarray, sbs: np.ndarray) -> np.ndarray:
+        p = np.asarray(points)
+        a = -2.0 + np.sum(((p - self.shallow) / 10.0) ** 2, axis=1)
+        b = -3.0 + np.sum(((p - self.deep) / 12.0) ** 2, axis=1)
+        return np.minimum(a, b)
+
+
+def test_the_decision_finds_the_true_argmin_of_an_exact_value():
+    """With the actor's waypoint in the shallow basin, the candidates find the deep one and
+    the polish lands on its bottom (within the last half-width, 0.5 m, per axis)."""
+    sbs = topology(SC, 1004)
+    deep = np.array([101.3, 38.7, 83.1])  # on no candidate grid
+    value = _ExactValue(SNR, shallow=np.array([40.0, 110.0, 55.0]), deep=deep)
+    got = hv.best_candidate(value, sbs, extra=np.array([[41.0, 109.0, 56.0]]))  # type: ignore[arg-type]
+    assert np.all(np.abs(got - deep) <= 0.5 + 1e-9), got
+    # the polish is what gets it there: without it the best candidate is metres off
+    coarse = hv.best_candidate(value, sbs, extra=np.array([[41.0, 109.0, 56.0]]), steps_m=())  # type: ignore[arg-type]
+    assert np.linalg.norm(coarse - deep) > 2.0
+    # inside the box: a single basin below the lowest altitude is met at the box's floor
+    low = np.array([93.0, 57.0, 20.0])
+    outside = _ExactValue(SNR, shallow=low, deep=low)
+    edge = hv.best_candidate(outside, sbs)  # type: ignore[arg-type]
+    assert edge[2] == SC.h_min and abs(edge[0] - low[0]) <= 0.5 and abs(edge[1] - low[1]) <= 0.5, edge
+
+
+def test_a_pilot_scores_its_candidates_once_per_topology():
+    """The value-scored waypoint of a topology-only pilot is a function of the SBSs: the
+    same from any UAV position, and computed once per topology."""
+    pytest.importorskip("torch")
+    from thzcore import pilot as pilot_mod
+    from thzcore.observation import full_observation, normalised_position
+
+    base = pilot_mod.load()
+    value = _random_network(5)
+    pil = dataclasses.replace(base, value=value)
+    sbs = topology(SC, 1005)
+    m = SC.m_u
+    slots = np.zeros((m, 2))
+    slots[: len(sbs)] = sbs
+    active = np.zeros(m, dtype=bool)
+    active[: len(sbs)] = True
+    acts = []
+    for p in ([75.0, 75.0, 80.0], [20.0, 130.0, 40.0]):
+        pos = np.array(p)
+        obs = full_observation(SC, pos, np.zeros(3), slots, active, np.full(len(sbs), 0.1), pos)
+        acts.append(pil.act(obs))
+        expected = hv.best_candidate(value, np.round(sbs, 3), extra=_actor_point(base, obs)[None, :])
+        np.testing.assert_allclose(acts[-1], normalised_position(SC, expected).astype(np.float32), atol=1e-6)
+    np.testing.assert_array_equal(acts[0], acts[1])
+    # another topology, another answer (its own best candidate)
+    other = topology(SC, 1006)
+    slots2 = np.zeros((m, 2))
+    slots2[: len(other)] = other
+    active2 = np.zeros(m, dtype=bool)
+    active2[: len(other)] = True
+    pos = np.array([75.0, 75.0, 80.0])
+    obs = full_observation(SC, pos, np.zeros(3), slots2, active2, np.full(len(other), 0.1), pos)
+    expected = hv.best_candidate(value, np.round(other, 3), extra=_actor_point(base, obs)[None, :])
+    np.testing.assert_allclose(pil.act(obs), normalised_position(SC, expected).astype(np.float32), atol=1e-6)
+    assert np.abs(pil.act(obs) - acts[0]).max() > 1e-3
+
+
+def _actor_point(pil: "object", obs: np.ndarray) -> np.ndarray:
+    from thzcore.observation import position_from_normalised
+
+    return position_from_normalised(SC, pil.actor_act(obs).astype(np.float64))  # type: ignore[attr-defined]
+
+
+def test_the_value_data_resumes_after_an_interruption_to_the_same_numbers(tmp_path, monkeypatch):
+    """Interrupted after 2 of 5 topologies (saved every 2), the data generation resumes from
+    its file in the run directory and ends with the same arrays as a run without a stop."""
+    from thzcore.train import hover_data
+
+    whole = hover_data.generate(SC, 0, 5, spread=3, focus=2)
+    monkeypatch.setattr(hover_data, "SAVE_EVERY", 2)
+    real = hover_data.topology_points
+    calls = {"n": 0}
+
+    def stopping(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(hover_data, "topology_points", stopping)
+    with pytest.raises(KeyboardInterrupt):
+        hover_data.generate(SC, 0, 5, spread=3, focus=2, run_dir=tmp_path)
+    monkeypatch.setattr(hover_data, "topology_points", real)
+    with np.load(tmp_path / hover_data.DATA_FILE) as z:
+        assert len(z["seeds"]) == 2
+    resumed = hover_data.generate(SC, 0, 5, spread=3, focus=2, run_dir=tmp_path)
+    for f in dataclasses.fields(whole):
+        np.testing.assert_array_equal(getattr(resumed, f.name), getattr(whole, f.name))
+    assert len(whole) == 5 * (3 * 3 + 2) and np.all(whole.per_link[:, :3] > 0)
+    # other settings do not read that file
+    other = hover_data.generate(SC, 0, 2, spread=2, focus=2, run_dir=tmp_path)
+    assert len(other) == 2 * (3 * 2 + 2)
+
+
+def test_a_pilot_file_with_a_broken_value_is_refused(tmp_path):
+    from thzcore import pilot as pilot_mod
+
+    meta, arrays = pilot_mod.read(pilot_mod.resolve("default"))
+    assert meta["hover_value"]["pair_layers"] == 2
+    meta.pop("format")
+    arrays["value/link0.weight"] = arrays["value/link0.weight"][:, :-1]  # one input short
+    path = pilot_mod.save(tmp_path / "p.npz", arrays, meta)
+    with pytest.raises(ValueError, match="hover value"):
+        pilot_mod.load(path)
+    # the shipped pilot has its value, and scores with it
+    assert pilot_mod.load().value is not None
+
+
+def test_the_hover_value_needs_the_waypoint_action():
+    from thzcore.train.config import FullConfig
+
+    with pytest.raises(ValueError, match="hover_value_topologies = 1000 is out of range with action = 'velocity'"):
+        FullConfig(action="velocity", critic="plain", shaping=False, demonstrations=0)
+    assert (
+        FullConfig(
+            action="velocity",
+            critic="plain",
+            shaping=False,
+            demonstrations=0,
+            hover_value_topologies=0,
+            actor_inputs="full",
+        ).hover_value_topologies
+        == 0
+    )
