@@ -1,4 +1,4 @@
-"""How long one decision of the shipped pilot takes (issue 9: < 1 ms), numpy only.
+"""How long one decision of the shipped pilot takes (issue 9: < 1 ms).
 
     python benches/bench_pilot.py [--repeat 2000]
 
@@ -7,7 +7,9 @@ building the observation from the UAV state (``thzcore.observation.full_observat
 and the observation's outage call (the env's quadrature at rtol 1e-2), which a pilot
 flying outside the env needs once per step; the decision that scores the
 candidates under the learned hover value (the first after a topology change; later ones
-reuse its answer) on 20 held-out topologies of 3-6 SBSs, wall and CPU time; and, for scale,
+reuse its answer) on 20 held-out topologies of 3-6 SBSs, wall and CPU time, with the Rust
+value (``thzcore._core.HoverValue``) and with the numpy reference it replaced
+(``thzcore.hover_value.NumpyReference``), interleaved per topology; and, for scale,
 the oracle's ``thzcore.optimum`` on one topology. Prints medians and the machine's load average.
 """
 
@@ -35,19 +37,24 @@ def median_time(fn, repeat: int) -> float:
     return float(np.median(times))
 
 
-def _scoring(pilot: thzcore.pilot.Pilot, sc: thzcore.Scenario) -> tuple[np.ndarray, np.ndarray]:
-    """Wall and CPU ms of the candidates' scoring, once per held-out topology 1000-1019."""
-    from thzcore.hover_value import best_candidate
+def _scoring(pilot: thzcore.pilot.Pilot, sc: thzcore.Scenario, rounds: int = 5) -> dict[str, np.ndarray]:
+    """Wall and CPU ms of the candidates' scoring, per held-out topology 1000-1019 (the
+    median of ``rounds`` calls each), Rust value and numpy reference interleaved."""
+    from thzcore.hover_value import NumpyReference, best_candidate
 
     assert pilot.value is not None
-    wall, cpu = [], []
+    values = {"rust": pilot.value, "numpy": NumpyReference(pilot.value)}
+    out: dict[str, list[tuple[float, float]]] = {name: [] for name in values}
     for seed in range(1000, 1020):
         sbs = topology(sc, seed)
-        t0, c0 = time.perf_counter(), time.process_time()
-        best_candidate(pilot.value, sbs, extra=start_point(sc)[None, :])
-        wall.append((time.perf_counter() - t0) * 1e3)
-        cpu.append((time.process_time() - c0) * 1e3)
-    return np.array(wall), np.array(cpu)
+        for name, value in values.items():
+            runs = []
+            for _ in range(rounds):
+                t0, c0 = time.perf_counter(), time.process_time()
+                best_candidate(value, sbs, extra=start_point(sc)[None, :])  # type: ignore[arg-type]
+                runs.append(((time.perf_counter() - t0) * 1e3, (time.process_time() - c0) * 1e3))
+            out[name].append((float(np.median([r[0] for r in runs])), float(np.median([r[1] for r in runs]))))
+    return {name: np.array(v) for name, v in out.items()}
 
 
 def main() -> None:
@@ -82,11 +89,14 @@ def main() -> None:
     print(f"pilot.act (numpy forward pass):        {act * 1e3:8.3f} ms")
     print(f"  its actor alone:                     {actor * 1e3:8.3f} ms")
     if scoring is not None:
-        wall, cpu = scoring
-        print(
-            f"scoring decision (hover value), ms:     wall median {np.median(wall):.2f} max {np.max(wall):.2f}; "
-            f"CPU median {np.median(cpu):.2f} max {np.max(cpu):.2f}"
-        )
+        for name, label in (("rust", "Rust value"), ("numpy", "numpy reference")):
+            wall, cpu = scoring[name][:, 0], scoring[name][:, 1]
+            print(
+                f"scoring decision ({label}), ms: wall median {np.median(wall):.3f} max {np.max(wall):.3f}; "
+                f"CPU median {np.median(cpu):.3f} max {np.max(cpu):.3f}"
+            )
+        ratio = scoring["numpy"][:, 0] / scoring["rust"][:, 0]
+        print(f"  numpy / Rust wall per topology: median {np.median(ratio):.1f}x, min {np.min(ratio):.1f}x")
     print(f"observation from the state:            {build * 1e3:8.3f} ms")
     print(f"observation's outage call (quadrature): {observe * 1e3:8.3f} ms")
     print(f"one decision, all of the above:        {(act + build + observe) * 1e3:8.3f} ms")

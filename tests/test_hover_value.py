@@ -264,3 +264,79 @@ def test_the_hover_value_needs_the_waypoint_action():
         ).hover_value_topologies
         == 0
     )
+
+
+def _draws(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Random SBSs (1-6 of them) and hover points: inside the box, on its edges and
+    corners (both altitudes), and straight above an SBS (the panel frame's e_x fallback)."""
+    rng = np.random.default_rng(seed)
+    m = 1 + seed % 6
+    sbs = rng.uniform(0, SC.area_m, (m, 2))
+    pts = np.vstack(
+        [
+            _points(12, seed + 100),
+            [[sbs[0][0], sbs[0][1], rng.uniform(SC.h_min, SC.h_max)]],
+            [[x, y, z] for x in (0.0, SC.area_m) for y in (0.0, SC.area_m) for z in (SC.h_min, SC.h_max)],
+        ]
+    )
+    return pts, sbs
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_the_rust_forward_pass_equals_numpy(seed):
+    """The Rust value (``thzcore._core.HoverValue``) against the numpy reference, a second
+    implementation of the same formulas: per link and the max, to round-off, for a random
+    network and for the shipped pilot's."""
+    from thzcore import pilot as pilot_mod
+
+    pts, sbs = _draws(seed)
+    shipped = pilot_mod.load().value
+    assert shipped is not None
+    for net in (_random_network(seed), shipped):
+        ref = net.per_link_numpy(pts, sbs)
+        np.testing.assert_allclose(net.per_link(pts, sbs), ref, rtol=1e-11, atol=1e-12)
+        np.testing.assert_allclose(net.network(pts, sbs), ref.max(axis=1), rtol=1e-11, atol=1e-12)
+
+
+def test_the_rust_value_without_pair_layers_equals_numpy():
+    net = _random_network(7)
+    own_only = hv.HoverValueNetwork(SNR, (), ((net.link[0][0][:, : hv.OWN_FEATURES], net.link[0][1]), *net.link[1:]))
+    pts, sbs = _draws(4)
+    np.testing.assert_allclose(own_only.per_link(pts, sbs), own_only.per_link_numpy(pts, sbs), rtol=1e-11, atol=1e-12)
+
+
+def test_the_decision_on_the_held_out_topologies_is_the_numpy_one():
+    """The shipped pilot's decision with the Rust value is the numpy decision, on the 50
+    held-out topologies (the waypoint, to 1e-9 m)."""
+    from thzcore import pilot as pilot_mod
+    from thzcore.evaluation import start_point
+
+    value = pilot_mod.load().value
+    assert value is not None
+    for seed in range(1000, 1050):
+        sbs = topology(SC, seed)
+        extra = start_point(SC)[None, :]
+        new = hv.best_candidate(value, sbs, extra=extra)
+        old = hv.best_candidate(hv.NumpyReference(value), sbs, extra=extra)
+        np.testing.assert_allclose(new, old, rtol=0, atol=1e-9, err_msg=f"topology {seed}")
+
+
+def test_bad_input_to_the_rust_value_is_a_value_error_naming_the_field():
+    net = _random_network(1)
+    sbs = topology(SC, 1001)
+    with pytest.raises(ValueError, match="points"):
+        net.network(np.zeros((3, 2)), sbs)
+    with pytest.raises(ValueError, match="sbs"):
+        net.network(_points(2, 1), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="sbs"):
+        net.network(_points(2, 1), np.zeros((0, 2)))
+    with pytest.raises(ValueError, match="sbs"):
+        net.network(_points(2, 1), np.array([[0.0, np.nan]]))
+    with pytest.raises(ValueError, match="points"):
+        net.per_link(np.array([[1.0, 2.0, np.inf]]), sbs)
+    with pytest.raises(ValueError, match=r"points\[:, 2\] \(altitude"):
+        net.network(np.array([[1.0, 2.0, 0.0]]), sbs)
+    with pytest.raises(ValueError, match=r"link\[0\]\.weight"):
+        hv.HoverValueNetwork(SNR, net.pair, ((net.link[0][0][:, :-1], net.link[0][1]), *net.link[1:]))
+    with pytest.raises(ValueError, match=r"pair\[1\]\.bias"):
+        hv.HoverValueNetwork(SNR, (net.pair[0], (net.pair[1][0], net.pair[1][1][:-1])), net.link)

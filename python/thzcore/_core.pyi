@@ -20,6 +20,7 @@ _Job = tuple[_F64, _F64, Sequence[int] | None]
 
 __all__ = [
     "CoreScenario",
+    "HoverValue",
     "g0",
     "g0_quadrature",
     "array_gain",
@@ -135,6 +136,28 @@ class CoreScenario:
     def noise_power_w(self) -> float: ...
     @property
     def wavelength_m(self) -> float: ...
+
+@final
+class HoverValue:
+    """The learned hover value's forward pass (``thzcore.hover_value``), built once from
+    the weights: layers are ``(weight (out, in), bias (out,))``, pair layers take 4
+    inputs, the first link layer 6 plus the last pair width, the last link layer 1 output."""
+
+    def __new__(
+        cls,
+        *,
+        log_c0: float,
+        k_abs: float,
+        los_a: float,
+        los_b: float,
+        n_uav: int,
+        pair: Sequence[tuple[_F64, _F64]],
+        link: Sequence[tuple[_F64, _F64]],
+    ) -> HoverValue: ...
+    def per_link(self, points: _F64, sbs: _F64) -> _F64:
+        """Predicted ``log P_out,i`` (K, M) at ``points`` (K, 3) above the ground for ``sbs`` (M, 2), M >= 1."""
+    def network(self, points: _F64, sbs: _F64) -> _F64:
+        """Predicted ``log max_i P_out,i`` (K,): the max over the links of ``per_link``."""
 
 class _SpatialAngles(TypedDict):
     theta_x: _F64

@@ -1,5 +1,6 @@
 """A learned hover value: the log network max-outage at a hover point, and the pilot's
-decision as the best of a set of candidate waypoints under it (numpy only).
+decision as the best of a set of candidate waypoints under it (numpy and the Rust core;
+no torch).
 
 Regressing the best hover point directly stalls: the map from topology to optimum jumps
 (a 2 m move of one SBS moves it 5.5 m at the 90th percentile) and the landscape has
@@ -32,6 +33,13 @@ from the core's quadrature outage (:mod:`thzcore.train.hover_data`,
 the box, points above the SBS centroid, each SBS and each pair midpoint at several
 altitudes; the best few are then polished by a shrinking local pattern on the value
 (no core call anywhere: the decision is zero-shot).
+
+**Speed.** :meth:`HoverValueNetwork.network` and :meth:`~HoverValueNetwork.per_link` run
+the Rust forward pass (``thzcore._core.HoverValue``, rust/hover_value.rs), the same
+formulas in f64: numpy's per-call overhead on the small (K, M, M) arrays made one decision
+cost about 14 ms for 3.3 MFLOP. The numpy forward pass stays as the reference
+(:meth:`~HoverValueNetwork.per_link_numpy`, :class:`NumpyReference`; the torch fit is
+tested against :func:`features`).
 """
 
 from __future__ import annotations
@@ -42,6 +50,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _core
 from .scenario import Scenario
 
 PAIR_SCALE = 10.0
@@ -218,9 +227,38 @@ class HoverValueNetwork:
     snr: SnrModel
     pair: Layers
     link: Layers
+    core: _core.HoverValue = dataclasses.field(init=False, repr=False, compare=False)
+    """The Rust forward pass of these weights, built once (it checks that they chain)."""
+
+    def __post_init__(self) -> None:
+        def f64(layers: Layers) -> list[tuple[np.ndarray, np.ndarray]]:
+            return [
+                (np.ascontiguousarray(w, dtype=np.float64), np.ascontiguousarray(b, dtype=np.float64))
+                for w, b in layers
+            ]
+
+        core = _core.HoverValue(
+            log_c0=self.snr.log_c0,
+            k_abs=self.snr.k_abs,
+            los_a=self.snr.los_a,
+            los_b=self.snr.los_b,
+            n_uav=self.snr.n_uav,
+            pair=f64(self.pair),
+            link=f64(self.link),
+        )
+        object.__setattr__(self, "core", core)
 
     def per_link(self, points: np.ndarray, sbs: np.ndarray) -> np.ndarray:
-        """Predicted ``log P_out,i`` (K, M) at ``points`` (K, 3) for the SBSs ``sbs`` (M, 2)."""
+        """Predicted ``log P_out,i`` (K, M) at ``points`` (K, 3) for the SBSs ``sbs`` (M, 2)
+        (the Rust forward pass; equal to :meth:`per_link_numpy` to round-off)."""
+        return self.core.per_link(_f64(points), _f64(sbs))
+
+    def network(self, points: np.ndarray, sbs: np.ndarray) -> np.ndarray:
+        """Predicted ``log max_i P_out,i`` (K,): the max over the links of :meth:`per_link`."""
+        return self.core.network(_f64(points), _f64(sbs))
+
+    def per_link_numpy(self, points: np.ndarray, sbs: np.ndarray) -> np.ndarray:
+        """:meth:`per_link` in numpy from :func:`features`: the reference."""
         own, pair = features(self.snr, points, sbs)
         k, m = own.shape[:2]
         g = own.reshape(k * m, -1)
@@ -238,9 +276,29 @@ class HoverValueNetwork:
                 g = _relu(g)
         return np.asarray(g.reshape(k, m), dtype=np.float64)
 
+    def network_numpy(self, points: np.ndarray, sbs: np.ndarray) -> np.ndarray:
+        """:meth:`network` in numpy: the reference."""
+        return np.asarray(self.per_link_numpy(points, sbs).max(axis=1), dtype=np.float64)
+
+
+def _f64(a: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64)
+
+
+@dataclasses.dataclass(frozen=True)
+class NumpyReference:
+    """A value scored by the numpy forward pass (:meth:`HoverValueNetwork.network_numpy`)
+    under the interface :func:`best_candidate` takes: the decision before the Rust port,
+    for tests and benchmarks."""
+
+    value: HoverValueNetwork
+
+    @property
+    def snr(self) -> SnrModel:
+        return self.value.snr
+
     def network(self, points: np.ndarray, sbs: np.ndarray) -> np.ndarray:
-        """Predicted ``log max_i P_out,i`` (K,): the max over the links of :meth:`per_link`."""
-        return np.asarray(self.per_link(points, sbs).max(axis=1), dtype=np.float64)
+        return self.value.network_numpy(points, sbs)
 
 
 # -- candidates and the decision ---------------------------------------------------------
@@ -285,7 +343,7 @@ _CUBE = np.stack(np.meshgrid([-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0], [-1.0, 0.0, 1.0
 
 
 def best_candidate(
-    value: HoverValueNetwork,
+    value: HoverValueNetwork | NumpyReference,
     sbs: np.ndarray,
     extra: np.ndarray | None = None,
     starts: int = POLISH_STARTS,
@@ -338,6 +396,7 @@ def from_arrays(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> HoverVal
 
 __all__ = [
     "HoverValueNetwork",
+    "NumpyReference",
     "SnrModel",
     "best_candidate",
     "features",

@@ -185,7 +185,11 @@ class Pilot:
         key = tuple(sbs.ravel().tolist())
         if self.network.topology_only and key in self._last:
             return self._last[key]
-        best = hover_value.best_candidate(self.value, sbs, extra=position_from_normalised(sc, action)[None, :])
+        waypoint = position_from_normalised(sc, action)
+        if not (np.all(np.isfinite(waypoint)) and np.all(np.isfinite(sbs))):
+            # the Rust value refuses non-finite points; this is the caller's overflow
+            raise ValueError("observation is out of range: the network overflowed (observations lie in [-1, 1])")
+        best = hover_value.best_candidate(self.value, sbs, extra=waypoint[None, :])
         out = normalised_position(sc, best)
         if self.network.topology_only:
             self._last.clear()

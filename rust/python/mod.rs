@@ -22,6 +22,7 @@ use crate::cancel::Cancel;
 use crate::channel::LinkSet;
 use crate::error::CoreError;
 use crate::geometry::Topology;
+use crate::hover_value::{Dense, HoverValue, SnrModel};
 use crate::memory;
 use crate::outage::{self as mc, Job, McOptions, OutageEstimate};
 use crate::quadrature::{self as quad, QuadratureEstimate, QuadratureOptions};
@@ -1047,9 +1048,78 @@ fn scenario_defaults(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     Ok(d)
 }
 
+/// One dense layer `(weight (out, in), bias (out,))` from Python; `field` names it in errors.
+fn dense_arg(field: &str, layer: &(PyReadonlyArrayDyn<'_, f64>, PyReadonlyArrayDyn<'_, f64>)) -> PyResult<Dense> {
+    let (w, b) = layer;
+    let shape = w.shape();
+    if shape.len() != 2 {
+        return Err(to_py(CoreError::shape(&format!("{field}.weight"), shape_str(shape), "(out, in)")));
+    }
+    let bias = vector(&format!("{field}.bias"), b)?.into_owned();
+    let weight = flat(&format!("{field}.weight"), w)?.into_owned();
+    Dense::new(field, weight, (shape[0], shape[1]), bias).map_err(to_py)
+}
+
+/// The learned hover value's forward pass (`thzcore.hover_value.HoverValueNetwork`),
+/// built once from a pilot file's weights.
+#[pyclass(name = "HoverValue", module = "thzcore._core", frozen)]
+struct PyHoverValue {
+    inner: HoverValue,
+}
+
+#[pymethods]
+impl PyHoverValue {
+    #[new]
+    #[pyo3(signature = (*, log_c0, k_abs, los_a, los_b, n_uav, pair, link))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        log_c0: f64,
+        k_abs: f64,
+        los_a: f64,
+        los_b: f64,
+        n_uav: Int,
+        pair: Vec<(PyReadonlyArrayDyn<'_, f64>, PyReadonlyArrayDyn<'_, f64>)>,
+        link: Vec<(PyReadonlyArrayDyn<'_, f64>, PyReadonlyArrayDyn<'_, f64>)>,
+    ) -> PyResult<Self> {
+        let snr = SnrModel { log_c0, k_abs, los_a, los_b, n_uav: elements_arg(n_uav)? };
+        let pair =
+            pair.iter().enumerate().map(|(k, l)| dense_arg(&format!("pair[{k}]"), l)).collect::<PyResult<_>>()?;
+        let link =
+            link.iter().enumerate().map(|(k, l)| dense_arg(&format!("link[{k}]"), l)).collect::<PyResult<_>>()?;
+        Ok(PyHoverValue { inner: HoverValue::new(snr, pair, link).map_err(to_py)? })
+    }
+
+    /// Predicted `log P_out,i` (K, M) at `points` (K, 3) for the SBSs `sbs` (M, 2).
+    fn per_link<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArrayDyn<'py, f64>,
+        sbs: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+        let p = points3("points", &points)?;
+        let s = ground_points("sbs", &sbs, None)?;
+        let out = py.detach(|| self.inner.per_link(&p, &s)).map_err(to_py)?;
+        PyArray1::from_vec(py, out).reshape(vec![p.len(), s.len()])
+    }
+
+    /// Predicted `log max_i P_out,i` (K,) at `points` (K, 3) for the SBSs `sbs` (M, 2).
+    fn network<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArrayDyn<'py, f64>,
+        sbs: PyReadonlyArrayDyn<'py, f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let p = points3("points", &points)?;
+        let s = ground_points("sbs", &sbs, None)?;
+        let out = py.detach(|| self.inner.network(&p, &s)).map_err(to_py)?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
+    m.add_class::<PyHoverValue>()?;
     m.add_function(wrap_pyfunction!(g0, m)?)?;
     m.add_function(wrap_pyfunction!(g0_quadrature, m)?)?;
     m.add_function(wrap_pyfunction!(array_gain, m)?)?;
