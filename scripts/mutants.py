@@ -282,6 +282,55 @@ MUTANTS = [
         '        sel = topo_arr == max(0, seg["topology"] - 1)',
         (*PYTEST, "tests/test_pilot_flight.py", "-k", "same_topology_sequence"),
     ),
+    Mutant(
+        "trust-ball-not-flown",
+        "python/thzcore/train/warm.py",
+        "ball.project(predict(observation, deterministic))",
+        "predict(observation, deterministic)",
+        (*PYTEST, "tests/test_warm_trust_radius.py", "-k", "hovers_inside"),
+    ),
+    Mutant(
+        "trust-ball-proximal-on-the-flown-action",
+        "python/thzcore/train/warm.py",
+        "self.weight * ((actions - a0) ** 2).sum(dim=1, keepdim=True)",
+        "self.weight * ((flown - a0) ** 2).sum(dim=1, keepdim=True)",
+        (*PYTEST, "tests/test_warm_trust_radius.py", "-k", "judges_the_flown"),
+    ),
+    Mutant(
+        "trust-ball-blocks-the-gradient",
+        "python/thzcore/train/warm.py",
+        "return actions + (c + offset * scale - actions).detach()",
+        "return c + offset * scale",
+        (*PYTEST, "tests/test_warm_trust_radius.py", "-k", "ball_pulls"),
+    ),
+    Mutant(
+        "trust-ball-in-normalised-units",
+        "python/thzcore/train/warm.py",
+        "metres = (offset * s).norm(dim=1, keepdim=True)",
+        "metres = offset.norm(dim=1, keepdim=True)",
+        (*PYTEST, "tests/test_warm_trust_radius.py", "-k", "ball_pulls"),
+    ),
+    Mutant(
+        "trust-radius-twice-the-rise",
+        "python/thzcore/train/trust_radius.py",
+        "limit = f0 * (1.0 + rise)",
+        "limit = f0 * (1.0 + 2 * rise)",
+        (*PYTEST, "tests/test_warm_trust_radius.py", "-k", "outage_stays"),
+    ),
+    Mutant(
+        "trust-radius-median-direction",
+        "python/thzcore/train/trust_radius.py",
+        "radius_m=float(below.min()),",
+        "radius_m=float(np.median(below)),",
+        (*PYTEST, "tests/test_warm_trust_radius.py", "-k", "outage_stays"),
+    ),
+    Mutant(
+        "trust-radius-no-bisection",
+        "python/thzcore/train/trust_radius.py",
+        "        below[open_[~hit]] = mid[~hit]",
+        "        pass",
+        (*PYTEST, "tests/test_warm_trust_radius.py", "-k", "outage_stays"),
+    ),
 ]
 
 

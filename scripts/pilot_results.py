@@ -139,6 +139,8 @@ def reproduction(sc, pil, source: str, oracle, out: Path, with_algorithm1: bool)
                 warm_anchor=warm["anchor"],
                 warm_anchor_point=warm["anchor_point"],
                 warm_hover_point=warm["hover_point"],
+                warm_trust_rise=warm["trust_rise"],
+                warm_trust_radius_m=warm["trust_radius_m"],
             )
         rows.append(row)
         print(
@@ -266,19 +268,30 @@ def _reproduction_markdown(rows: list[dict]) -> list[str]:
         ("oracle_pilot", "oracle pilot"),
     ]
     cols = [c for c in cols if c[0] in rows[0]]
+    ball = rows[0].get("warm_trust_radius_m") is not None  # the warm start's hard trust region
     lines.append(
-        "| topology | SBSs | oracle | " + " | ".join(c[1] for c in cols) + " | converged fresh / warm (episode) |"
+        "| topology | SBSs | oracle | "
+        + " | ".join(c[1] for c in cols)
+        + " | converged fresh / warm (episode) |"
+        + (" warm: trust radius / hover to anchor (m) |" if ball else "")
     )
-    lines.append("|---" * (len(cols) + 4) + "|")
+    lines.append("|---" * (len(cols) + 4 + ball) + "|")
     for r in rows:
         conv = f"{r.get('algorithm1_convergence', '-')} / {r.get('warm_convergence', '-')}"
+        off = ""
+        if ball:
+            d = float(np.linalg.norm(np.subtract(r["warm_hover_point"], r["warm_anchor_point"])))
+            off = f" {r['warm_trust_radius_m']:.2f} / {d:.2f} |"
         lines.append(
             f"| {r['seed']} | {r['n_sbs']} | {r['oracle']:.4f} | "
             + " | ".join(f"{r[c] / r['oracle']:.3f}" for c, _ in cols)
-            + f" | {conv} |"
+            + f" | {conv} |{off}"
         )
     lines.append(
-        "| median | | | " + " | ".join(f"{np.median([r[c] / r['oracle'] for r in rows]):.3f}" for c, _ in cols) + " | |"
+        "| median | | | "
+        + " | ".join(f"{np.median([r[c] / r['oracle'] for r in rows]):.3f}" for c, _ in cols)
+        + " | |"
+        + (" |" if ball else "")
     )
     return lines
 

@@ -238,6 +238,9 @@ def test_fly_draws_the_same_topologies_with_and_without_a_policy(tmp_path, capsy
         (["train", "--init", "/nonexistent/pilot"], "pilot"),
         (["train", "--init-anchor", "pilot"], "--init-anchor applies to a warm start"),
         (["train", "--init", "default", "--init-anchor", "centroid"], "--init-anchor"),
+        (["train", "--init-rise", "0.02"], "--init-rise applies to a warm start"),
+        (["train", "--init", "default", "--init-rise", "0"], "rise"),
+        (["train", "--init", "default", "--init-anchor", "pilot", "--init-rise", "0.02"], "rise"),
         (["fly", "--refine"], "--refine applies to a pilot"),
     ],
 )

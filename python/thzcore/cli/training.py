@@ -177,6 +177,14 @@ def add_full_options(p: argparse.ArgumentParser) -> None:
         help="with --init: the centre of the warm start's trust region, 'refined' (the pilot's refined hover "
         "point on the topology, the default) or 'pilot' (the pilot's own action in each state)",
     )
+    p.add_argument(
+        "--init-rise",
+        type=float,
+        default=None,
+        metavar="FRACTION",
+        help="with --init and the refined anchor: the hover point stays within the distance of the anchor at "
+        "which the deterministic outage first rises by this fraction (default 0.02; inf: no such bound)",
+    )
 
 
 def full_config_changes(args: argparse.Namespace) -> dict[str, Any]:
@@ -296,6 +304,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     out = Path(args.out or f"runs/{args.variant}-seed{args.seed}")
     if args.init_anchor is not None and args.init is None:
         raise ValueError("--init-anchor applies to a warm start (--init PILOT) only")
+    if args.init_rise is not None and args.init is None:
+        raise ValueError("--init-rise applies to a warm start (--init PILOT) only")
     if args.variant == "full":
         if args.init is not None:
             raise ValueError("--init applies to --variant paper (Algorithm 1 from a pilot), not to --variant full")
@@ -356,6 +366,7 @@ def cmd_train(args: argparse.Namespace) -> int:
                 oracle=args.oracle,
                 progress=progress_enabled(args),
                 anchor=args.init_anchor or DEFAULT_ANCHOR,
+                rise=args.init_rise,
             )
             summary = _paper_summary(result)
         else:

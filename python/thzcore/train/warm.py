@@ -9,7 +9,7 @@ reward the pilot was trained on (shifted, with the waypoint potential when the p
 it), so the critic starts consistent with its targets. No random warm-up steps: the
 pilot acts (with the exploration noise) from the first step.
 
-Two things differ from the paper's TD3, both measured on the 5 reproduction topologies
+Three things differ from the paper's TD3, all measured on the 5 reproduction topologies
 (seeds 1-5, README "Warm start"):
 
 * **A trust region around the pilot as it flies.** The pilot's critic is right only near
@@ -29,6 +29,19 @@ Two things differ from the paper's TD3, both measured on the 5 reproduction topo
   shipped before the demonstrations). Around the refined point with the current pilot:
   1.010, 1.016, 1.015, 1.005, 1.008 (trust 400; at 100, 1.032, 1.022, 1.031, 1.063,
   1.018), converged at episode 1 on every one.
+* **A hard ball around the refined anchor, sized by the model.** One weight for every
+  topology cannot tell a flat basin from a steep one: with the hover-value pilot at
+  trust 400, the critic pulled topology 3's greedy hover point 0.76 m off its anchor,
+  where the outage is 5 % higher. So before training, :func:`thzcore.train.trust_radius.
+  trust_radius` measures with the deterministic outage how far the UAV can go from the
+  anchor, along the compass search's 26 directions, before the outage rises by
+  :data:`~thzcore.train.trust_radius.TRUST_RISE` (2 %), and :class:`TrustBall` keeps
+  every action flown and every target action within that many metres of the anchor
+  (``rise=``; inf: no ball). In the actor's loss the critic judges the projected action
+  and the proximal term the actor's own output, so the pull to the anchor is as strong as
+  without the ball. The 2 % was set from the held-out topologies' refined anchors (within
+  1.3 % of the oracle), not from topologies 1-5: 1.003-1.013x the oracle there with it,
+  1.003-1.051 without (README "Warm start").
 * **The pilot's target-policy smoothing** (std 0.05, clip 0.1 instead of the paper's 0.2
   and 0.5): with the waypoint action the paper's smoothing averages the hover value over
   about 15 m, where the pilot's critic was trained on 4 m.
@@ -60,6 +73,7 @@ from .config import FullConfig, TD3Config
 from .export import load_into
 from .interrupt import TrainingInterrupted
 from .paper_run import MA_WINDOW, convergence_episode, default_start
+from .trust_radius import TRUST_RISE, TrustRadius, trust_radius
 
 GREEDY_STEPS = 60
 """Steps of the greedy rollout of a waypoint pilot: it corrects its waypoint as it flies,
@@ -88,6 +102,10 @@ fixed action for every state; ``"pilot"``, the pilot's own action in each state.
 DEFAULT_ANCHOR = "refined"
 ANCHOR_TRUST = {"refined": REFINED_TRUST, "pilot": TRUST}
 """The default weight of the proximal term for each anchor."""
+ANCHOR_RISE: dict[str, float] = {"refined": TRUST_RISE, "pilot": float("inf")}
+"""The default outage rise allowed at the edge of the hard trust region for each anchor
+(:func:`thzcore.train.trust_radius.trust_radius`; inf: no hard region). The pilot's own
+action moves with the state, so that anchor has no single point to measure around."""
 
 
 def refined_anchor(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, init: str) -> Refinement:
@@ -101,17 +119,79 @@ def refined_anchor(scenario: Scenario, sbs: np.ndarray, start: np.ndarray, init:
 class ProximalQ:
     """The critic's ``q1_forward`` (TD3 uses it for the actor's loss only) minus
     ``weight * ||a - anchor(s)||^2``: the actor improves on ``anchor`` where the critic says
-    so, without leaving the region where the critic was trained."""
+    so, without leaving the region where the critic was trained. With ``project`` (a
+    :meth:`TrustBall.project`), the critic judges the action as it is flown, projected into
+    the ball, and the proximal term the actor's own output: the ball bounds the hover
+    point without weakening the pull towards the anchor."""
 
-    def __init__(self, q1_forward: Any, anchor: Any, weight: float):
+    def __init__(self, q1_forward: Any, anchor: Any, weight: float, project: Any = None):
         self.q1_forward, self.anchor, self.weight = q1_forward, anchor, float(weight)
+        self.project = project
 
     def __call__(self, obs: Any, actions: Any) -> Any:
         import torch
 
         with torch.no_grad():
             a0 = self.anchor(obs)
-        return self.q1_forward(obs, actions) - self.weight * ((actions - a0) ** 2).sum(dim=1, keepdim=True)
+        flown = actions if self.project is None else self.project(actions)
+        return self.q1_forward(obs, flown) - self.weight * ((actions - a0) ** 2).sum(dim=1, keepdim=True)
+
+
+class TrustBall:
+    """The hard trust region: :meth:`project` pulls actions (normalised) farther than
+    ``radius_m`` metres from ``center`` (normalised, (3,)) back onto that ball along the
+    line to the centre, the gradient passing straight through; called as a forward hook
+    it projects a module's output (the target actor's). ``half_extent_m`` (3,) converts
+    normalised units to metres. It holds no parameters: the networks' state dicts,
+    checkpoints and export are unchanged (:func:`hold_in_ball`)."""
+
+    def __init__(self, center: Any, half_extent_m: Any, radius_m: float):
+        c, s = np.asarray(center, dtype=np.float32), np.asarray(half_extent_m, dtype=np.float32)
+        if c.shape != (3,) or not np.all(np.isfinite(c)) or np.any(np.abs(c) > 1):
+            raise ValueError(f"trust ball centre must be one finite action in [-1, 1], got {center!r}")
+        if s.shape != (3,) or not np.all(np.isfinite(s)) or np.any(s <= 0):
+            raise ValueError(f"half_extent_m must be three finite lengths > 0 m, got {half_extent_m!r}")
+        if not (np.isfinite(radius_m) and radius_m >= 0):
+            raise ValueError(f"radius_m = {radius_m!r} is out of range: allowed [0, inf) m")
+        self.center, self.half_extent_m, self.radius_m = c, s, float(radius_m)
+
+    def project(self, actions: Any) -> Any:
+        import torch
+
+        c = torch.as_tensor(self.center, device=actions.device)
+        s = torch.as_tensor(self.half_extent_m, device=actions.device)
+        offset = actions - c
+        metres = (offset * s).norm(dim=1, keepdim=True)
+        # scale 1 inside the ball; the radius over the distance outside (the 1e-12 only
+        # keeps the unused branch finite at the centre itself)
+        scale = torch.clamp(self.radius_m / metres.clamp_min(1e-12), max=1.0)
+        # the projected value, the actor's own gradient (straight through): through the
+        # projection itself an action outside the ball would get no radial gradient, so the
+        # proximal term could never pull it back in and it would stay on the ball's edge
+        return actions + (c + offset * scale - actions).detach()
+
+    def __call__(self, module: Any, inputs: Any, output: Any) -> Any:
+        return self.project(output)
+
+
+def hold_in_ball(model: Any, ball: TrustBall) -> None:
+    """Every action ``model`` flies or judges comes through ``ball``: the policy's own
+    (greedy, and exploring: the noise is added after it), the target actor's (the critic's
+    targets) and the critic's input in the actor's loss (:class:`ProximalQ`)."""
+    policy = model.policy
+    proximal = policy.critic.q1_forward
+    if not isinstance(proximal, ProximalQ):
+        raise ValueError("a trust ball needs the proximal term (trust > 0)")
+    proximal.project = ball.project
+    policy.actor_target.mu.register_forward_hook(ball)
+    predict = policy._predict
+    # an instance attribute, as the proximal term's: the policy's class and state dict are unchanged
+    policy._predict = lambda observation, deterministic=False: ball.project(predict(observation, deterministic))
+
+
+def half_extent_m(scenario: Scenario) -> np.ndarray:
+    """Metres per normalised action unit on each axis (:func:`thzcore.observation.normalised_position`)."""
+    return np.array([scenario.area_m / 2.0, scenario.area_m / 2.0, (scenario.h_max - scenario.h_min) / 2.0])
 
 
 class FixedAction:
@@ -252,16 +332,26 @@ def run_warm(
     trust: float | None = None,
     pilot_smoothing: bool = True,
     anchor: str = DEFAULT_ANCHOR,
+    rise: float | None = None,
 ) -> dict[str, Any]:
     """Trains (warm), flies the greedy hover point, compares with the oracle; writes
     ``result.json``, ``episodes.csv``, the checkpoint and the figures into ``run_dir``.
     ``anchor`` is the centre of the trust region (:data:`ANCHORS`), ``trust`` its weight
-    (default :data:`ANCHOR_TRUST` of the anchor; 0: plain TD3 from the pilot)."""
+    (default :data:`ANCHOR_TRUST` of the anchor; 0: plain TD3 from the pilot), ``rise``
+    the outage rise that sizes the hard ball around the refined anchor (default
+    :data:`ANCHOR_RISE`; inf: no ball)."""
     from . import checkpoint
 
     if anchor not in ANCHORS:
         raise ValueError(f"anchor = {anchor!r} is out of range: allowed {list(ANCHORS)}")
     trust = ANCHOR_TRUST[anchor] if trust is None else float(trust)
+    if rise is None:
+        rise = ANCHOR_RISE[anchor] if trust > 0 else float("inf")  # plain TD3 from the pilot: no region at all
+    rise = float(rise)
+    if not rise > 0:
+        raise ValueError(f"rise = {rise!r} is out of range: allowed (0, inf]")
+    if np.isfinite(rise) and (anchor != "refined" or trust <= 0):
+        raise ValueError(f"rise = {rise!r} is out of range for anchor = {anchor!r}, trust = {trust}: allowed inf")
     start = default_start(scenario) if start is None else np.asarray(start, dtype=float)
     sbs = np.asarray(sbs, dtype=float)
     pilot_cfg = _pilot_config(pilot_file.read(pilot_file.resolve(init))[0])
@@ -281,6 +371,11 @@ def run_warm(
         pilot_smoothing=pilot_smoothing,
         anchor_action=None if anchored is None else normalised_position(scenario, anchored.point),
     )
+    region: TrustRadius | None = None
+    if anchored is not None and np.isfinite(rise):
+        region = trust_radius(scenario, sbs, anchored.point, rise=rise, geometry=cfg.geometry)
+        center = normalised_position(scenario, anchored.point)
+        hold_in_ball(model, TrustBall(center, half_extent_m(scenario), region.radius_m))
     history: list[dict[str, Any]] = []
 
     def save() -> None:
@@ -345,6 +440,9 @@ def run_warm(
         "anchor": anchor if trust > 0 else None,
         "anchor_point": None if anchored is None else anchored.point.tolist(),
         "anchor_outage": None if anchored is None else anchored.outage,
+        "trust_rise": None if region is None else rise,
+        "trust_radius_m": None if region is None else region.radius_m,
+        "trust_region": None if region is None else region.to_dict(),
         "target_policy_smoothing": "pilot" if pilot_smoothing else "paper",
         "cfg": cfg.to_dict(),
         "pilot_config": pilot_cfg.to_dict(),
