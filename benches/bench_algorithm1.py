@@ -3,14 +3,17 @@ reference construction (SB3's "MlpPolicy" with torch's Adam), issue 12.
 
 Run: ``.venv/bin/python benches/bench_algorithm1.py [--rounds 2] [--seed 0]``.
 
-Each round runs four fresh processes back to back (alternating, so all see the same load):
+Each round runs five fresh processes back to back (alternating, so all see the same load):
 the reference, the current build with SB3's ``TD3`` instead of ``LeanTD3``, the current
-build with LeanTD3's autograd path (no written-out passes, SB3's ``predict``), and the
-current build. A process imports torch, stable-baselines3 and
+build with LeanTD3's autograd path (no written-out passes, SB3's ``predict``), the current
+build with SB3's learn loop (no env steps beside the gradient steps,
+``thzcore.train.lean_collect``), and the current build. A process imports torch, stable-baselines3 and
 thzcore.train (timed apart: what ``thz train`` imports before it starts), then times
 ``run_paper(Scenario(), sbs, TD3Config(), seed, None, oracle=False, progress=False)`` on
 the topology ``thz train --seed S`` uses, split into model construction, SB3 gradient
-steps (``TD3.train``), outage calls (the env's core calls, counted), the rest of the
+steps (``TD3.train``), outage calls (the env's core calls, counted; those on the env-step
+worker beside a gradient step are counted apart and cost the run only the wait for them
+after the gradient step), the rest of the
 training (collection: SB3's loop, ``predict``, the env's Python, callbacks) and what
 ``run_paper`` does after it (the greedy rollout, three 500 000-draw evaluations, the outage
 along the flown path). The reference is the same code with ``FlatAdam``,
@@ -36,6 +39,7 @@ import json
 import os
 import subprocess
 import sys
+import threading
 import time
 from typing import Any
 
@@ -74,23 +78,36 @@ def child(variant: str, seed: int) -> dict[str, Any]:
         # every reset evaluates the start point again
         UavThzPaperEnv._outage_at_start = lambda self: self.evaluate(self._pos, self.sbs, self.slots)  # type: ignore[method-assign]
 
-    spent = {"construction": 0.0, "gradient_steps": 0.0, "outage": 0.0, "training": 0.0}
+    if variant == "sequential":  # the current build without env steps beside gradient steps
+        from thzcore.train import lean_collect
+
+        lean_collect.applies = lambda model: False  # type: ignore[assignment]
+
+    spent = {"construction": 0.0, "gradient_steps": 0.0, "outage": 0.0, "outage_beside": 0.0, "training": 0.0}
+    cpu = {k: 0.0 for k in spent}
     calls = {k: 0 for k in spent}
     first_step = [0.0]
+    models: list[Any] = []
 
     def timed(owner: Any, name: str, key: str) -> None:
         fn = getattr(owner, name)
 
         def wrapper(*a: Any, **k: Any) -> Any:
-            calls[key] += 1
-            s = time.perf_counter()
+            # an outage call on the env-step worker (beside a gradient step) is counted apart
+            where = key if threading.current_thread() is threading.main_thread() else key + "_beside"
+            calls[where] += 1
+            s, c = time.perf_counter(), time.thread_time()
             try:
-                return fn(*a, **k)
+                result = fn(*a, **k)
+                if key == "construction":
+                    models.append(result)
+                return result
             finally:
                 dt = time.perf_counter() - s
                 if key == "gradient_steps" and first_step[0] == 0.0:
                     first_step[0] = dt
-                spent[key] += dt
+                spent[where] += dt
+                cpu[where] += time.thread_time() - c
 
         setattr(owner, name, wrapper)
 
@@ -105,15 +122,20 @@ def child(variant: str, seed: int) -> dict[str, Any]:
     sbs = TopologyProcess(sc, np.random.default_rng(seed)).active_positions
     t1, c1 = time.perf_counter(), time.process_time()
     r = run_paper(sc, sbs, TD3Config(), seed, None, oracle=False, progress=False)
-    wall, cpu = time.perf_counter() - t1, time.process_time() - c1
+    wall, cpu_all = time.perf_counter() - t1, time.process_time() - c1
+    stats = getattr(models[0], "overlap_stats", None) if models else None
     return {
         "variant": variant,
         "imports_s": imports,
         "run_s": wall,
-        "cpu_s": cpu,
+        "cpu_s": cpu_all,
         **{f"{k}_s": v for k, v in spent.items()},
+        # the main thread's CPU time in the gradient steps (the outage calls' is in the core's threads)
+        "gradient_steps_cpu_s": cpu["gradient_steps"],
+        "waited_s": stats.waited_s if stats is not None else 0.0,
         "first_gradient_step_s": first_step[0],
         "outage_calls": calls["outage"],
+        "outage_calls_beside": calls["outage_beside"],
         "compiler_imported": "torch._dynamo" in sys.modules,
         "rewards": r["episode_rewards"],
         "convergence_episode": r["convergence_episode"],
@@ -251,7 +273,9 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=400, help="gradient steps timed per variant of the step bench")
-    ap.add_argument("--child", choices=("reference", "sb3-td3", "autograd", "current", "step"), help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--child", choices=("reference", "sb3-td3", "autograd", "sequential", "current", "step"), help=argparse.SUPPRESS
+    )
     args = ap.parse_args()
     if args.child == "step":
         print(json.dumps(step_costs(args.repeats)))
@@ -261,19 +285,23 @@ def main() -> None:
         return
 
     print(f"load average at start {os.getloadavg()[0]:.1f} (2 cores here; 1 torch thread)")
-    variants = ("reference", "sb3-td3", "autograd", "current")
+    variants = ("reference", "sb3-td3", "autograd", "sequential", "current")
     runs: dict[str, list[dict[str, Any]]] = {v: [] for v in variants}
     for _ in range(args.rounds):
         for variant in variants:
             r = run_child(variant, args.seed)
             runs[variant].append(r)
             after = r["run_s"] - r["training_s"] - r["construction_s"]
-            rest = r["training_s"] - r["gradient_steps_s"] - r["outage_s"]
+            # the outage calls beside gradient steps cost the run only the wait after the step
+            rest = r["training_s"] - r["gradient_steps_s"] - r["outage_s"] - r["waited_s"]
             print(
-                f"  {variant:9s}  run {r['run_s']:6.2f} s = construction {r['construction_s']:5.2f}"
+                f"  {variant:10s} run {r['run_s']:6.2f} s = construction {r['construction_s']:5.2f}"
                 f" + gradient steps {r['gradient_steps_s']:5.2f} + outage calls {r['outage_s']:5.2f}"
-                f" ({r['outage_calls']}) + rest of training {rest:5.2f} + after training {after:5.2f}"
-                f"  (CPU time {r['cpu_s']:.2f} s, every thread;"
+                f" ({r['outage_calls']}) + wait for the env steps beside the gradient steps {r['waited_s']:5.2f}"
+                f" + rest of training {rest:5.2f} + after training {after:5.2f}"
+                f"  (outage calls beside gradient steps: {r['outage_calls_beside']}, {r['outage_beside_s']:.2f} s;"
+                f" gradient steps' CPU time {r['gradient_steps_cpu_s']:.2f} s;"
+                f" CPU time {r['cpu_s']:.2f} s, every thread;"
                 f" imports before it {r['imports_s']:.2f} s,"
                 f" first gradient step {r['first_gradient_step_s'] * 1e3:.1f} ms,"
                 f" torch._dynamo imported: {r['compiler_imported']}, load {r['load']:.1f})"
@@ -282,6 +310,7 @@ def main() -> None:
     best = {v: min(r["run_s"] for r in runs[v]) for v in variants}
     print(
         f"best of {args.rounds}: reference {best['reference']:.2f} s, current with SB3's TD3 {best['sb3-td3']:.2f} s,"
+        f" current without the overlap {best['sequential']:.2f} s,"
         f" current {best['current']:.2f} s: {best['reference'] / best['current']:.2f}x the reference"
     )
     same = all(r["rewards"] == ref[0]["rewards"] for v in variants for r in runs[v])

@@ -152,6 +152,12 @@ class UavThzPaperEnv(UavThzBase):
         truncated = self._steps >= self.episode_steps
         return self._observation(), reward_of(info["outage"]), False, truncated, info
 
+    def ends_after_next_step(self) -> bool:
+        """Whether the next step ends the episode (it truncates: nothing terminates it).
+        A step draws nothing from numpy's global generator and shares no state with a
+        learner, which lets a learner run its update meanwhile (thzcore.train.lean_collect)."""
+        return self._steps + 1 >= self.episode_steps
+
     # -- pieces -------------------------------------------------------------------------------
 
     def _outage_at_start(self) -> OutageResult:

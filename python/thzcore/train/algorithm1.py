@@ -313,6 +313,9 @@ class PaperTrainer:
 class _TaggedRecorder(EpisodeRecorder):
     """Records episodes with the index of the topology they trained on."""
 
+    overlap_safe = True
+    """Like its base class, acts only when an episode ends (thzcore.train.lean_collect)."""
+
     def __init__(self, run_dir: Path | None, history: list[dict[str, Any]], topology: int) -> None:
         super().__init__(run_dir, history)
         self.topology = topology

@@ -27,6 +27,9 @@ class EpisodeRecorder(BaseCallback):
     network outage at the last step), final x, y, z.
     """
 
+    overlap_safe = True
+    """Acts only when an episode ends and never stops the training (thzcore.train.lean_collect)."""
+
     def __init__(self, run_dir: Path | None, history: list[dict[str, Any]], verbose: int = 0) -> None:
         super().__init__(verbose)
         self.history = history
@@ -67,6 +70,9 @@ class EpisodeCheckpoint(BaseCallback):
     """Calls ``save()`` every ``every`` finished episodes (and never loses the last one:
     the trainer saves again at the end and on Ctrl-C)."""
 
+    overlap_safe = True
+    """Acts only when an episode ends and never stops the training (thzcore.train.lean_collect)."""
+
     def __init__(self, every: int, history: list[dict[str, Any]], save: Callable[[], None]) -> None:
         super().__init__()
         self.every = every
@@ -84,6 +90,9 @@ class EpisodeCheckpoint(BaseCallback):
 
 class EpisodeProgress(BaseCallback):
     """A tqdm bar over episodes showing the last episode reward and outage."""
+
+    overlap_safe = True
+    """Acts only when an episode ends and never stops the training (thzcore.train.lean_collect)."""
 
     def __init__(self, total: int, history: EpisodeLog, desc: str = "train", disable: bool = False) -> None:
         super().__init__()

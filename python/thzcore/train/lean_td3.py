@@ -47,11 +47,13 @@ import torch.nn.functional as F
 from gymnasium import spaces
 from stable_baselines3 import TD3
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.torch_layers import FlattenExtractor
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.td3.policies import Actor
 
+from . import lean_collect
 from .flat_adam import FlatAdam, scalar
 from .mlp_passes import MLPPasses
 
@@ -96,6 +98,16 @@ def _mean(values: list[float]) -> np.float64:
     """``np.mean(values)``; one value (one gradient step a call) is itself, without numpy's
     reduction machinery (about 10 us)."""
     return np.float64(values[0]) if len(values) == 1 else np.float64(np.mean(values))
+
+
+def normal_noise(noise: NormalActionNoise) -> np.ndarray:
+    """``noise()``: numpy's legacy ``normal(mu, sigma)`` is ``mu + sigma * gauss`` per entry
+    from the same Gaussian stream as ``standard_normal`` (``legacy_normal`` and
+    ``legacy_gauss`` in numpy's ``random/src/legacy``), so this draws the same numbers
+    without the broadcasting and the check that sigma >= 0 (SB3 built it from a valid
+    sigma); tests/test_lean_collect.py compares both."""
+    mu, sigma = noise._mu, noise._sigma
+    return (mu + sigma * np.random.standard_normal(np.shape(mu))).astype(noise._dtype)
 
 
 def shape_of(space: spaces.Space[Any]) -> tuple[int, ...]:
@@ -204,6 +216,8 @@ class LeanTD3(TD3):
         self._batch: SampledBatch | None = None
         self._noise: torch.Tensor | None = None
         self._constants: dict[tuple[str, int], torch.Tensor] = {}
+        self._rows_ahead: np.ndarray | None = None
+        self.overlap_stats: lean_collect.OverlapStats | None = None
 
     def _lean(self) -> bool:
         buf = self.replay_buffer
@@ -236,8 +250,11 @@ class LeanTD3(TD3):
         the tensors over the freshly indexed arrays."""
         buf = self.replay_buffer
         assert isinstance(buf, ReplayBuffer)
-        upper = buf.buffer_size if buf.full else buf.pos
-        rows = np.random.randint(0, upper, size=batch_size)
+        rows = self._rows_ahead
+        self._rows_ahead = None
+        if rows is None:
+            upper = buf.buffer_size if buf.full else buf.pos
+            rows = np.random.randint(0, upper, size=batch_size)
         if buf.n_envs == 1 and self.device.type == "cpu":
             # randint(0, high=1) is all zeros and draws nothing from the generator
             # (tests/test_lean_td3.py checks both), so SB3's second draw is left out
@@ -255,6 +272,35 @@ class LeanTD3(TD3):
             buf.rewards[rows, envs].reshape(-1, 1),
         )
         return tuple(torch.as_tensor(a, device=self.device) for a in arrays)
+
+    def draw_ahead(self, rows: np.ndarray) -> None:
+        """The rows the next gradient step's mini-batch takes, drawn by the caller where
+        SB3's ``ReplayBuffer.sample`` would have drawn them (:mod:`.lean_collect`)."""
+        if self._rows_ahead is not None:
+            raise RuntimeError("draw_ahead: the rows drawn before were not used")
+        self._rows_ahead = rows
+
+    def learn(
+        self,
+        total_timesteps: int,
+        callback: Any = None,
+        log_interval: int = 4,
+        tb_log_name: str = "TD3",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> LeanTD3:
+        """SB3's ``learn``; on Algorithm 1's setting (:func:`.lean_collect.applies`, safe
+        callbacks) with env steps run beside the gradient steps, the same numbers."""
+        if not (self._lean() and lean_collect.applies(self) and lean_collect.callbacks_safe(callback, progress_bar)):
+            super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
+            return self
+        total_timesteps, made = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        made.on_training_start(locals(), globals())
+        self.overlap_stats = lean_collect.learn(self, total_timesteps, made, log_interval)
+        made.on_training_end()
+        return self
 
     def _written_out(self) -> Passes | None:
         """The written-out passes when this model's networks and optimizers allow them (and
@@ -408,6 +454,26 @@ class LeanTD3(TD3):
                 polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
                 polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
 
+    def _sample_action(
+        self, learning_starts: int, action_noise: ActionNoise | None = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """SB3's ``_sample_action`` after the warm-up for a Box action space: the policy's
+        action scaled to [-1, 1], the exploration noise added and clipped, and unscaled again,
+        with the same numpy operations on the same values; the noise of a
+        ``NormalActionNoise`` as ``mu + sigma * standard_normal`` (:func:`normal_noise`)."""
+        space = self.action_space
+        if self.num_timesteps < learning_starts or self.use_sde or not isinstance(space, spaces.Box):
+            return super()._sample_action(learning_starts, action_noise, n_envs)
+        assert self._last_obs is not None, "self._last_obs was not set"
+        unscaled, _ = self.predict(self._last_obs, deterministic=False)
+        low, high = space.low, space.high
+        # BasePolicy.scale_action and unscale_action, without the method calls and asserts
+        scaled = 2.0 * ((unscaled - low) / (high - low)) - 1.0
+        if action_noise is not None:
+            noise = normal_noise(action_noise) if type(action_noise) is NormalActionNoise else action_noise()
+            scaled = np.clip(scaled + noise, -1, 1)
+        return low + (0.5 * (scaled + 1.0) * (high - low)), scaled
+
     def predict(
         self,
         observation: Any,
@@ -440,4 +506,13 @@ class LeanTD3(TD3):
         return actions, state
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_flat_targets", "_passes", "_batch", "_noise", "_constants"]
+        return [
+            *super()._excluded_save_params(),
+            "_flat_targets",
+            "_passes",
+            "_batch",
+            "_noise",
+            "_constants",
+            "_rows_ahead",
+            "overlap_stats",
+        ]

@@ -14,7 +14,7 @@ import numpy.typing as npt
 
 from .. import plots
 from ..optimum import min_time_profile, optimum
-from ..outage import outage, outage_many
+from ..outage import outage_many
 from ..scenario import Scenario
 from .algorithm1 import PaperTrainer
 from .config import TD3Config
@@ -82,9 +82,12 @@ def run_paper(
     opt = optimum(scenario, sbs, start=start, seed=seed, geometry=cfg.geometry) if oracle else None
     n_eval = opt.samples if opt is not None else (eval_samples or 500_000)
     eval_seed = opt.seed if opt is not None else seed + 1
-    hover = outage(scenario, end, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
-    last = outage(scenario, greedy.waypoints[-1], sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
-    at_start = outage(scenario, start, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
+    # the hover point, the last waypoint and the start in one call: the same draws at every
+    # position, so the same numbers as three outage() calls (tests/test_outage.py), with the
+    # draws made once and the three positions' chunks in one parallel pass
+    points = np.array([end, greedy.waypoints[-1], start], dtype=float)
+    evaluated = outage_many(scenario, points, sbs, samples=n_eval, seed=eval_seed, geometry=cfg.geometry)
+    hover_max, last_max, start_max = (float(v) for v in evaluated.max)
     bound = min_time_profile(float(np.linalg.norm(end - start)), scenario.v_max, scenario.a_max)
 
     times, positions = greedy.flight.sampled(scenario.dt)
@@ -108,15 +111,15 @@ def run_paper(
         "hover_point": end.tolist(),
         "hover_rule": cfg.hover,
         "hover_waypoint": greedy.hover_index,
-        "last_waypoint_outage": last.max,
+        "last_waypoint_outage": last_max,
         "hover": {
-            "per_link": hover.per_link.tolist(),
-            "stderr": hover.stderr.tolist(),
-            "max": hover.max,
-            "samples": hover.samples,
-            "seed": hover.seed,
+            "per_link": evaluated.per_link[0].tolist(),
+            "stderr": evaluated.stderr[0].tolist(),
+            "max": hover_max,
+            "samples": evaluated.samples,
+            "seed": evaluated.seed,
         },
-        "start_outage": at_start.max,
+        "start_outage": start_max,
         "trajectory_time_s": greedy.flight.duration_s,
         "min_time_bound_s": bound.total_time_s,
         "path_length_m": greedy.flight.path_length_m,
@@ -130,8 +133,8 @@ def run_paper(
             "max": opt.max,
             "max_stderr": opt.max_stderr,
             "min_time_s": opt.flight.total_time_s,
-            "hover_over_oracle": hover.max / opt.max if opt.max > 0 else None,
-            "last_waypoint_over_oracle": last.max / opt.max if opt.max > 0 else None,
+            "hover_over_oracle": hover_max / opt.max if opt.max > 0 else None,
+            "last_waypoint_over_oracle": last_max / opt.max if opt.max > 0 else None,
         }
         result["baselines"] = {
             b.name: {
