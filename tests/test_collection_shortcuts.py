@@ -82,3 +82,32 @@ def test_lean_predict_is_sb3s():
         assert got.shape == want.shape and got.dtype == want.dtype
         assert np.array_equal(got, want)
     assert model._written_out() is not None  # the written-out forward pass answered
+
+
+def test_paper_step_on_plain_floats_is_the_array_formulas():
+    """The paper env's step and observation on plain floats against the array formulas
+    they replace (the displacement scaled by ``np.linalg.norm``, ``displacement_step``,
+    ``normalised_position`` clipped and cast), bit for bit, at the faces too."""
+    from thzcore.envs import displacement_step
+    from thzcore.observation import normalised_position
+
+    env = UavThzPaperEnv(
+        SC, sbs=SBS, start=(2.0, 148.0, SC.h_min + 1.0), episode_steps=400, outage_method="mc", outage_samples=16
+    )
+    env.reset(seed=0)
+    rng = np.random.default_rng(4)
+    pos = env.position
+    stops = 0
+    for k in range(400):
+        # inside and outside the unit ball, and long runs towards the corners and faces
+        a = rng.uniform(-1, 1, 3) if k % 3 else np.sign(rng.uniform(-1, 1, 3)) * rng.uniform(0.5, 1, 3)
+        a = a.astype(np.float32)
+        obs, _, _, _, info = env.step(a)
+        a64 = a.astype(np.float64)
+        move = displacement_step(SC, pos, a64 * (env.max_step_m / max(1.0, float(np.linalg.norm(a64)))))
+        pos = move.position
+        assert np.array_equal(env.position, pos) and np.array_equal(info["stopped"], move.stopped)
+        want = np.clip(normalised_position(SC, pos), -1.0, 1.0).astype(np.float32)
+        assert obs.dtype == np.float32 and np.array_equal(obs, want)
+        stops += int(move.stopped.any())
+    assert stops > 20  # the faces were hit

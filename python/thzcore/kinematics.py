@@ -329,9 +329,16 @@ def accel_step(scenario: Scenario, position: np.ndarray, velocity: np.ndarray, a
 def displacement_step(scenario: Scenario, position: np.ndarray, displacement: np.ndarray) -> MotionStep:
     """One step of the paper's model: ``p' = p + d`` with ``|d| <= max_step_m`` (the env
     scales its action so), then the boundary rules of the module docstring."""
-    tentative = position + displacement
-    pos, _vel, stopped = _apply_bounds(scenario, as_xyz(position), as_xyz(tentative), (0.0, 0.0, 0.0))
+    pos, stopped = displacement_step_xyz(scenario, as_xyz(position), as_xyz(displacement))
     return MotionStep(position=np.array(pos), velocity=np.zeros(3), acceleration=np.zeros(3), stopped=np.array(stopped))
+
+
+def displacement_step_xyz(scenario: Scenario, position: Vec3, displacement: Vec3) -> tuple[list[float], list[bool]]:
+    """:func:`displacement_step` on plain floats (the paper env's step): position and stopped axes."""
+    x, y, z = position
+    dx, dy, dz = displacement
+    pos, _vel, stopped = _apply_bounds(scenario, position, (x + dx, y + dy, z + dz), (0.0, 0.0, 0.0))
+    return pos, stopped
 
 
 def in_flight_box(scenario: Scenario, position: np.ndarray) -> bool:

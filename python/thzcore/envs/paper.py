@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -10,7 +11,6 @@ from gymnasium import spaces
 from .. import kinematics
 from .._checks import check_flight_point, check_int
 from ..channel import DEFAULT_GEOMETRY, Geometry
-from ..observation import normalised_position
 from ..outage import REWARD_METHOD, REWARD_SAMPLES, Method, OutageResult, reward_of
 from ..scenario import Scenario
 from ..topology import TopologyProcess
@@ -141,14 +141,19 @@ class UavThzPaperEnv(UavThzBase):
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = check_action(action, (3,))
-        d = a * (self.max_step_m / max(1.0, float(np.linalg.norm(a))))
-        move = kinematics.displacement_step(self.scenario, self._pos, d)
-        self._pos = move.position
+        # on plain floats: numpy's operations on (3,) arrays, the same IEEE operations
+        # (np.linalg.norm of a vector is the square root of a.dot(a))
+        scale = self.max_step_m / max(1.0, math.sqrt(a.dot(a)))
+        ax, ay, az = a.tolist()
+        pos, stopped = kinematics.displacement_step_xyz(
+            self.scenario, kinematics.as_xyz(self._pos), (ax * scale, ay * scale, az * scale)
+        )
+        self._pos = np.array(pos)
         self._steps += 1
         self._path.append(self._pos.copy())
         self._last = self.evaluate(self._pos, self.sbs, self.slots)
         info = self._info()
-        info["stopped"] = move.stopped
+        info["stopped"] = np.array(stopped)
         truncated = self._steps >= self.episode_steps
         return self._observation(), reward_of(info["outage"]), False, truncated, info
 
@@ -175,7 +180,12 @@ class UavThzPaperEnv(UavThzBase):
         return self._pos.copy()
 
     def _observation(self) -> np.ndarray:
-        return np.clip(normalised_position(self.scenario, self._pos), -1.0, 1.0).astype(np.float32)  # type: ignore[no-any-return]
+        # normalised_position, clipped to [-1, 1] and rounded to float32, on plain floats
+        sc = self.scenario
+        x, y, z = self._pos.tolist()
+        w, h_min = sc.area_m, sc.h_min
+        scaled = (2.0 * x / w - 1.0, 2.0 * y / w - 1.0, 2.0 * (z - h_min) / (sc.h_max - h_min) - 1.0)
+        return np.array([min(max(v, -1.0), 1.0) for v in scaled], dtype=np.float32)
 
     def _info(self) -> dict[str, Any]:
         info = self._slot_info(self.last_result, self.slots, self.sbs, self._layout)
