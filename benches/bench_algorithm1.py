@@ -120,15 +120,16 @@ def child(variant: str, seed: int) -> dict[str, Any]:
     timed(algorithm1.PaperTrainer, "train", "training")
     sc = thzcore.Scenario()
     sbs = TopologyProcess(sc, np.random.default_rng(seed)).active_positions
-    t1, c1 = time.perf_counter(), time.process_time()
+    t1, c1, m1 = time.perf_counter(), time.process_time(), time.thread_time()
     r = run_paper(sc, sbs, TD3Config(), seed, None, oracle=False, progress=False)
-    wall, cpu_all = time.perf_counter() - t1, time.process_time() - c1
+    wall, cpu_all, main_cpu = time.perf_counter() - t1, time.process_time() - c1, time.thread_time() - m1
     stats = getattr(models[0], "overlap_stats", None) if models else None
     return {
         "variant": variant,
         "imports_s": imports,
         "run_s": wall,
         "cpu_s": cpu_all,
+        "main_cpu_s": main_cpu,  # the main thread's CPU time: the run's Python, torch, the waits' spins
         **{f"{k}_s": v for k, v in spent.items()},
         # the main thread's CPU time in the gradient steps (the outage calls' is in the core's threads)
         "gradient_steps_cpu_s": cpu["gradient_steps"],
@@ -301,7 +302,7 @@ def main() -> None:
                 f" + rest of training {rest:5.2f} + after training {after:5.2f}"
                 f"  (outage calls beside gradient steps: {r['outage_calls_beside']}, {r['outage_beside_s']:.2f} s;"
                 f" gradient steps' CPU time {r['gradient_steps_cpu_s']:.2f} s;"
-                f" CPU time {r['cpu_s']:.2f} s, every thread;"
+                f" CPU time {r['cpu_s']:.2f} s, every thread, {r['main_cpu_s']:.2f} s the main thread's;"
                 f" imports before it {r['imports_s']:.2f} s,"
                 f" first gradient step {r['first_gradient_step_s'] * 1e3:.1f} ms,"
                 f" torch._dynamo imported: {r['compiler_imported']}, load {r['load']:.1f})"
