@@ -23,6 +23,10 @@ point at every reset (what ``make_td3`` and the env did before). All runs must g
 same episode rewards bit for bit, the same convergence episode and hover point; the script
 says so.
 
+``--child interleaved`` runs one current run with the overlap on in even episodes and off
+in odd ones and prints the wall and main-thread CPU time per step of each mode, the
+comparison of the two under the same load.
+
 Then, in one process, one SB3 gradient step (``TD3.train(model, 1, 32)``), one of
 ``LeanTD3`` with autograd and one of ``LeanTD3`` (``model.train(1, 32)``, the written-out
 passes), fastest of 400, interleaved, against
@@ -144,6 +148,60 @@ def child(variant: str, seed: int) -> dict[str, Any]:
         "hover_outage": r["hover"]["max"],
         "load": os.getloadavg()[0],
     }
+
+
+def interleaved(seed: int) -> dict[str, Any]:
+    """One current run with the overlap on in even episodes and off in odd ones (an odd
+    episode's steps are run as if each ended it, which keeps them in SB3's order): the wall
+    and main-thread CPU time of each env step plus gradient step (from one gradient step's
+    start to the next's), by mode, so that both modes see the same load within one process.
+    The learning is the same either way (the rewards are compared with a plain run's)."""
+    import numpy as np
+
+    import thzcore
+    from thzcore.envs.paper import UavThzPaperEnv
+    from thzcore.topology import TopologyProcess
+    from thzcore.train import TD3Config, lean_td3, run_paper
+
+    plain_ends = UavThzPaperEnv.ends_after_next_step
+    episode = [0]
+
+    def ends(self: Any) -> bool:
+        return plain_ends(self) or episode[0] % 2 == 1
+
+    UavThzPaperEnv.ends_after_next_step = ends  # type: ignore[method-assign]
+    plain_reset = UavThzPaperEnv.reset
+
+    def reset(self: Any, **kwargs: Any) -> Any:
+        episode[0] += 1
+        return plain_reset(self, **kwargs)
+
+    UavThzPaperEnv.reset = reset  # type: ignore[method-assign]
+    marks: list[tuple[float, float, int]] = []
+    train = lean_td3.LeanTD3.train
+
+    def timed_train(self: Any, *a: Any, **k: Any) -> None:
+        marks.append((time.perf_counter(), time.thread_time(), episode[0]))
+        train(self, *a, **k)
+
+    lean_td3.LeanTD3.train = timed_train  # type: ignore[method-assign]
+    sc = thzcore.Scenario()
+    sbs = TopologyProcess(sc, np.random.default_rng(seed)).active_positions
+    r = run_paper(sc, sbs, TD3Config(), seed, None, oracle=False, progress=False)
+    by_mode: dict[str, list[tuple[float, float]]] = {"overlap": [], "sequential": []}
+    for (t0, c0, e0), (t1, c1, e1) in zip(marks, marks[1:], strict=False):
+        if e0 == e1:  # both gradient steps in one episode: no reset between them
+            by_mode["sequential" if e0 % 2 == 1 else "overlap"].append((t1 - t0, c1 - c0))
+    out: dict[str, Any] = {"rewards": r["episode_rewards"], "load": os.getloadavg()[0]}
+    for mode, steps in by_mode.items():
+        walls, cpus = np.array([w for w, _ in steps]), np.array([c for _, c in steps])
+        out[mode] = {
+            "steps": len(steps),
+            "mean_wall_ms": 1e3 * walls.mean(),
+            "median_wall_ms": 1e3 * float(np.median(walls)),
+            "mean_main_cpu_ms": 1e3 * cpus.mean(),
+        }
+    return out
 
 
 def step_costs(repeats: int) -> dict[str, float]:
@@ -275,11 +333,16 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=400, help="gradient steps timed per variant of the step bench")
     ap.add_argument(
-        "--child", choices=("reference", "sb3-td3", "autograd", "sequential", "current", "step"), help=argparse.SUPPRESS
+        "--child",
+        choices=("reference", "sb3-td3", "autograd", "sequential", "current", "step", "interleaved"),
+        help=argparse.SUPPRESS,
     )
     args = ap.parse_args()
     if args.child == "step":
         print(json.dumps(step_costs(args.repeats)))
+        return
+    if args.child == "interleaved":
+        print(json.dumps(interleaved(args.seed)))
         return
     if args.child:
         print(json.dumps(child(args.child, args.seed)))

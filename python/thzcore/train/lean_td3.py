@@ -294,12 +294,13 @@ class LeanTD3(TD3):
         if not (self._lean() and lean_collect.applies(self) and lean_collect.callbacks_safe(callback, progress_bar)):
             super().learn(total_timesteps, callback, log_interval, tb_log_name, reset_num_timesteps, progress_bar)
             return self
-        total_timesteps, made = self._setup_learn(
+        # OffPolicyAlgorithm.learn's names, for the locals the callbacks are given
+        total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
-        made.on_training_start(locals(), globals())
-        self.overlap_stats = lean_collect.learn(self, total_timesteps, made, log_interval)
-        made.on_training_end()
+        callback.on_training_start(locals(), globals())
+        self.overlap_stats = lean_collect.learn(self, total_timesteps, callback, log_interval)
+        callback.on_training_end()
         return self
 
     def _written_out(self) -> Passes | None:
