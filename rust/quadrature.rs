@@ -34,7 +34,9 @@
 //! 2. Interferer nulls: where an interferer carries most of `gamma_th (I + N)` in an
 //!    outage stretch and its amplitude crosses zero (a sign change between samples,
 //!    or a near miss seen by a parabola), its zero is located on that one pattern
-//!    and sampled, since a narrow gap can open there.
+//!    and sampled, since a narrow gap can open there. (No interferer can carry half of
+//!    `gamma_th (I + N_c)` where `tau_c^2 < 2 gamma_th N_c`: such samples are screened
+//!    out before their strongest interferer is looked for.)
 //! 3. Every sign change of a margin between samples is a bracket; every extremum
 //!    of a margin toward zero whose parabola through its neighbours predicts a
 //!    crossing (or a much deeper dip) is probed by successive parabolic
@@ -330,15 +332,44 @@ fn margins_of_block<const L: usize>(plan: &Plan<'_>, i: usize, amp: &[[f64; L]])
 /// Every lane is computed alone, so the results are the same bits whatever the block.
 const SMALL_LANES: usize = 8;
 
+/// What [`for_blocks`] does with each evaluated block (its first point's index, its
+/// points, amplitudes, `phi` and `tau`). A trait with inlined methods rather than a
+/// closure: a closure is a function of its own, compiled outside the dispatched kernel's
+/// target features and called once per block.
+trait Emit<const L: usize> {
+    fn emit(&mut self, first: usize, n: usize, amp: &[[f64; L]], phi: &[f64; L], tau: &[[f64; L]; 2]);
+}
+
+/// Writes whole records (see [`write_records`]).
+struct RecordsOut<'a> {
+    out: &'a mut [f64],
+    shape: (usize, usize, usize),
+}
+
+impl<const L: usize> Emit<L> for RecordsOut<'_> {
+    #[inline(always)]
+    fn emit(&mut self, first: usize, n: usize, amp: &[[f64; L]], phi: &[f64; L], tau: &[[f64; L]; 2]) {
+        write_records(self.out, self.shape, first, n, amp, phi, tau);
+    }
+}
+
+/// Writes `[phi, tau_0 .. tau_(nc-1)]` only (see [`write_margins`]).
+struct MarginsOut<'a> {
+    out: &'a mut [f64],
+    nc: usize,
+}
+
+impl<const L: usize> Emit<L> for MarginsOut<'_> {
+    #[inline(always)]
+    fn emit(&mut self, first: usize, n: usize, _: &[[f64; L]], phi: &[f64; L], tau: &[[f64; L]; 2]) {
+        write_margins(self.out, self.nc, first, n, phi, tau);
+    }
+}
+
 /// Evaluates link `i`'s amplitudes at `pts` block by block and hands every block
 /// (its first point's index, its points, amplitudes, `phi` and `tau`) to `emit`.
 #[inline(always)]
-fn for_blocks<const L: usize>(
-    plan: &Plan<'_>,
-    i: usize,
-    pts: &[[f64; 2]],
-    mut emit: impl FnMut(usize, usize, &[[f64; L]], &[f64; L], &[[f64; L]; 2]),
-) {
+fn for_blocks<const L: usize>(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], emit: &mut impl Emit<L>) {
     // the amplitudes of a block on the stack for up to STACK_LINKS links (no allocation per call)
     let mut stack = [[0.0; L]; STACK_LINKS];
     let mut heap = Vec::new();
@@ -358,7 +389,7 @@ fn for_blocks<const L: usize>(
         let block = FluctuationBlock::<L>::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
         plan.links.link_amplitudes(i, &block, amp);
         let (phi, tau) = margins_of_block(plan, i, amp);
-        emit(b * L, chunk.len(), amp, &phi, &tau);
+        emit.emit(b * L, chunk.len(), amp, &phi, &tau);
     }
 }
 
@@ -382,14 +413,12 @@ fn write_records<const L: usize>(
     tau: &[[f64; L]; 2],
 ) {
     let recs = &mut out[first * stride..(first + n) * stride];
-    for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
-        let (head, amps) = rec.split_at_mut(1 + nc);
-        head[0] = phi[l];
-        for (h, t) in head[1..].iter_mut().zip(tau) {
-            *h = t[l];
-        }
-        for (dst, a) in amps.iter_mut().zip(&amp[..m]) {
-            *dst = a[l];
+    // field by field: each loop a strided store of one lane array (short inner loops
+    // over the fields of a record cost more than the stores)
+    let fields = std::iter::once(phi).chain(&tau[..nc]).chain(&amp[..m]);
+    for (k, field) in fields.enumerate() {
+        for (rec, &x) in recs.chunks_exact_mut(stride).zip(field) {
+            rec[k] = x;
         }
     }
 }
@@ -406,10 +435,9 @@ fn write_margins<const L: usize>(
 ) {
     let stride = 1 + nc;
     let recs = &mut out[first * stride..(first + n) * stride];
-    for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
-        rec[0] = phi[l];
-        for (h, t) in rec[1..].iter_mut().zip(tau) {
-            *h = t[l];
+    for (k, field) in std::iter::once(phi).chain(&tau[..nc]).enumerate() {
+        for (rec, &x) in recs.chunks_exact_mut(stride).zip(field) {
+            rec[k] = x;
         }
     }
 }
@@ -421,12 +449,8 @@ dispatched! {
         let shape = (plan.records.stride(), plan.links.m, plan.nc);
         let bulk = full_blocks(pts);
         let (head, rest) = out.split_at_mut(bulk * shape.0);
-        for_blocks::<LANES>(plan, i, &pts[..bulk], |first, n, amp, phi, tau| {
-            write_records(head, shape, first, n, amp, phi, tau);
-        });
-        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..], |first, n, amp, phi, tau| {
-            write_records(rest, shape, first, n, amp, phi, tau);
-        });
+        for_blocks::<LANES>(plan, i, &pts[..bulk], &mut RecordsOut { out: head, shape });
+        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..], &mut RecordsOut { out: rest, shape });
     }
 }
 
@@ -438,10 +462,8 @@ dispatched! {
         let nc = plan.nc;
         let bulk = full_blocks(pts);
         let (head, rest) = out.split_at_mut(bulk * (1 + nc));
-        for_blocks::<LANES>(plan, i, &pts[..bulk], |first, n, _, phi, tau| write_margins(head, nc, first, n, phi, tau));
-        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..], |first, n, _, phi, tau| {
-            write_margins(rest, nc, first, n, phi, tau);
-        });
+        for_blocks::<LANES>(plan, i, &pts[..bulk], &mut MarginsOut { out: head, nc });
+        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..], &mut MarginsOut { out: rest, nc });
     }
 }
 
@@ -514,9 +536,14 @@ impl Ray {
     fn rough_mass(&self, c: usize, stride: usize) -> f64 {
         let last = self.r.len() - 1;
         let mut total = self.outside(c, stride, last) * self.tail[last];
-        for n in 0..last {
-            total +=
-                0.5 * (self.outside(c, stride, n) + self.outside(c, stride, n + 1)) * (self.tail[n] - self.tail[n + 1]);
+        // the same terms in the same order as `interval_terms`, each flag computed once
+        let flag = |rec: &[f64]| if rec[0].abs() < rec[1 + c] { 1.0 } else { 0.0 };
+        let mut recs = self.rec.chunks_exact(stride);
+        let mut before = recs.next().map_or(0.0, flag);
+        for (rec, t) in recs.zip(self.tail.windows(2)) {
+            let after = flag(rec);
+            total += 0.5 * (before + after) * (t[0] - t[1]);
+            before = after;
         }
         total
     }
@@ -913,6 +940,52 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
     rays
 }
 
+/// Whether interferer `j`'s null matters at a sample with record `rec` (see
+/// [`add_interferer_nulls`]): in some state the sample is in outage, `j` carries at
+/// least [`NULL_DOMINANT`] of `gamma_th (I + N_c)` and, without `j`, the signal would
+/// come within [`NULL_RELEVANCE`] of the threshold.
+fn null_relevant(links: &LinkSet, nc: usize, j: usize, rec: &[f64]) -> bool {
+    let (phi, a) = (rec[0], rec[1 + nc + j]);
+    let removed = links.gamma_th * links.tx_weight[j] * a * a;
+    (0..nc).any(|c| {
+        let tau2 = rec[1 + c] * rec[1 + c];
+        phi * phi < tau2 && removed >= NULL_DOMINANT * tau2 && phi * phi >= NULL_RELEVANCE * (tau2 - removed)
+    })
+}
+
+/// Per state, the `tau_c^2` below which no interferer of link `i` can carry
+/// [`NULL_DOMINANT`] (a half) of `gamma_th (I + N_c)`: that needs `I >= N_c`, so
+/// `tau_c^2 >= 2 gamma_th N_c`; the screen is at 1.9 times `gamma_th N_c`, far from any
+/// rounding of the sums, so it rejects only samples that [`null_relevant`] rejects.
+fn null_screen(plan: &Plan<'_>, i: usize) -> [f64; 2] {
+    let mut dominance = [f64::INFINITY; 2];
+    for (c, floor) in dominance.iter_mut().enumerate().take(plan.nc) {
+        *floor = 1.9 * plan.links.gamma_th * plan.noise[c * plan.links.m + i];
+    }
+    dominance
+}
+
+/// Whether some interferer could matter at a sample: its strongest interferer is
+/// relevant there. `dominance` (from [`null_screen`]) skips the search for the strongest
+/// where no interferer can dominate; `[0.0; 2]` turns the screen off.
+fn null_candidate(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], rec: &[f64]) -> bool {
+    let phi2 = rec[0] * rec[0];
+    (0..nc).any(|c| {
+        let tau2 = rec[1 + c] * rec[1 + c];
+        phi2 < tau2 && tau2 >= dominance[c]
+    }) && {
+        let mut strongest = 0;
+        let mut most = f64::NEG_INFINITY;
+        for j in (0..links.m).filter(|&j| j != i) {
+            let w = links.tx_weight[j] * rec[1 + nc + j] * rec[1 + nc + j];
+            if w > most {
+                (strongest, most) = (j, w);
+            }
+        }
+        null_relevant(links, nc, strongest, rec)
+    }
+}
+
 /// Step 2: zeros of interferer amplitudes that can open a gap in an outage stretch,
 /// added to the rays' samples. Interferer j matters on a sample interval when one
 /// of its ends is in outage, j carries at least [`NULL_DOMINANT`] of the threshold
@@ -929,14 +1002,8 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
         return;
     }
     let point = |d: usize, r: f64| [r * dirs[d].0, r * dirs[d].1];
-    let relevant = |j: usize, rec: &[f64]| {
-        let (phi, a) = (rec[0], rec[1 + nc + j]);
-        let removed = links.gamma_th * links.tx_weight[j] * a * a;
-        (0..nc).any(|c| {
-            let tau2 = rec[1 + c] * rec[1 + c];
-            phi * phi < tau2 && removed >= NULL_DOMINANT * tau2 && phi * phi >= NULL_RELEVANCE * (tau2 - removed)
-        })
-    };
+    let relevant = |j: usize, rec: &[f64]| null_relevant(links, nc, j, rec);
+    let dominance = null_screen(plan, i);
     let mut brackets: Vec<(usize, usize, Bracket)> = Vec::new();
     let mut vertices: Vec<(usize, usize, [f64; 3], [f64; 3])> = Vec::new();
     let mut candidate = Vec::new();
@@ -945,19 +1012,7 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
         // samples where some interferer could matter (the strongest one decides)
         candidate.clear();
         for n in 0..ray.r.len() {
-            let rec = rec(n);
-            let phi2 = rec[0] * rec[0];
-            let ok = (0..nc).any(|c| phi2 < rec[1 + c] * rec[1 + c]) && {
-                let mut strongest = 0;
-                let mut most = f64::NEG_INFINITY;
-                for j in (0..m).filter(|&j| j != i) {
-                    let w = links.tx_weight[j] * rec[1 + nc + j] * rec[1 + nc + j];
-                    if w > most {
-                        (strongest, most) = (j, w);
-                    }
-                }
-                relevant(strongest, rec)
-            };
+            let ok = null_candidate(links, i, nc, &dominance, rec(n));
             candidate.push(ok);
         }
         if !candidate.iter().any(|&c| c) {
@@ -1072,26 +1127,38 @@ fn brackets_and_probes(
     stride: usize,
     min_tail: &[f64],
 ) -> (Vec<Bracket>, Vec<Probe>, Vec<f64>) {
-    let mut brackets = Vec::new();
-    let mut probes = Vec::new();
+    // room for a few roots and probes per margin without growing
+    let mut brackets = Vec::with_capacity(4 * rays.len() * items.nc);
+    let mut probes = Vec::with_capacity(2 * rays.len() * items.nc);
     let mut near = vec![0.0f64; rays.len() * items.nc];
-    let mut g = Vec::new();
+    // both margins of one state along the ray, computed in one pass over its records
+    let longest = rays.iter().map(|ray| ray.r.len()).max().unwrap_or(0);
+    let (mut lower, mut upper) = (vec![0.0; longest], vec![0.0; longest]);
     for (d, ray) in rays.iter().enumerate() {
-        let r = &ray.r;
+        let r = &ray.r[..];
+        let n = r.len();
         for c in 0..items.nc {
             let slot = d * items.nc + c;
-            for s in 0..2 {
+            for ((lo, up), rec) in lower.iter_mut().zip(upper.iter_mut()).zip(ray.rec.chunks_exact(stride)) {
+                let (phi, tau) = (rec[0], rec[1 + c]);
+                *lo = phi - tau;
+                *up = phi + tau;
+            }
+            for (s, g) in [&lower[..n], &upper[..n]].into_iter().enumerate() {
                 let item = items.id(d, c, s);
-                g.clear();
-                g.extend(ray.rec.chunks(stride).map(|rec| items.margin(item, rec)));
-                for j in 0..r.len() - 1 {
-                    if (g[j] < 0.0) != (g[j + 1] < 0.0) {
-                        let guess = inverse_interpolation(r, &g, j);
-                        brackets.push(Bracket::new(item, r[j], g[j], r[j + 1], g[j + 1], guess));
+                for (j, (&g0, &g1)) in g.iter().zip(&g[1..]).enumerate() {
+                    if (g0 < 0.0) != (g1 < 0.0) {
+                        let guess = inverse_interpolation(r, g, j);
+                        brackets.push(Bracket::new(item, r[j], g0, r[j + 1], g1, guess));
                     }
                 }
-                for j in 1..r.len() - 1 {
-                    let f = [g[j - 1], g[j], g[j + 1]];
+                for (k, ((&f0, &f1), &f2)) in g.iter().zip(&g[1..]).zip(&g[2.min(n)..]).enumerate() {
+                    // the magnitudes first: most samples are not an extremum toward zero
+                    if !(f1.abs() < f0.abs() && f1.abs() <= f2.abs()) {
+                        continue;
+                    }
+                    let j = k + 1;
+                    let f = [f0, f1, f2];
                     if let Some(sign) = extremum_toward_zero(&f) {
                         let x = [r[j - 1], r[j], r[j + 1]];
                         if probe_wanted(&x, &f, sign).is_some() {
@@ -1902,6 +1969,45 @@ mod tests {
     /// blocks) get the same bits as each point alone in a block of `LANES`, records and
     /// margins, for counts around both block sizes.
     #[test]
+    fn null_screen_rejects_only_what_relevance_rejects() {
+        // the screen of `null_candidate` against the same predicate without it, on a
+        // polar grid of fluctuations at an interference-limited position near the flight
+        // box's corner (an env flight's) and an open one; and the grid must hold
+        // candidates with `tau^2` below 3 gamma_th N, where a screen three times too
+        // coarse would reject them
+        let sbs = vec![[122.0, 137.0], [91.0, 109.4], [81.5, 140.3], [122.4, 0.4], [128.6, 5.0], [109.4, 26.3]];
+        let mut close_calls = 0;
+        for (uav, nlos) in
+            [([136.7, 142.4, 124.2], None), ([136.7, 142.4, 124.2], Some(10.0)), ([70.0, 75.0, 90.0], None)]
+        {
+            let sc = Scenario { nlos_loss_db: nlos, ..Scenario::default() };
+            let links = LinkSet::new(&sc, &job(uav, sbs.clone()).topology, None, Geometry::Exact3d).unwrap();
+            let sigma = sc.sigma_theta_rad();
+            let plan = Plan::new(&links, state_noise(&links), sigma, 0.01, 0.2, 1e-2, 1e-12);
+            let (stride, nc) = (plan.records.stride(), plan.nc);
+            let pts: Vec<[f64; 2]> = (0..64 * 48)
+                .map(|k| {
+                    let (r, w) = (4.0 * sigma * (k / 64) as f64 / 48.0, 2.0 * PI * (k % 64) as f64 / 64.0);
+                    [r * w.cos(), r * w.sin()]
+                })
+                .collect();
+            let mut recs = vec![0.0; pts.len() * stride];
+            for i in 0..links.m {
+                eval_link(&plan, i, &pts, &mut recs);
+                let dominance = null_screen(&plan, i);
+                for rec in recs.chunks_exact(stride) {
+                    let want = null_candidate(&links, i, nc, &[0.0; 2], rec);
+                    assert_eq!(null_candidate(&links, i, nc, &dominance, rec), want, "link {i} at {uav:?}");
+                    let tight =
+                        (0..nc).any(|c| rec[1 + c] * rec[1 + c] < 3.0 * links.gamma_th * plan.noise[c * links.m + i]);
+                    close_calls += usize::from(want && tight);
+                }
+            }
+        }
+        assert!(close_calls > 0, "no candidate near the screen's edge: the test would not see a coarser screen");
+    }
+
+    #[test]
     fn small_blocks_give_the_same_bits() {
         let sc = Scenario { nlos_loss_db: Some(10.0), ..Scenario::default() };
         let j = job([70.0, 75.0, 90.0], vec![[60.0, 50.0], [120.0, 90.0], [20.0, 130.0]]);
@@ -1923,9 +2029,8 @@ mod tests {
                 eval_margins(&plan, i, &pts, &mut margins);
                 for (k, p) in pts.iter().enumerate() {
                     let mut alone = vec![f64::NAN; stride];
-                    for_blocks::<LANES>(&plan, i, std::slice::from_ref(p), |first, n, amp, phi, tau| {
-                        write_records(&mut alone, (stride, links.m, nc), first, n, amp, phi, tau);
-                    });
+                    let shape = (stride, links.m, nc);
+                    for_blocks::<LANES>(&plan, i, std::slice::from_ref(p), &mut RecordsOut { out: &mut alone, shape });
                     assert_eq!(
                         bits(&recs[k * stride..(k + 1) * stride]),
                         bits(&alone),
