@@ -11,6 +11,7 @@ use std::f64::consts::PI;
 
 use crate::error::{ensure_finite, CoreError, Result};
 use crate::simd::dispatched;
+use crate::trig::sin_medium;
 
 /// Scale and clip of the panel-frame coordinates of another SBS (pair features 0, 1).
 const PAIR_SCALE: f64 = 10.0;
@@ -77,40 +78,41 @@ impl Dense {
         self.bias.len()
     }
 
-    /// `out = W x + b`, then ReLU when `relu` (each output sums its terms in input order,
-    /// then adds the bias). The usual widths get a fixed-size accumulator that stays in
-    /// registers; through memory, each input's update waited on the previous store.
+    /// `out = x W^T + b` for the row blocks of `x`, then ReLU when `relu`. A block is
+    /// `BLOCK` rows stored column by column (`[column][row]`, see [`at`]), `inputs` columns
+    /// in `x`, `outputs` in `out`: the rows of a block fill the lanes of one vector, and
+    /// each weight is loaded once per block. Every output sums its terms in input order
+    /// from 0, then adds the bias: the same bits as one row at a time.
     #[inline(always)]
-    fn apply(&self, x: &[f64], out: &mut [f64], relu: bool) {
-        match self.bias.len() {
-            16 => self.apply_fixed::<16>(x, out, relu),
-            32 => self.apply_fixed::<32>(x, out, relu),
-            n => {
-                out.iter_mut().for_each(|o| *o = 0.0);
-                for (column, v) in self.transposed.chunks_exact(n).zip(x) {
-                    for (o, w) in out.iter_mut().zip(column) {
-                        *o += w * v;
-                    }
-                }
-                for (o, b) in out.iter_mut().zip(&self.bias) {
-                    let y = *o + b;
-                    *o = if relu { y.max(0.0) } else { y };
-                }
+    fn apply_blocks(&self, x: &[f64], out: &mut [f64], relu: bool) {
+        let n = self.outputs();
+        let wide = n - n % BLOCK_OUTPUTS;
+        for (xb, ob) in x.chunks_exact(self.inputs * BLOCK).zip(out.chunks_exact_mut(n * BLOCK)) {
+            for o0 in (0..wide).step_by(BLOCK_OUTPUTS) {
+                self.block::<BLOCK_OUTPUTS>(xb, o0, ob, relu);
+            }
+            for o0 in wide..n {
+                self.block::<1>(xb, o0, ob, relu);
             }
         }
     }
 
+    /// Outputs `o0..o0 + O` of one block of [`Self::apply_blocks`].
     #[inline(always)]
-    fn apply_fixed<const N: usize>(&self, x: &[f64], out: &mut [f64], relu: bool) {
-        let mut acc = [0.0; N];
-        for (column, v) in self.transposed.chunks_exact(N).zip(x) {
-            for (a, w) in acc.iter_mut().zip(column) {
-                *a += w * v;
+    fn block<const O: usize>(&self, xb: &[f64], o0: usize, ob: &mut [f64], relu: bool) {
+        let mut acc = [[0.0; BLOCK]; O];
+        for (column, xv) in self.transposed.chunks_exact(self.outputs()).zip(xb.chunks_exact(BLOCK)) {
+            for (a, w) in acc.iter_mut().zip(&column[o0..o0 + O]) {
+                for (a, x) in a.iter_mut().zip(xv) {
+                    *a += w * x;
+                }
             }
         }
-        for ((o, a), b) in out.iter_mut().zip(&acc).zip(&self.bias) {
-            let y = a + b;
-            *o = if relu { y.max(0.0) } else { y };
+        for ((a, b), dst) in acc.iter().zip(&self.bias[o0..o0 + O]).zip(ob[o0 * BLOCK..].chunks_exact_mut(BLOCK)) {
+            for (d, a) in dst.iter_mut().zip(a) {
+                let y = a + b;
+                *d = if relu { y.max(0.0) } else { y };
+            }
         }
     }
 }
@@ -124,14 +126,17 @@ pub struct HoverValue {
     link: Vec<Dense>,
 }
 
-/// numpy's normalised sinc, `sin(pi x) / (pi x)`, 1 at 0.
+/// numpy's normalised sinc, `sin(pi x) / (pi x)`, 1 at 0 (a select, not a branch, so the
+/// pair loop vectorises; `sin_medium` is libm's sine to an ulp or two).
 #[inline(always)]
 fn sinc(x: f64) -> f64 {
-    if x == 0.0 {
-        return 1.0;
-    }
     let y = PI * x;
-    y.sin() / y
+    let v = sin_medium(y) / y;
+    if x == 0.0 {
+        1.0
+    } else {
+        v
+    }
 }
 
 /// `D_N(pi c) = sinc(N c / 2) / sinc(c / 2)`, as the numpy reference writes it, and the
@@ -139,7 +144,7 @@ fn sinc(x: f64) -> f64 {
 #[inline(always)]
 fn dirichlet_and_envelope(n: f64, c: f64) -> (f64, f64) {
     let half = PI * (c / 2.0);
-    let sin_half = half.sin();
+    let sin_half = sin_medium(half);
     let denominator = if c == 0.0 { 1.0 } else { sin_half / half };
     let s = n * sin_half;
     (sinc(n * c / 2.0) / denominator, 1.0 / (s * s).max(1.0))
@@ -155,40 +160,86 @@ fn softplus(x: f64) -> f64 {
     }
 }
 
-/// Per-link and per-pair features of one hover point (`features` in the Python module).
-struct Scratch {
+/// Points whose features and layers are computed as one batch: the layers then run as
+/// (rows x in) by (in x out) products whose weights stay in registers across rows, and
+/// the buffers of a batch (a few tens of kB for 6 SBSs) stay in the L1/L2 cache.
+const CHUNK: usize = 8;
+
+/// Rows of a block of [`Dense::apply_blocks`] (the lanes of an AVX2 vector), and the
+/// outputs computed together (eight accumulators in registers).
+const BLOCK: usize = 4;
+const BLOCK_OUTPUTS: usize = 8;
+
+/// Where element (`row`, `column`) of a matrix `width` columns wide lies in the block
+/// layout: blocks of `BLOCK` rows, each stored column by column.
+#[inline(always)]
+fn at(row: usize, column: usize, width: usize) -> usize {
+    ((row / BLOCK) * width + column) * BLOCK + row % BLOCK
+}
+
+/// Row blocks holding `rows` rows.
+fn blocks(rows: usize) -> usize {
+    rows.div_ceil(BLOCK)
+}
+
+/// Work buffers of one batch of points (`CHUNK` at most), reused across batches.
+struct Workspace {
+    m: usize,
     length: Vec<f64>,
     unit: Vec<[f64; 3]>,
     frame_x: Vec<[f64; 3]>,
     frame_y: Vec<[f64; 3]>,
-    own: Vec<f64>,
-    pair: Vec<f64>,
+    /// `acos` of the angle between links i < j in units of 10 degrees (symmetric: the dot
+    /// product of two unit vectors is the same bits either way round).
+    angle: Vec<f64>,
+    /// One point's panel-frame coordinates of the pairs (rows (i, j != i)), their array
+    /// factors and side-lobe envelopes.
+    cx: Vec<f64>,
+    cy: Vec<f64>,
+    gain: Vec<f64>,
+    envelope: Vec<f64>,
+    /// One point's own features (M) and pair features (rows (i, j != i)).
+    own: Vec<[f64; OWN_FEATURES]>,
+    pair: Vec<[f64; PAIR_FEATURES]>,
+    /// Pair features of the batch, rows (point, i, j != i), in the block layout.
+    pair_rows: Vec<f64>,
+    /// Link inputs of the batch, rows (point, i): the own features, then the pair layers'
+    /// sum over j; block layout.
+    link_rows: Vec<f64>,
     hidden: [Vec<f64>; 2],
-    summed: Vec<f64>,
-    link_in: Vec<f64>,
+    link_out: Vec<f64>,
 }
 
-/// `layers` applied in turn to `input` (ReLU after each, the last one too when
-/// `relu_last`), ping-ponging between the buffers `a` and `b`; the output slice.
+/// `layers` applied in turn to the row blocks of `input` (ReLU after each, the last one
+/// too when `relu_last`), ping-ponging between the buffers `a` and `b`; the output blocks.
 #[inline(always)]
-fn forward<'a>(layers: &[Dense], input: &[f64], a: &'a mut [f64], b: &'a mut [f64], relu_last: bool) -> &'a [f64] {
+fn forward_blocks<'a>(
+    layers: &[Dense],
+    input: &[f64],
+    blocks: usize,
+    a: &'a mut [f64],
+    b: &'a mut [f64],
+    relu_last: bool,
+) -> &'a [f64] {
     let last = layers.len() - 1;
-    layers[0].apply(input, &mut a[..layers[0].outputs()], relu_last || last > 0);
+    let size = |width: usize| blocks * BLOCK * width;
+    layers[0].apply_blocks(input, &mut a[..size(layers[0].outputs())], relu_last || last > 0);
     let mut in_a = true;
     for (k, layer) in layers.iter().enumerate().skip(1) {
         let relu = relu_last || k < last;
+        let n = size(layer.outputs());
         if in_a {
-            layer.apply(&a[..layer.inputs], &mut b[..layer.outputs()], relu);
+            layer.apply_blocks(&a[..size(layer.inputs)], &mut b[..n], relu);
         } else {
-            layer.apply(&b[..layer.inputs], &mut a[..layer.outputs()], relu);
+            layer.apply_blocks(&b[..size(layer.inputs)], &mut a[..n], relu);
         }
         in_a = !in_a;
     }
-    let width = layers[last].outputs();
+    let n = size(layers[last].outputs());
     if in_a {
-        &a[..width]
+        &a[..n]
     } else {
-        &b[..width]
+        &b[..n]
     }
 }
 
@@ -251,28 +302,42 @@ impl HoverValue {
         Ok(HoverValue { snr, pair, link })
     }
 
-    fn scratch(&self, m: usize) -> Scratch {
+    fn link_inputs(&self) -> usize {
+        OWN_FEATURES + self.pair.last().map_or(0, Dense::outputs)
+    }
+
+    fn workspace(&self, m: usize) -> Workspace {
         let widest = self.pair.iter().chain(&self.link).map(Dense::outputs).max().unwrap_or(1).max(PAIR_FEATURES);
-        let pair_out = self.pair.last().map_or(0, Dense::outputs);
-        Scratch {
+        let link_rows = blocks(CHUNK * m) * BLOCK;
+        let pair_rows = m.saturating_sub(1) * link_rows;
+        Workspace {
+            m,
             length: vec![0.0; m],
             unit: vec![[0.0; 3]; m],
             frame_x: vec![[0.0; 3]; m],
             frame_y: vec![[0.0; 3]; m],
-            own: vec![0.0; m * OWN_FEATURES],
-            pair: vec![0.0; m * m * PAIR_FEATURES],
-            hidden: [vec![0.0; widest], vec![0.0; widest]],
-            summed: vec![0.0; pair_out],
-            link_in: vec![0.0; OWN_FEATURES + pair_out],
+            angle: vec![0.0; m * m],
+            cx: vec![0.0; m * m.saturating_sub(1)],
+            cy: vec![0.0; m * m.saturating_sub(1)],
+            gain: vec![0.0; m * m.saturating_sub(1)],
+            envelope: vec![0.0; m * m.saturating_sub(1)],
+            own: vec![[0.0; OWN_FEATURES]; m],
+            pair: vec![[0.0; PAIR_FEATURES]; m * m.saturating_sub(1)],
+            pair_rows: vec![0.0; pair_rows * PAIR_FEATURES],
+            link_rows: vec![0.0; link_rows * self.link_inputs()],
+            hidden: [vec![0.0; pair_rows.max(link_rows) * widest], vec![0.0; pair_rows.max(link_rows) * widest]],
+            link_out: vec![0.0; link_rows],
         }
     }
 
-    /// The own features (M x 6) and pair features (M x M x 4, `[i][j]`: S_i in antenna
-    /// j's frame; the diagonal unused) of the hover point `p` for the SBSs `sbs`.
+    /// The own features (M rows of 6, into `s.own`) and the pair features (M (M - 1) rows
+    /// of 4, into `s.pair`, rows (i, j != i): S_i in antenna j's frame) of the hover point
+    /// `p` for the SBSs `sbs`.
     #[inline(always)]
-    fn features(&self, p: &[f64; 3], sbs: &[[f64; 2]], s: &mut Scratch) {
+    fn features(&self, p: &[f64; 3], sbs: &[[f64; 2]], s: &mut Workspace) {
         let m = sbs.len();
         let n = f64::from(self.snr.n_uav);
+        let log_los_a = self.snr.los_a.ln();
         for (i, q) in sbs.iter().enumerate() {
             let d = [q[0] - p[0], q[1] - p[1], -p[2]];
             let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
@@ -287,31 +352,48 @@ impl HoverValue {
             s.frame_y[i] = yp;
         }
         for i in 0..m {
-            let (mut interference, mut side_lobes) = (0.0, 0.0);
-            for j in 0..m {
-                let cx = dot(&s.unit[i], &s.frame_x[j]);
-                let cy = dot(&s.unit[i], &s.frame_y[j]);
+            for j in i + 1..m {
                 let cos = dot(&s.unit[i], &s.unit[j]).clamp(-1.0, 1.0);
-                let (dx, ex) = dirichlet_and_envelope(n, cx);
-                let (dy, ey) = dirichlet_and_envelope(n, cy);
-                let d = dx * dy;
-                let gain = d * d;
-                if j != i {
-                    interference += gain;
-                    side_lobes += ex * ey;
-                }
-                let f = &mut s.pair[(i * m + j) * PAIR_FEATURES..][..PAIR_FEATURES];
+                s.angle[i * m + j] = cos.acos() * (18.0 / PI);
+            }
+        }
+        // the diagonal (j = i) is neither a pair nor interference; rows (i, j != i)
+        let mut row = 0;
+        for i in 0..m {
+            for j in (0..m).filter(|&j| j != i) {
+                s.cx[row] = dot(&s.unit[i], &s.frame_x[j]);
+                s.cy[row] = dot(&s.unit[i], &s.frame_y[j]);
+                row += 1;
+            }
+        }
+        // the array factors of every pair in one branch-free loop (vectorised)
+        for (((cx, cy), gain), env) in s.cx.iter().zip(&s.cy).zip(&mut s.gain).zip(&mut s.envelope) {
+            let (dx, ex) = dirichlet_and_envelope(n, *cx);
+            let (dy, ey) = dirichlet_and_envelope(n, *cy);
+            let d = dx * dy;
+            *gain = d * d;
+            *env = ex * ey;
+        }
+        let mut row = 0;
+        for i in 0..m {
+            let (mut interference, mut side_lobes) = (0.0, 0.0);
+            for j in (0..m).filter(|&j| j != i) {
+                let (cx, cy, gain) = (s.cx[row], s.cy[row], s.gain[row]);
+                interference += gain;
+                side_lobes += s.envelope[row];
+                let f = &mut s.pair[row];
                 f[0] = (PAIR_SCALE * cx).clamp(-PAIR_CLIP, PAIR_CLIP);
                 f[1] = (PAIR_SCALE * cy).clamp(-PAIR_CLIP, PAIR_CLIP);
-                f[2] = cos.acos() * (18.0 / PI);
+                f[2] = s.angle[i.min(j) * m + i.max(j)];
                 f[3] = gain.max(GAIN_FLOOR).log10() / 8.0;
+                row += 1;
             }
             let l = s.length[i];
             let elevation = (p[2] / l).clamp(-1.0, 1.0).asin();
             let log_snr = self.snr.log_c0 - 2.0 * l.ln() - self.snr.k_abs * l;
             let noise = (-log_snr).exp();
-            let t = self.snr.los_a.ln() - self.snr.los_b * (elevation * (180.0 / PI) - self.snr.los_a);
-            let own = &mut s.own[i * OWN_FEATURES..][..OWN_FEATURES];
+            let t = log_los_a - self.snr.los_b * (elevation * (180.0 / PI) - self.snr.los_a);
+            let own = &mut s.own[i];
             own[0] = (l / 100.0).ln();
             own[1] = elevation;
             own[2] = -softplus(-t) / 5.0; // log(1 - P_LoS)
@@ -321,77 +403,125 @@ impl HoverValue {
         }
     }
 
-    /// Predicted `log P_out,i` of each link at `p` into `out` (M).
+    /// Predicted `log P_out,i` of each link at the points of one batch (at most `CHUNK`)
+    /// into `s.link_out` (rows (point, i)).
     #[inline(always)]
-    fn per_link_at(&self, p: &[f64; 3], sbs: &[[f64; 2]], s: &mut Scratch, out: &mut [f64]) {
-        self.features(p, sbs, s);
-        let m = sbs.len();
-        let [a, b] = &mut s.hidden;
-        for (i, o) in out.iter_mut().enumerate() {
-            s.summed.iter_mut().for_each(|v| *v = 0.0);
-            if !self.pair.is_empty() {
-                for j in (0..m).filter(|&j| j != i) {
-                    let x = &s.pair[(i * m + j) * PAIR_FEATURES..][..PAIR_FEATURES];
-                    let h = forward(&self.pair, x, a, b, true);
-                    for (acc, v) in s.summed.iter_mut().zip(h) {
-                        *acc += v;
-                    }
+    fn per_link_batch(&self, points: &[[f64; 3]], sbs: &[[f64; 2]], s: &mut Workspace) {
+        let m = s.m;
+        let width = self.link_inputs();
+        // link rows (point, i); pair rows (j != i, then the link), so that one block of
+        // pair rows holds the same j-th other link of four links and the sum over j adds
+        // whole blocks (in the order j = 0, 1, ..., as one link at a time would)
+        let links = blocks(points.len() * m) * BLOCK;
+        for (c, p) in points.iter().enumerate() {
+            self.features(p, sbs, s);
+            for (i, own) in s.own.iter().enumerate() {
+                for (f, v) in own.iter().enumerate() {
+                    s.link_rows[at(c * m + i, f, width)] = *v;
                 }
             }
-            s.link_in[..OWN_FEATURES].copy_from_slice(&s.own[i * OWN_FEATURES..][..OWN_FEATURES]);
-            s.link_in[OWN_FEATURES..].copy_from_slice(&s.summed);
-            *o = forward(&self.link, &s.link_in, a, b, false)[0];
+            for (r, pair) in s.pair.iter().enumerate() {
+                let (i, jj) = (r / (m - 1), r % (m - 1));
+                for (f, v) in pair.iter().enumerate() {
+                    s.pair_rows[at(jj * links + c * m + i, f, PAIR_FEATURES)] = *v;
+                }
+            }
         }
+        let [a, b] = &mut s.hidden;
+        if !self.pair.is_empty() {
+            let n = (m - 1) * links / BLOCK;
+            let h = forward_blocks(&self.pair, &s.pair_rows[..n * BLOCK * PAIR_FEATURES], n, a, b, true);
+            let pw = width - OWN_FEATURES;
+            for first in (0..links).step_by(BLOCK) {
+                for o in 0..pw {
+                    let mut acc = [0.0; BLOCK];
+                    for jj in 0..m - 1 {
+                        for (acc, v) in acc.iter_mut().zip(&h[at(jj * links + first, o, pw)..][..BLOCK]) {
+                            *acc += v;
+                        }
+                    }
+                    s.link_rows[at(first, OWN_FEATURES + o, width)..][..BLOCK].copy_from_slice(&acc);
+                }
+            }
+        }
+        let rows = points.len() * m;
+        let n = blocks(rows);
+        let out = forward_blocks(&self.link, &s.link_rows[..n * BLOCK * width], n, a, b, false);
+        // one output column: the block layout is the row order
+        s.link_out[..rows].copy_from_slice(&out[..rows]);
     }
 
     /// Predicted `log P_out,i` (K x M, row-major) at `points` for the SBSs `sbs`.
     pub fn per_link(&self, points: &[[f64; 3]], sbs: &[[f64; 2]]) -> Result<Vec<f64>> {
         check(points, sbs)?;
-        let m = sbs.len();
-        let mut s = self.scratch_checked(m)?;
-        let mut out = crate::memory::try_filled("points", points.len() * m, 0.0)?;
-        let mut links = vec![0.0; m];
-        evaluate(self, points, sbs, &mut s, &mut links, &mut out, false);
+        let mut s = self.workspace_checked(sbs.len())?;
+        let mut out = crate::memory::try_filled("points", points.len() * sbs.len(), 0.0)?;
+        evaluate(self, points, sbs, &mut s, &mut out, false);
         Ok(out)
     }
 
     /// Predicted `log max_i P_out,i` (K): the max over the links of [`Self::per_link`].
     pub fn network(&self, points: &[[f64; 3]], sbs: &[[f64; 2]]) -> Result<Vec<f64>> {
         check(points, sbs)?;
-        let m = sbs.len();
-        let mut s = self.scratch_checked(m)?;
+        let mut s = self.workspace_checked(sbs.len())?;
         let mut out = crate::memory::try_filled("points", points.len(), 0.0)?;
-        let mut links = vec![0.0; m];
-        evaluate(self, points, sbs, &mut s, &mut links, &mut out, true);
+        evaluate(self, points, sbs, &mut s, &mut out, true);
         Ok(out)
     }
 
-    fn scratch_checked(&self, m: usize) -> Result<Scratch> {
-        crate::memory::check("sbs", format!("({m}, 2)"), 8.0 * (m * m * PAIR_FEATURES) as f64)?;
-        Ok(self.scratch(m))
+    /// The value of one topology's SBSs, for many calls with one set of buffers (the
+    /// decision's; `sbs` checked once here).
+    pub(crate) fn scorer<'a>(&'a self, sbs: &'a [[f64; 2]]) -> Result<Scorer<'a>> {
+        check(&[], sbs)?;
+        Ok(Scorer { value: self, sbs, work: self.workspace_checked(sbs.len())? })
+    }
+
+    fn workspace_checked(&self, m: usize) -> Result<Workspace> {
+        let widest = self.pair.iter().chain(&self.link).map(Dense::outputs).max().unwrap_or(1);
+        let bytes = 8.0 * (CHUNK * m * m * (PAIR_FEATURES + 2 * widest)) as f64;
+        crate::memory::check("sbs", format!("({m}, 2)"), bytes)?;
+        Ok(self.workspace(m))
+    }
+}
+
+/// [`HoverValue::network`] for one topology's SBSs, reusing its buffers across calls.
+pub(crate) struct Scorer<'a> {
+    value: &'a HoverValue,
+    sbs: &'a [[f64; 2]],
+    work: Workspace,
+}
+
+impl Scorer<'_> {
+    /// The network values at `points` into `out` (K). The points must be finite and above
+    /// the ground (the decision's are: clipped to a box above it).
+    pub(crate) fn network(&mut self, points: &[[f64; 3]], out: &mut [f64]) {
+        evaluate(self.value, points, self.sbs, &mut self.work, out, true);
     }
 }
 
 dispatched! {
-    /// Every point's per-link values into `out` (K x M), or their max (K) when `max`. The
-    /// vector unit is chosen at run time (`crate::simd`); the sums are never reassociated
-    /// or fused, so every variant computes the same bits.
+    /// Every point's per-link values into `out` (K x M), or their max (K) when `max`, in
+    /// batches of `CHUNK` points. The vector unit is chosen at run time (`crate::simd`);
+    /// the sums are never reassociated or fused, and every row of a batch is computed as
+    /// if alone, so every variant and every batch size computes the same bits.
     fn evaluate(
         value: &HoverValue,
         points: &[[f64; 3]],
         sbs: &[[f64; 2]],
-        s: &mut Scratch,
-        links: &mut [f64],
+        s: &mut Workspace,
         out: &mut [f64],
         max: bool,
     ) {
         let m = sbs.len();
-        for (k, p) in points.iter().enumerate() {
+        for (k, batch) in points.chunks(CHUNK).enumerate() {
+            value.per_link_batch(batch, sbs, s);
+            let links = &s.link_out[..batch.len() * m];
             if max {
-                value.per_link_at(p, sbs, s, links);
-                out[k] = links.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                for (o, point) in out[k * CHUNK..][..batch.len()].iter_mut().zip(links.chunks_exact(m)) {
+                    *o = point.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                }
             } else {
-                value.per_link_at(p, sbs, s, &mut out[k * m..(k + 1) * m]);
+                out[k * CHUNK * m..][..batch.len() * m].copy_from_slice(links);
             }
         }
     }
@@ -449,9 +579,10 @@ mod tests {
             assert_eq!(net[k], per[k * 3..k * 3 + 3].iter().copied().fold(f64::NEG_INFINITY, f64::max));
         }
         // one link: SINR without fluctuation is the SNR (no other antenna)
-        let mut s = v.scratch(1);
+        let mut s = v.workspace(1);
         v.features(&pts[0], &sbs[..1], &mut s);
-        assert!((s.own[4] - s.own[3]).abs() < 1e-15 && (s.own[5] - s.own[3]).abs() < 1e-15);
+        let own = s.own[0];
+        assert!((own[4] - own[3]).abs() < 1e-15 && (own[5] - own[3]).abs() < 1e-15);
     }
 
     #[test]

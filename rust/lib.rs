@@ -9,6 +9,7 @@ pub mod cancel;
 pub mod channel;
 pub mod error;
 pub mod geometry;
+pub mod hover_decision;
 pub mod hover_value;
 pub mod memory;
 pub mod outage;

@@ -74,6 +74,30 @@ pub fn sin_cos_turn(u: f64) -> (f64, f64) {
     (sign_sin * a, sign_cos * b)
 }
 
+/// pi/2 in parts (fdlibm's `pio2_1`, `pio2_2`, `pio2_3` of 33 bits each, so that `k` times
+/// each is exact for |k| < 2^20, and the rest `pio2_3t`).
+const PIO2_PARTS: [f64; 4] =
+    [1.570_796_326_734_125_6, 6.077_100_506_303_966e-11, 2.022_266_248_711_166_5e-21, 8.478_427_660_368_9e-32];
+
+/// `sin x` for |x| < 1e5 (within an ulp or two of libm's; tested): the reduction by the
+/// nearest multiple of pi/2 in three parts (Cody and Waite), then the quarter-turn
+/// polynomials, with the quadrant as selects, so loops over many arguments vectorise
+/// (libm's `sin` is a call per argument that also switches the rounding mode).
+#[inline(always)]
+pub fn sin_medium(x: f64) -> f64 {
+    let k = (x * std::f64::consts::FRAC_2_PI).round_ties_even();
+    let r = (((x - k * PIO2_PARTS[0]) - k * PIO2_PARTS[1]) - k * PIO2_PARTS[2]) - k * PIO2_PARTS[3];
+    let (s, c) = sin_cos_quarter(r);
+    // quadrant k mod 4 in 0..4, exactly, without an integer conversion
+    let q = k - 4.0 * (0.25 * k).floor();
+    let a = if q == 1.0 || q == 3.0 { c } else { s };
+    if q >= 2.0 {
+        -a
+    } else {
+        a
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -97,6 +121,30 @@ mod tests {
             let (a, b) = (sin_cos_turn(u), by_match(u));
             assert!(a.0.to_bits() == b.0.to_bits() && a.1.to_bits() == b.1.to_bits(), "u = {u}");
         }
+    }
+
+    #[test]
+    fn sin_medium_is_libm_to_an_ulp_or_two() {
+        // every quadrant, the multiples of pi/2 and pi themselves, and tiny arguments
+        let mut worst = 0.0f64;
+        for k in -400_000..=400_000 {
+            for x in [k as f64 * 3.1e-4, k as f64 * std::f64::consts::FRAC_PI_2 * 1e-3, k as f64 * 1e-12] {
+                let (got, want) = (sin_medium(x), x.sin());
+                let ulp = f64::EPSILON * want.abs().max(f64::MIN_POSITIVE);
+                worst = worst.max((got - want).abs() / ulp);
+            }
+        }
+        for k in -64..=64 {
+            let x = k as f64 * std::f64::consts::FRAC_PI_2;
+            assert!(
+                (sin_medium(x) - x.sin()).abs() <= 2.0 * f64::EPSILON * x.sin().abs().max(1e-300),
+                "x = {x}: {} against {}",
+                sin_medium(x),
+                x.sin()
+            );
+        }
+        assert!(worst <= 2.0, "worst error {worst} ulp");
+        assert_eq!(sin_medium(0.0), 0.0);
     }
 
     #[test]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import thzcore
-from thzcore import channel
+from thzcore import _core, channel
 from thzcore import hover_value as hv
 from thzcore.evaluation import topology
 
@@ -340,3 +340,73 @@ def test_bad_input_to_the_rust_value_is_a_value_error_naming_the_field():
         hv.HoverValueNetwork(SNR, net.pair, ((net.link[0][0][:, :-1], net.link[0][1]), *net.link[1:]))
     with pytest.raises(ValueError, match=r"pair\[1\]\.bias"):
         hv.HoverValueNetwork(SNR, (net.pair[0], (net.pair[1][0], net.pair[1][1][:-1])), net.link)
+
+
+def test_the_rust_decision_is_the_loop_over_the_same_value():
+    """``best_candidate`` with a network runs the whole decision in one Rust call; the
+    Python loop (``best_candidate_loop``) over the same Rust value is a second
+    implementation of the same steps: the same waypoint to the last bit, for the shipped
+    value and a random one, with and without the caller's point, for other polish
+    settings and for SBSs whose candidates clip to the box."""
+    from thzcore import pilot as pilot_mod
+    from thzcore.evaluation import start_point
+
+    shipped = pilot_mod.load().value
+    assert shipped is not None
+    cases = [(shipped, seed, hv.POLISH_STARTS, hv.POLISH_STEPS_M) for seed in range(1000, 1012)]
+    cases += [(_random_network(seed), seed, 1 + seed % 4, (6.0, 3.0, 0.0, 1.5)) for seed in range(6)]
+    for value, seed, starts, steps in cases:
+        sbs = topology(SC, seed) if seed >= 1000 else _draws(seed)[1]
+        for extra in (start_point(SC)[None, :], np.array([[-5.0, 200.0, 10.0], [75.0, 75.0, 300.0]]), None):
+            new = hv.best_candidate(value, sbs, extra=extra, starts=starts, steps_m=steps)
+            old = hv.best_candidate_loop(value, sbs, extra=extra, starts=starts, steps_m=steps)
+            assert new.tolist() == old.tolist(), (seed, starts, extra)
+
+
+def test_the_rust_candidates_are_the_numpy_ones():
+    box = (SC.area_m, SC.h_min, SC.h_max)
+    for seed in range(8):
+        sbs = _draws(seed)[1]
+        for altitudes in (hv.ALTITUDES, (10.0, 200.0, 64.5)):
+            got = _core.hover_candidates(
+                sbs, area_m=box[0], h_min=box[1], h_max=box[2], grid_xy=hv.GRID_XY, altitudes=list(altitudes)
+            )
+            saved = hv.ALTITUDES
+            try:
+                hv.ALTITUDES = altitudes  # type: ignore[misc]
+                want = hv.fixed_candidates(box, sbs)
+            finally:
+                hv.ALTITUDES = saved  # type: ignore[misc]
+            assert got.shape == want.shape and got.tobytes() == want.tobytes(), seed
+
+
+def test_bad_input_to_the_rust_decision_is_a_value_error_naming_the_field():
+    net = _random_network(2)
+    sbs = topology(SC, 1001)
+    ok = dict(
+        area_m=SC.area_m,
+        h_min=SC.h_min,
+        h_max=SC.h_max,
+        grid_xy=4,
+        altitudes=[50.0],
+        starts=2,
+        steps_m=[1.0],
+    )
+    extra = np.array([[10.0, 10.0, 50.0]])
+    assert net.core.best_candidate(sbs, extra, **ok).shape == (3,)
+    for field, bad in (
+        ("h_min", 0.0),
+        ("h_max", 10.0),
+        ("starts", 0),
+        ("grid_xy", -1),
+        ("steps_m", [float("nan")]),
+        ("altitudes", [float("inf")]),
+    ):
+        with pytest.raises(ValueError, match=field):
+            net.core.best_candidate(sbs, extra, **{**ok, field: bad})
+    with pytest.raises(ValueError, match="extra"):
+        net.core.best_candidate(sbs, np.array([[np.nan, 1.0, 50.0]]), **ok)
+    with pytest.raises(ValueError, match="extra"):
+        net.core.best_candidate(sbs, np.zeros((1, 2)), **ok)
+    with pytest.raises(ValueError, match="sbs"):
+        net.core.best_candidate(np.zeros((0, 2)), extra, **ok)

@@ -21,6 +21,7 @@ _Job = tuple[_F64, _F64, Sequence[int] | None]
 __all__ = [
     "CoreScenario",
     "HoverValue",
+    "hover_candidates",
     "g0",
     "g0_quadrature",
     "array_gain",
@@ -158,6 +159,26 @@ class HoverValue:
         """Predicted ``log P_out,i`` (K, M) at ``points`` (K, 3) above the ground for ``sbs`` (M, 2), M >= 1."""
     def network(self, points: _F64, sbs: _F64) -> _F64:
         """Predicted ``log max_i P_out,i`` (K,): the max over the links of ``per_link``."""
+    def best_candidate(
+        self,
+        sbs: _F64,
+        extra: _F64,
+        *,
+        area_m: float,
+        h_min: float,
+        h_max: float,
+        grid_xy: int,
+        altitudes: Sequence[float],
+        starts: int,
+        steps_m: Sequence[float],
+    ) -> _F64:
+        """The decision (``thzcore.hover_value.best_candidate``): the candidate (3,) m with the
+        lowest value among ``extra`` (n, 3) and the topology's candidates, after the polish."""
+
+def hover_candidates(
+    sbs: _F64, *, area_m: float, h_min: float, h_max: float, grid_xy: int, altitudes: Sequence[float]
+) -> _F64:
+    """The decision's candidates without the caller's (``thzcore.hover_value.fixed_candidates``), (n, 3) m."""
 
 class _SpatialAngles(TypedDict):
     theta_x: _F64

@@ -352,7 +352,38 @@ def best_candidate(
     """The candidate (3,) m with the lowest predicted network outage: the fixed candidates
     and ``extra`` (e.g. the actor's waypoint, (n, 3) m), then the ``starts`` best each
     polished by a 3 x 3 x 3 pattern at each half-width of ``steps_m`` (the pattern moves
-    to its best point, one batched value call per width)."""
+    to its best point, one batched value call per width).
+
+    A :class:`HoverValueNetwork` decides in one Rust call
+    (``thzcore._core.HoverValue.best_candidate``, rust/hover_decision.rs), the same steps
+    in the same order; any other value (:class:`NumpyReference`, a test's exact value) runs
+    :func:`best_candidate_loop`, the reference."""
+    if isinstance(value, HoverValueNetwork):
+        area, h_min, h_max = value.snr.box
+        pts = np.zeros((0, 3)) if extra is None else _f64(np.asarray(extra, dtype=np.float64).reshape(-1, 3))
+        return value.core.best_candidate(
+            _f64(sbs),
+            pts,
+            area_m=area,
+            h_min=h_min,
+            h_max=h_max,
+            grid_xy=GRID_XY,
+            altitudes=list(ALTITUDES),
+            starts=max(1, int(starts)),
+            steps_m=[float(s) for s in steps_m],
+        )
+    return best_candidate_loop(value, sbs, extra, starts, steps_m)
+
+
+def best_candidate_loop(
+    value: HoverValueNetwork | NumpyReference,
+    sbs: np.ndarray,
+    extra: np.ndarray | None = None,
+    starts: int = POLISH_STARTS,
+    steps_m: tuple[float, ...] = POLISH_STEPS_M,
+) -> np.ndarray:
+    """:func:`best_candidate` in numpy, one ``value.network`` call per stage: the reference
+    of the Rust decision (tested against it)."""
     area, h_min, h_max = value.snr.box
     lo = np.array([0.0, 0.0, h_min])
     hi = np.array([area, area, h_max])
@@ -399,6 +430,7 @@ __all__ = [
     "NumpyReference",
     "SnrModel",
     "best_candidate",
+    "best_candidate_loop",
     "features",
     "fixed_candidates",
     "from_arrays",

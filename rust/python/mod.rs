@@ -22,6 +22,7 @@ use crate::cancel::Cancel;
 use crate::channel::LinkSet;
 use crate::error::CoreError;
 use crate::geometry::Topology;
+use crate::hover_decision::{self, Search};
 use crate::hover_value::{Dense, HoverValue, SnrModel};
 use crate::memory;
 use crate::outage::{self as mc, Job, McOptions, OutageEstimate};
@@ -1114,12 +1115,83 @@ impl PyHoverValue {
         let out = py.detach(|| self.inner.network(&p, &s)).map_err(to_py)?;
         Ok(PyArray1::from_vec(py, out))
     }
+
+    /// The decision (`thzcore.hover_value.best_candidate`): the candidate (3,) m with the
+    /// lowest value among `extra` (n, 3) and the topology's candidates, after the polish.
+    #[pyo3(signature = (sbs, extra, *, area_m, h_min, h_max, grid_xy, altitudes, starts, steps_m))]
+    #[allow(clippy::too_many_arguments)]
+    fn best_candidate<'py>(
+        &self,
+        py: Python<'py>,
+        sbs: PyReadonlyArrayDyn<'py, f64>,
+        extra: PyReadonlyArrayDyn<'py, f64>,
+        area_m: f64,
+        h_min: f64,
+        h_max: f64,
+        grid_xy: Int,
+        altitudes: Vec<f64>,
+        starts: Int,
+        steps_m: Vec<f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let s = ground_points("sbs", &sbs, None)?;
+        let extra = points3("extra", &extra)?;
+        let search = Search {
+            area_m,
+            h_min,
+            h_max,
+            grid_xy: count_arg("grid_xy", grid_xy, 0, 1000)?,
+            altitudes,
+            starts: count_arg("starts", starts, 1, 1_000_000)?,
+            steps_m,
+        };
+        let best = py.detach(|| hover_decision::best_candidate(&self.inner, &s, &extra, &search)).map_err(to_py)?;
+        Ok(PyArray1::from_vec(py, best.to_vec()))
+    }
+}
+
+/// An integer count in `[lo, hi]`, else ValueError naming `field`.
+fn count_arg(field: &str, v: Int, lo: i64, hi: i64) -> PyResult<usize> {
+    let allowed = format!("an integer in [{lo}, {hi}]");
+    let v = v.value(field, &allowed)?;
+    if !(lo..=hi).contains(&v) {
+        return Err(to_py(CoreError::out_of_range(field, v, &allowed)));
+    }
+    Ok(v as usize)
+}
+
+/// The decision's candidates without the caller's (`thzcore.hover_value.fixed_candidates`),
+/// (n, 3) m.
+#[pyfunction]
+#[pyo3(signature = (sbs, *, area_m, h_min, h_max, grid_xy, altitudes))]
+fn hover_candidates<'py>(
+    py: Python<'py>,
+    sbs: PyReadonlyArrayDyn<'py, f64>,
+    area_m: f64,
+    h_min: f64,
+    h_max: f64,
+    grid_xy: Int,
+    altitudes: Vec<f64>,
+) -> PyResult<Bound<'py, PyArrayDyn<f64>>> {
+    let s = ground_points("sbs", &sbs, None)?;
+    let search = Search {
+        area_m,
+        h_min,
+        h_max,
+        grid_xy: count_arg("grid_xy", grid_xy, 0, 1000)?,
+        altitudes,
+        starts: 1,
+        steps_m: vec![],
+    };
+    let c = search.candidates_checked(&s).map_err(to_py)?;
+    let n = c.len();
+    PyArray1::from_vec(py, c.into_flattened()).reshape(vec![n, 3])
 }
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
     m.add_class::<PyHoverValue>()?;
+    m.add_function(wrap_pyfunction!(hover_candidates, m)?)?;
     m.add_function(wrap_pyfunction!(g0, m)?)?;
     m.add_function(wrap_pyfunction!(g0_quadrature, m)?)?;
     m.add_function(wrap_pyfunction!(array_gain, m)?)?;
