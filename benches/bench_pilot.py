@@ -8,9 +8,16 @@ and the observation's outage call (the env's quadrature at rtol 1e-2), which a p
 flying outside the env needs once per step; the decision that scores the
 candidates under the learned hover value (the first after a topology change; later ones
 reuse its answer) on 20 held-out topologies of 3-6 SBSs, wall and CPU time, with the Rust
-value (``thzcore._core.HoverValue``) and with the numpy reference it replaced
-(``thzcore.hover_value.NumpyReference``), interleaved per topology; and, for scale,
-the oracle's ``thzcore.optimum`` on one topology. Prints medians and the machine's load average.
+value (the whole decision in one call, ``thzcore._core.HoverValue.best_candidate``) and with
+the numpy reference it replaced (``thzcore.hover_value.NumpyReference``, scored by the
+Python loop), interleaved per topology; and, for scale, the oracle's ``thzcore.optimum``
+on one topology. Prints medians and the machine's load average.
+
+Measured (``--repeat 500``, load average 6.9 on 2 cores, shared): the scoring decision
+1.43 ms median, 6.1 ms max wall (CPU 1.38 ms, 2.2 ms) against 16.4 ms for the numpy
+reference, 11.3x per topology at the median (8.3x in a run at load 5.4; 3.6x with the
+previous Rust value, one value call per stage); ``pilot.act`` 0.12 ms, the observation's
+outage call 0.36 ms. Instruction counts of the decision alone: ``benches/hover_decision.rs``.
 """
 
 from __future__ import annotations

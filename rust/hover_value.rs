@@ -5,7 +5,12 @@
 //! against it); this one exists because the pilot scores about 150 candidates and then
 //! polishes the best few, and numpy's per-call overhead on those small (K, M, M) arrays
 //! made one decision cost about 14 ms for 3.3 MFLOP. The formulas follow the numpy code
-//! term by term (same sinc, same clips, same floors) so the two agree to round-off.
+//! term by term (same sinc, same clips, same floors) so the two agree to round-off; the
+//! sine is `trig::sin_medium` (libm's to 2 ulp, vectorised over a point's pairs).
+//!
+//! Points run in batches of `CHUNK`: their pair rows and link rows go through each layer
+//! as blocks of `BLOCK` rows (one AVX2 vector per output column), with every output
+//! summed in input order, so a point's values do not depend on the batch it falls in.
 
 use std::f64::consts::PI;
 

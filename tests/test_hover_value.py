@@ -410,3 +410,17 @@ def test_bad_input_to_the_rust_decision_is_a_value_error_naming_the_field():
         net.core.best_candidate(sbs, np.zeros((1, 2)), **ok)
     with pytest.raises(ValueError, match="sbs"):
         net.core.best_candidate(np.zeros((0, 2)), extra, **ok)
+
+
+def test_a_points_value_does_not_depend_on_the_batch_it_falls_in():
+    """The Rust value runs points in batches and rows in blocks: each point's values are
+    the same bits alone, in a partial batch and in a long one (what the decision's reuse
+    of a point's value relies on)."""
+    net = _random_network(3)
+    for seed in (1, 3, 5):
+        pts, sbs = _draws(seed)
+        pts = np.vstack([pts, pts[::-1]])
+        together = net.per_link(pts, sbs)
+        alone = np.vstack([net.per_link(p[None, :], sbs) for p in pts])
+        partial = net.per_link(pts[:5], sbs)
+        assert together.tobytes() == alone.tobytes() and partial.tobytes() == together[:5].tobytes(), seed

@@ -39,7 +39,9 @@ the Rust forward pass (``thzcore._core.HoverValue``, rust/hover_value.rs), the s
 formulas in f64: numpy's per-call overhead on the small (K, M, M) arrays made one decision
 cost about 14 ms for 3.3 MFLOP. The numpy forward pass stays as the reference
 (:meth:`~HoverValueNetwork.per_link_numpy`, :class:`NumpyReference`; the torch fit is
-tested against :func:`features`).
+tested against :func:`features`). :func:`best_candidate` with a network is one Rust call
+(``thzcore._core.HoverValue.best_candidate``, rust/hover_decision.rs); the Python loop
+(:func:`best_candidate_loop`) is its reference, equal to the last bit.
 """
 
 from __future__ import annotations
