@@ -17,7 +17,9 @@ Measured (``--repeat 500``, load average 6.9 on 2 cores, shared): the scoring de
 1.43 ms median, 6.1 ms max wall (CPU 1.38 ms, 2.2 ms) against 16.4 ms for the numpy
 reference, 11.3x per topology at the median (8.3x in a run at load 5.4; 3.6x with the
 previous Rust value, one value call per stage); ``pilot.act`` 0.12 ms, the observation's
-outage call 0.36 ms. Instruction counts of the decision alone: ``benches/hover_decision.rs``.
+outage call 0.36 ms. Two runs at load 1.5-1.6: 1.91 ms against 13.2-15.3 ms (7.4-8.0x),
+with every other figure 1.6-2x slower too (the shared machine): compare ratios. Instruction
+counts of the decision alone: ``benches/hover_decision.rs``.
 """
 
 from __future__ import annotations
