@@ -478,7 +478,8 @@ impl HoverValue {
     /// decision's; `sbs` checked once here).
     pub(crate) fn scorer<'a>(&'a self, sbs: &'a [[f64; 2]]) -> Result<Scorer<'a>> {
         check(&[], sbs)?;
-        Ok(Scorer { value: self, sbs, work: self.workspace_checked(sbs.len())? })
+        let work = self.workspace_checked(sbs.len())?;
+        Ok(Scorer { value: self, sbs, work, spare: None })
     }
 
     fn workspace_checked(&self, m: usize) -> Result<Workspace> {
@@ -494,13 +495,35 @@ pub(crate) struct Scorer<'a> {
     value: &'a HoverValue,
     sbs: &'a [[f64; 2]],
     work: Workspace,
+    /// The second half's buffers when a call is split across two threads.
+    spare: Option<Workspace>,
 }
+
+/// Fewest points a [`Scorer::network`] call splits across two threads: a half must hold
+/// whole batches, and below that `rayon::join`'s hand-over costs more than it saves.
+const SPLIT_POINTS: usize = 4 * CHUNK;
 
 impl Scorer<'_> {
     /// The network values at `points` into `out` (K). The points must be finite and above
-    /// the ground (the decision's are: clipped to a box above it).
+    /// the ground (the decision's are: clipped to a box above it). On a pool of two or more
+    /// threads a long call runs in two halves at a batch boundary, one per thread: a
+    /// point's value does not depend on the batch it falls in, so the bits are the same
+    /// whatever the thread count.
     pub(crate) fn network(&mut self, points: &[[f64; 3]], out: &mut [f64]) {
-        evaluate(self.value, points, self.sbs, &mut self.work, out, true);
+        let (value, sbs) = (self.value, self.sbs);
+        if points.len() < SPLIT_POINTS || rayon::current_num_threads() < 2 {
+            evaluate(value, points, sbs, &mut self.work, out, true);
+            return;
+        }
+        let half = points.len().div_ceil(2 * CHUNK) * CHUNK;
+        let (first, second) = points.split_at(half);
+        let (out_first, out_second) = out[..points.len()].split_at_mut(half);
+        let spare = self.spare.get_or_insert_with(|| value.workspace(sbs.len()));
+        let work = &mut self.work;
+        rayon::join(
+            || evaluate(value, first, sbs, work, out_first, true),
+            || evaluate(value, second, sbs, spare, out_second, true),
+        );
     }
 }
 
@@ -588,6 +611,29 @@ mod tests {
         v.features(&pts[0], &sbs[..1], &mut s);
         let own = s.own[0];
         assert!((own[4] - own[3]).abs() < 1e-15 && (own[5] - own[3]).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_scorer_split_across_threads_gives_the_bits_of_one_thread() {
+        let v = HoverValue::new(snr(), vec![layer(16, 4, 1), layer(16, 16, 3)], vec![layer(8, 22, 2), layer(1, 8, 5)])
+            .unwrap();
+        let sbs = [[0.0, 0.0], [40.0, 10.0], [25.0, 70.0], [90.0, 120.0]];
+        // 77 points: the halves are 40 and 37, the second ending in a partial batch
+        let pts: Vec<[f64; 3]> =
+            (0..77).map(|k| [1.9 * k as f64, (k * 37 % 150) as f64, 30.0 + (k * 11 % 90) as f64]).collect();
+        let alone = v.network(&pts, &sbs).unwrap();
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut out = vec![f64::NAN; pts.len()];
+            pool.install(|| {
+                let mut scorer = v.scorer(&sbs).unwrap();
+                scorer.network(&pts, &mut out);
+                // a second, shorter call on the same buffers
+                scorer.network(&pts[5..60], &mut out[5..60]);
+            });
+            let same = out.iter().zip(&alone).all(|(a, b)| a.to_bits() == b.to_bits());
+            assert!(same, "{threads} threads differ from one");
+        }
     }
 
     #[test]

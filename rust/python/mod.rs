@@ -1144,7 +1144,11 @@ impl PyHoverValue {
             starts: count_arg("starts", starts, 1, 1_000_000)?,
             steps_m,
         };
-        let best = py.detach(|| hover_decision::best_candidate(&self.inner, &s, &extra, &search)).map_err(to_py)?;
+        // on the core's pool (its scoring splits across two threads); short, so no signal polling
+        let pool = crate::pool::current().map_err(to_py)?;
+        let best = py
+            .detach(|| pool.install(|| hover_decision::best_candidate(&self.inner, &s, &extra, &search)))
+            .map_err(to_py)?;
         Ok(PyArray1::from_vec(py, best.to_vec()))
     }
 }
