@@ -1,33 +1,47 @@
-"""Step cost of the Gymnasium envs, split into the core's outage call and the Python around it.
+"""Step cost of the full variant and its vector env, split into the core's outage call and the
+Python around it, against the previous step in the same run.
 
-Run: ``.venv/bin/python benches/bench_env.py [--steps 2000] [--copies 8 32]``.
+Run: ``.venv/bin/python benches/bench_env.py [--steps 1000] [--copies 16] [--rounds 3]``.
 
-For the full variant with 6 SBSs (random actions from a fixed seed), in one run:
+For the full variant with 6 SBSs (random actions from a fixed seed), in one run, alternating
+the two implementations round by round (so that both see the same machine load):
 
-* ``UavThzEnv.step``: wall time per step, the time spent in the env's outage call during
-  those steps (``evaluate``: the core plus its thin wrapper) and the difference, the Python
-  of the step (motion, topology, observation, info);
-* the same steps with the outage call replaced by a fixed result, timed by CPU time
-  (``time.process_time``: the Python alone, one thread, little affected by other jobs);
-* ``UavThzVectorEnv``: wall time per copy-step, the batched core call's share, the rest;
-  and the Python alone by CPU time as above, through gymnasium's ``step`` (whose ``info``
-  gymnasium batches copy by copy) and through ``step_lists`` (what the SB3 VecEnv calls).
+* ``new``: :class:`thzcore.envs.UavThzEnv` / :class:`thzcore.envs.UavThzVectorEnv` (the motion
+  in one core call, the outage with the observations' geometry in one batched core call);
+* ``previous``: the step before that change (``tests/env_step_reference.py``: the motion in
+  Python, one outage result object, observation and info per copy), the same numbers bit for
+  bit.
 
-The load average is printed: on a shared machine wall times follow it.
+For each: wall time per step (per copy-step for the vector env), the time inside the core's
+outage call (the binding included) and the difference, the rest, with the calling thread's CPU
+time over those steps (``time.thread_time``: it sleeps during the core's work, so this is the
+rest's CPU time, cache misses after the core's work included); and the Python alone by CPU
+time (``time.process_time``: one thread, little affected by other jobs), with the core's
+outage call replaced by its recorded return value (everything else, the wrappers' Python
+included, still runs). Ratios new / previous per round, and the load average, are printed:
+on a shared machine wall times follow the load.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import thzcore
+import thzcore.envs.outcomes as outcomes_module
 from thzcore.envs import UavThzEnv, UavThzVectorEnv
-from thzcore.outage import REWARD_SAMPLES
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tests"))
+from env_step_reference import ReferenceEnv, ReferenceVectorEnv
+
+outage_module = sys.modules["thzcore.outage"]  # (the package's ``outage`` attribute is the function)
+CORE_CALLS = ("env_evaluate", "outage_quadrature", "outage_quadrature_jobs", "outage", "outage_jobs")
 
 
 def _scenario() -> thzcore.Scenario:
@@ -35,94 +49,125 @@ def _scenario() -> thzcore.Scenario:
     return thzcore.Scenario(m_s_min=6)
 
 
-class _Timed:
-    """Wraps a callable and sums the wall time spent in it."""
+class _Core:
+    """Stands in for ``thzcore._core`` in the env's modules: times the outage calls, or
+    (``replay``) returns the last recorded result of each without calling the core."""
 
-    def __init__(self, fn: Any) -> None:
-        self.fn, self.total = fn, 0.0
+    def __init__(self, real: Any) -> None:
+        self.real, self.total, self.replay = real, 0.0, False
+        self.recorded: dict[str, Any] = {}
 
-    def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        t0 = time.perf_counter()
-        try:
-            return self.fn(*args, **kwargs)
-        finally:
+    def __getattr__(self, name: str) -> Any:
+        fn = getattr(self.real, name)
+        if name not in CORE_CALLS:
+            return fn
+
+        def call(*args: Any, **kwargs: Any) -> Any:
+            if self.replay:
+                return self.recorded[name]
+            t0 = time.perf_counter()
+            out = fn(*args, **kwargs)
             self.total += time.perf_counter() - t0
+            self.recorded[name] = out
+            return out
+
+        return call
 
 
-def bench_single(steps: int, method: str) -> dict[str, float]:
-    env = UavThzEnv(_scenario(), horizon_changes=10**6, outage_method=method)
+def _patched(core: _Core) -> None:
+    outcomes_module._core = core  # type: ignore[assignment]
+    outage_module._core = core  # type: ignore[assignment]
+
+
+def bench_single(cls: type[UavThzEnv], steps: int, method: str, core: _Core) -> dict[str, float]:
+    env = cls(_scenario(), horizon_changes=10**6, outage_method=method)
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 3)).astype(np.float32)
     for a in actions[:50]:  # warm-up (thread pool, caches)
         env.step(a)
-    timed = _Timed(env.evaluate)
-    env.evaluate = timed  # type: ignore[method-assign]
-    t0 = time.perf_counter()
+    core.total, core.replay = 0.0, False
+    t0, c0 = time.perf_counter(), time.thread_time()
     for a in actions:
         env.step(a)
     per_step = (time.perf_counter() - t0) / steps
-    fixed = env.last_result
-    env.evaluate = lambda *job: fixed  # type: ignore[method-assign]
+    rest_cpu = (time.thread_time() - c0) / steps
+    in_core = core.total / steps
+    core.replay = True
     c0 = time.process_time()
     for a in actions:
         env.step(a)
     python_cpu = (time.process_time() - c0) / steps
-    return {"step": per_step, "core": timed.total / steps, "python_cpu": python_cpu}
+    core.replay = False
+    return {"step": per_step, "core": in_core, "rest_cpu": rest_cpu, "python_cpu": python_cpu}
 
 
-def bench_vector(steps: int, copies: int, method: str) -> dict[str, float]:
-    vec = UavThzVectorEnv(copies, outage_seed=0, scenario=_scenario(), horizon_changes=10**6, outage_method=method)
-    vec.reset(seed=0)
+def bench_vector(cls: type[UavThzVectorEnv], steps: int, copies: int, method: str, core: _Core) -> dict[str, float]:
+    vec = cls(copies, outage_seed=0, scenario=_scenario(), horizon_changes=10**6, outage_method=method)
+    vec.reset_lists(list(range(copies)))
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, copies, 3)).astype(np.float32)
     for a in actions[:20]:
-        vec.step(a)
-    timed = _Timed(vec._evaluate)
-    vec._evaluate = timed  # type: ignore[method-assign]
-    t0 = time.perf_counter()
+        vec.step_lists(a)
+    core.total, core.replay = 0.0, False
+    t0, c0 = time.perf_counter(), time.thread_time()
     for a in actions:
-        vec.step(a)
+        vec.step_lists(a)
     n = steps * copies
-    out = {"step": (time.perf_counter() - t0) / n, "core": timed.total / n}
-    fixed = [env.last_result for env in vec.envs]
-    vec._evaluate = lambda jobs, owners=None: [fixed[0]] * len(jobs)  # type: ignore[method-assign]
-    for name, step in (("python_cpu", vec.step), ("python_cpu_lists", vec.step_lists)):
-        c0 = time.process_time()
-        for a in actions:
-            step(a)
-        out[name] = (time.process_time() - c0) / n
+    out = {"step": (time.perf_counter() - t0) / n, "core": core.total / n, "rest_cpu": (time.thread_time() - c0) / n}
+    core.replay = True
+    c0 = time.process_time()
+    for a in actions:
+        vec.step_lists(a)
+    out["python_cpu"] = (time.process_time() - c0) / n
+    core.replay = False
     return out
+
+
+def _line(name: str, r: dict[str, float], unit: str) -> str:
+    return (
+        f"    {name:9s} {r['step'] * 1e3:.3f} ms/{unit} = outage call {r['core'] * 1e3:.3f} + the rest"
+        f" {(r['step'] - r['core']) * 1e3:.3f} (CPU {r['rest_cpu'] * 1e3:.3f}); Python alone (CPU)"
+        f" {r['python_cpu'] * 1e3:.3f}"
+    )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=2000)
-    parser.add_argument("--copies", type=int, nargs="+", default=[8, 32])
-    parser.add_argument("--methods", nargs="+", default=["quadrature", "mc"], choices=["quadrature", "mc"])
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--copies", type=int, nargs="+", default=[16])
+    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--methods", nargs="+", default=["quadrature"], choices=["quadrature", "mc"])
     args = parser.parse_args()
+    core = _Core(outcomes_module._core)
+    _patched(core)
     print(f"load average at start {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)")
     for method in args.methods:
-        s = bench_single(args.steps, method)
-        what = f"{REWARD_SAMPLES} draws" if method == "mc" else "default tolerance"
-        print(f"full variant, 6 SBSs, outage method {method} ({what}), {args.steps} random-action steps:")
-        print(
-            f"  UavThzEnv.step            {s['step'] * 1e3:.3f} ms/step = outage call {s['core'] * 1e3:.3f}"
-            f" + the rest {(s['step'] - s['core']) * 1e3:.3f}"
-        )
-        print(
-            f"  the step's Python alone (outage call replaced by a fixed result): CPU time"
-            f" {s['python_cpu'] * 1e3:.3f} ms/step"
-        )
-        for copies in args.copies:
-            vsteps = max(1, args.steps // copies)
-            v = bench_vector(vsteps, copies, method)
+        print(f"full variant, 6 SBSs, outage method {method}, {args.steps} random-action steps per round:")
+        for r in range(args.rounds):
+            new = bench_single(UavThzEnv, args.steps, method, core)
+            old = bench_single(ReferenceEnv, args.steps, method, core)
+            print(f"  round {r + 1}, UavThzEnv.step (load {os.getloadavg()[0]:.2f}):")
+            print(_line("new", new, "step"))
+            print(_line("previous", old, "step"))
             print(
-                f"  UavThzVectorEnv x{copies:<4d}    {v['step'] * 1e3:.3f} ms/copy-step = batched outage call"
-                f" {v['core'] * 1e3:.3f} + the rest {(v['step'] - v['core']) * 1e3:.3f} ({vsteps} steps)"
+                f"    new / previous: step {new['step'] / old['step']:.3f}, the rest"
+                f" {(new['step'] - new['core']) / (old['step'] - old['core']):.3f},"
+                f" Python alone {new['python_cpu'] / old['python_cpu']:.3f}"
             )
-            print(
-                f"    its Python alone (outage call replaced by fixed results): CPU time {v['python_cpu'] * 1e3:.3f}"
-                f" ms/copy-step (gymnasium step, batched infos), {v['python_cpu_lists'] * 1e3:.3f} (step_lists, SB3's)"
-            )
+            for copies in args.copies:
+                vsteps = max(1, args.steps // copies)
+                new = bench_vector(UavThzVectorEnv, vsteps, copies, method, core)
+                old = bench_vector(ReferenceVectorEnv, vsteps, copies, method, core)
+                print(
+                    f"  round {r + 1}, UavThzVectorEnv x{copies} step_lists, {vsteps} steps"
+                    f" (load {os.getloadavg()[0]:.2f}):"
+                )
+                print(_line("new", new, "copy-step"))
+                print(_line("previous", old, "copy-step"))
+                print(
+                    f"    new / previous: copy-step {new['step'] / old['step']:.3f}, the rest"
+                    f" {(new['step'] - new['core']) / (old['step'] - old['core']):.3f},"
+                    f" Python alone {new['python_cpu'] / old['python_cpu']:.3f}"
+                )
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 

@@ -13,12 +13,12 @@ Usage: .venv/bin/python benches/env_jobs.py [--steps 1000] [--out runs/env_jobs.
 from __future__ import annotations
 
 import argparse
-from typing import Any
 
 import numpy as np
 
 import thzcore
 from thzcore.envs import UavThzEnv
+from thzcore.envs.full import job_of
 
 WARM_UP = 50
 
@@ -32,17 +32,16 @@ def main() -> None:
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (WARM_UP + args.steps, 3)).astype(np.float32)
     lines: list[str] = []
-    evaluate = env.evaluate
 
-    def record(position: np.ndarray, sbs: np.ndarray, slots: np.ndarray) -> Any:
+    def record() -> None:
+        position, sbs, slots = job_of(env.outage_state())  # the job of the step's outage call
         cells = [f"{v:.17g}" for v in position]
-        cells += [f"{x:.17g} {y:.17g} {int(a)}" for (x, y), a in zip(sbs, slots, strict=True)]
+        cells += [f"{x:.17g} {y:.17g} {int(s)}" for (x, y), s in zip(sbs, slots, strict=True)]
         lines.append(" ".join(cells))
-        return evaluate(position, sbs, slots)
 
-    env.evaluate = record  # type: ignore[method-assign]
     for a in actions:
         env.step(a)
+        record()
     with open(args.out, "w") as f:
         f.write("\n".join(lines[WARM_UP:]) + "\n")
     print(f"{len(lines) - WARM_UP} jobs written to {args.out}")

@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod hover_decision;
 pub mod hover_value;
 pub mod memory;
+pub mod motion;
 pub mod outage;
 pub mod pool;
 pub mod quadrature;

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import thzcore
-import thzcore.envs.vector as vector_module
+import thzcore.envs.full as full_module
 from thzcore.envs import UavThzEnv, UavThzVectorEnv
 
 FAST = thzcore.Scenario(t_min=3.0, t_max=6.0)
@@ -14,13 +14,14 @@ KW = dict(scenario=FAST, outage_method="mc", outage_samples=64, horizon_changes=
 def test_vector_env_matches_independent_envs_including_autoreset(monkeypatch):
     n, steps, seeds = 3, 30, [10, 20, 30]
     calls = []
-    real = vector_module.outage_jobs
+    real = full_module.evaluate_states
 
-    def counting(*args, **kwargs):
-        calls.append(len(args[1]))
-        return real(*args, **kwargs)
+    def counting(env, states, *args, **kwargs):
+        if env in vec.envs:  # the vector env's calls (the lone envs below make their own)
+            calls.append(len(states))
+        return real(env, states, *args, **kwargs)
 
-    monkeypatch.setattr(vector_module, "outage_jobs", counting)
+    monkeypatch.setattr(full_module, "evaluate_states", counting)
     vec = UavThzVectorEnv(n, outage_seed=123, **KW)
     singles = [UavThzEnv(outage_seed=123, **KW) for _ in range(n)]
     obs, _ = vec.reset(seed=seeds)
@@ -44,7 +45,7 @@ def test_vector_env_matches_independent_envs_including_autoreset(monkeypatch):
             np.testing.assert_array_equal(obs[i], o)
             np.testing.assert_array_equal(info["position"][i], inf["position"])
             np.testing.assert_array_equal(info["per_link_outage"][i], inf["per_link_outage"])
-        assert len(calls) == k + 2  # ONE outage_jobs call per step ...
+        assert len(calls) == k + 2  # ONE batched outage call per step ...
         assert calls[-1] == n + int(trunc.sum())  # ... that also holds the autoreset states
     assert resets >= 2
 

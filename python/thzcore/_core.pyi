@@ -51,6 +51,9 @@ __all__ = [
     "MEMORY_LIMIT_VARIABLE",
     "memory_limit",
     "check_memory",
+    "dot3_rows",
+    "motion_steps",
+    "env_evaluate",
     "allocate",
     "allocate_jobs",
     "ALLOC_DEFAULT_SIZE_MIN",
@@ -292,6 +295,52 @@ def outage_quadrature_positions(
     atol: float | None = None,
     max_levels: int | None = None,
 ) -> _QuadraturePositions: ...
+
+_B = npt.NDArray[np.bool_]
+
+def dot3_rows(values: _F64, rounding: Literal["plain", "fused"]) -> _F64:
+    """numpy's ``v.dot(v)`` of each row of ``values`` (K, 3) under ``rounding``."""
+
+def motion_steps(
+    scenario: CoreScenario,
+    command: Literal["acceleration", "velocity"],
+    positions: _F64,
+    velocities: _F64,
+    actions: _F64,
+    rounding: Literal["plain", "fused"],
+) -> tuple[_F64, _F64, _F64, _F64, _B, _B]:
+    """One control step of N UAVs (``thzcore.actuation.actuate`` row by row): new positions,
+    velocities, applied accelerations (N, 3), largest acceleration (N,), stopped and braked axes (N, 3)."""
+
+def env_evaluate(
+    scenario: CoreScenario,
+    positions: _F64,
+    velocities: _F64,
+    targets: _F64 | None,
+    slot_positions: _F64,
+    active: _B,
+    method: Literal["mc", "quadrature"],
+    samples: int,
+    seed: int,
+    geometry: _Geometry,
+    rtol: float | None,
+) -> tuple[
+    _F64,
+    _F64,
+    _F64,
+    _F64,
+    _F64,
+    list[int],
+    list[float],
+    list[int],
+    list[float],
+    list[bool],
+    list[tuple[int, int, int, float]],
+]:
+    """The outage of N full-variant env copies in one batched call, with the geometric part of
+    their observations: ``(observation (N, size), per_link, stderr, p_los, outage_given_los
+    (N, m_u) by slot, samples, worst, worst_slot, worst_stderr, qos (lists of N),
+    unconverged [(copy, levels, directions, error)])``."""
 
 class _Allocation(TypedDict):
     antennas: list[int]

@@ -29,6 +29,8 @@ use crate::outage::{self as mc, Job, McOptions, OutageEstimate};
 use crate::quadrature::{self as quad, QuadratureEstimate, QuadratureOptions};
 use crate::scenario::{Geometry, Scenario, MAX_ANTENNAS};
 
+mod env;
+
 /// How often the calling thread checks for signals while the core works.
 const SIGNAL_POLL: Duration = Duration::from_millis(10);
 /// Elementwise work (`sinr`, `array_gain`) is cut into chunks of this many items
@@ -1210,6 +1212,9 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(outage_quadrature_jobs, m)?)?;
     m.add_function(wrap_pyfunction!(outage_quadrature_positions, m)?)?;
     m.add_function(wrap_pyfunction!(memory_limit, m)?)?;
+    m.add_function(wrap_pyfunction!(env::motion_steps, m)?)?;
+    m.add_function(wrap_pyfunction!(env::env_evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(env::dot3_rows, m)?)?;
     m.add_function(wrap_pyfunction!(check_memory, m)?)?;
     m.add("QUAD_DEFAULT_RTOL", quad::DEFAULT_RTOL)?;
     m.add("QUAD_DEFAULT_ATOL", quad::DEFAULT_ATOL)?;

@@ -11,8 +11,9 @@ from gymnasium import spaces
 from .._checks import check_choice, check_flight_point, check_int
 from ..actuation import ACTION_MODES, actuate
 from ..allocate import Allocation, allocate
+from ..batched_motion import core_moves, move_many
 from ..channel import DEFAULT_GEOMETRY, Geometry
-from ..observation import full_observation, observation_size
+from ..observation import observation_size
 from ..outage import REWARD_METHOD, REWARD_QUADRATURE_RTOL, REWARD_SAMPLES, Method, OutageResult, reward_of
 from ..scenario import Scenario
 from ..topology import TopologyProcess
@@ -22,9 +23,12 @@ from ._common import (
     check_action,
     check_sbs,
 )
+from .outcomes import Outcomes, State, evaluate_states, outcomes_of_results
 
 Job = tuple[np.ndarray, np.ndarray, np.ndarray]
 """One outage evaluation for the core: uav (3,), sbs (M, 2), antennas (M,)."""
+StepDetails = tuple[np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]
+"""What a step's ``info`` reports of the motion: stopped, acceleration, max_accel, braked, path."""
 
 ALLOCATE_CHOICES = {"power": (True, False), "size": (False, True), "power,size": (True, True)}
 """The ``allocate=`` values: which levers :func:`thzcore.allocate` moves at every step."""
@@ -197,24 +201,41 @@ class UavThzEnv(UavThzBase):
         self._steps = 0
         self._n_changes = 0
         self._topology: TopologyProcess | None = None
-        self._pending: dict[str, Any] = {}
+        self._pending: tuple[bool, StepDetails] | None = None
+        self._outcome: tuple[Outcomes, int] | None = None
 
     # -- gymnasium API ----------------------------------------------------------------------
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        job = self.begin_episode(seed)
-        return self.finish_reset(self.evaluate(*job))
+        self.begin_episode(seed)
+        return self.finish_reset(self.outcomes([self.outage_state()]))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        job = self.prepare_step(action)
-        return self.finish_step(self.evaluate(*job))
+        self.prepare_step(action)
+        return self.finish_step(self.outcomes([self.outage_state()]))
 
     # -- the two halves of reset and step (the vector env batches the outage in between) --
 
-    def begin_episode(self, seed: int | None) -> Job:
-        """Draws the new episode's state; returns the outage job of its first observation."""
+    def outcomes(self, states: list[State], owners: list[UavThzEnv] | None = None) -> Outcomes:
+        """The outage at ``states`` with this env's settings and outage seed, in one core
+        call; with ``allocate``, the allocation's outage of each state, warm started from the
+        last step of ``owners[k]`` (default this env), one by one."""
+        if self.allocate is None:
+            return evaluate_states(self, states, self._outage_seed)
+        who = [self] * len(states) if owners is None else owners
+        results = [env.evaluate(*job_of(state)) for env, state in zip(who, states, strict=True)]
+        return outcomes_of_results(self, states, results)
+
+    def outage_state(self) -> State:
+        """What the outage and observation of the current state depend on (arrays that are
+        rebound, never changed in place, except the topology's, which a change updates)."""
+        topo = self._process()
+        return self._pos, self._vel, self._target, topo.positions, topo.active
+
+    def begin_episode(self, seed: int | None) -> None:
+        """Draws the new episode's state (the outage of its first observation comes next)."""
         super().reset(seed=seed)
         sc, rng = self.scenario, self.np_random
         self._draw_outage_seed()
@@ -231,45 +252,68 @@ class UavThzEnv(UavThzBase):
         self._n_changes = 0
         self._topology = TopologyProcess(sc, rng, start_time_s=0.0, sbs=self.fixed_sbs, changes=self.fixed_sbs is None)
         self._path = [self._pos.copy()]
-        self._pending = {}
+        self._pending = None
+        self._outcome = None
         self._cold = True  # the first allocation of an episode searches every size
-        return self._job()
 
-    def finish_reset(self, result: OutageResult) -> tuple[np.ndarray, dict[str, Any]]:
-        self._last = result
+    def finish_reset(self, outcomes: Outcomes, row: int = 0) -> tuple[np.ndarray, dict[str, Any]]:
+        """The first observation and info of the episode, from row ``row`` of ``outcomes``."""
+        self._take(outcomes, row)
         self._cold = False
-        return self._observation(), self._info()
+        return outcomes.obs[row], self._info()
 
-    def prepare_step(self, action: Any, checked: bool = False) -> Job:
-        """Moves the UAV and the clock, applies due topology changes; returns the outage job.
-        ``checked``: ``action`` is already what :func:`check_action` returns (the vector env
-        checks every copy's at once)."""
-        process = self._process()
+    def prepare_step(self, action: Any, checked: bool = False) -> None:
+        """Moves the UAV and the clock and applies due topology changes (the outage of the
+        new state comes next). ``checked``: ``action`` is already what :func:`check_action`
+        returns (the vector env checks every copy's at once)."""
+        self._process()
         a = action if checked else check_action(action, (3,))
+        if core_moves(self.action_mode):
+            pos, vel, acc, peak, stopped, braked = move_many(
+                self.scenario, self.action_mode, self._pos[None, :], self._vel[None, :], a[None, :]
+            )
+            self.advance(pos[0], vel[0], None, (stopped[0], acc[0], peak.tolist()[0], braked[0], pos))
+            return
         move = actuate(self.scenario, self.action_mode, self._pos, self._vel, a)
-        self._pos, self._vel = move.position, move.velocity
-        self._target = self._pos.copy() if move.target is None else move.target
+        details = (move.stopped, move.acceleration, move.max_accel, move.braked, move.path)
+        self.advance(move.position, move.velocity, move.target, details)
+
+    def advance(
+        self, position: np.ndarray, velocity: np.ndarray, target: np.ndarray | None, details: StepDetails
+    ) -> None:
+        """Binds the step's end state (``target``: the commanded waypoint, None in the other
+        modes), moves the clock and applies the topology changes due by the new time."""
+        process = self._process()
+        self._pos, self._vel = position, velocity
+        self._target = position.copy() if target is None else target
         self._steps += 1
         self._t = self._steps * self.scenario.dt  # from the step count: no drift of a running sum
         changes = process.advance_to(self._t)
         self._n_changes += len(changes)
-        self._path.append(self._pos)  # never changed in place: each step binds a new array
-        self._pending = {"move": move, "changed": bool(changes)}
-        return self._job()
+        self._path.append(position)  # never changed in place: each step binds a new array
+        self._pending = (bool(changes), details)
 
-    def finish_step(self, result: OutageResult) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        self._last = result
+    def finish_step(self, outcomes: Outcomes, row: int = 0) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """The step's observation, reward, terminated, truncated and info, from row ``row`` of ``outcomes``."""
+        self._take(outcomes, row)
         info = self._info()
-        move = self._pending["move"]
+        if self._pending is None:
+            raise RuntimeError("finish_step() needs a prepare_step() first")
+        changed, (stopped, acceleration, max_accel, braked, path) = self._pending
         info.update(
-            changed=self._pending["changed"],
-            stopped=move.stopped,
-            acceleration=move.acceleration,
-            max_accel=move.max_accel,
-            braked=move.braked,
-            path=move.path,
+            changed=changed,
+            stopped=stopped,
+            acceleration=acceleration,
+            max_accel=max_accel,
+            braked=braked,
+            path=path,
         )
-        return self._observation(), reward_of(info["outage"]), False, self.truncation_due, info
+        return outcomes.obs[row], reward_of(outcomes.worst[row]), False, self.truncation_due, info
+
+    def _take(self, outcomes: Outcomes, row: int) -> None:
+        self._outcome = (outcomes, row)
+        # the result object is built when asked for (last_result), except the allocation's
+        self._last = None if outcomes.results is None else outcomes.results[row]
 
     _STATE = (
         "_pos",
@@ -283,6 +327,7 @@ class UavThzEnv(UavThzBase):
         "_pending",
         "_outage_seed",
         "_last",
+        "_outcome",
         "_cold",
     )
 
@@ -321,6 +366,16 @@ class UavThzEnv(UavThzBase):
             setattr(self, name, value)
 
     # -- pieces -------------------------------------------------------------------------------
+
+    @property
+    def last_result(self) -> OutageResult:
+        """The outage at the current position (after ``reset``)."""
+        if self._last is None:
+            if self._outcome is None:
+                raise RuntimeError("call reset() first")
+            outcomes, row = self._outcome
+            self._last = outcomes.result(row, self._layout()[0], self)
+        return self._last
 
     @property
     def truncation_due(self) -> bool:
@@ -364,32 +419,33 @@ class UavThzEnv(UavThzBase):
             self._layout_cache = cached
         return cached[1]
 
-    def _job(self) -> Job:
-        slots, sbs, _ = self._layout()
-        # the arrays are never changed in place (the layout is rebuilt, the position rebound)
-        return self._pos, sbs, slots
-
-    def _observation(self) -> np.ndarray:
-        topo = self._process()
-        target = self._target if self.action_mode == "waypoint" else None
-        return full_observation(
-            self.scenario, self._pos, self._vel, topo.positions, topo.active, self.last_result.per_link, target
-        )
-
     def _info(self) -> dict[str, Any]:
         topo = self._process()
-        slots, sbs, layout = self._layout()
-        info = self._slot_info(self.last_result, slots, sbs, layout)
-        info.update(
-            position=self._pos.copy(),
-            velocity=self._vel.copy(),
-            target=self._target.copy(),
-            time_s=self._t,
-            next_change_s=topo.next_change_s,
-            time_to_change_s=topo.next_change_s - self._t,
-            topology_changes=self._n_changes,
-        )
-        alloc = getattr(self.last_result, "allocation", None)
+        slots, _, layout = self._layout()
+        if self._outcome is None:
+            raise RuntimeError("call reset() first")
+        out, i = self._outcome
+        # the keys and values of _slot_info, from the outcome's rows
+        info = {
+            "outage": out.worst[i],
+            "outage_stderr": out.worst_stderr[i],
+            "worst_slot": out.worst_slot[i],
+            "qos": out.qos[i],
+            "per_link_outage": out.per_link[i].copy(),
+            "per_link_stderr": out.stderr[i].copy(),
+            "active_mask": layout.mask.copy(),
+            "sbs_positions": layout.positions.copy(),
+            "n_sbs": len(slots),
+            "outage_seed": self._outage_seed,
+            "position": self._pos.copy(),
+            "velocity": self._vel.copy(),
+            "target": self._target.copy(),
+            "time_s": self._t,
+            "next_change_s": topo.next_change_s,
+            "time_to_change_s": topo.next_change_s - self._t,
+            "topology_changes": self._n_changes,
+        }
+        alloc = None if out.results is None else getattr(out.results[i], "allocation", None)
         if alloc is not None:
             m_u = self.scenario.m_u
             pt, n = np.zeros(m_u), np.zeros(m_u, dtype=np.int64)
@@ -403,3 +459,9 @@ class UavThzEnv(UavThzBase):
 
     def _time_s(self) -> float:
         return self._t
+
+
+def job_of(state: State) -> Job:
+    """The ``(uav, sbs, antennas)`` outage job of a state (the SBSs of its active slots)."""
+    position, _, _, slot_positions, active = state
+    return position, slot_positions[active], np.flatnonzero(active)

@@ -10,9 +10,10 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .._checks import check_int
-from ..outage import OutageResult, outage_jobs
+from ..batched_motion import core_moves, move_many
 from ._common import MAX_SEED, check_actions, check_seed
-from .full import Job, UavThzEnv
+from .full import UavThzEnv
+from .outcomes import Outcomes, State
 
 StepLists = tuple[
     np.ndarray,
@@ -30,9 +31,10 @@ class UavThzVectorEnv(VectorEnv):
 
     A ``gymnasium.vector.VectorEnv`` so that any Gymnasium learner can use it;
     :class:`thzcore.envs.sb3.UavThzSb3VecEnv` is the same batching as an SB3 ``VecEnv``.
-    Each :meth:`step` moves every copy, then evaluates the outage of all copies, and of
-    the first state of every copy that autoresets in this step, in ONE
-    ``thzcore.outage_jobs`` call (parallel in Rust, GIL released).
+    Each :meth:`step` moves every copy (in one core call for the acceleration and velocity
+    actions), then evaluates the outage of all copies, and of the first state of every copy
+    that autoresets in this step, with their observations, in ONE core call (parallel in
+    Rust, GIL released; :func:`thzcore.envs.outcomes.evaluate_states`).
 
     Autoreset: ``AutoresetMode.SAME_STEP``: a copy whose episode ends returns the first
     observation of its next episode; the last observation and info of the ended episode
@@ -62,7 +64,6 @@ class UavThzVectorEnv(VectorEnv):
         self.envs = [UavThzEnv(**env_kwargs) for _ in range(self.num_envs)]
         first = self.envs[0]
         self.scenario = first.scenario
-        self._jobs_kwargs: dict[str, Any] = dict(first.outage_options)
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -80,24 +81,17 @@ class UavThzVectorEnv(VectorEnv):
         for env in self.envs:
             env.fixed_outage_seed = self._outage_seed
 
-    def _evaluate(self, jobs: list[Job], owners: Sequence[int] | None = None) -> list[OutageResult]:
-        """The outage of every job; ``owners[k]`` is the copy job k belongs to (default k)."""
+    def _evaluate(self, states: list[State], owners: Sequence[int] | None = None) -> Outcomes:
+        """The outage of every state; ``owners[k]`` is the copy state k belongs to (default k):
+        its allocation warm start, with ``allocate`` (the copies then go one by one, each
+        allocation parallel in the core)."""
         first = self.envs[0]
         if self._outage_seed is None:
             raise RuntimeError("call reset() before step()")
         if first.allocate is not None:
-            # each copy warm-starts its allocation from its own last one, so the copies go one by
-            # one (each allocation is parallel in the core)
-            who = list(range(len(jobs))) if owners is None else list(owners)
-            return [self.envs[o].evaluate(*job) for o, job in zip(who, jobs, strict=True)]
-        return outage_jobs(
-            self.scenario,
-            jobs,
-            samples=first.outage_samples,
-            seed=self._outage_seed,
-            geometry=first.geometry,
-            **self._jobs_kwargs,
-        )
+            who = list(range(len(states))) if owners is None else list(owners)
+            return first.outcomes(states, owners=[self.envs[o] for o in who])
+        return first.outcomes(states)
 
     def reset(
         self, *, seed: None | int | Sequence[int | None] = None, options: dict[str, Any] | None = None
@@ -160,42 +154,56 @@ class UavThzVectorEnv(VectorEnv):
         that ended, ``{i: (final_obs, final_info, reset_info)}``.
         """
         checked = check_actions(actions, self.num_envs)  # a bad action is refused before any copy moves
-        jobs: list[Job] = []
-        ending: list[tuple[int, dict[str, Any], dict[str, Any]]] = []
-        for env, a in zip(self.envs, checked, strict=True):
-            jobs.append(env.prepare_step(a, checked=True))
+        envs, n = self.envs, self.num_envs
+        if self._outage_seed is None:
+            raise RuntimeError("call reset() before step()")
+        mode = envs[0].action_mode
+        if core_moves(mode):
+            for env in envs:
+                env._process()  # raises before anything moves if a copy was never reset
+            pos, vel, acc, peak, stopped, braked = move_many(
+                self.scenario, mode, np.array([env._pos for env in envs]), np.array([env._vel for env in envs]), checked
+            )
+            peaks = peak.tolist()
+            for i, env in enumerate(envs):
+                env.advance(pos[i], vel[i], None, (stopped[i], acc[i], peaks[i], braked[i], pos[i : i + 1].copy()))
+        else:
+            for env, a in zip(envs, checked, strict=True):
+                env.prepare_step(a, checked=True)
+        states = [env.outage_state() for env in envs]
         # With allocate, each copy's step is evaluated before any autoreset touches the copy
         # (its warm start belongs to the episode that ends), as a lone env would do it.
-        early = self._evaluate(jobs) if self.envs[0].allocate is not None else []
-        for i, env in enumerate(self.envs):
+        early = self._evaluate(states) if envs[0].allocate is not None else None
+        ending: list[tuple[int, dict[str, Any], dict[str, Any]]] = []
+        for i, env in enumerate(envs):
             # truncation depends only on the topology change count, known before the outage
             if env.truncation_due:
                 final_state = env.snapshot()
-                jobs.append(env.begin_episode(None))
+                env.begin_episode(None)
+                states.append(env.outage_state())
                 ending.append((i, final_state, env.snapshot()))
-        if early:
-            results = early + self._evaluate(jobs[self.num_envs :], owners=[i for i, _, _ in ending])
+        if early is None:
+            out = self._evaluate(states)
+            fresh_out, offset = out, n
         else:
-            results = self._evaluate(jobs)
-        obs = np.empty((self.num_envs, self.envs[0].obs_size), dtype=np.float32)
-        rewards = np.empty(self.num_envs)
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        truncated = np.zeros(self.num_envs, dtype=bool)
-        step_infos: list[Any] = [None] * self.num_envs
-        fresh: dict[int, tuple[dict[str, Any], OutageResult]] = {}
-        for k, (i, final_state, fresh_state) in enumerate(ending):
-            fresh[i] = (fresh_state, results[self.num_envs + k])
-            self.envs[i].restore(final_state)
-        for i, env in enumerate(self.envs):
-            obs[i], rewards[i], terminated[i], truncated[i], step_infos[i] = env.finish_step(results[i])
+            out, offset = early, 0
+            fresh_out = self._evaluate(states[n:], owners=[i for i, _, _ in ending]) if ending else early
+        for i, final_state, _ in ending:
+            envs[i].restore(final_state)
+        rewards = np.empty(n)
+        truncated = np.zeros(n, dtype=bool)
+        step_infos: list[Any] = [None] * n
+        for i, env in enumerate(envs):
+            _, rewards[i], _, truncated[i], step_infos[i] = env.finish_step(out, i)
+        obs = out.obs[:n]
         ended: dict[int, tuple[np.ndarray, dict[str, Any], dict[str, Any]]] = {}
-        for i, (fresh_state, res) in fresh.items():
-            env = self.envs[i]
+        for k, (i, _, fresh_state) in enumerate(ending):
+            env = envs[i]
             final_obs = obs[i].copy()
             env.restore(fresh_state)
-            obs[i], reset_info = env.finish_reset(res)
+            obs[i], reset_info = env.finish_reset(fresh_out, offset + k)
             ended[i] = (final_obs, step_infos[i], reset_info)
-        return obs, rewards, terminated, truncated, step_infos, ended
+        return obs, rewards, np.zeros(n, dtype=bool), truncated, step_infos, ended
 
     def reset_lists(self, seeds: Sequence[int | None]) -> tuple[np.ndarray, list[dict[str, Any]]]:
         """Reset with one seed per copy; returns ``obs`` (N, obs_size) and N info dicts."""
@@ -204,10 +212,11 @@ class UavThzVectorEnv(VectorEnv):
         if self.fixed_outage_seed is None and (self._outage_seed is None or seeds[0] is not None):
             self._outage_seed = int(np.random.default_rng(seeds[0]).integers(0, MAX_SEED))
             self._set_outage_seed()
-        jobs = [env.begin_episode(s) for env, s in zip(self.envs, seeds, strict=True)]
-        results = self._evaluate(jobs)
-        pairs = [env.finish_reset(res) for env, res in zip(self.envs, results, strict=True)]
-        return np.stack([o for o, _ in pairs]), [info for _, info in pairs]
+        for env, s in zip(self.envs, seeds, strict=True):
+            env.begin_episode(s)
+        out = self._evaluate([env.outage_state() for env in self.envs])
+        infos = [env.finish_reset(out, i)[1] for i, env in enumerate(self.envs)]
+        return out.obs, infos
 
     def close_extras(self, **kwargs: Any) -> None:
         for env in self.envs:
