@@ -84,10 +84,18 @@ class Outcomes:
 
 
 def _observations(raw: np.ndarray, per_link: np.ndarray, active: np.ndarray, with_target: bool) -> np.ndarray:
-    """``raw`` (the core's geometric numbers) with each active slot's log-outage entry, clipped, float32."""
-    logs = np.log10(np.maximum(per_link, P_FLOOR))
-    raw[:, global_size(with_target) + 3 :: 4] = np.where(active, 1.0 - 2.0 * logs / LOG10_FLOOR, -1.0)
-    obs: np.ndarray = np.clip(raw, -1.0, 1.0).astype(np.float32)
+    """``raw`` (the core's geometric numbers, -1 already in the log-outage entry of every
+    absent slot) with each active slot's log-outage entry, clipped, float32. In place, with
+    ``full_observation``'s operations in its order (``1 - 2 log10(max(P, floor)) / log10(floor)``)."""
+    entry = np.maximum(per_link, P_FLOOR)
+    np.log10(entry, out=entry)
+    np.multiply(entry, 2.0, out=entry)
+    np.divide(entry, LOG10_FLOOR, out=entry)
+    np.subtract(1.0, entry, out=entry)
+    np.copyto(raw[:, global_size(with_target) + 3 :: 4], entry, where=active)
+    np.maximum(raw, -1.0, out=raw)  # the clip (round-off only), as full_observation's
+    np.minimum(raw, 1.0, out=raw)
+    obs: np.ndarray = raw.astype(np.float32)
     return obs
 
 
@@ -101,12 +109,17 @@ def evaluate_states(env: UavThzEnv, states: Sequence[State], seed: int, where: S
     """The outage of every state in ``states``, in one core call with ``env``'s settings
     (method, samples, geometry, tolerance, action mode) and outage ``seed``.
     ``where[k]``: how a warning names state k (default: not at all)."""
-    positions = np.array([s[0] for s in states])
-    velocities = np.array([s[1] for s in states])
     with_target = env.action_mode == "waypoint"
-    targets = np.array([s[2] for s in states]) if with_target else None
-    slot_positions = np.array([s[3] for s in states])
-    active = np.array([s[4] for s in states])
+    if len(states) == 1:  # (1, ...) views of the state's arrays, all C-contiguous
+        position, velocity, target, slots, on = states[0]
+        positions, velocities, slot_positions, active = position[None], velocity[None], slots[None], on[None]
+        targets = target[None] if with_target and target is not None else None
+    else:
+        positions = np.array([s[0] for s in states])
+        velocities = np.array([s[1] for s in states])
+        targets = np.array([s[2] for s in states]) if with_target else None
+        slot_positions = np.array([s[3] for s in states])
+        active = np.array([s[4] for s in states])
     raw, per_link, stderr, p_los, given_los, samples, worst, worst_slot, worst_stderr, qos, unconverged = (
         _core.env_evaluate(
             env.scenario.core,
