@@ -89,10 +89,11 @@ def norm3(x: float, y: float, z: float) -> float:
     """``float(np.linalg.norm((x, y, z)))`` bit for bit, for the hot path on plain floats.
 
     numpy's norm of a vector is the square root of its BLAS dot product, which may fuse the
-    multiply-adds (it does on this build), so ``math.sqrt(x * x + y * y + z * z)`` differs from
-    it in the last bit for about one vector in ten; a different last bit would change every
-    trajectory after it. So this takes the same dot product, without the wrapper of
-    ``np.linalg.norm`` (a third of its cost)."""
+    multiply-adds (it did with the kernel of the Intel development machine; on the AMD EPYC
+    one it is the plain sum), so ``math.sqrt(x * x + y * y + z * z)`` can differ from it in the
+    last bit for about one vector in ten; a different last bit would change every trajectory
+    after it (:mod:`thzcore.batched_motion` probes which rounding numpy uses). So this takes
+    the same dot product, without the wrapper of ``np.linalg.norm`` (a third of its cost)."""
     v = np.array((x, y, z))
     return math.sqrt(v.dot(v))
 
