@@ -12,7 +12,9 @@ the two implementations round by round (so that both see the same machine load):
   Python, one outage result object, observation and info per copy), the same numbers bit for
   bit.
 
-For each: wall time per step (per copy-step for the vector env), the time inside the core's
+The vector env runs through ``step_lists`` (per-copy infos: what the SB3 VecEnv calls) and
+through gymnasium's ``step`` (infos batched by key). For each: wall time per step (per
+copy-step for the vector env), the time inside the core's
 outage call (the binding included) and the difference, the rest, with the calling thread's CPU
 time over those steps (``time.thread_time``: it sleeps during the core's work, so this is the
 rest's CPU time, cache misses after the core's work included); and the Python alone by CPU
@@ -101,22 +103,26 @@ def bench_single(cls: type[UavThzEnv], steps: int, method: str, core: _Core) -> 
     return {"step": per_step, "core": in_core, "rest_cpu": rest_cpu, "python_cpu": python_cpu}
 
 
-def bench_vector(cls: type[UavThzVectorEnv], steps: int, copies: int, method: str, core: _Core) -> dict[str, float]:
+def bench_vector(
+    cls: type[UavThzVectorEnv], steps: int, copies: int, method: str, core: _Core, api: str
+) -> dict[str, float]:
+    """``api``: ``"step_lists"`` (per-copy infos, SB3's path) or ``"step"`` (gymnasium's, batched infos)."""
     vec = cls(copies, outage_seed=0, scenario=_scenario(), horizon_changes=10**6, outage_method=method)
     vec.reset_lists(list(range(copies)))
+    step = getattr(vec, api)
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, copies, 3)).astype(np.float32)
     for a in actions[:20]:
-        vec.step_lists(a)
+        step(a)
     core.total, core.replay = 0.0, False
     t0, c0 = time.perf_counter(), time.thread_time()
     for a in actions:
-        vec.step_lists(a)
+        step(a)
     n = steps * copies
     out = {"step": (time.perf_counter() - t0) / n, "core": core.total / n, "rest_cpu": (time.thread_time() - c0) / n}
     core.replay = True
     c0 = time.process_time()
     for a in actions:
-        vec.step_lists(a)
+        step(a)
     out["python_cpu"] = (time.process_time() - c0) / n
     core.replay = False
     return out
@@ -155,19 +161,20 @@ def main() -> None:
             )
             for copies in args.copies:
                 vsteps = max(1, args.steps // copies)
-                new = bench_vector(UavThzVectorEnv, vsteps, copies, method, core)
-                old = bench_vector(ReferenceVectorEnv, vsteps, copies, method, core)
-                print(
-                    f"  round {r + 1}, UavThzVectorEnv x{copies} step_lists, {vsteps} steps"
-                    f" (load {os.getloadavg()[0]:.2f}):"
-                )
-                print(_line("new", new, "copy-step"))
-                print(_line("previous", old, "copy-step"))
-                print(
-                    f"    new / previous: copy-step {new['step'] / old['step']:.3f}, the rest"
-                    f" {(new['step'] - new['core']) / (old['step'] - old['core']):.3f},"
-                    f" Python alone {new['python_cpu'] / old['python_cpu']:.3f}"
-                )
+                for api in ("step_lists", "step"):
+                    new = bench_vector(UavThzVectorEnv, vsteps, copies, method, core, api)
+                    old = bench_vector(ReferenceVectorEnv, vsteps, copies, method, core, api)
+                    print(
+                        f"  round {r + 1}, UavThzVectorEnv x{copies} {api}, {vsteps} steps"
+                        f" (load {os.getloadavg()[0]:.2f}):"
+                    )
+                    print(_line("new", new, "copy-step"))
+                    print(_line("previous", old, "copy-step"))
+                    print(
+                        f"    new / previous: copy-step {new['step'] / old['step']:.3f}, the rest"
+                        f" {(new['step'] - new['core']) / (old['step'] - old['core']):.3f},"
+                        f" Python alone {new['python_cpu'] / old['python_cpu']:.3f}"
+                    )
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 

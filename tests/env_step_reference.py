@@ -101,8 +101,8 @@ class ReferenceEnv(UavThzEnv):
 class ReferenceVectorEnv(UavThzVectorEnv):
     """:class:`UavThzVectorEnv` over :class:`ReferenceEnv` copies, stepped the previous way:
     every copy moved in Python, one ``outage_jobs`` call for all of them (and the first
-    states of the copies that autoreset), then one observation and info per copy.
-    ``step_lists`` and ``reset_lists`` only (no allocation)."""
+    states of the copies that autoreset), then one observation and info per copy, and
+    gymnasium's ``step`` batching those infos as before. No allocation."""
 
     def __init__(self, num_envs: int, outage_seed: int | None = None, **env_kwargs: Any):
         super().__init__(num_envs, outage_seed=outage_seed, **env_kwargs)
@@ -152,6 +152,36 @@ class ReferenceVectorEnv(UavThzVectorEnv):
             obs[i], reset_info = env.reference_finish_reset(results[n + k])
             ended[i] = (final_obs, infos[i], reset_info)
         return obs, rewards, terminated, truncated, infos, ended
+
+    def batch_infos(self, infos: dict[str, Any], copies: list[dict[str, Any]]) -> dict[str, Any]:
+        """The previous batching of the per-copy infos (gymnasium's ``step``)."""
+        first = copies[0]
+        keys = list(first)
+        uniform = not any(key in infos for key in keys) and all(list(info) == keys for info in copies)
+        columns: list[tuple[str, np.ndarray]] = []
+        for key in keys if uniform else ():
+            value = first[key]
+            kind = type(value)
+            column = [info[key] for info in copies]
+            if kind in (int, float, bool) or issubclass(kind, np.number):
+                if not all(type(v) is kind for v in column):
+                    uniform = False
+                    break
+                columns.append((key, np.array(column, dtype=kind)))
+            elif kind is np.ndarray and all(
+                type(v) is np.ndarray and v.shape == value.shape and v.dtype == value.dtype for v in column
+            ):
+                columns.append((key, np.stack(column)))
+            else:
+                uniform = False
+                break
+        if not uniform:
+            for i, info in enumerate(copies):
+                infos = self._add_info(infos, info, i)
+            return infos
+        for key, array in columns:
+            infos[key], infos[f"_{key}"] = array, np.ones(self.num_envs, dtype=np.bool_)
+        return infos
 
     def reset_lists(self, seeds):
         if self.fixed_outage_seed is None and (self._outage_seed is None or seeds[0] is not None):

@@ -30,7 +30,11 @@ def assert_same(a, b, where="value"):
             assert_same(x, y, f"{where}[{k}]")
     elif isinstance(a, np.ndarray):
         assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {a.dtype}{a.shape} != {b.dtype}{b.shape}"
-        assert a.tobytes() == b.tobytes(), f"{where}: {a} != {b}"
+        if a.dtype == object:  # gymnasium's batching of ragged values: compare the items
+            for k, (x, y) in enumerate(zip(a.ravel(), b.ravel(), strict=True)):
+                assert_same(x, y, f"{where}.flat[{k}]")
+        else:
+            assert a.tobytes() == b.tobytes(), f"{where}: {a} != {b}"
     elif dataclasses.is_dataclass(a):
         assert_same(dataclasses.asdict(a), dataclasses.asdict(b), where)
     else:
@@ -82,6 +86,18 @@ def test_the_vector_env_is_the_previous_vector_env_bit_for_bit():
         for i in range(n):
             assert_same(new.envs[i].last_result, ref.envs[i].last_result, f"step {k} copy {i} last_result")
     assert ends >= 4  # same-step autoresets on several copies
+
+
+def test_gymnasiums_vector_step_is_the_previous_one_bit_for_bit():
+    n, kw = 3, dict(scenario=FAST, horizon_changes=1, action="velocity")
+    new, ref = UavThzVectorEnv(n, outage_seed=9, **kw), ReferenceVectorEnv(n, outage_seed=9, **kw)
+    assert_same(new.reset(seed=4), ref.reset(seed=4), "reset")
+    ends = 0
+    for k, a in enumerate(np.random.default_rng(6).uniform(-1, 1, (50, n, 3)).astype(np.float32)):
+        out = new.step(a)
+        assert_same(out, ref.step(a), f"step {k}")
+        ends += int(out[3].sum())
+    assert ends >= 3  # steps with final_obs / final_info (gymnasium's own batching) and without
 
 
 def test_one_core_call_per_vector_step_holds_the_autoreset_states(monkeypatch):

@@ -125,15 +125,15 @@ class UavThzVectorEnv(VectorEnv):
             value = first[key]
             kind = type(value)
             column = [info[key] for info in copies]
+            if len(set(map(type, column))) != 1:  # (the first value's type is kind)
+                uniform = False
+                break
             if kind in (int, float, bool) or issubclass(kind, np.number):
-                if not all(type(v) is kind for v in column):
-                    uniform = False
-                    break
                 columns.append((key, np.array(column, dtype=kind)))
-            elif kind is np.ndarray and all(
-                type(v) is np.ndarray and v.shape == value.shape and v.dtype == value.dtype for v in column
-            ):
-                columns.append((key, np.stack(column)))
+            elif kind is np.ndarray and {(v.shape, v.dtype) for v in column} == {(value.shape, value.dtype)}:
+                # arrays of one shape and dtype: np.array stacks them as np.stack does, at less
+                # cost (object arrays go through np.stack, which never looks inside their items)
+                columns.append((key, np.stack(column) if value.dtype == object else np.array(column)))
             else:  # nested dicts, objects, ragged arrays: gymnasium's own way
                 uniform = False
                 break
@@ -141,8 +141,9 @@ class UavThzVectorEnv(VectorEnv):
             for i, info in enumerate(copies):
                 infos = self._add_info(infos, info, i)
             return infos
+        every = np.ones(self.num_envs, dtype=np.bool_)
         for key, array in columns:
-            infos[key], infos[f"_{key}"] = array, np.ones(self.num_envs, dtype=np.bool_)
+            infos[key], infos[f"_{key}"] = array, every.copy()
         return infos
 
     def step_lists(self, actions: Any) -> StepLists:
