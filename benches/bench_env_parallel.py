@@ -6,7 +6,8 @@ Run: ``.venv/bin/python benches/bench_env_parallel.py``, then again with
 The states are those of ``benches/bench_env.py``'s flights (6 SBSs, random actions): the
 single env's 1000 steps after its 50 warm-up steps, and the vector env x16's 62 steps. They
 are recorded once and then sent to the core's ``env_evaluate`` (the envs' call) in batches
-of 1 to 64 states, and, for the vector env, in its own batches of 16 or one by one. Printed
+of 1 to 64 states, and, for the vector env, in its own batches of 16 (also reordered by
+the previous step's cost) or one by one. Printed
 per state: wall time, process CPU time (every thread) and their ratio, the cores kept busy
 on average (2 at best on 2 cores). A per-state CPU time above the one-thread run's is work
 the split adds (synchronisation, spinning workers).
@@ -58,8 +59,9 @@ def vector_flight(copies: int = 16, steps: int = 62) -> list[list[State]]:
     return out
 
 
-def call(sc: thzcore.Scenario, states: list[State]) -> None:
-    _core.env_evaluate(
+def call(sc: thzcore.Scenario, states: list[State]) -> list[int]:
+    """The envs' call on ``states``; returns each state's quadrature evaluations."""
+    return _core.env_evaluate(
         sc.core,
         np.array([s[0] for s in states]),
         np.array([s[1] for s in states]),
@@ -71,7 +73,11 @@ def call(sc: thzcore.Scenario, states: list[State]) -> None:
         0,
         "exact3d",
         1e-2,
-    )
+    )[5]
+
+
+def evaluations(sc: thzcore.Scenario, states: list[State]) -> list[int]:
+    return call(sc, states)
 
 
 def timed(sc: thzcore.Scenario, label: str, batches: list[list[State]]) -> None:
@@ -99,6 +105,14 @@ def main() -> None:
     print("the vector env x16's flight (62 steps of 16 states):")
     timed(sc, "its batches of 16", vector)
     timed(sc, "one by one", [[s] for step in vector for s in step])
+    # the same batches in another order: the copies by the previous step's cost (its
+    # evaluations), most expensive first, and that order dealt alternately to the two halves
+    cost = [evaluations(sc, step) for step in vector]
+    previous = [cost[0], *cost[:-1]]
+    by_cost = [sorted(range(len(p)), key=lambda k, p=p: -p[k]) for p in previous]
+    timed(sc, "most expensive first", [[step[k] for k in order] for step, order in zip(vector, by_cost, strict=True)])
+    dealt = [order[0::2] + order[1::2] for order in by_cost]
+    timed(sc, "dealt to the two halves", [[step[k] for k in order] for step, order in zip(vector, dealt, strict=True)])
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 
