@@ -231,6 +231,20 @@ impl LinkSet {
         self.amplitude(i, j, f, &self.target(i, f))
     }
 
+    /// The direction cosines `(cx, cy)` of antenna j toward SBS i at zero fluctuation
+    /// (the amplitude there is `D_N(pi cx) D_N(pi cy)`): along the panel axes of j
+    /// (exact3d) or the sines of the paper's spatial angles. Under a fluctuation of size
+    /// `|Theta| = r` each moves by at most `r` (docs/model.md#quadrature).
+    pub fn nominal_cosines(&self, i: usize, j: usize) -> (f64, f64) {
+        match self.geometry {
+            Geometry::Exact3d => {
+                let dot = |a: &[f64; 3], b: &[f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+                (dot(&self.dir[i], &self.axis_x[j]), dot(&self.dir[i], &self.axis_y[j]))
+            }
+            Geometry::Paper => (self.sin_tx[i * self.m + j], self.sin_ty[i * self.m + j]),
+        }
+    }
+
     /// exact3d: `w = R^T u_i`, the direction to SBS i in the rotated body frame
     /// (unused by the paper geometry).
     #[inline(always)]
@@ -356,5 +370,49 @@ mod tests {
                 assert!(((s[k * 3 + i] - want) / want).abs() < 1e-10, "k={k} i={i}");
             }
         }
+    }
+
+    #[test]
+    #[allow(clippy::needless_range_loop)] // (i, j) index several tables in lock-step
+    fn direction_cosines_move_by_at_most_the_fluctuation() {
+        // What the quadrature's certified disc rests on: under Theta every direction cosine
+        // of every (antenna, SBS) pair moves by at most |Theta| from nominal_cosines, and
+        // the desired ones jointly (|c| <= |Theta|); computed here from nalgebra's rotation
+        // of the panel frames (exact3d) and from the spatial angles (paper). The bound is
+        // tight to first order: some pair comes within 2 % of it.
+        let sc = Scenario::default();
+        let topo =
+            Topology::new([70.0, 60.0, 90.0], vec![[10.0, 20.0], [120.0, 80.0], [75.0, 66.0], [70.0, 140.0]]).unwrap();
+        let dirs = topo.directions();
+        let frames: Vec<_> = dirs.iter().map(panel_frame).collect();
+        let (px, py) = topo.paper_angles();
+        let links = LinkSet::new(&sc, &topo, None, Geometry::Exact3d).unwrap();
+        let paper = LinkSet::new(&sc, &topo, None, Geometry::Paper).unwrap();
+        let m = topo.len();
+        let mut closest: f64 = 0.0;
+        for k in 0..400 {
+            let (r, w) = (0.3 * (k % 20 + 1) as f64 / 20.0, 2.0 * PI * (k / 20) as f64 / 20.0 + 0.1);
+            let (tx, ty) = (r * w.cos(), r * w.sin());
+            let rot = body_rotation(tx, ty);
+            for i in 0..m {
+                for j in 0..m {
+                    let (x, y): (Vector3<f64>, Vector3<f64>) = (rot * frames[j].x, rot * frames[j].y);
+                    let (n3x, n3y) = links.nominal_cosines(i, j);
+                    let (dx, dy) = (dirs[i].dot(&x) - n3x, dirs[i].dot(&y) - n3y);
+                    let (npx, npy) = paper.nominal_cosines(i, j);
+                    let a = i * m + j;
+                    let (ex, ey) = ((px[a] + tx).sin() - npx, (py[a] + ty).sin() - npy);
+                    for d in [dx, dy, ex, ey] {
+                        assert!(d.abs() <= r * (1.0 + 1e-12), "pair ({i}, {j}) at |Theta| = {r}: {d}");
+                        closest = closest.max(d.abs() / r);
+                    }
+                    if i == j {
+                        assert!(n3x.hypot(n3y) < 1e-12 && npx.hypot(npy) < 1e-12, "link {i} not at boresight");
+                        assert!(dx.hypot(dy) <= r * (1.0 + 1e-12) && ex.hypot(ey) <= r * (1.0 + 1e-12));
+                    }
+                }
+            }
+        }
+        assert!(closest > 0.98, "the bound is never approached ({closest}): the test would not see a tighter one");
     }
 }

@@ -263,6 +263,9 @@ struct Plan<'a> {
     k_limit: usize,
     /// `tail(j h)` for `j = 0..=k_limit`.
     tails: Vec<f64>,
+    /// Per link, the scan index that follows `r = 0` on every ray: below it the link is
+    /// provably out of outage (see [`certified_disc`]); 1 when no disc is certified.
+    scan_from: Vec<usize>,
     rtol: f64,
     atol: f64,
 }
@@ -273,6 +276,7 @@ impl<'a> Plan<'a> {
         let (m, nc) = (links.m, noise.len() / links.m);
         let inv_2s2 = 0.5 / (sigma * sigma);
         let k_limit = (r_limit / h).ceil() as usize;
+        let scan_from = (0..m).map(|i| certified_disc(links, &noise, i, h, k_limit)).collect();
         Plan {
             links,
             records: Records { m, nc },
@@ -283,6 +287,7 @@ impl<'a> Plan<'a> {
             h,
             k_limit,
             tails: (0..=k_limit).map(|j| tail(j as f64 * h, inv_2s2)).collect(),
+            scan_from,
             rtol,
             atol,
         }
@@ -292,6 +297,68 @@ impl<'a> Plan<'a> {
     fn ray_tol(&self, mass: f64) -> f64 {
         self.atol.max(self.rtol * mass)
     }
+}
+
+/// Upper bound of `|D_N(pi c)|` over every `c` in `[-1, 1]` with `|c| >= c_min`: the
+/// Dirichlet kernel's envelope `1 / (N sin(pi |c| / 2))` (its numerator is at most 1 and
+/// `sin` grows on `[0, pi / 2]`), and never more than 1.
+fn dirichlet_envelope(n: u32, c_min: f64) -> f64 {
+    if n <= 1 || c_min <= 0.0 {
+        return 1.0;
+    }
+    (1.0 / (n as f64 * (0.5 * PI * c_min.min(1.0)).sin())).min(1.0)
+}
+
+/// The largest scan index `k` (at least 1) such that on the whole disc `|Theta| <= k h`
+/// link `i` is out of outage in every state with its margin `phi - tau_c` above
+/// [`NEAR`] `tau_c`: the scan of every ray then goes from `r = 0` straight to `k h`, since
+/// no margin changes sign inside and no extremum comes near zero there (a proof, not a
+/// sample). Under a fluctuation of size `r` every direction cosine moves by at most `r`
+/// (the body turns at unit angular speed along a ray, so the direction to an SBS moves
+/// by an arc of at most `r`), and the desired direction starts at the panel's boresight
+/// (`|c| <= r` jointly). Bounds:
+/// - desired: `D_N(psi) >= 1 - (N^2 - 1) psi^2 / 24` (`D_N(0) = 1`, `D_N'(0) = 0` and
+///   `|D_N''| <= (N^2 - 1) / 12`, the mean square of the kernel's frequencies), so
+///   `phi >= sqrt(P G0) (1 - (N^2 - 1) pi^2 r^2 / 24)` while that is positive;
+/// - interference: `|D_N(pi c)| <=` [`dirichlet_envelope`] at `|c| >= |c_0| - r`, per axis,
+///   so `tau_c^2 <= gamma_th (sum_j P_j G0_j E_x^2 E_y^2 + N_c)`.
+///
+/// With both a relative slack of `1e-9`, far above the kernels' rounding.
+fn certified_disc(links: &LinkSet, noise: &[f64], i: usize, h: f64, k_limit: usize) -> usize {
+    let m = links.m;
+    let nc = noise.len() / m;
+    let (bx, by) = links.nominal_cosines(i, i);
+    let boresight = bx.hypot(by);
+    let n_i = links.n_tx[i] as f64;
+    let cosines: Vec<(usize, f64, f64)> = (0..m)
+        .filter(|&j| j != i)
+        .map(|j| {
+            let (cx, cy) = links.nominal_cosines(i, j);
+            (j, cx.abs(), cy.abs())
+        })
+        .collect();
+    let noise_max = (0..nc).map(|c| noise[c * m + i]).fold(0.0, f64::max);
+    let holds = |r: f64| {
+        let c = boresight + r;
+        let low = 1.0 - (n_i * n_i - 1.0) * PI * PI * c * c / 24.0;
+        if low <= 0.0 {
+            return false;
+        }
+        let phi = links.tx_weight[i].sqrt() * low * (1.0 - 1e-9);
+        let mut int = 0.0;
+        for &(j, cx, cy) in &cosines {
+            let n = links.n_tx[j];
+            let e = dirichlet_envelope(n, cx - r) * dirichlet_envelope(n, cy - r);
+            int += links.tx_weight[j] * e * e;
+        }
+        let tau = (links.gamma_th * (int + noise_max)).sqrt() * (1.0 + 1e-9);
+        phi >= (1.0 + NEAR) * tau
+    };
+    let mut k = 1;
+    while k < k_limit && holds((k + 1) as f64 * h) {
+        k += 1;
+    }
+    k
 }
 
 /// `phi` and `tau_c` of link `i` for every lane of one block, from its amplitudes:
@@ -881,12 +948,23 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
     let cut = (0..plan.nc).map(|c| CUT * plan.ray_tol(floor[c])).fold(f64::INFINITY, f64::min);
     let needed = plan.tails.iter().position(|&t| t <= cut).map_or(SCAN_BLOCK, |k| k + 1);
     let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);
+    // below `from h` the link is provably out of outage (`certified_disc`): the first block
+    // is r = 0, then `from..end`
+    let from = plan.scan_from[i];
+    let mut index = Vec::with_capacity(SCAN_BLOCK + 1);
     while !open.is_empty() {
-        let end = (start + if start == 0 { first } else { SCAN_BLOCK / 4 }).min(plan.k_limit + 1);
+        let end = if start == 0 { first.max(from + 1) } else { start + SCAN_BLOCK / 4 }.min(plan.k_limit + 1);
         // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
         let skip = usize::from(start == 0);
+        index.clear();
+        if start == 0 {
+            index.push(0);
+            index.extend(from.min(end)..end);
+        } else {
+            index.extend(start..end);
+        }
         radii.clear();
-        radii.extend((start..end).map(|j| j as f64 * plan.h));
+        radii.extend(index.iter().map(|&j| j as f64 * plan.h));
         let own = radii.len() - skip;
         pts.clear();
         for &d in &open {
@@ -906,7 +984,7 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
             let ray = &mut rays[d];
             let before = ray.r.len();
             ray.r.extend_from_slice(&radii);
-            ray.tail.extend_from_slice(&plan.tails[start..end]);
+            ray.tail.extend(index.iter().map(|&j| plan.tails[j]));
             ray.rec.extend_from_slice(origin);
             ray.rec.extend_from_slice(block);
             evals[d] += own as u64;
@@ -965,25 +1043,65 @@ fn null_screen(plan: &Plan<'_>, i: usize) -> [f64; 2] {
     dominance
 }
 
-/// Whether some interferer could matter at a sample: its strongest interferer is
-/// relevant there. `dominance` (from [`null_screen`]) skips the search for the strongest
-/// where no interferer can dominate; `[0.0; 2]` turns the screen off.
-fn null_candidate(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], rec: &[f64]) -> bool {
+/// Which interferers' nulls can matter at a sample (see [`null_relevant`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum NullAt {
+    /// No interferer is relevant there.
+    None,
+    /// Interferer j, the strongest, is relevant and no other can be: a relevant one
+    /// carries half of `gamma_th (I + N_c)`, which another at least as strong leaves no
+    /// room for (`I >= 2 P_j G0_j |a_j|^2`, and `N_c > 0`) ...
+    One(usize),
+    /// ... except where rounding could tie them: a second interferer above
+    /// [`NULL_TIE`] times the noise (the comparisons then go interferer by interferer).
+    /// `true`: the strongest is relevant.
+    Any(bool),
+}
+
+/// A second-strongest interferer below this multiple of the noise `N_c` cannot pass
+/// [`null_relevant`] next to the strongest: that needs `P_j G0_j |a_j|^2` above about
+/// `N_c / (2 (m + 12) eps)`, at least 3e13 `N_c` for the 64 antennas a UAV may carry.
+const NULL_TIE: f64 = 1e10;
+
+/// Which interferers could matter at a sample: its strongest interferer if that one is
+/// relevant there (no other can be, [`NullAt::One`]). `dominance` (from [`null_screen`])
+/// skips the search for the strongest where no interferer can dominate; `[0.0; 2]` turns
+/// the screen off. `tie`: [`NULL_TIE`] times the smallest noise of the link.
+fn null_interferer(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], tie: f64, rec: &[f64]) -> NullAt {
     let phi2 = rec[0] * rec[0];
-    (0..nc).any(|c| {
+    let open = (0..nc).any(|c| {
         let tau2 = rec[1 + c] * rec[1 + c];
         phi2 < tau2 && tau2 >= dominance[c]
-    }) && {
-        let mut strongest = 0;
-        let mut most = f64::NEG_INFINITY;
-        for j in (0..links.m).filter(|&j| j != i) {
-            let w = links.tx_weight[j] * rec[1 + nc + j] * rec[1 + nc + j];
-            if w > most {
-                (strongest, most) = (j, w);
-            }
-        }
-        null_relevant(links, nc, strongest, rec)
+    });
+    if !open {
+        return NullAt::None;
     }
+    let mut strongest = 0;
+    let (mut most, mut second) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
+    for j in (0..links.m).filter(|&j| j != i) {
+        let w = links.tx_weight[j] * rec[1 + nc + j] * rec[1 + nc + j];
+        if w > most {
+            second = most;
+            (strongest, most) = (j, w);
+        } else if w > second {
+            second = w;
+        }
+    }
+    let relevant = null_relevant(links, nc, strongest, rec);
+    if second >= tie {
+        NullAt::Any(relevant)
+    } else if relevant {
+        NullAt::One(strongest)
+    } else {
+        NullAt::None
+    }
+}
+
+/// Whether some interferer could matter at a sample: its strongest interferer is
+/// relevant there (see [`null_interferer`]).
+#[cfg(test)]
+fn null_candidate(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], rec: &[f64]) -> bool {
+    matches!(null_interferer(links, i, nc, dominance, f64::INFINITY, rec), NullAt::One(_) | NullAt::Any(true))
 }
 
 /// Step 2: zeros of interferer amplitudes that can open a gap in an outage stretch,
@@ -1004,34 +1122,51 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
     let point = |d: usize, r: f64| [r * dirs[d].0, r * dirs[d].1];
     let relevant = |j: usize, rec: &[f64]| null_relevant(links, nc, j, rec);
     let dominance = null_screen(plan, i);
+    let tie = NULL_TIE * (0..nc).map(|c| plan.noise[c * m + i]).fold(f64::INFINITY, f64::min);
     let mut brackets: Vec<(usize, usize, Bracket)> = Vec::new();
     let mut vertices: Vec<(usize, usize, [f64; 3], [f64; 3])> = Vec::new();
-    let mut candidate = Vec::new();
+    let mut at = Vec::new();
     for (d, ray) in rays.iter().enumerate() {
         let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
-        // samples where some interferer could matter (the strongest one decides)
-        candidate.clear();
-        for n in 0..ray.r.len() {
-            let ok = null_candidate(links, i, nc, &dominance, rec(n));
-            candidate.push(ok);
-        }
-        if !candidate.iter().any(|&c| c) {
+        // per sample the interferer whose null could matter there (the strongest one decides)
+        at.clear();
+        at.extend((0..ray.r.len()).map(|n| null_interferer(links, i, nc, &dominance, tie, rec(n))));
+        if at.iter().all(|&a| a == NullAt::None) {
             continue;
         }
-        for j in (0..m).filter(|&j| j != i) {
+        let candidate = |a: NullAt| matches!(a, NullAt::One(_) | NullAt::Any(true));
+        // interferer j on the sample interval n: one end in outage with j carrying half the
+        // threshold there (its nulls can open a gap)
+        let mut check = |n: usize, j: usize| {
             let amp = |n: usize| rec(n)[1 + nc + j];
-            for n in 0..ray.r.len() - 1 {
-                if !(candidate[n] || candidate[n + 1]) || !(relevant(j, rec(n)) || relevant(j, rec(n + 1))) {
-                    continue;
+            let (a0, a1) = (amp(n), amp(n + 1));
+            if (a0 < 0.0) != (a1 < 0.0) {
+                brackets.push((d, j, Bracket::new(0, ray.r[n], a0, ray.r[n + 1], a1, f64::NAN)));
+            } else if n > 0 {
+                let f = [amp(n - 1), a0, a1];
+                let x = [ray.r[n - 1], ray.r[n], ray.r[n + 1]];
+                if extremum_toward_zero(&f).is_some_and(|s| probe_wanted(&x, &f, s).is_some()) {
+                    vertices.push((d, j, x, f));
                 }
-                let (a0, a1) = (amp(n), amp(n + 1));
-                if (a0 < 0.0) != (a1 < 0.0) {
-                    brackets.push((d, j, Bracket::new(0, ray.r[n], a0, ray.r[n + 1], a1, f64::NAN)));
-                } else if n > 0 {
-                    let f = [amp(n - 1), a0, a1];
-                    let x = [ray.r[n - 1], ray.r[n], ray.r[n + 1]];
-                    if extremum_toward_zero(&f).is_some_and(|s| probe_wanted(&x, &f, s).is_some()) {
-                        vertices.push((d, j, x, f));
+            }
+        };
+        for n in 0..ray.r.len() - 1 {
+            match (at[n], at[n + 1]) {
+                (NullAt::None, NullAt::None) => {}
+                (NullAt::One(j), NullAt::One(k)) if j != k => {
+                    check(n, j.min(k));
+                    check(n, j.max(k));
+                }
+                (NullAt::One(j), NullAt::One(_) | NullAt::None) | (NullAt::None, NullAt::One(j)) => check(n, j),
+                (a, b) => {
+                    // a possible tie: every interferer by itself, as the relevance says
+                    if !(candidate(a) || candidate(b)) {
+                        continue;
+                    }
+                    for j in (0..m).filter(|&j| j != i) {
+                        if relevant(j, rec(n)) || relevant(j, rec(n + 1)) {
+                            check(n, j);
+                        }
                     }
                 }
             }
@@ -2008,6 +2143,110 @@ mod tests {
     }
 
     #[test]
+    fn disc_bounds_hold_and_are_tight() {
+        // the two pattern bounds of `certified_disc`, against the kernel's amplitude: the
+        // desired amplitude's lower bound 1 - (N^2 - 1) pi^2 |c|^2 / 24 (exact to second order
+        // at boresight) and the envelope of |D_N(pi c)|, which side-lobe peaks touch
+        use crate::antenna::amplitude_lanes;
+        for n in [2u32, 7, 20, 64] {
+            let k = (n * n - 1) as f64 * PI * PI / 24.0;
+            let (mut low_gap, mut env_gap) = (f64::INFINITY, f64::INFINITY);
+            for a in 0..64 {
+                // directions on a quarter circle, |c| up to where the bound reaches 0
+                let (rho, w) = ((a % 8 + 1) as f64 / 8.0 / k.sqrt(), 0.5 * PI * (a / 8) as f64 / 7.0);
+                let amp = amplitude_lanes::<1>(n, &[rho * w.cos()], &[rho * w.sin()])[0];
+                let low = 1.0 - k * rho * rho;
+                assert!(amp >= low - 1e-12, "N = {n}, |c| = {rho}: {amp} below {low}");
+                low_gap = low_gap.min((amp - low) / (1.0 - low));
+            }
+            for a in 1..4000 {
+                let c = a as f64 / 4000.0;
+                let amp = amplitude_lanes::<1>(n, &[c], &[0.0])[0].abs();
+                let env = dirichlet_envelope(n, c);
+                assert!(amp <= env * (1.0 + 1e-12), "N = {n}, c = {c}: {amp} above {env}");
+                env_gap = env_gap.min((env - amp) / env);
+            }
+            assert!(low_gap < 0.01, "N = {n}: the lower bound is never approached ({low_gap})");
+            assert!(env_gap < 1e-3, "N = {n}: the envelope is never approached ({env_gap})");
+        }
+    }
+
+    #[test]
+    fn certified_disc_holds_on_a_fine_grid() {
+        // inside the certified disc every point of a fine polar grid has phi >= (1 + NEAR) tau_c
+        // in every state (what the scan skips rests on it), at the bench's positions, an env
+        // flight's corner, with NLoS, N = 8 and the paper geometry; the discs are not empty,
+        // and the ratio comes within 25 % of the bound somewhere (a bound that is much looser
+        // would not be seen; one that is wrong would)
+        let six = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
+        let cluster = vec![[75.0, 75.0], [100.0, 75.0], [75.0, 104.0], [52.0, 75.0], [90.0, 92.0], [60.0, 58.0]];
+        let corner = vec![[122.0, 137.0], [91.0, 109.4], [81.5, 140.3], [122.4, 0.4], [128.6, 5.0], [109.4, 26.3]];
+        let cases = [
+            ([70.0, 75.0, 90.0], six.clone(), Scenario::default(), Geometry::Exact3d),
+            ([30.0, 120.0, 45.0], six.clone(), Scenario::default(), Geometry::Exact3d),
+            (
+                [136.7, 142.4, 124.2],
+                corner,
+                Scenario { nlos_loss_db: Some(10.0), ..Scenario::default() },
+                Geometry::Exact3d,
+            ),
+            ([60.0, 40.0, 70.0], six.clone(), Scenario { n_uav: vec![8; 6], ..Scenario::default() }, Geometry::Exact3d),
+            ([100.0, 90.0, 60.0], six, Scenario::default(), Geometry::Paper),
+            // a cluster seen from above: each SBS in the first side lobes of its neighbours'
+            // antennas, where the interference bound decides the disc
+            ([75.0, 75.0, 100.0], cluster.clone(), Scenario::default(), Geometry::Exact3d),
+            (
+                [75.0, 75.0, 100.0],
+                cluster.clone(),
+                Scenario { pt_w: vec![0.1; 6], ..Scenario::default() },
+                Geometry::Exact3d,
+            ),
+            ([80.0, 70.0, 90.0], cluster.clone(), Scenario::default(), Geometry::Paper),
+            // strong neighbours: link 0's disc is bounded by its interference
+            (
+                [75.0, 75.0, 100.0],
+                cluster,
+                Scenario { pt_w: vec![0.01, 1.0, 1.0, 1.0, 1.0, 1.0], ..Scenario::default() },
+                Geometry::Exact3d,
+            ),
+        ];
+        let (mut discs, mut tightest) = (0, f64::INFINITY);
+        for (uav, sbs, sc, geometry) in cases {
+            let links = LinkSet::new(&sc, &job(uav, sbs).topology, None, geometry).unwrap();
+            let sigma = sc.sigma_theta_rad();
+            let n_max = links.n_tx.iter().copied().max().unwrap();
+            let h = (2.0 / n_max as f64 / SCAN_PER_LOBE).min(sigma / SCAN_PER_SIGMA);
+            let plan = Plan::new(&links, state_noise(&links), sigma, h, 10.0 * sigma, 1e-2, 1e-12);
+            let stride = plan.records.stride();
+            for i in 0..links.m {
+                let k = plan.scan_from[i];
+                if k < 2 {
+                    continue;
+                }
+                discs += 1;
+                let radius = k as f64 * h;
+                let pts: Vec<[f64; 2]> = (0..128 * 40)
+                    .map(|p| {
+                        let (r, w) = (radius * (p / 128 + 1) as f64 / 40.0, 2.0 * PI * (p % 128) as f64 / 128.0);
+                        [r * w.cos(), r * w.sin()]
+                    })
+                    .collect();
+                let mut recs = vec![0.0; pts.len() * stride];
+                eval_link(&plan, i, &pts, &mut recs);
+                for rec in recs.chunks_exact(stride) {
+                    for c in 0..plan.nc {
+                        let ratio = rec[0] / ((1.0 + NEAR) * rec[1 + c]);
+                        assert!(ratio >= 1.0, "link {i} at {uav:?}: phi / ((1 + NEAR) tau) = {ratio} inside the disc");
+                        tightest = tightest.min(ratio);
+                    }
+                }
+            }
+        }
+        assert!(discs >= 10, "only {discs} certified discs: the test sees too little");
+        assert!(tightest < 1.25, "no point within 25 % of the bound ({tightest})");
+    }
+
+    #[test]
     fn small_blocks_give_the_same_bits() {
         let sc = Scenario { nlos_loss_db: Some(10.0), ..Scenario::default() };
         let j = job([70.0, 75.0, 90.0], vec![[60.0, 50.0], [120.0, 90.0], [20.0, 130.0]]);
@@ -2152,7 +2391,9 @@ mod tests {
         let n_max = links.n_tx.iter().copied().max().unwrap();
         // fixed, not tied to the rule's own constants: 1/24 of a side lobe, sigma / 9
         let h = (2.0 / n_max as f64 / 24.0).min(sigma / 9.0);
-        let plan = Plan::new(links, noise, sigma, h, r_limit, 1e-9, atol);
+        let mut plan = Plan::new(links, noise, sigma, h, r_limit, 1e-9, atol);
+        // every ray scanned from r = h: the reference does not rest on the certified disc
+        plan.scan_from = vec![1; m];
         let nd = 8192;
         let angles: Vec<f64> = (0..nd).map(|d| 2.0 * PI * (d as f64 + 0.5) / nd as f64).collect();
         let mut q = vec![0.0; nc * m];
