@@ -1543,6 +1543,14 @@ impl LinkQuad {
         let mid = a + (b - a) / 2;
         let (ra, rm, rb) = (self.ray(a), self.ray(mid), self.ray(b));
         let ((ka, pa), (kb, pb)) = (self.before(a), self.after(b));
+        self.leaf_of(a, b, [pa, ra, rm, rb, pb], ka, kb)
+    }
+
+    /// [`Self::leaf`] from its rays: the one before `a`, `a`, the midpoint, `b` and the
+    /// one after `b`, with the distances in keys of the outer two.
+    fn leaf_of(&self, a: u64, b: u64, rays: [&RayResult; 5], ka: u64, kb: u64) -> ([f64; 2], [f64; 2], [f64; 2]) {
+        let mid = a + (b - a) / 2;
+        let [pa, ra, rm, rb, pb] = rays;
         let unit = 1.0 / FULL_TURN as f64;
         // positions in turns relative to a
         let xs = [-(ka as f64) * unit, 0.0, (mid - a) as f64 * unit, (b - a) as f64 * unit, (b - a + kb) as f64 * unit];
@@ -1605,22 +1613,24 @@ impl LinkQuad {
     /// Leaves whose error estimate exceeds an equal share of half the tolerance, and
     /// leaves around a ray that passes near a feature while their rays are more than
     /// `NEAR_SPACING` side-lobe widths apart there (an island could hide between them).
-    /// `errors`: the error estimate of every leaf, in leaf order.
-    fn to_split(&self, errors: &[[f64; 2]]) -> Vec<(u64, u64)> {
+    /// `errors`: the error estimate of every leaf, in leaf order; `near`: whether it is
+    /// near a feature so (see [`Self::near_feature`]).
+    fn to_split(&self, errors: &[[f64; 2]], near: &[bool]) -> Vec<(u64, u64)> {
         let Some(leaves) = &self.leaves else { return Vec::new() };
         let n = leaves.len() as f64;
         leaves
             .iter()
-            .zip(errors)
-            .filter(|((&a, &b), e)| {
-                let spacing = PI * (b - a) as f64 / FULL_TURN as f64;
-                let near = [a, a + (b - a) / 2, b]
-                    .iter()
-                    .any(|&k| self.ray(k).near_r.iter().any(|&r| spacing * r > NEAR_SPACING * self.lobe));
-                b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n))
-            })
+            .zip(errors.iter().zip(near))
+            .filter(|((&a, &b), (e, &near))| b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n)))
             .map(|((&a, &b), _)| (a, b))
             .collect()
+    }
+
+    /// Whether leaf `[a, b]` has a ray (`rays`: at `a`, the midpoint and `b`) near a
+    /// feature while the leaf's rays are more than `NEAR_SPACING` side lobes apart there.
+    fn near_feature(&self, a: u64, b: u64, rays: [&RayResult; 3]) -> bool {
+        let spacing = PI * (b - a) as f64 / FULL_TURN as f64;
+        rays.iter().any(|ray| ray.near_r.iter().any(|&r| spacing * r > NEAR_SPACING * self.lobe))
     }
 
     /// The directions the next round needs: the next uniform level, or the quarter
@@ -1671,13 +1681,34 @@ impl LinkQuad {
             let n = FULL_TURN / step;
             self.leaves = Some((0..n / 2).map(|k| (2 * k * step, 2 * (k + 1) * step)).collect());
         }
-        let mut leaf_errors = Vec::new();
+        let (mut leaf_errors, mut leaf_near) = (Vec::new(), Vec::new());
         let (q, err, tails) = match &self.leaves {
             Some(leaves) => {
                 let (mut q, mut e, mut t) = ([0.0; 2], [0.0; 2], [0.0; 2]);
                 leaf_errors.reserve(leaves.len());
-                for (&a, &b) in leaves {
-                    let (v, err, tl) = self.leaf(a, b);
+                // the rays are the ends and midpoints of the leaves, in key order: leaf t's
+                // rays at 2x - 1 ..= 2x + 3 (around the circle), found without a lookup
+                let sorted: Vec<(u64, &RayResult)> = self.rays.iter().map(|(&k, r)| (k, r)).collect();
+                let n = sorted.len();
+                let at = |x: usize| sorted[x % n];
+                for (x, (&a, &b)) in leaves.iter().enumerate() {
+                    let mid = a + (b - a) / 2;
+                    let first = 2 * x + n;
+                    let laid_out = n == 2 * leaves.len()
+                        && at(first).0 == a
+                        && at(first + 1).0 == mid % FULL_TURN
+                        && at(first + 2).0 == b % FULL_TURN;
+                    let (v, err, tl) = if laid_out {
+                        let (p, q) = (at(first - 1), at(first + 3));
+                        let ka = (a + FULL_TURN - p.0) % FULL_TURN;
+                        let kb = (q.0 + FULL_TURN - b % FULL_TURN) % FULL_TURN;
+                        let own = [at(first).1, at(first + 1).1, at(first + 2).1];
+                        leaf_near.push(self.near_feature(a, b, own));
+                        self.leaf_of(a, b, [p.1, own[0], own[1], own[2], q.1], ka, kb)
+                    } else {
+                        leaf_near.push(self.near_feature(a, b, [self.ray(a), self.ray(mid), self.ray(b)]));
+                        self.leaf(a, b)
+                    };
                     leaf_errors.push(err);
                     for c in 0..self.nc {
                         q[c] += v[c];
@@ -1713,7 +1744,7 @@ impl LinkQuad {
             self.tol[c] = plan.atol.max(plan.rtol * q[c]);
         }
         self.q = q;
-        self.splits = self.to_split(&leaf_errors);
+        self.splits = self.to_split(&leaf_errors, &leaf_near);
         let ok = (0..self.nc).all(|c| self.err[c] <= self.tol[c]);
         let adaptive = self.leaves.is_some();
         if ok && (adaptive || (level >= resolve_level.max(MIN_STOP_LEVEL) && !self.featured)) {
