@@ -30,7 +30,9 @@
 //!    `CUT max(atol, rtol M)` (3 %), `M` the larger of the ray's own rough outage
 //!    mass and the link's outage from its earlier rounds (the link's error budget is
 //!    `rtol q`, so a ray with little outage of its own need not be followed to
-//!    `atol`); that tail is added to the error.
+//!    `atol`); that tail is added to the error. Around boresight the scan skips the
+//!    disc on which a bound proves the link out of outage with room to spare
+//!    ([`certified_disc`]): every ray goes from `r = 0` straight to its edge.
 //! 2. Interferer nulls: where an interferer carries most of `gamma_th (I + N)` in an
 //!    outage stretch and its amplitude crosses zero (a sign change between samples,
 //!    or a near miss seen by a parabola), its zero is located on that one pattern
