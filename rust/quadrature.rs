@@ -1106,6 +1106,51 @@ fn null_candidate(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], re
     matches!(null_interferer(links, i, nc, dominance, f64::INFINITY, rec), NullAt::One(_) | NullAt::Any(true))
 }
 
+/// The (sample interval, interferer) pairs of one ray whose interferer's null can matter:
+/// an end of the interval is a candidate (its strongest interferer is relevant) and the
+/// interferer is relevant at one of its ends. Per sample only the strongest can be relevant
+/// ([`NullAt`]), so an interval has at most its two ends' interferers; where rounding could
+/// tie two, every interferer is looked at. `at`: per sample its [`NullAt`] (a buffer).
+fn null_intervals(
+    links: &LinkSet,
+    i: usize,
+    nc: usize,
+    (dominance, tie): (&[f64; 2], f64),
+    ray: &Ray,
+    at: &mut Vec<NullAt>,
+    pairs: &mut Vec<(usize, usize)>,
+) {
+    let stride = 1 + nc + links.m;
+    let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
+    pairs.clear();
+    at.clear();
+    at.extend((0..ray.r.len()).map(|n| null_interferer(links, i, nc, dominance, tie, rec(n))));
+    if at.iter().all(|&a| a == NullAt::None) {
+        return;
+    }
+    let candidate = |a: NullAt| matches!(a, NullAt::One(_) | NullAt::Any(true));
+    for n in 0..ray.r.len() - 1 {
+        match (at[n], at[n + 1]) {
+            (NullAt::None, NullAt::None) => {}
+            (NullAt::One(j), NullAt::One(k)) if j != k => {
+                pairs.push((n, j.min(k)));
+                pairs.push((n, j.max(k)));
+            }
+            (NullAt::One(j), NullAt::One(_) | NullAt::None) | (NullAt::None, NullAt::One(j)) => pairs.push((n, j)),
+            (a, b) => {
+                // a possible tie: every interferer by itself, as the relevance says
+                if candidate(a) || candidate(b) {
+                    for j in (0..links.m).filter(|&j| j != i) {
+                        if null_relevant(links, nc, j, rec(n)) || null_relevant(links, nc, j, rec(n + 1)) {
+                            pairs.push((n, j));
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
 /// Step 2: zeros of interferer amplitudes that can open a gap in an outage stretch,
 /// added to the rays' samples. Interferer j matters on a sample interval when one
 /// of its ends is in outage, j carries at least [`NULL_DOMINANT`] of the threshold
@@ -1122,24 +1167,17 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
         return;
     }
     let point = |d: usize, r: f64| [r * dirs[d].0, r * dirs[d].1];
-    let relevant = |j: usize, rec: &[f64]| null_relevant(links, nc, j, rec);
     let dominance = null_screen(plan, i);
     let tie = NULL_TIE * (0..nc).map(|c| plan.noise[c * m + i]).fold(f64::INFINITY, f64::min);
     let mut brackets: Vec<(usize, usize, Bracket)> = Vec::new();
     let mut vertices: Vec<(usize, usize, [f64; 3], [f64; 3])> = Vec::new();
-    let mut at = Vec::new();
+    let (mut at, mut pairs) = (Vec::new(), Vec::new());
     for (d, ray) in rays.iter().enumerate() {
         let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
-        // per sample the interferer whose null could matter there (the strongest one decides)
-        at.clear();
-        at.extend((0..ray.r.len()).map(|n| null_interferer(links, i, nc, &dominance, tie, rec(n))));
-        if at.iter().all(|&a| a == NullAt::None) {
-            continue;
-        }
-        let candidate = |a: NullAt| matches!(a, NullAt::One(_) | NullAt::Any(true));
+        null_intervals(links, i, nc, (&dominance, tie), ray, &mut at, &mut pairs);
         // interferer j on the sample interval n: one end in outage with j carrying half the
         // threshold there (its nulls can open a gap)
-        let mut check = |n: usize, j: usize| {
+        for &(n, j) in &pairs {
             let amp = |n: usize| rec(n)[1 + nc + j];
             let (a0, a1) = (amp(n), amp(n + 1));
             if (a0 < 0.0) != (a1 < 0.0) {
@@ -1149,27 +1187,6 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
                 let x = [ray.r[n - 1], ray.r[n], ray.r[n + 1]];
                 if extremum_toward_zero(&f).is_some_and(|s| probe_wanted(&x, &f, s).is_some()) {
                     vertices.push((d, j, x, f));
-                }
-            }
-        };
-        for n in 0..ray.r.len() - 1 {
-            match (at[n], at[n + 1]) {
-                (NullAt::None, NullAt::None) => {}
-                (NullAt::One(j), NullAt::One(k)) if j != k => {
-                    check(n, j.min(k));
-                    check(n, j.max(k));
-                }
-                (NullAt::One(j), NullAt::One(_) | NullAt::None) | (NullAt::None, NullAt::One(j)) => check(n, j),
-                (a, b) => {
-                    // a possible tie: every interferer by itself, as the relevance says
-                    if !(candidate(a) || candidate(b)) {
-                        continue;
-                    }
-                    for j in (0..m).filter(|&j| j != i) {
-                        if relevant(j, rec(n)) || relevant(j, rec(n + 1)) {
-                            check(n, j);
-                        }
-                    }
                 }
             }
         }
@@ -1700,6 +1717,8 @@ impl LinkQuad {
                         && at(first).0 == a
                         && at(first + 1).0 == mid % FULL_TURN
                         && at(first + 2).0 == b % FULL_TURN;
+                    #[cfg(test)]
+                    let laid_out = laid_out && tests::count_laid_out_leaf();
                     let (v, err, tl) = if laid_out {
                         let (p, q) = (at(first - 1), at(first + 3));
                         let ka = (a + FULL_TURN - p.0) % FULL_TURN;
@@ -2041,6 +2060,60 @@ mod tests {
         Job { topology: Topology::new(uav, sbs).unwrap(), antennas: None }
     }
 
+    thread_local! {
+        /// Test hook of `finish_round`: whether the leaves may take their rays by their place
+        /// in key order (else by look-ups), and how many did.
+        static LAID_OUT: std::cell::Cell<(bool, u64)> = const { std::cell::Cell::new((true, 0)) };
+    }
+
+    /// Counts a leaf that could take its rays by their place; `false` sends it to the look-ups.
+    pub(super) fn count_laid_out_leaf() -> bool {
+        LAID_OUT.with(|c| {
+            let (on, n) = c.get();
+            c.set((on, n + u64::from(on)));
+            on
+        })
+    }
+
+    #[test]
+    fn leaves_by_place_equal_leaves_by_look_up() {
+        // the adaptive rounds with each leaf's rays found by their place in key order and
+        // with the tree look-ups, bit for bit, on cases that go adaptive (a cusp, an island,
+        // the null bands of a high-margin link, the bench's six links); one thread, so the
+        // hook (thread-local) sees every leaf
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let high = Scenario { pt_w: vec![10.0; 6], gamma_th_db: -10.0, ..Scenario::default() };
+        let six = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
+        let cusp = Scenario {
+            sigma_theta_deg: 5.0269248221432825,
+            pt_w: vec![8.24423189668529; 6],
+            gamma_th_db: -6.751142380568707,
+            ..Scenario::default()
+        };
+        let cases = [
+            (high, job([75.0, 75.0, 80.0], vec![[75.0, 75.0]]), Geometry::Exact3d),
+            (cusp, job([104.9, 117.6, 98.7], vec![[21.8, 37.2]]), Geometry::Paper),
+            (Scenario::default(), job([30.0, 120.0, 45.0], six.clone()), Geometry::Exact3d),
+            (Scenario { sigma_theta_deg: 4.4, ..Scenario::default() }, job([40.2, 44.2, 58.4], six), Geometry::Exact3d),
+        ];
+        let mut placed = 0;
+        for (sc, j, geometry) in cases {
+            let opts = QuadratureOptions { rtol: 1e-3, ..QuadratureOptions::new(geometry) };
+            let run = |on: bool| {
+                pool.install(|| {
+                    LAID_OUT.with(|c| c.set((on, 0)));
+                    let q = outage_quadrature(&sc, &j, &opts).unwrap();
+                    (q, LAID_OUT.with(|c| c.get().1))
+                })
+            };
+            let ((by_place, n), (by_look_up, none)) = (run(true), run(false));
+            assert_eq!(none, 0);
+            assert_eq!(by_place, by_look_up, "{geometry:?} {:?}", j.topology);
+            placed += n;
+        }
+        assert!(placed > 1000, "only {placed} leaves took their rays by place: the test sees too little");
+    }
+
     /// `D_N(psi)^2` from the sine ratio (not the core's Chebyshev recurrence).
     fn dirichlet2(n: u32, psi: f64) -> f64 {
         let s = (0.5 * psi).sin();
@@ -2277,6 +2350,65 @@ mod tests {
         }
         assert!(discs >= 10, "only {discs} certified discs: the test sees too little");
         assert!(tightest < 1.25, "no point within 25 % of the bound ({tightest})");
+    }
+
+    #[test]
+    fn null_intervals_are_those_of_every_interferer() {
+        // the (interval, interferer) pairs of the null search against the rule written out
+        // (every interferer on every interval: an end a candidate, the interferer relevant at
+        // an end), on the rays of interference-limited positions of an env flight's corner
+        // and of the cluster, with and without NLoS, and with the tie path forced everywhere
+        // (a tie threshold of 0); there must be many pairs, some of two interferers on one
+        // interval and some where the strongest interferer changes along the ray
+        let corner = vec![[122.0, 137.0], [91.0, 109.4], [81.5, 140.3], [122.4, 0.4], [128.6, 5.0], [109.4, 26.3]];
+        let cluster = vec![[75.0, 75.0], [100.0, 75.0], [75.0, 104.0], [52.0, 75.0], [90.0, 92.0], [60.0, 58.0]];
+        let (mut total, mut two) = (0, 0);
+        for (uav, sbs, nlos) in [
+            ([136.7, 142.4, 124.2], &corner, None),
+            ([136.7, 142.4, 124.2], &corner, Some(10.0)),
+            ([75.0, 75.0, 40.0], &cluster, None),
+            ([80.0, 70.0, 60.0], &cluster, Some(6.0)),
+        ] {
+            let sc = Scenario { nlos_loss_db: nlos, pt_w: vec![0.1; 6], ..Scenario::default() };
+            let links = LinkSet::new(&sc, &job(uav, sbs.clone()).topology, None, Geometry::Exact3d).unwrap();
+            let sigma = sc.sigma_theta_rad();
+            let plan = Plan::new(&links, state_noise(&links), sigma, 0.006, 0.25, 1e-2, 1e-12);
+            let (stride, nc) = (plan.records.stride(), plan.nc);
+            for i in 0..links.m {
+                let dirs: Vec<(f64, f64)> =
+                    (0..64).map(|d| (d as f64 * PI / 32.0).sin_cos()).map(|(s, c)| (c, s)).collect();
+                let rays = scan(&plan, i, &dirs, [0.5; 2], &mut vec![0; dirs.len()]);
+                let dominance = null_screen(&plan, i);
+                let tie = NULL_TIE * plan.noise[i];
+                let (mut at, mut pairs, mut forced) = (Vec::new(), Vec::new(), Vec::new());
+                for ray in &rays {
+                    let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
+                    let cand: Vec<bool> =
+                        (0..ray.r.len()).map(|n| null_candidate(&links, i, nc, &dominance, rec(n))).collect();
+                    let mut want = Vec::new();
+                    for n in 0..ray.r.len() - 1 {
+                        for j in (0..links.m).filter(|&j| j != i) {
+                            let rel = null_relevant(&links, nc, j, rec(n)) || null_relevant(&links, nc, j, rec(n + 1));
+                            if (cand[n] || cand[n + 1]) && rel {
+                                want.push((n, j));
+                            }
+                        }
+                    }
+                    null_intervals(&links, i, nc, (&dominance, tie), ray, &mut at, &mut pairs);
+                    null_intervals(&links, i, nc, (&dominance, 0.0), ray, &mut at, &mut forced);
+                    pairs.sort_unstable();
+                    assert_eq!(pairs, want, "link {i} at {uav:?}");
+                    assert_eq!(forced, want, "link {i} at {uav:?}, every interferer looked at");
+                    total += want.len();
+                    two += want.windows(2).filter(|w| w[0].0 == w[1].0).count();
+                }
+                recycle(rays);
+            }
+        }
+        assert!(
+            total > 200 && two > 0,
+            "{total} pairs, {two} intervals with two interferers: the test sees too little"
+        );
     }
 
     #[test]
