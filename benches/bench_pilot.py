@@ -66,6 +66,46 @@ def _scoring(pilot: thzcore.pilot.Pilot, sc: thzcore.Scenario, rounds: int = 5) 
     return {name: np.array(v) for name, v in out.items()}
 
 
+def _observation_of(sc: thzcore.Scenario, sbs: np.ndarray, pilot: thzcore.pilot.Pilot) -> np.ndarray:
+    """The observation at the start point, at rest, on topology ``sbs``."""
+    pos = start_point(sc)
+    slots = np.zeros((sc.m_u, 2))
+    slots[: len(sbs)] = sbs
+    active = np.zeros(sc.m_u, dtype=bool)
+    active[: len(sbs)] = True
+    per_link = thzcore.outage(sc, pos, sbs, method="quadrature", rtol=REWARD_QUADRATURE_RTOL).per_link
+    return full_observation(sc, pos, np.zeros(3), slots, active, per_link, pos if pilot.with_target else None)
+
+
+def _anytime(pilot: thzcore.pilot.Pilot, sc: thzcore.Scenario, rounds: int = 5) -> dict[str, np.ndarray]:
+    """Wall ms of ``pilot.act`` right after a topology change, per held-out topology
+    1000-1019 and round: each call of the anytime decision (a stage per call, the first
+    ``stages`` calls, as :meth:`thzcore.pilot.Pilot.act` flies) and the one-shot decision
+    (``act(obs, anytime=False)``), interleaved per topology and round."""
+    from thzcore.hover_value import POLISH_STEPS_M
+
+    calls, oneshot = [], []
+    for seed in range(1000, 1020):
+        obs = _observation_of(sc, topology(sc, seed), pilot)
+        for _ in range(rounds):
+            pilot.forget()
+            row = []
+            for _ in range(1 + len(POLISH_STEPS_M)):
+                t0 = time.perf_counter()
+                pilot.act(obs)
+                row.append((time.perf_counter() - t0) * 1e3)
+            calls.append(row)
+            pilot.forget()
+            t0 = time.perf_counter()
+            pilot.act(obs, anytime=False)
+            oneshot.append((time.perf_counter() - t0) * 1e3)
+    return {"calls": np.array(calls), "oneshot": np.array(oneshot)}
+
+
+def _spread(a: np.ndarray) -> str:
+    return f"median {np.median(a):.3f} p99 {np.quantile(a, 0.99):.3f} max {np.max(a):.3f}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=2000)
@@ -90,6 +130,7 @@ def main() -> None:
         max(20, args.repeat // 10),
     )
     scoring = _scoring(pilot, sc) if pilot.value is not None else None
+    anytime = _anytime(pilot, sc) if pilot.value is not None else None
     actor = median_time(lambda: pilot.actor_act(obs), args.repeat)
     t0 = time.perf_counter()
     thzcore.optimum(sc, sbs, start=pos, seed=0, method="quadrature")
@@ -106,6 +147,18 @@ def main() -> None:
             )
         ratio = scoring["numpy"][:, 0] / scoring["rust"][:, 0]
         print(f"  numpy / Rust wall per topology: median {np.median(ratio):.1f}x, min {np.min(ratio):.1f}x")
+    if anytime is not None:
+        calls, oneshot = anytime["calls"], anytime["oneshot"]
+        print(f"pilot.act after a change, anytime (a stage per call, {calls.shape[1]} calls), ms:")
+        print(f"  every call:   {_spread(calls)}")
+        print(f"  first call:   {_spread(calls[:, 0])}")
+        print(f"  later calls:  {_spread(calls[:, 1:])}")
+        print(f"  slowest call of each change: {_spread(calls.max(axis=1))}")
+        print(f"pilot.act after a change, one-shot (anytime=False), ms: {_spread(oneshot)}")
+        ratio = oneshot / calls.max(axis=1)
+        print(
+            f"  one-shot / slowest anytime call, per change: median {np.median(ratio):.2f}x, min {np.min(ratio):.2f}x"
+        )
     print(f"observation from the state:            {build * 1e3:8.3f} ms")
     print(f"observation's outage call (quadrature): {observe * 1e3:8.3f} ms")
     print(f"one decision, all of the above:        {(act + build + observe) * 1e3:8.3f} ms")

@@ -11,11 +11,13 @@
 //!
 //! The second argument repeats the 20 decisions (default 50). It prints the time per
 //! decision (median over the topologies of the mean over the repeats, and the slowest) and
-//! the hash.
+//! the hash. A third argument deals each decision out in steps of that many points (the
+//! pilot's `act`: `thzcore.pilot.DECISION_POINTS`, 128) and prints the time per step too;
+//! the hash must be the one-shot's.
 
 use std::time::Instant;
 
-use _core::hover_decision::{best_candidate, Search};
+use _core::hover_decision::{best_candidate, Decision, Search};
 use _core::hover_value::{Dense, HoverValue, SnrModel};
 
 fn numbers(words: &[&str]) -> Vec<f64> {
@@ -29,6 +31,7 @@ fn main() {
         return;
     };
     let repeats: usize = args.get(1).map_or(50, |s| s.parse().expect("repeats: a positive integer"));
+    let points: Option<usize> = args.get(2).map(|s| s.parse().expect("points: a positive integer"));
     let text = std::fs::read_to_string(path).expect("the inputs file");
     let (mut snr, mut search) = (
         None,
@@ -78,12 +81,23 @@ fn main() {
     }
     let value = HoverValue::new(snr.expect("an snr line"), pair, link).expect("a value");
     let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
-    let mut times = vec![];
+    let (mut times, mut steps) = (vec![], vec![]);
     for (start, sbs) in &tops {
         let t0 = Instant::now();
         let mut best = [0.0; 3];
         for _ in 0..repeats {
-            best = best_candidate(&value, sbs, &[*start], &search).expect("a decision");
+            best = match points {
+                None => best_candidate(&value, sbs, &[*start], &search).expect("a decision"),
+                Some(points) => {
+                    let mut d = Decision::new(&value, sbs, &[*start], search.clone()).expect("a decision");
+                    while !d.is_done() {
+                        let t = Instant::now();
+                        best = d.step(points).expect("a step").expect("a point");
+                        steps.push(t.elapsed().as_secs_f64());
+                    }
+                    best
+                }
+            };
         }
         times.push(t0.elapsed().as_secs_f64() / repeats as f64);
         for x in best {
@@ -98,4 +112,14 @@ fn main() {
         sorted[sorted.len() / 2] * 1e3,
         sorted[sorted.len() - 1] * 1e3
     );
+    if let Some(points) = points {
+        steps.sort_by(f64::total_cmp);
+        println!(
+            "{} steps of at most {points} points: median {:.3} ms, 99th percentile {:.3} ms, slowest {:.3} ms",
+            steps.len(),
+            steps[steps.len() / 2] * 1e3,
+            steps[steps.len() * 99 / 100] * 1e3,
+            steps[steps.len() - 1] * 1e3
+        );
+    }
 }

@@ -13,6 +13,7 @@
 //! summed in input order, so a point's values do not depend on the batch it falls in.
 
 use std::f64::consts::PI;
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 use crate::error::{ensure_finite, CoreError, Result};
 use crate::simd::dispatched;
@@ -474,12 +475,12 @@ impl HoverValue {
         Ok(out)
     }
 
-    /// The value of one topology's SBSs, for many calls with one set of buffers (the
-    /// decision's; `sbs` checked once here).
-    pub(crate) fn scorer<'a>(&'a self, sbs: &'a [[f64; 2]]) -> Result<Scorer<'a>> {
+    /// Buffers for many network calls of this value on one topology's SBSs (the
+    /// decision's; `sbs` checked once here and kept).
+    pub(crate) fn scorer(&self, sbs: &[[f64; 2]]) -> Result<Scorer> {
         check(&[], sbs)?;
         let work = self.workspace_checked(sbs.len())?;
-        Ok(Scorer { value: self, sbs, work, spare: None })
+        Ok(Scorer { sbs: sbs.to_vec(), work, spare: None, spare_out: Vec::new() })
     }
 
     fn workspace_checked(&self, m: usize) -> Result<Workspace> {
@@ -490,40 +491,58 @@ impl HoverValue {
     }
 }
 
-/// [`HoverValue::network`] for one topology's SBSs, reusing its buffers across calls.
-pub(crate) struct Scorer<'a> {
-    value: &'a HoverValue,
-    sbs: &'a [[f64; 2]],
+/// [`HoverValue::network`] for one topology's SBSs, reusing its buffers across calls. It
+/// owns no value: every call takes the one it was made by ([`HoverValue::scorer`]).
+pub(crate) struct Scorer {
+    sbs: Vec<[f64; 2]>,
     work: Workspace,
-    /// The second half's buffers when a call is split across two threads.
+    /// The second thread's buffers and values when a call is shared by two threads.
     spare: Option<Workspace>,
+    spare_out: Vec<f64>,
 }
 
-/// Fewest points a [`Scorer::network`] call splits across two threads: a half must hold
-/// whole batches, and below that `rayon::join`'s hand-over costs more than it saves.
+/// Fewest points a [`Scorer::network`] call shares between two threads: below that
+/// `rayon::join`'s hand-over costs more than it saves.
 const SPLIT_POINTS: usize = 4 * CHUNK;
 
-impl Scorer<'_> {
-    /// The network values at `points` into `out` (K). The points must be finite and above
-    /// the ground (the decision's are: clipped to a box above it). On a pool of two or more
-    /// threads a long call runs in two halves at a batch boundary, one per thread: a
-    /// point's value does not depend on the batch it falls in, so the bits are the same
-    /// whatever the thread count.
-    pub(crate) fn network(&mut self, points: &[[f64; 3]], out: &mut [f64]) {
-        let (value, sbs) = (self.value, self.sbs);
+impl Scorer {
+    /// The network values of `value` (the one that made this scorer) at `points` into
+    /// `out` (K). The points must be finite and above the ground (the decision's are:
+    /// clipped to a box above it). On a pool of two or more threads a long call is shared
+    /// by two threads batch by batch, each taking the next batch when it is free: a thread
+    /// that starts late (the machine is busy) takes fewer, and the call never waits for it
+    /// beyond the batch it holds. A point's value does not depend on the batch it falls in
+    /// or the thread that computes it, so the bits are the same whatever the thread count.
+    pub(crate) fn network(&mut self, value: &HoverValue, points: &[[f64; 3]], out: &mut [f64]) {
+        let sbs = &self.sbs[..];
+        let out = &mut out[..points.len()];
         if points.len() < SPLIT_POINTS || rayon::current_num_threads() < 2 {
             evaluate(value, points, sbs, &mut self.work, out, true);
             return;
         }
-        let half = points.len().div_ceil(2 * CHUNK) * CHUNK;
-        let (first, second) = points.split_at(half);
-        let (out_first, out_second) = out[..points.len()].split_at_mut(half);
+        let batches = points.len().div_ceil(CHUNK);
+        let next = AtomicUsize::new(0);
+        // each thread takes the next batch until none is left; the batches it computed
+        let take = |work: &mut Workspace, out: &mut [f64]| -> Vec<usize> {
+            let mut mine = Vec::with_capacity(batches);
+            loop {
+                let b = next.fetch_add(1, Ordering::Relaxed);
+                if b >= batches {
+                    return mine;
+                }
+                let rows = b * CHUNK..((b + 1) * CHUNK).min(points.len());
+                evaluate(value, &points[rows.clone()], sbs, work, &mut out[rows], true);
+                mine.push(b);
+            }
+        };
         let spare = self.spare.get_or_insert_with(|| value.workspace(sbs.len()));
-        let work = &mut self.work;
-        rayon::join(
-            || evaluate(value, first, sbs, work, out_first, true),
-            || evaluate(value, second, sbs, spare, out_second, true),
-        );
+        self.spare_out.resize(points.len(), 0.0);
+        let (work, spare_out) = (&mut self.work, &mut self.spare_out[..points.len()]);
+        let (_, theirs) = rayon::join(|| take(work, out), || take(spare, spare_out));
+        for b in theirs {
+            let rows = b * CHUNK..((b + 1) * CHUNK).min(points.len());
+            out[rows.clone()].copy_from_slice(&spare_out[rows]);
+        }
     }
 }
 
@@ -618,7 +637,7 @@ mod tests {
         let v = HoverValue::new(snr(), vec![layer(16, 4, 1), layer(16, 16, 3)], vec![layer(8, 22, 2), layer(1, 8, 5)])
             .unwrap();
         let sbs = [[0.0, 0.0], [40.0, 10.0], [25.0, 70.0], [90.0, 120.0]];
-        // 77 points: the halves are 40 and 37, the second ending in a partial batch
+        // 77 points: ten batches, the last one partial
         let pts: Vec<[f64; 3]> =
             (0..77).map(|k| [1.9 * k as f64, (k * 37 % 150) as f64, 30.0 + (k * 11 % 90) as f64]).collect();
         let alone = v.network(&pts, &sbs).unwrap();
@@ -627,9 +646,15 @@ mod tests {
             let mut out = vec![f64::NAN; pts.len()];
             pool.install(|| {
                 let mut scorer = v.scorer(&sbs).unwrap();
-                scorer.network(&pts, &mut out);
+                // which thread takes which batch varies from call to call: many calls
+                for _ in 0..50 {
+                    out.fill(f64::NAN);
+                    scorer.network(&v, &pts, &mut out);
+                    let same = out.iter().zip(&alone).all(|(a, b)| a.to_bits() == b.to_bits());
+                    assert!(same, "{threads} threads differ from one");
+                }
                 // a second, shorter call on the same buffers
-                scorer.network(&pts[5..60], &mut out[5..60]);
+                scorer.network(&v, &pts[5..60], &mut out[5..60]);
             });
             let same = out.iter().zip(&alone).all(|(a, b)| a.to_bits() == b.to_bits());
             assert!(same, "{threads} threads differ from one");

@@ -247,7 +247,7 @@ def _held_out_markdown(h: dict) -> list[str]:
         ("settle_over_bound", "settle time / minimum-time bound"),
         ("refined_settle_over_bound", "settle time with refinement / its bound"),
         ("decision_ms", "decision (pilot.act), ms: median of each flight"),
-        ("decision_max_ms", "slowest decision of each flight (scoring the candidates), ms"),
+        ("decision_max_ms", "slowest decision (pilot.act) of each flight, ms"),
         ("refine_s", "refinement, s"),
     ):
         if key in h:

@@ -160,41 +160,112 @@ def test_the_decision_finds_the_true_argmin_of_an_exact_value():
     assert edge[2] == SC.h_min and abs(edge[0] - low[0]) <= 0.5 and abs(edge[1] - low[1]) <= 0.5, edge
 
 
-def test_a_pilot_scores_its_candidates_once_per_topology():
-    """The value-scored waypoint of a topology-only pilot is a function of the SBSs: the
-    same from any UAV position, and computed once per topology."""
+def _observation(sbs: np.ndarray, position: list[float]) -> np.ndarray:
+    from thzcore.observation import full_observation
+
+    slots = np.zeros((SC.m_u, 2))
+    slots[: len(sbs)] = sbs
+    active = np.zeros(SC.m_u, dtype=bool)
+    active[: len(sbs)] = True
+    pos = np.array(position)
+    return full_observation(SC, pos, np.zeros(3), slots, active, np.full(len(sbs), 0.1), pos)
+
+
+def test_a_pilot_deals_a_decision_out_over_its_first_calls_and_then_keeps_the_answer():
+    """The value-scored waypoint of a topology-only pilot is a function of the SBSs. A new
+    topology's decision is dealt out over the first ``act`` calls, ``DECISION_POINTS`` each:
+    the first flies the best candidate (the Python loop without the polish: a second
+    implementation), the call that ends the decision the one-shot decision, and so does
+    any UAV position after that. Topologies interleaved (a vector env) each go their own
+    way; ``anytime=False`` decides at once."""
     pytest.importorskip("torch")
     from thzcore import pilot as pilot_mod
-    from thzcore.observation import full_observation, normalised_position
+    from thzcore.observation import normalised_position
 
     base = pilot_mod.load()
     value = _random_network(5)
     pil = dataclasses.replace(base, value=value)
-    sbs = topology(SC, 1005)
-    m = SC.m_u
-    slots = np.zeros((m, 2))
-    slots[: len(sbs)] = sbs
-    active = np.zeros(m, dtype=bool)
-    active[: len(sbs)] = True
-    acts = []
-    for p in ([75.0, 75.0, 80.0], [20.0, 130.0, 40.0]):
-        pos = np.array(p)
-        obs = full_observation(SC, pos, np.zeros(3), slots, active, np.full(len(sbs), 0.1), pos)
-        acts.append(pil.act(obs))
-        expected = hv.best_candidate(value, np.round(sbs, 3), extra=_actor_point(base, obs)[None, :])
-        np.testing.assert_allclose(acts[-1], normalised_position(SC, expected).astype(np.float32), atol=1e-6)
-    np.testing.assert_array_equal(acts[0], acts[1])
-    # another topology, another answer (its own best candidate)
-    other = topology(SC, 1006)
-    slots2 = np.zeros((m, 2))
-    slots2[: len(other)] = other
-    active2 = np.zeros(m, dtype=bool)
-    active2[: len(other)] = True
-    pos = np.array([75.0, 75.0, 80.0])
-    obs = full_observation(SC, pos, np.zeros(3), slots2, active2, np.full(len(other), 0.1), pos)
-    expected = hv.best_candidate(value, np.round(other, 3), extra=_actor_point(base, obs)[None, :])
-    np.testing.assert_allclose(pil.act(obs), normalised_position(SC, expected).astype(np.float32), atol=1e-6)
-    assert np.abs(pil.act(obs) - acts[0]).max() > 1e-3
+    one, two = topology(SC, 1005), topology(SC, 1006)
+    obs = {1005: _observation(one, [75.0, 75.0, 80.0]), 1006: _observation(two, [75.0, 75.0, 80.0])}
+
+    def expected(sbs: np.ndarray, seed: int, steps: tuple[float, ...]) -> np.ndarray:
+        extra = _actor_point(base, obs[seed])[None, :]
+        return normalised_position(SC, hv.best_candidate_loop(value, np.round(sbs, 3), extra=extra, steps_m=steps))
+
+    got: dict[int, list[np.ndarray]] = {1005: [], 1006: []}
+    for _ in range(6):
+        for seed in got:
+            got[seed].append(pil.act(obs[seed]))
+    for seed, sbs in ((1005, one), (1006, two)):
+        acts = got[seed]
+        np.testing.assert_allclose(acts[0], expected(sbs, seed, ()), atol=1e-6)
+        final = expected(sbs, seed, hv.POLISH_STEPS_M)
+        # dealt out: the answer is final from the call whose points end the decision on
+        d = hv.decision(value, np.round(sbs, 3), extra=_actor_point(base, obs[seed])[None, :])
+        calls = 0
+        while not d.done:
+            d.step(pilot_mod.DECISION_POINTS)
+            calls += 1
+        assert calls == -(-d.points_scored // pilot_mod.DECISION_POINTS) >= 3
+        assert not np.allclose(acts[calls - 2], final, atol=1e-6)
+        for a in acts[calls - 1 :]:
+            np.testing.assert_allclose(a, final, atol=1e-6)
+    assert len({a.tobytes() for a in got[1005]}) > 2  # the polish moved the waypoint, call by call
+    np.testing.assert_array_equal(pil.act(_observation(one, [20.0, 130.0, 40.0])), got[1005][-1])
+    assert np.abs(got[1005][-1] - got[1006][-1]).max() > 1e-3
+    # decided at once: the same answer on the first call; forget() starts afresh
+    pil.forget()
+    np.testing.assert_array_equal(pil.act(obs[1005], anytime=False), got[1005][-1])
+    pil.forget()
+    np.testing.assert_array_equal(pil.act(obs[1005]), got[1005][0])
+    # an SBS 4 mm off (its mm rounding flips as the UAV moves) is the same topology: its
+    # decision goes on; 5 cm off is another topology, whose decision starts afresh
+    nudged = one.copy()
+    nudged[0, 0] += 0.004
+    np.testing.assert_array_equal(pil.act(_observation(nudged, [60.0, 90.0, 70.0])), got[1005][1])
+    moved = one.copy()
+    moved[0, 0] += 0.05
+    first = pil.act(_observation(moved, [75.0, 75.0, 80.0]))
+    pil.forget()
+    assert pil.act(_observation(moved, [75.0, 75.0, 80.0])).tobytes() == first.tobytes()
+
+
+def test_a_decision_dealt_out_in_points_ends_at_the_one_shot_bits():
+    """``decision(...).step(points)`` scores at most ``points`` more points a call: when a
+    stage has just ended its point is the Python loop's with the half-widths done so far
+    (a second implementation), to the last bit; at the end it is the one-shot
+    ``best_candidate``'s, however the points were dealt out; ``finish`` from midway is the
+    same, and a finished decision does nothing more."""
+    from thzcore import pilot as pilot_mod
+    from thzcore.evaluation import start_point
+
+    shipped = pilot_mod.load().value
+    assert shipped is not None
+    cases = [(shipped, seed, hv.POLISH_STARTS, hv.POLISH_STEPS_M, 160) for seed in range(1000, 1004)]
+    cases += [(shipped, 1004, hv.POLISH_STARTS, hv.POLISH_STEPS_M, 1), (shipped, 1005, 3, hv.POLISH_STEPS_M, 77)]
+    cases += [(_random_network(seed), seed, 1 + seed % 4, (6.0, 3.0, 0.0, 1.5), 10 + 40 * seed) for seed in range(4)]
+    for value, seed, starts, steps, points in cases:
+        sbs = topology(SC, seed) if seed >= 1000 else _draws(seed)[1]
+        extra = start_point(SC)[None, :]
+        d = hv.decision(value, sbs, extra=extra, starts=starts, steps_m=steps)
+        assert (d.stages, d.stages_done, d.points_scored, d.done) == (1 + len(steps), 0, 0, False)
+        ends = 0
+        while not d.done:
+            before, stages = d.points_scored, d.stages_done
+            got = d.step(points)
+            assert 0 < d.points_scored - before <= points or d.done, (seed, points)
+            if d.stages_done > stages:
+                ref = hv.best_candidate_loop(value, sbs, extra=extra, starts=starts, steps_m=steps[: d.stages_done - 1])
+                assert got.tolist() == ref.tolist(), (seed, points, d.stages_done)
+                ends += 1
+        assert ends >= 1 and d.stages_done == d.stages
+        assert d.step(points).tolist() == got.tolist() and d.points_scored == d.points_scored
+        assert got.tolist() == hv.best_candidate(value, sbs, extra=extra, starts=starts, steps_m=steps).tolist()
+        half = hv.decision(value, sbs, extra=extra, starts=starts, steps_m=steps)
+        half.step(points)
+        assert half.finish().tolist() == got.tolist() and half.done
+    with pytest.raises(ValueError, match="points"):
+        hv.decision(shipped, topology(SC, 1000)).step(0)
 
 
 def _actor_point(pil: "object", obs: np.ndarray) -> np.ndarray:

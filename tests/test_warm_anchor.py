@@ -33,7 +33,8 @@ def _refined_first_waypoint(seed: int) -> tuple[np.ndarray, np.ndarray]:
     active[: len(sbs)] = True
     per_link = pilot_mod._observed(SC, start, sbs, np.arange(len(sbs)), pil.geometry)
     obs = full_observation(SC, start, np.zeros(3), slots, active, per_link, start.copy())
-    first = position_from_normalised(SC, np.clip(pil.act(obs).astype(np.float64), -1, 1))
+    # the decision run to its end at once: the waypoint its first calls converge to
+    first = position_from_normalised(SC, np.clip(pil.act(obs, anytime=False).astype(np.float64), -1, 1))
     lo, hi = np.array([0.0, 0.0, SC.h_min]), np.array([SC.area_m, SC.area_m, SC.h_max])
     objective = _Objective(SC, sbs, 1, 0, pil.geometry, False, method="quadrature")
     ends, _, _ = _compass_search(

@@ -20,6 +20,7 @@ _Job = tuple[_F64, _F64, Sequence[int] | None]
 
 __all__ = [
     "CoreScenario",
+    "HoverDecision",
     "HoverValue",
     "hover_candidates",
     "g0",
@@ -174,6 +175,41 @@ class HoverValue:
     ) -> _F64:
         """The decision (``thzcore.hover_value.best_candidate``): the candidate (3,) m with the
         lowest value among ``extra`` (n, 3) and the topology's candidates, after the polish."""
+
+    def decision(
+        self,
+        sbs: _F64,
+        extra: _F64,
+        *,
+        area_m: float,
+        h_min: float,
+        h_max: float,
+        grid_xy: int,
+        altitudes: Sequence[float],
+        starts: int,
+        steps_m: Sequence[float],
+    ) -> HoverDecision:
+        """The same decision one stage at a time (``thzcore.hover_value.decision``): nothing is
+        scored until its first ``step``."""
+
+@final
+class HoverDecision:
+    """A decision under the hover value run a stage at a time (``HoverValue.decision``)."""
+
+    def step(self, points: int) -> _F64:
+        """Scores at most ``points`` more points (>= 1; nothing once done), on through the
+        stages; the best point (3,) m found so far."""
+    def finish(self) -> _F64:
+        """Scores the points left; the decision's answer (3,) m."""
+    @property
+    def stages(self) -> int:
+        """Stages in all: the candidates, then one per polish half-width."""
+    @property
+    def stages_done(self) -> int: ...
+    @property
+    def points_scored(self) -> int: ...
+    @property
+    def done(self) -> bool: ...
 
 def hover_candidates(
     sbs: _F64, *, area_m: float, h_min: float, h_max: float, grid_xy: int, altitudes: Sequence[float]

@@ -31,11 +31,10 @@ import numpy as np
 
 from . import tracker
 from .channel import Geometry
-from .observation import position_from_normalised
 from .optimum import min_time_profile, optimum
 from .outage import outage_many
 from .pilot import HOVER_RTOL, SETTLE_WITHIN, Pilot, fly
-from .refine import refine
+from .refine import first_waypoint, refine
 from .scenario import Scenario
 from .topology import TopologyProcess
 
@@ -186,7 +185,7 @@ def judge_topology(
     if with_refinement:
         # The refinement starts from the pilot's first waypoint, the instant the network
         # is seen, and the UAV flies straight to the refined point.
-        first = position_from_normalised(scenario, flight.actions[0].astype(np.float64))
+        first = first_waypoint(pilot, scenario, sbs, start)
         refined = refine(scenario, sbs, first, geometry=pilot.geometry)
         times, path = _fly_to(scenario, start, refined.point, flight_s)
         refined_settle = _settle(times, outage_along(scenario, path, sbs, pilot.geometry))

@@ -41,7 +41,9 @@ cost about 14 ms for 3.3 MFLOP. The numpy forward pass stays as the reference
 (:meth:`~HoverValueNetwork.per_link_numpy`, :class:`NumpyReference`; the torch fit is
 tested against :func:`features`). :func:`best_candidate` with a network is one Rust call
 (``thzcore._core.HoverValue.best_candidate``, rust/hover_decision.rs); the Python loop
-(:func:`best_candidate_loop`) is its reference, equal to the last bit.
+(:func:`best_candidate_loop`) is its reference, equal to the last bit. :func:`decision` is
+the same decision a bounded number of points at a time, for the pilot's ``act``: one call
+stays well under a millisecond, and the answer at the end is the same bits.
 """
 
 from __future__ import annotations
@@ -377,6 +379,35 @@ def best_candidate(
     return best_candidate_loop(value, sbs, extra, starts, steps_m)
 
 
+def decision(
+    value: HoverValueNetwork,
+    sbs: np.ndarray,
+    extra: np.ndarray | None = None,
+    starts: int = POLISH_STARTS,
+    steps_m: tuple[float, ...] = POLISH_STEPS_M,
+) -> _core.HoverDecision:
+    """:func:`best_candidate` a few points at a time (``thzcore._core.HoverDecision``), for
+    a caller with a time budget per call (the pilot's ``act``, :class:`thzcore.pilot.Pilot`):
+    each ``step(points)`` scores at most ``points`` more points, on through the stages (the
+    candidates, then one polish per half-width), and returns the best point (3,) m of the
+    stages done (within the candidates, of those scored). Once ``done`` (or after
+    ``finish()``) that is :func:`best_candidate`'s answer to the last bit, however the
+    points were dealt out."""
+    area, h_min, h_max = value.snr.box
+    pts = np.zeros((0, 3)) if extra is None else _f64(np.asarray(extra, dtype=np.float64).reshape(-1, 3))
+    return value.core.decision(
+        _f64(sbs),
+        pts,
+        area_m=area,
+        h_min=h_min,
+        h_max=h_max,
+        grid_xy=GRID_XY,
+        altitudes=list(ALTITUDES),
+        starts=max(1, int(starts)),
+        steps_m=[float(s) for s in steps_m],
+    )
+
+
 def best_candidate_loop(
     value: HoverValueNetwork | NumpyReference,
     sbs: np.ndarray,
@@ -433,6 +464,7 @@ __all__ = [
     "SnrModel",
     "best_candidate",
     "best_candidate_loop",
+    "decision",
     "features",
     "fixed_candidates",
     "from_arrays",

@@ -88,6 +88,7 @@ class PilotController:
         if refine_hover and pilot.action_mode != "waypoint":
             raise ValueError(f"refine_hover needs a waypoint pilot, this one acts with {pilot.action_mode!r}")
         self.pilot = pilot
+        pilot.forget()  # a flight does not depend on what the pilot decided before it
         self.refine_hover = refine_hover
         self.name = name or ("pilot + refinement" if refine_hover else "pilot")
         self._target: np.ndarray | None = None
@@ -114,7 +115,8 @@ class PilotController:
             state.per_link,
             self._target if self.pilot.with_target else None,
         )
-        action = np.clip(self.pilot.act(obs).astype(np.float64), -1.0, 1.0)
+        # the refinement starts from the decision's end, so it runs to its end at once
+        action = np.clip(self.pilot.act(obs, anytime=not self.refine_hover).astype(np.float64), -1.0, 1.0)
         move = actuate(sc, self.pilot.action_mode, state.position, state.velocity, action)
         self._target = move.target if move.target is not None else move.position
         if self.refine_hover:

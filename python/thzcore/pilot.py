@@ -23,13 +23,14 @@ import dataclasses
 import json
 import math
 import zipfile
+from collections import OrderedDict
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import hover_value
+from . import _core, hover_value
 from .actuation import ACTION_MODES, actuate
 from .channel import Geometry
 from .observation import (
@@ -51,6 +52,19 @@ HOVER_RTOL = 1e-3
 """Quadrature tolerance of the reported hover outage (the core's default)."""
 SETTLE_WITHIN = 0.02
 """A flight has settled once its outage stays within 2 % of its final value."""
+DECISION_POINTS = 128
+"""Points of the hover value one ``act`` scores at most (:meth:`Pilot.act`), about 0.3 ms
+at 2.2 us a point on a busy machine: a whole decision is 440-543 points on the held-out
+topologies (3-6 SBSs), so four or five calls (the candidates of six SBSs and the actor's
+waypoint are 153, a polish half-width at most 78). 160 points took the first call, which
+also runs the actor, to about 1 ms under load; 96 points lengthened the settling (p90 1.39x
+the bound against 1.18x; README "### The learned hover value")."""
+SAME_TOPOLOGY_M = 0.01
+"""Two observations whose SBSs are all within this (m) see the same topology: a decision
+under way goes on, a decision done is kept (:meth:`Pilot.act`)."""
+DECISIONS_KEPT = 64
+"""Topologies whose hover-value decisions a pilot keeps (:meth:`Pilot.act`): a vector env
+interleaves the topologies of its copies (32 in training)."""
 
 
 # -- the network -------------------------------------------------------------------------
@@ -128,11 +142,12 @@ class Pilot:
     """The learned hover value (waypoint pilots trained with ``hover_value_topologies``):
     the waypoint is then the best of the candidates under it, the actor's among them
     (:func:`thzcore.hover_value.best_candidate`); None: the actor's waypoint."""
-    _last: dict[tuple[float, ...], np.ndarray] = dataclasses.field(
-        default_factory=dict, init=False, repr=False, compare=False
+    _decisions: OrderedDict[tuple[float, ...], _core.HoverDecision | np.ndarray] = dataclasses.field(
+        default_factory=OrderedDict, init=False, repr=False, compare=False
     )
-    """With a topology-only actor the scored waypoint is a function of the SBSs alone:
-    the last topology's answer, reused until the SBSs change."""
+    """With a topology-only actor the scored waypoint is a function of the SBSs alone: per
+    topology its decision in progress, or its answer once done (normalised), the least
+    recently seen dropped beyond ``DECISIONS_KEPT``."""
 
     @property
     def with_target(self) -> bool:
@@ -143,9 +158,17 @@ class Pilot:
     def observation_size(self) -> int:
         return observation_size(self.scenario, self.with_target)
 
-    def act(self, observation: Any) -> np.ndarray:
+    def act(self, observation: Any, anytime: bool = True) -> np.ndarray:
         """The deterministic action (3,) float32 in [-1, 1] for one observation of the
-        full variant (or (n, 3) for a batch (n, obs_size))."""
+        full variant (or (n, 3) for a batch (n, obs_size)).
+
+        With a hover value and a topology-only actor the decision of a new topology is
+        dealt out over the first calls that see it (``anytime``,
+        :func:`thzcore.hover_value.decision`): each scores at most ``DECISION_POINTS``
+        points, so that no call costs the whole decision (the first scores the candidates),
+        and the waypoint meanwhile is the best of the stages done; from the call that ends
+        it on, it is the one-shot decision's waypoint to the bit. ``anytime=False`` runs
+        the decision to its end at once (a refinement's start, a warm start's anchor)."""
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
         batch = obs[None, :] if single else obs
@@ -157,9 +180,7 @@ class Pilot:
         if not np.all(np.isfinite(batch)):
             raise ValueError("observation is out of range: allowed finite numbers")
         with np.errstate(over="ignore", invalid="ignore"):
-            raw = self.network.forward(batch)
-            if self.value is not None:
-                raw = np.stack([self._scored(o, a) for o, a in zip(batch, raw, strict=True)])
+            raw = self.network.forward(batch) if self.value is None else self._valued(batch, anytime)
             out = raw.astype(np.float32)
         if not np.all(np.isfinite(out)):
             raise ValueError("observation is out of range: the network overflowed (observations lie in [-1, 1])")
@@ -170,30 +191,90 @@ class Pilot:
         obs = np.asarray(observation, dtype=np.float64).reshape(1, -1)
         return np.asarray(self.network.forward(obs)[0], dtype=np.float32)
 
-    def _scored(self, obs: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """The best candidate waypoint (normalised) for one observation, the actor's
-        ``action`` among the candidates."""
+    def forget(self) -> None:
+        """Drops the decisions in progress and done (:meth:`act`): the next observation of
+        any topology starts its decision afresh, as at the instant the network is seen."""
+        self._decisions.clear()
+
+    def _valued(self, batch: np.ndarray, anytime: bool) -> np.ndarray:
+        """:meth:`act` with the hover value: the actor runs only for the observations that
+        need its waypoint (no SBS, a new topology, or an actor that sees more than the
+        topology); a topology whose decision is under way or done does not."""
+        rows = [self._topology(o) for o in batch]
+        need = [i for i, (sbs, key, known) in enumerate(rows) if len(sbs) == 0 or known is None]
+        actor = dict(zip(need, self.network.forward(batch[need]), strict=True)) if need else {}
+        return np.stack(
+            [self._scored(sbs, key, known, actor.get(i), anytime) for i, (sbs, key, known) in enumerate(rows)]
+        )
+
+    def _topology(
+        self, obs: np.ndarray
+    ) -> tuple[np.ndarray, tuple[float, ...], _core.HoverDecision | np.ndarray | None]:
+        """The SBSs (M, 2) m of one observation, rounded to the mm (the float32 observation
+        carries them to about 1e-5 m), their key and what is known of their decision (a
+        topology-only actor's: under way, done, or None)."""
+        sc = self.scenario
+        slots = obs[self.network.n_global :].reshape(sc.m_u, SLOT_FEATURES)
+        here = position_from_normalised(sc, obs[0:3])
+        sbs = np.round(here[None, 0:2] + sc.area_m * slots[slots[:, 2] > 0.5, 0:2], 3)
+        key = tuple(sbs.ravel().tolist())
+        return sbs, key, self._known(key) if self.network.topology_only and len(sbs) else None
+
+    def _known(self, key: tuple[float, ...]) -> _core.HoverDecision | np.ndarray | None:
+        """The decision of topology ``key``, or of one within ``SAME_TOPOLOGY_M`` of it (the
+        mm rounding of an SBS near a half mm flips as the UAV moves: the same topology,
+        which keeps its decision); None for a new topology."""
+        known = self._decisions.get(key)
+        if known is None:
+            for other in reversed(self._decisions):
+                if (
+                    len(other) == len(key)
+                    and max(abs(a - b) for a, b in zip(other, key, strict=True)) <= SAME_TOPOLOGY_M
+                ):
+                    known = self._decisions[key] = self._decisions[other]
+                    self._trim()
+                    break
+            else:
+                return None
+        self._decisions.move_to_end(key)
+        return known
+
+    def _trim(self) -> None:
+        while len(self._decisions) > DECISIONS_KEPT:
+            self._decisions.popitem(last=False)
+
+    def _scored(
+        self,
+        sbs: np.ndarray,
+        key: tuple[float, ...],
+        known: _core.HoverDecision | np.ndarray | None,
+        action: np.ndarray | None,
+        anytime: bool,
+    ) -> np.ndarray:
+        """The best candidate waypoint (normalised) for one observation's SBSs, the actor's
+        ``action`` among the candidates of a new topology (:meth:`act`)."""
         assert self.value is not None
         sc = self.scenario
-        g = self.network.n_global
-        slots = obs[g:].reshape(sc.m_u, SLOT_FEATURES)
-        here = position_from_normalised(sc, obs[0:3])
-        # mm: the float32 observation carries the SBSs to about 1e-5 m
-        sbs = np.round(here[None, 0:2] + sc.area_m * slots[slots[:, 2] > 0.5, 0:2], 3)
         if len(sbs) == 0:
+            assert action is not None
             return action
-        key = tuple(sbs.ravel().tolist())
-        if self.network.topology_only and key in self._last:
-            return self._last[key]
-        waypoint = position_from_normalised(sc, action)
-        if not (np.all(np.isfinite(waypoint)) and np.all(np.isfinite(sbs))):
-            # the Rust value refuses non-finite points; this is the caller's overflow
-            raise ValueError("observation is out of range: the network overflowed (observations lie in [-1, 1])")
-        best = hover_value.best_candidate(self.value, sbs, extra=waypoint[None, :])
-        out = normalised_position(sc, best)
-        if self.network.topology_only:
-            self._last.clear()
-            self._last[key] = out
+        if known is None and self.network.topology_only:
+            known = self._known(key)  # an earlier observation of the batch started it
+        if isinstance(known, np.ndarray):
+            return known
+        if known is None:
+            assert action is not None
+            waypoint = position_from_normalised(sc, action)
+            if not (np.all(np.isfinite(waypoint)) and np.all(np.isfinite(sbs))):
+                # the Rust value refuses non-finite points; this is the caller's overflow
+                raise ValueError("observation is out of range: the network overflowed (observations lie in [-1, 1])")
+            if not self.network.topology_only:  # the actor's waypoint changes every call: one shot
+                return normalised_position(sc, hover_value.best_candidate(self.value, sbs, extra=waypoint[None, :]))
+            known = self._decisions[key] = hover_value.decision(self.value, sbs, extra=waypoint[None, :])
+            self._trim()
+        out = normalised_position(sc, known.step(DECISION_POINTS) if anytime else known.finish())
+        if known.done:
+            self._decisions[key] = out
         return out
 
 
@@ -385,11 +466,13 @@ def fly(
     start: Any = None,
     duration_s: float = 60.0,
     velocity: Any = None,
+    anytime: bool = True,
 ) -> PilotFlight:
     """Flies ``pilot`` over the fixed topology ``sbs`` (M, 2) from ``start`` (default the
     area centre at mid altitude) and ``velocity`` (default at rest) for ``duration_s``
     seconds, exactly as the full env would (same observation, same motion); the hover
-    point is where the UAV is at the end."""
+    point is where the UAV is at the end. The flight starts with no decision in progress
+    (:meth:`Pilot.forget`), and ``anytime`` is :meth:`Pilot.act`'s."""
     import time
 
     if not isinstance(pilot, Pilot):
@@ -412,10 +495,11 @@ def fly(
     per_link = _observed(sc, pos, sbs_arr, slots, pilot.geometry)
     outages.append(float(per_link.max()))
     target = pos.copy()  # the waypoint at the start: hold the position
+    pilot.forget()
     for k in range(steps):
         obs = full_observation(sc, pos, vel, slot_positions, active, per_link, target if pilot.with_target else None)
         t0 = time.perf_counter()
-        action = pilot.act(obs)
+        action = pilot.act(obs, anytime)
         decisions.append(time.perf_counter() - t0)
         move = actuate(sc, pilot.action_mode, pos, vel, np.clip(action.astype(np.float64), -1.0, 1.0))
         n_sub = len(move.path)

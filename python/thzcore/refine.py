@@ -86,10 +86,11 @@ def first_waypoint(pilot: Pilot, scenario: Scenario, sbs: Any, start: Any = None
     """The waypoint (3,) m a waypoint pilot commands first on the fixed topology ``sbs``,
     at rest at ``start`` (default the area centre at mid altitude): the instant the
     network is seen, where ``thz fly --refine`` and the evaluation's "pilot + refinement"
-    start their search."""
+    start their search. The pilot's decision runs to its end at once (``anytime=False``):
+    the waypoint its first calls converge to."""
     if pilot.action_mode != "waypoint":
         raise ValueError(f"a first waypoint needs a waypoint pilot, this one acts with {pilot.action_mode!r}")
-    flight = fly(pilot, scenario, sbs, start=start, duration_s=scenario.dt)
+    flight = fly(pilot, scenario, sbs, start=start, duration_s=scenario.dt, anytime=False)
     return position_from_normalised(scenario, flight.actions[0].astype(np.float64))
 
 

@@ -8,6 +8,7 @@
 
 use std::borrow::Cow;
 use std::sync::mpsc::{self, RecvTimeoutError};
+use std::sync::Arc;
 use std::time::Duration;
 
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -1065,7 +1066,8 @@ fn dense_arg(field: &str, layer: &(PyReadonlyArrayDyn<'_, f64>, PyReadonlyArrayD
 /// built once from a pilot file's weights.
 #[pyclass(name = "HoverValue", module = "thzcore._core", frozen)]
 struct PyHoverValue {
-    inner: HoverValue,
+    /// Shared with the decisions it starts ([`PyHoverDecision`]).
+    inner: Arc<HoverValue>,
 }
 
 #[pymethods]
@@ -1087,7 +1089,7 @@ impl PyHoverValue {
             pair.iter().enumerate().map(|(k, l)| dense_arg(&format!("pair[{k}]"), l)).collect::<PyResult<_>>()?;
         let link =
             link.iter().enumerate().map(|(k, l)| dense_arg(&format!("link[{k}]"), l)).collect::<PyResult<_>>()?;
-        Ok(PyHoverValue { inner: HoverValue::new(snr, pair, link).map_err(to_py)? })
+        Ok(PyHoverValue { inner: Arc::new(HoverValue::new(snr, pair, link).map_err(to_py)?) })
     }
 
     /// Predicted `log P_out,i` (K, M) at `points` (K, 3) for the SBSs `sbs` (M, 2).
@@ -1133,6 +1135,26 @@ impl PyHoverValue {
         starts: Int,
         steps_m: Vec<f64>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let mut decision = self.decision(sbs, extra, area_m, h_min, h_max, grid_xy, altitudes, starts, steps_m)?;
+        decision.finish(py)
+    }
+
+    /// The same decision one stage at a time (`thzcore.hover_value.decision`): nothing is
+    /// scored until its first `step`.
+    #[pyo3(signature = (sbs, extra, *, area_m, h_min, h_max, grid_xy, altitudes, starts, steps_m))]
+    #[allow(clippy::too_many_arguments)]
+    fn decision<'py>(
+        &self,
+        sbs: PyReadonlyArrayDyn<'py, f64>,
+        extra: PyReadonlyArrayDyn<'py, f64>,
+        area_m: f64,
+        h_min: f64,
+        h_max: f64,
+        grid_xy: Int,
+        altitudes: Vec<f64>,
+        starts: Int,
+        steps_m: Vec<f64>,
+    ) -> PyResult<PyHoverDecision> {
         let s = ground_points("sbs", &sbs, None)?;
         let extra = points3("extra", &extra)?;
         let search = Search {
@@ -1144,12 +1166,63 @@ impl PyHoverValue {
             starts: count_arg("starts", starts, 1, 1_000_000)?,
             steps_m,
         };
-        // on the core's pool (its scoring splits across two threads); short, so no signal polling
+        let inner = hover_decision::Decision::new(Arc::clone(&self.inner), &s, &extra, search).map_err(to_py)?;
+        Ok(PyHoverDecision { inner })
+    }
+}
+
+/// A decision under the hover value run a stage at a time (`HoverValue.decision`).
+#[pyclass(name = "HoverDecision", module = "thzcore._core")]
+struct PyHoverDecision {
+    inner: hover_decision::Decision<Arc<HoverValue>>,
+}
+
+impl PyHoverDecision {
+    /// Scores at most `points` more points on the core's pool (its scoring shares a call
+    /// between two threads) with the GIL released (short: no signal polling); the best
+    /// point so far.
+    fn run<'py>(&mut self, py: Python<'py>, points: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
         let pool = crate::pool::current().map_err(to_py)?;
-        let best = py
-            .detach(|| pool.install(|| hover_decision::best_candidate(&self.inner, &s, &extra, &search)))
-            .map_err(to_py)?;
+        let inner = &mut self.inner;
+        let best = py.detach(|| pool.install(|| inner.step(points))).map_err(to_py)?;
+        let best = best.expect("at least one point is scored by the first call");
         Ok(PyArray1::from_vec(py, best.to_vec()))
+    }
+}
+
+#[pymethods]
+impl PyHoverDecision {
+    /// Scores at most `points` more points (>= 1; nothing once done), on through the
+    /// stages; the best point (3,) m found so far.
+    fn step<'py>(&mut self, py: Python<'py>, points: Int) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let points = count_arg("points", points, 1, i64::MAX)?;
+        self.run(py, points)
+    }
+
+    /// Scores the points left; the decision's answer (3,) m.
+    fn finish<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        self.run(py, usize::MAX)
+    }
+
+    /// Stages in all: the candidates, then one per polish half-width.
+    #[getter]
+    fn stages(&self) -> usize {
+        self.inner.stages()
+    }
+
+    #[getter]
+    fn stages_done(&self) -> usize {
+        self.inner.stages_done()
+    }
+
+    #[getter]
+    fn points_scored(&self) -> usize {
+        self.inner.points_scored()
+    }
+
+    #[getter]
+    fn done(&self) -> bool {
+        self.inner.is_done()
     }
 }
 
@@ -1195,6 +1268,7 @@ fn hover_candidates<'py>(
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyScenario>()?;
     m.add_class::<PyHoverValue>()?;
+    m.add_class::<PyHoverDecision>()?;
     m.add_function(wrap_pyfunction!(hover_candidates, m)?)?;
     m.add_function(wrap_pyfunction!(g0, m)?)?;
     m.add_function(wrap_pyfunction!(g0_quadrature, m)?)?;
