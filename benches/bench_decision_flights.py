@@ -13,8 +13,21 @@ both, with the process CPU time of each call (both pool threads, which the machi
 other load does not inflate), their ratio per flight, the hover points' agreement (the two must end at the same
 point: the final waypoint is the same bits) and the load average before and after.
 
-Measured (``--topologies 50``): see the README's "### Issue 9's targets", row "one
-decision < 1 ms", which quotes each run with its load average.
+Measured (``--topologies 50``, 09:14 UTC, load average 2.5-2.6 on the 2 shared cores;
+3000 calls per mode), wall ms (CPU: process time, both threads), median / p99 / max:
+
+| | every call | slowest call of a flight | its CPU | flights all < 1 ms |
+|---|---|---|---|---|
+| anytime, 2 threads | 0.087 / 0.677 / 6.94 | 0.628 / 5.53 / 6.94 | 0.618 / 0.839 / 0.855 | 43 of 50 |
+| one-shot, same run | 0.086 / 1.38 / 5.04 | 1.73 / 4.37 / 5.04 | 1.73 / 3.15 / 3.66 | 5 of 50 |
+| anytime, 1 thread | 0.084 / 0.592 / 1.20 | 0.562 / 0.967 / 1.20 | 0.556 / 0.709 / 0.723 | 49 of 50 |
+| one-shot, same run | 0.084 / 1.32 / 2.33 | 1.66 / 2.33 / 2.33 | 1.65 / 2.33 / 2.33 | 6 of 50 |
+
+(1 thread: ``RAYON_NUM_THREADS=1``.) One-shot over anytime, the slowest call per flight:
+2.54x and 2.85x (median). The wall times over 1 ms of the anytime decision are preemptions
+by the machine's other load: the CPU time of every call stays under 0.86 ms. 39 of the 50
+decisions end in the fifth call, 11 in the fourth; every hover point is the one-shot's to
+the bit.
 """
 
 from __future__ import annotations

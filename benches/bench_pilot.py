@@ -13,7 +13,20 @@ the numpy reference it replaced (``thzcore.hover_value.NumpyReference``, scored 
 Python loop), interleaved per topology; and, for scale, the oracle's ``thzcore.optimum``
 on one topology. Prints medians and the machine's load average.
 
-Measured (``--repeat 500``, load average 6.9 on 2 cores, shared): the scoring decision
+Since the decision is dealt out over the first calls after a change (``pilot.act``, at
+most ``thzcore.pilot.FIRST_DECISION_POINTS`` = 80 points of the hover value in the first
+call, ``DECISION_POINTS`` = 128 in each later one), it also times those first calls
+(``ANYTIME_CALLS``) against the one-shot decision (``act(obs, anytime=False)``), interleaved
+per topology. Measured (``--repeat 500``, load average 2.5, 09:14 UTC): the slowest of the
+first calls after a change 0.460 ms median, 0.656 ms p99, 1.30 ms max wall (the first call
+0.438 ms median, 0.630 max; the later ones 0.322, 1.30 max) against 1.46 ms median, 2.20
+ms max for the one-shot decision in the same run, 3.15x per change (min 1.18x); the one-shot
+scoring call alone 1.28 ms (numpy reference 9.0 ms, 6.9x); ``pilot.act`` of a topology
+already decided 0.045 ms (the actor no longer runs then; 0.056 ms for the actor alone).
+The held-out flights themselves: ``benches/bench_decision_flights.py``.
+
+Before (the one-shot decision in ``pilot.act``), ``--repeat 500``, load average 6.9 on
+2 cores, shared: the scoring decision
 1.43 ms median, 6.1 ms max wall (CPU 1.38 ms, 2.2 ms) against 16.4 ms for the numpy
 reference, 11.3x per topology at the median (8.3x in a run at load 5.4; 3.6x with the
 previous Rust value, one value call per stage); ``pilot.act`` 0.12 ms, the observation's
@@ -77,20 +90,23 @@ def _observation_of(sc: thzcore.Scenario, sbs: np.ndarray, pilot: thzcore.pilot.
     return full_observation(sc, pos, np.zeros(3), slots, active, per_link, pos if pilot.with_target else None)
 
 
+ANYTIME_CALLS = 6
+"""Calls timed after a change: a decision of 3-6 SBSs ends within five at 128 points a call."""
+
+
 def _anytime(pilot: thzcore.pilot.Pilot, sc: thzcore.Scenario, rounds: int = 5) -> dict[str, np.ndarray]:
     """Wall ms of ``pilot.act`` right after a topology change, per held-out topology
-    1000-1019 and round: each call of the anytime decision (a stage per call, the first
-    ``stages`` calls, as :meth:`thzcore.pilot.Pilot.act` flies) and the one-shot decision
+    1000-1019 and round: the first ``ANYTIME_CALLS`` calls of the anytime decision (at most
+    ``thzcore.pilot.DECISION_POINTS`` points a call, as :meth:`thzcore.pilot.Pilot.act`
+    flies) and the one-shot decision
     (``act(obs, anytime=False)``), interleaved per topology and round."""
-    from thzcore.hover_value import POLISH_STEPS_M
-
     calls, oneshot = [], []
     for seed in range(1000, 1020):
         obs = _observation_of(sc, topology(sc, seed), pilot)
         for _ in range(rounds):
             pilot.forget()
             row = []
-            for _ in range(1 + len(POLISH_STEPS_M)):
+            for _ in range(ANYTIME_CALLS):
                 t0 = time.perf_counter()
                 pilot.act(obs)
                 row.append((time.perf_counter() - t0) * 1e3)
@@ -136,7 +152,7 @@ def main() -> None:
     thzcore.optimum(sc, sbs, start=pos, seed=0, method="quadrature")
     oracle = time.perf_counter() - t0
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} (2 cores)")
-    print(f"pilot.act (numpy forward pass):        {act * 1e3:8.3f} ms")
+    print(f"pilot.act, a topology decided:         {act * 1e3:8.3f} ms")
     print(f"  its actor alone:                     {actor * 1e3:8.3f} ms")
     if scoring is not None:
         for name, label in (("rust", "Rust value"), ("numpy", "numpy reference")):
@@ -149,7 +165,10 @@ def main() -> None:
         print(f"  numpy / Rust wall per topology: median {np.median(ratio):.1f}x, min {np.min(ratio):.1f}x")
     if anytime is not None:
         calls, oneshot = anytime["calls"], anytime["oneshot"]
-        print(f"pilot.act after a change, anytime (a stage per call, {calls.shape[1]} calls), ms:")
+        print(
+            f"pilot.act after a change, anytime (<= {thzcore.pilot.FIRST_DECISION_POINTS} points, then "
+            f"<= {thzcore.pilot.DECISION_POINTS} a call; the first {calls.shape[1]} calls), ms:"
+        )
         print(f"  every call:   {_spread(calls)}")
         print(f"  first call:   {_spread(calls[:, 0])}")
         print(f"  later calls:  {_spread(calls[:, 1:])}")

@@ -173,9 +173,10 @@ def _observation(sbs: np.ndarray, position: list[float]) -> np.ndarray:
 
 def test_a_pilot_deals_a_decision_out_over_its_first_calls_and_then_keeps_the_answer():
     """The value-scored waypoint of a topology-only pilot is a function of the SBSs. A new
-    topology's decision is dealt out over the first ``act`` calls, ``DECISION_POINTS`` each:
-    the first flies the best candidate (the Python loop without the polish: a second
-    implementation), the call that ends the decision the one-shot decision, and so does
+    topology's decision is dealt out over the first ``act`` calls (``FIRST_DECISION_POINTS``,
+    then ``DECISION_POINTS`` each): the second flies the best candidate (the Python loop
+    without the polish: a second implementation), the call that ends the decision the
+    one-shot decision, and so does
     any UAV position after that. Topologies interleaved (a vector env) each go their own
     way; ``anytime=False`` decides at once."""
     pytest.importorskip("torch")
@@ -198,18 +199,21 @@ def test_a_pilot_deals_a_decision_out_over_its_first_calls_and_then_keeps_the_an
             got[seed].append(pil.act(obs[seed]))
     for seed, sbs in ((1005, one), (1006, two)):
         acts = got[seed]
-        np.testing.assert_allclose(acts[0], expected(sbs, seed, ()), atol=1e-6)
         final = expected(sbs, seed, hv.POLISH_STEPS_M)
-        # dealt out: the answer is final from the call whose points end the decision on
+        # the same points dealt out by hand: once a stage has ended, the call flies the
+        # loop's point with the widths done; from the call that ends the decision, the final
         d = hv.decision(value, np.round(sbs, 3), extra=_actor_point(base, obs[seed])[None, :])
-        calls = 0
-        while not d.done:
-            d.step(pilot_mod.DECISION_POINTS)
-            calls += 1
-        assert calls == -(-d.points_scored // pilot_mod.DECISION_POINTS) >= 3
-        assert not np.allclose(acts[calls - 2], final, atol=1e-6)
-        for a in acts[calls - 1 :]:
-            np.testing.assert_allclose(a, final, atol=1e-6)
+        ends = 0
+        for k, act in enumerate(acts):
+            d.step(pilot_mod.FIRST_DECISION_POINTS if k == 0 else pilot_mod.DECISION_POINTS)
+            if d.stages_done >= 1:
+                np.testing.assert_allclose(act, expected(sbs, seed, hv.POLISH_STEPS_M[: d.stages_done - 1]), atol=1e-6)
+                ends += 1
+            if not d.done:
+                assert not np.allclose(act, final, atol=1e-6), (seed, k)
+        assert d.done and ends >= 4
+        assert d.points_scored > pilot_mod.FIRST_DECISION_POINTS + 2 * pilot_mod.DECISION_POINTS  # >= 4 calls
+        np.testing.assert_allclose(acts[-1], final, atol=1e-6)
     assert len({a.tobytes() for a in got[1005]}) > 2  # the polish moved the waypoint, call by call
     np.testing.assert_array_equal(pil.act(_observation(one, [20.0, 130.0, 40.0])), got[1005][-1])
     assert np.abs(got[1005][-1] - got[1006][-1]).max() > 1e-3

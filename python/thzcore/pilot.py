@@ -53,12 +53,16 @@ HOVER_RTOL = 1e-3
 SETTLE_WITHIN = 0.02
 """A flight has settled once its outage stays within 2 % of its final value."""
 DECISION_POINTS = 128
-"""Points of the hover value one ``act`` scores at most (:meth:`Pilot.act`), about 0.3 ms
-at 2.2 us a point on a busy machine: a whole decision is 440-543 points on the held-out
+"""Points of the hover value one ``act`` scores at most (:meth:`Pilot.act`), about 0.4 ms
+at 3 us a point on a busy machine: a whole decision is 440-543 points on the held-out
 topologies (3-6 SBSs), so four or five calls (the candidates of six SBSs and the actor's
 waypoint are 153, a polish half-width at most 78). 160 points took the first call, which
-also runs the actor, to about 1 ms under load; 96 points lengthened the settling (p90 1.39x
-the bound against 1.18x; README "### The learned hover value")."""
+also runs the actor, to about 1 ms under load; 96 lengthened the settling (p90 1.39x the
+bound against 1.27x with these settings; README "### The learned hover value")."""
+FIRST_DECISION_POINTS = 80
+"""Points the call that starts a decision scores: it also runs the actor (about 0.13 ms in
+a flight, the time of about 48 points), and with 128 it was the slowest call of nearly
+every flight (0.82 ms median against 0.44-0.57 for the next three, load average 3)."""
 SAME_TOPOLOGY_M = 0.01
 """Two observations whose SBSs are all within this (m) see the same topology: a decision
 under way goes on, a decision done is kept (:meth:`Pilot.act`)."""
@@ -165,7 +169,8 @@ class Pilot:
         With a hover value and a topology-only actor the decision of a new topology is
         dealt out over the first calls that see it (``anytime``,
         :func:`thzcore.hover_value.decision`): each scores at most ``DECISION_POINTS``
-        points, so that no call costs the whole decision (the first scores the candidates),
+        points (the first, which also runs the actor, ``FIRST_DECISION_POINTS``), so that
+        no call costs the whole decision (the first ones score the candidates),
         and the waypoint meanwhile is the best of the stages done; from the call that ends
         it on, it is the one-shot decision's waypoint to the bit. ``anytime=False`` runs
         the decision to its end at once (a refinement's start, a warm start's anchor)."""
@@ -229,6 +234,7 @@ class Pilot:
             for other in reversed(self._decisions):
                 if (
                     len(other) == len(key)
+                    and abs(other[0] - key[0]) <= SAME_TOPOLOGY_M  # most other topologies stop here
                     and max(abs(a - b) for a, b in zip(other, key, strict=True)) <= SAME_TOPOLOGY_M
                 ):
                     known = self._decisions[key] = self._decisions[other]
@@ -262,8 +268,10 @@ class Pilot:
             known = self._known(key)  # an earlier observation of the batch started it
         if isinstance(known, np.ndarray):
             return known
+        points = DECISION_POINTS
         if known is None:
             assert action is not None
+            points = FIRST_DECISION_POINTS
             waypoint = position_from_normalised(sc, action)
             if not (np.all(np.isfinite(waypoint)) and np.all(np.isfinite(sbs))):
                 # the Rust value refuses non-finite points; this is the caller's overflow
@@ -272,7 +280,7 @@ class Pilot:
                 return normalised_position(sc, hover_value.best_candidate(self.value, sbs, extra=waypoint[None, :]))
             known = self._decisions[key] = hover_value.decision(self.value, sbs, extra=waypoint[None, :])
             self._trim()
-        out = normalised_position(sc, known.step(DECISION_POINTS) if anytime else known.finish())
+        out = normalised_position(sc, known.step(points) if anytime else known.finish())
         if known.done:
             self._decisions[key] = out
         return out
