@@ -24,10 +24,12 @@ Measured (``--topologies 50``, 09:14 UTC, load average 2.5-2.6 on the 2 shared c
 | one-shot, same run | 0.084 / 1.32 / 2.33 | 1.66 / 2.33 / 2.33 | 1.65 / 2.33 / 2.33 | 6 of 50 |
 
 (1 thread: ``RAYON_NUM_THREADS=1``.) One-shot over anytime, the slowest call per flight:
-2.54x and 2.85x (median). The wall times over 1 ms of the anytime decision are preemptions
-by the machine's other load: the CPU time of every call stays under 0.86 ms. 39 of the 50
-decisions end in the fifth call, 11 in the fourth; every hover point is the one-shot's to
-the bit.
+2.54x and 2.85x (median). At load 1.0-1.35 (09:29 UTC): anytime, slowest call of a flight
+0.605 / 2.96 / 3.96 wall, 0.600 / 0.808 / 0.838 CPU, 47 of 50 flights all under 1 ms, the
+one-shot 1.81 ms median (2.91x); with one thread 0.570 ms, 49 of 50 (3.01x). The wall times
+over 1 ms of the anytime decision are preemptions by the machine's other load: the CPU time
+of every call stays under 0.9 ms. 39 of the 50 decisions end in the fifth call, 11 in the
+fourth; every hover point is the one-shot's to the bit.
 """
 
 from __future__ import annotations
