@@ -358,24 +358,12 @@ def best_candidate(
     polished by a 3 x 3 x 3 pattern at each half-width of ``steps_m`` (the pattern moves
     to its best point, one batched value call per width).
 
-    A :class:`HoverValueNetwork` decides in one Rust call
-    (``thzcore._core.HoverValue.best_candidate``, rust/hover_decision.rs), the same steps
+    A :class:`HoverValueNetwork` decides in Rust (:func:`decision` run to its end, what
+    ``thzcore._core.HoverValue.best_candidate`` does in one call; rust/hover_decision.rs), the same steps
     in the same order; any other value (:class:`NumpyReference`, a test's exact value) runs
     :func:`best_candidate_loop`, the reference."""
     if isinstance(value, HoverValueNetwork):
-        area, h_min, h_max = value.snr.box
-        pts = np.zeros((0, 3)) if extra is None else _f64(np.asarray(extra, dtype=np.float64).reshape(-1, 3))
-        return value.core.best_candidate(
-            _f64(sbs),
-            pts,
-            area_m=area,
-            h_min=h_min,
-            h_max=h_max,
-            grid_xy=GRID_XY,
-            altitudes=list(ALTITUDES),
-            starts=max(1, int(starts)),
-            steps_m=[float(s) for s in steps_m],
-        )
+        return decision(value, sbs, extra, starts, steps_m).finish()
     return best_candidate_loop(value, sbs, extra, starts, steps_m)
 
 
