@@ -128,6 +128,15 @@ def bench_vector(
     return out
 
 
+def _ratios(new: dict[str, float], old: dict[str, float], unit: str) -> str:
+    """The new step's figures over the previous step's, measured in the same round."""
+    rest = (new["step"] - new["core"]) / (old["step"] - old["core"])
+    return (
+        f"    new / previous: {unit} {new['step'] / old['step']:.3f}, the rest {rest:.3f},"
+        f" Python alone {new['python_cpu'] / old['python_cpu']:.3f}"
+    )
+
+
 def _line(name: str, r: dict[str, float], unit: str) -> str:
     return (
         f"    {name:9s} {r['step'] * 1e3:.3f} ms/{unit} = outage call {r['core'] * 1e3:.3f} + the rest"
@@ -154,11 +163,7 @@ def main() -> None:
             print(f"  round {r + 1}, UavThzEnv.step (load {os.getloadavg()[0]:.2f}):")
             print(_line("new", new, "step"))
             print(_line("previous", old, "step"))
-            print(
-                f"    new / previous: step {new['step'] / old['step']:.3f}, the rest"
-                f" {(new['step'] - new['core']) / (old['step'] - old['core']):.3f},"
-                f" Python alone {new['python_cpu'] / old['python_cpu']:.3f}"
-            )
+            print(_ratios(new, old, "step"))
             for copies in args.copies:
                 vsteps = max(1, args.steps // copies)
                 for api in ("step_lists", "step"):
@@ -170,11 +175,7 @@ def main() -> None:
                     )
                     print(_line("new", new, "copy-step"))
                     print(_line("previous", old, "copy-step"))
-                    print(
-                        f"    new / previous: copy-step {new['step'] / old['step']:.3f}, the rest"
-                        f" {(new['step'] - new['core']) / (old['step'] - old['core']):.3f},"
-                        f" Python alone {new['python_cpu'] / old['python_cpu']:.3f}"
-                    )
+                    print(_ratios(new, old, "copy-step"))
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 
