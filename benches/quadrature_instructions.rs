@@ -11,8 +11,9 @@
 //! ```
 //!
 //! Methods: `q2` (rtol 1e-2), `q3` (rtol 1e-3), `mc` (4096 draws, seed 1). It prints the
-//! time per call, the single-link evaluations per call, a hash of the results and one of the
-//! outages alone (to check that a change leaves them bit-identical; the hashes are those of
+//! time per call, the single-link evaluations per call, a hash of the results, one of the
+//! outages alone and one of every field of every result (evaluations, levels, directions,
+//! radii and the convergence flag too; to check that a change leaves them bit-identical; the hashes are those of
 //! one build and libm: under valgrind glibc picks other `exp` variants, so they differ from
 //! a native run's).
 //!
@@ -65,6 +66,8 @@ fn main() {
             *hash = hash.wrapping_mul(0x100_0000_01b3);
         };
         let (mut hash, mut values): (u64, u64) = (0xcbf2_9ce4_8422_2325, 0xcbf2_9ce4_8422_2325);
+        // every field of every result: evaluations, levels, directions, radii, flags too
+        let mut fields: u64 = 0xcbf2_9ce4_8422_2325;
         let mut evals = 0u64;
         let start = Instant::now();
         for _ in 0..repeats {
@@ -81,12 +84,21 @@ fn main() {
                     evals += r.estimate.samples * sbs.len() as u64;
                     r.estimate.outage_given_los.iter().chain(&r.error_given_los).for_each(|&x| fnv(&mut hash, x));
                     r.estimate.outage_given_los.iter().for_each(|&x| fnv(&mut values, x));
+                    let e = &r.estimate;
+                    [&e.per_link, &e.stderr, &e.outage_given_los, &e.p_los, &r.error_given_los]
+                        .into_iter()
+                        .chain([&r.outage_given_nlos, &r.error_given_nlos])
+                        .flatten()
+                        .for_each(|&x| fnv(&mut fields, x));
+                    let counts = [e.samples, r.levels.into(), r.directions as u64, r.converged.into()];
+                    counts.iter().for_each(|&n| fnv(&mut fields, f64::from_bits(n)));
+                    [r.scan_step_rad, r.r_max_rad].iter().for_each(|&x| fnv(&mut fields, x));
                 }
             }
         }
         let calls = (repeats * jobs.len()) as f64;
         println!(
-            "{method}: {:.4} ms/call, {:.1} single-link evaluations/call, result hash {hash:016x} (outages alone {values:016x})",
+            "{method}: {:.4} ms/call, {:.1} single-link evaluations/call, result hash {hash:016x} (outages alone {values:016x}, every field {fields:016x})",
             start.elapsed().as_secs_f64() / calls * 1e3,
             evals as f64 / calls
         );

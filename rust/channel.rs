@@ -47,6 +47,15 @@ impl<const L: usize> FluctuationBlock<L> {
             (b.sin_x[l], b.cos_x[l]) = sin_cos_quarter(tx[l]);
             (b.sin_y[l], b.cos_y[l]) = sin_cos_quarter(ty[l]);
         }
+        // one branch-free pass says whether any lane needs libm (lanes beyond `n` hold 0):
+        // the fluctuation's few degrees almost never do
+        let mut wide = false;
+        for l in 0..L {
+            wide |= (tx[l].abs() > FRAC_PI_4) | (ty[l].abs() > FRAC_PI_4);
+        }
+        if !wide {
+            return b;
+        }
         for l in 0..n {
             if tx[l].abs() > FRAC_PI_4 {
                 (b.sin_x[l], b.cos_x[l]) = sin_cos(tx[l]);
