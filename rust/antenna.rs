@@ -140,6 +140,42 @@ pub fn amplitude_lanes<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64; L]) -> 
     if n <= 1 {
         return [1.0; L];
     }
+    amplitude_block(n, cx, cy)
+}
+
+/// [`amplitude_lanes`] taken through the whole chain [`AMPLITUDE_SUB_LANES`] lanes at a
+/// time (the same bits lane by lane): the quadrature's kernels.
+#[inline(always)]
+pub fn amplitude_lanes_in_parts<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64; L]) -> [f64; L] {
+    if n <= 1 {
+        return [1.0; L];
+    }
+    if L <= AMPLITUDE_SUB_LANES || L % AMPLITUDE_SUB_LANES != 0 {
+        return amplitude_block(n, cx, cy);
+    }
+    let mut out = [0.0; L];
+    for ((o, x), y) in out
+        .chunks_exact_mut(AMPLITUDE_SUB_LANES)
+        .zip(cx.chunks_exact(AMPLITUDE_SUB_LANES))
+        .zip(cy.chunks_exact(AMPLITUDE_SUB_LANES))
+    {
+        let part: &[f64; AMPLITUDE_SUB_LANES] = x.try_into().expect("a chunk of AMPLITUDE_SUB_LANES");
+        let other: &[f64; AMPLITUDE_SUB_LANES] = y.try_into().expect("a chunk of AMPLITUDE_SUB_LANES");
+        o.copy_from_slice(&amplitude_block(n, part, other));
+    }
+    out
+}
+
+/// Lanes that [`amplitude_lanes_in_parts`] takes through the whole chain at a time: the ladder's
+/// four arrays of 16 lanes fill the 16 AVX2 registers, where those of a 32-lane block spill
+/// to the stack (loads and stores around the operations). Every lane is computed alone,
+/// so the sub-blocks give the same bits. By instruction count (callgrind, the env flight's
+/// quadrature calls): 16 lanes -2.9 %, 8 lanes -1.3 %, 4 lanes +6 %.
+const AMPLITUDE_SUB_LANES: usize = 16;
+
+/// [`amplitude_lanes`] in one pass over all `L` lanes (`n >= 2`).
+#[inline(always)]
+fn amplitude_block<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64; L]) -> [f64; L] {
     let mut hx = [0.0; L];
     let mut hy = [0.0; L];
     for l in 0..L {

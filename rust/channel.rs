@@ -4,7 +4,7 @@
 
 use std::f64::consts::{FRAC_PI_4, PI};
 
-use crate::antenna::{amplitude_lanes, g0, LANES};
+use crate::antenna::{amplitude_lanes, amplitude_lanes_in_parts, g0, LANES};
 use crate::error::{CoreError, Result};
 use crate::geometry::{panel_frame, Topology};
 use crate::scenario::{Geometry, Scenario};
@@ -213,7 +213,7 @@ impl LinkSet {
         let mut int = [0.0; LANES];
         let target = self.target(i, f);
         for j in 0..self.m {
-            let a = self.amplitude(i, j, f, &target);
+            let a = self.amplitude::<LANES, false>(i, j, f, &target);
             let mut g = [0.0; LANES];
             for l in 0..LANES {
                 g[l] = a[l] * a[l];
@@ -230,14 +230,14 @@ impl LinkSet {
     pub fn link_amplitudes<const L: usize>(&self, i: usize, f: &FluctuationBlock<L>, amp: &mut [[f64; L]]) {
         let target = self.target(i, f);
         for (j, a) in amp.iter_mut().enumerate().take(self.m) {
-            *a = self.amplitude(i, j, f, &target);
+            *a = self.amplitude::<L, true>(i, j, f, &target);
         }
     }
 
     /// Signed amplitude of antenna j toward SBS i alone for one block.
     #[inline(always)]
     pub fn pair_amplitude<const L: usize>(&self, i: usize, j: usize, f: &FluctuationBlock<L>) -> [f64; L] {
-        self.amplitude(i, j, f, &self.target(i, f))
+        self.amplitude::<L, true>(i, j, f, &self.target(i, f))
     }
 
     /// The direction cosines `(cx, cy)` of antenna j toward SBS i at zero fluctuation
@@ -276,8 +276,16 @@ impl LinkSet {
 
     /// Signed amplitude of antenna j toward SBS i: the direction cosines along the
     /// rotated panel axes (exact3d) or the paper's shifted spatial angles.
+    /// `PARTS`: through [`amplitude_lanes_in_parts`] (the quadrature's kernels), else
+    /// [`amplitude_lanes`] (the Monte Carlo's): the same bits either way.
     #[inline(always)]
-    fn amplitude<const L: usize>(&self, i: usize, j: usize, f: &FluctuationBlock<L>, w: &[[f64; L]; 3]) -> [f64; L] {
+    fn amplitude<const L: usize, const PARTS: bool>(
+        &self,
+        i: usize,
+        j: usize,
+        f: &FluctuationBlock<L>,
+        w: &[[f64; L]; 3],
+    ) -> [f64; L] {
         let mut cx = [0.0; L];
         let mut cy = [0.0; L];
         match self.geometry {
@@ -298,7 +306,11 @@ impl LinkSet {
                 }
             }
         }
-        amplitude_lanes(self.n_tx[j], &cx, &cy)
+        if PARTS {
+            amplitude_lanes_in_parts(self.n_tx[j], &cx, &cy)
+        } else {
+            amplitude_lanes(self.n_tx[j], &cx, &cy)
+        }
     }
 
     /// SINR of every link for given fluctuation angles, row-major `(samples, m)`.
