@@ -1271,6 +1271,35 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
     }
 }
 
+/// The tests of [`brackets_and_probes`] on the samples of one margin `g` (at most 64), as
+/// bits: bit `j` of the first mask is set where `g` changes sign between samples `j` and
+/// `j + 1`, bit `j` of the second where sample `j` (not an end) is a local minimum of
+/// `|g|`, below the sample before and not above the one after. Branch-free over the
+/// samples, with the comparisons of the per-sample loops.
+#[inline]
+fn sample_masks(g: &[f64]) -> (u64, u64) {
+    debug_assert!(!g.is_empty() && g.len() <= 64);
+    let (mut negative, mut below, mut not_above) = (0u64, 0u64, 0u64);
+    for (k, &x) in g.iter().enumerate() {
+        negative |= u64::from(x < 0.0) << k;
+    }
+    for (k, w) in g.windows(2).enumerate() {
+        below |= u64::from(w[1].abs() < w[0].abs()) << (k + 1);
+        not_above |= u64::from(w[0].abs() <= w[1].abs()) << k;
+    }
+    let intervals = (1u64 << (g.len() - 1)) - 1;
+    ((negative ^ (negative >> 1)) & intervals, below & not_above)
+}
+
+/// Calls `f` with the index of every set bit of `bits`, lowest first.
+#[inline]
+fn for_each_bit(mut bits: u64, f: &mut impl FnMut(usize)) {
+    while bits != 0 {
+        f(bits.trailing_zeros() as usize);
+        bits &= bits - 1;
+    }
+}
+
 /// Step 3: a bracket at every sign change of a margin between samples and a probe
 /// at every extremum of a margin toward zero that its parabola says may cross; and
 /// per (ray, state) the largest radius where a margin extremum comes within `NEAR tau`
@@ -1300,19 +1329,12 @@ fn brackets_and_probes(
             }
             for (s, g) in [&lower[..n], &upper[..n]].into_iter().enumerate() {
                 let item = items.id(d, c, s);
-                for (j, (&g0, &g1)) in g.iter().zip(&g[1..]).enumerate() {
-                    if (g0 < 0.0) != (g1 < 0.0) {
-                        let guess = inverse_interpolation(r, g, j);
-                        brackets.push(Bracket::new(item, r[j], g0, r[j + 1], g1, guess));
-                    }
-                }
-                for (k, ((&f0, &f1), &f2)) in g.iter().zip(&g[1..]).zip(&g[2.min(n)..]).enumerate() {
-                    // the magnitudes first: most samples are not an extremum toward zero
-                    if !(f1.abs() < f0.abs() && f1.abs() <= f2.abs()) {
-                        continue;
-                    }
-                    let j = k + 1;
-                    let f = [f0, f1, f2];
+                let mut bracket = |j: usize| {
+                    let guess = inverse_interpolation(r, g, j);
+                    brackets.push(Bracket::new(item, r[j], g[j], r[j + 1], g[j + 1], guess));
+                };
+                let mut minimum = |j: usize| {
+                    let f = [g[j - 1], g[j], g[j + 1]];
                     if let Some(sign) = extremum_toward_zero(&f) {
                         let x = [r[j - 1], r[j], r[j + 1]];
                         if probe_wanted(&x, &f, sign).is_some() {
@@ -1321,6 +1343,26 @@ fn brackets_and_probes(
                         let tau = ray.rec[j * stride + 1 + c];
                         if ray.tail[j] >= min_tail[slot] && f[1].abs() < NEAR * tau {
                             near[slot] = near[slot].max(r[j]);
+                        }
+                    }
+                };
+                let masked = n <= 64;
+                #[cfg(test)]
+                let masked = masked && tests::count_masked_margin();
+                if masked {
+                    // the samples' tests as bits, then only the few set ones looked at
+                    let (changes, minima) = sample_masks(g);
+                    for_each_bit(changes, &mut bracket);
+                    for_each_bit(minima, &mut minimum);
+                } else {
+                    for j in 0..n - 1 {
+                        if (g[j] < 0.0) != (g[j + 1] < 0.0) {
+                            bracket(j);
+                        }
+                    }
+                    for j in 1..n - 1 {
+                        if g[j].abs() < g[j - 1].abs() && g[j].abs() <= g[j + 1].abs() {
+                            minimum(j);
                         }
                     }
                 }
@@ -2073,6 +2115,91 @@ mod tests {
             c.set((on, n + u64::from(on)));
             on
         })
+    }
+
+    thread_local! {
+        /// Test hook of `brackets_and_probes`: whether a margin may take its samples' tests
+        /// as bit masks (else sample by sample), and how many did.
+        static MASKED: std::cell::Cell<(bool, u64)> = const { std::cell::Cell::new((true, 0)) };
+    }
+
+    /// Counts a margin that could take its tests as masks; `false` sends it to the loops.
+    pub(super) fn count_masked_margin() -> bool {
+        MASKED.with(|c| {
+            let (on, n) = c.get();
+            c.set((on, n + u64::from(on)));
+            on
+        })
+    }
+
+    #[test]
+    fn sample_masks_are_the_per_sample_tests() {
+        // every length up to 64, with sign changes, ties of magnitude, zeros of both signs
+        // and plateaus, against the comparisons written out sample by sample
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let (mut changes_seen, mut minima_seen) = (0, 0);
+        for case in 0..4000 {
+            let n = 1 + case % 64;
+            let g: Vec<f64> = (0..n)
+                .map(|_| match next() % 8 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 => 0.5,
+                    3 => -0.5,
+                    _ => (next() % 2001) as f64 / 1000.0 - 1.0,
+                })
+                .collect();
+            let (changes, minima) = sample_masks(&g);
+            for j in 0..64 {
+                let change = j + 1 < n && (g[j] < 0.0) != (g[j + 1] < 0.0);
+                let minimum = j >= 1 && j + 1 < n && g[j].abs() < g[j - 1].abs() && g[j].abs() <= g[j + 1].abs();
+                assert_eq!(changes >> j & 1 == 1, change, "sign change at {j} of {g:?}");
+                assert_eq!(minima >> j & 1 == 1, minimum, "minimum at {j} of {g:?}");
+                changes_seen += usize::from(change);
+                minima_seen += usize::from(minimum);
+            }
+        }
+        assert!(changes_seen > 10_000 && minima_seen > 10_000, "{changes_seen} changes, {minima_seen} minima");
+    }
+
+    #[test]
+    fn margins_by_masks_equal_margins_by_loops() {
+        // every result bit for bit with the samples' tests as bit masks and sample by sample,
+        // on the cases of `leaves_by_place_equal_leaves_by_look_up` and a corner of the flight
+        // box where a third of the rays are interference-limited; one thread for the hook
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let high = Scenario { pt_w: vec![10.0; 6], gamma_th_db: -10.0, ..Scenario::default() };
+        let six = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
+        let cases = [
+            (high, job([75.0, 75.0, 80.0], vec![[75.0, 75.0]]), Geometry::Exact3d),
+            (Scenario::default(), job([30.0, 120.0, 45.0], six.clone()), Geometry::Exact3d),
+            (Scenario { sigma_theta_deg: 4.4, ..Scenario::default() }, job([40.2, 44.2, 58.4], six.clone()), Geometry::Paper),
+            (Scenario::default(), job([5.0, 5.0, 40.0], six), Geometry::Exact3d),
+        ];
+        let mut masked = 0;
+        for (sc, j, geometry) in cases {
+            for rtol in [1e-2, 1e-3] {
+                let opts = QuadratureOptions { rtol, ..QuadratureOptions::new(geometry) };
+                let run = |on: bool| {
+                    pool.install(|| {
+                        MASKED.with(|c| c.set((on, 0)));
+                        let q = outage_quadrature(&sc, &j, &opts).unwrap();
+                        (q, MASKED.with(|c| c.get().1))
+                    })
+                };
+                let ((by_masks, n), (by_loops, none)) = (run(true), run(false));
+                assert_eq!(none, 0);
+                assert_eq!(by_masks, by_loops, "{geometry:?} {:?} rtol {rtol}", j.topology);
+                masked += n;
+            }
+        }
+        assert!(masked > 5_000, "only {masked} margins took their tests as masks: the test sees too little");
     }
 
     #[test]
