@@ -592,10 +592,18 @@ impl Ray {
 
     /// The terms of [`Self::rough_mass`] for the intervals between samples `lo..hi`.
     fn interval_terms(&self, c: usize, stride: usize, lo: usize, hi: usize) -> f64 {
+        if lo >= hi {
+            return 0.0;
+        }
+        // each sample's flag computed once, the same terms in the same order
+        let flag = |rec: &[f64]| if rec[0].abs() < rec[1 + c] { 1.0 } else { 0.0 };
+        let mut recs = self.rec[lo * stride..(hi + 1) * stride].chunks_exact(stride);
+        let mut before = recs.next().map_or(0.0, flag);
         let mut total = 0.0;
-        for n in lo..hi {
-            total +=
-                0.5 * (self.outside(c, stride, n) + self.outside(c, stride, n + 1)) * (self.tail[n] - self.tail[n + 1]);
+        for (rec, t) in recs.zip(self.tail[lo..=hi].windows(2)) {
+            let after = flag(rec);
+            total += 0.5 * (before + after) * (t[0] - t[1]);
+            before = after;
         }
         total
     }
