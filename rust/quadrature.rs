@@ -1287,14 +1287,16 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
 #[inline]
 fn sample_masks(g: &[f64]) -> (u64, u64) {
     debug_assert!(!g.is_empty() && g.len() <= 64);
+    // from the last sample down, shifting by one: sample (or interval) k ends at bit k
     let (mut negative, mut below, mut not_above) = (0u64, 0u64, 0u64);
-    for (k, &x) in g.iter().enumerate() {
-        negative |= u64::from(x < 0.0) << k;
+    for &x in g.iter().rev() {
+        negative = negative << 1 | u64::from(x < 0.0);
     }
-    for (k, w) in g.windows(2).enumerate() {
-        below |= u64::from(w[1].abs() < w[0].abs()) << (k + 1);
-        not_above |= u64::from(w[0].abs() <= w[1].abs()) << k;
+    for w in g.windows(2).rev() {
+        below = below << 1 | u64::from(w[1].abs() < w[0].abs());
+        not_above = not_above << 1 | u64::from(w[0].abs() <= w[1].abs());
     }
+    let below = below << 1;
     let intervals = (1u64 << (g.len() - 1)) - 1;
     ((negative ^ (negative >> 1)) & intervals, below & not_above)
 }
