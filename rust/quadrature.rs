@@ -1088,8 +1088,10 @@ fn null_interferer(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], t
     }
     let mut strongest = 0;
     let (mut most, mut second) = (f64::NEG_INFINITY, f64::NEG_INFINITY);
-    for j in (0..links.m).filter(|&j| j != i) {
-        let w = links.tx_weight[j] * rec[1 + nc + j] * rec[1 + nc + j];
+    let (weights, amps) = (&links.tx_weight[..links.m], &rec[1 + nc..1 + nc + links.m]);
+    for j in 0..links.m {
+        // the link's own antenna as -inf, which neither comparison takes
+        let w = if j == i { f64::NEG_INFINITY } else { weights[j] * amps[j] * amps[j] };
         if w > most {
             second = most;
             (strongest, most) = (j, w);
