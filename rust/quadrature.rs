@@ -1134,7 +1134,7 @@ fn null_intervals(
     let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
     pairs.clear();
     at.clear();
-    at.extend((0..ray.r.len()).map(|n| null_interferer(links, i, nc, dominance, tie, rec(n))));
+    at.extend(ray.rec.chunks_exact(stride).map(|rec| null_interferer(links, i, nc, dominance, tie, rec)));
     if at.iter().all(|&a| a == NullAt::None) {
         return;
     }
