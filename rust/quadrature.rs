@@ -950,7 +950,8 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
     // this thread's record buffer from its earlier scans: every entry the kernel reads
     // back is written first, so it is never cleared (no fill of fresh memory per scan)
     let mut out = SCAN_RECORDS.take();
-    let mut radii = Vec::with_capacity(SCAN_BLOCK);
+    // a block's radii and their tails, the same for every open ray
+    let (mut radii, mut tails) = (Vec::with_capacity(SCAN_BLOCK + 1), Vec::with_capacity(SCAN_BLOCK + 1));
     let mut pts = Vec::with_capacity(dirs.len() * SCAN_BLOCK + 1);
     // The first block reaches about 5 sigma, or only as far as the link's outage so far
     // needs (no ray of a round after the first stops before that radius); later blocks
@@ -975,6 +976,8 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
         }
         radii.clear();
         radii.extend(index.iter().map(|&j| j as f64 * plan.h));
+        tails.clear();
+        tails.extend(index.iter().map(|&j| plan.tails[j]));
         let own = radii.len() - skip;
         pts.clear();
         for &d in &open {
@@ -994,7 +997,7 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
             let ray = &mut rays[d];
             let before = ray.r.len();
             ray.r.extend_from_slice(&radii);
-            ray.tail.extend(index.iter().map(|&j| plan.tails[j]));
+            ray.tail.extend_from_slice(&tails);
             ray.rec.extend_from_slice(origin);
             ray.rec.extend_from_slice(block);
             evals[d] += own as u64;
