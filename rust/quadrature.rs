@@ -843,23 +843,32 @@ impl Items {
 fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<RayResult> {
     let nc = plan.nc;
     let stride = plan.records.stride();
-    let dirs: Vec<(f64, f64)> = angles.iter().map(|w| (w.cos(), w.sin())).collect();
-    let mut evals = vec![0u64; dirs.len()];
-    let mut rays = scan(plan, i, &dirs, floor, &mut evals);
-    let cuts: Vec<f64> = rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)).collect();
-    add_interferer_nulls(plan, i, &dirs, &mut rays, &mut evals);
+    let mut sc = SCRATCH.take();
+    let Scratch { dirs, evals, cuts, tau, significant, brackets, probes, near, margins, refine } = &mut sc;
+    dirs.clear();
+    dirs.extend(angles.iter().map(|w| (w.cos(), w.sin())));
+    evals.clear();
+    evals.resize(dirs.len(), 0);
+    let mut rays = scan(plan, i, dirs, floor, evals);
+    cuts.clear();
+    cuts.extend(rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)));
+    add_interferer_nulls(plan, i, dirs, &mut rays, evals);
 
     // per-ray tolerance of each state from its rough mass
     let items = Items { nc };
-    let tau: Vec<f64> = (0..dirs.len() * nc)
-        .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride).max(floor[slot % nc])))
-        .collect();
+    tau.clear();
+    tau.extend(
+        (0..dirs.len() * nc)
+            .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride).max(floor[slot % nc]))),
+    );
 
     // roots (and near extrema) beyond which the ray holds less than a tenth of its
     // tolerance do not count
-    let significant: Vec<f64> = tau.iter().map(|t| 0.1 * t / ROOT_TOL).collect();
-    let (brackets, probes, near) = brackets_and_probes(&rays, items, stride, &significant);
-    let roots = probe_and_refine(plan, i, &dirs, items, probes, brackets, &tau, &mut evals);
+    significant.clear();
+    significant.extend(tau.iter().map(|t| 0.1 * t / ROOT_TOL));
+    brackets_and_probes(&rays, items, stride, significant, (brackets, probes, near), margins);
+    probe_and_refine(plan, i, dirs, items, (probes, brackets), tau, evals, refine);
+    let roots = &refine.roots;
 
     // masses of the outage intervals: both margins' zeros toggle the state
     let mut out: Vec<RayResult> = (0..dirs.len())
@@ -899,7 +908,38 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
         r.roots[c] = count;
     }
     recycle(rays);
+    SCRATCH.set(sc);
     out
+}
+
+/// The buffers of one chunk's ray logic (see [`link_rays`]), kept per thread from chunk to
+/// chunk instead of two dozen vectors allocated a chunk: each is cleared, or resized and
+/// overwritten, before it is read.
+#[derive(Default)]
+struct Scratch {
+    dirs: Vec<(f64, f64)>,
+    evals: Vec<u64>,
+    cuts: Vec<f64>,
+    tau: Vec<f64>,
+    significant: Vec<f64>,
+    brackets: Vec<Bracket>,
+    probes: Vec<Probe>,
+    near: Vec<f64>,
+    /// Both margins of one state along a ray ([`brackets_and_probes`]).
+    margins: (Vec<f64>, Vec<f64>),
+    refine: Refine,
+}
+
+/// The buffers of [`probe_and_refine`]; `roots` is its result.
+#[derive(Default)]
+struct Refine {
+    roots: Vec<(usize, f64, f64)>,
+    values: Vec<f64>,
+    xs: Vec<f64>,
+    props: Vec<[f64; 2]>,
+    next: Vec<Bracket>,
+    ts: Vec<f64>,
+    keep: Vec<Probe>,
 }
 
 thread_local! {
@@ -908,6 +948,8 @@ thread_local! {
     static RAY_POOL: std::cell::RefCell<Vec<Ray>> = const { std::cell::RefCell::new(Vec::new()) };
     /// The record buffer of this thread's scans (see [`scan`]).
     static SCAN_RECORDS: std::cell::Cell<Vec<f64>> = const { std::cell::Cell::new(Vec::new()) };
+    /// The buffers of this thread's chunks (see [`Scratch`]).
+    static SCRATCH: std::cell::Cell<Scratch> = std::cell::Cell::new(Scratch::default());
 }
 
 /// Returns a chunk's rays to this thread's pool, emptied (at most a few chunks' worth).
@@ -1324,14 +1366,19 @@ fn brackets_and_probes(
     items: Items,
     stride: usize,
     min_tail: &[f64],
-) -> (Vec<Bracket>, Vec<Probe>, Vec<f64>) {
-    // room for a few roots and probes per margin without growing
-    let mut brackets = Vec::with_capacity(4 * rays.len() * items.nc);
-    let mut probes = Vec::with_capacity(2 * rays.len() * items.nc);
-    let mut near = vec![0.0f64; rays.len() * items.nc];
+    (brackets, probes, near): (&mut Vec<Bracket>, &mut Vec<Probe>, &mut Vec<f64>),
+    (lower, upper): &mut (Vec<f64>, Vec<f64>),
+) {
+    brackets.clear();
+    probes.clear();
+    near.clear();
+    near.resize(rays.len() * items.nc, 0.0);
     // both margins of one state along the ray, computed in one pass over its records
     let longest = rays.iter().map(|ray| ray.r.len()).max().unwrap_or(0);
-    let (mut lower, mut upper) = (vec![0.0; longest], vec![0.0; longest]);
+    if lower.len() < longest {
+        lower.resize(longest, 0.0);
+        upper.resize(longest, 0.0);
+    }
     for (d, ray) in rays.iter().enumerate() {
         let r = &ray.r[..];
         let n = r.len();
@@ -1384,7 +1431,6 @@ fn brackets_and_probes(
             }
         }
     }
-    (brackets, probes, near)
 }
 
 /// Steps 3b and 4 in one loop, so that a probe's points and the root steps share the
@@ -1400,17 +1446,14 @@ fn probe_and_refine(
     i: usize,
     dirs: &[(f64, f64)],
     items: Items,
-    mut active: Vec<Probe>,
-    mut live: Vec<Bracket>,
+    (active, live): (&mut Vec<Probe>, &mut Vec<Bracket>),
     tau: &[f64],
     evals: &mut [u64],
-) -> Vec<(usize, f64, f64)> {
+    refine: &mut Refine,
+) {
     let stride = 1 + plan.nc;
-    let mut roots = Vec::with_capacity(live.len());
-    let mut values = Vec::new();
-    let (mut xs, mut props, mut next) = (Vec::new(), Vec::new(), Vec::with_capacity(live.len()));
-    let mut ts = Vec::with_capacity(active.len());
-    let mut keep = Vec::with_capacity(active.len());
+    let Refine { roots, values, xs, props, next, ts, keep } = refine;
+    roots.clear();
     while !live.is_empty() || !active.is_empty() {
         xs.clear();
         xs.extend(live.iter().map(|br| {
@@ -1420,14 +1463,14 @@ fn probe_and_refine(
             br.proposal(NUDGE * tau[items.slot(br.item)] / density)
         }));
         props.clear();
-        props.extend(live.iter().zip(&xs).map(|(br, &x)| {
+        props.extend(live.iter().zip(xs.iter()).map(|(br, &x)| {
             let d = items.ray(br.item);
             evals[d] += 1;
             [x * dirs[d].0, x * dirs[d].1]
         }));
         ts.clear();
         keep.clear();
-        for p in &active {
+        for p in active.iter() {
             if let Some(t) = probe_wanted(&p.x, &p.f, p.s) {
                 if p.rounds < PROBE_ROUNDS {
                     let t = probe_point(p, t);
@@ -1444,7 +1487,7 @@ fn probe_and_refine(
             break;
         }
         values.resize(props.len() * stride, 0.0);
-        eval_margins(plan, i, &props, &mut values);
+        eval_margins(plan, i, props, values);
         next.clear();
         for (n, br) in live.iter_mut().enumerate() {
             br.update(xs[n], items.margin(br.item, &values[n * stride..(n + 1) * stride]));
@@ -1477,10 +1520,9 @@ fn probe_and_refine(
             p.rounds += 1;
             active.push(p);
         }
-        std::mem::swap(&mut live, &mut next);
+        std::mem::swap(live, next);
     }
     roots.sort_by(|p, q| p.0.cmp(&q.0).then(p.1.total_cmp(&q.1)));
-    roots
 }
 
 dispatched! {
