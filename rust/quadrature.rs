@@ -946,8 +946,8 @@ thread_local! {
     /// Emptied rays of this thread's earlier chunks, kept with their buffers: a chunk
     /// takes its rays from here instead of allocating three vectors per ray.
     static RAY_POOL: std::cell::RefCell<Vec<Ray>> = const { std::cell::RefCell::new(Vec::new()) };
-    /// The record buffer of this thread's scans (see [`scan`]).
-    static SCAN_RECORDS: std::cell::Cell<Vec<f64>> = const { std::cell::Cell::new(Vec::new()) };
+    /// The buffers of this thread's scans (see [`scan`]).
+    static SCAN_BUFFERS: std::cell::Cell<ScanBuffers> = std::cell::Cell::new(ScanBuffers::default());
     /// The buffers of this thread's chunks (see [`Scratch`]).
     static SCRATCH: std::cell::Cell<Scratch> = std::cell::Cell::new(Scratch::default());
 }
@@ -984,17 +984,16 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
         ray.tail.reserve(cap);
         ray.rec.reserve(cap * stride);
     }
-    let mut open: Vec<usize> = (0..dirs.len()).collect();
+    // this thread's buffers from its earlier scans
+    let mut buffers = SCAN_BUFFERS.take();
+    let ScanBuffers { out, open, partial, radii, tails, pts, index } = &mut buffers;
+    open.clear();
+    open.extend(0..dirs.len());
     // per open ray and state, the interval terms of its rough mass so far (a screen for
     // the exact `Ray::rough_mass`, which decides only near the cut)
-    let mut partial = vec![[0.0f64; 2]; dirs.len()];
+    partial.clear();
+    partial.resize(dirs.len(), [0.0f64; 2]);
     let mut start = 0;
-    // this thread's record buffer from its earlier scans: every entry the kernel reads
-    // back is written first, so it is never cleared (no fill of fresh memory per scan)
-    let mut out = SCAN_RECORDS.take();
-    // a block's radii and their tails, the same for every open ray
-    let (mut radii, mut tails) = (Vec::with_capacity(SCAN_BLOCK + 1), Vec::with_capacity(SCAN_BLOCK + 1));
-    let mut pts = Vec::with_capacity(dirs.len() * SCAN_BLOCK + 1);
     // The first block reaches about 5 sigma, or only as far as the link's outage so far
     // needs (no ray of a round after the first stops before that radius); later blocks
     // extend in quarter steps.
@@ -1004,7 +1003,6 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
     // below `from h` the link is provably out of outage (`certified_disc`): the first block
     // is r = 0, then `from..end`
     let from = plan.scan_from[i];
-    let mut index = Vec::with_capacity(SCAN_BLOCK + 1);
     while !open.is_empty() {
         let end = if start == 0 { first.max(from + 1) } else { start + SCAN_BLOCK / 4 }.min(plan.k_limit + 1);
         // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
@@ -1022,7 +1020,7 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
         tails.extend(index.iter().map(|&j| plan.tails[j]));
         let own = radii.len() - skip;
         pts.clear();
-        for &d in &open {
+        for &d in open.iter() {
             let (c, s) = dirs[d];
             pts.extend(radii[skip..].iter().map(|&r| [r * c, r * s]));
         }
@@ -1069,8 +1067,23 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
                 })
         });
     }
-    SCAN_RECORDS.set(out);
+    SCAN_BUFFERS.set(buffers);
     rays
+}
+
+/// The buffers of this thread's scans (see [`scan`]).
+#[derive(Default)]
+struct ScanBuffers {
+    /// The kernel's records: every entry the scan reads back is written first, so it is
+    /// never cleared (no fill of fresh memory per scan).
+    out: Vec<f64>,
+    open: Vec<usize>,
+    partial: Vec<[f64; 2]>,
+    /// A block's radii and their tails, the same for every open ray.
+    radii: Vec<f64>,
+    tails: Vec<f64>,
+    pts: Vec<[f64; 2]>,
+    index: Vec<usize>,
 }
 
 /// Whether interferer `j`'s null matters at a sample with record `rec` (see
