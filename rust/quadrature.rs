@@ -1111,7 +1111,8 @@ fn null_screen(plan: &Plan<'_>, i: usize) -> [f64; 2] {
     dominance
 }
 
-/// Which interferers' nulls can matter at a sample (see [`null_relevant`]).
+/// Which interferers' nulls can matter at a sample (see [`null_relevant`]). An antenna as
+/// `u32`: 8 bytes a sample (16 with `usize`), which [`null_intervals`] writes for every sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum NullAt {
     /// No interferer is relevant there.
@@ -1119,7 +1120,7 @@ enum NullAt {
     /// Interferer j, the strongest, is relevant and no other can be: a relevant one
     /// carries half of `gamma_th (I + N_c)`, which another at least as strong leaves no
     /// room for (`I >= 2 P_j G0_j |a_j|^2`, and `N_c > 0`) ...
-    One(usize),
+    One(u32),
     /// ... except where rounding could tie them: a second interferer above
     /// [`NULL_TIE`] times the noise (the comparisons then go interferer by interferer).
     /// `true`: the strongest is relevant.
@@ -1161,7 +1162,7 @@ fn null_interferer(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], t
     if second >= tie {
         NullAt::Any(relevant)
     } else if relevant {
-        NullAt::One(strongest)
+        NullAt::One(strongest as u32)
     } else {
         NullAt::None
     }
@@ -1201,10 +1202,10 @@ fn null_intervals(
         match (at[n], at[n + 1]) {
             (NullAt::None, NullAt::None) => {}
             (NullAt::One(j), NullAt::One(k)) if j != k => {
-                pairs.push((n, j.min(k)));
-                pairs.push((n, j.max(k)));
+                pairs.push((n, j.min(k) as usize));
+                pairs.push((n, j.max(k) as usize));
             }
-            (NullAt::One(j), NullAt::One(_) | NullAt::None) | (NullAt::None, NullAt::One(j)) => pairs.push((n, j)),
+            (NullAt::One(j), NullAt::One(_) | NullAt::None) | (NullAt::None, NullAt::One(j)) => pairs.push((n, j as usize)),
             (a, b) => {
                 // a possible tie: every interferer by itself, as the relevance says
                 if candidate(a) || candidate(b) {
