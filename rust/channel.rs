@@ -42,6 +42,26 @@ impl<const L: usize> FluctuationBlock<L> {
         let mut ty = [0.0; L];
         tx[..n].copy_from_slice(&theta_x[..n]);
         ty[..n].copy_from_slice(&theta_y[..n]);
+        Self::from_lanes(&tx, &ty, n)
+    }
+
+    /// [`Self::from_angles`] of the first `min(len, L)` points `(Theta_x, Theta_y)`, without
+    /// the copy into separate slices first.
+    #[inline(always)]
+    pub fn from_points(points: &[[f64; 2]]) -> Self {
+        let n = points.len().min(L);
+        let mut tx = [0.0; L];
+        let mut ty = [0.0; L];
+        for (l, p) in points.iter().take(n).enumerate() {
+            tx[l] = p[0];
+            ty[l] = p[1];
+        }
+        Self::from_lanes(&tx, &ty, n)
+    }
+
+    /// The block of the angles `tx`, `ty`, of which lanes `n..` hold 0.
+    #[inline(always)]
+    fn from_lanes(tx: &[f64; L], ty: &[f64; L], n: usize) -> Self {
         let mut b = FluctuationBlock { cos_x: [1.0; L], sin_x: [0.0; L], cos_y: [1.0; L], sin_y: [0.0; L] };
         for l in 0..L {
             (b.sin_x[l], b.cos_x[l]) = sin_cos_quarter(tx[l]);

@@ -448,14 +448,8 @@ fn for_blocks<const L: usize>(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], emit:
         heap.resize(plan.links.m, [0.0; L]);
         &mut heap
     };
-    let mut tx = [0.0; L];
-    let mut ty = [0.0; L];
     for (b, chunk) in pts.chunks(L).enumerate() {
-        for (l, p) in chunk.iter().enumerate() {
-            tx[l] = p[0];
-            ty[l] = p[1];
-        }
-        let block = FluctuationBlock::<L>::from_angles(&tx[..chunk.len()], &ty[..chunk.len()]);
+        let block = FluctuationBlock::<L>::from_points(chunk);
         plan.links.link_amplitudes(i, &block, amp);
         let (phi, tau) = margins_of_block(plan, i, amp);
         emit.emit(b * L, chunk.len(), amp, &phi, &tau);
