@@ -1024,14 +1024,14 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
         if out.len() < pts.len() * stride {
             out.resize(pts.len() * stride, 0.0);
         }
-        eval_link(plan, i, &pts, &mut out[..pts.len() * stride]);
+        eval_link(plan, i, pts, &mut out[..pts.len() * stride]);
         let origin = &out[(pts.len() - skip) * stride..pts.len() * stride];
         for (o, &d) in open.iter().enumerate() {
             let block = &out[o * own * stride..(o + 1) * own * stride];
             let ray = &mut rays[d];
             let before = ray.r.len();
-            ray.r.extend_from_slice(&radii);
-            ray.tail.extend_from_slice(&tails);
+            ray.r.extend_from_slice(radii);
+            ray.tail.extend_from_slice(tails);
             ray.rec.extend_from_slice(origin);
             ray.rec.extend_from_slice(block);
             evals[d] += own as u64;
@@ -1199,7 +1199,9 @@ fn null_intervals(
                 pairs.push((n, j.min(k) as usize));
                 pairs.push((n, j.max(k) as usize));
             }
-            (NullAt::One(j), NullAt::One(_) | NullAt::None) | (NullAt::None, NullAt::One(j)) => pairs.push((n, j as usize)),
+            (NullAt::One(j), NullAt::One(_) | NullAt::None) | (NullAt::None, NullAt::One(j)) => {
+                pairs.push((n, j as usize))
+            }
             (a, b) => {
                 // a possible tie: every interferer by itself, as the relevance says
                 if candidate(a) || candidate(b) {
@@ -2244,7 +2246,11 @@ mod tests {
         let cases = [
             (high, job([75.0, 75.0, 80.0], vec![[75.0, 75.0]]), Geometry::Exact3d),
             (Scenario::default(), job([30.0, 120.0, 45.0], six.clone()), Geometry::Exact3d),
-            (Scenario { sigma_theta_deg: 4.4, ..Scenario::default() }, job([40.2, 44.2, 58.4], six.clone()), Geometry::Paper),
+            (
+                Scenario { sigma_theta_deg: 4.4, ..Scenario::default() },
+                job([40.2, 44.2, 58.4], six.clone()),
+                Geometry::Paper,
+            ),
             (Scenario::default(), job([5.0, 5.0, 40.0], six), Geometry::Exact3d),
         ];
         let mut masked = 0;
