@@ -16,8 +16,11 @@ The vector env runs through ``step_lists`` (per-copy infos: what the SB3 VecEnv 
 through gymnasium's ``step`` (infos batched by key). For each: wall time per step (per
 copy-step for the vector env), the time inside the core's
 outage call (the binding included) and the difference, the rest, with the calling thread's CPU
-time over those steps (``time.thread_time``: it sleeps during the core's work, so this is the
-rest's CPU time, cache misses after the core's work included); and the Python alone by CPU
+time over those steps outside the core's calls (``time.thread_time`` less its share inside
+them, where the calling thread works on the call itself: the rest's CPU time, cache misses
+after the core's work included); the CPU time of every thread of the process per step
+(``time.process_time``: the core's workers included, their waiting and spinning too); and the
+Python alone by CPU
 time (``time.process_time``: one thread, little affected by other jobs), with the core's
 outage call replaced by its recorded return value (everything else, the wrappers' Python
 included, still runs). Ratios new / previous per round, and the load average, are printed:
@@ -56,7 +59,7 @@ class _Core:
     (``replay``) returns the last recorded result of each without calling the core."""
 
     def __init__(self, real: Any) -> None:
-        self.real, self.total, self.replay = real, 0.0, False
+        self.real, self.total, self.thread_cpu, self.replay = real, 0.0, 0.0, False
         self.recorded: dict[str, Any] = {}
 
     def __getattr__(self, name: str) -> Any:
@@ -67,9 +70,10 @@ class _Core:
         def call(*args: Any, **kwargs: Any) -> Any:
             if self.replay:
                 return self.recorded[name]
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             out = fn(*args, **kwargs)
             self.total += time.perf_counter() - t0
+            self.thread_cpu += time.thread_time() - c0
             self.recorded[name] = out
             return out
 
@@ -87,12 +91,13 @@ def bench_single(cls: type[UavThzEnv], steps: int, method: str, core: _Core) -> 
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, 3)).astype(np.float32)
     for a in actions[:50]:  # warm-up (thread pool, caches)
         env.step(a)
-    core.total, core.replay = 0.0, False
-    t0, c0 = time.perf_counter(), time.thread_time()
+    core.total, core.thread_cpu, core.replay = 0.0, 0.0, False
+    t0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
     for a in actions:
         env.step(a)
     per_step = (time.perf_counter() - t0) / steps
-    rest_cpu = (time.thread_time() - c0) / steps
+    cpu = (time.process_time() - p0) / steps
+    rest_cpu = (time.thread_time() - c0 - core.thread_cpu) / steps
     in_core = core.total / steps
     core.replay = True
     c0 = time.process_time()
@@ -100,7 +105,7 @@ def bench_single(cls: type[UavThzEnv], steps: int, method: str, core: _Core) -> 
         env.step(a)
     python_cpu = (time.process_time() - c0) / steps
     core.replay = False
-    return {"step": per_step, "core": in_core, "rest_cpu": rest_cpu, "python_cpu": python_cpu}
+    return {"step": per_step, "core": in_core, "rest_cpu": rest_cpu, "python_cpu": python_cpu, "cpu": cpu}
 
 
 def bench_vector(
@@ -113,12 +118,17 @@ def bench_vector(
     actions = np.random.default_rng(1).uniform(-1, 1, (steps, copies, 3)).astype(np.float32)
     for a in actions[:20]:
         step(a)
-    core.total, core.replay = 0.0, False
-    t0, c0 = time.perf_counter(), time.thread_time()
+    core.total, core.thread_cpu, core.replay = 0.0, 0.0, False
+    t0, c0, p0 = time.perf_counter(), time.thread_time(), time.process_time()
     for a in actions:
         step(a)
     n = steps * copies
-    out = {"step": (time.perf_counter() - t0) / n, "core": core.total / n, "rest_cpu": (time.thread_time() - c0) / n}
+    out = {
+        "step": (time.perf_counter() - t0) / n,
+        "core": core.total / n,
+        "rest_cpu": (time.thread_time() - c0 - core.thread_cpu) / n,
+        "cpu": (time.process_time() - p0) / n,
+    }
     core.replay = True
     c0 = time.process_time()
     for a in actions:
@@ -141,7 +151,7 @@ def _line(name: str, r: dict[str, float], unit: str) -> str:
     return (
         f"    {name:9s} {r['step'] * 1e3:.3f} ms/{unit} = outage call {r['core'] * 1e3:.3f} + the rest"
         f" {(r['step'] - r['core']) * 1e3:.3f} (CPU {r['rest_cpu'] * 1e3:.3f}); Python alone (CPU)"
-        f" {r['python_cpu'] * 1e3:.3f}"
+        f" {r['python_cpu'] * 1e3:.3f}; CPU of every thread {r['cpu'] * 1e3:.3f}"
     )
 
 

@@ -16,6 +16,7 @@ pub mod motion;
 pub mod outage;
 pub mod pool;
 pub mod quadrature;
+pub mod region;
 pub mod scenario;
 mod simd;
 pub mod trig;

@@ -92,6 +92,8 @@
 
 use std::collections::BTreeMap;
 use std::f64::consts::PI;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Mutex, MutexGuard};
 
 use rayon::prelude::*;
 
@@ -102,6 +104,7 @@ use crate::error::{CoreError, Result};
 use crate::geometry::Topology;
 use crate::memory;
 use crate::outage::{Job, OutageEstimate};
+use crate::region::Region;
 use crate::scenario::{Geometry, Scenario};
 use crate::simd::dispatched;
 
@@ -147,6 +150,15 @@ const DIRECTIONS_PER_LOBE: f64 = 4.0;
 /// together) is one task, so that the root refinement of all of them shares each kernel
 /// block of `LANES` points (fewer, fuller blocks than 8 directions a task).
 const CHUNK_DIRS: usize = 32;
+/// Jobs in flight per thread of a [`Region`] in [`refine_together`]: enough chunks in
+/// every round to keep the threads evenly busy (the vector env's 16 copies on two threads
+/// run all together), few enough to bound the rays kept at once.
+const WINDOW_PER_THREAD: usize = 8;
+
+fn window(region: &Region<'_>) -> usize {
+    WINDOW_PER_THREAD * region.threads()
+}
+
 /// Links whose block amplitudes [`eval_link`] keeps on the stack.
 const STACK_LINKS: usize = 8;
 const PROBE_ROUNDS: u32 = 6;
@@ -1815,7 +1827,18 @@ struct Task {
     two_levels: bool,
 }
 
-/// Computes the rays `(link, keys)` of every task, in parallel, in a fixed order.
+/// Where the chunks of a round (or the jobs of a batch) run.
+#[derive(Clone, Copy)]
+enum Split<'r> {
+    /// rayon's fork-join in the pool the call runs in (the pure Rust API).
+    Pool,
+    /// On the caller and the helpers of one call's region (the Python bindings).
+    Region(&'r Region<'r>),
+}
+
+/// Computes the rays `(link, keys)` of every task, in parallel, in a fixed order (the
+/// tests' look at the rays; [`run_round`] computes a round's).
+#[cfg(test)]
 fn run_tasks(plan: &Plan<'_>, tasks: &[Task], cancel: &Cancel) -> Vec<Vec<(u64, RayResult)>> {
     let chunks: Vec<(usize, usize, [f64; 2], &[u64])> = tasks
         .iter()
@@ -1838,6 +1861,85 @@ fn run_tasks(plan: &Plan<'_>, tasks: &[Task], cancel: &Cancel) -> Vec<Vec<(u64, 
         out[t].extend(rays);
     }
     out
+}
+
+/// The link's task for the next round, none once it is done.
+fn next_round(quad: &LinkQuad, link: usize) -> Option<Task> {
+    (!quad.done).then(|| quad.next_task(link))
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// One round of each refinement in `refs`: the rays of every task, cut into chunks of
+/// `CHUNK_DIRS` directions, each task finished (its rays added to its link, then the
+/// link's next task made) by whichever thread computes its last chunk, so that the
+/// links' bookkeeping runs in parallel too and no thread waits between a link's rays and
+/// its bookkeeping. Returns each refinement's next tasks in link order (none for a
+/// finished link, none at all once cancelled). In a region the chunks are taken the most
+/// expensive first (by the tasks' projected evaluations per ray); a task's rays reach
+/// its link in key order whichever threads computed them, so the bits depend on neither
+/// the order nor the thread count.
+fn run_round(refs: &[&Refinement<'_>], cancel: &Cancel, split: Split<'_>) -> Vec<Vec<Task>> {
+    // (refinement, task, keys) per chunk; per task its first chunk
+    let mut chunks: Vec<(usize, usize, &[u64])> = Vec::new();
+    let mut first_chunk: Vec<Vec<usize>> = Vec::with_capacity(refs.len());
+    for (r, refinement) in refs.iter().enumerate() {
+        let mut firsts = Vec::with_capacity(refinement.tasks.len() + 1);
+        for (t, task) in refinement.tasks.iter().enumerate() {
+            firsts.push(chunks.len());
+            chunks.extend(task.keys.chunks(CHUNK_DIRS).map(|c| (r, t, c)));
+        }
+        firsts.push(chunks.len());
+        first_chunk.push(firsts);
+    }
+    // per chunk its rays, until the task's last chunk takes them all
+    type Rays = Vec<(u64, RayResult)>;
+    let rays: Vec<Mutex<Option<Rays>>> = chunks.iter().map(|_| Mutex::new(None)).collect();
+    let left: Vec<Vec<AtomicUsize>> =
+        first_chunk.iter().map(|f| f.windows(2).map(|w| AtomicUsize::new(w[1] - w[0])).collect()).collect();
+    let next: Vec<Vec<Mutex<Option<Task>>>> =
+        refs.iter().map(|r| r.tasks.iter().map(|_| Mutex::new(None)).collect()).collect();
+    let one = |c: usize| {
+        let (r, t, keys) = chunks[c];
+        let refinement = refs[r];
+        let task = &refinement.tasks[t];
+        // once cancelled, the remaining chunks are skipped (the caller discards the round)
+        if !cancel.is_cancelled() {
+            let angles: Vec<f64> = keys.iter().map(|&k| angle(k)).collect();
+            let computed = link_rays(&refinement.plan, task.link, &angles, task.floor);
+            *lock(&rays[c]) = Some(keys.iter().copied().zip(computed).collect());
+        }
+        if left[r][t].fetch_sub(1, Ordering::AcqRel) != 1 || cancel.is_cancelled() {
+            return;
+        }
+        let mut all = Vec::with_capacity(task.keys.len());
+        for part in &rays[first_chunk[r][t]..first_chunk[r][t + 1]] {
+            match lock(part).take() {
+                Some(part) => all.extend(part),
+                None => return,
+            }
+        }
+        let mut quad = lock(&refinement.quads[task.link]);
+        refinement.finish_task(&mut quad, task, all);
+        *lock(&next[r][t]) = next_round(&quad, task.link);
+    };
+    match split {
+        Split::Pool => (0..chunks.len()).into_par_iter().for_each(one),
+        Split::Region(region) => {
+            let cost = |c: usize| -> f64 {
+                let (r, t, keys) = chunks[c];
+                keys.len() as f64 * refs[r].per_ray[t]
+            };
+            let mut order: Vec<usize> = (0..chunks.len()).collect();
+            order.sort_by(|&a, &b| cost(b).total_cmp(&cost(a)));
+            region.for_each(chunks.len(), &|k| one(order[k]));
+        }
+    }
+    next.into_iter()
+        .map(|tasks| tasks.into_iter().filter_map(|n| n.into_inner().unwrap_or_else(|e| e.into_inner())).collect())
+        .collect()
 }
 
 /// Outage of one topology by polar quadrature (parallel over links and directions).
@@ -1864,7 +1966,23 @@ pub fn outage_quadrature_batch_with_cancel(
     cancel: &Cancel,
 ) -> Result<Vec<QuadratureEstimate>> {
     let label = |k: usize| (jobs.len() > 1).then(|| format!("job {k}"));
-    labelled_batch(sc, jobs, opts, cancel, &label)
+    labelled_batch(sc, jobs, opts, cancel, &label, Split::Pool)
+}
+
+/// [`outage_quadrature_batch_with_cancel`] run in `region`: the calling thread works on
+/// the call itself, the region's helpers beside it. A batch of at least
+/// [`WHOLE_JOBS_PER_THREAD`] jobs per thread is dealt out job by job, each job's rounds on
+/// one thread; a smaller one runs its jobs one after another, each round split over the
+/// region. The same bits as the other entry points at any thread count.
+pub fn outage_quadrature_batch_in(
+    sc: &Scenario,
+    jobs: &[Job],
+    opts: &QuadratureOptions,
+    cancel: &Cancel,
+    region: &Region<'_>,
+) -> Result<Vec<QuadratureEstimate>> {
+    let label = |k: usize| (jobs.len() > 1).then(|| format!("job {k}"));
+    labelled_batch(sc, jobs, opts, cancel, &label, Split::Region(region))
 }
 
 /// The batch, with `label(k)` naming job `k` in its errors (`None`: no prefix).
@@ -1874,6 +1992,7 @@ fn labelled_batch(
     opts: &QuadratureOptions,
     cancel: &Cancel,
     label: &dyn Fn(usize) -> Option<String>,
+    split: Split<'_>,
 ) -> Result<Vec<QuadratureEstimate>> {
     sc.validate()?;
     opts.validate()?;
@@ -1882,7 +2001,11 @@ fn labelled_batch(
     // node, about 128 bytes) for the directions of the finest uniform level (the adaptive
     // rounds add rays only where leaves split, within WORK_BUDGET)
     let level_bytes = 128.0 * (FIRST_DIRECTIONS << opts.max_levels) as f64 * m_max as f64;
-    let running = rayon::current_num_threads().min(jobs.len()) as f64;
+    let threads = match split {
+        Split::Pool => rayon::current_num_threads(),
+        Split::Region(region) => window(region),
+    };
+    let running = threads.min(jobs.len()) as f64;
     memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(m_max) + running * level_bytes)?;
     let links: Vec<LinkSet> = jobs
         .iter()
@@ -1895,7 +2018,10 @@ fn labelled_batch(
             })
         })
         .collect::<Result<_>>()?;
-    links.par_iter().map(|l| estimate(sc, l, opts, cancel)).collect()
+    match split {
+        Split::Pool => links.par_iter().map(|l| estimate(sc, l, opts, cancel, Split::Pool)).collect(),
+        Split::Region(region) => refine_together(sc, &links, opts, cancel, region, window(region)),
+    }
 }
 
 /// Quadrature outage of K UAV positions over one SBS set with one antenna
@@ -1927,94 +2053,217 @@ pub fn outage_quadrature_positions_with_cancel(
         let topology = Topology::new(uav, sbs.to_vec()).map_err(|e| CoreError::Invalid(format!("uavs[{k}]: {e}")))?;
         jobs.push(Job { topology, antennas: antennas.map(<[usize]>::to_vec) });
     }
-    labelled_batch(sc, &jobs, opts, cancel, &|k| Some(format!("uavs[{k}]")))
+    labelled_batch(sc, &jobs, opts, cancel, &|k| Some(format!("uavs[{k}]")), Split::Pool)
 }
 
-fn estimate(sc: &Scenario, links: &LinkSet, opts: &QuadratureOptions, cancel: &Cancel) -> Result<QuadratureEstimate> {
-    let m = links.m;
-    let noise = state_noise(links);
-    let nc = noise.len() / m;
-    let sigma = sc.sigma_theta_rad();
+/// One job's refinement between two of its rounds: what [`estimate`] keeps from round
+/// to round, so that a batch can also run the rounds of many jobs together
+/// ([`refine_together`]).
+struct Refinement<'a> {
+    links: &'a LinkSet,
+    plan: Plan<'a>,
+    quads: Vec<Mutex<LinkQuad>>,
+    /// The next round's tasks (link order) and each one's projected evaluations per ray.
+    tasks: Vec<Task>,
+    per_ray: Vec<f64>,
+    resolve_level: u32,
+    max_levels: u32,
+    h: f64,
+    nc: usize,
+}
 
-    if sigma == 0.0 {
-        // No fluctuation: the outage indicator at boresight, exactly.
-        let q = boresight(links, &noise);
-        return Ok(finish(links, &q, &vec![0.0; nc * m], 1, 0, 1, 0.0, 0.0, true));
-    }
+/// A job's refinement ready for its first round, or its estimate when it needs none.
+enum Start<'a> {
+    Refine(Box<Refinement<'a>>),
+    Done(QuadratureEstimate),
+}
 
-    let r_limit = sigma * (-2.0 * (0.01 * opts.atol).ln()).sqrt();
-    let n_max = links.n_tx.iter().copied().max().unwrap_or(1).max(1);
-    let lobe = 2.0 / n_max as f64;
-    let h = (lobe / SCAN_PER_LOBE).min(sigma / SCAN_PER_SIGMA);
-    let plan = Plan::new(links, noise, sigma, h, r_limit, opts.rtol, opts.atol);
-    // With side-lobe structure a link goes adaptive only once the directions resolve
-    // it: at radius r a side lobe spans lobe / r radians of w, and a rule needs a few
-    // points per lobe there before its estimates mean anything (coarser grids can
-    // agree by chance). r_eff = 3 sigma carries all but 1e-4 of the Rayleigh mass;
-    // 4 points per lobe width.
-    let n_resolve = 2.0 * PI * (3.0 * sigma).min(r_limit) * DIRECTIONS_PER_LOBE / lobe;
-    let mut resolve_level = 0;
-    while ((FIRST_DIRECTIONS << resolve_level) as f64) < n_resolve && resolve_level < MAX_LEVELS {
-        resolve_level += 1;
-    }
-    let mut quads: Vec<LinkQuad> = (0..m).map(|_| LinkQuad::new(nc, lobe)).collect();
-    loop {
-        cancel.check()?;
-        let active: Vec<usize> = (0..m).filter(|&i| !quads[i].done).collect();
-        if active.is_empty() {
-            break;
+impl<'a> Refinement<'a> {
+    fn start(sc: &Scenario, links: &'a LinkSet, opts: &QuadratureOptions) -> Start<'a> {
+        let m = links.m;
+        let noise = state_noise(links);
+        let nc = noise.len() / m;
+        let sigma = sc.sigma_theta_rad();
+
+        if sigma == 0.0 {
+            // No fluctuation: the outage indicator at boresight, exactly.
+            let q = boresight(links, &noise);
+            return Start::Done(finish(links, &q, &vec![0.0; nc * m], 1, 0, 1, 0.0, 0.0, true));
         }
-        let tasks: Vec<Task> = active.iter().map(|&i| quads[i].next_task(i)).collect();
+
+        let r_limit = sigma * (-2.0 * (0.01 * opts.atol).ln()).sqrt();
+        let n_max = links.n_tx.iter().copied().max().unwrap_or(1).max(1);
+        let lobe = 2.0 / n_max as f64;
+        let h = (lobe / SCAN_PER_LOBE).min(sigma / SCAN_PER_SIGMA);
+        let plan = Plan::new(links, noise, sigma, h, r_limit, opts.rtol, opts.atol);
+        // With side-lobe structure a link goes adaptive only once the directions resolve
+        // it: at radius r a side lobe spans lobe / r radians of w, and a rule needs a few
+        // points per lobe there before its estimates mean anything (coarser grids can
+        // agree by chance). r_eff = 3 sigma carries all but 1e-4 of the Rayleigh mass;
+        // 4 points per lobe width.
+        let n_resolve = 2.0 * PI * (3.0 * sigma).min(r_limit) * DIRECTIONS_PER_LOBE / lobe;
+        let mut resolve_level = 0;
+        while ((FIRST_DIRECTIONS << resolve_level) as f64) < n_resolve && resolve_level < MAX_LEVELS {
+            resolve_level += 1;
+        }
+        let quads: Vec<Mutex<LinkQuad>> = (0..m).map(|_| Mutex::new(LinkQuad::new(nc, lobe))).collect();
+        let tasks: Vec<Task> = (0..m).filter_map(|i| next_round(&lock(&quads[i]), i)).collect();
+        let refinement = Refinement {
+            links,
+            plan,
+            quads,
+            tasks,
+            per_ray: Vec::new(),
+            resolve_level,
+            max_levels: opts.max_levels,
+            h,
+            nc,
+        };
+        Start::Refine(Box::new(refinement))
+    }
+
+    /// Readies the next round; false once the refinement is over (every link done, or
+    /// the round would take the work past the budget).
+    fn prepare(&mut self) -> bool {
+        if self.tasks.is_empty() {
+            return false;
+        }
+        let quads = &self.quads;
         // The round would take the work past the budget (its new directions at the
         // rays' mean cost so far): stop with the last estimate, unconverged. The
         // first two uniform levels always run, to have an error estimate.
-        let used: u64 = quads.iter().map(LinkQuad::link_evals).sum();
-        let projected: f64 = tasks
+        let used: u64 = quads.iter().map(|q| lock(q).link_evals()).sum();
+        self.per_ray = self
+            .tasks
             .iter()
-            .map(|Task { link, keys, .. }| {
-                let q = &quads[*link];
-                let per_ray =
-                    if q.rays.is_empty() { SCAN_BLOCK as f64 } else { q.link_evals() as f64 / q.rays.len() as f64 };
-                keys.len() as f64 * per_ray
+            .map(|task| {
+                let q = lock(&quads[task.link]);
+                if q.rays.is_empty() {
+                    SCAN_BLOCK as f64
+                } else {
+                    q.link_evals() as f64 / q.rays.len() as f64
+                }
             })
-            .sum();
-        let started = active.iter().all(|&i| quads[i].uniform_levels >= 2);
+            .collect();
+        let projected: f64 = self.tasks.iter().zip(&self.per_ray).map(|(task, c)| task.keys.len() as f64 * c).sum();
+        let started = self.tasks.iter().all(|task| lock(&quads[task.link]).uniform_levels >= 2);
         if started && used as f64 + projected > WORK_BUDGET {
-            for &i in &active {
-                quads[i].done = true;
+            for task in &self.tasks {
+                lock(&quads[task.link]).done = true;
             }
-            break;
+            self.tasks.clear();
+            return false;
         }
-        let results = run_tasks(&plan, &tasks, cancel);
-        cancel.check()?;
-        for (task, rays) in tasks.iter().zip(results) {
-            let quad = &mut quads[task.link];
-            if task.two_levels {
-                let step = FULL_TURN / (FIRST_DIRECTIONS << 1);
-                let (first, second): (Vec<_>, Vec<_>) = rays.into_iter().partition(|(k, _)| k % step == 0);
-                quad.finish_round(first, &plan, resolve_level, opts.max_levels);
-                debug_assert!(!quad.done, "level 1 ended a link");
-                quad.finish_round(second, &plan, resolve_level, opts.max_levels);
-            } else {
-                quad.finish_round(rays, &plan, resolve_level, opts.max_levels);
-            }
+        true
+    }
+
+    /// Adds a task's rays (all of them, in key order) to its link.
+    fn finish_task(&self, quad: &mut LinkQuad, task: &Task, rays: Vec<(u64, RayResult)>) {
+        let (plan, resolve_level, max_levels) = (&self.plan, self.resolve_level, self.max_levels);
+        if task.two_levels {
+            let step = FULL_TURN / (FIRST_DIRECTIONS << 1);
+            let (first, second): (Vec<_>, Vec<_>) = rays.into_iter().partition(|(k, _)| k % step == 0);
+            quad.finish_round(first, plan, resolve_level, max_levels);
+            debug_assert!(!quad.done, "level 1 ended a link");
+            quad.finish_round(second, plan, resolve_level, max_levels);
+        } else {
+            quad.finish_round(rays, plan, resolve_level, max_levels);
         }
     }
 
-    let mut q = vec![0.0; nc * m];
-    let mut err = vec![0.0; nc * m];
-    for (i, lq) in quads.iter().enumerate() {
-        for c in 0..nc {
-            q[c * m + i] = lq.q[c];
-            err[c * m + i] = lq.err[c];
+    fn result(self) -> QuadratureEstimate {
+        let (links, m, nc) = (self.links, self.links.m, self.nc);
+        let quads: Vec<LinkQuad> =
+            self.quads.into_iter().map(|q| q.into_inner().unwrap_or_else(|e| e.into_inner())).collect();
+        let mut q = vec![0.0; nc * m];
+        let mut err = vec![0.0; nc * m];
+        for (i, lq) in quads.iter().enumerate() {
+            for c in 0..nc {
+                q[c * m + i] = lq.q[c];
+                err[c * m + i] = lq.err[c];
+            }
+        }
+        let evals = quads.iter().map(LinkQuad::link_evals).sum::<u64>().div_ceil(m as u64);
+        let levels = quads.iter().map(LinkQuad::levels).max().unwrap_or(0);
+        let directions = quads.iter().map(|l| l.rays.len()).max().unwrap_or(0);
+        let r_max = quads.iter().flat_map(|l| l.rays.values().map(|r| r.r_end)).fold(0.0, f64::max);
+        let converged = quads.iter().all(|l| l.converged);
+        finish(links, &q, &err, evals, levels, directions, self.h, r_max, converged)
+    }
+}
+
+/// One job, its rounds one after another, each round's chunks on `split`.
+fn estimate(
+    sc: &Scenario,
+    links: &LinkSet,
+    opts: &QuadratureOptions,
+    cancel: &Cancel,
+    split: Split<'_>,
+) -> Result<QuadratureEstimate> {
+    let mut r = match Refinement::start(sc, links, opts) {
+        Start::Done(e) => return Ok(e),
+        Start::Refine(r) => r,
+    };
+    loop {
+        cancel.check()?;
+        if !r.prepare() {
+            break;
+        }
+        let next = run_round(&[&r], cancel, split).remove(0);
+        cancel.check()?;
+        r.tasks = next;
+    }
+    Ok(r.result())
+}
+
+/// The jobs of a batch in `region`, up to `window` at a time with their rounds in step:
+/// each round takes the chunks of every job in flight in one parallel loop, so that the
+/// threads share many chunks instead of a few (the jobs' results are each job's own, the
+/// same bits as [`estimate`]). A job that ends makes room for the next.
+fn refine_together(
+    sc: &Scenario,
+    links: &[LinkSet],
+    opts: &QuadratureOptions,
+    cancel: &Cancel,
+    region: &Region<'_>,
+    window: usize,
+) -> Result<Vec<QuadratureEstimate>> {
+    let mut results: Vec<Option<QuadratureEstimate>> = links.iter().map(|_| None).collect();
+    let mut flight: Vec<(usize, Box<Refinement<'_>>)> = Vec::new();
+    let mut waiting = 0..links.len();
+    loop {
+        cancel.check()?;
+        // fill the window with jobs that have a round to run
+        let mut k = 0;
+        loop {
+            if k == flight.len() {
+                match (flight.len() < window).then(|| waiting.next()).flatten() {
+                    Some(j) => match Refinement::start(sc, &links[j], opts) {
+                        Start::Done(e) => results[j] = Some(e),
+                        Start::Refine(r) => flight.push((j, r)),
+                    },
+                    None => break,
+                }
+                continue;
+            }
+            if flight[k].1.prepare() {
+                k += 1;
+            } else {
+                let (j, r) = flight.remove(k);
+                results[j] = Some(r.result());
+            }
+        }
+        if flight.is_empty() {
+            break;
+        }
+        let refs: Vec<&Refinement<'_>> = flight.iter().map(|(_, r)| &**r).collect();
+        let next = run_round(&refs, cancel, Split::Region(region));
+        cancel.check()?;
+        for ((_, r), tasks) in flight.iter_mut().zip(next) {
+            r.tasks = tasks;
         }
     }
-    let evals = quads.iter().map(LinkQuad::link_evals).sum::<u64>().div_ceil(m as u64);
-    let levels = quads.iter().map(LinkQuad::levels).max().unwrap_or(0);
-    let directions = quads.iter().map(|l| l.rays.len()).max().unwrap_or(0);
-    let r_max = quads.iter().flat_map(|l| l.rays.values().map(|r| r.r_end)).fold(0.0, f64::max);
-    let converged = quads.iter().all(|l| l.converged);
-    Ok(finish(links, &q, &err, evals, levels, directions, h, r_max, converged))
+    Ok(results.into_iter().map(|r| r.expect("every job refined")).collect())
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -2073,6 +2322,53 @@ mod tests {
             c.set((on, n + u64::from(on)));
             on
         })
+    }
+
+    #[test]
+    fn a_region_gives_the_bits_of_the_pool_whatever_its_threads_and_window() {
+        // every job alone on the rayon path (one thread) against the region's rounds: jobs
+        // in step one, three and all at a time (the window refilled as jobs end), on one to
+        // three threads; cases that go adaptive, one with an antenna subset, and a link
+        // straight below with a high margin (null bands)
+        let six = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
+        let mut jobs: Vec<Job> = [[30.0, 120.0, 45.0], [40.2, 44.2, 58.4], [75.0, 75.0, 80.0], [120.0, 20.0, 100.0]]
+            .into_iter()
+            .map(|uav| job(uav, six.clone()))
+            .collect();
+        jobs.push(Job { antennas: Some(vec![2, 0, 5]), ..job([60.0, 90.0, 70.0], six[..3].to_vec()) });
+        jobs.push(job([77.0, 76.9, 80.0], vec![[77.0, 76.9]]));
+        let sc = Scenario { pt_w: vec![10.0; 6], gamma_th_db: -10.0, ..Scenario::default() };
+        let opts = QuadratureOptions { rtol: 1e-3, ..QuadratureOptions::new(Geometry::Exact3d) };
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let alone: Vec<String> =
+            jobs.iter().map(|j| format!("{:?}", one.install(|| outage_quadrature(&sc, j, &opts)).unwrap())).collect();
+        let links: Vec<LinkSet> = jobs
+            .iter()
+            .map(|j| LinkSet::new(&sc, &j.topology, j.antennas.as_deref(), opts.geometry).unwrap())
+            .collect();
+        for threads in 1..=3 {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let region = Region::new(&pool);
+            for window in [1, 3, jobs.len()] {
+                let together = refine_together(&sc, &links, &opts, &Cancel::never(), &region, window).unwrap();
+                let together: Vec<String> = together.iter().map(|e| format!("{e:?}")).collect();
+                assert_eq!(together, alone, "{threads} threads, window {window}");
+            }
+            let batch = outage_quadrature_batch_in(&sc, &jobs, &opts, &Cancel::never(), &region).unwrap();
+            assert_eq!(batch.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>(), alone, "{threads} threads");
+        }
+    }
+
+    #[test]
+    fn a_cancelled_region_call_ends_cancelled() {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+        let region = Region::new(&pool);
+        let cancel = Cancel::new();
+        cancel.cancel();
+        let j = job([75.0, 75.0, 60.0], vec![[20.0, 30.0], [100.0, 110.0]]);
+        let opts = QuadratureOptions::new(Geometry::Exact3d);
+        let r = outage_quadrature_batch_in(&Scenario::default(), &[j], &opts, &cancel, &region);
+        assert_eq!(r, Err(CoreError::Cancelled));
     }
 
     #[test]

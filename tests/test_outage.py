@@ -94,6 +94,11 @@ sbs = thzcore.random_topology(sc, 6, seed=11)
 r = thzcore.outage(sc, [70.0, 80.0, 75.0], sbs, samples=70_001, seed=5)
 b = thzcore.outage_many(sc, [[70.0, 80.0, 75.0], [10.0, 20.0, 40.0]], sbs, samples=10_000, seed=5)
 print(r.per_link.tobytes().hex(), r.stderr.tobytes().hex(), b.per_link.tobytes().hex())
+# the quadrature: one job (its rounds split over the threads) and more jobs than the
+# jobs in step at once (their rounds together, the window refilled as jobs end)
+q = thzcore.outage(sc, [70.0, 80.0, 75.0], sbs, method="quadrature", rtol=1e-3)
+jobs = thzcore.outage_jobs(sc, [([10.0 + 4 * k, 80.0, 75.0], sbs) for k in range(30)], method="quadrature", rtol=1e-3)
+print(q.per_link.tobytes().hex(), *(j.per_link.tobytes().hex() + j.stderr.tobytes().hex() for j in jobs))
 """
 
 

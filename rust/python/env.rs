@@ -7,7 +7,7 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods}
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use super::{mc_options, quadrature_options, run, shape_str, to_py, Int, PyScenario};
+use super::{mc_options, quadrature_options, run, run_here, shape_str, to_py, Int, PyScenario};
 use crate::error::CoreError;
 use crate::geometry::Topology;
 use crate::memory;
@@ -217,7 +217,7 @@ pub(super) fn env_evaluate<'py>(
     let (estimates, (errors, converged, levels, directions)): (Vec<OutageEstimate>, Convergence) = match method {
         "quadrature" => {
             let opts = quadrature_options(geometry, rtol, None, None)?;
-            let q = run(py, |c| quad::outage_quadrature_batch_with_cancel(sc, &jobs, &opts, c))?;
+            let q = run_here(py, |c, r| quad::outage_quadrature_batch_in(sc, &jobs, &opts, c, r))?;
             let errors = q
                 .iter()
                 .map(|e| e.error_given_los.iter().chain(&e.error_given_nlos).copied().fold(f64::NEG_INFINITY, f64::max))

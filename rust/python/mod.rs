@@ -8,7 +8,7 @@
 
 use std::borrow::Cow;
 use std::sync::mpsc::{self, RecvTimeoutError};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
@@ -28,6 +28,7 @@ use crate::hover_value::{Dense, HoverValue, SnrModel};
 use crate::memory;
 use crate::outage::{self as mc, Job, McOptions, OutageEstimate};
 use crate::quadrature::{self as quad, QuadratureEstimate, QuadratureOptions};
+use crate::region::Region;
 use crate::scenario::{Geometry, Scenario, MAX_ANTENNAS};
 
 mod env;
@@ -81,6 +82,35 @@ fn run<T: Send>(py: Python<'_>, work: impl FnOnce(&Cancel) -> crate::error::Resu
         Ok(Ok(result)) => result.map_err(to_py),
         Ok(Err(panic)) => std::panic::resume_unwind(panic),
         Err(signal) => Err(signal),
+    }
+}
+
+/// Runs `work` on this thread with the GIL released, in a [`Region`] of the core's pool:
+/// this thread computes the call itself and the pool's workers help (see `region.rs`),
+/// so it does not sleep through the call and wake up cold after it. Between chunks of
+/// work it checks for signals every [`SIGNAL_POLL`] (taking the GIL for that); a signal
+/// handler's exception (KeyboardInterrupt for Ctrl-C) cancels the work and is raised once
+/// the work has stopped.
+fn run_here<T: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(&Cancel, &Region<'_>) -> crate::error::Result<T> + Send,
+) -> PyResult<T> {
+    let pool = crate::pool::current().map_err(to_py)?;
+    let cancel = Cancel::new();
+    let signal: Mutex<Option<PyErr>> = Mutex::new(None);
+    let result = py.detach(|| {
+        let poll = || {
+            if let Err(e) = Python::attach(|py| py.check_signals()) {
+                signal.lock().unwrap_or_else(|e| e.into_inner()).get_or_insert(e);
+                cancel.cancel();
+            }
+        };
+        let region = Region::new(pool).with_poll(&poll, SIGNAL_POLL);
+        work(&cancel, &region)
+    });
+    match signal.into_inner().unwrap_or_else(|e| e.into_inner()) {
+        Some(signal) => Err(signal),
+        None => result.map_err(to_py),
     }
 }
 
@@ -661,7 +691,7 @@ fn outage_quadrature<'py>(
     let sc = &scenario.inner;
     let job = Job { topology: topology(&uav, &sbs, Some(sc.m_u))?, antennas: antennas_arg(antennas)? };
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
-    let mut est = run(py, |c| quad::outage_quadrature_batch_with_cancel(sc, std::slice::from_ref(&job), &opts, c))?;
+    let mut est = run_here(py, |c, r| quad::outage_quadrature_batch_in(sc, std::slice::from_ref(&job), &opts, c, r))?;
     quadrature_dict(py, est.remove(0))
 }
 
@@ -682,7 +712,7 @@ fn outage_quadrature_jobs<'py>(
     let sc = &scenario.inner;
     let jobs = jobs_arg(sc, &jobs)?;
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
-    let ests = run(py, |c| quad::outage_quadrature_batch_with_cancel(sc, &jobs, &opts, c))?;
+    let ests = run_here(py, |c, r| quad::outage_quadrature_batch_in(sc, &jobs, &opts, c, r))?;
     ests.into_iter().map(|e| quadrature_dict(py, e)).collect()
 }
 
