@@ -150,15 +150,6 @@ const DIRECTIONS_PER_LOBE: f64 = 4.0;
 /// together) is one task, so that the root refinement of all of them shares each kernel
 /// block of `LANES` points (fewer, fuller blocks than 8 directions a task).
 const CHUNK_DIRS: usize = 32;
-/// Jobs in flight per thread of a [`Region`] in [`refine_together`]: enough chunks in
-/// every round to keep the threads evenly busy (the vector env's 16 copies on two threads
-/// run all together), few enough to bound the rays kept at once.
-const WINDOW_PER_THREAD: usize = 8;
-
-fn window(region: &Region<'_>) -> usize {
-    WINDOW_PER_THREAD * region.threads()
-}
-
 /// Links whose block amplitudes [`eval_link`] keeps on the stack.
 const STACK_LINKS: usize = 8;
 const PROBE_ROUNDS: u32 = 6;
@@ -1970,10 +1961,10 @@ pub fn outage_quadrature_batch_with_cancel(
 }
 
 /// [`outage_quadrature_batch_with_cancel`] run in `region`: the calling thread works on
-/// the call itself, the region's helpers beside it. A batch of at least
-/// [`WHOLE_JOBS_PER_THREAD`] jobs per thread is dealt out job by job, each job's rounds on
-/// one thread; a smaller one runs its jobs one after another, each round split over the
-/// region. The same bits as the other entry points at any thread count.
+/// the call itself, the region's helpers beside it, the jobs one after another with each
+/// round split over the region (for one job or a few: a batch of many keeps the threads
+/// busier on the pool, where whole jobs run side by side without a barrier per round).
+/// The same bits as the other entry points at any thread count.
 pub fn outage_quadrature_batch_in(
     sc: &Scenario,
     jobs: &[Job],
@@ -2003,7 +1994,8 @@ fn labelled_batch(
     let level_bytes = 128.0 * (FIRST_DIRECTIONS << opts.max_levels) as f64 * m_max as f64;
     let threads = match split {
         Split::Pool => rayon::current_num_threads(),
-        Split::Region(region) => window(region),
+        // one job after another
+        Split::Region(_) => 1,
     };
     let running = threads.min(jobs.len()) as f64;
     memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(m_max) + running * level_bytes)?;
@@ -2020,7 +2012,7 @@ fn labelled_batch(
         .collect::<Result<_>>()?;
     match split {
         Split::Pool => links.par_iter().map(|l| estimate(sc, l, opts, cancel, Split::Pool)).collect(),
-        Split::Region(region) => refine_together(sc, &links, opts, cancel, region, window(region)),
+        Split::Region(_) => links.iter().map(|l| estimate(sc, l, opts, cancel, split)).collect(),
     }
 }
 
@@ -2057,8 +2049,7 @@ pub fn outage_quadrature_positions_with_cancel(
 }
 
 /// One job's refinement between two of its rounds: what [`estimate`] keeps from round
-/// to round, so that a batch can also run the rounds of many jobs together
-/// ([`refine_together`]).
+/// to round.
 struct Refinement<'a> {
     links: &'a LinkSet,
     plan: Plan<'a>,
@@ -2216,56 +2207,6 @@ fn estimate(
     Ok(r.result())
 }
 
-/// The jobs of a batch in `region`, up to `window` at a time with their rounds in step:
-/// each round takes the chunks of every job in flight in one parallel loop, so that the
-/// threads share many chunks instead of a few (the jobs' results are each job's own, the
-/// same bits as [`estimate`]). A job that ends makes room for the next.
-fn refine_together(
-    sc: &Scenario,
-    links: &[LinkSet],
-    opts: &QuadratureOptions,
-    cancel: &Cancel,
-    region: &Region<'_>,
-    window: usize,
-) -> Result<Vec<QuadratureEstimate>> {
-    let mut results: Vec<Option<QuadratureEstimate>> = links.iter().map(|_| None).collect();
-    let mut flight: Vec<(usize, Box<Refinement<'_>>)> = Vec::new();
-    let mut waiting = 0..links.len();
-    loop {
-        cancel.check()?;
-        // fill the window with jobs that have a round to run
-        let mut k = 0;
-        loop {
-            if k == flight.len() {
-                match (flight.len() < window).then(|| waiting.next()).flatten() {
-                    Some(j) => match Refinement::start(sc, &links[j], opts) {
-                        Start::Done(e) => results[j] = Some(e),
-                        Start::Refine(r) => flight.push((j, r)),
-                    },
-                    None => break,
-                }
-                continue;
-            }
-            if flight[k].1.prepare() {
-                k += 1;
-            } else {
-                let (j, r) = flight.remove(k);
-                results[j] = Some(r.result());
-            }
-        }
-        if flight.is_empty() {
-            break;
-        }
-        let refs: Vec<&Refinement<'_>> = flight.iter().map(|(_, r)| &**r).collect();
-        let next = run_round(&refs, cancel, Split::Region(region));
-        cancel.check()?;
-        for ((_, r), tasks) in flight.iter_mut().zip(next) {
-            r.tasks = tasks;
-        }
-    }
-    Ok(results.into_iter().map(|r| r.expect("every job refined")).collect())
-}
-
 #[allow(clippy::too_many_arguments)]
 fn finish(
     links: &LinkSet,
@@ -2325,10 +2266,9 @@ mod tests {
     }
 
     #[test]
-    fn a_region_gives_the_bits_of_the_pool_whatever_its_threads_and_window() {
-        // every job alone on the rayon path (one thread) against the region's rounds: jobs
-        // in step one, three and all at a time (the window refilled as jobs end), on one to
-        // three threads; cases that go adaptive, one with an antenna subset, and a link
+    fn a_region_gives_the_bits_of_the_pool_whatever_its_threads() {
+        // every job alone on the rayon path (one thread) against the region's rounds on one
+        // to three threads; cases that go adaptive, one with an antenna subset, and a link
         // straight below with a high margin (null bands)
         let six = vec![[77.0, 76.9], [142.3, 45.9], [8.0, 17.1], [116.6, 73.1], [50.3, 124.2], [104.3, 99.2]];
         let mut jobs: Vec<Job> = [[30.0, 120.0, 45.0], [40.2, 44.2, 58.4], [75.0, 75.0, 80.0], [120.0, 20.0, 100.0]]
@@ -2342,17 +2282,12 @@ mod tests {
         let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
         let alone: Vec<String> =
             jobs.iter().map(|j| format!("{:?}", one.install(|| outage_quadrature(&sc, j, &opts)).unwrap())).collect();
-        let links: Vec<LinkSet> = jobs
-            .iter()
-            .map(|j| LinkSet::new(&sc, &j.topology, j.antennas.as_deref(), opts.geometry).unwrap())
-            .collect();
         for threads in 1..=3 {
             let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             let region = Region::new(&pool);
-            for window in [1, 3, jobs.len()] {
-                let together = refine_together(&sc, &links, &opts, &Cancel::never(), &region, window).unwrap();
-                let together: Vec<String> = together.iter().map(|e| format!("{e:?}")).collect();
-                assert_eq!(together, alone, "{threads} threads, window {window}");
+            for (j, reference) in jobs.iter().zip(&alone) {
+                let single = outage_quadrature_batch_in(&sc, std::slice::from_ref(j), &opts, &Cancel::never(), &region);
+                assert_eq!(&format!("{:?}", single.unwrap()[0]), reference, "{threads} threads");
             }
             let batch = outage_quadrature_batch_in(&sc, &jobs, &opts, &Cancel::never(), &region).unwrap();
             assert_eq!(batch.iter().map(|e| format!("{e:?}")).collect::<Vec<_>>(), alone, "{threads} threads");

@@ -7,13 +7,12 @@ use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods}
 use pyo3::prelude::*;
 use pyo3::types::PyTuple;
 
-use super::{mc_options, quadrature_options, run, run_here, shape_str, to_py, Int, PyScenario};
+use super::{mc_options, quadrature_jobs, quadrature_options, run, shape_str, to_py, Int, PyScenario};
 use crate::error::CoreError;
 use crate::geometry::Topology;
 use crate::memory;
 use crate::motion::{self, Command, DotRounding, Limits};
 use crate::outage::{self as mc, Job, OutageEstimate};
-use crate::quadrature as quad;
 
 /// Rows of an `(N, k)` float64 array, checked.
 fn rows<'a>(field: &str, a: &'a PyReadonlyArrayDyn<'_, f64>, n: Option<usize>, k: usize) -> PyResult<&'a [f64]> {
@@ -217,7 +216,7 @@ pub(super) fn env_evaluate<'py>(
     let (estimates, (errors, converged, levels, directions)): (Vec<OutageEstimate>, Convergence) = match method {
         "quadrature" => {
             let opts = quadrature_options(geometry, rtol, None, None)?;
-            let q = run_here(py, |c, r| quad::outage_quadrature_batch_in(sc, &jobs, &opts, c, r))?;
+            let q = quadrature_jobs(py, sc, &jobs, &opts)?;
             let errors = q
                 .iter()
                 .map(|e| e.error_given_los.iter().chain(&e.error_given_nlos).copied().fold(f64::NEG_INFINITY, f64::max))

@@ -114,6 +114,22 @@ fn run_here<T: Send>(
     }
 }
 
+/// The quadrature of `jobs`: one job on this thread in a [`Region`] ([`run_here`]), more on
+/// the pool ([`run`]), where whole jobs run side by side and a worker with none left takes
+/// chunks of another's rounds (in step, a batch's rounds would wait for each other).
+fn quadrature_jobs(
+    py: Python<'_>,
+    sc: &Scenario,
+    jobs: &[Job],
+    opts: &QuadratureOptions,
+) -> PyResult<Vec<QuadratureEstimate>> {
+    if jobs.len() == 1 {
+        run_here(py, |c, r| quad::outage_quadrature_batch_in(sc, jobs, opts, c, r))
+    } else {
+        run(py, |c| quad::outage_quadrature_batch_with_cancel(sc, jobs, opts, c))
+    }
+}
+
 fn shape_str(shape: &[usize]) -> String {
     let inner: Vec<String> = shape.iter().map(|s| s.to_string()).collect();
     if inner.len() == 1 {
@@ -691,7 +707,7 @@ fn outage_quadrature<'py>(
     let sc = &scenario.inner;
     let job = Job { topology: topology(&uav, &sbs, Some(sc.m_u))?, antennas: antennas_arg(antennas)? };
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
-    let mut est = run_here(py, |c, r| quad::outage_quadrature_batch_in(sc, std::slice::from_ref(&job), &opts, c, r))?;
+    let mut est = quadrature_jobs(py, sc, std::slice::from_ref(&job), &opts)?;
     quadrature_dict(py, est.remove(0))
 }
 
@@ -712,7 +728,7 @@ fn outage_quadrature_jobs<'py>(
     let sc = &scenario.inner;
     let jobs = jobs_arg(sc, &jobs)?;
     let opts = quadrature_options(geometry, rtol, atol, max_levels)?;
-    let ests = run_here(py, |c, r| quad::outage_quadrature_batch_in(sc, &jobs, &opts, c, r))?;
+    let ests = quadrature_jobs(py, sc, &jobs, &opts)?;
     ests.into_iter().map(|e| quadrature_dict(py, e)).collect()
 }
 
