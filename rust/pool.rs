@@ -8,6 +8,8 @@
 //! (a forked child) builds a fresh pool for that process first. The parent's pool object
 //! is leaked in the child, never dropped: dropping it would signal threads that do not
 //! exist there. The pure Rust API is unaffected (it runs on whatever pool it is called in).
+//! A one-job quadrature call runs on the calling thread with this pool's workers as
+//! helpers ([`crate::region::Region`], made per call, so a fresh pool is picked up too).
 
 use std::sync::Mutex;
 

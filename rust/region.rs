@@ -5,7 +5,7 @@
 //! machine: the thread that made the call sleeps until the pool is done (and runs its
 //! own code slowly after waking), and a worker that finds no work between two rounds
 //! may fall asleep and be woken again for the next. Here the caller takes chunks of a
-//! round like any helper, and a helper that runs out of chunks waits [`LINGER`] for the
+//! round like any helper, and a helper that runs out of chunks waits `LINGER` for the
 //! next round (spinning: a round's bookkeeping is shorter than a wake-up) before it
 //! goes back to the pool; the caller calls it back when it publishes a round and finds
 //! it gone. Waiting for the round's last chunk, the caller spins as long, then sleeps
