@@ -182,7 +182,12 @@ impl<'a> Region<'a> {
     fn poll(&self) {
         if let Some((poll, every)) = self.poll {
             if self.polled.get().elapsed() >= every {
-                poll();
+                // a panic must not unwind out of `for_each` while helpers still run chunks
+                // of the round (they borrow its closure): kept, and raised after the round
+                if let Err(p) = catch_unwind(AssertUnwindSafe(poll)) {
+                    self.shared.failed.store(true, Ordering::Relaxed);
+                    lock(&self.shared.panic).get_or_insert(p);
+                }
                 self.polled.set(Instant::now());
             }
         }
@@ -196,6 +201,7 @@ impl<'a> Region<'a> {
             for i in 0..n {
                 f(i);
                 self.poll();
+                self.raise_panic();
             }
             return;
         }
@@ -228,6 +234,12 @@ impl<'a> Region<'a> {
             s.caller_waits.store(false, Ordering::SeqCst);
         }
         lock(&s.round).work = None;
+        self.raise_panic();
+    }
+
+    /// Raises the panic of a chunk or of `poll` kept during the round, if any.
+    fn raise_panic(&self) {
+        let s = &*self.shared;
         if s.failed.load(Ordering::Relaxed) {
             s.failed.store(false, Ordering::Relaxed);
             if let Some(p) = lock(&s.panic).take() {
@@ -315,6 +327,31 @@ mod tests {
         assert!(done.load(Ordering::Relaxed) < 32);
         // the region works on afterwards
         assert_eq!(region.map(&items, |&k| k), items);
+    }
+
+    #[test]
+    fn a_panic_in_poll_is_raised_only_once_no_chunk_runs() {
+        // the helper's chunks borrow the round's closure: the poll's panic must wait for them
+        for threads in [1, 2] {
+            let p = pool(threads);
+            let poll = || panic!("poll");
+            let region = Region::new(&p).with_poll(&poll, Duration::ZERO);
+            let running = AtomicUsize::new(0);
+            let started = AtomicUsize::new(0);
+            let items: Vec<usize> = (0..16).collect();
+            let r = catch_unwind(AssertUnwindSafe(|| {
+                region.for_each(items.len(), &|_| {
+                    running.fetch_add(1, Ordering::SeqCst);
+                    started.fetch_add(1, Ordering::SeqCst);
+                    std::thread::sleep(Duration::from_millis(2));
+                    running.fetch_sub(1, Ordering::SeqCst);
+                })
+            }));
+            let running_then = running.load(Ordering::SeqCst);
+            assert_eq!(r.unwrap_err().downcast_ref::<&str>(), Some(&"poll"), "{threads} threads");
+            assert_eq!(running_then, 0, "{threads} threads: a chunk still ran when the panic came out");
+            assert!(started.load(Ordering::SeqCst) >= 1);
+        }
     }
 
     #[test]
