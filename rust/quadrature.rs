@@ -840,73 +840,75 @@ impl Items {
 fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<RayResult> {
     let nc = plan.nc;
     let stride = plan.records.stride();
-    let mut sc = SCRATCH.take();
-    let Scratch { dirs, evals, cuts, tau, significant, brackets, probes, near, margins, refine } = &mut sc;
-    dirs.clear();
-    dirs.extend(angles.iter().map(|w| (w.cos(), w.sin())));
-    evals.clear();
-    evals.resize(dirs.len(), 0);
-    let mut rays = scan(plan, i, dirs, floor, evals);
-    cuts.clear();
-    cuts.extend(rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)));
-    add_interferer_nulls(plan, i, dirs, &mut rays, evals);
+    // borrowed in place: a take and a set would move the two dozen vectors twice a chunk
+    SCRATCH.with_borrow_mut(|sc| {
+        let Scratch { dirs, evals, cuts, tau, significant, brackets, probes, near, margins, refine } = sc;
+        dirs.clear();
+        dirs.extend(angles.iter().map(|w| (w.cos(), w.sin())));
+        evals.clear();
+        evals.resize(dirs.len(), 0);
+        let mut rays = scan(plan, i, dirs, floor, evals);
+        cuts.clear();
+        cuts.extend(rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)));
+        add_interferer_nulls(plan, i, dirs, &mut rays, evals);
 
-    // per-ray tolerance of each state from its rough mass
-    let items = Items { nc };
-    tau.clear();
-    tau.extend(
-        (0..dirs.len() * nc)
-            .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride).max(floor[slot % nc]))),
-    );
+        // per-ray tolerance of each state from its rough mass
+        let items = Items { nc };
+        tau.clear();
+        tau.extend(
+            (0..dirs.len() * nc).map(|slot| {
+                ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride).max(floor[slot % nc]))
+            }),
+        );
 
-    // roots (and near extrema) beyond which the ray holds less than a tenth of its
-    // tolerance do not count
-    significant.clear();
-    significant.extend(tau.iter().map(|t| 0.1 * t / ROOT_TOL));
-    brackets_and_probes(&rays, items, stride, significant, (brackets, probes, near), margins);
-    probe_and_refine(plan, i, dirs, items, (probes, brackets), tau, evals, refine);
-    let roots = &refine.roots;
+        // roots (and near extrema) beyond which the ray holds less than a tenth of its
+        // tolerance do not count
+        significant.clear();
+        significant.extend(tau.iter().map(|t| 0.1 * t / ROOT_TOL));
+        brackets_and_probes(&rays, items, stride, significant, (brackets, probes, near), margins);
+        probe_and_refine(plan, i, dirs, items, (probes, brackets), tau, evals, refine);
+        let roots = &refine.roots;
 
-    // masses of the outage intervals: both margins' zeros toggle the state
-    let mut out: Vec<RayResult> = (0..dirs.len())
-        .map(|d| RayResult {
-            mass: [0.0; 2],
-            tail: [0.0; 2],
-            roots: [0; 2],
-            near_r: [0.0; 2],
-            r_end: cuts[d],
-            evals: evals[d],
-        })
-        .collect();
-    let mut next = 0;
-    for slot in 0..tau.len() {
-        let (d, c) = (slot / nc, slot % nc);
-        let first = &rays[d].rec[..stride];
-        let mut inside = first[0].abs() < first[1 + c];
-        let (mut start, mut total, mut count, mut unsure) = (0.0, 0.0, 0, 0.0);
-        while next < roots.len() && roots[next].0 == slot {
-            let (x, width) = (roots[next].1, roots[next].2);
-            unsure += width;
-            if inside {
-                total += mass(start, x, plan.inv_2s2);
+        // masses of the outage intervals: both margins' zeros toggle the state
+        let mut out: Vec<RayResult> = (0..dirs.len())
+            .map(|d| RayResult {
+                mass: [0.0; 2],
+                tail: [0.0; 2],
+                roots: [0; 2],
+                near_r: [0.0; 2],
+                r_end: cuts[d],
+                evals: evals[d],
+            })
+            .collect();
+        let mut next = 0;
+        for slot in 0..tau.len() {
+            let (d, c) = (slot / nc, slot % nc);
+            let first = &rays[d].rec[..stride];
+            let mut inside = first[0].abs() < first[1 + c];
+            let (mut start, mut total, mut count, mut unsure) = (0.0, 0.0, 0, 0.0);
+            while next < roots.len() && roots[next].0 == slot {
+                let (x, width) = (roots[next].1, roots[next].2);
+                unsure += width;
+                if inside {
+                    total += mass(start, x, plan.inv_2s2);
+                }
+                inside = !inside;
+                start = x;
+                count += u32::from(tail(x, plan.inv_2s2) >= significant[slot]);
+                next += 1;
             }
-            inside = !inside;
-            start = x;
-            count += u32::from(tail(x, plan.inv_2s2) >= significant[slot]);
-            next += 1;
+            if inside {
+                total += tail(start, plan.inv_2s2);
+            }
+            let r = &mut out[d];
+            r.near_r[c] = near[slot];
+            r.mass[c] = total;
+            r.tail[c] = tail(cuts[d], plan.inv_2s2) + unsure;
+            r.roots[c] = count;
         }
-        if inside {
-            total += tail(start, plan.inv_2s2);
-        }
-        let r = &mut out[d];
-        r.near_r[c] = near[slot];
-        r.mass[c] = total;
-        r.tail[c] = tail(cuts[d], plan.inv_2s2) + unsure;
-        r.roots[c] = count;
-    }
-    recycle(rays);
-    SCRATCH.set(sc);
-    out
+        recycle(rays);
+        out
+    })
 }
 
 /// The buffers of one chunk's ray logic (see [`link_rays`]), kept per thread from chunk to
@@ -944,9 +946,9 @@ thread_local! {
     /// takes its rays from here instead of allocating three vectors per ray.
     static RAY_POOL: std::cell::RefCell<Vec<Ray>> = const { std::cell::RefCell::new(Vec::new()) };
     /// The buffers of this thread's scans (see [`scan`]).
-    static SCAN_BUFFERS: std::cell::Cell<ScanBuffers> = std::cell::Cell::new(ScanBuffers::default());
+    static SCAN_BUFFERS: std::cell::RefCell<ScanBuffers> = std::cell::RefCell::new(ScanBuffers::default());
     /// The buffers of this thread's chunks (see [`Scratch`]).
-    static SCRATCH: std::cell::Cell<Scratch> = std::cell::Cell::new(Scratch::default());
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
 /// Returns a chunk's rays to this thread's pool, emptied (at most a few chunks' worth).
@@ -982,89 +984,89 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
         ray.rec.reserve(cap * stride);
     }
     // this thread's buffers from its earlier scans
-    let mut buffers = SCAN_BUFFERS.take();
-    let ScanBuffers { out, open, partial, radii, tails, pts, index } = &mut buffers;
-    open.clear();
-    open.extend(0..dirs.len());
-    // per open ray and state, the interval terms of its rough mass so far (a screen for
-    // the exact `Ray::rough_mass`, which decides only near the cut)
-    partial.clear();
-    partial.resize(dirs.len(), [0.0f64; 2]);
-    let mut start = 0;
-    // The first block reaches about 5 sigma, or only as far as the link's outage so far
-    // needs (no ray of a round after the first stops before that radius); later blocks
-    // extend in quarter steps.
-    let cut = (0..plan.nc).map(|c| CUT * plan.ray_tol(floor[c])).fold(f64::INFINITY, f64::min);
-    let needed = plan.tails.iter().position(|&t| t <= cut).map_or(SCAN_BLOCK, |k| k + 1);
-    let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);
-    // below `from h` the link is provably out of outage (`certified_disc`): the first block
-    // is r = 0, then `from..end`
-    let from = plan.scan_from[i];
-    while !open.is_empty() {
-        let end = if start == 0 { first.max(from + 1) } else { start + SCAN_BLOCK / 4 }.min(plan.k_limit + 1);
-        // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
-        let skip = usize::from(start == 0);
-        index.clear();
-        if start == 0 {
-            index.push(0);
-            index.extend(from.min(end)..end);
-        } else {
-            index.extend(start..end);
-        }
-        radii.clear();
-        radii.extend(index.iter().map(|&j| j as f64 * plan.h));
-        tails.clear();
-        tails.extend(index.iter().map(|&j| plan.tails[j]));
-        let own = radii.len() - skip;
-        pts.clear();
-        for &d in open.iter() {
-            let (c, s) = dirs[d];
-            pts.extend(radii[skip..].iter().map(|&r| [r * c, r * s]));
-        }
-        if skip == 1 {
-            pts.push([0.0, 0.0]);
-        }
-        if out.len() < pts.len() * stride {
-            out.resize(pts.len() * stride, 0.0);
-        }
-        eval_link(plan, i, pts, &mut out[..pts.len() * stride]);
-        let origin = &out[(pts.len() - skip) * stride..pts.len() * stride];
-        for (o, &d) in open.iter().enumerate() {
-            let block = &out[o * own * stride..(o + 1) * own * stride];
-            let ray = &mut rays[d];
-            let before = ray.r.len();
-            ray.r.extend_from_slice(radii);
-            ray.tail.extend_from_slice(tails);
-            ray.rec.extend_from_slice(origin);
-            ray.rec.extend_from_slice(block);
-            evals[d] += own as u64;
-            for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
-                *p += ray.interval_terms(c, stride, before.saturating_sub(1), ray.r.len() - 1);
+    SCAN_BUFFERS.with_borrow_mut(|buffers| {
+        let ScanBuffers { out, open, partial, radii, tails, pts, index } = buffers;
+        open.clear();
+        open.extend(0..dirs.len());
+        // per open ray and state, the interval terms of its rough mass so far (a screen for
+        // the exact `Ray::rough_mass`, which decides only near the cut)
+        partial.clear();
+        partial.resize(dirs.len(), [0.0f64; 2]);
+        let mut start = 0;
+        // The first block reaches about 5 sigma, or only as far as the link's outage so far
+        // needs (no ray of a round after the first stops before that radius); later blocks
+        // extend in quarter steps.
+        let cut = (0..plan.nc).map(|c| CUT * plan.ray_tol(floor[c])).fold(f64::INFINITY, f64::min);
+        let needed = plan.tails.iter().position(|&t| t <= cut).map_or(SCAN_BLOCK, |k| k + 1);
+        let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);
+        // below `from h` the link is provably out of outage (`certified_disc`): the first block
+        // is r = 0, then `from..end`
+        let from = plan.scan_from[i];
+        while !open.is_empty() {
+            let end = if start == 0 { first.max(from + 1) } else { start + SCAN_BLOCK / 4 }.min(plan.k_limit + 1);
+            // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
+            let skip = usize::from(start == 0);
+            index.clear();
+            if start == 0 {
+                index.push(0);
+                index.extend(from.min(end)..end);
+            } else {
+                index.extend(start..end);
             }
+            radii.clear();
+            radii.extend(index.iter().map(|&j| j as f64 * plan.h));
+            tails.clear();
+            tails.extend(index.iter().map(|&j| plan.tails[j]));
+            let own = radii.len() - skip;
+            pts.clear();
+            for &d in open.iter() {
+                let (c, s) = dirs[d];
+                pts.extend(radii[skip..].iter().map(|&r| [r * c, r * s]));
+            }
+            if skip == 1 {
+                pts.push([0.0, 0.0]);
+            }
+            if out.len() < pts.len() * stride {
+                out.resize(pts.len() * stride, 0.0);
+            }
+            eval_link(plan, i, pts, &mut out[..pts.len() * stride]);
+            let origin = &out[(pts.len() - skip) * stride..pts.len() * stride];
+            for (o, &d) in open.iter().enumerate() {
+                let block = &out[o * own * stride..(o + 1) * own * stride];
+                let ray = &mut rays[d];
+                let before = ray.r.len();
+                ray.r.extend_from_slice(radii);
+                ray.tail.extend_from_slice(tails);
+                ray.rec.extend_from_slice(origin);
+                ray.rec.extend_from_slice(block);
+                evals[d] += own as u64;
+                for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
+                    *p += ray.interval_terms(c, stride, before.saturating_sub(1), ray.r.len() - 1);
+                }
+            }
+            if let Some(&d) = open.first() {
+                evals[d] += skip as u64;
+            }
+            start = end;
+            open.retain(|&d| {
+                let ray = &rays[d];
+                let t = *ray.tail.last().unwrap_or(&1.0);
+                start <= plan.k_limit
+                    && (0..plan.nc).any(|c| {
+                        let last = ray.r.len() - 1;
+                        let approx = partial[d][c] + ray.outside(c, stride, last) * ray.tail[last];
+                        let bound = CUT * plan.ray_tol(approx.max(floor[c]));
+                        // the screen's sum differs from the exact one by rounding only: decide
+                        // on it unless t is that close to the cut
+                        if (t - bound).abs() > 1e-9 * bound {
+                            t > bound
+                        } else {
+                            t > CUT * plan.ray_tol(ray.rough_mass(c, stride).max(floor[c]))
+                        }
+                    })
+            });
         }
-        if let Some(&d) = open.first() {
-            evals[d] += skip as u64;
-        }
-        start = end;
-        open.retain(|&d| {
-            let ray = &rays[d];
-            let t = *ray.tail.last().unwrap_or(&1.0);
-            start <= plan.k_limit
-                && (0..plan.nc).any(|c| {
-                    let last = ray.r.len() - 1;
-                    let approx = partial[d][c] + ray.outside(c, stride, last) * ray.tail[last];
-                    let bound = CUT * plan.ray_tol(approx.max(floor[c]));
-                    // the screen's sum differs from the exact one by rounding only: decide
-                    // on it unless t is that close to the cut
-                    if (t - bound).abs() > 1e-9 * bound {
-                        t > bound
-                    } else {
-                        t > CUT * plan.ray_tol(ray.rough_mass(c, stride).max(floor[c]))
-                    }
-                })
-        });
-    }
-    SCAN_BUFFERS.set(buffers);
+    });
     rays
 }
 
@@ -1606,7 +1608,9 @@ struct LinkQuad {
     nc: usize,
     /// Side-lobe width `2 / N_max`, rad.
     lobe: f64,
-    rays: BTreeMap<u64, RayResult>,
+    /// The computed rays by key, sorted (a round's sorted keys are merged in: the look-ups,
+    /// the walks in key order and the inserts of a map cost more).
+    rays: Vec<(u64, RayResult)>,
     /// Adaptive mode: leaf start -> leaf end (keys; the end may pass the full turn).
     leaves: Option<BTreeMap<u64, u64>>,
     /// Adaptive mode: the leaves the next round splits.
@@ -1636,7 +1640,7 @@ impl LinkQuad {
         LinkQuad {
             nc,
             lobe,
-            rays: BTreeMap::new(),
+            rays: Vec::new(),
             leaves: None,
             splits: Vec::new(),
             q: [0.0; 2],
@@ -1653,14 +1657,16 @@ impl LinkQuad {
     }
 
     fn ray(&self, key: u64) -> &RayResult {
-        &self.rays[&(key % FULL_TURN)]
+        let k = key % FULL_TURN;
+        let at = self.rays.binary_search_by_key(&k, |e| e.0).expect("a computed direction");
+        &self.rays[at].1
     }
 
     /// Periodic trapezoid sums of the masses and the tails over all (uniform) directions.
     fn trapezoid(&self) -> ([f64; 2], [f64; 2]) {
         let n = self.rays.len() as f64;
         let (mut q, mut t) = ([0.0; 2], [0.0; 2]);
-        for r in self.rays.values() {
+        for (_, r) in &self.rays {
             for c in 0..self.nc {
                 q[c] += r.mass[c] / n;
                 t[c] += r.tail[c] / n;
@@ -1714,11 +1720,14 @@ impl LinkQuad {
     /// The computed direction before `key` (around the circle): its distance in keys and its ray.
     fn before(&self, key: u64) -> (u64, &RayResult) {
         let k = key % FULL_TURN;
-        match self.rays.range(..k).next_back() {
-            Some((p, r)) => (k - p, r),
-            None => {
-                let (p, r) = self.rays.iter().next_back().unwrap();
+        match self.rays.partition_point(|e| e.0 < k) {
+            0 => {
+                let (p, r) = self.rays.last().unwrap();
                 (k + FULL_TURN - p, r)
+            }
+            at => {
+                let (p, r) = &self.rays[at - 1];
+                (k - p, r)
             }
         }
     }
@@ -1726,10 +1735,10 @@ impl LinkQuad {
     /// The computed direction after `key` (around the circle): its distance in keys and its ray.
     fn after(&self, key: u64) -> (u64, &RayResult) {
         let k = key % FULL_TURN;
-        match self.rays.range(k + 1..).next() {
+        match self.rays.get(self.rays.partition_point(|e| e.0 <= k)) {
             Some((p, r)) => (p - k, r),
             None => {
-                let (p, r) = self.rays.iter().next().unwrap();
+                let (p, r) = &self.rays[0];
                 (p + FULL_TURN - k, r)
             }
         }
@@ -1738,7 +1747,14 @@ impl LinkQuad {
     /// The uniform directions of level `level` not computed yet.
     fn uniform_keys(&self, level: u32) -> Vec<u64> {
         let step = FULL_TURN / (FIRST_DIRECTIONS << level);
-        (0..FULL_TURN / step).map(|k| k * step).filter(|k| !self.rays.contains_key(k)).collect()
+        let mut keys = Vec::with_capacity((FULL_TURN / step) as usize);
+        // both in key order: one walk along the computed keys instead of a look-up per key
+        let mut computed = self.rays.iter().map(|e| e.0).peekable();
+        keys.extend((0..FULL_TURN / step).map(|k| k * step).filter(|&k| {
+            while computed.next_if(|&p| p < k).is_some() {}
+            computed.peek() != Some(&k)
+        }));
+        keys
     }
 
     /// Leaves whose error estimate exceeds an equal share of half the tolerance, and
@@ -1783,16 +1799,37 @@ impl LinkQuad {
         keys
     }
 
+    /// Adds a round's rays (a ray of a key computed before replaces it, as its evaluations
+    /// do): merged into the sorted rays.
+    fn insert_rays(&mut self, mut new: Vec<(u64, RayResult)>) {
+        if !new.is_sorted_by_key(|e| e.0) {
+            // stable: of equal keys the later stays last, and wins below
+            new.sort_by_key(|e| e.0);
+        }
+        let old = std::mem::take(&mut self.rays);
+        let mut merged = Vec::with_capacity(old.len() + new.len());
+        let mut old = old.into_iter().peekable();
+        for (key, ray) in new {
+            while let Some(e) = old.next_if(|e| e.0 < key) {
+                merged.push(e);
+            }
+            self.evals += ray.evals;
+            if let Some((_, was)) = old.next_if(|e| e.0 == key) {
+                self.evals -= was.evals;
+            } else if merged.last().is_some_and(|e| e.0 == key) {
+                self.evals -= merged.pop().map_or(0, |(_, was)| was.evals);
+            }
+            merged.push((key, ray));
+        }
+        merged.extend(old);
+        self.rays = merged;
+    }
+
     /// Takes the computed rays of a round and closes it: splits the leaves that
     /// asked for them, updates the estimate, its error and whether the link stops.
     fn finish_round(&mut self, new: Vec<(u64, RayResult)>, plan: &Plan<'_>, resolve_level: u32, max_levels: u32) {
         let split = std::mem::take(&mut self.splits);
-        for (key, ray) in new {
-            self.evals += ray.evals;
-            if let Some(old) = self.rays.insert(key, ray) {
-                self.evals -= old.evals;
-            }
-        }
+        self.insert_rays(new);
         self.rounds += 1;
         if let Some(leaves) = &mut self.leaves {
             for (a, b) in split {
@@ -1803,7 +1840,7 @@ impl LinkQuad {
         } else {
             self.uniform_levels += 1;
             self.featured |=
-                self.rays.values().any(|r| r.roots.iter().any(|&n| n > 1) || r.near_r.iter().any(|&n| n > 0.0));
+                self.rays.iter().any(|(_, r)| r.roots.iter().any(|&n| n > 1) || r.near_r.iter().any(|&n| n > 0.0));
         }
         let level = self.uniform_levels - 1;
         if self.leaves.is_none() && self.featured && level >= resolve_level.max(FEATURED_START_LEVEL) {
@@ -1819,9 +1856,11 @@ impl LinkQuad {
                 leaf_errors.reserve(leaves.len());
                 // the rays are the ends and midpoints of the leaves, in key order: leaf t's
                 // rays at 2x - 1 ..= 2x + 3 (around the circle), found without a lookup
-                let sorted: Vec<(u64, &RayResult)> = self.rays.iter().map(|(&k, r)| (k, r)).collect();
-                let n = sorted.len();
-                let at = |x: usize| sorted[x % n];
+                let n = self.rays.len();
+                let at = |x: usize| {
+                    let (k, r) = &self.rays[x % n];
+                    (*k, r)
+                };
                 for (x, (&a, &b)) in leaves.iter().enumerate() {
                     let mid = a + (b - a) / 2;
                     let first = 2 * x + n;
@@ -2286,7 +2325,7 @@ impl<'a> Refinement<'a> {
         let evals = quads.iter().map(LinkQuad::link_evals).sum::<u64>().div_ceil(m as u64);
         let levels = quads.iter().map(LinkQuad::levels).max().unwrap_or(0);
         let directions = quads.iter().map(|l| l.rays.len()).max().unwrap_or(0);
-        let r_max = quads.iter().flat_map(|l| l.rays.values().map(|r| r.r_end)).fold(0.0, f64::max);
+        let r_max = quads.iter().flat_map(|l| l.rays.iter().map(|(_, r)| r.r_end)).fold(0.0, f64::max);
         let converged = quads.iter().all(|l| l.converged);
         finish(links, &q, &err, evals, levels, directions, self.h, r_max, converged)
     }
@@ -3147,8 +3186,8 @@ mod scratch {
                         .remove(0);
                 lq.finish_round(r, &plan, 2, 10);
             }
-            let nroots: Vec<u32> = lq.rays.values().map(|r| r.roots[0]).collect();
-            let near = lq.rays.values().filter(|r| r.near_r[0] > 0.0).count();
+            let nroots: Vec<u32> = lq.rays.iter().map(|(_, r)| r).map(|r| r.roots[0]).collect();
+            let near = lq.rays.iter().map(|(_, r)| r).filter(|r| r.near_r[0] > 0.0).count();
             let per_ray = lq.link_evals() as f64 / lq.rays.len() as f64;
             println!("link {i}: q={:.5e} err={:.2e} dirs={} featured={} adaptive={} near={} maxroots={} evals/ray={per_ray:.1} rounds={}", lq.q[0], lq.err[0], lq.rays.len(), lq.featured, lq.leaves.is_some(), near, nroots.iter().max().unwrap(), lq.rounds);
         }
