@@ -90,7 +90,6 @@
 //! `CHUNK_DIRS`; each chunk is computed alone and the sums run over directions in
 //! key order, so the result is bit-identical at any thread count.
 
-use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
@@ -1612,7 +1611,8 @@ struct LinkQuad {
     /// the walks in key order and the inserts of a map cost more).
     rays: Vec<(u64, RayResult)>,
     /// Adaptive mode: leaf start -> leaf end (keys; the end may pass the full turn).
-    leaves: Option<BTreeMap<u64, u64>>,
+    /// In key order, a sorted vector (a map's inserts and walks cost more).
+    leaves: Option<Vec<(u64, u64)>>,
     /// Adaptive mode: the leaves the next round splits.
     splits: Vec<(u64, u64)>,
     q: [f64; 2],
@@ -1768,8 +1768,8 @@ impl LinkQuad {
         leaves
             .iter()
             .zip(errors.iter().zip(near))
-            .filter(|((&a, &b), (e, &near))| b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n)))
-            .map(|((&a, &b), _)| (a, b))
+            .filter(|(&(a, b), (e, &near))| b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n)))
+            .map(|(&leaf, _)| leaf)
             .collect()
     }
 
@@ -1832,10 +1832,20 @@ impl LinkQuad {
         self.insert_rays(new);
         self.rounds += 1;
         if let Some(leaves) = &mut self.leaves {
-            for (a, b) in split {
-                let m = a + (b - a) / 2;
-                leaves.insert(a, m);
-                leaves.insert(m, b);
+            if !split.is_empty() {
+                // the splits are leaves, in leaf order: each becomes its two halves in place
+                let mut split = split.into_iter().peekable();
+                let mut halved = Vec::with_capacity(leaves.len() + split.len());
+                for &(a, b) in leaves.iter() {
+                    if let Some((_, b)) = split.next_if(|s| s.0 == a) {
+                        let m = a + (b - a) / 2;
+                        halved.extend([(a, m), (m, b)]);
+                    } else {
+                        halved.push((a, b));
+                    }
+                }
+                debug_assert!(split.next().is_none(), "a split that is no leaf");
+                *leaves = halved;
             }
         } else {
             self.uniform_levels += 1;
@@ -1861,7 +1871,7 @@ impl LinkQuad {
                     let (k, r) = &self.rays[x % n];
                     (*k, r)
                 };
-                for (x, (&a, &b)) in leaves.iter().enumerate() {
+                for (x, &(a, b)) in leaves.iter().enumerate() {
                     let mid = a + (b - a) / 2;
                     let first = 2 * x + n;
                     let laid_out = n == 2 * leaves.len()
@@ -1942,7 +1952,7 @@ impl LinkQuad {
     /// Levels in the sense of the uniform rule: the finest spacing is `2 pi / (8 2^levels)`.
     fn levels(&self) -> u32 {
         let finest = match &self.leaves {
-            Some(leaves) => leaves.iter().map(|(&a, &b)| (b - a) / 2).min().unwrap_or(FULL_TURN),
+            Some(leaves) => leaves.iter().map(|&(a, b)| (b - a) / 2).min().unwrap_or(FULL_TURN),
             None => FULL_TURN / (FIRST_DIRECTIONS << self.uniform_levels.saturating_sub(1)),
         };
         (FULL_TURN / FIRST_DIRECTIONS / finest.max(1)).max(1).ilog2()
