@@ -1135,12 +1135,7 @@ const NULL_TIE: f64 = 1e10;
 /// skips the search for the strongest where no interferer can dominate; `[0.0; 2]` turns
 /// the screen off. `tie`: [`NULL_TIE`] times the smallest noise of the link.
 fn null_interferer(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], tie: f64, rec: &[f64]) -> NullAt {
-    let phi2 = rec[0] * rec[0];
-    let open = (0..nc).any(|c| {
-        let tau2 = rec[1 + c] * rec[1 + c];
-        phi2 < tau2 && tau2 >= dominance[c]
-    });
-    if !open {
+    if !null_open(nc, dominance, rec) {
         return NullAt::None;
     }
     let mut strongest = 0;
@@ -1164,6 +1159,17 @@ fn null_interferer(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], t
     } else {
         NullAt::None
     }
+}
+
+/// Whether the sample is in outage in some state where an interferer could dominate
+/// (`dominance`, see [`null_screen`]): else [`null_interferer`] finds none.
+#[inline]
+fn null_open(nc: usize, dominance: &[f64; 2], rec: &[f64]) -> bool {
+    let phi2 = rec[0] * rec[0];
+    (0..nc).any(|c| {
+        let tau2 = rec[1 + c] * rec[1 + c];
+        phi2 < tau2 && tau2 >= dominance[c]
+    })
 }
 
 /// Whether some interferer could matter at a sample: its strongest interferer is
@@ -1191,6 +1197,11 @@ fn null_intervals(
     let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
     pairs.clear();
     at.clear();
+    // most rays of a noise-limited link have no such sample: screened first, without the
+    // per-sample results
+    if !ray.rec.chunks_exact(stride).any(|rec| null_open(nc, dominance, rec)) {
+        return;
+    }
     at.extend(ray.rec.chunks_exact(stride).map(|rec| null_interferer(links, i, nc, dominance, tie, rec)));
     if at.iter().all(|&a| a == NullAt::None) {
         return;
