@@ -1358,6 +1358,60 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
 /// samples, with the comparisons of the per-sample loops.
 #[inline]
 fn sample_masks(g: &[f64]) -> (u64, u64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        sample_masks_sse2(g)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        sample_masks_scalar(g)
+    }
+}
+
+/// [`sample_masks`] two samples at a time: SSE2's comparisons are IEEE's (`_mm_cmplt_pd`
+/// and `_mm_cmple_pd` are false with a NaN, as `<` and `<=`), `abs` clears the sign bit as
+/// `f64::abs` does, and `_mm_movemask_pd` hands over the two lanes' results as bits.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn sample_masks_sse2(g: &[f64]) -> (u64, u64) {
+    use std::arch::x86_64::{
+        _mm_andnot_pd, _mm_cmple_pd, _mm_cmplt_pd, _mm_loadu_pd, _mm_movemask_pd, _mm_set1_pd, _mm_setzero_pd,
+    };
+    debug_assert!(!g.is_empty() && g.len() <= 64);
+    let n = g.len();
+    let (mut negative, mut below, mut not_above) = (0u64, 0u64, 0u64);
+    let p = g.as_ptr();
+    let mut k = 0;
+    // SAFETY: SSE2 is part of x86_64's baseline; every load reads g[k..k + 2] or
+    // g[k + 1..k + 3] with k + 3 <= n, inside the slice.
+    unsafe {
+        let (zero, sign) = (_mm_setzero_pd(), _mm_set1_pd(-0.0));
+        while k + 3 <= n {
+            let (a, b) = (_mm_loadu_pd(p.add(k)), _mm_loadu_pd(p.add(k + 1)));
+            negative |= (_mm_movemask_pd(_mm_cmplt_pd(a, zero)) as u64) << k;
+            let (a, b) = (_mm_andnot_pd(sign, a), _mm_andnot_pd(sign, b));
+            // window k (samples k, k + 1) at bit k, window k + 1 at bit k + 1
+            below |= (_mm_movemask_pd(_mm_cmplt_pd(b, a)) as u64) << k;
+            not_above |= (_mm_movemask_pd(_mm_cmple_pd(a, b)) as u64) << k;
+            k += 2;
+        }
+    }
+    for j in k..n {
+        negative |= u64::from(g[j] < 0.0) << j;
+        if j + 1 < n {
+            below |= u64::from(g[j + 1].abs() < g[j].abs()) << j;
+            not_above |= u64::from(g[j].abs() <= g[j + 1].abs()) << j;
+        }
+    }
+    let below = below << 1;
+    let intervals = (1u64 << (n - 1)) - 1;
+    ((negative ^ (negative >> 1)) & intervals, below & not_above)
+}
+
+/// [`sample_masks`] sample by sample.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline]
+fn sample_masks_scalar(g: &[f64]) -> (u64, u64) {
     debug_assert!(!g.is_empty() && g.len() <= 64);
     // from the last sample down, shifting by one: sample (or interval) k ends at bit k
     let (mut negative, mut below, mut not_above) = (0u64, 0u64, 0u64);
@@ -2451,8 +2505,9 @@ mod tests {
 
     #[test]
     fn sample_masks_are_the_per_sample_tests() {
-        // every length up to 64, with sign changes, ties of magnitude, zeros of both signs
-        // and plateaus, against the comparisons written out sample by sample
+        // every length up to 64, with sign changes, ties of magnitude, zeros of both signs,
+        // plateaus and NaNs, against the comparisons written out sample by sample; the
+        // two-lane masks and the scalar ones
         let mut state = 0x2545_f491_4f6c_dd1du64;
         let mut next = || {
             state ^= state << 13;
@@ -2464,7 +2519,8 @@ mod tests {
         for case in 0..4000 {
             let n = 1 + case % 64;
             let g: Vec<f64> = (0..n)
-                .map(|_| match next() % 8 {
+                .map(|_| match next() % 9 {
+                    8 => f64::NAN,
                     0 => 0.0,
                     1 => -0.0,
                     2 => 0.5,
@@ -2472,14 +2528,15 @@ mod tests {
                     _ => (next() % 2001) as f64 / 1000.0 - 1.0,
                 })
                 .collect();
-            let (changes, minima) = sample_masks(&g);
-            for j in 0..64 {
-                let change = j + 1 < n && (g[j] < 0.0) != (g[j + 1] < 0.0);
-                let minimum = j >= 1 && j + 1 < n && g[j].abs() < g[j - 1].abs() && g[j].abs() <= g[j + 1].abs();
-                assert_eq!(changes >> j & 1 == 1, change, "sign change at {j} of {g:?}");
-                assert_eq!(minima >> j & 1 == 1, minimum, "minimum at {j} of {g:?}");
-                changes_seen += usize::from(change);
-                minima_seen += usize::from(minimum);
+            for (changes, minima) in [sample_masks(&g), sample_masks_scalar(&g)] {
+                for j in 0..64 {
+                    let change = j + 1 < n && (g[j] < 0.0) != (g[j + 1] < 0.0);
+                    let minimum = j >= 1 && j + 1 < n && g[j].abs() < g[j - 1].abs() && g[j].abs() <= g[j + 1].abs();
+                    assert_eq!(changes >> j & 1 == 1, change, "sign change at {j} of {g:?}");
+                    assert_eq!(minima >> j & 1 == 1, minimum, "minimum at {j} of {g:?}");
+                    changes_seen += usize::from(change);
+                    minima_seen += usize::from(minimum);
+                }
             }
         }
         assert!(changes_seen > 10_000 && minima_seen > 10_000, "{changes_seen} changes, {minima_seen} minima");
