@@ -604,6 +604,24 @@ impl Ray {
         total
     }
 
+    /// `(interval_terms(c, stride, 0, last), rough_mass(c, stride))` in one pass: each term
+    /// computed once and added to both sums, in the same order.
+    fn terms_and_rough_mass(&self, c: usize, stride: usize) -> (f64, f64) {
+        let last = self.r.len() - 1;
+        let (mut terms, mut total) = (0.0, self.outside(c, stride, last) * self.tail[last]);
+        let flag = |rec: &[f64]| if rec[0].abs() < rec[1 + c] { 1.0 } else { 0.0 };
+        let mut recs = self.rec.chunks_exact(stride);
+        let mut before = recs.next().map_or(0.0, flag);
+        for (rec, t) in recs.zip(self.tail.windows(2)) {
+            let after = flag(rec);
+            let term = 0.5 * (before + after) * (t[0] - t[1]);
+            terms += term;
+            total += term;
+            before = after;
+        }
+        (terms, total)
+    }
+
     /// Outage mass in state c from the samples alone (an interval between two
     /// samples counts by the share of its ends in outage): sets the ray's tolerances.
     fn rough_mass(&self, c: usize, stride: usize) -> f64 {
@@ -841,12 +859,12 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
     let stride = plan.records.stride();
     // borrowed in place: a take and a set would move the two dozen vectors twice a chunk
     SCRATCH.with_borrow_mut(|sc| {
-        let Scratch { dirs, evals, cuts, tau, significant, brackets, probes, near, margins, refine } = sc;
+        let Scratch { dirs, evals, cuts, first, tau, significant, brackets, probes, near, margins, refine } = sc;
         dirs.clear();
         dirs.extend(angles.iter().map(|w| (w.cos(), w.sin())));
         evals.clear();
         evals.resize(dirs.len(), 0);
-        let mut rays = scan(plan, i, dirs, floor, evals);
+        let mut rays = scan(plan, i, dirs, floor, evals, first);
         cuts.clear();
         cuts.extend(rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)));
         add_interferer_nulls(plan, i, dirs, &mut rays, evals);
@@ -854,11 +872,13 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
         // per-ray tolerance of each state from its rough mass
         let items = Items { nc };
         tau.clear();
-        tau.extend(
-            (0..dirs.len() * nc).map(|slot| {
-                ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride).max(floor[slot % nc]))
-            }),
-        );
+        tau.extend((0..dirs.len() * nc).map(|slot| {
+            let (ray, c) = (&rays[slot / nc], slot % nc);
+            // the scan's rough mass while the ray holds its first block's samples alone
+            let (n, mass) = first[slot / nc];
+            let mass = if n == ray.r.len() { mass[c] } else { ray.rough_mass(c, stride) };
+            ROOT_TOL * plan.ray_tol(mass.max(floor[c]))
+        }));
 
         // roots (and near extrema) beyond which the ray holds less than a tenth of its
         // tolerance do not count
@@ -918,6 +938,8 @@ struct Scratch {
     dirs: Vec<(f64, f64)>,
     evals: Vec<u64>,
     cuts: Vec<f64>,
+    /// Per ray its samples after the scan's first block and their rough masses (see [`scan`]).
+    first: Vec<(usize, [f64; 2])>,
     tau: Vec<f64>,
     significant: Vec<f64>,
     brackets: Vec<Bracket>,
@@ -966,7 +988,17 @@ fn recycle(mut rays: Vec<Ray>) {
 
 /// Step 1: uniform samples of every ray, in blocks of `SCAN_BLOCK` radii, until the tail
 /// beyond the last is below `CUT` of the ray's tolerance.
-fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: &mut [u64]) -> Vec<Ray> {
+/// `first_block`: per ray its number of samples after the first block and their exact
+/// [`Ray::rough_mass`] per state (computed in the pass of the block's interval terms): a
+/// ray that still has that many samples needs no second pass for it.
+fn scan(
+    plan: &Plan<'_>,
+    i: usize,
+    dirs: &[(f64, f64)],
+    floor: [f64; 2],
+    evals: &mut [u64],
+    first_block: &mut Vec<(usize, [f64; 2])>,
+) -> Vec<Ray> {
     let stride = plan.records.stride();
     // every scan radius and a few interferer nulls (rays rarely pass 2 blocks; beyond,
     // they grow as needed): most rays never grow past their first allocation
@@ -987,6 +1019,8 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
         let ScanBuffers { out, open, partial, radii, tails, pts, index } = buffers;
         open.clear();
         open.extend(0..dirs.len());
+        first_block.clear();
+        first_block.resize(dirs.len(), (0, [0.0; 2]));
         // per open ray and state, the interval terms of its rough mass so far (a screen for
         // the exact `Ray::rough_mass`, which decides only near the cut)
         partial.clear();
@@ -1039,8 +1073,19 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
                 ray.rec.extend_from_slice(origin);
                 ray.rec.extend_from_slice(block);
                 evals[d] += own as u64;
-                for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
-                    *p += ray.interval_terms(c, stride, before.saturating_sub(1), ray.r.len() - 1);
+                if before == 0 {
+                    // the first block: its interval terms and the exact rough mass in one pass
+                    let mut masses = [0.0; 2];
+                    for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
+                        let terms;
+                        (terms, masses[c]) = ray.terms_and_rough_mass(c, stride);
+                        *p += terms;
+                    }
+                    first_block[d] = (ray.r.len(), masses);
+                } else {
+                    for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
+                        *p += ray.interval_terms(c, stride, before - 1, ray.r.len() - 1);
+                    }
                 }
             }
             if let Some(&d) = open.first() {
@@ -2899,6 +2944,54 @@ mod tests {
     }
 
     #[test]
+    fn first_block_masses_are_the_rough_masses() {
+        // the rough masses the scan keeps from its first block, bit for bit against
+        // `Ray::rough_mass` of every ray that still holds that block's samples alone, on
+        // noise-limited and interference-limited positions, with and without NLoS
+        let corner = vec![[122.0, 137.0], [91.0, 109.4], [81.5, 140.3], [122.4, 0.4], [128.6, 5.0], [109.4, 26.3]];
+        let cluster = vec![[75.0, 75.0], [100.0, 75.0], [75.0, 104.0], [52.0, 75.0], [90.0, 92.0], [60.0, 58.0]];
+        let (mut kept, mut positive, mut grown) = (0, 0, 0);
+        // with a step of sigma / 5 the first block ends near 3 sigma: most rays grow past it
+        for (uav, sbs, nlos, per_sigma) in [
+            ([136.7, 142.4, 124.2], &corner, Some(10.0), SCAN_PER_SIGMA),
+            ([75.0, 75.0, 40.0], &cluster, None, SCAN_PER_SIGMA),
+            ([60.0, 70.0, 80.0], &corner, None, 5.0),
+            ([75.0, 75.0, 40.0], &cluster, Some(6.0), 5.0),
+        ] {
+            let sc = Scenario { nlos_loss_db: nlos, ..Scenario::default() };
+            let links = LinkSet::new(&sc, &job(uav, sbs.clone()).topology, None, Geometry::Exact3d).unwrap();
+            // the scan step and reach of a call
+            let (sigma, n_max) = (sc.sigma_theta_rad(), links.n_tx.iter().copied().max().unwrap());
+            let h = (2.0 / n_max as f64 / SCAN_PER_LOBE).min(sigma / per_sigma);
+            let r_limit = sigma * (-2.0 * (0.01f64 * 1e-12).ln()).sqrt();
+            let plan = Plan::new(&links, state_noise(&links), sigma, h, r_limit, 1e-2, 1e-12);
+            let stride = plan.records.stride();
+            for i in 0..links.m {
+                let dirs: Vec<(f64, f64)> =
+                    (0..64).map(|d| (d as f64 * PI / 32.0).sin_cos()).map(|(s, c)| (c, s)).collect();
+                let mut first = Vec::new();
+                let rays = scan(&plan, i, &dirs, [1e-3; 2], &mut vec![0; dirs.len()], &mut first);
+                for (ray, &(n, masses)) in rays.iter().zip(&first) {
+                    if n != ray.r.len() {
+                        grown += 1;
+                        continue;
+                    }
+                    for (c, mass) in masses.iter().enumerate().take(plan.nc) {
+                        assert_eq!(mass.to_bits(), ray.rough_mass(c, stride).to_bits(), "link {i} at {uav:?}");
+                        positive += usize::from(*mass > 0.0);
+                    }
+                    kept += 1;
+                }
+                recycle(rays);
+            }
+        }
+        assert!(
+            kept > 500 && positive > 100 && grown > 100,
+            "{kept} rays kept their first block's masses, {positive} positive, {grown} grew"
+        );
+    }
+
+    #[test]
     fn null_intervals_are_those_of_every_interferer() {
         // the (interval, interferer) pairs of the null search against the rule written out
         // (every interferer on every interval: an end a candidate, the interferer relevant at
@@ -2923,7 +3016,7 @@ mod tests {
             for i in 0..links.m {
                 let dirs: Vec<(f64, f64)> =
                     (0..64).map(|d| (d as f64 * PI / 32.0).sin_cos()).map(|(s, c)| (c, s)).collect();
-                let rays = scan(&plan, i, &dirs, [0.5; 2], &mut vec![0; dirs.len()]);
+                let rays = scan(&plan, i, &dirs, [0.5; 2], &mut vec![0; dirs.len()], &mut Vec::new());
                 let dominance = null_screen(&plan, i);
                 let tie = NULL_TIE * plan.noise[i];
                 let (mut at, mut pairs, mut forced) = (Vec::new(), Vec::new(), Vec::new());
