@@ -804,11 +804,21 @@ fn inverse_interpolation(r: &[f64], g: &[f64], j: usize) -> f64 {
     if !fs.windows(2).all(|w| if rising { w[1] > w[0] } else { w[1] < w[0] }) {
         return f64::NAN;
     }
-    // Lagrange form of r(g) at g = 0
+    // four samples but at a ray's ends: unrolled for each count, the same operations
+    match xs.len() {
+        4 => lagrange_at_zero::<4>(xs.try_into().unwrap(), fs.try_into().unwrap()),
+        3 => lagrange_at_zero::<3>(xs.try_into().unwrap(), fs.try_into().unwrap()),
+        _ => lagrange_at_zero::<2>(xs.try_into().unwrap(), fs.try_into().unwrap()),
+    }
+}
+
+/// The Lagrange form of `r(g)` through `N` points at `g = 0`.
+#[inline]
+fn lagrange_at_zero<const N: usize>(xs: &[f64; N], fs: &[f64; N]) -> f64 {
     let mut out = 0.0;
-    for a in 0..xs.len() {
+    for a in 0..N {
         let mut w = xs[a];
-        for b in 0..xs.len() {
+        for b in 0..N {
             if a != b {
                 w *= (0.0 - fs[b]) / (fs[a] - fs[b]);
             }
