@@ -1548,6 +1548,9 @@ fn brackets_and_probes(
                 if masked {
                     // the samples' tests as bits, then only the few set ones looked at
                     let (changes, minima) = sample_masks(g);
+                    // a minimum next to a sign change is no extremum toward zero (all three
+                    // samples on one side): `extremum_toward_zero` would decline it
+                    let minima = minima & !(changes | changes << 1);
                     for_each_bit(changes, &mut bracket);
                     for_each_bit(minima, &mut minimum);
                 } else {
