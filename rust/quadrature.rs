@@ -1220,10 +1220,10 @@ fn null_interferer(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], t
 /// (`dominance`, see [`null_screen`]): else [`null_interferer`] finds none.
 #[inline]
 fn null_open(nc: usize, dominance: &[f64; 2], rec: &[f64]) -> bool {
-    let phi2 = rec[0] * rec[0];
+    // the screen first: it rejects most samples of a noise-limited link
     (0..nc).any(|c| {
         let tau2 = rec[1 + c] * rec[1 + c];
-        phi2 < tau2 && tau2 >= dominance[c]
+        tau2 >= dominance[c] && rec[0] * rec[0] < tau2
     })
 }
 
