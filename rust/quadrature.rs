@@ -563,7 +563,13 @@ fn tail(r: f64, inv_2s2: f64) -> f64 {
 /// Rayleigh mass of `[a, b]`, `a <= b`, without cancellation for close ends.
 #[inline]
 fn mass(a: f64, b: f64, inv_2s2: f64) -> f64 {
-    -tail(a, inv_2s2) * (-(b - a) * (b + a) * inv_2s2).exp_m1()
+    mass_from_tail(tail(a, inv_2s2), a, b, inv_2s2)
+}
+
+/// [`mass`] with `tail(a)` given.
+#[inline]
+fn mass_from_tail(tail_a: f64, a: f64, b: f64, inv_2s2: f64) -> f64 {
+    -tail_a * (-(b - a) * (b + a) * inv_2s2).exp_m1()
 }
 
 /// The samples along one ray: radii, their Rayleigh tails and records, sorted by radius.
@@ -876,7 +882,10 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
         evals.resize(dirs.len(), 0);
         let mut rays = scan(plan, i, dirs, floor, evals, first);
         cuts.clear();
-        cuts.extend(rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)));
+        // and its tail: the scan's tails are `tail(j h)` of its radii `j h`
+        cuts.extend(
+            rays.iter().map(|ray| (ray.r.last().copied().unwrap_or(0.0), ray.tail.last().copied().unwrap_or(1.0))),
+        );
         add_interferer_nulls(plan, i, dirs, &mut rays, evals);
 
         // per-ray tolerance of each state from its rough mass
@@ -905,7 +914,7 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
                 tail: [0.0; 2],
                 roots: [0; 2],
                 near_r: [0.0; 2],
-                r_end: cuts[d],
+                r_end: cuts[d].0,
                 evals: evals[d],
             })
             .collect();
@@ -914,25 +923,27 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
             let (d, c) = (slot / nc, slot % nc);
             let first = &rays[d].rec[..stride];
             let mut inside = first[0].abs() < first[1 + c];
-            let (mut start, mut total, mut count, mut unsure) = (0.0, 0.0, 0, 0.0);
+            // the tail at the last root kept for the next interval's mass and the last tail
+            // (`tail(0) = 1` exactly)
+            let (mut start, mut start_tail, mut total, mut count, mut unsure) = (0.0, 1.0, 0.0, 0, 0.0);
             while next < roots.len() && roots[next].0 == slot {
                 let (x, width) = (roots[next].1, roots[next].2);
                 unsure += width;
                 if inside {
-                    total += mass(start, x, plan.inv_2s2);
+                    total += mass_from_tail(start_tail, start, x, plan.inv_2s2);
                 }
                 inside = !inside;
-                start = x;
-                count += u32::from(tail(x, plan.inv_2s2) >= significant[slot]);
+                (start, start_tail) = (x, tail(x, plan.inv_2s2));
+                count += u32::from(start_tail >= significant[slot]);
                 next += 1;
             }
             if inside {
-                total += tail(start, plan.inv_2s2);
+                total += start_tail;
             }
             let r = &mut out[d];
             r.near_r[c] = near[slot];
             r.mass[c] = total;
-            r.tail[c] = tail(cuts[d], plan.inv_2s2) + unsure;
+            r.tail[c] = cuts[d].1 + unsure;
             r.roots[c] = count;
         }
         recycle(rays);
@@ -947,7 +958,8 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
 struct Scratch {
     dirs: Vec<(f64, f64)>,
     evals: Vec<u64>,
-    cuts: Vec<f64>,
+    /// Per ray the last scan radius and its tail.
+    cuts: Vec<(f64, f64)>,
     /// Per ray its samples after the scan's first block and their rough masses (see [`scan`]).
     first: Vec<(usize, [f64; 2])>,
     tau: Vec<f64>,
