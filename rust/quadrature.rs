@@ -1999,6 +1999,7 @@ impl LinkQuad {
             Some(leaves) => {
                 let (mut q, mut e, mut t) = ([0.0; 2], [0.0; 2], [0.0; 2]);
                 leaf_errors.reserve(leaves.len());
+                leaf_near.reserve(leaves.len());
                 // the rays are the ends and midpoints of the leaves, in key order: leaf t's
                 // rays at 2x - 1 ..= 2x + 3 (around the circle), found without a lookup
                 let n = self.rays.len();
@@ -2446,7 +2447,15 @@ impl<'a> Refinement<'a> {
         let (plan, resolve_level, max_levels) = (&self.plan, self.resolve_level, self.max_levels);
         if task.two_levels {
             let step = FULL_TURN / (FIRST_DIRECTIONS << 1);
-            let (first, second): (Vec<_>, Vec<_>) = rays.into_iter().partition(|(k, _)| k % step == 0);
+            // sized up front (a partition grows both vectors push by push)
+            let (mut first, mut second) = (Vec::with_capacity(rays.len()), Vec::with_capacity(rays.len()));
+            for ray in rays {
+                if ray.0 % step == 0 {
+                    first.push(ray)
+                } else {
+                    second.push(ray)
+                }
+            }
             quad.finish_round(first, plan, resolve_level, max_levels);
             debug_assert!(!quad.done, "level 1 ended a link");
             quad.finish_round(second, plan, resolve_level, max_levels);
