@@ -90,7 +90,6 @@
 //! `CHUNK_DIRS`; each chunk is computed alone and the sums run over directions in
 //! key order, so the result is bit-identical at any thread count.
 
-use std::collections::BTreeMap;
 use std::f64::consts::PI;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Mutex, MutexGuard};
@@ -564,7 +563,13 @@ fn tail(r: f64, inv_2s2: f64) -> f64 {
 /// Rayleigh mass of `[a, b]`, `a <= b`, without cancellation for close ends.
 #[inline]
 fn mass(a: f64, b: f64, inv_2s2: f64) -> f64 {
-    -tail(a, inv_2s2) * (-(b - a) * (b + a) * inv_2s2).exp_m1()
+    mass_from_tail(tail(a, inv_2s2), a, b, inv_2s2)
+}
+
+/// [`mass`] with `tail(a)` given.
+#[inline]
+fn mass_from_tail(tail_a: f64, a: f64, b: f64, inv_2s2: f64) -> f64 {
+    -tail_a * (-(b - a) * (b + a) * inv_2s2).exp_m1()
 }
 
 /// The samples along one ray: radii, their Rayleigh tails and records, sorted by radius.
@@ -603,6 +608,24 @@ impl Ray {
             before = after;
         }
         total
+    }
+
+    /// `(interval_terms(c, stride, 0, last), rough_mass(c, stride))` in one pass: each term
+    /// computed once and added to both sums, in the same order.
+    fn terms_and_rough_mass(&self, c: usize, stride: usize) -> (f64, f64) {
+        let last = self.r.len() - 1;
+        let (mut terms, mut total) = (0.0, self.outside(c, stride, last) * self.tail[last]);
+        let flag = |rec: &[f64]| if rec[0].abs() < rec[1 + c] { 1.0 } else { 0.0 };
+        let mut recs = self.rec.chunks_exact(stride);
+        let mut before = recs.next().map_or(0.0, flag);
+        for (rec, t) in recs.zip(self.tail.windows(2)) {
+            let after = flag(rec);
+            let term = 0.5 * (before + after) * (t[0] - t[1]);
+            terms += term;
+            total += term;
+            before = after;
+        }
+        (terms, total)
     }
 
     /// Outage mass in state c from the samples alone (an interval between two
@@ -787,11 +810,21 @@ fn inverse_interpolation(r: &[f64], g: &[f64], j: usize) -> f64 {
     if !fs.windows(2).all(|w| if rising { w[1] > w[0] } else { w[1] < w[0] }) {
         return f64::NAN;
     }
-    // Lagrange form of r(g) at g = 0
+    // four samples but at a ray's ends: unrolled for each count, the same operations
+    match xs.len() {
+        4 => lagrange_at_zero::<4>(xs.try_into().unwrap(), fs.try_into().unwrap()),
+        3 => lagrange_at_zero::<3>(xs.try_into().unwrap(), fs.try_into().unwrap()),
+        _ => lagrange_at_zero::<2>(xs.try_into().unwrap(), fs.try_into().unwrap()),
+    }
+}
+
+/// The Lagrange form of `r(g)` through `N` points at `g = 0`.
+#[inline]
+fn lagrange_at_zero<const N: usize>(xs: &[f64; N], fs: &[f64; N]) -> f64 {
     let mut out = 0.0;
-    for a in 0..xs.len() {
+    for a in 0..N {
         let mut w = xs[a];
-        for b in 0..xs.len() {
+        for b in 0..N {
             if a != b {
                 w *= (0.0 - fs[b]) / (fs[a] - fs[b]);
             }
@@ -840,73 +873,82 @@ impl Items {
 fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<RayResult> {
     let nc = plan.nc;
     let stride = plan.records.stride();
-    let mut sc = SCRATCH.take();
-    let Scratch { dirs, evals, cuts, tau, significant, brackets, probes, near, margins, refine } = &mut sc;
-    dirs.clear();
-    dirs.extend(angles.iter().map(|w| (w.cos(), w.sin())));
-    evals.clear();
-    evals.resize(dirs.len(), 0);
-    let mut rays = scan(plan, i, dirs, floor, evals);
-    cuts.clear();
-    cuts.extend(rays.iter().map(|ray| *ray.r.last().unwrap_or(&0.0)));
-    add_interferer_nulls(plan, i, dirs, &mut rays, evals);
+    // borrowed in place: a take and a set would move the two dozen vectors twice a chunk
+    SCRATCH.with_borrow_mut(|sc| {
+        let Scratch { dirs, evals, cuts, first, tau, significant, brackets, probes, near, margins, refine } = sc;
+        dirs.clear();
+        dirs.extend(angles.iter().map(|w| (w.cos(), w.sin())));
+        evals.clear();
+        evals.resize(dirs.len(), 0);
+        let mut rays = scan(plan, i, dirs, floor, evals, first);
+        cuts.clear();
+        // and its tail: the scan's tails are `tail(j h)` of its radii `j h`
+        cuts.extend(
+            rays.iter().map(|ray| (ray.r.last().copied().unwrap_or(0.0), ray.tail.last().copied().unwrap_or(1.0))),
+        );
+        add_interferer_nulls(plan, i, dirs, &mut rays, evals);
 
-    // per-ray tolerance of each state from its rough mass
-    let items = Items { nc };
-    tau.clear();
-    tau.extend(
-        (0..dirs.len() * nc)
-            .map(|slot| ROOT_TOL * plan.ray_tol(rays[slot / nc].rough_mass(slot % nc, stride).max(floor[slot % nc]))),
-    );
+        // per-ray tolerance of each state from its rough mass
+        let items = Items { nc };
+        tau.clear();
+        tau.extend((0..dirs.len() * nc).map(|slot| {
+            let (ray, c) = (&rays[slot / nc], slot % nc);
+            // the scan's rough mass while the ray holds its first block's samples alone
+            let (n, mass) = first[slot / nc];
+            let mass = if n == ray.r.len() { mass[c] } else { ray.rough_mass(c, stride) };
+            ROOT_TOL * plan.ray_tol(mass.max(floor[c]))
+        }));
 
-    // roots (and near extrema) beyond which the ray holds less than a tenth of its
-    // tolerance do not count
-    significant.clear();
-    significant.extend(tau.iter().map(|t| 0.1 * t / ROOT_TOL));
-    brackets_and_probes(&rays, items, stride, significant, (brackets, probes, near), margins);
-    probe_and_refine(plan, i, dirs, items, (probes, brackets), tau, evals, refine);
-    let roots = &refine.roots;
+        // roots (and near extrema) beyond which the ray holds less than a tenth of its
+        // tolerance do not count
+        significant.clear();
+        significant.extend(tau.iter().map(|t| 0.1 * t / ROOT_TOL));
+        brackets_and_probes(&rays, items, stride, significant, (brackets, probes, near), margins);
+        probe_and_refine(plan, i, dirs, items, (probes, brackets), tau, evals, refine);
+        let roots = &refine.roots;
 
-    // masses of the outage intervals: both margins' zeros toggle the state
-    let mut out: Vec<RayResult> = (0..dirs.len())
-        .map(|d| RayResult {
-            mass: [0.0; 2],
-            tail: [0.0; 2],
-            roots: [0; 2],
-            near_r: [0.0; 2],
-            r_end: cuts[d],
-            evals: evals[d],
-        })
-        .collect();
-    let mut next = 0;
-    for slot in 0..tau.len() {
-        let (d, c) = (slot / nc, slot % nc);
-        let first = &rays[d].rec[..stride];
-        let mut inside = first[0].abs() < first[1 + c];
-        let (mut start, mut total, mut count, mut unsure) = (0.0, 0.0, 0, 0.0);
-        while next < roots.len() && roots[next].0 == slot {
-            let (x, width) = (roots[next].1, roots[next].2);
-            unsure += width;
-            if inside {
-                total += mass(start, x, plan.inv_2s2);
+        // masses of the outage intervals: both margins' zeros toggle the state
+        let mut out: Vec<RayResult> = (0..dirs.len())
+            .map(|d| RayResult {
+                mass: [0.0; 2],
+                tail: [0.0; 2],
+                roots: [0; 2],
+                near_r: [0.0; 2],
+                r_end: cuts[d].0,
+                evals: evals[d],
+            })
+            .collect();
+        let mut next = 0;
+        for slot in 0..tau.len() {
+            let (d, c) = (slot / nc, slot % nc);
+            let first = &rays[d].rec[..stride];
+            let mut inside = first[0].abs() < first[1 + c];
+            // the tail at the last root kept for the next interval's mass and the last tail
+            // (`tail(0) = 1` exactly)
+            let (mut start, mut start_tail, mut total, mut count, mut unsure) = (0.0, 1.0, 0.0, 0, 0.0);
+            while next < roots.len() && roots[next].0 == slot {
+                let (x, width) = (roots[next].1, roots[next].2);
+                unsure += width;
+                if inside {
+                    total += mass_from_tail(start_tail, start, x, plan.inv_2s2);
+                }
+                inside = !inside;
+                (start, start_tail) = (x, tail(x, plan.inv_2s2));
+                count += u32::from(start_tail >= significant[slot]);
+                next += 1;
             }
-            inside = !inside;
-            start = x;
-            count += u32::from(tail(x, plan.inv_2s2) >= significant[slot]);
-            next += 1;
+            if inside {
+                total += start_tail;
+            }
+            let r = &mut out[d];
+            r.near_r[c] = near[slot];
+            r.mass[c] = total;
+            r.tail[c] = cuts[d].1 + unsure;
+            r.roots[c] = count;
         }
-        if inside {
-            total += tail(start, plan.inv_2s2);
-        }
-        let r = &mut out[d];
-        r.near_r[c] = near[slot];
-        r.mass[c] = total;
-        r.tail[c] = tail(cuts[d], plan.inv_2s2) + unsure;
-        r.roots[c] = count;
-    }
-    recycle(rays);
-    SCRATCH.set(sc);
-    out
+        recycle(rays);
+        out
+    })
 }
 
 /// The buffers of one chunk's ray logic (see [`link_rays`]), kept per thread from chunk to
@@ -916,7 +958,10 @@ fn link_rays(plan: &Plan<'_>, i: usize, angles: &[f64], floor: [f64; 2]) -> Vec<
 struct Scratch {
     dirs: Vec<(f64, f64)>,
     evals: Vec<u64>,
-    cuts: Vec<f64>,
+    /// Per ray the last scan radius and its tail.
+    cuts: Vec<(f64, f64)>,
+    /// Per ray its samples after the scan's first block and their rough masses (see [`scan`]).
+    first: Vec<(usize, [f64; 2])>,
     tau: Vec<f64>,
     significant: Vec<f64>,
     brackets: Vec<Bracket>,
@@ -944,9 +989,9 @@ thread_local! {
     /// takes its rays from here instead of allocating three vectors per ray.
     static RAY_POOL: std::cell::RefCell<Vec<Ray>> = const { std::cell::RefCell::new(Vec::new()) };
     /// The buffers of this thread's scans (see [`scan`]).
-    static SCAN_BUFFERS: std::cell::Cell<ScanBuffers> = std::cell::Cell::new(ScanBuffers::default());
+    static SCAN_BUFFERS: std::cell::RefCell<ScanBuffers> = std::cell::RefCell::new(ScanBuffers::default());
     /// The buffers of this thread's chunks (see [`Scratch`]).
-    static SCRATCH: std::cell::Cell<Scratch> = std::cell::Cell::new(Scratch::default());
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
 }
 
 /// Returns a chunk's rays to this thread's pool, emptied (at most a few chunks' worth).
@@ -965,7 +1010,17 @@ fn recycle(mut rays: Vec<Ray>) {
 
 /// Step 1: uniform samples of every ray, in blocks of `SCAN_BLOCK` radii, until the tail
 /// beyond the last is below `CUT` of the ray's tolerance.
-fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: &mut [u64]) -> Vec<Ray> {
+/// `first_block`: per ray its number of samples after the first block and their exact
+/// [`Ray::rough_mass`] per state (computed in the pass of the block's interval terms): a
+/// ray that still has that many samples needs no second pass for it.
+fn scan(
+    plan: &Plan<'_>,
+    i: usize,
+    dirs: &[(f64, f64)],
+    floor: [f64; 2],
+    evals: &mut [u64],
+    first_block: &mut Vec<(usize, [f64; 2])>,
+) -> Vec<Ray> {
     let stride = plan.records.stride();
     // every scan radius and a few interferer nulls (rays rarely pass 2 blocks; beyond,
     // they grow as needed): most rays never grow past their first allocation
@@ -982,89 +1037,102 @@ fn scan(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], floor: [f64; 2], evals: 
         ray.rec.reserve(cap * stride);
     }
     // this thread's buffers from its earlier scans
-    let mut buffers = SCAN_BUFFERS.take();
-    let ScanBuffers { out, open, partial, radii, tails, pts, index } = &mut buffers;
-    open.clear();
-    open.extend(0..dirs.len());
-    // per open ray and state, the interval terms of its rough mass so far (a screen for
-    // the exact `Ray::rough_mass`, which decides only near the cut)
-    partial.clear();
-    partial.resize(dirs.len(), [0.0f64; 2]);
-    let mut start = 0;
-    // The first block reaches about 5 sigma, or only as far as the link's outage so far
-    // needs (no ray of a round after the first stops before that radius); later blocks
-    // extend in quarter steps.
-    let cut = (0..plan.nc).map(|c| CUT * plan.ray_tol(floor[c])).fold(f64::INFINITY, f64::min);
-    let needed = plan.tails.iter().position(|&t| t <= cut).map_or(SCAN_BLOCK, |k| k + 1);
-    let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);
-    // below `from h` the link is provably out of outage (`certified_disc`): the first block
-    // is r = 0, then `from..end`
-    let from = plan.scan_from[i];
-    while !open.is_empty() {
-        let end = if start == 0 { first.max(from + 1) } else { start + SCAN_BLOCK / 4 }.min(plan.k_limit + 1);
-        // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
-        let skip = usize::from(start == 0);
-        index.clear();
-        if start == 0 {
-            index.push(0);
-            index.extend(from.min(end)..end);
-        } else {
-            index.extend(start..end);
-        }
-        radii.clear();
-        radii.extend(index.iter().map(|&j| j as f64 * plan.h));
-        tails.clear();
-        tails.extend(index.iter().map(|&j| plan.tails[j]));
-        let own = radii.len() - skip;
-        pts.clear();
-        for &d in open.iter() {
-            let (c, s) = dirs[d];
-            pts.extend(radii[skip..].iter().map(|&r| [r * c, r * s]));
-        }
-        if skip == 1 {
-            pts.push([0.0, 0.0]);
-        }
-        if out.len() < pts.len() * stride {
-            out.resize(pts.len() * stride, 0.0);
-        }
-        eval_link(plan, i, pts, &mut out[..pts.len() * stride]);
-        let origin = &out[(pts.len() - skip) * stride..pts.len() * stride];
-        for (o, &d) in open.iter().enumerate() {
-            let block = &out[o * own * stride..(o + 1) * own * stride];
-            let ray = &mut rays[d];
-            let before = ray.r.len();
-            ray.r.extend_from_slice(radii);
-            ray.tail.extend_from_slice(tails);
-            ray.rec.extend_from_slice(origin);
-            ray.rec.extend_from_slice(block);
-            evals[d] += own as u64;
-            for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
-                *p += ray.interval_terms(c, stride, before.saturating_sub(1), ray.r.len() - 1);
+    SCAN_BUFFERS.with_borrow_mut(|buffers| {
+        let ScanBuffers { out, open, partial, radii, tails, pts, index } = buffers;
+        open.clear();
+        open.extend(0..dirs.len());
+        first_block.clear();
+        first_block.resize(dirs.len(), (0, [0.0; 2]));
+        // per open ray and state, the interval terms of its rough mass so far (a screen for
+        // the exact `Ray::rough_mass`, which decides only near the cut)
+        partial.clear();
+        partial.resize(dirs.len(), [0.0f64; 2]);
+        let mut start = 0;
+        // The first block reaches about 5 sigma, or only as far as the link's outage so far
+        // needs (no ray of a round after the first stops before that radius); later blocks
+        // extend in quarter steps.
+        let cut = (0..plan.nc).map(|c| CUT * plan.ray_tol(floor[c])).fold(f64::INFINITY, f64::min);
+        let needed = plan.tails.iter().position(|&t| t <= cut).map_or(SCAN_BLOCK, |k| k + 1);
+        let first = needed.clamp(MIN_FIRST_SCAN, SCAN_BLOCK);
+        // below `from h` the link is provably out of outage (`certified_disc`): the first block
+        // is r = 0, then `from..end`
+        let from = plan.scan_from[i];
+        while !open.is_empty() {
+            let end = if start == 0 { first.max(from + 1) } else { start + SCAN_BLOCK / 4 }.min(plan.k_limit + 1);
+            // r = 0 is one point shared by every ray: evaluated once, as the last point of the block
+            let skip = usize::from(start == 0);
+            index.clear();
+            if start == 0 {
+                index.push(0);
+                index.extend(from.min(end)..end);
+            } else {
+                index.extend(start..end);
             }
-        }
-        if let Some(&d) = open.first() {
-            evals[d] += skip as u64;
-        }
-        start = end;
-        open.retain(|&d| {
-            let ray = &rays[d];
-            let t = *ray.tail.last().unwrap_or(&1.0);
-            start <= plan.k_limit
-                && (0..plan.nc).any(|c| {
-                    let last = ray.r.len() - 1;
-                    let approx = partial[d][c] + ray.outside(c, stride, last) * ray.tail[last];
-                    let bound = CUT * plan.ray_tol(approx.max(floor[c]));
-                    // the screen's sum differs from the exact one by rounding only: decide
-                    // on it unless t is that close to the cut
-                    if (t - bound).abs() > 1e-9 * bound {
-                        t > bound
-                    } else {
-                        t > CUT * plan.ray_tol(ray.rough_mass(c, stride).max(floor[c]))
+            radii.clear();
+            radii.extend(index.iter().map(|&j| j as f64 * plan.h));
+            tails.clear();
+            tails.extend(index.iter().map(|&j| plan.tails[j]));
+            let own = radii.len() - skip;
+            pts.clear();
+            for &d in open.iter() {
+                let (c, s) = dirs[d];
+                pts.extend(radii[skip..].iter().map(|&r| [r * c, r * s]));
+            }
+            if skip == 1 {
+                pts.push([0.0, 0.0]);
+            }
+            if out.len() < pts.len() * stride {
+                out.resize(pts.len() * stride, 0.0);
+            }
+            eval_link(plan, i, pts, &mut out[..pts.len() * stride]);
+            let origin = &out[(pts.len() - skip) * stride..pts.len() * stride];
+            for (o, &d) in open.iter().enumerate() {
+                let block = &out[o * own * stride..(o + 1) * own * stride];
+                let ray = &mut rays[d];
+                let before = ray.r.len();
+                ray.r.extend_from_slice(radii);
+                ray.tail.extend_from_slice(tails);
+                ray.rec.extend_from_slice(origin);
+                ray.rec.extend_from_slice(block);
+                evals[d] += own as u64;
+                if before == 0 {
+                    // the first block: its interval terms and the exact rough mass in one pass
+                    let mut masses = [0.0; 2];
+                    for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
+                        let terms;
+                        (terms, masses[c]) = ray.terms_and_rough_mass(c, stride);
+                        *p += terms;
                     }
-                })
-        });
-    }
-    SCAN_BUFFERS.set(buffers);
+                    first_block[d] = (ray.r.len(), masses);
+                } else {
+                    for (c, p) in partial[d].iter_mut().enumerate().take(plan.nc) {
+                        *p += ray.interval_terms(c, stride, before - 1, ray.r.len() - 1);
+                    }
+                }
+            }
+            if let Some(&d) = open.first() {
+                evals[d] += skip as u64;
+            }
+            start = end;
+            open.retain(|&d| {
+                let ray = &rays[d];
+                let t = *ray.tail.last().unwrap_or(&1.0);
+                start <= plan.k_limit
+                    && (0..plan.nc).any(|c| {
+                        let last = ray.r.len() - 1;
+                        let approx = partial[d][c] + ray.outside(c, stride, last) * ray.tail[last];
+                        let bound = CUT * plan.ray_tol(approx.max(floor[c]));
+                        // the screen's sum differs from the exact one by rounding only: decide
+                        // on it unless t is that close to the cut
+                        if (t - bound).abs() > 1e-9 * bound {
+                            t > bound
+                        } else {
+                            t > CUT * plan.ray_tol(ray.rough_mass(c, stride).max(floor[c]))
+                        }
+                    })
+            });
+        }
+    });
     rays
 }
 
@@ -1134,12 +1202,7 @@ const NULL_TIE: f64 = 1e10;
 /// skips the search for the strongest where no interferer can dominate; `[0.0; 2]` turns
 /// the screen off. `tie`: [`NULL_TIE`] times the smallest noise of the link.
 fn null_interferer(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], tie: f64, rec: &[f64]) -> NullAt {
-    let phi2 = rec[0] * rec[0];
-    let open = (0..nc).any(|c| {
-        let tau2 = rec[1 + c] * rec[1 + c];
-        phi2 < tau2 && tau2 >= dominance[c]
-    });
-    if !open {
+    if !null_open(nc, dominance, rec) {
         return NullAt::None;
     }
     let mut strongest = 0;
@@ -1163,6 +1226,17 @@ fn null_interferer(links: &LinkSet, i: usize, nc: usize, dominance: &[f64; 2], t
     } else {
         NullAt::None
     }
+}
+
+/// Whether the sample is in outage in some state where an interferer could dominate
+/// (`dominance`, see [`null_screen`]): else [`null_interferer`] finds none.
+#[inline]
+fn null_open(nc: usize, dominance: &[f64; 2], rec: &[f64]) -> bool {
+    // the screen first: it rejects most samples of a noise-limited link
+    (0..nc).any(|c| {
+        let tau2 = rec[1 + c] * rec[1 + c];
+        tau2 >= dominance[c] && rec[0] * rec[0] < tau2
+    })
 }
 
 /// Whether some interferer could matter at a sample: its strongest interferer is
@@ -1190,6 +1264,11 @@ fn null_intervals(
     let rec = |n: usize| &ray.rec[n * stride..(n + 1) * stride];
     pairs.clear();
     at.clear();
+    // most rays of a noise-limited link have no such sample: screened first, without the
+    // per-sample results
+    if !ray.rec.chunks_exact(stride).any(|rec| null_open(nc, dominance, rec)) {
+        return;
+    }
     at.extend(ray.rec.chunks_exact(stride).map(|rec| null_interferer(links, i, nc, dominance, tie, rec)));
     if at.iter().all(|&a| a == NullAt::None) {
         return;
@@ -1346,6 +1425,60 @@ fn add_interferer_nulls(plan: &Plan<'_>, i: usize, dirs: &[(f64, f64)], rays: &m
 /// samples, with the comparisons of the per-sample loops.
 #[inline]
 fn sample_masks(g: &[f64]) -> (u64, u64) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        sample_masks_sse2(g)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        sample_masks_scalar(g)
+    }
+}
+
+/// [`sample_masks`] two samples at a time: SSE2's comparisons are IEEE's (`_mm_cmplt_pd`
+/// and `_mm_cmple_pd` are false with a NaN, as `<` and `<=`), `abs` clears the sign bit as
+/// `f64::abs` does, and `_mm_movemask_pd` hands over the two lanes' results as bits.
+#[cfg(target_arch = "x86_64")]
+#[inline]
+fn sample_masks_sse2(g: &[f64]) -> (u64, u64) {
+    use std::arch::x86_64::{
+        _mm_andnot_pd, _mm_cmple_pd, _mm_cmplt_pd, _mm_loadu_pd, _mm_movemask_pd, _mm_set1_pd, _mm_setzero_pd,
+    };
+    debug_assert!(!g.is_empty() && g.len() <= 64);
+    let n = g.len();
+    let (mut negative, mut below, mut not_above) = (0u64, 0u64, 0u64);
+    let p = g.as_ptr();
+    let mut k = 0;
+    // SAFETY: SSE2 is part of x86_64's baseline; every load reads g[k..k + 2] or
+    // g[k + 1..k + 3] with k + 3 <= n, inside the slice.
+    unsafe {
+        let (zero, sign) = (_mm_setzero_pd(), _mm_set1_pd(-0.0));
+        while k + 3 <= n {
+            let (a, b) = (_mm_loadu_pd(p.add(k)), _mm_loadu_pd(p.add(k + 1)));
+            negative |= (_mm_movemask_pd(_mm_cmplt_pd(a, zero)) as u64) << k;
+            let (a, b) = (_mm_andnot_pd(sign, a), _mm_andnot_pd(sign, b));
+            // window k (samples k, k + 1) at bit k, window k + 1 at bit k + 1
+            below |= (_mm_movemask_pd(_mm_cmplt_pd(b, a)) as u64) << k;
+            not_above |= (_mm_movemask_pd(_mm_cmple_pd(a, b)) as u64) << k;
+            k += 2;
+        }
+    }
+    for j in k..n {
+        negative |= u64::from(g[j] < 0.0) << j;
+        if j + 1 < n {
+            below |= u64::from(g[j + 1].abs() < g[j].abs()) << j;
+            not_above |= u64::from(g[j].abs() <= g[j + 1].abs()) << j;
+        }
+    }
+    let below = below << 1;
+    let intervals = (1u64 << (n - 1)) - 1;
+    ((negative ^ (negative >> 1)) & intervals, below & not_above)
+}
+
+/// [`sample_masks`] sample by sample.
+#[cfg_attr(target_arch = "x86_64", allow(dead_code))]
+#[inline]
+fn sample_masks_scalar(g: &[f64]) -> (u64, u64) {
     debug_assert!(!g.is_empty() && g.len() <= 64);
     // from the last sample down, shifting by one: sample (or interval) k ends at bit k
     let (mut negative, mut below, mut not_above) = (0u64, 0u64, 0u64);
@@ -1427,6 +1560,9 @@ fn brackets_and_probes(
                 if masked {
                     // the samples' tests as bits, then only the few set ones looked at
                     let (changes, minima) = sample_masks(g);
+                    // a minimum next to a sign change is no extremum toward zero (all three
+                    // samples on one side): `extremum_toward_zero` would decline it
+                    let minima = minima & !(changes | changes << 1);
                     for_each_bit(changes, &mut bracket);
                     for_each_bit(minima, &mut minimum);
                 } else {
@@ -1606,9 +1742,12 @@ struct LinkQuad {
     nc: usize,
     /// Side-lobe width `2 / N_max`, rad.
     lobe: f64,
-    rays: BTreeMap<u64, RayResult>,
+    /// The computed rays by key, sorted (a round's sorted keys are merged in: the look-ups,
+    /// the walks in key order and the inserts of a map cost more).
+    rays: Vec<(u64, RayResult)>,
     /// Adaptive mode: leaf start -> leaf end (keys; the end may pass the full turn).
-    leaves: Option<BTreeMap<u64, u64>>,
+    /// In key order, a sorted vector (a map's inserts and walks cost more).
+    leaves: Option<Vec<(u64, u64)>>,
     /// Adaptive mode: the leaves the next round splits.
     splits: Vec<(u64, u64)>,
     q: [f64; 2],
@@ -1636,7 +1775,7 @@ impl LinkQuad {
         LinkQuad {
             nc,
             lobe,
-            rays: BTreeMap::new(),
+            rays: Vec::new(),
             leaves: None,
             splits: Vec::new(),
             q: [0.0; 2],
@@ -1653,14 +1792,16 @@ impl LinkQuad {
     }
 
     fn ray(&self, key: u64) -> &RayResult {
-        &self.rays[&(key % FULL_TURN)]
+        let k = key % FULL_TURN;
+        let at = self.rays.binary_search_by_key(&k, |e| e.0).expect("a computed direction");
+        &self.rays[at].1
     }
 
     /// Periodic trapezoid sums of the masses and the tails over all (uniform) directions.
     fn trapezoid(&self) -> ([f64; 2], [f64; 2]) {
         let n = self.rays.len() as f64;
         let (mut q, mut t) = ([0.0; 2], [0.0; 2]);
-        for r in self.rays.values() {
+        for (_, r) in &self.rays {
             for c in 0..self.nc {
                 q[c] += r.mass[c] / n;
                 t[c] += r.tail[c] / n;
@@ -1714,11 +1855,14 @@ impl LinkQuad {
     /// The computed direction before `key` (around the circle): its distance in keys and its ray.
     fn before(&self, key: u64) -> (u64, &RayResult) {
         let k = key % FULL_TURN;
-        match self.rays.range(..k).next_back() {
-            Some((p, r)) => (k - p, r),
-            None => {
-                let (p, r) = self.rays.iter().next_back().unwrap();
+        match self.rays.partition_point(|e| e.0 < k) {
+            0 => {
+                let (p, r) = self.rays.last().unwrap();
                 (k + FULL_TURN - p, r)
+            }
+            at => {
+                let (p, r) = &self.rays[at - 1];
+                (k - p, r)
             }
         }
     }
@@ -1726,10 +1870,10 @@ impl LinkQuad {
     /// The computed direction after `key` (around the circle): its distance in keys and its ray.
     fn after(&self, key: u64) -> (u64, &RayResult) {
         let k = key % FULL_TURN;
-        match self.rays.range(k + 1..).next() {
+        match self.rays.get(self.rays.partition_point(|e| e.0 <= k)) {
             Some((p, r)) => (p - k, r),
             None => {
-                let (p, r) = self.rays.iter().next().unwrap();
+                let (p, r) = &self.rays[0];
                 (p + FULL_TURN - k, r)
             }
         }
@@ -1738,7 +1882,14 @@ impl LinkQuad {
     /// The uniform directions of level `level` not computed yet.
     fn uniform_keys(&self, level: u32) -> Vec<u64> {
         let step = FULL_TURN / (FIRST_DIRECTIONS << level);
-        (0..FULL_TURN / step).map(|k| k * step).filter(|k| !self.rays.contains_key(k)).collect()
+        let mut keys = Vec::with_capacity((FULL_TURN / step) as usize);
+        // both in key order: one walk along the computed keys instead of a look-up per key
+        let mut computed = self.rays.iter().map(|e| e.0).peekable();
+        keys.extend((0..FULL_TURN / step).map(|k| k * step).filter(|&k| {
+            while computed.next_if(|&p| p < k).is_some() {}
+            computed.peek() != Some(&k)
+        }));
+        keys
     }
 
     /// Leaves whose error estimate exceeds an equal share of half the tolerance, and
@@ -1752,8 +1903,8 @@ impl LinkQuad {
         leaves
             .iter()
             .zip(errors.iter().zip(near))
-            .filter(|((&a, &b), (e, &near))| b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n)))
-            .map(|((&a, &b), _)| (a, b))
+            .filter(|(&(a, b), (e, &near))| b - a >= 4 && (near || (0..self.nc).any(|c| e[c] > 0.5 * self.tol[c] / n)))
+            .map(|(&leaf, _)| leaf)
             .collect()
     }
 
@@ -1783,27 +1934,58 @@ impl LinkQuad {
         keys
     }
 
+    /// Adds a round's rays (a ray of a key computed before replaces it, as its evaluations
+    /// do): merged into the sorted rays.
+    fn insert_rays(&mut self, mut new: Vec<(u64, RayResult)>) {
+        if !new.is_sorted_by_key(|e| e.0) {
+            // stable: of equal keys the later stays last, and wins below
+            new.sort_by_key(|e| e.0);
+        }
+        let old = std::mem::take(&mut self.rays);
+        let mut merged = Vec::with_capacity(old.len() + new.len());
+        let mut old = old.into_iter().peekable();
+        for (key, ray) in new {
+            while let Some(e) = old.next_if(|e| e.0 < key) {
+                merged.push(e);
+            }
+            self.evals += ray.evals;
+            if let Some((_, was)) = old.next_if(|e| e.0 == key) {
+                self.evals -= was.evals;
+            } else if merged.last().is_some_and(|e| e.0 == key) {
+                self.evals -= merged.pop().map_or(0, |(_, was)| was.evals);
+            }
+            merged.push((key, ray));
+        }
+        merged.extend(old);
+        self.rays = merged;
+    }
+
     /// Takes the computed rays of a round and closes it: splits the leaves that
     /// asked for them, updates the estimate, its error and whether the link stops.
     fn finish_round(&mut self, new: Vec<(u64, RayResult)>, plan: &Plan<'_>, resolve_level: u32, max_levels: u32) {
         let split = std::mem::take(&mut self.splits);
-        for (key, ray) in new {
-            self.evals += ray.evals;
-            if let Some(old) = self.rays.insert(key, ray) {
-                self.evals -= old.evals;
-            }
-        }
+        self.insert_rays(new);
         self.rounds += 1;
         if let Some(leaves) = &mut self.leaves {
-            for (a, b) in split {
-                let m = a + (b - a) / 2;
-                leaves.insert(a, m);
-                leaves.insert(m, b);
+            if !split.is_empty() {
+                // the splits are leaves, in leaf order: each becomes its two halves in place
+                let mut split = split.into_iter().peekable();
+                let mut halved = Vec::with_capacity(leaves.len() + split.len());
+                for &(a, b) in leaves.iter() {
+                    if let Some((_, b)) = split.next_if(|s| s.0 == a) {
+                        let m = a + (b - a) / 2;
+                        halved.extend([(a, m), (m, b)]);
+                    } else {
+                        halved.push((a, b));
+                    }
+                }
+                debug_assert!(split.next().is_none(), "a split that is no leaf");
+                *leaves = halved;
             }
         } else {
             self.uniform_levels += 1;
             self.featured |=
-                self.rays.values().any(|r| r.roots.iter().any(|&n| n > 1) || r.near_r.iter().any(|&n| n > 0.0));
+                self.rays.iter().any(|(_, r)| r.roots.iter().any(|&n| n > 1) || r.near_r.iter().any(|&n| n > 0.0));
         }
         let level = self.uniform_levels - 1;
         if self.leaves.is_none() && self.featured && level >= resolve_level.max(FEATURED_START_LEVEL) {
@@ -1817,12 +1999,15 @@ impl LinkQuad {
             Some(leaves) => {
                 let (mut q, mut e, mut t) = ([0.0; 2], [0.0; 2], [0.0; 2]);
                 leaf_errors.reserve(leaves.len());
+                leaf_near.reserve(leaves.len());
                 // the rays are the ends and midpoints of the leaves, in key order: leaf t's
                 // rays at 2x - 1 ..= 2x + 3 (around the circle), found without a lookup
-                let sorted: Vec<(u64, &RayResult)> = self.rays.iter().map(|(&k, r)| (k, r)).collect();
-                let n = sorted.len();
-                let at = |x: usize| sorted[x % n];
-                for (x, (&a, &b)) in leaves.iter().enumerate() {
+                let n = self.rays.len();
+                let at = |x: usize| {
+                    let (k, r) = &self.rays[x % n];
+                    (*k, r)
+                };
+                for (x, &(a, b)) in leaves.iter().enumerate() {
                     let mid = a + (b - a) / 2;
                     let first = 2 * x + n;
                     let laid_out = n == 2 * leaves.len()
@@ -1903,7 +2088,7 @@ impl LinkQuad {
     /// Levels in the sense of the uniform rule: the finest spacing is `2 pi / (8 2^levels)`.
     fn levels(&self) -> u32 {
         let finest = match &self.leaves {
-            Some(leaves) => leaves.iter().map(|(&a, &b)| (b - a) / 2).min().unwrap_or(FULL_TURN),
+            Some(leaves) => leaves.iter().map(|&(a, b)| (b - a) / 2).min().unwrap_or(FULL_TURN),
             None => FULL_TURN / (FIRST_DIRECTIONS << self.uniform_levels.saturating_sub(1)),
         };
         (FULL_TURN / FIRST_DIRECTIONS / finest.max(1)).max(1).ilog2()
@@ -2262,7 +2447,15 @@ impl<'a> Refinement<'a> {
         let (plan, resolve_level, max_levels) = (&self.plan, self.resolve_level, self.max_levels);
         if task.two_levels {
             let step = FULL_TURN / (FIRST_DIRECTIONS << 1);
-            let (first, second): (Vec<_>, Vec<_>) = rays.into_iter().partition(|(k, _)| k % step == 0);
+            // sized up front (a partition grows both vectors push by push)
+            let (mut first, mut second) = (Vec::with_capacity(rays.len()), Vec::with_capacity(rays.len()));
+            for ray in rays {
+                if ray.0 % step == 0 {
+                    first.push(ray)
+                } else {
+                    second.push(ray)
+                }
+            }
             quad.finish_round(first, plan, resolve_level, max_levels);
             debug_assert!(!quad.done, "level 1 ended a link");
             quad.finish_round(second, plan, resolve_level, max_levels);
@@ -2286,7 +2479,7 @@ impl<'a> Refinement<'a> {
         let evals = quads.iter().map(LinkQuad::link_evals).sum::<u64>().div_ceil(m as u64);
         let levels = quads.iter().map(LinkQuad::levels).max().unwrap_or(0);
         let directions = quads.iter().map(|l| l.rays.len()).max().unwrap_or(0);
-        let r_max = quads.iter().flat_map(|l| l.rays.values().map(|r| r.r_end)).fold(0.0, f64::max);
+        let r_max = quads.iter().flat_map(|l| l.rays.iter().map(|(_, r)| r.r_end)).fold(0.0, f64::max);
         let converged = quads.iter().all(|l| l.converged);
         finish(links, &q, &err, evals, levels, directions, self.h, r_max, converged)
     }
@@ -2391,8 +2584,9 @@ mod tests {
 
     #[test]
     fn sample_masks_are_the_per_sample_tests() {
-        // every length up to 64, with sign changes, ties of magnitude, zeros of both signs
-        // and plateaus, against the comparisons written out sample by sample
+        // every length up to 64, with sign changes, ties of magnitude, zeros of both signs,
+        // plateaus and NaNs, against the comparisons written out sample by sample; the
+        // two-lane masks and the scalar ones
         let mut state = 0x2545_f491_4f6c_dd1du64;
         let mut next = || {
             state ^= state << 13;
@@ -2404,7 +2598,8 @@ mod tests {
         for case in 0..4000 {
             let n = 1 + case % 64;
             let g: Vec<f64> = (0..n)
-                .map(|_| match next() % 8 {
+                .map(|_| match next() % 9 {
+                    8 => f64::NAN,
                     0 => 0.0,
                     1 => -0.0,
                     2 => 0.5,
@@ -2412,14 +2607,15 @@ mod tests {
                     _ => (next() % 2001) as f64 / 1000.0 - 1.0,
                 })
                 .collect();
-            let (changes, minima) = sample_masks(&g);
-            for j in 0..64 {
-                let change = j + 1 < n && (g[j] < 0.0) != (g[j + 1] < 0.0);
-                let minimum = j >= 1 && j + 1 < n && g[j].abs() < g[j - 1].abs() && g[j].abs() <= g[j + 1].abs();
-                assert_eq!(changes >> j & 1 == 1, change, "sign change at {j} of {g:?}");
-                assert_eq!(minima >> j & 1 == 1, minimum, "minimum at {j} of {g:?}");
-                changes_seen += usize::from(change);
-                minima_seen += usize::from(minimum);
+            for (changes, minima) in [sample_masks(&g), sample_masks_scalar(&g)] {
+                for j in 0..64 {
+                    let change = j + 1 < n && (g[j] < 0.0) != (g[j + 1] < 0.0);
+                    let minimum = j >= 1 && j + 1 < n && g[j].abs() < g[j - 1].abs() && g[j].abs() <= g[j + 1].abs();
+                    assert_eq!(changes >> j & 1 == 1, change, "sign change at {j} of {g:?}");
+                    assert_eq!(minima >> j & 1 == 1, minimum, "minimum at {j} of {g:?}");
+                    changes_seen += usize::from(change);
+                    minima_seen += usize::from(minimum);
+                }
             }
         }
         assert!(changes_seen > 10_000 && minima_seen > 10_000, "{changes_seen} changes, {minima_seen} minima");
@@ -2782,6 +2978,54 @@ mod tests {
     }
 
     #[test]
+    fn first_block_masses_are_the_rough_masses() {
+        // the rough masses the scan keeps from its first block, bit for bit against
+        // `Ray::rough_mass` of every ray that still holds that block's samples alone, on
+        // noise-limited and interference-limited positions, with and without NLoS
+        let corner = vec![[122.0, 137.0], [91.0, 109.4], [81.5, 140.3], [122.4, 0.4], [128.6, 5.0], [109.4, 26.3]];
+        let cluster = vec![[75.0, 75.0], [100.0, 75.0], [75.0, 104.0], [52.0, 75.0], [90.0, 92.0], [60.0, 58.0]];
+        let (mut kept, mut positive, mut grown) = (0, 0, 0);
+        // with a step of sigma / 5 the first block ends near 3 sigma: most rays grow past it
+        for (uav, sbs, nlos, per_sigma) in [
+            ([136.7, 142.4, 124.2], &corner, Some(10.0), SCAN_PER_SIGMA),
+            ([75.0, 75.0, 40.0], &cluster, None, SCAN_PER_SIGMA),
+            ([60.0, 70.0, 80.0], &corner, None, 5.0),
+            ([75.0, 75.0, 40.0], &cluster, Some(6.0), 5.0),
+        ] {
+            let sc = Scenario { nlos_loss_db: nlos, ..Scenario::default() };
+            let links = LinkSet::new(&sc, &job(uav, sbs.clone()).topology, None, Geometry::Exact3d).unwrap();
+            // the scan step and reach of a call
+            let (sigma, n_max) = (sc.sigma_theta_rad(), links.n_tx.iter().copied().max().unwrap());
+            let h = (2.0 / n_max as f64 / SCAN_PER_LOBE).min(sigma / per_sigma);
+            let r_limit = sigma * (-2.0 * (0.01f64 * 1e-12).ln()).sqrt();
+            let plan = Plan::new(&links, state_noise(&links), sigma, h, r_limit, 1e-2, 1e-12);
+            let stride = plan.records.stride();
+            for i in 0..links.m {
+                let dirs: Vec<(f64, f64)> =
+                    (0..64).map(|d| (d as f64 * PI / 32.0).sin_cos()).map(|(s, c)| (c, s)).collect();
+                let mut first = Vec::new();
+                let rays = scan(&plan, i, &dirs, [1e-3; 2], &mut vec![0; dirs.len()], &mut first);
+                for (ray, &(n, masses)) in rays.iter().zip(&first) {
+                    if n != ray.r.len() {
+                        grown += 1;
+                        continue;
+                    }
+                    for (c, mass) in masses.iter().enumerate().take(plan.nc) {
+                        assert_eq!(mass.to_bits(), ray.rough_mass(c, stride).to_bits(), "link {i} at {uav:?}");
+                        positive += usize::from(*mass > 0.0);
+                    }
+                    kept += 1;
+                }
+                recycle(rays);
+            }
+        }
+        assert!(
+            kept > 500 && positive > 100 && grown > 100,
+            "{kept} rays kept their first block's masses, {positive} positive, {grown} grew"
+        );
+    }
+
+    #[test]
     fn null_intervals_are_those_of_every_interferer() {
         // the (interval, interferer) pairs of the null search against the rule written out
         // (every interferer on every interval: an end a candidate, the interferer relevant at
@@ -2806,7 +3050,7 @@ mod tests {
             for i in 0..links.m {
                 let dirs: Vec<(f64, f64)> =
                     (0..64).map(|d| (d as f64 * PI / 32.0).sin_cos()).map(|(s, c)| (c, s)).collect();
-                let rays = scan(&plan, i, &dirs, [0.5; 2], &mut vec![0; dirs.len()]);
+                let rays = scan(&plan, i, &dirs, [0.5; 2], &mut vec![0; dirs.len()], &mut Vec::new());
                 let dominance = null_screen(&plan, i);
                 let tie = NULL_TIE * plan.noise[i];
                 let (mut at, mut pairs, mut forced) = (Vec::new(), Vec::new(), Vec::new());
@@ -3147,8 +3391,8 @@ mod scratch {
                         .remove(0);
                 lq.finish_round(r, &plan, 2, 10);
             }
-            let nroots: Vec<u32> = lq.rays.values().map(|r| r.roots[0]).collect();
-            let near = lq.rays.values().filter(|r| r.near_r[0] > 0.0).count();
+            let nroots: Vec<u32> = lq.rays.iter().map(|(_, r)| r).map(|r| r.roots[0]).collect();
+            let near = lq.rays.iter().map(|(_, r)| r).filter(|r| r.near_r[0] > 0.0).count();
             let per_ray = lq.link_evals() as f64 / lq.rays.len() as f64;
             println!("link {i}: q={:.5e} err={:.2e} dirs={} featured={} adaptive={} near={} maxroots={} evals/ray={per_ray:.1} rounds={}", lq.q[0], lq.err[0], lq.rays.len(), lq.featured, lq.leaves.is_some(), near, nroots.iter().max().unwrap(), lq.rounds);
         }
