@@ -129,6 +129,15 @@ fn chebyshev_u_lanes<const L: usize>(n: u32, x: &[f64; L]) -> [f64; L] {
     u
 }
 
+/// [`chebyshev_u_lanes`] for a constant `N`: the bits of `N` known when compiling, the ladder
+/// unrolls into straight code with its state in registers; the operations that reach the
+/// result are the same, in the same order (`1 * tt` at the first doubling folds to `tt`,
+/// which is exact, and the last `t`, which nothing reads, goes), so the same bits.
+#[inline(always)]
+fn chebyshev_u_const<const L: usize, const N: u32>(x: &[f64; L]) -> [f64; L] {
+    chebyshev_u_lanes(N, x)
+}
+
 /// Signed amplitude `D_N(pi cx) D_N(pi cy)` over a block of lanes, written so the
 /// compiler keeps every lane in vector registers. Its square is the power pattern;
 /// its sign flips across every null, which the quadrature uses to see null bands
@@ -144,14 +153,15 @@ pub fn amplitude_lanes<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64; L]) -> 
 }
 
 /// [`amplitude_lanes`] taken through the whole chain [`AMPLITUDE_SUB_LANES`] lanes at a
-/// time (the same bits lane by lane): the quadrature's kernels.
+/// time, the ladders of the default array size (`N = 20`) compiled for it (see
+/// [`amplitude_block_const_n`]); the same bits lane by lane: the quadrature's kernels.
 #[inline(always)]
 pub fn amplitude_lanes_in_parts<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64; L]) -> [f64; L] {
     if n <= 1 {
         return [1.0; L];
     }
     if L <= AMPLITUDE_SUB_LANES || L % AMPLITUDE_SUB_LANES != 0 {
-        return amplitude_block(n, cx, cy);
+        return amplitude_block_const_n(n, cx, cy);
     }
     let mut out = [0.0; L];
     for ((o, x), y) in out
@@ -161,7 +171,7 @@ pub fn amplitude_lanes_in_parts<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64
     {
         let part: &[f64; AMPLITUDE_SUB_LANES] = x.try_into().expect("a chunk of AMPLITUDE_SUB_LANES");
         let other: &[f64; AMPLITUDE_SUB_LANES] = y.try_into().expect("a chunk of AMPLITUDE_SUB_LANES");
-        o.copy_from_slice(&amplitude_block(n, part, other));
+        o.copy_from_slice(&amplitude_block_const_n(n, part, other));
     }
     out
 }
@@ -172,6 +182,31 @@ pub fn amplitude_lanes_in_parts<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64
 /// so the sub-blocks give the same bits. By instruction count (callgrind, the env flight's
 /// quadrature calls): 16 lanes -2.9 %, 8 lanes -1.3 %, 4 lanes +6 %.
 const AMPLITUDE_SUB_LANES: usize = 16;
+
+/// [`amplitude_block`], its ladders through [`chebyshev_u_const`] for the default array size
+/// (`N = 20`, the paper's; other sizes take the loop over the bits): the same bits. By
+/// instruction count (callgrind, the 200 bench positions at rtol 1e-2) -3.4 %: the loop
+/// over the bits costs a counter, a test and a reload of `-1` per doubling, and the first
+/// doubling's `1 * tt` and the last `t` are work.
+#[inline(always)]
+fn amplitude_block_const_n<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64; L]) -> [f64; L] {
+    let mut hx = [0.0; L];
+    let mut hy = [0.0; L];
+    for l in 0..L {
+        hx[l] = cos_half_pi_fused(cx[l]);
+        hy[l] = cos_half_pi_fused(cy[l]);
+    }
+    let (ux, uy) = match n {
+        20 => (chebyshev_u_const::<L, 20>(&hx), chebyshev_u_const::<L, 20>(&hy)),
+        _ => (chebyshev_u_lanes(n, &hx), chebyshev_u_lanes(n, &hy)),
+    };
+    let inv_n2 = 1.0 / (n as f64 * n as f64);
+    let mut out = [0.0; L];
+    for l in 0..L {
+        out[l] = ux[l] * uy[l] * inv_n2;
+    }
+    out
+}
 
 /// [`amplitude_lanes`] in one pass over all `L` lanes (`n >= 2`).
 #[inline(always)]
@@ -372,6 +407,34 @@ mod tests {
                     x[l],
                     ladder[l]
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn const_ladder_and_parts_are_the_ladder_bit_for_bit() {
+        // the quadrature's amplitudes (the ladder compiled for N = 20, blocks in parts) against
+        // the Monte Carlo's single pass, bit for bit, over cosines across [-1, 1] with the nulls,
+        // boresight and both signs, for every size up to 64 (20 takes the constant ladder)
+        let c = |k: usize| -1.0 + 2.0 * ((k * 7919) % 4001) as f64 / 4000.0;
+        let x: [f64; 32] = std::array::from_fn(|l| (FRAC_PI_2 * c(l)).cos());
+        let want = chebyshev_u_lanes(20, &x);
+        let got = chebyshev_u_const::<32, 20>(&x);
+        for l in 0..32 {
+            assert_eq!(got[l].to_bits(), want[l].to_bits(), "lane {l}");
+        }
+        for n in 1..=64u32 {
+            for shift in 0..50 {
+                let cx: [f64; 32] = std::array::from_fn(|l| c(l + 32 * shift));
+                let cy: [f64; 32] = std::array::from_fn(|l| c(l + 32 * shift + 1601));
+                let (one, parts) = (amplitude_lanes(n, &cx, &cy), amplitude_lanes_in_parts(n, &cx, &cy));
+                let small = amplitude_lanes_in_parts::<8>(n, cx[..8].try_into().unwrap(), cy[..8].try_into().unwrap());
+                for l in 0..32 {
+                    assert_eq!(parts[l].to_bits(), one[l].to_bits(), "n {n} lane {l}");
+                }
+                for l in 0..8 {
+                    assert_eq!(small[l].to_bits(), one[l].to_bits(), "n {n} lane {l} (8 lanes)");
+                }
             }
         }
     }
