@@ -176,12 +176,16 @@ pub fn amplitude_lanes_in_parts<const L: usize>(n: u32, cx: &[f64; L], cy: &[f64
     out
 }
 
-/// Lanes that [`amplitude_lanes_in_parts`] takes through the whole chain at a time: the ladder's
-/// four arrays of 16 lanes fill the 16 AVX2 registers, where those of a 32-lane block spill
-/// to the stack (loads and stores around the operations). Every lane is computed alone,
-/// so the sub-blocks give the same bits. By instruction count (callgrind, the env flight's
-/// quadrature calls): 16 lanes -2.9 %, 8 lanes -1.3 %, 4 lanes +6 %.
-const AMPLITUDE_SUB_LANES: usize = 16;
+/// Lanes that [`amplitude_lanes_in_parts`] takes through the whole chain at a time: with the
+/// ladder's loop over the bits, its four arrays of 16 lanes filled the 16 AVX2 registers
+/// (32 lanes spilled; by instruction count on the env flight's quadrature calls 16 lanes -2.9 %,
+/// 8 lanes -1.3 %, 4 lanes +6 % against one pass). With the ladder unrolled for `N = 20`
+/// ([`chebyshev_u_const`]) the two axes' straight code keeps more values live, and parts of
+/// 8 do best: 200 bench positions at rtol 1e-2, 472.1e6 instructions with 16, 468.4e6 with 8,
+/// 469.1e6 with one pass of 32; one-thread CPU time 0.98x that of 16-lane parts with the loop
+/// (16-lane parts with the unrolled ladder: 1.01x). Every lane is computed alone, so the
+/// sub-blocks give the same bits.
+const AMPLITUDE_SUB_LANES: usize = 8;
 
 /// [`amplitude_block`], its ladders through [`chebyshev_u_const`] for the default array size
 /// (`N = 20`, the paper's; other sizes take the loop over the bits): the same bits. By
