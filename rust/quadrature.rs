@@ -459,11 +459,19 @@ fn for_blocks<const L: usize>(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], emit:
     }
 }
 
-/// The points of `pts` that full blocks of `LANES` take; the rest go in blocks of
-/// [`SMALL_LANES`].
+/// Lanes of the last block of a pass when at most that many points are left after the
+/// blocks of [`SMALL_LANES`]: a pass of 1-4 points (or 8 k + 1..4) fills 4 lanes instead of 8.
+const TAIL_LANES: usize = 4;
+
+/// Where the blocks of `pts` change size: `pts[..bulk]` goes in full blocks of `LANES`,
+/// `pts[bulk..small]` in blocks of [`SMALL_LANES`], `pts[small..]` (at most [`TAIL_LANES`]
+/// points) in one block of `TAIL_LANES`.
 #[inline(always)]
-fn full_blocks(pts: &[[f64; 2]]) -> usize {
-    pts.len() - pts.len() % LANES
+fn block_split(pts: &[[f64; 2]]) -> (usize, usize) {
+    let bulk = pts.len() - pts.len() % LANES;
+    let rest = pts.len() - bulk;
+    let tail = if rest % SMALL_LANES <= TAIL_LANES { rest % SMALL_LANES } else { 0 };
+    (bulk, pts.len() - tail)
 }
 
 /// Writes the records of the `n` points of one block, the first at `out[0..]`.
@@ -513,10 +521,12 @@ dispatched! {
     /// `m` patterns per point.
     fn eval_link(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
         let shape = (plan.records.stride(), plan.links.m, plan.nc);
-        let bulk = full_blocks(pts);
+        let (bulk, small) = block_split(pts);
         let (head, rest) = out.split_at_mut(bulk * shape.0);
+        let (mid, tail) = rest.split_at_mut((small - bulk) * shape.0);
         for_blocks::<LANES>(plan, i, &pts[..bulk], &mut RecordsOut { out: head, shape });
-        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..], &mut RecordsOut { out: rest, shape });
+        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..small], &mut RecordsOut { out: mid, shape });
+        for_blocks::<TAIL_LANES>(plan, i, &pts[small..], &mut RecordsOut { out: tail, shape });
     }
 }
 
@@ -526,10 +536,12 @@ dispatched! {
     /// probe steps), without the amplitudes.
     fn eval_margins(plan: &Plan<'_>, i: usize, pts: &[[f64; 2]], out: &mut [f64]) {
         let nc = plan.nc;
-        let bulk = full_blocks(pts);
+        let (bulk, small) = block_split(pts);
         let (head, rest) = out.split_at_mut(bulk * (1 + nc));
+        let (mid, tail) = rest.split_at_mut((small - bulk) * (1 + nc));
         for_blocks::<LANES>(plan, i, &pts[..bulk], &mut MarginsOut { out: head, nc });
-        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..], &mut MarginsOut { out: rest, nc });
+        for_blocks::<SMALL_LANES>(plan, i, &pts[bulk..small], &mut MarginsOut { out: mid, nc });
+        for_blocks::<TAIL_LANES>(plan, i, &pts[small..], &mut MarginsOut { out: tail, nc });
     }
 }
 
@@ -2848,7 +2860,7 @@ mod tests {
         let plan = Plan::new(&links, state_noise(&links), sc.sigma_theta_rad(), 0.01, 0.2, 1e-2, 1e-12);
         let (stride, nc) = (plan.records.stride(), plan.nc);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        for n in [1usize, 5, 8, 9, 17, 31, 32, 33, 45, 64, 71] {
+        for n in [1usize, 3, 4, 5, 8, 9, 12, 13, 17, 31, 32, 33, 36, 45, 64, 71] {
             let pts: Vec<[f64; 2]> = (0..n)
                 .map(|k| {
                     let (r, w) = (0.004 * k as f64, 0.7 * k as f64);
