@@ -487,13 +487,34 @@ fn write_records<const L: usize>(
     tau: &[[f64; L]; 2],
 ) {
     let recs = &mut out[first * stride..(first + n) * stride];
-    // field by field: each loop a strided store of one lane array (short inner loops
-    // over the fields of a record cost more than the stores)
-    let fields = std::iter::once(phi).chain(&tau[..nc]).chain(&amp[..m]);
-    for (k, field) in fields.enumerate() {
-        for (rec, &x) in recs.chunks_exact_mut(stride).zip(field) {
+    // four fields at a time: each point's four values are adjacent in its record, one
+    // store of four where a field-by-field pass stores one value at a time
+    let mut fields: [&[f64; L]; 3 + STACK_LINKS] = [phi; 3 + STACK_LINKS];
+    let count = 1 + nc + m;
+    if count > fields.len() {
+        for (k, field) in std::iter::once(phi).chain(&tau[..nc]).chain(&amp[..m]).enumerate() {
+            for (rec, &x) in recs.chunks_exact_mut(stride).zip(field) {
+                rec[k] = x;
+            }
+        }
+        return;
+    }
+    for (slot, field) in fields.iter_mut().zip(std::iter::once(phi).chain(&tau[..nc]).chain(&amp[..m])) {
+        *slot = field;
+    }
+    let mut k = 0;
+    while k + 4 <= count {
+        let (a, b, c, d) = (fields[k], fields[k + 1], fields[k + 2], fields[k + 3]);
+        for (l, rec) in recs.chunks_exact_mut(stride).enumerate() {
+            rec[k..k + 4].copy_from_slice(&[a[l], b[l], c[l], d[l]]);
+        }
+        k += 4;
+    }
+    while k < count {
+        for (rec, &x) in recs.chunks_exact_mut(stride).zip(fields[k]) {
             rec[k] = x;
         }
+        k += 1;
     }
 }
 
