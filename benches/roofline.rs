@@ -76,8 +76,11 @@ mod peak {
     use std::arch::x86_64::*;
 
     /// Independent accumulator chains: more than FMA latency x ports (4 x 2), so the loop is
-    /// bound by throughput.
+    /// bound by throughput. AVX-512 has 32 vector registers.
     const CHAINS: usize = 16;
+    /// AVX2 has 16: 16 chains and the two operands spill (a load and a store every few
+    /// FMAs, which halved the measured peak); 12 chains and the two fit.
+    const CHAINS256: usize = 12;
 
     /// `iters x CHAINS` 512-bit FMAs (8 doubles each); returns a sum so nothing is elided.
     #[target_feature(enable = "avx512f,fma")]
@@ -96,11 +99,11 @@ mod peak {
         _mm512_reduce_add_pd(s)
     }
 
-    /// The same with 256-bit FMAs (4 doubles each).
+    /// `iters x CHAINS256` 256-bit FMAs (4 doubles each).
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn fma256(iters: u64, a: f64, b: f64) -> f64 {
         let (va, vb) = (_mm256_set1_pd(a), _mm256_set1_pd(b));
-        let mut acc = [_mm256_set1_pd(1.0); CHAINS];
+        let mut acc = [_mm256_set1_pd(1.0); CHAINS256];
         for _ in 0..iters {
             for x in acc.iter_mut() {
                 *x = _mm256_fmadd_pd(*x, va, vb);
@@ -117,7 +120,8 @@ mod peak {
 
     pub const LANES512: u64 = 8;
     pub const LANES256: u64 = 4;
-    pub const FMAS_PER_ITER: u64 = CHAINS as u64;
+    pub const FMAS_PER_ITER512: u64 = CHAINS as u64;
+    pub const FMAS_PER_ITER256: u64 = CHAINS256 as u64;
 }
 
 /// Best of `repeats` wall times of `f`, s.
@@ -148,9 +152,9 @@ fn main() {
     let peak_core = {
         let iters = 20_000_000u64;
         let mut peaks = Vec::new();
-        for (name, lanes, feature) in [
-            ("AVX-512 (8 doubles)", peak::LANES512, is_x86_feature_detected!("avx512f")),
-            ("AVX2 (4 doubles)", peak::LANES256, is_x86_feature_detected!("avx2")),
+        for (name, lanes, fmas_per_iter, feature) in [
+            ("AVX-512 (8 doubles)", peak::LANES512, peak::FMAS_PER_ITER512, is_x86_feature_detected!("avx512f")),
+            ("AVX2 (4 doubles)", peak::LANES256, peak::FMAS_PER_ITER256, is_x86_feature_detected!("avx2")),
         ] {
             if !feature || !is_x86_feature_detected!("fma") {
                 continue;
@@ -165,7 +169,7 @@ fn main() {
             let t = best_of(5, || {
                 black_box(run(iters));
             });
-            let flops = (iters * peak::FMAS_PER_ITER * lanes * 2) as f64;
+            let flops = (iters * fmas_per_iter * lanes * 2) as f64;
             let gflops = flops / t / 1e9;
             // both cores at once: one thread each
             let t2 = best_of(3, || {
@@ -178,7 +182,7 @@ fn main() {
             let gflops_all = cores as f64 * flops / t2 / 1e9;
             println!(
                 "peak {name}: {gflops:7.1} GFLOP/s on one core ({:.2} FMAs a ns), {gflops_all:7.1} GFLOP/s on {cores}",
-                (iters * peak::FMAS_PER_ITER) as f64 / t / 1e9
+                (iters * fmas_per_iter) as f64 / t / 1e9
             );
             peaks.push((gflops, gflops_all));
         }
