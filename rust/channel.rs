@@ -219,7 +219,7 @@ impl LinkSet {
     #[inline(always)]
     pub fn block_powers(&self, f: &FluctuationBlock, signal: &mut [[f64; LANES]], interference: &mut [[f64; LANES]]) {
         for i in 0..self.m {
-            (signal[i], interference[i]) = self.link_powers(i, f);
+            (signal[i], interference[i]) = self.link_powers_with::<LANES, true>(i, f);
         }
     }
 
@@ -229,13 +229,25 @@ impl LinkSet {
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
     pub fn link_powers(&self, i: usize, f: &FluctuationBlock) -> ([f64; LANES], [f64; LANES]) {
-        let mut sig = [0.0; LANES];
-        let mut int = [0.0; LANES];
+        self.link_powers_with::<LANES, false>(i, f)
+    }
+
+    /// [`Self::link_powers`] for a block of any `L` lanes, its amplitudes through
+    /// [`amplitude_lanes_in_parts`] when `PARTS` (the same bits lane by lane either way).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
+    pub fn link_powers_with<const L: usize, const PARTS: bool>(
+        &self,
+        i: usize,
+        f: &FluctuationBlock<L>,
+    ) -> ([f64; L], [f64; L]) {
+        let mut sig = [0.0; L];
+        let mut int = [0.0; L];
         let target = self.target(i, f);
         for j in 0..self.m {
-            let a = self.amplitude::<LANES, false>(i, j, f, &target);
-            let mut g = [0.0; LANES];
-            for l in 0..LANES {
+            let a = self.amplitude::<L, PARTS>(i, j, f, &target);
+            let mut g = [0.0; L];
+            for l in 0..L {
                 g[l] = a[l] * a[l];
             }
             accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
@@ -370,13 +382,13 @@ impl LinkSet {
 }
 
 #[inline(always)]
-fn accumulate(desired: bool, weight: f64, g: &[f64; LANES], sig: &mut [f64; LANES], int: &mut [f64; LANES]) {
+fn accumulate<const L: usize>(desired: bool, weight: f64, g: &[f64; L], sig: &mut [f64; L], int: &mut [f64; L]) {
     if desired {
-        for l in 0..LANES {
+        for l in 0..L {
             sig[l] = weight * g[l];
         }
     } else {
-        for l in 0..LANES {
+        for l in 0..L {
             int[l] = weight.mul_add(g[l], int[l]);
         }
     }

@@ -11,7 +11,6 @@ use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use crate::antenna::LANES;
 use crate::cancel::Cancel;
 use crate::channel::{FluctuationBlock, LinkSet};
 use crate::error::{CoreError, Result};
@@ -21,8 +20,12 @@ use crate::scenario::{Geometry, Scenario};
 use crate::simd::dispatched;
 use crate::trig::sin_cos_turn;
 
-/// Draws per reproducible chunk (a multiple of `LANES`).
+/// Draws per reproducible chunk (a multiple of `LANES` and of [`MC_LANES`]).
 pub const CHUNK: usize = 4096;
+/// Lanes of the Monte Carlo's kernel blocks: the amplitude chain's arrays of 16 lanes fit
+/// AVX2's 16 registers, where those of 32 spill. Every lane is computed alone and the
+/// counts are integers, so the block size does not change a bit of the result.
+const MC_LANES: usize = 16;
 /// Largest sample count accepted in one call.
 pub const MAX_SAMPLES: u64 = 1 << 36;
 
@@ -108,12 +111,12 @@ dispatched! {
 
 dispatched! {
     /// The draws as blocks of lanes, ready for the SINR kernel.
-    fn angle_blocks(tx: &[f64], ty: &[f64]) -> Vec<FluctuationBlock> {
+    fn angle_blocks(tx: &[f64], ty: &[f64]) -> Vec<FluctuationBlock<MC_LANES>> {
         // a plain loop: an iterator's collect would be a function of its own, built
         // without the variant's vector unit
-        let mut blocks = Vec::with_capacity(tx.len().div_ceil(LANES));
-        for s in (0..tx.len()).step_by(LANES) {
-            let e = (s + LANES).min(tx.len());
+        let mut blocks = Vec::with_capacity(tx.len().div_ceil(MC_LANES));
+        for s in (0..tx.len()).step_by(MC_LANES) {
+            let e = (s + MC_LANES).min(tx.len());
             blocks.push(FluctuationBlock::from_angles(&tx[s..e], &ty[s..e]));
         }
         blocks
@@ -167,7 +170,7 @@ fn chunk_len(samples: u64, chunk: u64) -> usize {
 
 /// A chunk's draws as blocks of lanes, ready for the SINR kernel.
 struct ChunkBlocks {
-    blocks: Vec<FluctuationBlock>,
+    blocks: Vec<FluctuationBlock<MC_LANES>>,
     len: usize,
 }
 
@@ -205,25 +208,23 @@ dispatched! {
     fn count_chunk(links: &LinkSet, chunk: &ChunkBlocks) -> Counts {
         let m = links.m;
         let mut c = Counts::zero(m);
-        let mut sig = vec![[0.0; LANES]; m];
-        let mut int = vec![[0.0; LANES]; m];
         let nlos_factor = links.nlos_noise_factor;
+        let th = links.gamma_th;
         for (b, block) in chunk.blocks.iter().enumerate() {
-            let valid = (chunk.len - b * LANES).min(LANES);
-            links.block_powers(block, &mut sig, &mut int);
+            let valid = (chunk.len - b * MC_LANES).min(MC_LANES);
             for i in 0..m {
-                let th = links.gamma_th;
+                let (sig, int) = links.link_powers_with::<MC_LANES, false>(i, block);
                 let noise = links.noise_los[i];
                 // gamma < th  <=>  S < th (I + N): no division on the hot path. Lanes past
                 // `valid` (the chunk's last block only) count nothing; the masks keep the
                 // loops the same length for every block, so they vectorise.
                 let (mut los, mut nlos, mut both) = (0u64, 0u64, 0u64);
-                for l in 0..LANES {
+                for l in 0..MC_LANES {
                     let inside = l < valid;
-                    let out_los = inside & (sig[i][l] < th * (int[i][l] + noise));
+                    let out_los = inside & (sig[l] < th * (int[l] + noise));
                     los += out_los as u64;
                     if let Some(f) = nlos_factor {
-                        let out_nlos = inside & (sig[i][l] < th * (int[i][l] + noise * f));
+                        let out_nlos = inside & (sig[l] < th * (int[l] + noise * f));
                         nlos += out_nlos as u64;
                         both += (out_los & out_nlos) as u64;
                     }
