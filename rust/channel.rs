@@ -7,6 +7,7 @@ use std::f64::consts::{FRAC_PI_4, PI};
 use crate::antenna::{amplitude_lanes, amplitude_lanes_in_parts, g0, LANES};
 use crate::error::{CoreError, Result};
 use crate::geometry::{panel_frame, Topology};
+use crate::mc_amplitude::{amplitude_doubled, amplitude_scale};
 use crate::scenario::{Geometry, Scenario};
 use crate::trig::{sin_cos, sin_cos_quarter};
 
@@ -110,6 +111,8 @@ pub struct LinkSet {
     pub n_tx: Vec<u32>,
     /// `P_t,j G0(N_u,j)`: what antenna j radiates toward its pattern maximum.
     pub tx_weight: Vec<f64>,
+    /// `1/(4 N_j^2)` of antenna j, the Monte Carlo's amplitude scale ([`amplitude_scale`]).
+    pub amplitude_scale: Vec<f64>,
     /// `sigma_N^2 / (G0(N_s,i) g_i)`: noise referred to the transmit side of link i.
     pub noise_los: Vec<f64>,
     /// `10^(L_NLoS/10)`, the NLoS noise multiplier; `None` when NLoS is blocked.
@@ -196,6 +199,7 @@ impl LinkSet {
         Ok(LinkSet {
             m,
             geometry,
+            amplitude_scale: n_tx.iter().map(|&n| amplitude_scale(n)).collect(),
             n_tx,
             tx_weight,
             noise_los,
@@ -246,6 +250,46 @@ impl LinkSet {
         let target = self.target(i, f);
         for j in 0..self.m {
             let a = self.amplitude::<L, PARTS>(i, j, f, &target);
+            let mut g = [0.0; L];
+            for l in 0..L {
+                g[l] = a[l] * a[l];
+            }
+            accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+        }
+        (sig, int)
+    }
+
+    /// The Monte Carlo's [`Self::link_powers_with`]: the same bits lane by lane, the
+    /// amplitudes by [`amplitude_doubled`] (its ladder carried doubled, the scale `1/(4 N^2)`
+    /// of every antenna taken from [`Self::amplitude_scale`] instead of a division a pair).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
+    pub fn link_powers_doubled<const L: usize>(&self, i: usize, f: &FluctuationBlock<L>) -> ([f64; L], [f64; L]) {
+        let mut sig = [0.0; L];
+        let mut int = [0.0; L];
+        let w = self.target(i, f);
+        for j in 0..self.m {
+            // the direction cosines of `Self::amplitude`, the same operations
+            let mut cx = [0.0; L];
+            let mut cy = [0.0; L];
+            match self.geometry {
+                Geometry::Exact3d => {
+                    let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
+                    for l in 0..L {
+                        cx[l] = w[2][l].mul_add(ax[2], w[1][l].mul_add(ax[1], w[0][l] * ax[0]));
+                        cy[l] = w[2][l].mul_add(ay[2], w[1][l].mul_add(ay[1], w[0][l] * ay[0]));
+                    }
+                }
+                Geometry::Paper => {
+                    let k = i * self.m + j;
+                    let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
+                    for l in 0..L {
+                        cx[l] = stx.mul_add(f.cos_x[l], ctx * f.sin_x[l]);
+                        cy[l] = sty.mul_add(f.cos_y[l], cty * f.sin_y[l]);
+                    }
+                }
+            }
+            let a = amplitude_doubled(self.n_tx[j], self.amplitude_scale[j], &cx, &cy);
             let mut g = [0.0; L];
             for l in 0..L {
                 g[l] = a[l] * a[l];

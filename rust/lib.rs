@@ -11,6 +11,7 @@ pub mod error;
 pub mod geometry;
 pub mod hover_decision;
 pub mod hover_value;
+pub mod mc_amplitude;
 pub mod memory;
 pub mod motion;
 pub mod outage;

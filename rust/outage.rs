@@ -213,7 +213,7 @@ dispatched! {
         for (b, block) in chunk.blocks.iter().enumerate() {
             let valid = (chunk.len - b * MC_LANES).min(MC_LANES);
             for i in 0..m {
-                let (sig, int) = links.link_powers_with::<MC_LANES, false>(i, block);
+                let (sig, int) = links.link_powers_doubled::<MC_LANES>(i, block);
                 let noise = links.noise_los[i];
                 // gamma < th  <=>  S < th (I + N): no division on the hot path. Lanes past
                 // `valid` (the chunk's last block only) count nothing; the masks keep the
