@@ -21,6 +21,16 @@ use crate::antenna::cos_half_pi_fused;
 /// and one fused multiply-add and the add before it is gone.
 #[inline(always)]
 fn chebyshev_u_doubled<const L: usize>(n: u32, x: &[f64; L]) -> [f64; L] {
+    // the default arrays' N as a constant: the ladder unrolled, its steps fixed
+    if n == 20 {
+        ladder(20, x)
+    } else {
+        ladder(n, x)
+    }
+}
+
+#[inline(always)]
+fn ladder<const L: usize>(n: u32, x: &[f64; L]) -> [f64; L] {
     // `s = 1 - x^2` as in the plain ladder; `T_1 = x` and `U_0 = 1` doubled
     let mut s = [0.0; L];
     let mut tt = [0.0; L];
