@@ -14,6 +14,7 @@
 use std::hint::black_box;
 use std::time::Instant;
 
+use _core::mc_amplitude::UNROLLED_N;
 use _core::outage::{fluctuation_samples, outage, Job, McOptions};
 use _core::{Geometry, Scenario, Topology};
 
@@ -23,16 +24,21 @@ fn six_links() -> Job {
     Job { topology: Topology::new([75.0, 75.0, 80.0], sbs).unwrap(), antennas: None }
 }
 
-/// Flops of `chebyshev_u_lanes(n)` per lane (rust/antenna.rs): `s = 1 - x^2` (one FMA), then per
-/// bit below the leading one a doubling (`t + t`, `u * tt`, one FMA: 4 flops) and, where the
-/// bit is set, a step (a multiply and two FMAs: 5 flops).
+/// Flops of the Monte Carlo's ladder for `n` per lane (rust/mc_amplitude.rs, carried doubled):
+/// `s = 1 - x^2` (one FMA) and `TT = x + x` (an add), then per bit below the leading one a
+/// doubling (`UU * TT` or, the first, `TT + TT`, and one FMA: 3 flops) and, where the bit is
+/// set, a step (a multiply and two FMAs: 5 flops). For `UNROLLED_N` the ladder is unrolled and
+/// the last doubling's FMA, dead when the last bit is 0, is dropped.
 fn chebyshev_flops(n: u32) -> u64 {
-    let mut f = 2;
+    let mut f = 3;
     for bit in (0..31 - n.leading_zeros()).rev() {
-        f += 4;
+        f += 3;
         if (n >> bit) & 1 == 1 {
             f += 5;
         }
+    }
+    if n == UNROLLED_N && n & 1 == 0 {
+        f -= 2;
     }
     f
 }
@@ -45,10 +51,11 @@ fn chebyshev_flops(n: u32) -> u64 {
 ///   block's two `sin_cos_quarter` 68: 114.
 /// - per link (`target`, the rotated direction): 4 FMAs and 4 multiplies, 12; the test
 ///   `S < th (I + N)`: 2.
-/// - per pair (`amplitude`): direction cosines 2 x (1 multiply + 2 FMAs) = 10;
-///   `cos_half_pi_fused` 2 x (1 + 10 FMAs) = 42; `chebyshev_u_lanes` twice; the product and
-///   1/N^2 2; the square 1; `accumulate` an FMA (2) for interference, a multiply (1) for the
-///   signal.
+/// - per pair (`link_powers_doubled`): direction cosines 2 x (1 multiply + 2 FMAs) = 10;
+///   `cos_half_pi_fused` 2 x (1 + 10 FMAs) = 42; the ladder twice; the product and the scale
+///   1/(4 N^2) 2; the square 1; `accumulate` an FMA (2) for interference, a multiply (1) for
+///   the signal. (The plain ladder of rust/antenna.rs, which the Monte Carlo took before,
+///   costs 4 flops a doubling and 2 at the start: 3900 flops a draw for six links, N = 20.)
 struct Flops {
     draw: u64,
     per_link: u64,

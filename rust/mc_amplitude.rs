@@ -16,14 +16,18 @@
 
 use crate::antenna::cos_half_pi_fused;
 
+/// The array side whose ladder is compiled for it (the default scenario's): unrolled, its
+/// steps fixed and its last doubling's dead `T` dropped by the compiler.
+pub const UNROLLED_N: u32 = 20;
+
 /// `2 U_{n-1}(x)` for every lane, `n >= 2`: [`crate::antenna`]'s binary ladder on
 /// `(T_k, U_{k-1})` with both carried doubled (module doc), so a doubling is a multiply
 /// and one fused multiply-add and the add before it is gone.
 #[inline(always)]
 fn chebyshev_u_doubled<const L: usize>(n: u32, x: &[f64; L]) -> [f64; L] {
     // the default arrays' N as a constant: the ladder unrolled, its steps fixed
-    if n == 20 {
-        ladder(20, x)
+    if n == UNROLLED_N {
+        ladder(UNROLLED_N, x)
     } else {
         ladder(n, x)
     }
