@@ -470,6 +470,39 @@ mod tests {
     }
 
     #[test]
+    fn monte_carlo_powers_are_the_plain_powers_bits() {
+        // link_powers_doubled (the MC's 16-lane path, its ladder doubled) against link_powers
+        // (32 lanes, the plain ladder) in both geometries, for N = 20 (the unrolled ladder)
+        // and other sides (the loop), on fluctuations up to 0.6 rad
+        let topo =
+            Topology::new([70.0, 60.0, 90.0], vec![[10.0, 20.0], [120.0, 80.0], [75.0, 66.0], [70.0, 140.0]]).unwrap();
+        for (n, geometry) in
+            [(20, Geometry::Exact3d), (20, Geometry::Paper), (7, Geometry::Exact3d), (33, Geometry::Paper)]
+        {
+            let sc = Scenario { n_uav: vec![n; 6], ..Scenario::default() };
+            let links = LinkSet::new(&sc, &topo, None, geometry).unwrap();
+            let tx: Vec<f64> = (0..LANES).map(|l| 0.6 * (l as f64 * 0.77).sin()).collect();
+            let ty: Vec<f64> = (0..LANES).map(|l| 0.6 * (l as f64 * 1.31 + 0.2).cos()).collect();
+            let wide = FluctuationBlock::<LANES>::from_angles(&tx, &ty);
+            for half in 0..2 {
+                let part = FluctuationBlock::<16>::from_angles(&tx[16 * half..], &ty[16 * half..]);
+                for i in 0..topo.len() {
+                    let (s32, i32) = links.link_powers(i, &wide);
+                    let (s16, i16) = links.link_powers_doubled(i, &part);
+                    for l in 0..16 {
+                        let k = 16 * half + l;
+                        assert_eq!(
+                            (s16[l].to_bits(), i16[l].to_bits()),
+                            (s32[k].to_bits(), i32[k].to_bits()),
+                            "N = {n}, {geometry:?}, link {i}, lane {k}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     #[allow(clippy::needless_range_loop)] // (i, j) index several tables in lock-step
     fn direction_cosines_move_by_at_most_the_fluctuation() {
         // What the quadrature's certified disc rests on: under Theta every direction cosine
