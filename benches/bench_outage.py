@@ -9,7 +9,7 @@ release build (`make bench` or `maturin develop --release`):
 The two are timed alternately (Rust, numpy, Rust, ...) and each keeps its fastest call:
 on a shared machine most calls include time the process was not running, and the
 alternation gives both the same chances. The ratio is printed for the Rust core on every
-core (its default; numpy is single-threaded) and, from a second process with
+core (its default; numpy is single-threaded, OpenBLAS held to one thread) and, from a second process with
 ``RAYON_NUM_THREADS=1``, on one thread: the per-core ratio, which a busy second core does
 not change. The load average is printed with the numbers.
 """
@@ -21,6 +21,13 @@ import os
 import subprocess
 import sys
 import time
+
+# One OpenBLAS thread: the reference is single-threaded numpy, and its batched matmuls gain
+# nothing from more (504.97 and 495.57 ms against 492.46 and 511.26 in one sitting), but after
+# each of them OpenBLAS's idle workers spin on a core for a while, which the Rust call timed
+# next then lacks (two Rust threads, 7.96 and 9.40 ms against 9.91 and 10.72). Set before numpy
+# is imported; the one-thread second process inherits it.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
