@@ -7,6 +7,7 @@ use std::f64::consts::{FRAC_PI_4, PI};
 use crate::antenna::{amplitude_lanes, amplitude_lanes_in_parts, g0, LANES};
 use crate::error::{CoreError, Result};
 use crate::geometry::{panel_frame, Topology};
+use crate::mc_amplitude::{amplitude_doubled, amplitude_scale};
 use crate::scenario::{Geometry, Scenario};
 use crate::trig::{sin_cos, sin_cos_quarter};
 
@@ -110,6 +111,8 @@ pub struct LinkSet {
     pub n_tx: Vec<u32>,
     /// `P_t,j G0(N_u,j)`: what antenna j radiates toward its pattern maximum.
     pub tx_weight: Vec<f64>,
+    /// `1/(4 N_j^2)` of antenna j, the Monte Carlo's amplitude scale ([`amplitude_scale`]).
+    pub amplitude_scale: Vec<f64>,
     /// `sigma_N^2 / (G0(N_s,i) g_i)`: noise referred to the transmit side of link i.
     pub noise_los: Vec<f64>,
     /// `10^(L_NLoS/10)`, the NLoS noise multiplier; `None` when NLoS is blocked.
@@ -196,6 +199,7 @@ impl LinkSet {
         Ok(LinkSet {
             m,
             geometry,
+            amplitude_scale: n_tx.iter().map(|&n| amplitude_scale(n)).collect(),
             n_tx,
             tx_weight,
             noise_los,
@@ -219,7 +223,7 @@ impl LinkSet {
     #[inline(always)]
     pub fn block_powers(&self, f: &FluctuationBlock, signal: &mut [[f64; LANES]], interference: &mut [[f64; LANES]]) {
         for i in 0..self.m {
-            (signal[i], interference[i]) = self.link_powers(i, f);
+            (signal[i], interference[i]) = self.link_powers_with::<LANES, true>(i, f);
         }
     }
 
@@ -229,13 +233,65 @@ impl LinkSet {
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
     pub fn link_powers(&self, i: usize, f: &FluctuationBlock) -> ([f64; LANES], [f64; LANES]) {
-        let mut sig = [0.0; LANES];
-        let mut int = [0.0; LANES];
+        self.link_powers_with::<LANES, false>(i, f)
+    }
+
+    /// [`Self::link_powers`] for a block of any `L` lanes, its amplitudes through
+    /// [`amplitude_lanes_in_parts`] when `PARTS` (the same bits lane by lane either way).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
+    pub fn link_powers_with<const L: usize, const PARTS: bool>(
+        &self,
+        i: usize,
+        f: &FluctuationBlock<L>,
+    ) -> ([f64; L], [f64; L]) {
+        let mut sig = [0.0; L];
+        let mut int = [0.0; L];
         let target = self.target(i, f);
         for j in 0..self.m {
-            let a = self.amplitude::<LANES, false>(i, j, f, &target);
-            let mut g = [0.0; LANES];
-            for l in 0..LANES {
+            let a = self.amplitude::<L, PARTS>(i, j, f, &target);
+            let mut g = [0.0; L];
+            for l in 0..L {
+                g[l] = a[l] * a[l];
+            }
+            accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
+        }
+        (sig, int)
+    }
+
+    /// The Monte Carlo's [`Self::link_powers_with`]: the same bits lane by lane, the
+    /// amplitudes by [`amplitude_doubled`] (its ladder carried doubled, the scale `1/(4 N^2)`
+    /// of every antenna taken from [`Self::amplitude_scale`] instead of a division a pair).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lane `l` indexes several arrays in lock-step, as the vectoriser wants
+    pub fn link_powers_doubled<const L: usize>(&self, i: usize, f: &FluctuationBlock<L>) -> ([f64; L], [f64; L]) {
+        let mut sig = [0.0; L];
+        let mut int = [0.0; L];
+        let w = self.target(i, f);
+        for j in 0..self.m {
+            // the direction cosines of `Self::amplitude`, the same operations
+            let mut cx = [0.0; L];
+            let mut cy = [0.0; L];
+            match self.geometry {
+                Geometry::Exact3d => {
+                    let (ax, ay) = (self.axis_x[j], self.axis_y[j]);
+                    for l in 0..L {
+                        cx[l] = w[2][l].mul_add(ax[2], w[1][l].mul_add(ax[1], w[0][l] * ax[0]));
+                        cy[l] = w[2][l].mul_add(ay[2], w[1][l].mul_add(ay[1], w[0][l] * ay[0]));
+                    }
+                }
+                Geometry::Paper => {
+                    let k = i * self.m + j;
+                    let (stx, ctx, sty, cty) = (self.sin_tx[k], self.cos_tx[k], self.sin_ty[k], self.cos_ty[k]);
+                    for l in 0..L {
+                        cx[l] = stx.mul_add(f.cos_x[l], ctx * f.sin_x[l]);
+                        cy[l] = sty.mul_add(f.cos_y[l], cty * f.sin_y[l]);
+                    }
+                }
+            }
+            let a = amplitude_doubled(self.n_tx[j], self.amplitude_scale[j], &cx, &cy);
+            let mut g = [0.0; L];
+            for l in 0..L {
                 g[l] = a[l] * a[l];
             }
             accumulate(i == j, self.tx_weight[j], &g, &mut sig, &mut int);
@@ -370,13 +426,13 @@ impl LinkSet {
 }
 
 #[inline(always)]
-fn accumulate(desired: bool, weight: f64, g: &[f64; LANES], sig: &mut [f64; LANES], int: &mut [f64; LANES]) {
+fn accumulate<const L: usize>(desired: bool, weight: f64, g: &[f64; L], sig: &mut [f64; L], int: &mut [f64; L]) {
     if desired {
-        for l in 0..LANES {
+        for l in 0..L {
             sig[l] = weight * g[l];
         }
     } else {
-        for l in 0..LANES {
+        for l in 0..L {
             int[l] = weight.mul_add(g[l], int[l]);
         }
     }
@@ -409,6 +465,39 @@ mod tests {
                 let int: f64 = (0..3).filter(|&j| j != i).map(|j| links.tx_weight[j] * gain(j)).sum();
                 let want = sig / (int + links.noise_los[i]);
                 assert!(((s[k * 3 + i] - want) / want).abs() < 1e-10, "k={k} i={i}");
+            }
+        }
+    }
+
+    #[test]
+    fn monte_carlo_powers_are_the_plain_powers_bits() {
+        // link_powers_doubled (the MC's 16-lane path, its ladder doubled) against link_powers
+        // (32 lanes, the plain ladder) in both geometries, for N = 20 (the unrolled ladder)
+        // and other sides (the loop), on fluctuations up to 0.6 rad
+        let topo =
+            Topology::new([70.0, 60.0, 90.0], vec![[10.0, 20.0], [120.0, 80.0], [75.0, 66.0], [70.0, 140.0]]).unwrap();
+        for (n, geometry) in
+            [(20, Geometry::Exact3d), (20, Geometry::Paper), (7, Geometry::Exact3d), (33, Geometry::Paper)]
+        {
+            let sc = Scenario { n_uav: vec![n; 6], ..Scenario::default() };
+            let links = LinkSet::new(&sc, &topo, None, geometry).unwrap();
+            let tx: Vec<f64> = (0..LANES).map(|l| 0.6 * (l as f64 * 0.77).sin()).collect();
+            let ty: Vec<f64> = (0..LANES).map(|l| 0.6 * (l as f64 * 1.31 + 0.2).cos()).collect();
+            let wide = FluctuationBlock::<LANES>::from_angles(&tx, &ty);
+            for half in 0..2 {
+                let part = FluctuationBlock::<16>::from_angles(&tx[16 * half..], &ty[16 * half..]);
+                for i in 0..topo.len() {
+                    let (s32, i32) = links.link_powers(i, &wide);
+                    let (s16, i16) = links.link_powers_doubled(i, &part);
+                    for l in 0..16 {
+                        let k = 16 * half + l;
+                        assert_eq!(
+                            (s16[l].to_bits(), i16[l].to_bits()),
+                            (s32[k].to_bits(), i32[k].to_bits()),
+                            "N = {n}, {geometry:?}, link {i}, lane {k}"
+                        );
+                    }
+                }
             }
         }
     }
