@@ -7,6 +7,8 @@
 //! whatever the number of threads. The same seed at two positions uses the same
 //! fluctuation draws (common random numbers).
 
+use std::sync::Mutex;
+
 use rand_chacha::rand_core::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -16,6 +18,7 @@ use crate::channel::{FluctuationBlock, LinkSet};
 use crate::error::{CoreError, Result};
 use crate::geometry::Topology;
 use crate::memory;
+use crate::region::Region;
 use crate::scenario::{Geometry, Scenario};
 use crate::simd::dispatched;
 use crate::trig::sin_cos_turn;
@@ -292,23 +295,7 @@ pub fn outage_batch_with_cancel(
     opts: &McOptions,
     cancel: &Cancel,
 ) -> Result<Vec<OutageEstimate>> {
-    check_options(sc, opts)?;
-    let m_max = jobs.iter().map(|j| j.topology.len()).max().unwrap_or(0);
-    memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(m_max))?;
-    let links: Vec<LinkSet> = jobs
-        .iter()
-        .enumerate()
-        .map(|(k, j)| {
-            cancel.check()?;
-            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry).map_err(|e| {
-                if jobs.len() > 1 {
-                    CoreError::Invalid(format!("job {k}: {e}"))
-                } else {
-                    e
-                }
-            })
-        })
-        .collect::<Result<_>>()?;
+    let links = link_sets(sc, jobs, opts, cancel)?;
     let sigma = sc.sigma_theta_rad();
     let n_chunks = opts.samples.div_ceil(CHUNK as u64);
     // Draw each chunk once and share it across jobs when that fits in memory
@@ -344,6 +331,53 @@ pub fn outage_batch_with_cancel(
         })
         .collect::<Result<_>>()?;
     Ok(links.iter().zip(&totals).map(|(l, total)| finish(l, total, opts.samples)).collect())
+}
+
+/// The options checked and every job's link set (errors name the job in a batch).
+fn link_sets(sc: &Scenario, jobs: &[Job], opts: &McOptions, cancel: &Cancel) -> Result<Vec<LinkSet>> {
+    check_options(sc, opts)?;
+    let m_max = jobs.iter().map(|j| j.topology.len()).max().unwrap_or(0);
+    memory::check("jobs", jobs.len(), jobs.len() as f64 * memory::job_bytes(m_max))?;
+    jobs.iter()
+        .enumerate()
+        .map(|(k, j)| {
+            cancel.check()?;
+            LinkSet::new(sc, &j.topology, j.antennas.as_deref(), opts.geometry).map_err(|e| {
+                if jobs.len() > 1 {
+                    CoreError::Invalid(format!("job {k}: {e}"))
+                } else {
+                    e
+                }
+            })
+        })
+        .collect()
+}
+
+/// [`outage`] computed by the calling thread in `region`, whose helpers take chunks too:
+/// the caller starts at once instead of waking a worker and sleeping until the pool is
+/// done, and a call of one chunk (4096 draws) needs no other thread at all. The counts
+/// are integers, added in whatever order the chunks finish: the same bits as [`outage`].
+pub fn outage_in(
+    sc: &Scenario,
+    job: &Job,
+    opts: &McOptions,
+    cancel: &Cancel,
+    region: &Region<'_>,
+) -> Result<OutageEstimate> {
+    let links = link_sets(sc, std::slice::from_ref(job), opts, cancel)?.remove(0);
+    let sigma = sc.sigma_theta_rad();
+    let total = Mutex::new(Counts::zero(links.m));
+    let n_chunks = opts.samples.div_ceil(CHUNK as u64) as usize;
+    region.for_each(n_chunks, &|c| {
+        if cancel.is_cancelled() {
+            return;
+        }
+        let counts =
+            count_chunk(&links, &ChunkBlocks::draw(sigma, opts.seed, c as u64, chunk_len(opts.samples, c as u64)));
+        total.lock().unwrap_or_else(|e| e.into_inner()).add(&counts);
+    });
+    cancel.check()?;
+    Ok(finish(&links, &total.into_inner().unwrap_or_else(|e| e.into_inner()), opts.samples))
 }
 
 #[cfg(test)]
@@ -397,6 +431,42 @@ mod tests {
         let batch = outage_batch(&sc, &jobs, &opts).unwrap();
         for (j, b) in jobs.iter().zip(&batch) {
             assert_eq!(&outage(&sc, j, &opts).unwrap(), b);
+        }
+    }
+
+    #[test]
+    fn a_call_in_a_region_equals_the_pool_at_every_thread_count() {
+        // the caller and 0, 1 or 2 helpers split the chunks as they come: the counts, and so
+        // every bit of the estimate, must be those of the pool's fork-join over chunks
+        let sc = Scenario::default();
+        let sbs = vec![[20.0, 30.0], [100.0, 110.0], [60.0, 70.0], [90.0, 20.0]];
+        let job = Job { topology: Topology::new([70.0, 60.0, 80.0], sbs).unwrap(), antennas: None };
+        for samples in [1, CHUNK as u64, 3 * CHUNK as u64 + 17] {
+            let opts = McOptions { samples, seed: 5, geometry: Geometry::Exact3d };
+            let want = outage(&sc, &job, &opts).unwrap();
+            for threads in 1..=3 {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                let region = Region::new(&pool);
+                let got = outage_in(&sc, &job, &opts, &Cancel::never(), &region).unwrap();
+                assert_eq!(got, want, "{samples} draws, {threads} threads");
+            }
+        }
+    }
+
+    #[test]
+    fn a_call_cancelled_between_chunks_is_an_error() {
+        // the region's poll (the bindings' signal check) cancels after the first chunk:
+        // the chunks left are skipped, and their missing counts must not come back as a result
+        let sc = Scenario::default();
+        let job = Job { topology: Topology::new([70.0, 60.0, 80.0], vec![[20.0, 30.0]]).unwrap(), antennas: None };
+        let opts = McOptions { samples: 8 * CHUNK as u64, seed: 5, geometry: Geometry::Exact3d };
+        for threads in 1..=2 {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let cancel = Cancel::new();
+            let poll = || cancel.cancel();
+            let region = Region::new(&pool).with_poll(&poll, std::time::Duration::ZERO);
+            let err = outage_in(&sc, &job, &opts, &cancel, &region).unwrap_err();
+            assert!(matches!(err, CoreError::Cancelled), "{threads} threads: {err:?}");
         }
     }
 }

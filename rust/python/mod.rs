@@ -582,8 +582,8 @@ fn outage<'py>(
     let sc = &scenario.inner;
     let job = Job { topology: topology(&uav, &sbs, Some(sc.m_u))?, antennas: antennas_arg(antennas)? };
     let opts = mc_options(samples, seed, geometry)?;
-    let mut est = run(py, |c| mc::outage_batch_with_cancel(sc, std::slice::from_ref(&job), &opts, c))?;
-    estimate_dict(py, est.remove(0))
+    let est = run_here(py, |c, r| mc::outage_in(sc, &job, &opts, c, r))?;
+    estimate_dict(py, est)
 }
 
 /// Monte Carlo outage of K UAV positions over one SBS set, same draws at every
